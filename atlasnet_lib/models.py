@@ -1,0 +1,245 @@
+"""AtlasNet's networks: PointNet and ResNet-18 encoders, the K-patch decoder, and the Points baseline.
+
+The decoder evaluates all K patch MLPs in one batched matmul: every layer's weights are stored as [K, out, in] and
+applied with ``torch.baddbmm`` to activations laid out [K, channels, B*P] -- channels-first like the official
+Conv1d modules, so batch-norm over (shape, point) for every (patch, channel) is one fused ``F.batch_norm`` call on a
+[1, K*C, B*P] view. That is numerically the same network as the official "one nn.Module per patch, Python loop"
+(tests/test_models.py checks it against such a loop with the same weights).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .config import AtlasNetConfig
+from .templates import template_samples
+
+__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "PointsBaseline", "build_model",
+           "count_parameters"]
+
+# In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
+# backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
+_ACTIVATIONS = {"relu": lambda h: F.relu(h, inplace=True), "softplus": F.softplus, "tanh": torch.tanh_}
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+class PointNetEncoder(nn.Module):
+    """PointNet as in the official code: shared per-point MLP 3-64-128-L (1x1 convs + BN), max-pool, then two
+    Linear(L, L) + BN + ReLU. Input [B, N, 3], output [B, L]."""
+
+    def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3):
+        super().__init__()
+        dims = (in_dim, *widths, latent_dim)
+        self.convs = nn.ModuleList(nn.Conv1d(a, b, 1) for a, b in zip(dims[:-1], dims[1:]))
+        self.conv_bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.fcs = nn.ModuleList(nn.Linear(latent_dim, latent_dim) for _ in range(2))
+        self.fc_bns = nn.ModuleList(nn.BatchNorm1d(latent_dim) for _ in range(2))
+        self.in_dim = in_dim
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        if points.dim() != 3 or points.shape[-1] != self.in_dim:
+            raise ValueError(f"PointNetEncoder expects points [B, N, {self.in_dim}], got {tuple(points.shape)}")
+        x = points.transpose(1, 2)
+        last = len(self.convs) - 1
+        for i, (conv, bn) in enumerate(zip(self.convs, self.conv_bns)):
+            x = bn(conv(x))
+            if i < last:  # the official code has no ReLU before the max-pool
+                x = F.relu(x, inplace=True)
+        x = x.max(dim=2).values
+        for fc, bn in zip(self.fcs, self.fc_bns):
+            x = F.relu(bn(fc(x)), inplace=True)
+        return x
+
+
+class _BasicBlock(nn.Module):
+    def __init__(self, c_in: int, c_out: int, stride: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.down = None
+        if stride != 1 or c_in != c_out:
+            self.down = nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + (x if self.down is None else self.down(x)))
+
+
+class ResNet18Encoder(nn.Module):
+    """ResNet-18 (He et al. 2016) with its classifier replaced by Linear(512, L), written here because
+    torchvision does not install beside the CPU torch build. Input [B, 3, H, W] (224 x 224 in the paper), output
+    [B, L]. Same layer structure and initialisation as torchvision's resnet18(num_classes=L)."""
+
+    def __init__(self, latent_dim: int = 1024):
+        super().__init__()
+        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(inplace=True),
+                                  nn.MaxPool2d(3, 2, 1))
+        layers, c_in = [], 64
+        for c_out, stride in ((64, 1), (128, 2), (256, 2), (512, 2)):
+            layers += [_BasicBlock(c_in, c_out, stride), _BasicBlock(c_out, c_out, 1)]
+            c_in = c_out
+        self.layers = nn.Sequential(*layers)
+        self.fc = nn.Linear(512, latent_dim)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if images.dim() != 4 or images.shape[1] != 3:
+            raise ValueError(f"ResNet18Encoder expects RGB images [B, 3, H, W], got {tuple(images.shape)}")
+        x = self.layers(self.stem(images))
+        return self.fc(torch.flatten(F.adaptive_avg_pool2d(x, 1), 1))
+
+
+class PatchDecoder(nn.Module):
+    """K patch MLPs R^d -> R^3 conditioned on a latent code, all patches in one batched matmul per layer.
+
+    ``latent_injection="concat"``: layer 1 sees [p, z] (the paper). Its weight is split into a d-column part for the
+    template point and an L-column part for z, so z's product is computed once per shape instead of once per point
+    -- the same function, fewer FLOPs. ``"add"``: layer 1 maps p to L channels and z is added (the official master).
+    """
+
+    def __init__(self, n_patches: int, template_dim: int, latent_dim: int, widths: tuple[int, ...],
+                 latent_injection: str = "concat", batch_norm: bool = True, activation: str = "relu",
+                 output_activation: str = "tanh", eps: float = 1e-5, momentum: float = 0.1):
+        super().__init__()
+        if latent_injection == "add" and widths[0] != latent_dim:
+            raise ValueError(f"latent_injection='add' needs widths[0] == latent_dim, got {widths[0]} != {latent_dim}")
+        self.n_patches, self.template_dim, self.latent_dim = n_patches, template_dim, latent_dim
+        self.widths, self.latent_injection = tuple(widths), latent_injection
+        self.batch_norm, self.act = batch_norm, _ACTIVATIONS[activation]
+        self.output_tanh = output_activation == "tanh"
+        self.eps, self.momentum = eps, momentum
+        K = n_patches
+        fan_in_first = template_dim + (latent_dim if latent_injection == "concat" else 0)
+        dims = (*widths, 3)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        # PyTorch's Conv1d/Linear default init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and biases.
+        for i, c_out in enumerate(dims):
+            c_in = template_dim if i == 0 else dims[i - 1]
+            bound = 1.0 / math.sqrt(fan_in_first if i == 0 else c_in)
+            self.weights.append(nn.Parameter(torch.empty(K, c_out, c_in).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(K, c_out).uniform_(-bound, bound)))
+        if latent_injection == "concat":
+            bound = 1.0 / math.sqrt(fan_in_first)
+            self.latent_weight = nn.Parameter(torch.empty(K, widths[0], latent_dim).uniform_(-bound, bound))
+        if batch_norm:
+            self.bn_weights = nn.ParameterList(nn.Parameter(torch.ones(K * w)) for w in widths)
+            self.bn_biases = nn.ParameterList(nn.Parameter(torch.zeros(K * w)) for w in widths)
+            for i, w in enumerate(widths):
+                self.register_buffer(f"running_mean_{i}", torch.zeros(K * w))
+                self.register_buffer(f"running_var_{i}", torch.ones(K * w))
+            self.register_buffer("num_batches_tracked", torch.tensor(0, dtype=torch.long))
+
+    def _norm(self, h: torch.Tensor, i: int) -> torch.Tensor:
+        K, C, N = h.shape
+        out = F.batch_norm(h.reshape(1, K * C, N), getattr(self, f"running_mean_{i}"),
+                           getattr(self, f"running_var_{i}"), self.bn_weights[i], self.bn_biases[i],
+                           self.training, self.momentum, self.eps)
+        return out.view(K, C, N)
+
+    def forward(self, samples: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        """samples [B, K, P, d] template points, latent [B, L] -> points [B, K, P, 3]."""
+        B, K, P, d = samples.shape
+        if K != self.n_patches or d != self.template_dim:
+            raise ValueError(f"PatchDecoder expects samples [B, {self.n_patches}, P, {self.template_dim}], "
+                             f"got {tuple(samples.shape)}")
+        if latent.shape != (B, self.latent_dim):
+            raise ValueError(f"PatchDecoder expects latent [{B}, {self.latent_dim}], got {tuple(latent.shape)}")
+        if self.batch_norm and self.training:
+            self.num_batches_tracked += 1
+        x = samples.permute(1, 3, 0, 2).reshape(K, d, B * P)  # column n = b * P + p
+        n_layers = len(self.weights)
+        for i in range(n_layers):
+            h = torch.baddbmm(self.biases[i].unsqueeze(-1), self.weights[i], x)
+            if i == 0:
+                z = latent.t() if self.latent_injection == "add" else torch.matmul(self.latent_weight, latent.t())
+                h.view(K, -1, B, P).add_(z.expand(K, -1, -1).unsqueeze(-1))
+            if i < n_layers - 1:
+                if self.batch_norm:
+                    h = self._norm(h, i)
+                h = self.act(h)
+            x = h
+        if self.output_tanh:
+            x = torch.tanh(x)
+        return x.view(K, 3, B, P).permute(2, 0, 3, 1)
+
+
+class AtlasNet(nn.Module):
+    """Encoder (PointNet or ResNet-18) + K-patch (or sphere) decoder.
+
+    ``forward(inputs)`` draws fresh random template samples per shape (training); pass ``samples`` (e.g. a regular
+    grid from ``templates.template_grid`` broadcast to [B, K, P, d]) for evaluation and meshing.
+    """
+
+    def __init__(self, cfg: AtlasNetConfig):
+        super().__init__()
+        if cfg.model != "atlasnet":
+            raise ValueError(f"AtlasNet built from a config with model={cfg.model!r}")
+        self.cfg = cfg
+        self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
+                        else ResNet18Encoder(cfg.latent_dim))
+        self.decoder = PatchDecoder(cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
+                                    cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
+
+    def sample_template(self, batch: int, n_points: int | None = None,
+                        generator: torch.Generator | None = None) -> torch.Tensor:
+        device = next(self.parameters()).device
+        return template_samples(self.cfg.template, batch, self.cfg.n_patches, n_points or self.cfg.n_points,
+                                generator, device)
+
+    def decode(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
+        return self.decoder(samples, latent)
+
+    def forward(self, inputs: torch.Tensor, samples: torch.Tensor | None = None,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+        latent = self.encoder(inputs)
+        if samples is None:
+            samples = self.sample_template(latent.shape[0], generator=generator)
+        return self.decoder(samples, latent)
+
+
+class PointsBaseline(nn.Module):
+    """The paper's "Points baseline" (Figure 2): encoder, then FC 1024-512-256 (BN + ReLU) and FC to N x 3 with
+    tanh. With ``predict_normals`` the output is N x 6: tanh positions and normals scaled to length 0.1, the
+    trade-off the paper found best for Chamfer in 6-D."""
+
+    def __init__(self, cfg: AtlasNetConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
+                        else ResNet18Encoder(cfg.latent_dim))
+        dims = (cfg.latent_dim, *cfg.baseline_widths)
+        self.fcs = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.out_dim = 6 if cfg.predict_normals else 3
+        self.out = nn.Linear(dims[-1], cfg.n_points * self.out_dim)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals."""
+        x = self.encoder(inputs)
+        for fc, bn in zip(self.fcs, self.bns):
+            x = F.relu(bn(fc(x)))
+        out = self.out(x).view(x.shape[0], self.cfg.n_points, self.out_dim)
+        xyz = torch.tanh(out[..., :3])
+        if self.out_dim == 3:
+            return xyz
+        return torch.cat([xyz, 0.1 * F.normalize(out[..., 3:], dim=-1)], dim=-1)
+
+
+def build_model(cfg: AtlasNetConfig) -> nn.Module:
+    return AtlasNet(cfg) if cfg.model == "atlasnet" else PointsBaseline(cfg)

@@ -1,0 +1,155 @@
+"""Templates AtlasNet deforms: K unit-square patches, or the unit sphere (paper sections 3 and 4.3).
+
+Training draws fresh random samples at every step (paper, "Sampling ... is repeated at each training step"); this
+module draws them *per shape*, where the official code reuses one draw for the whole batch. Evaluation and meshing
+use regular grids, whose triangulations carry over to 3D ("propagate the patch-grid edges").
+
+Arrays follow libigl's habits: ``V`` vertices (n x d float), ``F`` faces (m x 3 int64).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+__all__ = [
+    "square_samples", "square_grid", "patch_grid", "grid_shape_for",
+    "sphere_samples", "sphere_mesh", "template_samples", "template_grid",
+]
+
+
+def square_samples(batch: int, n_patches: int, n_per_patch: int, generator: torch.Generator | None = None,
+                   device: torch.device | str = "cpu") -> torch.Tensor:
+    """Uniform random points in [0, 1]^2, drawn independently for every shape and patch: [B, K, P, 2]."""
+    if min(batch, n_patches, n_per_patch) < 1:
+        raise ValueError(f"square_samples: batch, n_patches and n_per_patch must be >= 1, got "
+                         f"{batch}, {n_patches}, {n_per_patch}")
+    return torch.rand(batch, n_patches, n_per_patch, 2, generator=generator).to(device)
+
+
+def grid_shape_for(n_points: int) -> tuple[int, int]:
+    """Rows x cols of the most square regular grid with at least ``n_points`` vertices (e.g. 100 -> 10 x 10)."""
+    if n_points < 4:
+        raise ValueError(f"a grid needs at least 4 vertices (2 x 2), asked for {n_points}")
+    rows = max(2, math.isqrt(n_points))
+    cols = max(2, math.ceil(n_points / rows))
+    return rows, cols
+
+
+def square_grid(rows: int, cols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Regular grid on [0, 1]^2 with its triangulation: V [rows*cols, 2] float32, F [2(rows-1)(cols-1), 3].
+
+    Vertex (i, j) is row-major index i*cols + j, u = j/(cols-1), v = i/(rows-1). Triangles are counter-clockwise in
+    the uv plane, so propagated patches keep a consistent orientation.
+    """
+    cols = rows if cols is None else cols
+    if rows < 2 or cols < 2:
+        raise ValueError(f"square_grid needs at least 2 x 2 vertices, got {rows} x {cols}")
+    v, u = np.meshgrid(np.linspace(0.0, 1.0, rows), np.linspace(0.0, 1.0, cols), indexing="ij")
+    V = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float32)
+    i, j = np.meshgrid(np.arange(rows - 1), np.arange(cols - 1), indexing="ij")
+    a = (i * cols + j).ravel()
+    b, c, d = a + 1, a + cols, a + cols + 1
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int64)
+    return V, F
+
+
+def patch_grid(n_patches: int, rows: int, cols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The same grid for each of K patches: V [K, n, 2] and F [K*m, 3] indexing the flattened K*n vertices."""
+    V, F = square_grid(rows, cols)
+    offsets = (np.arange(n_patches) * len(V))[:, None, None]
+    return np.broadcast_to(V, (n_patches, *V.shape)).copy(), (F[None] + offsets).reshape(-1, 3)
+
+
+def sphere_samples(batch: int, n_points: int, generator: torch.Generator | None = None,
+                   device: torch.device | str = "cpu") -> torch.Tensor:
+    """Uniform random points on the unit sphere, per shape: [B, 1, P, 3] (one 'patch')."""
+    if min(batch, n_points) < 1:
+        raise ValueError(f"sphere_samples: batch and n_points must be >= 1, got {batch}, {n_points}")
+    g = torch.randn(batch, 1, n_points, 3, generator=generator)
+    # A Gaussian sample of norm ~0 has probability ~0 but would divide by zero; clamp keeps it finite.
+    return (g / g.norm(dim=-1, keepdim=True).clamp_min(1e-12)).to(device)
+
+
+def _icosahedron() -> tuple[np.ndarray, np.ndarray]:
+    t = (1.0 + math.sqrt(5.0)) / 2.0
+    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=np.float64)
+    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+                  [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
+    return V / np.linalg.norm(V, axis=1, keepdims=True), F
+
+
+def sphere_mesh(n_vertices: int | None = None, frequency: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Regular triangulated unit sphere (geodesic icosphere) at any resolution: V [10f^2+2, 3], F [20f^2, 3].
+
+    Each icosahedron edge is cut into ``frequency`` f segments (any f >= 1, so the vertex count is not limited to
+    the powers of 4 of repeated subdivision, e.g. 2562 = f 16). Pass ``n_vertices`` to get the smallest f with at
+    least that many vertices. Faces are outward-oriented (counter-clockwise seen from outside).
+    """
+    if (n_vertices is None) == (frequency is None):
+        raise ValueError("sphere_mesh: pass exactly one of n_vertices or frequency")
+    if frequency is None:
+        if n_vertices < 12:
+            raise ValueError(f"sphere_mesh: at least 12 vertices (an icosahedron), asked for {n_vertices}")
+        frequency = max(1, math.ceil(math.sqrt((n_vertices - 2) / 10.0)))
+    if frequency < 1:
+        raise ValueError(f"sphere_mesh: frequency must be >= 1, got {frequency}")
+    f = frequency
+    V0, F0 = _icosahedron()
+    # Barycentric lattice (i, j) with i + j <= f on each face; shared edge/corner vertices are merged below.
+    ii, jj = np.meshgrid(np.arange(f + 1), np.arange(f + 1), indexing="ij")
+    keep = ii + jj <= f
+    ii, jj = ii[keep], jj[keep]
+    local = {(a, b): k for k, (a, b) in enumerate(zip(ii.tolist(), jj.tolist()))}
+    tris = []
+    for a in range(f):
+        for b in range(f - a):
+            tris.append((local[a, b], local[a + 1, b], local[a, b + 1]))
+            if a + b < f - 1:
+                tris.append((local[a + 1, b], local[a + 1, b + 1], local[a, b + 1]))
+    tris = np.array(tris, dtype=np.int64)
+    w1, w2 = ii / f, jj / f
+    w0 = 1.0 - w1 - w2
+    pts = (w0[None, :, None] * V0[F0[:, 0]][:, None] + w1[None, :, None] * V0[F0[:, 1]][:, None]
+           + w2[None, :, None] * V0[F0[:, 2]][:, None]).reshape(-1, 3)
+    faces = (tris[None] + (np.arange(len(F0)) * len(ii))[:, None, None]).reshape(-1, 3)
+    # Merge coincident lattice points of neighbouring faces (exact up to rounding) before projecting.
+    key = np.round(pts * (8 * f), 0).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    V = pts[first]
+    V /= np.linalg.norm(V, axis=1, keepdims=True)
+    F = inverse.reshape(-1)[faces]
+    # Orient outward: the normal of every face should point away from the centre.
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    flip = (n * V[F].mean(1)).sum(1) < 0
+    F[flip] = F[flip][:, [0, 2, 1]]
+    return V.astype(np.float32), F
+
+
+def template_samples(template: str, batch: int, n_patches: int, n_points: int,
+                     generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
+    """Training samples for ``n_points`` output points in all: [B, K, n_points // K, d] (d = 2 square, 3 sphere)."""
+    if template == "square":
+        return square_samples(batch, n_patches, max(1, n_points // n_patches), generator, device)
+    if template == "sphere":
+        if n_patches != 1:
+            raise ValueError(f"the sphere template has one patch, got n_patches={n_patches}")
+        return sphere_samples(batch, n_points, generator, device)
+    raise ValueError(f"unknown template {template!r} (expected 'square' or 'sphere')")
+
+
+def template_grid(template: str, n_patches: int, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n."""
+    if template == "square":
+        rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))
+        return patch_grid(n_patches, rows, cols)
+    if template == "sphere":
+        if n_patches != 1:
+            raise ValueError(f"the sphere template has one patch, got n_patches={n_patches}")
+        V, F = sphere_mesh(n_vertices=max(12, n_points))
+        return V[None], F
+    raise ValueError(f"unknown template {template!r} (expected 'square' or 'sphere')")
