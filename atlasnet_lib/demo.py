@@ -1,0 +1,123 @@
+"""The main job's demo: fit AtlasNet patches directly to one real shape, write the mesh and a picture.
+
+    python -m atlasnet_lib demo --out out/demo
+
+Paper section 3 in one run: K ReLU MLPs from the unit square, trained only by Chamfer distance to points of the
+target, cover its surface; the regular grid of each square then carries over to a mesh at any resolution.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .fitting import FitConfig, fit_surface
+from .losses import chamfer_distance
+from .meshing import grid_mesh, patch_colors, save_mesh
+
+DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
+
+
+def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> tuple[np.ndarray, "object"]:
+    """Points sampled uniformly on a mesh's surface, normalised to the unit ball (centroid at 0, max radius 1)."""
+    import trimesh
+
+    mesh_path = Path(mesh_path)
+    if not mesh_path.is_file():
+        raise FileNotFoundError(f"no mesh file at {mesh_path}")
+    try:
+        mesh = trimesh.load(mesh_path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ValueError(f"{mesh_path}: not a readable mesh ({exc})") from None
+    if len(mesh.faces) == 0 or mesh.area <= 0 or not np.isfinite(mesh.vertices).all():
+        raise ValueError(f"{mesh_path}: mesh has no faces, zero area or non-finite vertices")
+    points, _ = trimesh.sample.sample_surface(mesh, n_points, seed=seed)
+    centre = points.mean(0)
+    scale = np.linalg.norm(points - centre, axis=1).max()
+    mesh.apply_translation(-centre)
+    mesh.apply_scale(1.0 / scale)
+    return ((points - centre) / scale).astype(np.float32), mesh
+
+
+def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float],
+                     title: str, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(15, 5), dpi=110)
+    # ShapeNet convention is Y up: plot (x, z, y) so the shape stands upright; zoom to the shape's extent.
+    pts = target[:, [0, 2, 1]]
+    lo, hi = pts.min(0), pts.max(0)
+    centre, half = (lo + hi) / 2, (hi - lo).max() / 2 * 1.05
+    tris = V[F][:, :, [0, 2, 1]]
+    normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True).clip(1e-12)
+    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    shade = 0.45 + 0.55 * np.abs(normals @ light)  # two-sided: patches have no consistent outside
+    colors = patch_colors(patch_ids)[F[:, 0], :3] / 255.0 * shade[:, None]
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
+    ax.scatter(*pts.T, s=0.3, c="0.25")
+    ax.set_title(f"target: {len(target)} surface points")
+    ax2 = fig.add_subplot(1, 3, 2, projection="3d")
+    ax2.add_collection3d(Poly3DCollection(tris, facecolors=colors, edgecolor="none"))
+    ax2.set_title(f"{patch_ids.max() + 1} fitted patches: {len(V)} vertices, {len(F)} triangles")
+    for a in (ax, ax2):
+        a.set_xlim(centre[0] - half, centre[0] + half)
+        a.set_ylim(centre[1] - half, centre[1] + half)
+        a.set_zlim(centre[2] - half, centre[2] + half)
+        a.set_box_aspect((1, 1, 1), zoom=1.5)
+        a.view_init(elev=25, azim=-60)
+        a.set_axis_off()
+    ax3 = fig.add_subplot(1, 3, 3)
+    ax3.semilogy(losses)
+    ax3.set_xlabel("step")
+    ax3.set_ylabel("Chamfer distance (squared, mean both ways)")
+    ax3.set_title("training curve")
+    ax3.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig = FitConfig(),
+             mesh_points: int = 22_500, n_target: int = 10_000, progress: bool = True) -> dict:
+    """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
+    from .data.paths import data_root
+
+    out = Path(out)
+    shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE
+    started = time.process_time()
+    target, _ = load_target_points(shape_path, n_target, config.seed)
+    fitted = fit_surface(target, config, progress=progress)
+    V, F, patch_ids = grid_mesh(fitted, config.template, config.n_patches, mesh_points)
+    # Evaluation on regular grid samples (paper: "sampling points regularly on a grid ... yields better
+    # performance") against fresh target points the fit never saw.
+    fresh, _ = load_target_points(shape_path, n_target, config.seed + 1)
+    Vg, _, _ = grid_mesh(fitted, config.template, config.n_patches, 2500)
+    cd = chamfer_distance(torch.from_numpy(Vg)[None], torch.from_numpy(fresh)[None]).loss.item()
+    mesh_path = save_mesh(out / "fitted_patches.ply", V, F, patch_colors(patch_ids))
+    png = draw_demo_figure(target, V, F, patch_ids, fitted.losses,
+                           f"{shape_path.name}: {config.n_patches} patches fitted by Chamfer distance "
+                           f"(CD x1e3 = {cd * 1e3:.2f} on 2500 grid points)", out / "fitted_patches.png")
+    summary = {
+        "shape": str(shape_path), "config": asdict(config), "mesh": str(mesh_path), "figure": str(png),
+        "n_vertices": int(len(V)), "n_faces": int(len(F)), "final_train_chamfer": fitted.losses[-1],
+        "chamfer_x1e3_2500_grid_points": cd * 1e3, "cpu_seconds": time.process_time() - started,
+    }
+    tmp = out / ".summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(out / "summary.json")
+    return summary

@@ -1,0 +1,60 @@
+"""Meshes from a learned atlas (paper section 4.3): propagate the template's regular triangulation to 3D.
+
+``generate`` is any function from template samples [1, K, P, d] to points [1, K, P, 3] -- a trained AtlasNet's
+``decode`` with a fixed latent, or a directly fitted atlas. Points are generated in chunks of the template so a very
+fine mesh (122,500 vertices and more) needs memory for one chunk of activations only.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .templates import template_grid
+
+__all__ = ["grid_mesh", "patch_colors", "save_mesh"]
+
+
+@torch.no_grad()
+def grid_mesh(generate: Callable[[torch.Tensor], torch.Tensor], template: str, n_patches: int, n_points: int,
+              chunk: int = 20_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n]."""
+    grid, F = template_grid(template, n_patches, n_points)  # [K, P, d]
+    K, P, _ = grid.shape
+    grid_t = torch.from_numpy(np.ascontiguousarray(grid))
+    per_patch = max(1, chunk // K)
+    parts = [generate(grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3).cpu() for s in range(0, P, per_patch)]
+    V = torch.cat(parts, dim=1).reshape(-1, 3).numpy().astype(np.float32)
+    return V, F, np.repeat(np.arange(K), P)
+
+
+def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
+    """RGBA uint8 colour per vertex from its patch id (one distinct colour per patch, cycling after 20)."""
+    import matplotlib
+
+    colors = matplotlib.colormaps[cmap](np.asarray(patch_ids) % 20 / 19.0 if cmap == "tab20" else patch_ids)
+    return (np.asarray(colors) * 255).round().astype(np.uint8)
+
+
+def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors: np.ndarray | None = None) -> Path:
+    """Write a mesh (format from the suffix: .ply, .obj, .glb, ...) atomically: temp file in the same folder,
+    then rename, so an interrupted export never leaves a half-written file."""
+    import trimesh
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mesh = trimesh.Trimesh(np.asarray(V), np.asarray(F), vertex_colors=vertex_colors, process=False)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        mesh.export(tmp, file_type=path.suffix.lstrip(".").lower())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Set up and go. Two commands (see README):
+#   bash run.sh main   -- set up, then run the main job on the embedded default (writes out/)
+#   bash run.sh test   -- set up, then run the whole test suite (unit tests + notebooks)
+# Set-up is idempotent: a venv in .venv (or $ATLASNET_VENV), torch 2.13.0 CPU installed *first* so that nothing
+# can pull a multi-GB CUDA build, then this package with its notebook and test extras.
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV="${ATLASNET_VENV:-.venv}"
+PY="$VENV/bin/python"
+
+quiet_pip() {  # pip's notes about this machine's local index folders are noise, not errors
+  "$PY" -m pip install --disable-pip-version-check -q "$@" 2> >(grep -v "is ignored: it is neither" >&2)
+}
+
+setup() {
+  if [ ! -x "$PY" ]; then
+    python3 -m venv "$VENV"
+  fi
+  "$PY" -c 'import sys; assert sys.version_info >= (3, 11), sys.version' \
+    || { echo "error: Python >= 3.11 is needed for $VENV" >&2; exit 1; }
+  stamp="$VENV/.atlasnet-setup"
+  want="$(cat pyproject.toml run.sh | sha256sum | cut -d' ' -f1)"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    quiet_pip torch==2.13.0
+    quiet_pip -e ".[notebooks,test]"
+    echo "$want" > "$stamp"
+  fi
+}
+
+case "${1:-}" in
+  main)
+    setup
+    shift
+    exec "$PY" -m atlasnet_lib demo --out out/demo "$@"
+    ;;
+  test)
+    setup
+    shift
+    exec "$PY" -m pytest --nbmake tests notebooks "$@"
+    ;;
+  *)
+    echo "usage: bash run.sh main | test [extra args]" >&2
+    exit 2
+    ;;
+esac
