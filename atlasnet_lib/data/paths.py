@@ -1,0 +1,65 @@
+"""Where the data lives: the CC0 object set, the preprocessing cache, anny's model cache.
+
+Two environment variables, each overridable by a function argument:
+
+- ``ATLASNET_DATA``  root of the CC0 object set (``manifest.csv`` + ``<category>/*.glb``). Default: the shared
+  copy ``<repo>/../shared/data/objects`` when it exists.
+- ``ATLASNET_CACHE`` root of everything this package computes (point clouds, renders, bodies). Default
+  ``<repo>/cache`` (gitignored).
+
+anny keeps its own ~790 MB model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SHARED_OBJECTS = REPO_ROOT.parent / "shared" / "data" / "objects"
+FETCH_HINT = "python -m atlasnet_lib.data.fetch --dest <dir>   (then export ATLASNET_DATA=<dir>)"
+
+
+def data_root(root: str | os.PathLike | None = None) -> Path:
+    """The CC0 object set: the argument, else $ATLASNET_DATA, else the shared copy next to the repo."""
+    candidate = root or os.environ.get("ATLASNET_DATA")
+    path = Path(candidate) if candidate else SHARED_OBJECTS
+    if not (path / "manifest.csv").is_file():
+        how = "argument" if root else ("$ATLASNET_DATA" if os.environ.get("ATLASNET_DATA") else "default")
+        raise FileNotFoundError(f"no object set at {path} ({how}): manifest.csv is missing. "
+                                f"Download it with: {FETCH_HINT}")
+    return path
+
+
+def cache_root(root: str | os.PathLike | None = None) -> Path:
+    """Cache of preprocessed data: the argument, else $ATLASNET_CACHE, else <repo>/cache (created)."""
+    path = Path(root or os.environ.get("ATLASNET_CACHE") or REPO_ROOT / "cache")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def configure_anny_cache(cache: str | os.PathLike | None = None) -> Path:
+    """Point anny at $ATLASNET_CACHE/anny unless the user chose ANNY_CACHE_DIR; call before importing anny
+    (anny reads the variable at import time)."""
+    if "ANNY_CACHE_DIR" not in os.environ:
+        os.environ["ANNY_CACHE_DIR"] = str(cache_root(cache) / "anny")
+    return Path(os.environ["ANNY_CACHE_DIR"])
+
+
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Call ``write(tmp_path)`` then rename onto ``path``, so a crash never leaves a half-written file.
+
+    The temporary name keeps the real suffix because numpy/PIL pick the format from it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix="".join(path.suffixes[-1:]))
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
