@@ -1,0 +1,279 @@
+"""Training and evaluation: one readable loop for the auto-encoder, single-view and Points-baseline models.
+
+- Adam, lr divided by 10 at each of ``cfg.lr_steps`` (paper: 1e-3 for 150 epochs, steps at 120/140/145).
+- Training draws random template samples per shape; evaluation uses regular grids (paper 4.2: regular sampling
+  "yields better performance ... All results used this regular sampling").
+- Every source of randomness is re-seeded from (seed, epoch): resuming from the checkpoint of epoch e gives the
+  same numbers as never stopping. A checkpoint (atomic) is written after every epoch; ``resume=True`` continues
+  from it.
+- Single view (paper 4.2): the ResNet-18 encoder is trained against the auto-encoder's decoder held *frozen*: its
+  parameters are left out of the optimizer and it stays in eval mode, for every learning-rate step (the official
+  code rebuilds Adam at each step over all parameters and so silently un-freezes it).
+- Multi-process: under ``torchrun`` the model is wrapped in DistributedDataParallel (gloo on CPU, nccl on GPU),
+  each process reads its shard, rank 0 writes. Batch-norm statistics stay per process, as with the official
+  DataParallel.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from .config import AtlasNetConfig
+from .losses import chamfer_distance, fscore
+from .models import AtlasNet, build_model
+from .templates import template_grid
+
+__all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
+           "load_model", "plot_history"]
+
+
+@dataclass
+class TrainResult:
+    model: torch.nn.Module
+    history: list[dict]
+    checkpoint: Path | None
+
+
+# --- what goes in and what comes out -------------------------------------------------------------------------
+
+def model_inputs(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> torch.Tensor:
+    """Encoder input: the point cloud [B, N, 3], or the render resized to image_size x image_size."""
+    if cfg.encoder == "pointnet":
+        return batch["points"].to(device)
+    if "image" not in batch:
+        raise ValueError("single-view training needs renders: this dataset's items have no 'image'")
+    image = batch["image"].to(device)
+    if image.shape[-1] != cfg.image_size or image.shape[-2] != cfg.image_size:
+        image = F.interpolate(image, size=(cfg.image_size, cfg.image_size), mode="bilinear", align_corners=False)
+    return image
+
+
+def target_points(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> torch.Tensor:
+    """Chamfer target: points [B, N, 3], or [B, N, 6] with normals scaled to 0.1 (Points baseline + normals)."""
+    points = batch["points"].to(device)
+    if cfg.model == "points" and cfg.predict_normals:
+        if "normals" not in batch:
+            raise ValueError("predict_normals needs a dataset with normals: its items have no 'normals'")
+        return torch.cat([points, 0.1 * batch["normals"].to(device)], dim=-1)
+    return points
+
+
+def predict_points(model: torch.nn.Module, inputs: torch.Tensor, cfg: AtlasNetConfig, regular: bool = False,
+                   n_points: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Generated points [B, N, 3] (or [B, N, 6]); ``regular`` samples the template on its regular grid."""
+    net = model.module if hasattr(model, "module") else model
+    if cfg.model == "points":
+        return model(inputs)
+    if regular:
+        grid, _ = template_grid(cfg.template, cfg.n_patches, n_points or cfg.n_points)
+        samples = torch.from_numpy(grid).to(inputs.device).expand(inputs.shape[0], -1, -1, -1)
+        out = model(inputs, samples=samples)
+    else:
+        samples = net.sample_template(inputs.shape[0], n_points, generator)
+        out = model(inputs, samples=samples)
+    return out.reshape(inputs.shape[0], -1, 3)
+
+
+# --- the loop ---------------------------------------------------------------------------------------------------
+
+def _distributed() -> tuple[int, int]:
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def _loader(dataset, cfg: AtlasNetConfig, epoch: int, shuffle: bool, rank: int, world: int):
+    from torch.utils.data import DataLoader, DistributedSampler
+
+    if world > 1:
+        sampler = DistributedSampler(dataset, world, rank, shuffle=shuffle, seed=cfg.seed, drop_last=shuffle)
+        sampler.set_epoch(epoch)
+        return DataLoader(dataset, cfg.batch_size, sampler=sampler, drop_last=shuffle)
+    g = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+    # drop_last at training: a last batch of one shape would break batch-norm.
+    return DataLoader(dataset, cfg.batch_size, shuffle=shuffle, generator=g, drop_last=shuffle and len(dataset) > cfg.batch_size)
+
+
+def _frozen_decoder(model: torch.nn.Module) -> None:
+    for p in model.decoder.parameters():
+        p.requires_grad_(False)
+    model.decoder.eval()
+
+
+def _set_train(model: torch.nn.Module, frozen: bool) -> None:
+    model.train()
+    if frozen:
+        model.decoder.eval()  # a frozen decoder keeps its batch-norm statistics too
+
+
+@torch.no_grad()
+def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str | torch.device = "cpu",
+             n_points: int | None = None, threshold: float = 0.001) -> dict:
+    """Mean Chamfer (paper convention, squared, mean both ways) and F-score over ``dataset``, regular sampling.
+
+    Chamfer of the Points baseline + normals is measured on the 3-D positions, as the paper's Table 1 does.
+    """
+    device = torch.device(device)
+    model.eval()
+    total_cd, total_f, count = 0.0, 0.0, 0
+    for batch in _loader(dataset, cfg.replace(batch_size=min(cfg.batch_size, 32)), 0, False, 0, 1):
+        pred = predict_points(model, model_inputs(batch, cfg, device), cfg, regular=True, n_points=n_points)
+        res = chamfer_distance(pred[..., :3], batch["points"].to(device))
+        total_cd += res.loss.sum().item()
+        total_f += fscore(res.dist_xy, res.dist_yx, threshold).sum().item()
+        count += len(res.loss)
+    if count == 0:
+        raise ValueError("evaluate: the dataset is empty")
+    return {"chamfer": total_cd / count, "fscore": total_f / count, "n_shapes": count}
+
+
+def _state(model, opt, sched, epoch, cfg, history, extra) -> dict:
+    net = model.module if hasattr(model, "module") else model
+    return {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+            "epoch": epoch, "config": cfg.to_dict(), "history": history,
+            "torch_rng": torch.get_rng_state(), **extra}
+
+
+def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathLike | None = None,
+          device: str | torch.device = "cpu", resume: bool = True, decoder_from: str | os.PathLike | None = None,
+          freeze_decoder: bool = True, progress: bool = True, eval_every: int = 1,
+          stop_after_epochs: int | None = None) -> TrainResult:
+    """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
+
+    ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``.
+    ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen)
+    for single-view training. ``stop_after_epochs`` ends this call early (the schedule still targets
+    ``cfg.epochs``; a later call with ``resume=True`` continues).
+    """
+    device = torch.device(device)
+    rank, world = _distributed()
+    torch.manual_seed(cfg.seed)
+    model = build_model(cfg).to(device)
+    frozen = False
+    extra = {}
+    if decoder_from is not None:
+        if cfg.model != "atlasnet":
+            raise ValueError("decoder_from applies to AtlasNet models, not the Points baseline")
+        ae = load_checkpoint(decoder_from)
+        ae_cfg = AtlasNetConfig.from_dict(ae["config"])
+        clash = {k: (getattr(ae_cfg, k), getattr(cfg, k)) for k in
+                 ("template", "n_patches", "latent_dim", "latent_injection", "decoder_widths", "batch_norm",
+                  "activation", "output_activation") if getattr(ae_cfg, k) != getattr(cfg, k)}
+        if clash:
+            raise CheckpointError(f"{decoder_from}: its decoder does not fit this config ({clash})")
+        model.decoder.load_state_dict({k[len("decoder."):]: v for k, v in ae["model"].items()
+                                       if k.startswith("decoder.")})
+        extra["decoder_from"] = str(decoder_from)
+        if freeze_decoder:
+            _frozen_decoder(model)
+            frozen = True
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    # One optimizer for the whole run and a scheduler for the steps: the frozen decoder never enters it.
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(cfg.lr_steps), gamma=0.1)
+    history: list[dict] = []
+    start_epoch = 0
+    out = Path(out_dir) if out_dir is not None else None
+    ckpt_path = out / "checkpoint.pt" if out is not None else None
+    if resume and ckpt_path is not None and ckpt_path.exists():
+        state = load_checkpoint(ckpt_path, cfg, fields=tuple(cfg.to_dict()))
+        (model.module if hasattr(model, "module") else model).load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        history, start_epoch = list(state["history"]), int(state["epoch"]) + 1
+        torch.set_rng_state(state["torch_rng"])
+        if frozen:
+            _frozen_decoder(model)
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
+    end_epoch = cfg.epochs if stop_after_epochs is None else min(cfg.epochs, start_epoch + stop_after_epochs)
+    for epoch in range(start_epoch, end_epoch):
+        started = time.process_time()
+        if hasattr(train_set, "set_epoch"):
+            train_set.set_epoch(epoch)
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * world + rank)
+        _set_train(model.module if world > 1 else model, frozen)
+        loss_sum, n_batches = 0.0, 0
+        loader = _loader(train_set, cfg, epoch, True, rank, world)
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress or rank != 0, leave=False)
+        for batch in bar:
+            pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen)
+            loss = chamfer_distance(pred, target_points(batch, cfg, device)).loss.mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            loss_sum += loss.item()
+            n_batches += 1
+            bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
+        if n_batches == 0:
+            raise ValueError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
+                             f"{cfg.batch_size})")
+        sched.step()
+        row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "train_chamfer": loss_sum / n_batches,
+               "cpu_seconds": time.process_time() - started}
+        if test_set is not None and ((epoch + 1) % eval_every == 0 or epoch + 1 == cfg.epochs) and rank == 0:
+            metrics = evaluate(model.module if world > 1 else model, test_set, cfg, device)
+            row.update(test_chamfer=metrics["chamfer"], test_fscore=metrics["fscore"])
+        history.append(row)
+        if rank == 0 and out is not None:
+            save_checkpoint(ckpt_path, _state(model, opt, sched, epoch, cfg, history, extra))
+            _write_history(out, history)
+    return TrainResult(model.module if world > 1 else model, history, ckpt_path)
+
+
+def _write_history(out: Path, history: list[dict]) -> None:
+    keys = sorted({k for row in history for k in row}, key=lambda k: (k != "epoch", k))
+    tmp = out / ".history.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, keys)
+        writer.writeheader()
+        writer.writerows(history)
+    tmp.replace(out / "history.csv")
+    tmp = out / ".history.json.tmp"
+    tmp.write_text(json.dumps(history, indent=1))
+    tmp.replace(out / "history.json")
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, AtlasNetConfig]:
+    """A trained model (eval mode) and its config from a checkpoint, loaded with weights_only=True."""
+    state = load_checkpoint(path, map_location=device)
+    cfg = AtlasNetConfig.from_dict(state["config"])
+    model = build_model(cfg).to(device)
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: weights do not fit the config stored with them ({str(exc).splitlines()[0]})") from None
+    return model.eval(), cfg
+
+
+def plot_history(history: list[dict], ax=None, title: str | None = None):
+    """Train (and test) Chamfer per epoch on a log scale; returns the matplotlib Axes."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3.5))
+    epochs = [r["epoch"] for r in history]
+    ax.semilogy(epochs, [r["train_chamfer"] for r in history], label="train (random samples)")
+    test = [(r["epoch"], r["test_chamfer"]) for r in history if "test_chamfer" in r]
+    if test:
+        ax.semilogy(*zip(*test), "o-", label="test (regular grid)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("Chamfer distance")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return ax

@@ -1,0 +1,158 @@
+"""Trainer: learning, exact resume, determinism, frozen decoder across lr steps, safe checkpoints."""
+
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from atlasnet_lib.config import preset
+from atlasnet_lib.training import evaluate, load_model, train
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class Blobs(torch.utils.data.Dataset):
+    """Ellipsoid surfaces with random axes: a tiny dataset with points, normals and a fake image."""
+
+    def __init__(self, n, seed, n_points=200):
+        rng = np.random.default_rng(seed)
+        self.axes = rng.uniform(0.3, 1.0, size=(n, 3))
+        self.n_points, self.epoch = n_points, 0
+
+    def set_epoch(self, epoch):
+        self.epoch = epoch
+
+    def __len__(self):
+        return len(self.axes)
+
+    def __getitem__(self, i):
+        rng = np.random.default_rng([self.epoch, i])
+        g = rng.normal(size=(self.n_points, 3))
+        u = g / np.linalg.norm(g, axis=1, keepdims=True)
+        p = u * self.axes[i]
+        n = u / self.axes[i]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        image = np.broadcast_to(self.axes[i][:, None, None], (3, 32, 32)).astype(np.float32)
+        return {"points": torch.tensor(p, dtype=torch.float32), "normals": torch.tensor(n, dtype=torch.float32),
+                "image": torch.from_numpy(image.copy()), "category": "blob", "name": f"b{i}"}
+
+
+def tiny(**kw):
+    base = dict(n_patches=2, n_points=100, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
+                baseline_widths=(32, 32), batch_size=4, epochs=4, lr=1e-3, lr_steps=(3,), seed=0)
+    base.update(kw)
+    return preset("laptop", **base)
+
+
+def test_training_reduces_chamfer_and_writes_history_and_checkpoint(tmp_path):
+    cfg = tiny(epochs=6, lr=3e-3, lr_steps=(5,))
+    res = train(cfg, Blobs(16, 0), Blobs(4, 1), tmp_path, progress=False)
+    h = res.history
+    assert len(h) == 6 and h[-1]["train_chamfer"] < 0.6 * h[0]["train_chamfer"]
+    assert h[-1]["lr"] == pytest.approx(3e-4)
+    assert (tmp_path / "history.csv").read_text().splitlines()[0].startswith("epoch,")
+    assert {"test_chamfer", "test_fscore"} <= set(h[-1])
+    model, cfg2 = load_model(tmp_path / "checkpoint.pt")
+    assert cfg2 == cfg
+    again = evaluate(model, Blobs(4, 1), cfg)
+    assert again["chamfer"] == pytest.approx(h[-1]["test_chamfer"], rel=1e-6)
+
+
+def test_resumed_training_equals_uninterrupted_training(tmp_path):
+    cfg = tiny()
+    full = train(cfg, Blobs(12, 0), None, tmp_path / "full", progress=False)
+    part = train(cfg, Blobs(12, 0), None, tmp_path / "part", progress=False, stop_after_epochs=2)
+    assert len(part.history) == 2
+    resumed = train(cfg, Blobs(12, 0), None, tmp_path / "part", progress=False)
+    assert [r["train_chamfer"] for r in resumed.history] == [r["train_chamfer"] for r in full.history]
+    for a, b in zip(full.model.state_dict().values(), resumed.model.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_same_seed_gives_identical_curves_for_points_baseline_with_normals(tmp_path):
+    cfg = tiny(model="points", predict_normals=True)
+    a = train(cfg, Blobs(8, 0), Blobs(4, 1), progress=False)
+    b = train(cfg, Blobs(8, 0), Blobs(4, 1), progress=False)
+    assert [r["train_chamfer"] for r in a.history] == [r["train_chamfer"] for r in b.history]
+    assert a.history[-1]["test_chamfer"] == b.history[-1]["test_chamfer"]
+    c = train(cfg.replace(seed=1), Blobs(8, 0), None, progress=False)
+    assert c.history[0]["train_chamfer"] != a.history[0]["train_chamfer"]
+
+
+def test_single_view_decoder_stays_frozen_across_learning_rate_steps(tmp_path):
+    ae = train(tiny(epochs=2), Blobs(8, 0), None, tmp_path / "ae", progress=False)
+    svr_cfg = tiny(encoder="resnet18", image_size=32, epochs=4, lr_steps=(1, 2, 3))
+    before = {k: v.clone() for k, v in ae.model.decoder.state_dict().items()}
+    svr = train(svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt",
+                progress=False)
+    assert [r["lr"] for r in svr.history] == pytest.approx([1e-4, 1e-5, 1e-6, 1e-6])
+    for k, v in svr.model.decoder.state_dict().items():
+        assert torch.equal(v, before[k]), f"decoder tensor {k} changed"  # weights and BN statistics
+    enc_changed = any(not torch.equal(p, q) for p, q in zip(
+        svr.model.encoder.parameters(), train(svr_cfg.replace(epochs=1), Blobs(8, 0), None, progress=False,
+                                              decoder_from=tmp_path / "ae" / "checkpoint.pt").model.encoder.parameters()))
+    assert enc_changed
+
+
+def test_decoder_from_a_mismatched_autoencoder_is_refused(tmp_path):
+    train(tiny(epochs=1), Blobs(8, 0), None, tmp_path / "ae", progress=False)
+    with pytest.raises(CheckpointError, match="n_patches"):
+        train(tiny(encoder="resnet18", image_size=32, n_patches=4), Blobs(8, 0), None,
+              decoder_from=tmp_path / "ae" / "checkpoint.pt", progress=False)
+
+
+def test_checkpoint_from_another_config_names_the_differing_fields(tmp_path):
+    train(tiny(epochs=1), Blobs(8, 0), None, tmp_path, progress=False)
+    other = tiny(n_patches=5, latent_dim=64, decoder_widths=(64, 16))
+    with pytest.raises(CheckpointError) as err:
+        load_checkpoint(tmp_path / "checkpoint.pt", other)
+    message = str(err.value)
+    assert "n_patches: checkpoint 2 vs expected 5" in message and "latent_dim" in message
+    assert "decoder_widths" in message and "epochs" not in message  # only the fields that define the network
+
+
+def test_truncated_and_empty_checkpoints_give_one_clear_error(tmp_path):
+    train(tiny(epochs=1), Blobs(8, 0), None, tmp_path, progress=False)
+    data = (tmp_path / "checkpoint.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupted"):
+        load_checkpoint(tmp_path / "cut.pt")
+    (tmp_path / "empty.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="empty"):
+        load_checkpoint(tmp_path / "empty.pt")
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+class _Payload:
+    def __reduce__(self):
+        return (os.system, (f"touch {_Payload.marker}",))
+
+
+def test_malicious_pickle_checkpoint_is_refused_and_does_not_run(tmp_path):
+    marker = tmp_path / "pwned"
+    _Payload.marker = marker
+    evil = tmp_path / "evil.pt"
+    torch.save({"config": {}, "model": _Payload()}, evil)
+    with pytest.raises(CheckpointError, match="refused to load"):
+        load_checkpoint(evil)
+    assert not marker.exists()
+    # A raw pickle (not a torch zip) is refused too.
+    (tmp_path / "raw.pt").write_bytes(pickle.dumps(_Payload()))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / "raw.pt")
+    assert not marker.exists()
+
+
+def test_save_checkpoint_is_atomic_when_writing_fails(tmp_path):
+    path = save_checkpoint(tmp_path / "c.pt", {"config": {}, "model": {"w": torch.ones(2)}})
+    with pytest.raises(Exception):
+        save_checkpoint(path, {"config": {}, "model": {"w": torch.ones(2)}, "bad": lambda: 0})
+    assert torch.equal(load_checkpoint(path)["model"]["w"], torch.ones(2))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
