@@ -41,14 +41,19 @@ def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
     return (np.asarray(colors) * 255).round().astype(np.uint8)
 
 
-def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, vertex_colors: np.ndarray | None = None) -> Path:
-    """Write a mesh (format from the suffix: .ply, .obj, .glb, ...) atomically: temp file in the same folder,
-    then rename, so an interrupted export never leaves a half-written file."""
+def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray | None,
+              vertex_colors: np.ndarray | None = None) -> Path:
+    """Write a mesh (format from the suffix: .ply, .obj, .glb, ...), or a point cloud when ``F`` is None,
+    atomically: temp file in the same folder, then rename, so an interrupted export never leaves a half-written
+    file."""
     import trimesh
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    mesh = trimesh.Trimesh(np.asarray(V), np.asarray(F), vertex_colors=vertex_colors, process=False)
+    if F is None:
+        mesh = trimesh.PointCloud(np.asarray(V), colors=vertex_colors)
+    else:
+        mesh = trimesh.Trimesh(np.asarray(V), np.asarray(F), vertex_colors=vertex_colors, process=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
     try:

@@ -145,12 +145,15 @@ class PatchDecoder(nn.Module):
                 self.register_buffer(f"running_var_{i}", torch.ones(K * w))
             self.register_buffer("num_batches_tracked", torch.tensor(0, dtype=torch.long))
 
-    def _norm(self, h: torch.Tensor, i: int) -> torch.Tensor:
+    def _norm_act(self, h: torch.Tensor, i: int) -> torch.Tensor:
         K, C, N = h.shape
-        out = F.batch_norm(h.reshape(1, K * C, N), getattr(self, f"running_mean_{i}"),
-                           getattr(self, f"running_var_{i}"), self.bn_weights[i], self.bn_biases[i],
-                           self.training, self.momentum, self.eps)
-        return out.view(K, C, N)
+        if self.batch_norm:
+            h = F.batch_norm(h.reshape(1, K * C, N), getattr(self, f"running_mean_{i}"),
+                             getattr(self, f"running_var_{i}"), self.bn_weights[i], self.bn_biases[i],
+                             self.training, self.momentum, self.eps)
+        # The activation runs on the base tensor, never in place on a view: autograd would otherwise record a
+        # CopySlices node that clones the whole gradient in backward.
+        return self.act(h).view(K, C, N)
 
     def forward(self, samples: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         """samples [B, K, P, d] template points, latent [B, L] -> points [B, K, P, 3]."""
@@ -168,12 +171,8 @@ class PatchDecoder(nn.Module):
             h = torch.baddbmm(self.biases[i].unsqueeze(-1), self.weights[i], x)
             if i == 0:
                 z = latent.t() if self.latent_injection == "add" else torch.matmul(self.latent_weight, latent.t())
-                h.view(K, -1, B, P).add_(z.expand(K, -1, -1).unsqueeze(-1))
-            if i < n_layers - 1:
-                if self.batch_norm:
-                    h = self._norm(h, i)
-                h = self.act(h)
-            x = h
+                h = (h.view(K, -1, B, P) + z.expand(K, -1, -1).unsqueeze(-1)).view(K, -1, B * P)
+            x = self._norm_act(h, i) if i < n_layers - 1 else h
         if self.output_tanh:
             x = torch.tanh(x)
         return x.view(K, 3, B, P).permute(2, 0, 3, 1)

@@ -221,6 +221,10 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
         if n_batches == 0:
             raise ValueError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
                              f"{cfg.batch_size})")
+        if world > 1:  # the logged training loss is the mean over every process's batches
+            totals = torch.tensor([loss_sum, float(n_batches)], dtype=torch.float64)
+            dist.all_reduce(totals)
+            loss_sum, n_batches = totals[0].item(), int(totals[1].item())
         sched.step()
         row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "train_chamfer": loss_sum / n_batches,
                "cpu_seconds": time.process_time() - started}

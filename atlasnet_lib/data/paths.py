@@ -38,11 +38,12 @@ def cache_root(root: str | os.PathLike | None = None) -> Path:
     return path
 
 
-def configure_anny_cache(cache: str | os.PathLike | None = None) -> Path:
+def configure_anny_cache() -> Path:
     """Point anny at $ATLASNET_CACHE/anny unless the user chose ANNY_CACHE_DIR; call before importing anny
-    (anny reads the variable at import time)."""
+    (anny reads the variable at import time). Deliberately independent of per-call cache arguments: anny's
+    cache costs minutes and ~790 MB to build, so every caller (tests with temporary caches included) shares it."""
     if "ANNY_CACHE_DIR" not in os.environ:
-        os.environ["ANNY_CACHE_DIR"] = str(cache_root(cache) / "anny")
+        os.environ["ANNY_CACHE_DIR"] = str(cache_root() / "anny")
     return Path(os.environ["ANNY_CACHE_DIR"])
 
 

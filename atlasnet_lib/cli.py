@@ -1,0 +1,238 @@
+"""``python -m atlasnet_lib train | evaluate | reconstruct | demo``: presets plus ``--set field=value`` overrides.
+
+Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
+``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
+(the FAUST folder with training/registrations) and ``folder:DIR`` (any folder of meshes).
+Errors in files or options are printed as one line ``error: ...`` and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import typing
+from pathlib import Path
+
+from .config import PRESETS, AtlasNetConfig, preset
+
+EXIT_USAGE = 2
+
+
+class UsageError(ValueError):
+    pass
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """``["n_patches=5", "decoder_widths=256,128"]`` -> typed values, by the config's field types."""
+    hints = typing.get_type_hints(AtlasNetConfig)
+    out = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise UsageError(f"--set expects field=value, got {pair!r}")
+        name, text = pair.split("=", 1)
+        if name not in hints:
+            raise UsageError(f"--set: unknown config field {name!r}; valid fields: "
+                             f"{sorted(f.name for f in dataclasses.fields(AtlasNetConfig))}")
+        kind = hints[name]
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(text)
+                out[name] = text.lower() in ("true", "1", "yes")
+            elif kind in (int, float, str):
+                out[name] = kind(text)
+            else:  # tuple[int, ...]
+                out[name] = tuple(int(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise UsageError(f"--set {name}: cannot read {text!r} as {getattr(kind, '__name__', kind)}") from None
+    return out
+
+
+def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None):
+    """A dataset from a ``--data`` spec (see the module docstring)."""
+    from . import data
+
+    kind, _, root = spec.partition(":")
+    common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed)
+    if kind == "objects":
+        data.preprocess_objects()  # builds the cache once, then reuses it
+        return data.ShapeNetDataset(categories=categories, **common)
+    if kind == "humans":
+        return data.HumansDataset(**common)
+    if kind not in ("shapenet", "faust", "folder"):
+        raise UsageError(f"--data: unknown source {kind!r} (objects, humans, shapenet:DIR, faust:DIR, folder:DIR)")
+    if not root:
+        raise UsageError(f"--data {kind}: give the folder as {kind}:DIR")
+    if not Path(root).is_dir():
+        raise UsageError(f"--data {spec}: {root} is not a folder")
+    if kind == "shapenet":
+        return data.ShapeNetDataset(root=root, categories=categories, **common)
+    if kind == "faust":
+        return data.FaustDataset(root, **common)
+    return data.MeshFolderDataset(root, categories=categories, **common)
+
+
+def _config_from_args(args) -> AtlasNetConfig:
+    overrides = parse_overrides(args.set or [])
+    if getattr(args, "seed", None) is not None:
+        overrides["seed"] = args.seed
+    return preset(args.preset, **overrides)
+
+
+def cmd_train(args) -> dict:
+    import torch
+
+    from .training import train
+
+    cfg = _config_from_args(args)
+    categories = args.categories.split(",") if args.categories else None
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    if distributed:
+        import torch.distributed as dist
+
+        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
+        if args.device.startswith("cuda"):
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    try:
+        train_set = open_dataset(args.data, "train", cfg, categories)
+        test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
+        res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
+                    decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder,
+                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs)
+        rank = torch.distributed.get_rank() if distributed else 0
+    finally:
+        if distributed:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+    if rank != 0:
+        return None  # rank 0 reports for everyone
+    last = res.history[-1] if res.history else {}
+    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), **last}
+
+
+def cmd_evaluate(args) -> dict:
+    from .training import evaluate, load_model
+
+    model, cfg = load_model(args.checkpoint, args.device)
+    categories = args.categories.split(",") if args.categories else None
+    dataset = open_dataset(args.data, args.split, cfg, categories)
+    metrics = evaluate(model, dataset, cfg, args.device)
+    return {"checkpoint": args.checkpoint, "split": args.split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
+            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+
+
+def cmd_reconstruct(args) -> dict:
+    import numpy as np
+    import torch
+
+    from .inputs import read_input
+    from .meshing import grid_mesh, patch_colors, save_mesh
+    from .training import load_model
+
+    model, cfg = load_model(args.checkpoint, args.device)
+    inp = read_input(args.input, "image" if cfg.encoder == "resnet18" else "points", cfg.n_input_points,
+                     cfg.image_size, args.seed)
+    if inp.notice:
+        print(f"notice: {inp.notice}", file=sys.stderr)
+    out = Path(args.out)
+    with torch.no_grad():
+        x = inp.tensor.to(args.device)
+        if cfg.model == "points":
+            points = model(x)[0, :, :3].cpu().numpy() * inp.scale + inp.center
+            save_mesh(out, points, None)
+            return {"output": str(out), "n_points": len(points), "note": "Points baseline: a point cloud"}
+        latent = model.encoder(x)
+        V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
+                              args.points)
+    V = V * inp.scale + inp.center.astype(np.float32)
+    save_mesh(out, V, F, patch_colors(ids))
+    return {"output": str(out), "n_vertices": len(V), "n_faces": len(F)}
+
+
+def cmd_demo(args) -> dict:
+    from .demo import run_demo
+    from .fitting import FitConfig
+
+    config = FitConfig(n_patches=1 if args.sphere else args.patches, template="sphere" if args.sphere else "square",
+                       steps=args.steps, seed=args.seed)
+    return run_demo(args.out, args.shape, config, mesh_points=args.mesh_points)
+
+
+def _positive(kind):
+    def parse(text: str):
+        value = kind(text)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def model_options(p):
+        p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
+        p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
+        p.add_argument("--seed", type=int, default=None)
+
+    t = sub.add_parser("train", help="train a model (resumes from OUT/checkpoint.pt)")
+    model_options(t)
+    t.add_argument("--data", default="objects")
+    t.add_argument("--categories", default=None, help="comma-separated category names")
+    t.add_argument("--out", required=True)
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--no-resume", action="store_true")
+    t.add_argument("--no-eval", action="store_true")
+    t.add_argument("--decoder-from", default=None, help="auto-encoder checkpoint (single view: frozen decoder)")
+    t.add_argument("--finetune-decoder", action="store_true", help="with --decoder-from: train the decoder too")
+    t.add_argument("--stop-after-epochs", type=_positive(int), default=None)
+    t.add_argument("--quiet", action="store_true")
+
+    e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--data", default="objects")
+    e.add_argument("--categories", default=None)
+    e.add_argument("--split", default="test", choices=["train", "test"])
+    e.add_argument("--device", default="cpu")
+
+    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file")
+    r.add_argument("--checkpoint", required=True)
+    r.add_argument("--input", required=True)
+    r.add_argument("--out", required=True, help="output mesh (.ply, .obj, .glb)")
+    r.add_argument("--points", type=_positive(int), default=22_500, help="vertices of the output mesh")
+    r.add_argument("--device", default="cpu")
+    r.add_argument("--seed", type=int, default=0)
+
+    d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
+    d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+    d.add_argument("--shape", default=None, help="mesh file to fit (default: an airplane of the CC0 set)")
+    d.add_argument("--patches", type=_positive(int), default=10, help="number of square patches K")
+    d.add_argument("--sphere", action="store_true", help="deform one sphere instead of K squares")
+    d.add_argument("--steps", type=_positive(int), default=1500, help="optimisation steps")
+    d.add_argument("--mesh-points", type=_positive(int), default=22_500, help="vertices of the output mesh")
+    d.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "demo": cmd_demo}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .checkpoints import CheckpointError
+    from .inputs import InputError
+
+    args = build_parser().parse_args(argv)
+    try:
+        result = COMMANDS[args.command](args)
+    except (UsageError, InputError, CheckpointError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if result is not None:
+        print(json.dumps(result, default=str))
+    return 0

@@ -1,0 +1,23 @@
+"""Data for AtlasNet: the CC0 object set, anny humans, and loaders for the real ShapeNet / FAUST layouts.
+
+    from atlasnet_lib.data import ShapeNetDataset, HumansDataset, ensure_caches
+    ensure_caches()                               # builds or reuses $ATLASNET_CACHE (minutes the first time)
+    train = ShapeNetDataset(split="train")        # CC0 objects; root=<AtlasNet data dir> for real ShapeNet
+"""
+from .dataset import FaustDataset, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset, sample_surface
+from .formats import CATEGORY_SYNSETS, composite_on_white, read_points, read_render
+from .humans import HumansDataset, build_humans, load_humans
+from .meshes import Mesh, MeshError, check_mesh, load_mesh
+from .objects import canonical_mesh, list_objects, preprocess_objects, split_names
+from .paths import cache_root, configure_anny_cache, data_root
+from .plots import contact_sheet, plot_dataset, plot_grid
+from .render import render_views
+from .scanner import virtual_scan
+from .transforms import augment, normalization_params
+
+
+def ensure_caches(cache=None, root=None, seed=0, workers=2):
+    """Build (or reuse) both caches: the CC0 objects in AtlasNet's layout and the 300 anny bodies."""
+    objects = preprocess_objects(root=root, cache=cache, seed=seed, workers=workers)
+    humans_path, humans_seconds, _ = build_humans(cache=cache, seed=seed)
+    return {"objects": objects, "humans": str(humans_path), "humans_seconds": humans_seconds}

@@ -1,0 +1,251 @@
+"""One dataset interface for every source: the CC0 objects and real ShapeNet (AtlasNet layout), FAUST, a folder
+of meshes, and anny humans (``humans.HumansDataset``).
+
+Each item is a dict:
+
+    points    float32 [n_points, 3]   normalised, sampled with a generator seeded by (seed, epoch, index)
+    normals   float32 [n_points, 3]   unit normals of those points; the key is ABSENT when the source has none
+                                     (an AtlasNet .npy with 3 columns), so default_collate never meets None
+    image     float32 [3, 137, 137]  RGB in [0, 1] composited on white; only when renders exist. Train split: a
+                                     random view among 1..23, test split: view 0 (the official choice)
+    category  str,  name  str
+    vertices, faces                  ground-truth mesh in correspondence (humans, FAUST registrations only),
+                                     normalised like the points
+
+Sampling: the official code draws ``n_points`` of the 30k cached points with replacement; we draw without
+replacement when there are enough. Mesh sources (FAUST, folders, humans) are sampled on the surface
+(area-uniform, face normals). ``set_epoch(e)`` changes the draw; the same (seed, epoch, index) always gives
+the same item, with or without DataLoader workers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import formats
+from .meshes import load_mesh
+from .transforms import NORMALIZATIONS, augment, normalization_params
+
+DEFAULT_N_POINTS = 2500
+
+
+@dataclass
+class Record:
+    name: str
+    category: str
+    cloud: str | None = None        # AtlasNet .points.ply.npy
+    mesh: str | None = None         # mesh file: sampled when there is no cloud, and the ground truth
+    image_dir: str | None = None    # folder with 00.png..23.png
+    yaw_degrees: float = 0.0        # pose that takes `mesh` into the frame of `cloud` (CC0 objects)
+    scale: float = 1.0
+
+
+def sample_surface(V, F, n, rng):
+    """n points uniformly by area on the mesh, with the unit normal of the face each one lies on."""
+    V, F = np.asarray(V, np.float64), np.asarray(F)
+    tri = V[F]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    face = rng.choice(len(F), n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[face]
+    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    normals = cross[face] / np.maximum(area[face], 1e-30)[:, None]
+    return points.astype(np.float32), normals.astype(np.float32)
+
+
+class ShapeDataset(torch.utils.data.Dataset):
+    """Base class: a list of Records plus the shared sampling / normalisation / augmentation logic."""
+
+    has_correspondences = False
+
+    def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
+                 anisotropic_scaling=False, axis_rotation=False, random_flips=False):
+        if normalization not in NORMALIZATIONS:
+            raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
+        if split not in ("train", "test"):
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        self.records, self.split, self.n_points = list(records), split, n_points
+        self.normalization, self.seed, self.epoch = normalization, seed, 0
+        self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
+                                 random_flips=random_flips)
+        self._clouds, self._meshes, self._params = {}, {}, {}
+
+    def __len__(self):
+        return len(self.records)
+
+    def set_epoch(self, epoch: int):
+        self.epoch = int(epoch)
+
+    @property
+    def categories(self):
+        return sorted({r.category for r in self.records})
+
+    # --- raw data, overridable -------------------------------------------------------------------------------
+    def raw_mesh(self, index):
+        """(V, F) in the frame of the point cloud, before normalisation."""
+        if index not in self._meshes:
+            from .objects import yaw_matrix
+
+            r = self.records[index]
+            if r.mesh is None:
+                raise FileNotFoundError(f"{r.name}: no ground-truth mesh for this item (pass mesh_root=...)")
+            m = load_mesh(r.mesh)
+            self._meshes[index] = ((m.V @ yaw_matrix(r.yaw_degrees).T) * r.scale, m.F)
+        return self._meshes[index]
+
+    def raw_cloud(self, index):
+        """The full cached cloud (points, normals or None) for cloud sources, else None."""
+        r = self.records[index]
+        if r.cloud is None:
+            return None
+        if index not in self._clouds:
+            self._clouds[index] = formats.read_points(r.cloud)
+        return self._clouds[index]
+
+    # --- normalisation ---------------------------------------------------------------------------------------
+    def normalization_of(self, index):
+        """(center, scale) of this item, from its full cloud (or a fixed 30k-point surface sample)."""
+        if index not in self._params:
+            cloud = self.raw_cloud(index)
+            if cloud is None:
+                V, F = self.raw_mesh(index)
+                cloud = sample_surface(V, F, 30000, np.random.default_rng(0))
+            self._params[index] = normalization_params(cloud[0], self.normalization)
+        return self._params[index]
+
+    def ground_truth_mesh(self, index):
+        """Normalised ground-truth mesh (V float64 [n,3], F int64 [m,3]), in the same frame as item points."""
+        V, F = self.raw_mesh(index)
+        center, scale = self.normalization_of(index)
+        return (V - center) / scale, np.asarray(F, np.int64)
+
+    # --- items -----------------------------------------------------------------------------------------------
+    def __getitem__(self, index):
+        r = self.records[index]
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        cloud = self.raw_cloud(index)
+        if cloud is not None:
+            P, N = cloud
+            pick = rng.choice(len(P), self.n_points, replace=len(P) < self.n_points)
+            points, normals = P[pick], (None if N is None else N[pick])
+        else:
+            V, F = self.raw_mesh(index)
+            points, normals = sample_surface(V, F, self.n_points, rng)
+        center, scale = self.normalization_of(index)
+        points = ((points - center) / scale).astype(np.float32)
+        item = {"category": r.category, "name": r.name}
+        extra = self.correspondence_vertices(index)
+        if any(self.augmentation.values()):
+            # One augmentation for points and ground-truth vertices alike, so correspondences survive it.
+            state = rng.bit_generator.state
+            points, normals = augment(points, normals, rng, **self.augmentation)
+            if extra is not None:
+                rng.bit_generator.state = state
+                extra, _ = augment(extra, None, rng, **self.augmentation)
+        item["points"] = torch.from_numpy(np.ascontiguousarray(points))
+        if normals is not None:
+            item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
+        if r.image_dir is not None:
+            view = int(rng.integers(1, 24)) if self.split == "train" else 0
+            item["image"] = torch.from_numpy(formats.composite_on_white(formats.read_render(r.image_dir, view)))
+        if extra is not None:
+            item["vertices"] = torch.from_numpy(np.ascontiguousarray(extra, dtype=np.float32))
+            item["faces"] = torch.from_numpy(np.asarray(self.raw_mesh(index)[1], np.int64))
+        return item
+
+    def correspondence_vertices(self, index):
+        """Normalised vertices for sources whose meshes share one topology (vertex i ↔ vertex i), else None."""
+        if not self.has_correspondences:
+            return None
+        return self.ground_truth_mesh(index)[0].astype(np.float32)
+
+
+class ShapeNetDataset(ShapeDataset):
+    """AtlasNet's layout under ``root`` (default: the CC0 object cache, ``$ATLASNET_CACHE``).
+
+    Real ShapeNet: ``root`` = AtlasNet's ``dataset/data`` folder; pass ``mesh_root`` = ShapeNetCore.v1 to get
+    ground-truth meshes (``<mesh_root>/<synset>/<id>/model.obj``). The split is ``root/split.json`` when it
+    exists (written for the CC0 set), else the official rule (first 80% of sorted ids per category).
+    """
+
+    def __init__(self, root=None, split="train", categories=None, n_points=DEFAULT_N_POINTS,
+                 normalization="UnitBall", seed=0, mesh_root=None, **augmentation):
+        from .objects import read_index
+        from .paths import cache_root, data_root
+
+        root = cache_root(root)
+        shapes = formats.list_atlasnet(root, categories)
+        split_table = formats.read_split(root)
+        if split_table is not None:
+            keep = set(split_table[split])
+            shapes = [s for s in shapes if f"{s[1]}/{s[2]}" in keep]
+        else:
+            by_synset = {}
+            for s in shapes:
+                by_synset.setdefault(s[1], []).append(s)
+            shapes = []
+            for items in by_synset.values():
+                cut = int(len(items) * 0.8)
+                shapes += items[:cut] if split == "train" else items[cut:]
+        index = read_index(root)
+        records = []
+        for category, synset, shape_id in shapes:
+            image_dir = formats.rendering_dir(root, synset, shape_id)
+            row = index.get(f"{synset}/{shape_id}")
+            mesh, yaw, scale = None, 0.0, 1.0
+            if row is not None:
+                mesh, yaw, scale = row["source"], float(row["yaw_degrees"]), float(row["scale"])
+                if not Path(mesh).is_file():        # the object set moved: look in the current data root
+                    mesh = str(data_root() / row["file"])
+            elif mesh_root is not None:
+                mesh = str(Path(mesh_root) / synset / shape_id / "model.obj")
+            records.append(Record(shape_id, category, cloud=str(formats.points_path(root, synset, shape_id)),
+                                  mesh=mesh, image_dir=str(image_dir) if formats.count_renders(image_dir) else None,
+                                  yaw_degrees=yaw, scale=scale))
+        super().__init__(records, split, n_points, normalization, seed, **augmentation)
+
+
+class FaustDataset(ShapeDataset):
+    """FAUST: ``subset`` "registrations" (meshes in correspondence, items carry vertices/faces) or "scans".
+
+    Split: tr_*_000..079 train, 080..099 test, i.e. subjects 0-7 vs 8-9 (FAUST orders files subject-major,
+    10 poses each), so test bodies are unseen people.
+    """
+
+    def __init__(self, root, split="train", subset="registrations", n_points=DEFAULT_N_POINTS,
+                 normalization="UnitBall", seed=0, **augmentation):
+        files = formats.faust_files(root, subset)
+        files = [f for f in files if (int(f.stem[-3:]) < 80) == (split == "train")]
+        self.has_correspondences = subset == "registrations"
+        records = [Record(f.stem, "human", mesh=str(f)) for f in files]
+        super().__init__(records, split, n_points, normalization, seed, **augmentation)
+
+
+class MeshFolderDataset(ShapeDataset):
+    """Any folder of meshes trimesh reads; the category is the file's parent folder relative to ``root``.
+
+    Split per category with the same seeded 80/20 rule as the CC0 set.
+    """
+
+    def __init__(self, root, split="train", categories=None, n_points=DEFAULT_N_POINTS,
+                 normalization="UnitBall", seed=0, split_seed=0, **augmentation):
+        from .objects import split_names
+
+        root = Path(root)
+        by_cat = {}
+        for f in formats.mesh_files(root):
+            rel = f.relative_to(root)
+            category = rel.parent.as_posix() if rel.parent != Path(".") else root.name
+            if categories is None or category in categories:
+                by_cat.setdefault(category, []).append(rel.as_posix())
+        records = []
+        for category, rels in sorted(by_cat.items()):
+            chosen = split_names(rels, seed=split_seed)[0 if split == "train" else 1]
+            records += [Record(Path(rel).stem, category, mesh=str(root / rel)) for rel in chosen]
+        super().__init__(records, split, n_points, normalization, seed, **augmentation)

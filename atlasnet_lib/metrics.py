@@ -1,0 +1,254 @@
+"""Evaluation criteria of the paper (section 5 and Table 1): Chamfer x10^3, F-score, Metro, ICP, oracles.
+
+Chamfer ("CD") follows losses.py: squared Euclidean distances, mean over each set, summed over the two
+directions, reported multiplied by 10^3 -- on 2500 points for auto-encoding (Table 1), on 1024 points after a
+similarity ICP for single-view reconstruction (Table 2).
+
+Metro is "the average Euclidean distance between the two meshes" (section 5), measured by dense random sampling
+of each surface and the exact point-to-surface distance to the other one (pymeshlab's Hausdorff filter, the METRO
+algorithm of Cignoni et al. 1998). The paper reports it multiplied by 10.
+
+The oracle rows of Table 1 reconstruct the ground truth itself with PSR from 2500 of its points ("Oracle 2500
+pts") or all of them ("Oracle 125K pts"): :func:`oracle_psr`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from .losses import chamfer_distance, fscore
+from .poisson import check_mesh, check_normals, check_points, poisson_reconstruct, tangent_plane_augment
+
+__all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_similarity", "oracle_psr",
+           "subsample"]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Point-set criteria
+# --------------------------------------------------------------------------------------------------------------
+
+def subsample(points, n_points: int, seed: int = 0) -> np.ndarray:
+    """``n_points`` distinct rows of ``points`` [N, 3], drawn uniformly at random (seeded)."""
+    points = check_points(points, "subsample: points")
+    if n_points > len(points):
+        raise ValueError(f"subsample: asked for {n_points} points out of {len(points)}")
+    idx = np.random.default_rng(seed).choice(len(points), n_points, replace=False)
+    return points[np.sort(idx)]
+
+
+def _point_batch(points, name: str) -> tuple[torch.Tensor, bool]:
+    """[N, 3] or [B, N, 3] (numpy or torch) -> float64 tensor [B, N, 3], and whether the input had a batch axis."""
+    t = points.detach().cpu() if isinstance(points, torch.Tensor) else torch.from_numpy(np.asarray(points))
+    if t.dim() not in (2, 3) or t.shape[-1] != 3:
+        raise ValueError(f"{name} must be [N, 3] or [B, N, 3], got shape {tuple(t.shape)}")
+    if t.shape[-2] == 0:
+        raise ValueError(f"{name} is empty")
+    t = t.to(torch.float64)
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} contains NaN or Inf")
+    return (t, True) if t.dim() == 3 else (t[None], False)
+
+
+def _pair(pred, gt, n_points: int | None, seed: int):
+    x, batched = _point_batch(pred, "pred")
+    y, batched_y = _point_batch(gt, "gt")
+    if batched != batched_y or x.shape[0] != y.shape[0]:
+        raise ValueError(f"pred and gt must both be [N, 3] or both [B, *, 3] with the same B, got shapes "
+                         f"{tuple(x.shape) if batched else tuple(x.shape[1:])} and "
+                         f"{tuple(y.shape) if batched_y else tuple(y.shape[1:])}")
+    if n_points is not None:
+        for name, t in (("pred", x), ("gt", y)):
+            if t.shape[1] < n_points:
+                raise ValueError(f"{name} has {t.shape[1]} points, fewer than n_points={n_points}")
+        # Independent draws per set and per shape, one seeded stream: reproducible and unbiased.
+        rng = np.random.default_rng(seed)
+        pick = lambda t: torch.stack([s[torch.from_numpy(rng.choice(len(s), n_points, replace=False))] for s in t])
+        x, y = pick(x), pick(y)
+    return x, y, batched
+
+
+def chamfer_x1e3(pred_points, gt_points, n_points: int | None = None, seed: int = 0):
+    """Chamfer distance x 10^3 in the paper's convention (squared, mean both ways, summed).
+
+    ``pred_points`` / ``gt_points``: [N, 3] and [M, 3] (returns a float) or [B, N, 3] and [B, M, 3] (returns a
+    numpy array [B]), numpy or torch. ``n_points`` (e.g. 2500, Table 1; 1024, Table 2) first draws that many points
+    of each set at random with ``seed``; None uses every point.
+    """
+    x, y, batched = _pair(pred_points, gt_points, n_points, seed)
+    cd = 1e3 * chamfer_distance(x, y).loss.numpy()
+    return cd if batched else float(cd[0])
+
+
+def fscore_at(pred_points, gt_points, threshold: float = 0.001, n_points: int | None = None, seed: int = 0):
+    """F-score with :func:`losses.fscore`'s convention: a point matches if its *squared* distance to the other set
+    is below ``threshold`` (0.001 ~ a radius of 0.032). Shapes and ``n_points`` / ``seed`` as :func:`chamfer_x1e3`.
+    """
+    x, y, batched = _pair(pred_points, gt_points, n_points, seed)
+    r = chamfer_distance(x, y)
+    f = fscore(r.dist_xy, r.dist_yx, threshold).numpy()
+    return f if batched else float(f[0])
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Metro
+# --------------------------------------------------------------------------------------------------------------
+
+class MetroResult(NamedTuple):
+    mean: float  # symmetric mean: (mean_12 + mean_21) / 2 -- the paper's "average Euclidean distance"
+    max: float  # symmetric Hausdorff: max(max_12, max_21) -- what the official code parses from METRO
+    mean_12: float  # mean distance from samples of mesh 1 to mesh 2
+    mean_21: float
+    max_12: float
+    max_21: float
+
+
+def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> MetroResult:
+    """Metro distance between two triangle meshes, both ways, from ``n_samples`` area-uniform samples of each.
+
+    Conventions: ``mean`` is the mean of the two directional mean distances (METRO prints one mean per direction
+    and the paper reports a single "average Euclidean distance"; with equal sample counts this is also the mean over
+    all 2 x n_samples samples). ``max`` is the symmetric Hausdorff distance max(max_12, max_21). Euclidean (not
+    squared) distances, in the meshes' units; Tables 1-2 print 10 x ``mean``.
+
+    The samples are drawn here (trimesh, seeded) and only the point-to-surface distances come from pymeshlab, because
+    pymeshlab's own face sampling uses an unseeded global generator (two identical calls give different means).
+    Two measured pitfalls of ``get_hausdorff_distance`` are avoided: by default it samples only the *vertices* of
+    the sampled mesh (an icosahedron's vertices lie on the sphere, its faces do not), and it silently drops samples
+    farther than ``maxdist`` (50% of the sampled mesh's bounding-box diagonal by default: two unit spheres 10 apart
+    give mean NaN, max 0) -- here ``maxdist`` is an absolute 10x the diagonal of both meshes together, and the returned
+    sample count is checked.
+    """
+    import pymeshlab
+    import trimesh
+
+    V1, F1 = check_mesh(V1, F1, "metro_distance: mesh 1")
+    V2, F2 = check_mesh(V2, F2, "metro_distance: mesh 2")
+    if n_samples < 1:
+        raise ValueError(f"metro_distance: n_samples must be >= 1, got {n_samples}")
+    rng = np.random.default_rng(seed)
+    samples = []
+    for i, (V, F) in enumerate(((V1, F1), (V2, F2)), start=1):
+        mesh = trimesh.Trimesh(V, F, process=False)
+        if not mesh.area > 0:
+            raise ValueError(f"metro_distance: mesh {i} has zero surface area, nothing to sample")
+        samples.append(np.asarray(trimesh.sample.sample_surface(mesh, n_samples, seed=rng)[0], dtype=np.float64))
+    both = np.concatenate([V1, V2])
+    maxdist = 10.0 * float(np.linalg.norm(both.max(0) - both.min(0))) + 1.0
+    ms = pymeshlab.MeshSet()
+    for V, F in ((V1, F1), (V2, F2)):
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32)))
+    for s in samples:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=s))  # layers 2, 3: vertex-only clouds of our samples
+    stats = []
+    for sampled, target in ((2, 1), (3, 0)):
+        # samplevert on a point-cloud layer = exactly our samples; samplenum >= vertex count means "all of them".
+        r = ms.get_hausdorff_distance(sampledmesh=sampled, targetmesh=target, savesample=False, samplevert=True,
+                                      sampleedge=False, samplefauxedge=False, sampleface=False,
+                                      samplenum=n_samples, maxdist=pymeshlab.PureValue(maxdist))
+        if int(r["n_samples"]) != n_samples:
+            raise RuntimeError(f"metro_distance: pymeshlab measured {r['n_samples']} of {n_samples} samples")
+        stats.append((float(r["mean"]), float(r["max"])))
+    (mean_12, max_12), (mean_21, max_21) = stats
+    return MetroResult(0.5 * (mean_12 + mean_21), max(max_12, max_21), mean_12, mean_21, max_12, max_21)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# ICP with a similarity transform (single-view evaluation)
+# --------------------------------------------------------------------------------------------------------------
+
+def _umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The 4x4 similarity (s R, t), det R = +1, minimising sum_i w_i |s R src_i + t - dst_i|^2 (Umeyama 1991).
+
+    Written out because trimesh.registration.procrustes takes the scale as the ratio of the two sets' spreads, which
+    is the least-squares scale only for exact correspondences -- not for ICP's nearest-neighbour pairs.
+    """
+    w = weights / weights.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    xs, xd = src - mu_s, dst - mu_d
+    cov = (xd * w[:, None]).T @ xs  # sum_i w_i xd_i xs_i^T
+    U, S, Vt = np.linalg.svd(cov)
+    D = np.ones(3)
+    D[2] = np.sign(np.linalg.det(U @ Vt)) or 1.0  # exclude reflections
+    R = U @ np.diag(D) @ Vt
+    var_s = (w * (xs * xs).sum(1)).sum()
+    scale = float((S * D).sum() / var_s) if var_s > 0 else 1.0
+    M = np.eye(4)
+    M[:3, :3] = scale * R
+    M[:3, 3] = mu_d - scale * R @ mu_s
+    return M
+
+
+def icp_similarity(source_points, target_points, initial: np.ndarray | None = None, max_iterations: int = 100,
+                   tolerance: float = 1e-12, symmetric: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Align ``source_points`` [N, 3] to ``target_points`` [M, 3] by ICP over similarity transforms.
+
+    The paper (section 5.2, single-view) runs ICP (Besl & McKay) "to optimize a similarity transform" -- rotation,
+    translation and one uniform scale -- between a prediction and the ground-truth cloud before Chamfer. Each step
+    pairs points with their nearest neighbours (k-d trees) and solves the best similarity for those pairs in closed
+    form (Umeyama 1991, reflections excluded: a mirror image is no similarity).
+
+    ``symmetric=True`` (default) pairs every source point with its nearest target point *and* every target point
+    with its nearest source point, so each step decreases the symmetric Chamfer distance that is measured next.
+    Classic one-way pairing (``symmetric=False``, as trimesh.registration.icp) lets the scale collapse: shrinking the
+    source onto part of the target lowers the one-way cost (measured on tests' skewed cloud: a known scale
+    1/1.3 = 0.77 came out 0.53).
+    Like any ICP it is local; ``initial`` (4x4) can supply a rough pose. Stops when the mean squared pair distance
+    improves by less than ``tolerance``. Deterministic.
+
+    Returns (aligned source [N, 3] float64, 4x4 matrix M with aligned = (M @ [p, 1])[:3]).
+    """
+    import scipy.spatial
+
+    a0 = check_points(source_points, "icp_similarity: source_points", min_points=3)
+    b = check_points(target_points, "icp_similarity: target_points", min_points=3)
+    M = np.eye(4) if initial is None else np.asarray(initial, dtype=np.float64)
+    if M.shape != (4, 4) or not np.isfinite(M).all():
+        raise ValueError(f"icp_similarity: initial must be a finite 4x4 matrix, got shape {M.shape}")
+    if max_iterations < 1:
+        raise ValueError(f"icp_similarity: max_iterations must be >= 1, got {max_iterations}")
+    b_tree = scipy.spatial.cKDTree(b)
+    previous = np.inf
+    for _ in range(max_iterations):
+        a = a0 @ M[:3, :3].T + M[:3, 3]
+        _, ab = b_tree.query(a, k=1)
+        src, dst = a, b[ab]
+        weights = np.full(len(a), 1.0 / len(a))
+        if symmetric:
+            _, ba = scipy.spatial.cKDTree(a).query(b, k=1)
+            # Equal total weight per direction, as in the Chamfer mean-both-ways.
+            src, dst = np.concatenate([a, a[ba]]), np.concatenate([b[ab], b])
+            weights = np.concatenate([0.5 * weights, np.full(len(b), 0.5 / len(b))])
+        cost = float(weights @ ((src - dst) ** 2).sum(1)) / weights.sum()  # of the pairs, before this step
+        if previous - cost < tolerance:
+            break
+        previous = cost
+        M = _umeyama(src, dst, weights) @ M
+    return a0 @ M[:3, :3].T + M[:3, 3], M
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Table 1 oracles
+# --------------------------------------------------------------------------------------------------------------
+
+def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0, depth: int = 8,
+               augment: bool = False, **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """PSR of the ground truth's own oriented points: Table 1's "Oracle 2500 pts" (``n_points=2500``, drawn at
+    random with ``seed``) or "Oracle 125K pts" (``n_points=None``: every point).
+
+    ``augment`` applies the baseline's tangent-plane densification first; the paper does not say it was used for
+    the oracles, so it is off by default. Returns (V, F) to compare with the ground-truth mesh by
+    :func:`metro_distance`.
+    """
+    points = check_points(gt_points, "oracle_psr: gt_points")
+    normals = check_normals(gt_normals, len(points), "oracle_psr: gt_normals")
+    if n_points is not None and n_points < len(points):
+        if n_points < 1:
+            raise ValueError(f"oracle_psr: n_points must be >= 1 or None, got {n_points}")
+        idx = np.sort(np.random.default_rng(seed).choice(len(points), n_points, replace=False))
+        points, normals = points[idx], normals[idx]
+    if augment:
+        points, normals = tangent_plane_augment(points, normals, seed=seed + 1)
+    return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)

@@ -1,0 +1,269 @@
+"""Closed meshes by screened Poisson surface reconstruction (PSR), the paper's second meshing route.
+
+Section 4.3: "We start by generating a surface at a high resolution [...]. We then shoot rays at the model from
+infinity and obtain approximately 100000 points, together with their oriented normals, and then can use a standard
+oriented cloud reconstruction algorithm such as PSR". The generated surface is a union of open, possibly overlapping
+and self-intersecting patches, so it has no inside/outside and its triangle winding means nothing; the side a ray
+came from is what orients a normal. First hits of rays from outside see only the outer skin, which is exactly what
+PSR should close.
+
+Section 5, "Points baseline + normals": the baseline's 2500 points are too sparse for PSR, so the paper adds "20
+points in a small radius in the tangent plane around each point" (:func:`tangent_plane_augment`).
+
+PSR is pymeshlab's ``generate_surface_reconstruction_screened_poisson`` (Kazhdan & Hoppe 2013). Its point cloud is
+built from our vertices *and* vertex normals: pymeshlab's own normal estimation picks an arbitrary sign per
+connected region, which PSR turns into inside-out or torn surfaces.
+
+Arrays: ``V`` vertices (n x 3 float), ``F`` faces (m x 3 int), points / normals (N x 3 float).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ray_shot_points", "poisson_reconstruct", "tangent_plane_augment", "psr_mesh_from_generated",
+           "psr_mesh_from_points", "fibonacci_directions"]
+
+# Fewer points than this and PSR's octree is mostly empty: the "surface" is a few blobs, not a mesh to measure.
+MIN_PSR_POINTS = 16
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Input checks (shared with metrics.py)
+# --------------------------------------------------------------------------------------------------------------
+
+def check_points(points, name: str = "points", min_points: int = 1) -> np.ndarray:
+    """``points`` as a float64 [N, 3] array, or ValueError naming the problem (shape, NaN/Inf, too few)."""
+    arr = np.asarray(points.detach().cpu().numpy() if hasattr(points, "detach") else points, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must be an [N, 3] array, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or Inf")
+    if len(arr) < min_points:
+        raise ValueError(f"{name}: too few points ({len(arr)}), need at least {min_points}")
+    return arr
+
+
+def check_normals(normals, n: int, name: str = "normals") -> np.ndarray:
+    """Unit normals [n, 3] float64; ValueError for a wrong shape, NaN/Inf or a zero-length normal.
+
+    Lengths are discarded on purpose: the Points baseline outputs normals of length 0.1 (paper section 5) and PSR
+    would read other lengths as confidences only if asked to.
+    """
+    arr = check_points(normals, name)
+    if len(arr) != n:
+        raise ValueError(f"{name}: {len(arr)} normals for {n} points")
+    length = np.linalg.norm(arr, axis=1, keepdims=True)
+    if (length < 1e-12).any():
+        raise ValueError(f"{name}: {int((length < 1e-12).sum())} zero-length normal(s) have no orientation")
+    return arr / length
+
+
+def check_mesh(V, F, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+    """(V float64 [n, 3], F int64 [m, 3]) or ValueError: shapes, NaN/Inf, no faces, indices out of range."""
+    V = check_points(V, f"{name} V", min_points=3)
+    F = np.asarray(F)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"{name} F must be an [m, 3] array of triangles, got shape {F.shape}")
+    if len(F) == 0:
+        raise ValueError(f"{name} has no faces")
+    if not np.issubdtype(F.dtype, np.integer):
+        raise ValueError(f"{name} F must hold integer vertex indices, got dtype {F.dtype}")
+    if F.min() < 0 or F.max() >= len(V):
+        raise ValueError(f"{name} F indexes vertices outside [0, {len(V)})")
+    return V, F.astype(np.int64)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Ray shooting
+# --------------------------------------------------------------------------------------------------------------
+
+def fibonacci_directions(n: int, rotation: np.ndarray | None = None) -> np.ndarray:
+    """``n`` near-uniform unit vectors (Fibonacci sphere) [n, 3], optionally rotated by a 3x3 matrix."""
+    if n < 1:
+        raise ValueError(f"fibonacci_directions: n must be >= 1, got {n}")
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
+    d = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    return d if rotation is None else d @ rotation.T
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))  # Haar-uniform (Mezzadri 2007)
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def _orthonormal_frames(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors spanning the plane perpendicular to each unit row of ``d``."""
+    helper = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(d, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, np.cross(d, t1)
+
+
+def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162,
+                    return_directions: bool = False, max_rounds: int = 8):
+    """Points and normals on the outer skin of a triangle soup, by first hits of parallel rays from afar.
+
+    Each of ``n_views`` directions (a Fibonacci sphere, randomly rotated by ``seed``; the default 162 puts a view
+    within ~10 degrees of any direction, enough to see into folds) shoots a bundle of parallel rays "from infinity":
+    origins uniform in the disk that covers the shape's bounding sphere, on a plane outside it. Uniform lines hit a
+    convex surface uniformly per unit area (Crofton), so the points are evenly spread where the surface is visible
+    from outside, and missing where it is occluded (inside folds, the hidden side of overlapping patches) -- what
+    PSR should ignore anyway.
+
+    Normals are the hit triangle's plane normal, signed to face the ray's origin: winding is meaningless on
+    generated patches, visibility is not.
+
+    Returns (points [n_points, 3], normals [n_points, 3]) as float64, exactly ``n_points`` rows (rays are shot in
+    rounds until enough hit, then a seeded random subset is kept; fewer only if ``max_rounds`` rounds at a hit rate
+    below 5% could not find them), plus the unit ray directions [n_points, 3] if
+    ``return_directions``. ValueError if the surface cannot be hit (e.g. every face degenerate).
+    """
+    import trimesh
+
+    V, F = check_mesh(V, F, "ray_shot_points: mesh")
+    if n_points < 1 or n_views < 1:
+        raise ValueError(f"ray_shot_points: n_points and n_views must be >= 1, got {n_points}, {n_views}")
+    if not trimesh.ray.has_embree:
+        # The pure-Python fallback would take minutes for 10^5 rays on a 2.5 x 10^5-face mesh.
+        raise RuntimeError("ray_shot_points needs embree ray casting: pip install embreex")
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.Trimesh(V, F, process=False)  # process=False: keep duplicate / degenerate faces, indices stay
+    tri = V[F]
+    plane_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(plane_normals, axis=1)
+    plane_normals /= np.maximum(length, 1e-300)[:, None]
+    if not (length > 1e-20).any():
+        raise ValueError("ray_shot_points: no ray hit the surface: every face is degenerate (zero area)")
+    lo, hi = V.min(0), V.max(0)
+    center = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) * 1.01 + 1e-9  # bounding sphere, a hair larger
+
+    views = fibonacci_directions(n_views, _random_rotation(rng))
+    t1, t2 = _orthonormal_frames(views)
+    points, normals, directions = [], [], []
+    have, shot, hits = 0, 0, 0
+    for _ in range(max_rounds):
+        # Size the round from the hit rate seen so far (optimistic 50% at first), plus 10% margin.
+        rate = hits / shot if shot else 0.5
+        n_rays = int(min(4 * n_points + 1000, (n_points - have) / max(rate, 0.05) * 1.1 + 100))
+        view = rng.integers(0, n_views, n_rays)
+        r = radius * np.sqrt(rng.random(n_rays))  # uniform in the disk
+        a = 2.0 * math.pi * rng.random(n_rays)
+        d = -views[view]
+        origins = (center + 2.0 * radius * views[view]
+                   + (r * np.cos(a))[:, None] * t1[view] + (r * np.sin(a))[:, None] * t2[view])
+        # Triangle ids only (embree, float32 traversal); the hit point is recomputed in float64 on that
+        # triangle's plane, which is more accurate than embree's t and handles degenerate faces explicitly.
+        index_tri = mesh.ray.intersects_first(origins, d)
+        ok = index_tri >= 0
+        shot += n_rays
+        ray_ids, tri_ids = np.nonzero(ok)[0], index_tri[ok]
+        n_f = plane_normals[tri_ids]
+        denom = (d[ray_ids] * n_f).sum(1)
+        # Degenerate (zero-area) faces have no plane; grazing hits have unstable positions and normals.
+        good = (length[tri_ids] > 1e-20) & (np.abs(denom) > 1e-6)
+        ray_ids, tri_ids, n_f, denom = ray_ids[good], tri_ids[good], n_f[good], denom[good]
+        t = ((tri[tri_ids, 0] - origins[ray_ids]) * n_f).sum(1) / denom
+        points.append(origins[ray_ids] + t[:, None] * d[ray_ids])
+        normals.append(np.where((denom > 0)[:, None], -n_f, n_f))  # face the ray origin: n . d < 0
+        directions.append(d[ray_ids])
+        hits += len(ray_ids)
+        have += len(ray_ids)
+        if have >= n_points:
+            break
+    if have == 0:
+        raise ValueError("ray_shot_points: no ray hit the surface (are all faces degenerate?)")
+    points, normals, directions = (np.concatenate(x) for x in (points, normals, directions))
+    if have > n_points:
+        keep = np.sort(rng.choice(have, n_points, replace=False))
+        points, normals, directions = points[keep], normals[keep], directions[keep]
+    return (points, normals, directions) if return_directions else (points, normals)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Poisson reconstruction
+# --------------------------------------------------------------------------------------------------------------
+
+def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float = 1.5, point_weight: float = 4.0,
+                        threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Screened PSR of an oriented point cloud: (V [n, 3] float64, F [m, 3] int64), watertight in general.
+
+    ``depth`` is the octree depth (grid 2^depth over ~1.1x the bounding box: 8 gives ~0.01 resolution on a shape
+    in the unit ball); ``samples_per_node`` and ``point_weight`` are PSR's own (pymeshlab defaults). The output
+    faces are wound so that their normals agree with the input normals (outward normals in, outward faces out).
+    Deterministic: PSR draws no random numbers.
+
+    ``threads`` defaults to 1: on 2 shared cores, pymeshlab's OpenMP PSR with 2 threads was measured 4-7x *slower*
+    (4.1 s vs 16-29 s at depth 8 on 20k points) whenever another process held a core -- its threads spin at barriers.
+    """
+    import pymeshlab
+
+    points = check_points(points, "poisson_reconstruct: points", min_points=MIN_PSR_POINTS)
+    normals = check_normals(normals, len(points), "poisson_reconstruct: normals")
+    if depth < 1:
+        raise ValueError(f"poisson_reconstruct: depth must be >= 1, got {depth}")
+    ms = pymeshlab.MeshSet()
+    # Vertices + our vertex normals: pymeshlab then has no reason to estimate (and mis-sign) normals itself.
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
+    ms.generate_surface_reconstruction_screened_poisson(
+        depth=int(depth), samplespernode=float(samples_per_node), pointweight=float(point_weight),
+        preclean=False, threads=int(threads))
+    out = ms.current_mesh()
+    V, F = out.vertex_matrix().astype(np.float64), out.face_matrix().astype(np.int64)
+    if len(F) == 0:
+        raise ValueError("poisson_reconstruct: PSR produced an empty mesh (points too sparse for this depth?)")
+    return V, F
+
+
+def tangent_plane_augment(points, normals, k: int = 20, radius: float | None = None,
+                          seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's densification for the Points baseline + normals: ``k`` extra points per point, uniform in the
+    disk of ``radius`` around it in its tangent plane, each with the same normal.
+
+    Returns the original N points followed by the N*k new ones: N*(k+1) rows (21x with the paper's k=20), normals
+    unit length. ``radius`` defaults to half the median distance from a point to its nearest neighbour, so the
+    disks of neighbouring points barely overlap (the paper says only "a small radius").
+    """
+    points = check_points(points, "tangent_plane_augment: points", min_points=2 if radius is None else 1)
+    normals = check_normals(normals, len(points), "tangent_plane_augment: normals")
+    if k < 0:
+        raise ValueError(f"tangent_plane_augment: k must be >= 0, got {k}")
+    if radius is None:
+        import scipy.spatial
+
+        dist, _ = scipy.spatial.cKDTree(points).query(points, k=2)
+        radius = 0.5 * float(np.median(dist[:, 1]))
+    if not (radius >= 0 and math.isfinite(radius)):
+        raise ValueError(f"tangent_plane_augment: radius must be finite and >= 0, got {radius}")
+    rng = np.random.default_rng(seed)
+    n = len(points)
+    t1, t2 = _orthonormal_frames(normals)
+    r = radius * np.sqrt(rng.random((n, k)))  # sqrt: uniform over the disk's area, not crowded at its centre
+    a = 2.0 * math.pi * rng.random((n, k))
+    offsets = (r * np.cos(a))[..., None] * t1[:, None] + (r * np.sin(a))[..., None] * t2[:, None]  # [N, k, 3]
+    new = (points[:, None] + offsets).reshape(-1, 3)
+    return np.concatenate([points, new]), np.concatenate([normals, np.repeat(normals, k, axis=0)])
+
+
+def psr_mesh_from_generated(V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162, depth: int = 8,
+                            **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """Section 4.3's closed mesh from a generated (grid) mesh: :func:`ray_shot_points` then
+    :func:`poisson_reconstruct`."""
+    points, normals = ray_shot_points(V, F, n_points=n_points, seed=seed, n_views=n_views)
+    return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)
+
+
+def psr_mesh_from_points(points, normals, augment: bool = True, k: int = 20, radius: float | None = None,
+                         seed: int = 0, depth: int = 8, **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """The "Points baseline + normals" route: an oriented cloud (normals of any non-zero length), densified by
+    :func:`tangent_plane_augment` unless ``augment=False``, then :func:`poisson_reconstruct`."""
+    if augment:
+        points, normals = tangent_plane_augment(points, normals, k=k, radius=radius, seed=seed)
+    return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)

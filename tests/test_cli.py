@@ -1,0 +1,183 @@
+"""The command line: train / evaluate / reconstruct, torchrun with 2 processes, and clear errors."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from PIL import Image
+
+from atlasnet_lib.config import preset
+from atlasnet_lib.training import train
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["--set", "n_patches=4", "--set", "n_points=200", "--set", "n_input_points=300", "--set", "latent_dim=32",
+        "--set", "decoder_widths=32,16", "--set", "encoder_widths=16,32", "--set", "batch_size=4",
+        "--set", "epochs=3", "--set", "lr_steps=2"]
+
+
+def run_cli(*args, cwd=REPO, timeout=600):
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout)
+    return proc
+
+
+def last_json(proc):
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def mesh_folder(tmp_path_factory):
+    root = tmp_path_factory.mktemp("meshes")
+    makers = {"boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
+              "balls": lambda i: trimesh.creation.icosphere(2, radius=1 + 0.1 * i),
+              "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i)}
+    for cat, make in makers.items():
+        (root / cat).mkdir()
+        for i in range(5):
+            make(i).export(root / cat / f"{cat}{i}.obj")
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(mesh_folder, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    result = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--out", out, "--quiet", *TINY))
+    return out, result
+
+
+def test_cli_train_writes_checkpoint_and_evaluate_reproduces_its_test_chamfer(trained, mesh_folder):
+    out, result = trained
+    assert result["epochs"] == 3 and (out / "checkpoint.pt").is_file() and (out / "history.csv").is_file()
+    ev = last_json(run_cli("evaluate", "--checkpoint", out / "checkpoint.pt", "--data", f"folder:{mesh_folder}"))
+    assert ev["n_shapes"] == 3  # 1 of 5 per category is test
+    assert ev["chamfer_x1e3"] == pytest.approx(result["test_chamfer"] * 1e3, rel=1e-6)
+
+
+def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
+    out, _ = trained
+    again = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--out", out, "--quiet", *TINY))
+    history = json.loads((out / "history.json").read_text())
+    assert again["epochs"] == 3 and len(history) == 3  # nothing left to train: no epoch repeated
+
+
+def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "atlasnet_lib", "train",
+                           "--data", f"folder:{mesh_folder}", "--out", str(tmp_path), "--quiet", *TINY,
+                           "--set", "batch_size=2"], capture_output=True, text=True, cwd=REPO, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [json.loads(l) for l in proc.stdout.splitlines() if l.startswith("{")]
+    assert len(lines) == 1  # only rank 0 reports
+    history = json.loads((tmp_path / "history.json").read_text())
+    assert len(history) == 3 and all(np.isfinite(r["train_chamfer"]) for r in history)
+    # 12 training shapes, batch 2 per process, 2 processes: 3 steps per epoch per process, 6 batches counted.
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert ckpt["optimizer"]["state"][0]["step"].item() == 3 * 3
+
+
+@pytest.mark.parametrize("make_input, suffix", [
+    (lambda p, m: m.export(p), ".obj"),
+    (lambda p, m: np.save(p, m.sample(2000)), ".npy"),
+    (lambda p, m: np.savetxt(p, m.sample(800)), ".xyz"),
+    (lambda p, m: trimesh.PointCloud(m.sample(3000)).export(p), ".ply"),
+])
+def test_cli_reconstruct_from_mesh_and_point_cloud_files(trained, tmp_path, make_input, suffix):
+    out, _ = trained
+    src = tmp_path / f"input{suffix}"
+    shape = trimesh.creation.box(extents=[4, 2, 1])
+    shape.apply_translation([10, 0, 0])
+    make_input(src, shape)
+    res = last_json(run_cli("reconstruct", "--checkpoint", out / "checkpoint.pt", "--input", src,
+                            "--out", tmp_path / "rec.ply", "--points", 4000))
+    mesh = trimesh.load(tmp_path / "rec.ply", force="mesh", process=False)
+    assert len(mesh.vertices) == res["n_vertices"] >= 4000
+    # Output is put back in the input's frame: centred near the input's centre, not at the origin.
+    assert np.linalg.norm(mesh.vertices.mean(0) - [10, 0, 0]) < 2.0
+
+
+def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
+    cfg = preset("laptop", encoder="resnet18", image_size=32, n_patches=2, n_points=100, latent_dim=32,
+                 decoder_widths=(32, 16), batch_size=2, epochs=1)
+
+    class Items(torch.utils.data.Dataset):
+        def __len__(self):
+            return 4
+
+        def __getitem__(self, i):
+            return {"points": torch.rand(100, 3), "image": torch.rand(3, 32, 32)}
+
+    train(cfg, Items(), None, tmp_path, progress=False)
+    Image.fromarray((np.random.default_rng(0).random((137, 137, 4)) * 255).astype(np.uint8)).save(tmp_path / "v.png")
+    res = last_json(run_cli("reconstruct", "--checkpoint", tmp_path / "checkpoint.pt", "--input", tmp_path / "v.png",
+                            "--out", tmp_path / "rec.obj", "--points", 500))
+    assert res["n_vertices"] >= 500
+    Image.fromarray(np.zeros((64, 64), np.uint8)).save(tmp_path / "grey.png")  # greyscale is expanded to RGB
+    assert last_json(run_cli("reconstruct", "--checkpoint", tmp_path / "checkpoint.pt", "--input",
+                             tmp_path / "grey.png", "--out", tmp_path / "rec2.obj"))["n_vertices"] > 0
+    for name, data in [("not_image.png", b"hello world"), ("tiny.png", None)]:
+        path = tmp_path / name
+        if data is None:
+            Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(path)
+        else:
+            path.write_bytes(data)
+        proc = run_cli("reconstruct", "--checkpoint", tmp_path / "checkpoint.pt", "--input", path,
+                       "--out", tmp_path / "bad.obj")
+        assert proc.returncode == 2 and name in proc.stderr and "Traceback" not in proc.stderr
+        assert not (tmp_path / "bad.obj").exists()
+
+
+BAD_INPUTS = {
+    "empty.ply": (b"", "empty"),
+    "random.obj": (os.urandom(3000), ""),
+    "random.ply": (os.urandom(3000), "not a PLY file"),
+    "truncated.ply": (b"ply\nformat binary_little_endian 1.0\nelement vertex 100\nproperty float x\n"
+                      b"property float y\nproperty float z\nelement face 50\nproperty list uchar int vertex_indices\n"
+                      b"end_header\n" + b"\x00" * 40, ""),
+    "nan.xyz": (b"nan 0 0\n1 2 3\n4 5 6\n7 8 1\n", "NaN or Inf"),
+    "two.xyz": (b"0 0 0\n1 1 1\n", "at least 3 points"),
+    "empty.npy": (None, "at least 3 points"),
+    "shape.npy": ("wrongshape", "expected an [N, 3]"),
+    "pic.png": (None, "not an image"),
+    "data.csv": (b"1,2,3\n", "unknown file type"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_INPUTS))
+def test_cli_reconstruct_rejects_bad_input_files_with_one_clear_line(trained, tmp_path, name):
+    out, _ = trained
+    content, message = BAD_INPUTS[name]
+    path = tmp_path / name
+    if name == "empty.npy":
+        np.save(path, np.zeros((0, 3)))
+    elif name == "shape.npy":
+        np.save(path, np.zeros((10, 2)))
+    elif name == "pic.png":
+        Image.fromarray(np.zeros((32, 32, 3), np.uint8)).save(path)
+    else:
+        path.write_bytes(content)
+    proc = run_cli("reconstruct", "--checkpoint", out / "checkpoint.pt", "--input", path, "--out", tmp_path / "o.ply")
+    assert proc.returncode == 2, proc.stdout
+    assert "Traceback" not in proc.stderr and name in proc.stderr and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.ply").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "--out", "x", "--set", "n_patchs=3"], "unknown config field 'n_patchs'"),
+    (["train", "--out", "x", "--set", "n_patches=three"], "cannot read 'three' as int"),
+    (["train", "--out", "x", "--set", "template=torus"], "template"),
+    (["train", "--out", "x", "--data", "nowhere:/x"], "unknown source"),
+    (["train", "--out", "x", "--data", "folder:/does/not/exist"], "is not a folder"),
+    (["evaluate", "--checkpoint", "/does/not/exist.pt"], "no such checkpoint"),
+])
+def test_cli_reports_bad_options_clearly(args, message, tmp_path):
+    proc = run_cli(*args, cwd=tmp_path)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
