@@ -31,14 +31,19 @@ def count_parameters(module: nn.Module) -> int:
 
 
 class PointNetEncoder(nn.Module):
-    """PointNet as in the official code: shared per-point MLP 3-64-128-L (1x1 convs + BN), max-pool, then two
-    Linear(L, L) + BN + ReLU. Input [B, N, 3], output [B, L]."""
+    """PointNet as in the official code: shared per-point MLP 3-64-128-L with BN, max-pool, then two
+    Linear(L, L) + BN + ReLU. Input [B, N, 3], output [B, L].
+
+    The shared MLP is written as Linear layers on the [B*N, C] matrix of all points rather than the official
+    kernel-1 Conv1d: the same function (BN statistics over every point of the batch, per channel), but one large
+    GEMM per layer, which runs at about twice the speed of the 1x1 convolution on CPU.
+    """
 
     def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3):
         super().__init__()
         dims = (in_dim, *widths, latent_dim)
-        self.convs = nn.ModuleList(nn.Conv1d(a, b, 1) for a, b in zip(dims[:-1], dims[1:]))
-        self.conv_bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.point_bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
         self.fcs = nn.ModuleList(nn.Linear(latent_dim, latent_dim) for _ in range(2))
         self.fc_bns = nn.ModuleList(nn.BatchNorm1d(latent_dim) for _ in range(2))
         self.in_dim = in_dim
@@ -46,13 +51,14 @@ class PointNetEncoder(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if points.dim() != 3 or points.shape[-1] != self.in_dim:
             raise ValueError(f"PointNetEncoder expects points [B, N, {self.in_dim}], got {tuple(points.shape)}")
-        x = points.transpose(1, 2)
-        last = len(self.convs) - 1
-        for i, (conv, bn) in enumerate(zip(self.convs, self.conv_bns)):
-            x = bn(conv(x))
+        B, N, _ = points.shape
+        x = points.reshape(B * N, self.in_dim)
+        last = len(self.point_layers) - 1
+        for i, (layer, bn) in enumerate(zip(self.point_layers, self.point_bns)):
+            x = bn(layer(x))
             if i < last:  # the official code has no ReLU before the max-pool
                 x = F.relu(x, inplace=True)
-        x = x.max(dim=2).values
+        x = x.view(B, N, -1).max(dim=1).values
         for fc, bn in zip(self.fcs, self.fc_bns):
             x = F.relu(bn(fc(x)), inplace=True)
         return x

@@ -28,7 +28,7 @@ from _measure import median_seconds  # noqa: E402
 
 from atlasnet_lib.config import preset  # noqa: E402
 from atlasnet_lib.losses import chamfer_bruteforce, chamfer_distance  # noqa: E402
-from atlasnet_lib.models import PointNetEncoder, build_model  # noqa: E402
+from atlasnet_lib.models import build_model  # noqa: E402
 
 
 class OfficialPatch(nn.Module):
@@ -55,11 +55,34 @@ class OfficialPatch(nn.Module):
         return torch.tanh(x) if self.out_tanh else x
 
 
+class OfficialPointNet(nn.Module):
+    """The official PointNet encoder: kernel-1 Conv1d layers on [B, C, N], max-pool, two Linear + BN + ReLU."""
+
+    def __init__(self, latent: int, widths: tuple[int, ...]):
+        super().__init__()
+        dims = (3, *widths, latent)
+        self.convs = nn.ModuleList(nn.Conv1d(a, b, 1) for a, b in zip(dims[:-1], dims[1:]))
+        self.bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.fcs = nn.ModuleList(nn.Linear(latent, latent) for _ in range(2))
+        self.fc_bns = nn.ModuleList(nn.BatchNorm1d(latent) for _ in range(2))
+
+    def forward(self, points):
+        x = points.transpose(1, 2)
+        for i, (conv, bn) in enumerate(zip(self.convs, self.bns)):
+            x = bn(conv(x))
+            if i < len(self.convs) - 1:
+                x = F.relu(x)
+        x = x.max(dim=2).values
+        for fc, bn in zip(self.fcs, self.fc_bns):
+            x = F.relu(bn(fc(x)))
+        return x
+
+
 class OfficialAtlasNet(nn.Module):
     def __init__(self, cfg):
         super().__init__()
         self.cfg = cfg
-        self.encoder = PointNetEncoder(cfg.latent_dim, cfg.encoder_widths)
+        self.encoder = OfficialPointNet(cfg.latent_dim, cfg.encoder_widths)
         self.patches = nn.ModuleList(
             OfficialPatch(cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection == "concat",
                           cfg.output_activation == "tanh") for _ in range(cfg.n_patches))

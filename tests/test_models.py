@@ -153,6 +153,27 @@ def test_sphere_template_decoder_takes_3d_points():
     assert model(torch.rand(2, 1000, 3)).shape == (2, 1, 2500, 3)
 
 
+def test_pointnet_equals_the_official_conv1d_formulation():
+    torch.manual_seed(0)
+    enc = PointNetEncoder(48, (16, 32)).double().train()
+    convs = [nn.Conv1d(l.in_features, l.out_features, 1).double() for l in enc.point_layers]
+    bns = [nn.BatchNorm1d(l.out_features).double() for l in enc.point_layers]
+    with torch.no_grad():
+        for conv, layer in zip(convs, enc.point_layers):
+            conv.weight.copy_(layer.weight[:, :, None])
+            conv.bias.copy_(layer.bias)
+    pts = torch.randn(3, 50, 3, dtype=torch.float64)
+    x = pts.transpose(1, 2)
+    for i, (conv, bn) in enumerate(zip(convs, bns)):
+        x = bn(conv(x))
+        if i < len(convs) - 1:
+            x = F.relu(x)
+    x = x.max(dim=2).values
+    for fc, bn in zip(enc.fcs, enc.fc_bns):
+        x = F.relu(bn(fc(x)))
+    assert torch.allclose(enc(pts), x, atol=1e-12)
+
+
 def test_pointnet_rejects_wrong_shape_with_clear_error():
     with pytest.raises(ValueError, match=r"\[B, N, 3\]"):
         PointNetEncoder(64)(torch.rand(2, 3, 100))
