@@ -146,8 +146,9 @@ def cmd_reconstruct(args) -> dict:
             save_mesh(out, points, None)
             return {"output": str(out), "n_points": len(points), "note": "Points baseline: a point cloud"}
         latent = model.encoder(x)
+        tm = model.template_mesh
         V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
-                              args.points)
+                              args.points, mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
     V = V * inp.scale + inp.center.astype(np.float32)
     save_mesh(out, V, F, patch_colors(ids))
     return {"output": str(out), "n_vertices": len(V), "n_faces": len(F)}

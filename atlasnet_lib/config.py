@@ -20,7 +20,8 @@ class AtlasNetConfig:
     # model
     model: str = "atlasnet"  # "atlasnet" or "points" (the Points baseline)
     encoder: str = "pointnet"  # "pointnet" (auto-encoding) or "resnet18" (single view)
-    template: str = "square"  # "square" (K patches) or "sphere"
+    template: str = "square"  # "square" (K patches), "sphere", or "mesh" (a reference shape, e.g. a human)
+    template_mesh: str = ""  # for template="mesh": a mesh file, or "human" for the reference anny body
     n_patches: int = 25
     latent_dim: int = 1024
     latent_injection: str = "concat"  # "concat" [uv, z] as the paper, or "add" z after layer 1 as the official code
@@ -45,7 +46,7 @@ class AtlasNetConfig:
         checks = {
             "model": (self.model, ("atlasnet", "points")),
             "encoder": (self.encoder, ("pointnet", "resnet18")),
-            "template": (self.template, ("square", "sphere")),
+            "template": (self.template, ("square", "sphere", "mesh")),
             "latent_injection": (self.latent_injection, ("concat", "add")),
             "activation": (self.activation, ("relu", "softplus", "tanh")),
             "output_activation": (self.output_activation, ("tanh", "none")),
@@ -56,8 +57,12 @@ class AtlasNetConfig:
         for name in ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.template == "sphere" and self.n_patches != 1:
-            raise ValueError(f"AtlasNetConfig: the sphere template has one patch, got n_patches={self.n_patches}")
+        if self.template in ("sphere", "mesh") and self.n_patches != 1:
+            raise ValueError(f"AtlasNetConfig: the {self.template} template has one patch, got "
+                             f"n_patches={self.n_patches}")
+        if (self.template == "mesh") != bool(self.template_mesh):
+            raise ValueError("AtlasNetConfig: template='mesh' and template_mesh go together (a mesh file or "
+                             f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}")
         if not self.decoder_widths:
             raise ValueError("AtlasNetConfig.decoder_widths must name at least one hidden layer")
         if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:

@@ -22,9 +22,11 @@ __all__ = ["grid_mesh", "patch_colors", "save_mesh"]
 
 @torch.no_grad()
 def grid_mesh(generate: Callable[[torch.Tensor], torch.Tensor], template: str, n_patches: int, n_points: int,
-              chunk: int = 20_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n]."""
-    grid, F = template_grid(template, n_patches, n_points)  # [K, P, d]
+              chunk: int = 20_000, mesh: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n].
+    ``mesh``: the template (V, F) when ``template`` is "mesh"."""
+    grid, F = template_grid(template, n_patches, n_points, mesh)  # [K, P, d]
     K, P, _ = grid.shape
     grid_t = torch.from_numpy(np.ascontiguousarray(grid))
     per_patch = max(1, chunk // K)

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from .config import AtlasNetConfig
-from .templates import template_samples
+from .templates import template_grid, template_samples
 
 __all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "PointsBaseline", "build_model",
            "count_parameters"]
@@ -191,7 +192,7 @@ class AtlasNet(nn.Module):
     grid from ``templates.template_grid`` broadcast to [B, K, P, d]) for evaluation and meshing.
     """
 
-    def __init__(self, cfg: AtlasNetConfig):
+    def __init__(self, cfg: AtlasNetConfig, template_mesh: tuple | None = None):
         super().__init__()
         if cfg.model != "atlasnet":
             raise ValueError(f"AtlasNet built from a config with model={cfg.model!r}")
@@ -200,12 +201,27 @@ class AtlasNet(nn.Module):
                         else ResNet18Encoder(cfg.latent_dim))
         self.decoder = PatchDecoder(cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
                                     cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
+        if cfg.template == "mesh":
+            # The template travels with the weights (buffers), so a checkpoint needs no external file.
+            V, F = template_mesh if template_mesh is not None else load_template_mesh(cfg.template_mesh)
+            self.register_buffer("template_V", torch.as_tensor(np.asarray(V), dtype=torch.float32))
+            self.register_buffer("template_F", torch.as_tensor(np.asarray(F), dtype=torch.long))
+
+    @property
+    def template_mesh(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        return (self.template_V, self.template_F) if self.cfg.template == "mesh" else None
+
+    def template_grid(self, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Regular template samples [K, P, d] and their faces, for evaluation and meshing."""
+        mesh = self.template_mesh
+        mesh = None if mesh is None else (mesh[0].cpu().numpy(), mesh[1].cpu().numpy())
+        return template_grid(self.cfg.template, self.cfg.n_patches, n_points or self.cfg.n_points, mesh)
 
     def sample_template(self, batch: int, n_points: int | None = None,
                         generator: torch.Generator | None = None) -> torch.Tensor:
         device = next(self.parameters()).device
         return template_samples(self.cfg.template, batch, self.cfg.n_patches, n_points or self.cfg.n_points,
-                                generator, device)
+                                generator, device, self.template_mesh)
 
     def decode(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
         return self.decoder(samples, latent)
@@ -246,5 +262,20 @@ class PointsBaseline(nn.Module):
         return torch.cat([xyz, 0.1 * F.normalize(out[..., 3:], dim=-1)], dim=-1)
 
 
-def build_model(cfg: AtlasNetConfig) -> nn.Module:
-    return AtlasNet(cfg) if cfg.model == "atlasnet" else PointsBaseline(cfg)
+def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
+    """A template mesh normalised to the unit ball: ``"human"`` (the reference anny body) or a mesh file."""
+    if spec == "human":
+        from .data.humans import reference_human
+
+        V, F = reference_human()
+    else:
+        from .data.meshes import load_mesh
+
+        mesh = load_mesh(spec)
+        V, F = mesh.V, mesh.F
+    V = V - V.mean(0)
+    return V / np.linalg.norm(V, axis=1).max(), F
+
+
+def build_model(cfg: AtlasNetConfig, template_mesh: tuple | None = None) -> nn.Module:
+    return AtlasNet(cfg, template_mesh) if cfg.model == "atlasnet" else PointsBaseline(cfg)

@@ -16,7 +16,7 @@ import torch
 
 __all__ = [
     "square_samples", "square_grid", "patch_grid", "grid_shape_for",
-    "sphere_samples", "sphere_mesh", "template_samples", "template_grid",
+    "sphere_samples", "sphere_mesh", "mesh_samples", "mesh_grid", "template_samples", "template_grid",
 ]
 
 
@@ -130,26 +130,64 @@ def sphere_mesh(n_vertices: int | None = None, frequency: int | None = None) -> 
     return V.astype(np.float32), F
 
 
+def mesh_samples(V: torch.Tensor, F: torch.Tensor, batch: int, n_points: int,
+                 generator: torch.Generator | None = None) -> torch.Tensor:
+    """Uniform random points on a template mesh's surface (area-weighted), per shape: [B, 1, P, 3].
+
+    The paper's "1 Ref. Human" row deforms a reference human this way instead of a square or a sphere.
+    """
+    tri = V[F]  # [m, 3, 3]
+    area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).norm(dim=-1)
+    face = torch.multinomial(area.cpu(), batch * n_points, replacement=True, generator=generator)
+    uv = torch.rand(batch * n_points, 2, generator=generator)
+    flip = uv.sum(1) > 1
+    uv[flip] = 1 - uv[flip]
+    t = tri.cpu()[face]
+    pts = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+    return pts.view(batch, 1, n_points, 3).to(V.device)
+
+
+def mesh_grid(V: np.ndarray, F: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """The template mesh itself, midpoint-subdivided until it has at least ``n_points`` vertices."""
+    import trimesh
+
+    V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
+    while len(V) < n_points:
+        V, F = trimesh.remesh.subdivide(V, F)
+    return V.astype(np.float32)[None], F
+
+
 def template_samples(template: str, batch: int, n_patches: int, n_points: int,
-                     generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
-    """Training samples for ``n_points`` output points in all: [B, K, n_points // K, d] (d = 2 square, 3 sphere)."""
+                     generator: torch.Generator | None = None, device: torch.device | str = "cpu",
+                     mesh: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    """Training samples for ``n_points`` output points in all: [B, K, n_points // K, d] (d = 2 square, 3 sphere
+    or mesh; ``mesh`` = (V, F) of the template for "mesh")."""
     if template == "square":
         return square_samples(batch, n_patches, max(1, n_points // n_patches), generator, device)
+    if template in ("sphere", "mesh") and n_patches != 1:
+        raise ValueError(f"the {template} template has one patch, got n_patches={n_patches}")
     if template == "sphere":
-        if n_patches != 1:
-            raise ValueError(f"the sphere template has one patch, got n_patches={n_patches}")
         return sphere_samples(batch, n_points, generator, device)
-    raise ValueError(f"unknown template {template!r} (expected 'square' or 'sphere')")
+    if template == "mesh":
+        if mesh is None:
+            raise ValueError("the mesh template needs the template mesh (V, F)")
+        return mesh_samples(mesh[0], mesh[1], batch, n_points, generator).to(device)
+    raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")
 
 
-def template_grid(template: str, n_patches: int, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+def template_grid(template: str, n_patches: int, n_points: int,
+                  mesh: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n."""
     if template == "square":
         rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))
         return patch_grid(n_patches, rows, cols)
+    if template in ("sphere", "mesh") and n_patches != 1:
+        raise ValueError(f"the {template} template has one patch, got n_patches={n_patches}")
     if template == "sphere":
-        if n_patches != 1:
-            raise ValueError(f"the sphere template has one patch, got n_patches={n_patches}")
         V, F = sphere_mesh(n_vertices=max(12, n_points))
         return V[None], F
-    raise ValueError(f"unknown template {template!r} (expected 'square' or 'sphere')")
+    if template == "mesh":
+        if mesh is None:
+            raise ValueError("the mesh template needs the template mesh (V, F)")
+        return mesh_grid(np.asarray(mesh[0]), np.asarray(mesh[1]), n_points)
+    raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")

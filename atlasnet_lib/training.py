@@ -34,7 +34,6 @@ from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .config import AtlasNetConfig
 from .losses import chamfer_distance, fscore
 from .models import AtlasNet, build_model
-from .templates import template_grid
 
 __all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
            "load_model", "plot_history"]
@@ -78,7 +77,7 @@ def predict_points(model: torch.nn.Module, inputs: torch.Tensor, cfg: AtlasNetCo
     if cfg.model == "points":
         return model(inputs)
     if regular:
-        grid, _ = template_grid(cfg.template, cfg.n_patches, n_points or cfg.n_points)
+        grid, _ = net.template_grid(n_points)
         samples = torch.from_numpy(grid).to(inputs.device).expand(inputs.shape[0], -1, -1, -1)
         out = model(inputs, samples=samples)
     else:
@@ -255,7 +254,9 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     """A trained model (eval mode) and its config from a checkpoint, loaded with weights_only=True."""
     state = load_checkpoint(path, map_location=device)
     cfg = AtlasNetConfig.from_dict(state["config"])
-    model = build_model(cfg).to(device)
+    weights = state["model"]
+    template = (weights["template_V"], weights["template_F"]) if "template_V" in weights else None
+    model = build_model(cfg, template).to(device)
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:

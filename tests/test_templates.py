@@ -106,3 +106,45 @@ def test_template_dispatch_gives_training_and_grid_shapes():
         template_samples("sphere", 2, 5, 2500)
     with pytest.raises(ValueError, match="unknown template"):
         template_grid("torus", 1, 100)
+
+
+def test_mesh_template_samples_lie_on_the_template_surface_and_grid_subdivides():
+    import trimesh
+
+    from atlasnet_lib.templates import mesh_grid, mesh_samples
+
+    box = trimesh.creation.box(extents=[2, 1, 0.5])
+    V, F = torch.tensor(box.vertices, dtype=torch.float32), torch.tensor(box.faces)
+    s = mesh_samples(V, F, 3, 4000, torch.Generator().manual_seed(0))
+    assert s.shape == (3, 1, 4000, 3)
+    half = torch.tensor([1.0, 0.5, 0.25])
+    on_face = ((s.abs() - half).abs() < 1e-5).any(-1)
+    assert on_face.all() and (s.abs() <= half + 1e-5).all()
+    # Area-uniform: the two 2 x 1 faces hold 2*2/(2*(2+1+0.5)) = 4/7 of the area.
+    frac = ((s[..., 2].abs() - 0.25).abs() < 1e-5).float().mean().item()
+    assert abs(frac - 4 / 7) < 0.02
+    G, GF = mesh_grid(box.vertices, box.faces, 100)
+    assert G.shape[0] == 1 and G.shape[1] >= 100 and GF.max() == G.shape[1] - 1
+    assert np.allclose(np.abs(G[0]).max(0), [1, 0.5, 0.25])
+
+
+def test_atlasnet_with_mesh_template_carries_it_in_the_checkpoint(tmp_path):
+    import trimesh
+
+    from atlasnet_lib.checkpoints import save_checkpoint
+    from atlasnet_lib.config import preset
+    from atlasnet_lib.models import build_model
+    from atlasnet_lib.training import load_model
+
+    path = tmp_path / "ref.obj"
+    trimesh.creation.capsule(1.0, 0.3).export(path)
+    cfg = preset("laptop", template="mesh", template_mesh=str(path), n_patches=1, n_points=500)
+    model = build_model(cfg).eval()
+    assert torch.allclose(model.template_V.norm(dim=1).max(), torch.tensor(1.0))  # normalised to the unit ball
+    x = torch.rand(2, 300, 3)
+    save_checkpoint(tmp_path / "c.pt", {"model": model.state_dict(), "config": cfg.to_dict()})
+    path.unlink()  # the checkpoint alone must suffice
+    again, _ = load_model(tmp_path / "c.pt")
+    grid, _ = again.template_grid(500)
+    samples = torch.from_numpy(grid).expand(2, -1, -1, -1)
+    assert torch.equal(model(x, samples=samples), again(x, samples=samples))

@@ -129,6 +129,20 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     return path, time.perf_counter() - t0, t_model
 
 
+def reference_human(cache=None) -> tuple[np.ndarray, np.ndarray]:
+    """The template of the paper's "1 Ref. Human" row: anny's rest pose with every phenotype at the middle of
+    its range, in the bodies' frame (Y-up, metres, same topology). Cached beside the body set."""
+    path = cache_root(cache) / "humans" / "reference_human.npz"
+    if not path.is_file():
+        model = load_anny()
+        mid = np.array([[(lo + hi) / 2 for lo, hi in PHENOTYPE_RANGES.values()]])
+        vertices = pose_bodies(model, mid, np.zeros((1, len(POSED_BONES), 3)))[0]
+        faces = model.faces.numpy().astype(np.int64)
+        atomic_write(path, lambda tmp: np.savez(tmp, vertices=vertices, faces=faces))
+    with np.load(path) as z:
+        return z["vertices"].astype(np.float64), z["faces"].astype(np.int64)
+
+
 def load_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
     path = humans_path(cache, n, seed)
     if not path.is_file():
