@@ -16,7 +16,7 @@ import torch
 
 from .config import AtlasNetConfig
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences"]
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights"]
 
 FORMAT_VERSION = 1
 
@@ -58,7 +58,7 @@ def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple
 
 MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "latent_injection", "decoder_widths",
                 "batch_norm", "activation", "output_activation", "encoder_widths", "baseline_widths",
-                "predict_normals", "n_points")
+                "predict_normals", "n_points", "resnet_width", "template_mesh", "image_size")
 
 
 def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,
@@ -88,3 +88,11 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
             listing = ", ".join(f"{k}: checkpoint {a!r} vs expected {b!r}" for k, (a, b) in diffs.items())
             raise CheckpointError(f"{path}: checkpoint is from another config ({listing})")
     return state
+
+
+def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -> Path:
+    """A release copy of a training checkpoint: weights, config and history, without the optimizer state
+    (which would triple the size) -- enough for evaluation and inference, not for resuming."""
+    state = load_checkpoint(src)
+    keep = {k: state[k] for k in ("model", "config", "history", "epoch") if k in state}
+    return save_checkpoint(dst, {**keep, "metadata": metadata})

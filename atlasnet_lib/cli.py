@@ -101,7 +101,7 @@ def cmd_train(args) -> dict:
         test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
                     decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder,
-                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs)
+                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every)
         rank = torch.distributed.get_rank() if distributed else 0
     finally:
         if distributed:
@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--decoder-from", default=None, help="auto-encoder checkpoint (single view: frozen decoder)")
     t.add_argument("--finetune-decoder", action="store_true", help="with --decoder-from: train the decoder too")
     t.add_argument("--stop-after-epochs", type=_positive(int), default=None)
+    t.add_argument("--eval-every", type=_positive(int), default=1, help="test-set evaluation every N epochs")
     t.add_argument("--quiet", action="store_true")
 
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")

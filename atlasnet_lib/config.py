@@ -35,6 +35,7 @@ class AtlasNetConfig:
     n_points: int = 2500  # generated points per shape at training (split evenly over the patches)
     n_input_points: int = 2500  # points fed to the encoder
     image_size: int = 224
+    resnet_width: int = 64  # channels of ResNet-18's first stage (64 in the standard network)
     # training
     epochs: int = 150
     batch_size: int = 32
@@ -54,7 +55,8 @@ class AtlasNetConfig:
         for name, (value, allowed) in checks.items():
             if value not in allowed:
                 raise ValueError(f"AtlasNetConfig.{name}={value!r}: expected one of {allowed}")
-        for name in ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size"):
+        for name in ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size",
+                     "resnet_width"):
             if getattr(self, name) < 1:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.template in ("sphere", "mesh") and self.n_patches != 1:
@@ -103,10 +105,12 @@ PRESETS: dict[str, AtlasNetConfig] = {
     "paper": AtlasNetConfig(),
     "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512),
                                output_activation="none"),
-    # Measured on 2 cores (benchmarks/train_step.py --preset laptop): see README "Presets".
+    # Sized by measurement on 2 cores so one checkpoint trains in <= 15 CPU-minutes on the CC0 set (README,
+    # "Presets") and is <= 8 MB: latent 256, a quarter-width ResNet-18 on 128-pixel renders.
     "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
-                             output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 256),
-                             batch_size=16, epochs=60, lr=1e-3, lr_steps=(45, 55)),
+                             output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
+                             image_size=128, resnet_width=16, batch_size=16, epochs=120, lr=1e-3,
+                             lr_steps=(90, 110)),
 }
 
 

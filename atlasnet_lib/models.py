@@ -83,20 +83,22 @@ class _BasicBlock(nn.Module):
 
 
 class ResNet18Encoder(nn.Module):
-    """ResNet-18 (He et al. 2016) with its classifier replaced by Linear(512, L), written here because
+    """ResNet-18 (He et al. 2016) with its classifier replaced by Linear(8 * width, L), written here because
     torchvision does not install beside the CPU torch build. Input [B, 3, H, W] (224 x 224 in the paper), output
-    [B, L]. Same layer structure and initialisation as torchvision's resnet18(num_classes=L)."""
+    [B, L]. With ``width=64`` it has exactly torchvision's resnet18(num_classes=L) layers and initialisation;
+    a smaller width keeps the 18-layer structure with fewer channels (the laptop preset)."""
 
-    def __init__(self, latent_dim: int = 1024):
+    def __init__(self, latent_dim: int = 1024, width: int = 64):
         super().__init__()
-        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(inplace=True),
+        w = width
+        self.stem = nn.Sequential(nn.Conv2d(3, w, 7, 2, 3, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True),
                                   nn.MaxPool2d(3, 2, 1))
-        layers, c_in = [], 64
-        for c_out, stride in ((64, 1), (128, 2), (256, 2), (512, 2)):
+        layers, c_in = [], w
+        for c_out, stride in ((w, 1), (2 * w, 2), (4 * w, 2), (8 * w, 2)):
             layers += [_BasicBlock(c_in, c_out, stride), _BasicBlock(c_out, c_out, 1)]
             c_in = c_out
         self.layers = nn.Sequential(*layers)
-        self.fc = nn.Linear(512, latent_dim)
+        self.fc = nn.Linear(8 * w, latent_dim)
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -198,7 +200,7 @@ class AtlasNet(nn.Module):
             raise ValueError(f"AtlasNet built from a config with model={cfg.model!r}")
         self.cfg = cfg
         self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
-                        else ResNet18Encoder(cfg.latent_dim))
+                        else ResNet18Encoder(cfg.latent_dim, cfg.resnet_width))
         self.decoder = PatchDecoder(cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
                                     cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
         if cfg.template == "mesh":
@@ -243,7 +245,7 @@ class PointsBaseline(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
-                        else ResNet18Encoder(cfg.latent_dim))
+                        else ResNet18Encoder(cfg.latent_dim, cfg.resnet_width))
         dims = (cfg.latent_dim, *cfg.baseline_widths)
         self.fcs = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
         self.bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])

@@ -1,0 +1,99 @@
+"""Train the project's laptop checkpoints with the CLI, one after the other, and record how each was made.
+
+    python scripts/train_checkpoints.py [NAME ...]        # all of them, or only the named ones
+
+Each run trains in runs/<name>/ (resumable: run the script again after an interruption), then exports the
+weights (no optimizer state) to checkpoints/laptop/<name>.pt with <name>.json beside it: the exact command, the
+commit, the data, the seed, the CPU minutes and the final train and test metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+OUT = REPO / "checkpoints" / "laptop"
+RUNS = REPO / "runs"
+HUMANS = ["--set", "epochs=50", "--set", "lr_steps=38,46"]
+
+# name: (data, CLI arguments after the common ones)
+CHECKPOINTS = {
+    "ae_25patches": ("objects", []),
+    "ae_5patches": ("objects", ["--set", "n_patches=5"]),
+    "ae_1patch": ("objects", ["--set", "n_patches=1"]),
+    "ae_sphere": ("objects", ["--set", "template=sphere", "--set", "n_patches=1"]),
+    "ae_points": ("objects", ["--set", "model=points"]),
+    "ae_points_normals": ("objects", ["--set", "model=points", "--set", "predict_normals=true"]),
+    "svr_25patches": ("objects", ["--set", "encoder=resnet18", "--decoder-from",
+                                  "checkpoints/laptop/ae_25patches.pt"]),
+    "svr_points": ("objects", ["--set", "model=points", "--set", "encoder=resnet18"]),
+    "humans_25patches": ("humans", HUMANS),
+    "humans_sphere": ("humans", HUMANS + ["--set", "template=sphere", "--set", "n_patches=1"]),
+    "humans_ref_human": ("humans", HUMANS + ["--set", "template=mesh", "--set", "template_mesh=human",
+                                             "--set", "n_patches=1"]),
+}
+
+
+def commit() -> str:
+    sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True,
+                           cwd=REPO).stdout.strip()
+    return sha + ("+uncommitted-library-changes" if dirty else "")
+
+
+def train_one(name: str) -> dict:
+    from atlasnet_lib.checkpoints import export_weights
+    from atlasnet_lib.training import load_model
+
+    data, extra = CHECKPOINTS[name]
+    args = ["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
+            "--out", f"runs/{name}", "--eval-every", "10", "--quiet", *extra]
+    command = "python " + shlex.join(args)
+    print(f"== {name}: {command}", flush=True)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.time()
+    proc = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"{name} failed:\n{proc.stderr[-3000:]}")
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_minutes = (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / 60
+    history = json.loads((RUNS / name / "history.json").read_text())
+    last = history[-1]
+    dst = OUT / f"{name}.pt"
+    record = {
+        "name": name, "command": command, "commit": commit(), "seed": 0,
+        "data": {"objects": "CC0 ShapeNet-lite, 124 models ($ATLASNET_DATA, default ../shared/data/objects), "
+                            "cached by atlasnet_lib.data.preprocess_objects (seed 0 split)",
+                 "humans": "300 anny bodies, atlasnet_lib.data.build_humans(seed=0), 250 train / 50 test"}[data],
+        "data_spec": data, "epochs": last["epoch"],
+        "cpu_minutes_this_run": round(cpu_minutes, 2),
+        "cpu_minutes_total": round(sum(r["cpu_seconds"] for r in history) / 60, 2),
+        "wall_minutes": round((time.time() - started) / 60, 2),
+        "final_train_chamfer": last["train_chamfer"], "final_test_chamfer": last.get("test_chamfer"),
+        "final_test_fscore": last.get("test_fscore"),
+        "machine": "2 CPU cores, no GPU",
+    }
+    export_weights(RUNS / name / "checkpoint.pt", dst, **record)
+    model, _ = load_model(dst)
+    record["n_parameters"] = sum(p.numel() for p in model.parameters())
+    record["file_mb"] = round(dst.stat().st_size / 2 ** 20, 2)
+    tmp = dst.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(dst.with_suffix(".json"))
+    print(json.dumps(record), flush=True)
+    return record
+
+
+if __name__ == "__main__":
+    names = sys.argv[1:] or list(CHECKPOINTS)
+    unknown = [n for n in names if n not in CHECKPOINTS]
+    if unknown:
+        raise SystemExit(f"unknown checkpoint(s) {unknown}; known: {list(CHECKPOINTS)}")
+    for n in names:
+        train_one(n)
