@@ -154,6 +154,12 @@ def cmd_reconstruct(args) -> dict:
     return {"output": str(out), "n_vertices": len(V), "n_faces": len(F)}
 
 
+def cmd_reproduce(args) -> dict:
+    from .reproduce import reproduce
+
+    return reproduce(quick=args.quick, progress=not args.quiet)
+
+
 def cmd_demo(args) -> dict:
     from .demo import run_demo
     from .fitting import FitConfig
@@ -211,6 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
 
+    rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
+    rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
+    rp.add_argument("--quiet", action="store_true")
+
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
     d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     d.add_argument("--shape", default=None, help="mesh file to fit (default: an airplane of the CC0 set)")
@@ -222,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "demo": cmd_demo}
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "demo": cmd_demo,
+            "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

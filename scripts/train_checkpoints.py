@@ -10,6 +10,7 @@ commit, the data, the seed, the CPU minutes and the final train and test metrics
 from __future__ import annotations
 
 import json
+import os
 import resource
 import shlex
 import subprocess
@@ -56,6 +57,7 @@ def train_one(name: str) -> dict:
             "--out", f"runs/{name}", "--eval-every", "10", "--quiet", *extra]
     command = "python " + shlex.join(args)
     print(f"== {name}: {command}", flush=True)
+    code = commit()  # the code the run starts with
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.time()
     proc = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True)
@@ -67,7 +69,7 @@ def train_one(name: str) -> dict:
     last = history[-1]
     dst = OUT / f"{name}.pt"
     record = {
-        "name": name, "command": command, "commit": commit(), "seed": 0,
+        "name": name, "command": command, "commit": code, "seed": 0,
         "data": {"objects": "CC0 ShapeNet-lite, 124 models ($ATLASNET_DATA, default ../shared/data/objects), "
                             "cached by atlasnet_lib.data.preprocess_objects (seed 0 split)",
                  "humans": "300 anny bodies, atlasnet_lib.data.build_humans(seed=0), 250 train / 50 test"}[data],
@@ -77,7 +79,7 @@ def train_one(name: str) -> dict:
         "wall_minutes": round((time.time() - started) / 60, 2),
         "final_train_chamfer": last["train_chamfer"], "final_test_chamfer": last.get("test_chamfer"),
         "final_test_fscore": last.get("test_fscore"),
-        "machine": "2 CPU cores, no GPU",
+        "machine": "2 CPU cores, no GPU", "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
     }
     export_weights(RUNS / name / "checkpoint.pt", dst, **record)
     model, _ = load_model(dst)

@@ -1,0 +1,54 @@
+"""The committed laptop checkpoints: small, documented, and re-evaluating to the numbers recorded beside them."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from atlasnet_lib.reproduce import CHECKPOINT_DIR, FAUST_CHECKPOINTS, TABLE1_CHECKPOINTS
+
+REPO = Path(__file__).resolve().parents[1]
+EXPECTED = sorted({*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values(), "svr_25patches", "svr_points"})
+PRESENT = sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+
+
+def test_checkpoints_are_small_and_documented():
+    total = 0.0
+    for name in PRESENT:
+        pt = CHECKPOINT_DIR / f"{name}.pt"
+        record = json.loads((CHECKPOINT_DIR / f"{name}.json").read_text())
+        size = pt.stat().st_size / 2 ** 20
+        total += size
+        assert size <= 8.0, f"{name}: {size:.1f} MB"
+        assert record["command"].startswith("python -m atlasnet_lib train") and record["seed"] == 0
+        assert record["cpu_minutes_total"] > 0 and record["commit"]
+        assert record["final_test_chamfer"] is not None
+    assert total <= 60.0
+
+
+@pytest.mark.parametrize("name", PRESENT)
+def test_checkpoint_reevaluates_to_its_recorded_test_chamfer(name, data_caches):
+    record = json.loads((CHECKPOINT_DIR / f"{name}.json").read_text())
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "evaluate", "--checkpoint",
+                           str(CHECKPOINT_DIR / f"{name}.pt"), "--data", record["data_spec"]],
+                          capture_output=True, text=True, cwd=REPO, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["chamfer_x1e3"] == pytest.approx(record["final_test_chamfer"] * 1e3, rel=1e-4)
+
+
+@pytest.mark.skipif(set(EXPECTED) - set(PRESENT), reason=f"laptop checkpoints not all trained yet: "
+                    f"{sorted(set(EXPECTED) - set(PRESENT))}")
+def test_reproduce_command_prints_tables_and_claims(data_caches):
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reproduce", "--quick", "--quiet"],
+                          capture_output=True, text=True, cwd=REPO, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout.strip().splitlines()
+    result = json.loads(out[-1])
+    assert len(result["claims"]) == 5 and all(isinstance(v, bool) for v in result["claims"].values())
+    assert "Ours - 25 patches" in result["table1"] and "1 Ref. Human" in result["faust"]
+    assert any(line.startswith("Ours - 25 patches") for line in out)
+    for row in result["table1"].values():
+        assert row["metro_mean"] is None or row["metro_mean"] > 0
