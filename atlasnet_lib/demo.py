@@ -23,25 +23,14 @@ from .meshing import grid_mesh, patch_colors, save_mesh
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
 
 
-def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> tuple[np.ndarray, "object"]:
-    """Points sampled uniformly on a mesh's surface, normalised to the unit ball (centroid at 0, max radius 1)."""
-    import trimesh
+def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> np.ndarray:
+    """Points sampled uniformly on a mesh's surface, normalised to the unit ball (the official UnitBall)."""
+    from .data import load_mesh, normalization_params, sample_surface
 
-    mesh_path = Path(mesh_path)
-    if not mesh_path.is_file():
-        raise FileNotFoundError(f"no mesh file at {mesh_path}")
-    try:
-        mesh = trimesh.load(mesh_path, force="mesh")
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        raise ValueError(f"{mesh_path}: not a readable mesh ({exc})") from None
-    if len(mesh.faces) == 0 or mesh.area <= 0 or not np.isfinite(mesh.vertices).all():
-        raise ValueError(f"{mesh_path}: mesh has no faces, zero area or non-finite vertices")
-    points, _ = trimesh.sample.sample_surface(mesh, n_points, seed=seed)
-    centre = points.mean(0)
-    scale = np.linalg.norm(points - centre, axis=1).max()
-    mesh.apply_translation(-centre)
-    mesh.apply_scale(1.0 / scale)
-    return ((points - centre) / scale).astype(np.float32), mesh
+    mesh = load_mesh(mesh_path)  # one MeshError naming the file and the problem
+    points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))
+    center, scale = normalization_params(points, "UnitBall")
+    return ((points - center) / scale).astype(np.float32)
 
 
 def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float],
@@ -100,12 +89,12 @@ def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig
     out = Path(out)
     shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE
     started = time.process_time()
-    target, _ = load_target_points(shape_path, n_target, config.seed)
+    target = load_target_points(shape_path, n_target, config.seed)
     fitted = fit_surface(target, config, progress=progress)
     V, F, patch_ids = grid_mesh(fitted, config.template, config.n_patches, mesh_points)
     # Evaluation on regular grid samples (paper: "sampling points regularly on a grid ... yields better
     # performance") against fresh target points the fit never saw.
-    fresh, _ = load_target_points(shape_path, n_target, config.seed + 1)
+    fresh = load_target_points(shape_path, n_target, config.seed + 1)
     Vg, _, _ = grid_mesh(fitted, config.template, config.n_patches, 2500)
     cd = chamfer_distance(torch.from_numpy(Vg)[None], torch.from_numpy(fresh)[None]).loss.item()
     mesh_path = save_mesh(out / "fitted_patches.ply", V, F, patch_colors(patch_ids))

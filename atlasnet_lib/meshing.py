@@ -8,7 +8,6 @@ fine mesh (122,500 vertices and more) needs memory for one chunk of activations 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Callable
 
@@ -50,18 +49,11 @@ def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray | None,
     file."""
     import trimesh
 
+    from .data.paths import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if F is None:
         mesh = trimesh.PointCloud(np.asarray(V), colors=vertex_colors)
     else:
         mesh = trimesh.Trimesh(np.asarray(V), np.asarray(F), vertex_colors=vertex_colors, process=False)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        mesh.export(tmp, file_type=path.suffix.lstrip(".").lower())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: mesh.export(tmp, file_type=path.suffix.lstrip(".").lower()))
