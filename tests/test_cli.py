@@ -181,3 +181,31 @@ def test_cli_reconstruct_rejects_bad_input_files_with_one_clear_line(trained, tm
 def test_cli_reports_bad_options_clearly(args, message, tmp_path):
     proc = run_cli(*args, cwd=tmp_path)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_cli_training_killed_with_sigkill_resumes_and_matches_an_uninterrupted_run(mesh_folder, tmp_path):
+    import signal
+    import time
+
+    args = ["-m", "atlasnet_lib", "train", "--data", f"folder:{mesh_folder}", "--quiet", *TINY,
+            "--set", "epochs=12", "--set", "lr_steps=8"]
+    ref = last_json(run_cli(*args[2:], "--out", tmp_path / "ref"))
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, *args, "--out", str(killed)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        history = killed / "history.json"
+        if history.exists() and len(json.loads(history.read_text() or "[]")) >= 3:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = len(json.loads((killed / "history.json").read_text()))
+    assert 3 <= done_before < 12, "the kill must land mid-training"
+    resumed = last_json(run_cli(*args[2:], "--out", killed))
+    history = json.loads((killed / "history.json").read_text())
+    assert [r["epoch"] for r in history] == list(range(1, 13))  # no epoch lost or repeated
+    ref_history = json.loads((tmp_path / "ref" / "history.json").read_text())
+    assert [r["train_chamfer"] for r in history] == [r["train_chamfer"] for r in ref_history]
+    assert resumed["test_chamfer"] == ref["test_chamfer"]
