@@ -37,7 +37,8 @@ case "${1:-}" in
   test)
     setup
     shift
-    exec "$PY" -m pytest --nbmake tests notebooks "$@"
+    # Notebooks run in quick mode (smaller trainings and samples, every cell executed), each under a timeout.
+    ATLASNET_QUICK=1 exec "$PY" -m pytest --nbmake --nbmake-timeout=900 tests notebooks "$@"
     ;;
   *)
     echo "usage: bash run.sh main | test [extra args]" >&2

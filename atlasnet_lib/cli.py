@@ -100,7 +100,7 @@ def cmd_train(args) -> dict:
         train_set = open_dataset(args.data, "train", cfg, categories)
         test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
-                    decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder,
+                    decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
                     progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every)
         rank = torch.distributed.get_rank() if distributed else 0
     finally:
@@ -142,16 +142,31 @@ def cmd_reconstruct(args) -> dict:
     with torch.no_grad():
         x = inp.tensor.to(args.device)
         if cfg.model == "points":
-            points = model(x)[0, :, :3].cpu().numpy() * inp.scale + inp.center
-            save_mesh(out, points, None)
-            return {"output": str(out), "n_points": len(points), "note": "Points baseline: a point cloud"}
+            pred = model(x)[0].cpu().numpy()
+            if args.method == "psr" and cfg.predict_normals:
+                from .poisson import psr_mesh_from_points
+
+                normals = pred[:, 3:] / np.linalg.norm(pred[:, 3:], axis=1, keepdims=True).clip(1e-12)
+                V, F = psr_mesh_from_points(pred[:, :3], normals, augment=True, seed=args.seed)
+                save_mesh(out, V * inp.scale + inp.center, F)
+                return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "psr"}
+            if args.method == "psr":
+                raise UsageError("--method psr needs normals: this Points baseline predicts positions only")
+            save_mesh(out, pred[:, :3] * inp.scale + inp.center, None)
+            return {"output": str(out), "n_points": len(pred), "note": "Points baseline: a point cloud"}
         latent = model.encoder(x)
         tm = model.template_mesh
         V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
                               args.points, mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
+    if args.method == "psr":
+        from .poisson import psr_mesh_from_generated
+
+        V, F = psr_mesh_from_generated(V, F, seed=args.seed)
+        save_mesh(out, V * inp.scale + inp.center, F)
+        return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "psr"}
     V = V * inp.scale + inp.center.astype(np.float32)
     save_mesh(out, V, F, patch_colors(ids))
-    return {"output": str(out), "n_vertices": len(V), "n_faces": len(F)}
+    return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "grid"}
 
 
 def cmd_reproduce(args) -> dict:
@@ -198,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-eval", action="store_true")
     t.add_argument("--decoder-from", default=None, help="auto-encoder checkpoint (single view: frozen decoder)")
     t.add_argument("--finetune-decoder", action="store_true", help="with --decoder-from: train the decoder too")
+    t.add_argument("--init-from", default=None, help="start from this checkpoint's weights (same network), e.g. "
+                                                     "to fine-tune a frozen-decoder single-view model end to end")
     t.add_argument("--stop-after-epochs", type=_positive(int), default=None)
     t.add_argument("--eval-every", type=_positive(int), default=1, help="test-set evaluation every N epochs")
     t.add_argument("--quiet", action="store_true")
@@ -214,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--input", required=True)
     r.add_argument("--out", required=True, help="output mesh (.ply, .obj, .glb)")
     r.add_argument("--points", type=_positive(int), default=22_500, help="vertices of the output mesh")
+    r.add_argument("--method", default="grid", choices=["grid", "psr"],
+                   help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
+                        "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
 

@@ -148,13 +148,15 @@ def _state(model, opt, sched, epoch, cfg, history, extra) -> dict:
 
 def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathLike | None = None,
           device: str | torch.device = "cpu", resume: bool = True, decoder_from: str | os.PathLike | None = None,
-          freeze_decoder: bool = True, progress: bool = True, eval_every: int = 1,
-          stop_after_epochs: int | None = None) -> TrainResult:
+          freeze_decoder: bool = True, init_from: str | os.PathLike | None = None, progress: bool = True,
+          eval_every: int = 1, stop_after_epochs: int | None = None) -> TrainResult:
     """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
 
     ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``.
     ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen)
-    for single-view training. ``stop_after_epochs`` ends this call early (the schedule still targets
+    for single-view training. ``init_from``: a checkpoint of the same network whose weights start this run --
+    e.g. fine-tuning a frozen-decoder single-view model end to end (paper 4.2's optional second stage).
+    ``stop_after_epochs`` ends this call early (the schedule still targets
     ``cfg.epochs``; a later call with ``resume=True`` continues).
     """
     device = torch.device(device)
@@ -179,6 +181,10 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
         if freeze_decoder:
             _frozen_decoder(model)
             frozen = True
+    if init_from is not None:
+        init = load_checkpoint(init_from, cfg)  # must be the same network
+        model.load_state_dict(init["model"])
+        extra["init_from"] = str(init_from)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
     # One optimizer for the whole run and a scheduler for the steps: the frozen decoder never enters it.

@@ -209,3 +209,14 @@ def test_cli_training_killed_with_sigkill_resumes_and_matches_an_uninterrupted_r
     ref_history = json.loads((tmp_path / "ref" / "history.json").read_text())
     assert [r["train_chamfer"] for r in history] == [r["train_chamfer"] for r in ref_history]
     assert resumed["test_chamfer"] == ref["test_chamfer"]
+
+
+def test_cli_reconstruct_with_poisson_gives_a_closed_mesh(trained, tmp_path):
+    out, _ = trained
+    src = tmp_path / "box.obj"
+    trimesh.creation.box(extents=[2, 1, 1]).export(src)
+    res = last_json(run_cli("reconstruct", "--checkpoint", out / "checkpoint.pt", "--input", src,
+                            "--out", tmp_path / "psr.ply", "--method", "psr"))
+    mesh = trimesh.load(tmp_path / "psr.ply", force="mesh", process=False)
+    assert res["method"] == "psr" and len(mesh.faces) == res["n_faces"] > 0
+    assert mesh.is_watertight  # screened Poisson closes the open patches

@@ -156,3 +156,18 @@ def test_save_checkpoint_is_atomic_when_writing_fails(tmp_path):
         save_checkpoint(path, {"config": {}, "model": {"w": torch.ones(2)}, "bad": lambda: 0})
     assert torch.equal(load_checkpoint(path)["model"]["w"], torch.ones(2))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
+
+
+def test_single_view_fine_tuning_starts_from_the_frozen_stage_and_trains_the_decoder(tmp_path):
+    ae = train(tiny(epochs=1), Blobs(8, 0), None, tmp_path / "ae", progress=False)
+    svr_cfg = tiny(encoder="resnet18", image_size=32, epochs=1)
+    frozen = train(svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt",
+                   progress=False)
+    tuned = train(svr_cfg, Blobs(8, 0), None, tmp_path / "tuned", init_from=tmp_path / "svr" / "checkpoint.pt",
+                  progress=False)
+    w_ae = ae.model.decoder.weights[1]
+    assert torch.equal(frozen.model.decoder.weights[1], w_ae)
+    assert not torch.equal(tuned.model.decoder.weights[1], w_ae)
+    with pytest.raises(CheckpointError, match="n_patches"):
+        train(tiny(encoder="resnet18", image_size=32, n_patches=3), Blobs(8, 0), None,
+              init_from=tmp_path / "svr" / "checkpoint.pt", progress=False)
