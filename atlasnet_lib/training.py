@@ -193,6 +193,10 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
     start_epoch = 0
     out = Path(out_dir) if out_dir is not None else None
     ckpt_path = out / "checkpoint.pt" if out is not None else None
+    if out is not None and rank == 0:
+        # A run killed inside save_checkpoint leaves its temp file behind (the checkpoint itself is intact).
+        for stale in out.glob(".checkpoint.pt.*.tmp"):
+            stale.unlink(missing_ok=True)
     if resume and ckpt_path is not None and ckpt_path.exists():
         state = load_checkpoint(ckpt_path, cfg, fields=tuple(cfg.to_dict()))
         (model.module if hasattr(model, "module") else model).load_state_dict(state["model"])
