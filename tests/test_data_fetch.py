@@ -2,8 +2,11 @@
 import csv
 import functools
 import http.server
+import secrets
 import shutil
 import threading
+import urllib.error
+import urllib.request
 
 import pytest
 
@@ -17,17 +20,27 @@ def data_mirror(tmp_path):
     shared copy is what converting them gives, and converting it again must give the same mesh."""
     rows = [r for r in csv.DictReader(open(fetch.MANIFEST))
             if r["author"].startswith("Kenney") and r["category"] in ("display", "loudspeaker")]
-    site = tmp_path / "site"
+    # Loopback only, behind a random token in the path (requests without it get 404), stopped by this fixture.
+    token = secrets.token_hex(16)
+    root = tmp_path / "www"
+    site = root / token
     for r in rows:
         dest = site / r["source_repo"] / fetch.COMMITS[r["source_repo"]] / r["source_path"]
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(data_root() / r["file"], dest)
-    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(site))
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(root))
     handler.log_message = lambda *a: None
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
-    yield f"http://127.0.0.1:{server.server_address[1]}", rows, site
-    server.shutdown()
+    base = f"http://127.0.0.1:{server.server_address[1]}"
+    try:
+        first = f"{rows[0]['source_repo']}/{fetch.COMMITS[rows[0]['source_repo']]}/{rows[0]['source_path']}"
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(f"{base}/{first}", timeout=10)  # no token, no file
+        yield f"{base}/{token}", rows, site
+    finally:
+        server.shutdown()
+        server.server_close()
 
 
 def test_fetch_downloads_converts_and_verifies_against_the_manifest(tmp_path, data_mirror):
