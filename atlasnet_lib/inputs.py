@@ -45,7 +45,8 @@ def _check_cloud(points: np.ndarray, path) -> np.ndarray:
     if len(points) < 3:
         raise InputError(path, f"a point cloud needs at least 3 points, got {len(points)}")
     if not np.isfinite(points).all():
-        raise InputError(path, f"{int((~np.isfinite(points).all(1)).sum())} points have NaN or Inf coordinates")
+        raise InputError(path, f"{int((~np.isfinite(points).all(1)).sum())} of {len(points)} points have NaN or Inf "
+                               "coordinates")
     extent = points.max(0) - points.min(0)
     if extent.max() <= 0:
         raise InputError(path, "all points coincide: the cloud has no extent")
@@ -116,6 +117,10 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
     (subsampled to ``n_points``); "image": a picture."""
     path = Path(path)
     suffix = path.suffix.lower()
+    if not path.is_file():
+        raise InputError(path, "file does not exist")
+    if path.stat().st_size == 0:
+        raise InputError(path, "file is empty")
     if kind == "image":
         if suffix not in IMAGE_SUFFIXES:
             raise InputError(path, f"this model reads images ({sorted(IMAGE_SUFFIXES)}), got a {suffix or 'no'} file")

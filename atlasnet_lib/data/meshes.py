@@ -26,7 +26,7 @@ def check_mesh(V, F, path="<array>") -> None:
     """Raise MeshError unless (V, F) is a usable triangle mesh."""
     V, F = np.asarray(V), np.asarray(F)
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
-        raise MeshError(path, f"empty mesh: no vertices (vertex array shape {V.shape})")
+        raise MeshError(path, f"empty mesh: no triangles or vertices could be read (vertex array shape {V.shape})")
     if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
         raise MeshError(path, f"empty mesh: no triangles (face array shape {F.shape})")
     if not np.isfinite(V).all():
