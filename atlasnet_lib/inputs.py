@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .data.meshes import MeshError
+
 __all__ = ["InputError", "ModelInput", "read_input", "read_point_cloud", "read_image", "MAX_POINTS"]
 
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
@@ -21,10 +23,8 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".webp"}
 MAX_POINTS = 1_000_000  # larger clouds are subsampled (with a notice) before any per-point work
 
 
-class InputError(ValueError):
-    def __init__(self, path, problem: str):
-        self.path, self.problem = str(path), problem
-        super().__init__(f"{path}: {problem}")
+class InputError(MeshError):
+    """A user's input file (mesh, point cloud or image) that cannot be used; the message names file and problem."""
 
 
 @dataclass
@@ -137,7 +137,7 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
     faces = None
     if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and _ply_has_faces(path)):
         from .data.dataset import sample_surface
-        from .data.meshes import MeshError, load_mesh
+        from .data.meshes import load_mesh
 
         try:
             mesh = load_mesh(path)
