@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .data.paths import atomic_write
 from .fitting import FitConfig, fit_surface
 from .losses import chamfer_distance
 from .meshing import grid_mesh, patch_colors, save_mesh
@@ -73,12 +74,10 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
     ax3.grid(True, alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp))
+    finally:
+        plt.close(fig)
 
 
 def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig = FitConfig(),
@@ -106,7 +105,5 @@ def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig
         "n_vertices": int(len(V)), "n_faces": int(len(F)), "final_train_chamfer": fitted.losses[-1],
         "chamfer_x1e3_2500_grid_points": cd * 1e3, "cpu_seconds": time.process_time() - started,
     }
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(out / "summary.json")
+    atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2)))
     return summary

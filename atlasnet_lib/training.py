@@ -32,6 +32,7 @@ from tqdm.auto import tqdm
 
 from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .config import AtlasNetConfig
+from .data.paths import atomic_write
 from .losses import chamfer_distance, fscore
 from .models import AtlasNet, build_model
 
@@ -249,15 +250,15 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
 
 def _write_history(out: Path, history: list[dict]) -> None:
     keys = sorted({k for row in history for k in row}, key=lambda k: (k != "epoch", k))
-    tmp = out / ".history.csv.tmp"
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, keys)
-        writer.writeheader()
-        writer.writerows(history)
-    tmp.replace(out / "history.csv")
-    tmp = out / ".history.json.tmp"
-    tmp.write_text(json.dumps(history, indent=1))
-    tmp.replace(out / "history.json")
+
+    def write_csv(tmp):
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, keys)
+            writer.writeheader()
+            writer.writerows(history)
+
+    atomic_write(out / "history.csv", write_csv)
+    atomic_write(out / "history.json", lambda tmp: Path(tmp).write_text(json.dumps(history, indent=1)))
 
 
 def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, AtlasNetConfig]:
