@@ -1,0 +1,406 @@
+"""Correspondences through the atlas: the paper's section 4.4 ("Shape interpolation", "Finding shape
+correspondences") and the supplementary's correspondence figures, plus a measured version on the anny humans.
+
+An AtlasNet decoder maps a template coordinate (patch k, uv) and a shape's latent code z to a point f_k(uv; z).
+The same (k, uv) on two shapes' atlases is, by construction, "the same point" of both shapes -- nothing else is
+needed to transfer colours or points between shapes, and nothing in training asks for it (Chamfer only).
+
+    latent codes        shape_latents, interpolate_latents, interpolation_meshes
+    the atlas as a mesh atlas_mesh -> AtlasMesh (generated V, F, patch id and template coordinate per vertex)
+    3D -> atlas         nearest_atlas_coordinates: nearest point of the generated surface, its (patch, coordinate)
+    atlas -> 3D         decode_at: evaluate a shape's atlas at arbitrary (patch, coordinate)
+    transfers           transfer_points, transfer_colors (+ position_colors, patch_images for pictures)
+    measuring           correspondence_errors, fraction_within, error_summary, random_pairs,
+                        nearest_neighbour_correspondences (the baseline), correspondence_benchmark
+
+Template coordinates are d-dimensional: uv in [0, 1]^2 for square patches, a unit vector for the sphere, a point
+of the template surface for a mesh template (the "1 Ref. Human" row). Points are in each shape's normalised frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+__all__ = ["AtlasMesh", "shape_latents", "interpolate_latents", "interpolation_meshes", "atlas_mesh", "decode_at",
+           "nearest_atlas_coordinates", "transfer_points", "position_colors", "transfer_colors", "patch_images",
+           "project_to_surface", "correspondence_errors", "fraction_within", "error_summary", "random_pairs",
+           "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark"]
+
+
+@dataclass
+class AtlasMesh:
+    """A shape's generated surface that remembers where each vertex comes from on the template."""
+
+    V: np.ndarray          # [n, 3] float32 generated vertices
+    F: np.ndarray          # [m, 3] int64 faces (the template's regular triangulation, carried to 3D)
+    patch_ids: np.ndarray  # [n] int64
+    coords: np.ndarray     # [n, d] float32 template coordinate of each vertex
+    template: str          # "square", "sphere" or "mesh"
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------------------------------
+
+def _check_eval(model) -> None:
+    if getattr(model, "training", False):
+        # Batch-norm in training mode mixes the shapes of a batch: latents would depend on their neighbours.
+        raise ValueError("model is in training mode; call model.eval() first (load_model returns it in eval mode)")
+
+
+def _latent(latent, model=None) -> torch.Tensor:
+    """One latent code as a float32 tensor [1, L]."""
+    z = latent.detach() if isinstance(latent, torch.Tensor) else torch.as_tensor(np.asarray(latent))
+    z = z.to(torch.float32)
+    if z.dim() == 1:
+        z = z[None]
+    if z.dim() != 2 or z.shape[0] != 1:
+        raise ValueError(f"expected one latent code [L] or [1, L], got shape {tuple(z.shape)}")
+    dim = getattr(getattr(model, "cfg", None), "latent_dim", None)
+    if dim is not None and z.shape[1] != dim:
+        raise ValueError(f"latent code has {z.shape[1]} values, the model expects latent_dim={dim}")
+    if not torch.isfinite(z).all():
+        raise ValueError("latent code contains NaN or Inf")
+    return z
+
+
+def _points(points, name: str) -> np.ndarray:
+    arr = np.asarray(points.detach().cpu().numpy() if isinstance(points, torch.Tensor) else points, np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must be an [N, 3] array, got shape {arr.shape}")
+    if len(arr) == 0:
+        raise ValueError(f"{name} is empty")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or Inf")
+    return arr
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Latent codes and interpolation (paper Figure "Shape interpolation")
+# --------------------------------------------------------------------------------------------------------------
+
+@torch.no_grad()
+def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
+    """Latent codes [B, L] of point clouds [B, N, 3] (or one cloud [N, 3] -> [1, L]) from the model's encoder."""
+    _check_eval(model)
+    x = clouds.detach().cpu() if isinstance(clouds, torch.Tensor) else torch.as_tensor(np.asarray(clouds))
+    x = x.to(torch.float32)
+    if x.dim() == 2:
+        x = x[None]
+    if x.dim() != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
+        raise ValueError(f"clouds must be [B, N, 3] or [N, 3] with N > 0, got shape {tuple(x.shape)}")
+    return torch.cat([model.encoder(x[s:s + batch_size]) for s in range(0, len(x), batch_size)])
+
+
+def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
+    """(1 - w) z_a + w z_b for each weight: [T, L]. ``weights``: a sequence of w, or a count T (w = 0 ... 1).
+
+    Linear, as the paper's "weighted sum of the latent representations of the two extreme shapes"."""
+    za, zb = _latent(latent_a), _latent(latent_b)
+    if za.shape != zb.shape:
+        raise ValueError(f"latent codes differ in size: {tuple(za.shape)} and {tuple(zb.shape)}")
+    if isinstance(weights, (int, np.integer)):
+        if weights < 2:
+            raise ValueError(f"need at least 2 interpolation steps, got {weights}")
+        weights = np.linspace(0.0, 1.0, int(weights))
+    w = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1, 1)
+    if w.numel() == 0 or not torch.isfinite(w).all():
+        raise ValueError("interpolation weights must be a non-empty sequence of finite numbers")
+    return (1 - w) * za + w * zb
+
+
+def interpolation_meshes(model, latent_a, latent_b, weights=7, n_points: int = 2500) -> list[AtlasMesh]:
+    """The generated surface at each interpolated latent code; all share one template grid, so vertex j of every
+    mesh has the same (patch, uv) and ``patch_ids`` colour them consistently."""
+    return [atlas_mesh(model, z, n_points) for z in interpolate_latents(latent_a, latent_b, weights)]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The atlas, forwards and backwards
+# --------------------------------------------------------------------------------------------------------------
+
+@torch.no_grad()
+def atlas_mesh(model, latent, n_points: int = 2500, chunk: int = 20_000) -> AtlasMesh:
+    """The regular template grid with at least ``n_points`` vertices, carried to 3D by one shape's atlas."""
+    _check_eval(model)
+    z = _latent(latent, model)
+    grid, F = model.template_grid(n_points)  # [K, P, d], F indexing the flat K*P
+    K, P, d = grid.shape
+    grid_t = torch.from_numpy(np.ascontiguousarray(grid, dtype=np.float32))
+    per_patch = max(1, chunk // K)  # bounded memory for fine grids, as meshing.grid_mesh
+    parts = [model.decode(z, grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3) for s in range(0, P, per_patch)]
+    V = torch.cat(parts, dim=1).reshape(-1, 3).numpy().astype(np.float32)
+    return AtlasMesh(V, np.asarray(F, np.int64), np.repeat(np.arange(K), P), grid.reshape(-1, d).astype(np.float32),
+                     model.cfg.template)
+
+
+@torch.no_grad()
+def decode_at(model, latent, patch_ids, coords) -> np.ndarray:
+    """Points [N, 3] of one shape's atlas at template coordinates ``coords`` [N, d] on patches ``patch_ids`` [N].
+
+    The decoder evaluates every patch on the same number of samples, so points are grouped by patch and padded;
+    in eval mode each point's output depends on its own coordinate only, so padding changes nothing."""
+    _check_eval(model)
+    z = _latent(latent, model)
+    K, d = model.cfg.n_patches, model.cfg.template_dim
+    coords = np.asarray(coords, np.float32)
+    patch_ids = np.asarray(patch_ids)
+    if coords.ndim != 2 or coords.shape[1] != d:
+        raise ValueError(f"coords must be [N, {d}] for the {model.cfg.template} template, got shape {coords.shape}")
+    if patch_ids.shape != (len(coords),):
+        raise ValueError(f"patch_ids must be [N] = [{len(coords)}], got shape {patch_ids.shape}")
+    if len(coords) == 0:
+        return np.zeros((0, 3), np.float32)
+    if not np.issubdtype(patch_ids.dtype, np.integer) or patch_ids.min() < 0 or patch_ids.max() >= K:
+        raise ValueError(f"patch_ids must be integers in [0, {K}), got values {patch_ids.min()}..{patch_ids.max()}")
+    if not np.isfinite(coords).all():
+        raise ValueError("coords contain NaN or Inf")
+    order = np.argsort(patch_ids, kind="stable")
+    counts = np.bincount(patch_ids, minlength=K)
+    slot = np.arange(len(order)) - np.repeat(np.cumsum(counts) - counts, counts)  # position within its patch
+    samples = np.zeros((K, counts.max(), d), np.float32)
+    samples[patch_ids[order], slot] = coords[order]
+    out = model.decode(z, torch.from_numpy(samples)[None])[0].numpy()  # [K, Pmax, 3]
+    points = np.empty((len(coords), 3), np.float32)
+    points[order] = out[patch_ids[order], slot]
+    return points
+
+
+def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each point [N, 3]: the nearest point of the generated surface ``mesh`` (exact point-to-triangle,
+    libigl's AABB tree), and its template coordinate, interpolated barycentrically within that triangle.
+
+    Returns (patch_ids [N] int64, coords [N, d] float32, squared distance to the surface [N]). On a sphere
+    template the interpolated coordinate is pushed back onto the unit sphere; a mesh template's triangles are
+    the template's own, so the interpolated point already lies on it."""
+    import igl
+
+    P = _points(points, "points")
+    V = np.asarray(mesh.V, np.float64)
+    F = np.asarray(mesh.F, np.int64)
+    sq, tri, closest = igl.point_mesh_squared_distance(P, V, F)
+    corners = F[tri]
+    bary = igl.barycentric_coordinates(closest, V[corners[:, 0]], V[corners[:, 1]], V[corners[:, 2]])
+    # Degenerate generated triangles (a collapsed patch) give non-finite weights: fall back to the nearest corner.
+    bad = ~np.isfinite(bary).all(1)
+    if bad.any():
+        d2 = ((V[corners[bad]] - closest[bad, None]) ** 2).sum(-1)
+        bary[bad] = np.eye(3)[d2.argmin(1)]
+    bary = np.clip(bary, 0.0, None)
+    bary /= bary.sum(1, keepdims=True)
+    coords = (np.asarray(mesh.coords, np.float64)[corners] * bary[..., None]).sum(1)
+    if mesh.template == "sphere":
+        coords /= np.linalg.norm(coords, axis=1, keepdims=True).clip(1e-12)
+    return np.asarray(mesh.patch_ids)[corners[:, 0]].astype(np.int64), coords.astype(np.float32), sq
+
+
+def transfer_points(model, latent_a, latent_b, points_a, n_points: int = 10_000,
+                    mesh_a: AtlasMesh | None = None) -> np.ndarray:
+    """Where points of shape A land on shape B through the atlas: nearest point of A's generated surface ->
+    (patch, coordinate) -> B's atlas at that coordinate. ``mesh_a`` reuses A's generated mesh if already made."""
+    mesh_a = atlas_mesh(model, latent_a, n_points) if mesh_a is None else mesh_a
+    patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, points_a)
+    return decode_at(model, latent_b, patch_ids, coords)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Colour transfer (paper Figure "Shape correspondences", supplementary figures)
+# --------------------------------------------------------------------------------------------------------------
+
+def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.ndarray:
+    """RGB in [0, 1] [N, 3], a smooth function of 3D position: ``"distance"`` to the centre of gravity through
+    ``cmap`` (the supplementary's colouring), or ``"position"``: x, y, z rescaled to the bounding box as R, G, B
+    (the main paper's "according to its 3D position")."""
+    import matplotlib
+
+    P = _points(points, "points")
+    if mode == "distance":
+        r = np.linalg.norm(P - P.mean(0), axis=1)
+        return matplotlib.colormaps[cmap](r / max(r.max(), 1e-12))[:, :3]
+    if mode == "position":
+        lo, hi = P.min(0), P.max(0)
+        return (P - lo) / np.maximum(hi - lo, 1e-12)
+    raise ValueError(f"mode must be 'distance' or 'position', got {mode!r}")
+
+
+def transfer_colors(model, latent_ref, latents, n_points: int = 2500, mode: str = "distance"
+                    ) -> tuple[AtlasMesh, np.ndarray, list[AtlasMesh]]:
+    """Colour the reference shape's generated surface by ``position_colors`` and push the colours to other shapes.
+
+    The colour of vertex j is a colour of the template point (patch, uv) of vertex j (the pull-back to the atlas);
+    every shape is generated on the same template grid, so vertex j of every other mesh receives that colour.
+    Returns (reference mesh, colours [n, 3] per template grid vertex, other meshes)."""
+    ref = atlas_mesh(model, latent_ref, n_points)
+    colors = position_colors(ref.V, mode)
+    latents = latents if isinstance(latents, torch.Tensor) else torch.as_tensor(np.asarray(latents))
+    if latents.dim() == 1:
+        latents = latents[None]
+    return ref, colors, [atlas_mesh(model, z, n_points) for z in latents]
+
+
+def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
+    """Per-vertex values [n, c] of a square-patch atlas as K images [K, rows, cols, c] (row = v, column = u), to
+    draw the atlas itself: the template squares coloured by what they carry."""
+    if mesh.template != "square":
+        raise ValueError(f"patch_images needs square patches, this atlas has a {mesh.template} template")
+    values = np.asarray(values)
+    if len(values) != len(mesh.V):
+        raise ValueError(f"values has {len(values)} rows for {len(mesh.V)} vertices")
+    K = int(mesh.patch_ids.max()) + 1
+    first = mesh.coords[mesh.patch_ids == 0]
+    rows, cols = len(np.unique(first[:, 1])), len(np.unique(first[:, 0]))
+    return values.reshape(K, rows, cols, *values.shape[1:])  # square_grid's row-major vertex order
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Measuring correspondences against ground truth
+# --------------------------------------------------------------------------------------------------------------
+
+def project_to_surface(points, V, F) -> np.ndarray:
+    """Nearest point of the mesh (V, F) to each point [N, 3] (exact, libigl)."""
+    import igl
+
+    P = _points(points, "points")
+    V = _points(V, "V")
+    return igl.point_mesh_squared_distance(P, V, np.asarray(F, np.int64))[2]
+
+
+def correspondence_errors(predicted, truth) -> np.ndarray:
+    """Euclidean distance [N] between each predicted position and the true corresponding point."""
+    p, t = _points(predicted, "predicted"), _points(truth, "truth")
+    if p.shape != t.shape:
+        raise ValueError(f"predicted and truth must have the same shape (one prediction per true point), got "
+                         f"{p.shape} and {t.shape}")
+    return np.linalg.norm(p - t, axis=1)
+
+
+def fraction_within(errors, thresholds) -> np.ndarray:
+    """Fraction of errors <= each threshold (the "% of correspondences within r" curve)."""
+    e = np.asarray(errors, np.float64).ravel()
+    if e.size == 0 or not np.isfinite(e).all():
+        raise ValueError("errors must be a non-empty array of finite numbers")
+    t = np.asarray(thresholds, np.float64)
+    return np.searchsorted(np.sort(e), t, side="right") / e.size
+
+
+def error_summary(errors) -> dict:
+    """Statistics of errors [n_pairs, n_vertices]: over all vertices pooled (mean, median, 90th and 95th
+    percentile) and over pairs (mean of the per-pair means, and the best / median / worst pair's mean)."""
+    e = np.asarray(errors, np.float64)
+    if e.ndim != 2 or e.size == 0:
+        raise ValueError(f"errors must be [n_pairs, n_vertices], got shape {e.shape}")
+    per_pair = e.mean(1)
+    return {"mean": float(e.mean()), "median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
+            "p95": float(np.percentile(e, 95)), "pair_best": float(per_pair.min()),
+            "pair_median": float(np.median(per_pair)), "pair_worst": float(per_pair.max()),
+            "n_pairs": int(e.shape[0]), "n_vertices": int(e.shape[1])}
+
+
+def random_pairs(n_shapes: int, n_pairs: int, seed: int = 0) -> list[tuple[int, int]]:
+    """``n_pairs`` distinct ordered pairs (a, b), a != b, of shape indices, drawn uniformly (seeded)."""
+    if n_shapes < 2:
+        raise ValueError(f"need at least 2 shapes to make pairs, got {n_shapes}")
+    total = n_shapes * (n_shapes - 1)
+    if not 1 <= n_pairs <= total:
+        raise ValueError(f"n_pairs must be in 1..{total} for {n_shapes} shapes, got {n_pairs}")
+    flat = np.random.default_rng(seed).choice(total, n_pairs, replace=False)
+    a, r = np.divmod(flat, n_shapes - 1)
+    return [(int(i), int(j + (j >= i))) for i, j in zip(a, r)]
+
+
+def nearest_neighbour_correspondences(V_a, V_b, align: str = "similarity", n_icp_points: int = 2000,
+                                      seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The baseline: align A's points to B's (``"similarity"``: the project's similarity ICP, from the identity,
+    on ``n_icp_points`` random points of each; ``"none"``: as they are), then match each point of A to its nearest
+    point of B. Returns (index into V_b [N_a], the 4x4 alignment applied to A)."""
+    import scipy.spatial
+
+    from .metrics import icp_similarity
+
+    A, B = _points(V_a, "V_a"), _points(V_b, "V_b")
+    M = np.eye(4)
+    if align == "similarity":
+        rng = np.random.default_rng(seed)
+        pick = lambda X: X[rng.choice(len(X), min(n_icp_points, len(X)), replace=False)]
+        _, M = icp_similarity(pick(A), pick(B))
+    elif align != "none":
+        raise ValueError(f"align must be 'similarity' or 'none', got {align!r}")
+    _, index = scipy.spatial.cKDTree(B).query(A @ M[:3, :3].T + M[:3, 3])
+    return index, M
+
+
+def template_vertex_predictions(model, latent) -> np.ndarray:
+    """A mesh template's vertices carried to a shape by its atlas: [n_template_vertices, 3]. Meaningful as a
+    correspondence only when the template shares the shapes' topology -- here the "1 Ref. Human" template is anny's
+    reference body, so its vertex i is every body's vertex i (3D-CODED's use of a template, Groueix et al. 2018)."""
+    if model.cfg.template != "mesh":
+        raise ValueError(f"template_vertex_predictions needs a mesh template, this model's is {model.cfg.template!r}")
+    T = model.template_V.cpu().numpy()
+    return decode_at(model, latent, np.zeros(len(T), np.int64), T)
+
+
+def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int = 10_000, icp_points: int = 2000,
+                             seed: int = 0, progress: bool = True) -> dict:
+    """Correspondence errors on shapes with ground-truth correspondences (``dataset.correspondence_vertices``).
+
+    For each pair (a, b) and each method, every vertex i of A is sent to a predicted position on B and compared
+    with B's vertex i, in B's normalised units. Methods, for each named model:
+
+    - ``"<name>"``: through the atlas (:func:`transfer_points` from A's true vertices, A and B encoded from the
+      dataset's point clouds), the prediction lies on B's *generated* surface;
+    - ``"<name> + snap"``: that prediction moved to the nearest point of B's *true* surface (the baseline's
+      predictions lie there too, so the two are compared on equal terms);
+    - ``"<name>, template vertices"``: only for a mesh template with the dataset's vertex count (see
+      :func:`template_vertex_predictions`): B's vertex i predicted without A at all;
+
+    and the baselines ``"NN, no alignment"`` and ``"NN after ICP"`` (:func:`nearest_neighbour_correspondences`).
+
+    Returns {"errors": {method: float32 [n_pairs, n_vertices]}, "scale": metres (dataset units) per normalised
+    unit of each pair's B [n_pairs], "pairs": pairs}."""
+    from tqdm.auto import tqdm
+
+    pairs = [(int(a), int(b)) for a, b in pairs]
+    if not pairs:
+        raise ValueError("no pairs to evaluate")
+    if dataset.correspondence_vertices(0) is None:
+        raise ValueError(f"{type(dataset).__name__} has no ground-truth correspondences")
+    bodies = sorted({i for p in pairs for i in p})
+    if bodies[0] < 0 or bodies[-1] >= len(dataset):
+        raise ValueError(f"pair indices must be in [0, {len(dataset)}), got {bodies[0]}..{bodies[-1]}")
+    truth = {i: dataset.correspondence_vertices(i).astype(np.float64) for i in bodies}
+    faces = {i: dataset.ground_truth_mesh(i)[1] for i in bodies}
+    counts = {len(v) for v in truth.values()}
+    if len(counts) != 1:
+        raise ValueError(f"shapes do not share one vertex count ({sorted(counts)}): no vertex-to-vertex truth")
+    clouds = torch.stack([dataset[i]["points"] for i in bodies])
+    errors: dict[str, list] = {}
+    steps = tqdm(total=len(models) * (len(bodies) + len(pairs)) + len(pairs), desc="correspondences",
+                 disable=not progress)
+    for name, model in models.items():
+        latents = dict(zip(bodies, shape_latents(model, clouds)))
+        lookup = {}  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
+        for i in bodies:
+            lookup[i] = nearest_atlas_coordinates(atlas_mesh(model, latents[i], n_atlas_points), truth[i])[:2]
+            steps.update()
+        direct = model.cfg.template == "mesh" and len(model.template_V) == next(iter(counts))
+        for a, b in pairs:
+            pred = decode_at(model, latents[b], *lookup[a])
+            errors.setdefault(name, []).append(correspondence_errors(pred, truth[b]))
+            snapped = project_to_surface(pred, truth[b], faces[b])
+            errors.setdefault(f"{name} + snap", []).append(correspondence_errors(snapped, truth[b]))
+            if direct:
+                pred = template_vertex_predictions(model, latents[b])
+                errors.setdefault(f"{name}, template vertices", []).append(correspondence_errors(pred, truth[b]))
+            steps.update()
+    for k, (a, b) in enumerate(pairs):
+        for label, align in (("NN, no alignment", "none"), ("NN after ICP", "similarity")):
+            index, _ = nearest_neighbour_correspondences(truth[a], truth[b], align, icp_points, seed + k)
+            errors.setdefault(label, []).append(correspondence_errors(truth[b][index], truth[b]))
+        steps.update()
+    steps.close()
+    scale = np.array([dataset.normalization_of(b)[1] for _, b in pairs])
+    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()}, "scale": scale,
+            "pairs": pairs}

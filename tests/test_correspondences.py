@@ -1,0 +1,245 @@
+"""Correspondences through the atlas: inverse lookup, transfers, errors, the nearest-neighbour baseline."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from atlasnet_lib import correspondences as C
+from atlasnet_lib.config import preset
+from atlasnet_lib.models import build_model
+from atlasnet_lib.templates import template_grid
+
+
+class AnalyticAtlas(torch.nn.Module):
+    """A known atlas: patch k maps uv to a bumpy square at x offset 1.5 k (patches 0.5 apart, so the nearest
+    patch is never ambiguous); latent [scale, tx, ty, tz] scales and moves the whole shape."""
+
+    def __init__(self, n_patches=3):
+        super().__init__()
+        self.cfg = SimpleNamespace(template="square", n_patches=n_patches, template_dim=2, latent_dim=4)
+        self.encoder = lambda x: torch.cat([torch.ones(len(x), 1), x.mean(1)], dim=1)
+        self.eval()
+
+    def template_grid(self, n_points):
+        return template_grid("square", self.cfg.n_patches, n_points)
+
+    @staticmethod
+    def surface(patch, uv):
+        u, v = uv[..., 0], uv[..., 1]
+        return torch.stack([u + 1.5 * patch, v, 0.2 * torch.sin(np.pi * u) * torch.sin(np.pi * v)], dim=-1)
+
+    def decode(self, latent, samples):
+        patch = torch.arange(samples.shape[1], dtype=samples.dtype).view(1, -1, 1)  # broadcasts over [B, K, P]
+        g = self.surface(patch, samples)
+        return g * latent[:, 0].view(-1, 1, 1, 1) + latent[:, None, None, 1:]
+
+
+def _random_atlas_points(model, n, latent, seed=0):
+    rng = np.random.default_rng(seed)
+    patch = rng.integers(0, model.cfg.n_patches, n)
+    uv = rng.uniform(0.02, 0.98, (n, 2)).astype(np.float32)
+    return patch, uv, C.decode_at(model, latent, patch, uv)
+
+
+def _random_model(**overrides):
+    torch.manual_seed(0)
+    return build_model(preset("laptop", latent_dim=32, decoder_widths=(32, 32), **overrides)).eval()
+
+
+def test_decode_at_evaluates_each_point_on_its_own_patch():
+    model = AnalyticAtlas()
+    z = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    patch, uv, pts = _random_atlas_points(model, 200, z)
+    expected = AnalyticAtlas.surface(torch.from_numpy(patch).float(), torch.from_numpy(uv)).numpy()
+    np.testing.assert_allclose(pts, expected, atol=1e-6)
+
+
+def test_decode_at_matches_the_generated_mesh_vertices_in_any_order():
+    model = _random_model(n_patches=5)
+    z = torch.randn(32)
+    mesh = C.atlas_mesh(model, z, 500)
+    order = np.random.default_rng(1).permutation(len(mesh.V))
+    np.testing.assert_allclose(C.decode_at(model, z, mesh.patch_ids[order], mesh.coords[order]), mesh.V[order],
+                               atol=1e-5)
+
+
+def test_nearest_atlas_coordinates_recover_known_patch_and_uv_on_an_analytic_atlas():
+    model = AnalyticAtlas()
+    z = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    patch, uv, pts = _random_atlas_points(model, 500, z)
+    mesh = C.atlas_mesh(model, z, 3 * 60 * 60)
+    found_patch, found_uv, sq = C.nearest_atlas_coordinates(mesh, pts)
+    assert (found_patch == patch).all()
+    assert np.abs(found_uv - uv).max() < 2e-3  # a 60 x 60 grid: spacing 0.017, linear interpolation inside it
+    assert np.sqrt(sq).max() < 1e-3
+
+
+def test_transfer_points_follows_a_known_change_of_latent():
+    model = AnalyticAtlas()
+    za, zb = torch.tensor([1.0, 0.0, 0.0, 0.0]), torch.tensor([2.0, 0.5, -1.0, 3.0])
+    _, _, pts = _random_atlas_points(model, 300, za, seed=2)
+    moved = C.transfer_points(model, za, zb, pts, n_points=3 * 60 * 60)
+    np.testing.assert_allclose(moved, 2.0 * pts + np.array([0.5, -1.0, 3.0]), atol=5e-3)
+
+
+@pytest.mark.parametrize("template", ["square", "sphere"])
+def test_transfer_between_identical_latents_returns_the_atlas_points(template):
+    model = _random_model(template=template, n_patches=25 if template == "square" else 1)
+    z = torch.randn(32)
+    mesh = C.atlas_mesh(model, z, 1000)
+    np.testing.assert_allclose(C.transfer_points(model, z, z, mesh.V, mesh_a=mesh), mesh.V, atol=1e-4)
+
+
+def test_sphere_coordinates_stay_on_the_unit_sphere():
+    model = _random_model(template="sphere", n_patches=1)
+    mesh = C.atlas_mesh(model, torch.randn(32), 500)
+    query = mesh.V[:100] + 0.01 * np.random.default_rng(0).normal(size=(100, 3))
+    _, coords, _ = C.nearest_atlas_coordinates(mesh, query)
+    np.testing.assert_allclose(np.linalg.norm(coords, axis=1), 1.0, atol=1e-5)
+
+
+def test_interpolation_starts_and_ends_at_the_two_latents():
+    za, zb = torch.randn(8), torch.randn(8)
+    z = C.interpolate_latents(za, zb, 5)
+    assert z.shape == (5, 8)
+    torch.testing.assert_close(z[0], za)
+    torch.testing.assert_close(z[-1], zb)
+    torch.testing.assert_close(z[2], (za + zb) / 2)
+
+
+def test_interpolation_meshes_share_one_template_grid():
+    model = _random_model(n_patches=5)
+    meshes = C.interpolation_meshes(model, torch.randn(32), torch.randn(32), weights=3, n_points=500)
+    assert len(meshes) == 3
+    for m in meshes[1:]:
+        assert (m.F == meshes[0].F).all() and (m.patch_ids == meshes[0].patch_ids).all()
+    assert not np.allclose(meshes[0].V, meshes[-1].V)
+
+
+def test_transferred_colours_are_the_reference_colours_at_the_same_template_points():
+    model = _random_model(n_patches=4)
+    ref, colors, others = C.transfer_colors(model, torch.randn(32), torch.randn(2, 32), n_points=400)
+    assert colors.shape == (len(ref.V), 3) and colors.min() >= 0 and colors.max() <= 1
+    np.testing.assert_allclose(colors, C.position_colors(ref.V))
+    assert all((o.coords == ref.coords).all() and (o.patch_ids == ref.patch_ids).all() for o in others)
+    images = C.patch_images(ref, ref.coords)  # each pixel holds its own (u, v): row = v, column = u
+    rows, cols = images.shape[1:3]
+    assert images.shape[0] == 4
+    np.testing.assert_allclose(images[2, :, -1, 0], 1.0)
+    np.testing.assert_allclose(images[2, 0, :, 1], 0.0)
+    np.testing.assert_allclose(images[1, rows - 1, cols // 2], [(cols // 2) / (cols - 1), 1.0], atol=1e-6)
+
+
+def test_correspondence_errors_of_a_known_offset():
+    truth = np.random.default_rng(0).normal(size=(1000, 3))
+    e = C.correspondence_errors(truth + np.array([0.0, 0.3, 0.4]), truth)
+    np.testing.assert_allclose(e, 0.5, atol=1e-12)
+    np.testing.assert_allclose(C.fraction_within(e, [0.49, 0.51, 1.0]), [0.0, 1.0, 1.0])
+    two_pairs = np.stack([e, 2 * e])
+    s = C.error_summary(two_pairs)
+    assert s["mean"] == pytest.approx(0.75) and s["pair_best"] == pytest.approx(0.5)
+    assert s["pair_worst"] == pytest.approx(1.0) and s["n_pairs"] == 2 and s["n_vertices"] == 1000
+
+
+def _lumpy_body(n=3000, seed=0):
+    """An asymmetric cloud (three axes of different length, an off-centre bump): no self-similar rotation."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = 1.0 + 0.3 * np.exp(-8 * ((d - np.array([0.6, 0.6, 0.5])) ** 2).sum(1))
+    return d * r[:, None] * np.array([1.0, 0.6, 0.35])
+
+
+def test_nearest_neighbour_baseline_on_a_rigidly_moved_copy_is_exact():
+    A = _lumpy_body()
+    angle = np.deg2rad(12)
+    R = np.array([[np.cos(angle), 0, np.sin(angle)], [0, 1, 0], [-np.sin(angle), 0, np.cos(angle)]])
+    B = A @ R.T + np.array([0.1, -0.05, 0.08])
+    index, M = C.nearest_neighbour_correspondences(A, B, "similarity", n_icp_points=3000)
+    assert C.correspondence_errors(B[index], B).max() < 1e-6
+    np.testing.assert_allclose(M[:3, :3], R, atol=1e-6)
+    index, _ = C.nearest_neighbour_correspondences(A, B, "none")
+    assert C.correspondence_errors(B[index], B).mean() > 0.01  # without the alignment the copy is mismatched
+
+
+class _CopiesDataset:
+    """Three rigidly moved copies of one mesh: vertex i corresponds across items (like anny's bodies)."""
+
+    def __init__(self):
+        import trimesh
+
+        sphere = trimesh.creation.icosphere(3)
+        V = sphere.vertices * np.array([1.0, 0.6, 0.35])
+        self.F = np.asarray(sphere.faces, np.int64)
+        shifts = [np.zeros(3), np.array([0.05, 0, 0]), np.array([0, -0.04, 0.02])]
+        self.V = [V + s for s in shifts]
+
+    def __len__(self):
+        return len(self.V)
+
+    def correspondence_vertices(self, i):
+        return self.V[i].astype(np.float32)
+
+    def ground_truth_mesh(self, i):
+        return self.V[i], self.F
+
+    def normalization_of(self, i):
+        return np.zeros(3), 0.8
+
+    def __getitem__(self, i):
+        return {"points": torch.from_numpy(self.V[i].astype(np.float32))}
+
+
+def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
+    data = _CopiesDataset()
+    pairs = [(0, 1), (2, 0)]
+    r = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
+                                   progress=False)
+    assert set(r["errors"]) == {"random", "random + snap", "NN, no alignment", "NN after ICP"}
+    assert all(e.shape == (2, len(data.V[0])) for e in r["errors"].values())
+    np.testing.assert_allclose(r["scale"], 0.8)
+    assert r["errors"]["NN after ICP"].max() < 1e-4  # translated copies: ICP undoes the shift exactly
+    again = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
+                                       progress=False)
+    assert all((again["errors"][k] == v).all() for k, v in r["errors"].items())  # deterministic
+
+
+def test_bad_inputs_raise_clear_errors():
+    model = _random_model(n_patches=4)
+    z = torch.randn(32)
+    with pytest.raises(ValueError, match="same shape"):
+        C.correspondence_errors(np.zeros((10, 3)), np.zeros((9, 3)))
+    with pytest.raises(ValueError, match=r"\[N, 3\]"):
+        C.correspondence_errors(np.zeros((10, 2)), np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="NaN"):
+        C.nearest_atlas_coordinates(C.atlas_mesh(model, z, 100), np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match=r"coords must be \[N, 2\]"):
+        C.decode_at(model, z, np.zeros(5, int), np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"patch_ids must be integers in \[0, 4\)"):
+        C.decode_at(model, z, np.full(5, 4), np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="latent_dim=32"):
+        C.atlas_mesh(model, torch.randn(16), 100)
+    with pytest.raises(ValueError, match="one latent code"):
+        C.atlas_mesh(model, torch.randn(2, 32), 100)
+    with pytest.raises(ValueError, match="differ in size"):
+        C.interpolate_latents(torch.randn(8), torch.randn(9))
+    with pytest.raises(ValueError, match="n_pairs"):
+        C.random_pairs(3, 7)
+    with pytest.raises(ValueError, match="align"):
+        C.nearest_neighbour_correspondences(np.zeros((5, 3)), np.zeros((5, 3)), "affine")
+    with pytest.raises(ValueError, match="patch_images needs square"):
+        sphere = _random_model(template="sphere", n_patches=1)
+        C.patch_images(C.atlas_mesh(sphere, z, 100), np.zeros((100, 3)))
+    model.train()
+    with pytest.raises(ValueError, match="training mode"):
+        C.shape_latents(model, torch.zeros(2, 100, 3))
+
+
+def test_random_pairs_are_distinct_ordered_pairs_of_different_shapes_and_seeded():
+    pairs = C.random_pairs(5, 20, seed=3)
+    assert len(set(pairs)) == 20 and all(a != b for a, b in pairs)
+    assert all(0 <= a < 5 and 0 <= b < 5 for a, b in pairs)
+    assert C.random_pairs(5, 8, seed=3) == C.random_pairs(5, 8, seed=3)
+    assert C.random_pairs(50, 8, seed=3) != C.random_pairs(50, 8, seed=4)
