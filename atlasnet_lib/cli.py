@@ -1,4 +1,4 @@
-"""``python -m atlasnet_lib train | evaluate | reconstruct | demo``: presets plus ``--set field=value`` overrides.
+"""``python -m atlasnet_lib train | evaluate | reconstruct | reproduce | notebooks | demo``: presets plus ``--set field=value`` overrides.
 
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
 ``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
@@ -241,6 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
     rp.add_argument("--quiet", action="store_true")
 
+    nb = sub.add_parser("notebooks", help="execute the notebook sequence; write executed copies and figures")
+    nb.add_argument("--out", default="out/notebooks", help="output folder (default: out/notebooks)")
+    nb.add_argument("--only", default=None, help="comma-separated notebook numbers, e.g. 01,03 (default: all)")
+    nb.add_argument("--quick", action="store_true", help="ATLASNET_QUICK=1: smaller runs, every cell executed")
+    nb.add_argument("--timeout", type=_positive(int), default=1800, help="seconds allowed per cell")
+
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
     d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     d.add_argument("--shape", default=None, help="mesh file to fit (default: an airplane of the CC0 set)")
@@ -252,18 +258,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cmd_notebooks(args) -> dict:
+    from .sequence import run_sequence
+
+    only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
+    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout)
+    print(f"executed notebooks and figures in {Path(args.out).resolve()}")
+    return summary
+
+
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "demo": cmd_demo,
-            "reproduce": cmd_reproduce}
+            "reproduce": cmd_reproduce, "notebooks": cmd_notebooks}
 
 
 def main(argv: list[str] | None = None) -> int:
     from .checkpoints import CheckpointError
     from .inputs import InputError
+    from .sequence import SequenceError
 
     args = build_parser().parse_args(argv)
     try:
         result = COMMANDS[args.command](args)
-    except (UsageError, InputError, CheckpointError, FileNotFoundError, ValueError) as exc:
+    except (UsageError, InputError, CheckpointError, FileNotFoundError, ValueError, SequenceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if result is not None:

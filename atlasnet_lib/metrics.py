@@ -252,3 +252,39 @@ def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0
     if augment:
         points, normals = tangent_plane_augment(points, normals, seed=seed + 1)
     return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The paper's second limitation: overlapping patches
+# --------------------------------------------------------------------------------------------------------------
+
+def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> np.ndarray:
+    """Per generated point: True where it lies within ``radius`` of the *interior* of another patch.
+
+    Neighbouring patches always meet along their borders, so touching is no overlap; a point of patch k that sits
+    on patch j away from j's border (its nearest j-sample has uv in [margin, 1 - margin]^2) means two patches
+    cover the same piece of surface -- the redundancy the paper's section 6 names as a limitation of many patches.
+    ``points`` [N, 3], ``patch_ids`` [N] ints, ``uv`` [N, 2] the template coordinate of each point.
+    The test is against the other patch's *samples*, so ``radius`` should be about the grid spacing: a point lying
+    on a regularly sampled patch is within spacing/sqrt(2) of one of its samples.
+    """
+    import scipy.spatial
+
+    p = check_points(points, "patch_overlap: points")
+    ids = np.asarray(patch_ids)
+    uv = np.asarray(uv, dtype=np.float64)
+    if ids.shape != (len(p),) or uv.shape != (len(p), 2):
+        raise ValueError(f"patch_overlap: expected patch_ids [{len(p)}] and uv [{len(p)}, 2], got shapes "
+                         f"{ids.shape} and {uv.shape}")
+    if not radius > 0:
+        raise ValueError(f"patch_overlap: radius must be > 0, got {radius}")
+    interior = np.all((uv >= margin) & (uv <= 1 - margin), axis=1)
+    out = np.zeros(len(p), dtype=bool)
+    for k in np.unique(ids):
+        others = (ids != k) & interior
+        if not others.any():
+            continue
+        mine = ids == k
+        dist, _ = scipy.spatial.cKDTree(p[others]).query(p[mine], k=1, distance_upper_bound=radius)
+        out[mine] = np.isfinite(dist)
+    return out

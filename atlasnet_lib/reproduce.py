@@ -14,6 +14,7 @@ propagated to 3D (AtlasNet), screened Poisson on the predicted oriented points w
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,13 @@ from .losses import chamfer_distance, fscore
 from .meshing import grid_mesh
 from .training import load_model, model_inputs, predict_points
 
-__all__ = ["PAPER_TABLE1", "PAPER_FAUST", "CHECKPOINT_DIR", "table1", "faust_table", "claims", "reproduce"]
+__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_FAUST", "CHECKPOINT_DIR", "table1", "table2",
+           "table3", "faust_table", "claims", "format_table1", "format_faust", "format_table2", "format_table3",
+           "reproduce"]
+
+# Where checkpoints come from: a folder holding <name>.pt, or a function name -> path
+# (e.g. atlasnet_lib.checkpoints.laptop_checkpoint, which retrains under ATLASNET_RETRAIN=1).
+Checkpoints = Path | Callable[[str], Path]
 
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints" / "laptop"
 
@@ -40,6 +47,21 @@ TABLE1_CHECKPOINTS = {
     "Points baseline": "ae_points", "Points baseline + normals": "ae_points_normals",
     "Ours - 1 patch": "ae_1patch", "Ours - 1 sphere": "ae_sphere", "Ours - 5 patches": "ae_5patches",
     "Ours - 25 patches": "ae_25patches",
+}
+# Table 2 (leave-one-category-out, CD x1e3): {category: {"LOO"|"All": (points baseline, 1 patch, 125 patches)}}.
+PAPER_TABLE2 = {
+    "chair": {"LOO": (3.66, 3.43, 2.69), "All": (1.88, 1.97, 1.55)},
+    "car": {"LOO": (3.38, 2.96, 2.49), "All": (1.59, 2.28, 1.56)},
+    "vessel": {"LOO": (2.90, 2.61, 1.81), "All": (1.69, 1.69, 1.23)},  # "watercraft"
+    "airplane": {"LOO": (6.47, 6.15, 3.58), "All": (1.11, 1.04, 0.86)},  # "plane"
+}
+TABLE2_COLUMNS = {"Points baseline": "ae_points", "Ours - 1 patch": "ae_1patch", "Ours - 25 patches": "ae_25patches"}
+# Table 3 (single view, CD x1e3 on 1024 points after ICP): Points baseline and Ours, per category. The paper's
+# cellphone column has no CC0 counterpart here.
+PAPER_TABLE3 = {
+    "airplane": (2.91, 2.54), "bench": (4.39, 3.91), "cabinet": (6.01, 5.39), "car": (4.45, 4.18),
+    "chair": (7.24, 6.77), "display": (5.95, 6.71), "lamp": (7.42, 7.24), "loudspeaker": (10.4, 8.18),
+    "rifle": (1.83, 1.63), "sofa": (6.65, 6.76), "table": (4.83, 4.35), "vessel": (4.65, 4.91),
 }
 # Supplementary FAUST table: CD x1e4, Metro x10.
 PAPER_FAUST = {"25 patches": (15.47, 11.62), "1 Sphere": (15.78, 15.22), "1 Ref. Human": (16.39, 13.46)}
@@ -84,7 +106,7 @@ def _generated_mesh(model, cfg, x: torch.Tensor, budget: Budget, seed: int):
 
 
 @torch.no_grad()
-def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False) -> dict:
+def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True) -> dict:
     """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling)."""
     model, cfg = load_model(path)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
@@ -97,7 +119,7 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
         res = chamfer_distance(pred, batch["points"])
         cds.append(res.loss.item())
         fs.append(fscore(res.dist_xy, res.dist_yx).item())
-        mesh = _generated_mesh(model, cfg, x, budget, seed=i)
+        mesh = _generated_mesh(model, cfg, x, budget, seed=i) if metro else None
         if mesh is not None:
             m = _metro(mesh[0], mesh[1], dataset.ground_truth_mesh(i), budget, seed=i)
             means.append(m[0])
@@ -131,43 +153,110 @@ def _oracles(dataset, budget: Budget, progress: bool) -> dict:
             "Oracle 125K pts": {"chamfer": None, "metro_mean": float(np.mean(mall))}}
 
 
-def table1(budget: Budget, checkpoints: Path = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def _locate(checkpoints: Checkpoints, name: str) -> Path:
+    return checkpoints(name) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
+
+
+def table1(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
     from .data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
     rows = _oracles(test, budget, progress)
     for row, name in TABLE1_CHECKPOINTS.items():
-        rows[row] = evaluate_checkpoint(checkpoints / f"{name}.pt", test, budget, progress)
+        rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress)
     return rows
 
 
-def faust_table(budget: Budget, checkpoints: Path = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def faust_table(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True,
+                dataset=None) -> dict:
+    """The supplementary FAUST table on ``dataset`` (default: the 50 anny test bodies; or e.g.
+    ``FaustDataset(root, split="test")`` for the real FAUST registrations)."""
     from .data import HumansDataset
 
-    test = HumansDataset(split="test", n_points=2500)
-    return {row: evaluate_checkpoint(checkpoints / f"{name}.pt", test, budget, progress)
+    test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
+    return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress)
             for row, name in FAUST_CHECKPOINTS.items()}
 
 
-def claims(t1: dict, faust: dict) -> dict[str, bool]:
-    """The paper's claims, checked on our numbers (Chamfer; lower is better)."""
-    cd = {k: v["chamfer"] for k, v in t1.items()}
-    return {
+def table2(category: str = "chair", checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
+    """Leave-one-category-out (Table 2): CD of the models trained on every category ("All") and on every category
+    but ``category`` ("LOO"), on ``category``'s test shapes -- the same shapes for both, so the rows compare.
+    The LOO checkpoints are ``<name>_no_<category>`` (scripts/train_checkpoints.py). Chamfer only, so no budget."""
+    from .data import ShapeNetDataset, preprocess_objects
+
+    preprocess_objects()
+    test = ShapeNetDataset(split="test", categories=[category], n_points=2500)
+    if len(test) == 0:
+        raise ValueError(f"table2: no test shapes of category {category!r}")
+    budget = Budget(None, 0, 0, 0)
+    rows = {}
+    for label, suffix in (("LOO", f"_no_{category}"), ("All", "")):
+        for column, name in TABLE2_COLUMNS.items():
+            res = evaluate_checkpoint(_locate(checkpoints, name + suffix), test, budget, progress, metro=False)
+            rows.setdefault(label, {})[column] = res
+    return rows
+
+
+@torch.no_grad()
+def table3(checkpoints: Checkpoints = CHECKPOINT_DIR, n_points: int = 1024, n_shapes: int | None = None,
+           progress: bool = True) -> dict:
+    """Single-view reconstruction per category (Table 3): Chamfer x1e3 on ``n_points`` points after aligning the
+    prediction to the ground truth by ICP over similarity transforms (the paper's protocol), for the single-view
+    Points baseline and AtlasNet (25 patches, frozen auto-encoder decoder). Each test shape is seen through its
+    first render. Returns {column: {category: mean CD}} with a category-wise "mean"."""
+    from .data import ShapeNetDataset, preprocess_objects
+    from .metrics import icp_similarity, subsample
+
+    preprocess_objects()
+    test = ShapeNetDataset(split="test", n_points=2500)
+    n = len(test) if n_shapes is None else min(n_shapes, len(test))
+    out = {}
+    for column, name in (("Points baseline", "svr_points"), ("Ours - 25 patches", "svr_25patches")):
+        model, cfg = load_model(_locate(checkpoints, name))
+        per_cat: dict[str, list[float]] = {}
+        before = []
+        for i in tqdm(range(n), desc=name, disable=not progress, leave=False):
+            item = test[i]
+            batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
+            pred = predict_points(model, model_inputs(batch, cfg, torch.device("cpu")), cfg, regular=True)
+            pred = subsample(pred[0, :, :3].numpy(), n_points, seed=i)
+            gt = subsample(item["points"].numpy(), n_points, seed=i + 1)
+            aligned, _ = icp_similarity(pred, gt)
+            gt_t = torch.from_numpy(gt)[None].float()
+            before.append(chamfer_distance(torch.from_numpy(pred)[None].float(), gt_t).loss.item())
+            cd = chamfer_distance(torch.from_numpy(aligned)[None].float(), gt_t)
+            per_cat.setdefault(item["category"], []).append(cd.loss.item())
+        means = {c: float(np.mean(v)) for c, v in sorted(per_cat.items())}
+        means["mean"] = float(np.mean(list(means.values())))
+        means["shape_mean_before_icp"] = float(np.mean(before))  # how much ICP changes the figure
+        out[column] = means
+    return out
+
+
+def claims(t1: dict | None, faust: dict | None) -> dict[str, bool]:
+    """The paper's claims, checked on our numbers (Chamfer; lower is better); either table may be None."""
+    checked = {}
+    if t1 is not None:
+        cd = {k: v["chamfer"] for k, v in t1.items()}
+        checked.update({
         "25 patches beat the Points baseline (CD)": cd["Ours - 25 patches"] < cd["Points baseline"],
         "more patches are no worse (CD: 25 <= 5 <= 1)":
             cd["Ours - 25 patches"] <= cd["Ours - 5 patches"] <= cd["Ours - 1 patch"],
         "1 sphere beats 1 patch (CD)": cd["Ours - 1 sphere"] < cd["Ours - 1 patch"],
         "predicting normals worsens the baseline's CD": cd["Points baseline + normals"] >= cd["Points baseline"],
-        "FAUST: 25 patches no worse than the sphere (CD)": faust["25 patches"]["chamfer"] <= faust["1 Sphere"]["chamfer"],
-    }
+        })
+    if faust is not None:
+        checked["FAUST: 25 patches no worse than the sphere (CD)"] = (faust["25 patches"]["chamfer"]
+                                                                     <= faust["1 Sphere"]["chamfer"])
+    return checked
 
 
 def _fmt(x, scale, digits=2):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x * scale:.{digits}f}"
 
 
-def format_tables(t1: dict, faust: dict) -> str:
+def format_table1(t1: dict) -> str:
     lines = ["Table 1 analogue (CC0 ShapeNet-lite test split): CD x1e3 on 2500 points, Metro x10, F-score@0.001",
              f"{'method':28s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s} {'Metro max':>9s} {'F':>6s}"]
     for row, (pcd, pmetro) in PAPER_TABLE1.items():
@@ -177,12 +266,51 @@ def format_tables(t1: dict, faust: dict) -> str:
             continue
         lines.append(f"{row:28s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
                      f"{_fmt(pmetro, 1):>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
-    lines += ["", "FAUST analogue (anny humans, 50 test bodies): CD x1e4, Metro x10",
+    return "\n".join(lines)
+
+
+def format_faust(faust: dict) -> str:
+    n = next(iter(faust.values()))["n_shapes"]
+    lines = [f"FAUST analogue ({n} test bodies): CD x1e4, Metro x10",
               f"{'method':28s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s}"]
     for row, (pcd, pmetro) in PAPER_FAUST.items():
         r = faust[row]
         lines.append(f"{row:28s} {_fmt(r['chamfer'], 1e4):>7s} {_fmt(pcd, 1):>6s} {_fmt(r['metro_mean'], 10):>7s} "
                      f"{_fmt(pmetro, 1):>6s}")
+    return "\n".join(lines)
+
+
+def format_tables(t1: dict, faust: dict) -> str:
+    return format_table1(t1) + "\n\n" + format_faust(faust)
+
+
+def format_table2(t2: dict, category: str) -> str:
+    paper = PAPER_TABLE2.get(category)
+    n = next(iter(t2["All"].values()))["n_shapes"]
+    lines = [f"Table 2 analogue: {category} ({n} test shapes), CD x1e3; paper's last column is 125 patches",
+             f"{'':5s} {'Points baseline':>16s} {'paper':>6s} {'Ours 1 patch':>13s} {'paper':>6s} "
+             f"{'Ours 25 patches':>16s} {'paper':>6s}"]
+    for label in ("LOO", "All"):
+        r = t2[label]
+        p = paper[label] if paper else (None, None, None)
+        lines.append(f"{label:5s} {_fmt(r['Points baseline']['chamfer'], 1e3):>16s} {_fmt(p[0], 1):>6s} "
+                     f"{_fmt(r['Ours - 1 patch']['chamfer'], 1e3):>13s} {_fmt(p[1], 1):>6s} "
+                     f"{_fmt(r['Ours - 25 patches']['chamfer'], 1e3):>16s} {_fmt(p[2], 1):>6s}")
+    return "\n".join(lines)
+
+
+def format_table3(t3: dict) -> str:
+    cats = [c for c in next(iter(t3.values())) if c not in ("mean", "shape_mean_before_icp")]
+    short = {c: c[:4] for c in cats}
+    head = f"{'':22s}" + "".join(f"{short[c]:>6s}" for c in cats) + f"{'mean':>7s}"
+    lines = ["Table 3 analogue: single-view CD x1e3 on 1024 points after ICP (similarity), per category", head]
+    for column, paper_col in (("Points baseline", 0), ("Ours - 25 patches", 1)):
+        r = t3[column]
+        lines.append(f"{column:22s}" + "".join(f"{r[c] * 1e3:6.2f}" for c in cats) + f"{r['mean'] * 1e3:7.2f}")
+        paper = [PAPER_TABLE3[c][paper_col] for c in cats]  # the paper's mean also has cellphone
+        lines.append(f"{'  paper':22s}" + "".join(f"{p:6.2f}" for p in paper) + f"{np.mean(paper):7.2f}")
+    lines.append("shape-wise mean without ICP: " + ", ".join(f"{c} {r['shape_mean_before_icp'] * 1e3:.2f}"
+                                                          for c, r in t3.items()))
     return "\n".join(lines)
 
 

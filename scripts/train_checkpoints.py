@@ -22,6 +22,14 @@ REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "checkpoints" / "laptop"
 RUNS = REPO / "runs"
 HUMANS = ["--set", "epochs=50", "--set", "lr_steps=38,46"]
+# Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
+CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
+              "table", "vessel"]
+
+
+def all_but(category: str) -> list[str]:
+    return ["--categories", ",".join(c for c in CATEGORIES if c != category)]
+
 
 # name: (data, CLI arguments after the common ones)
 CHECKPOINTS = {
@@ -38,6 +46,9 @@ CHECKPOINTS = {
     "humans_sphere": ("humans", HUMANS + ["--set", "template=sphere", "--set", "n_patches=1"]),
     "humans_ref_human": ("humans", HUMANS + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1"]),
+    "ae_25patches_no_chair": ("objects", all_but("chair")),
+    "ae_points_no_chair": ("objects", ["--set", "model=points", *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", ["--set", "n_patches=1", *all_but("chair")]),
 }
 
 

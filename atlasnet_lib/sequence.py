@@ -1,0 +1,110 @@
+"""Execute the notebook sequence (the project's main job) and collect the executed notebooks and their figures.
+
+    python -m atlasnet_lib notebooks [--out out/notebooks] [--only 01,03] [--quick]
+
+Each notebook runs in a fresh kernel with ``notebooks/`` as its working directory, exactly as a reader's JupyterLab
+would run it (default mode: checkpoints loaded, nothing retrained, unless ``ATLASNET_RETRAIN=1``). The executed copy
+goes to ``OUT/<name>.ipynb``, every PNG it displayed to ``OUT/figures/<name>_<cell>_<k>.png``, files the notebook
+writes itself to ``OUT/<name>/`` (its ``ATLASNET_OUT``), and ``OUT/summary.json`` records the wall time and status of
+each. A failing cell stops the run with one error naming the notebook and the cell; the partly executed notebook is
+still written, so the traceback can be read in it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import time
+from pathlib import Path
+
+from .data.paths import atomic_write
+
+__all__ = ["NOTEBOOK_DIR", "notebook_paths", "run_sequence", "SequenceError"]
+
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+
+
+class SequenceError(RuntimeError):
+    """A notebook of the sequence failed."""
+
+
+def notebook_paths(only: list[str] | None = None, directory: Path = NOTEBOOK_DIR) -> list[Path]:
+    """The numbered notebooks (``NN_name.ipynb``) in order; ``only``: prefixes such as ``["01", "03"]``."""
+    if not directory.is_dir():
+        raise FileNotFoundError(f"{directory}: the notebooks folder is missing (run from a clone of the project)")
+    paths = sorted(p for p in directory.glob("[0-9][0-9]_*.ipynb"))
+    if only:
+        unknown = [o for o in only if not any(p.name.startswith(o) for p in paths)]
+        if unknown:
+            raise ValueError(f"no notebook matches {unknown}; have {[p.name for p in paths]}")
+        paths = [p for p in paths if any(p.name.startswith(o) for o in only)]
+    return paths
+
+
+def _figures(nb, name: str, out: Path) -> list[str]:
+    written = []
+    for c, cell in enumerate(nb.cells):
+        k = 0
+        for output in cell.get("outputs", []):
+            png = output.get("data", {}).get("image/png")
+            if png:
+                path = out / f"{name}_{c:02d}_{k}.png"
+                data = base64.b64decode(png)
+                atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+                written.append(path.name)
+                k += 1
+    return written
+
+
+def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | None = None, quick: bool = False,
+                 timeout: int = 1800, progress: bool = True, directory: Path = NOTEBOOK_DIR) -> dict:
+    """Execute the notebooks in order; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}."""
+    import nbformat
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError
+    from tqdm.auto import tqdm
+
+    out = Path(out).resolve()
+    paths = notebook_paths(only, Path(directory))
+    summary: dict = {"quick": quick, "notebooks": {}}
+    env_before = {k: os.environ.get(k) for k in ("ATLASNET_QUICK", "ATLASNET_OUT")}
+    try:
+        for path in tqdm(paths, desc="notebooks", disable=not progress):
+            name = path.stem
+            nb = nbformat.read(path, as_version=4)
+            os.environ["ATLASNET_OUT"] = str(out / name)
+            if quick:
+                os.environ["ATLASNET_QUICK"] = "1"
+            else:
+                os.environ.pop("ATLASNET_QUICK", None)
+            client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                                    resources={"metadata": {"path": str(path.parent)}})
+            started = time.time()
+            error = None
+            try:
+                client.execute()
+            except CellExecutionError as exc:
+                error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+            seconds = round(time.time() - started, 1)
+            atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
+            figures = _figures(nb, name, out / "figures")
+            summary["notebooks"][name] = {"seconds": seconds, "figures": len(figures),
+                                          "status": "error" if error else "ok"}
+            _write_summary(out, summary)
+            if error:
+                raise SequenceError(f"{path.name} failed after {seconds:.0f} s: {error} "
+                                    f"(the executed copy with the traceback: {out / path.name})")
+            if progress:
+                tqdm.write(f"{path.name}: {seconds / 60:.1f} min, {len(figures)} figures")
+    finally:
+        for k, v in env_before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return summary
+
+
+def _write_summary(out: Path, summary: dict) -> None:
+    atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))

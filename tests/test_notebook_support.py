@@ -1,0 +1,103 @@
+"""The pieces the notebooks stand on: checkpoint lookup, the overlap measure, the Table 2/3 builders and the
+notebook-sequence runner (the README's main job)."""
+
+import json
+
+import nbformat
+import numpy as np
+import pytest
+
+from atlasnet_lib.checkpoints import LAPTOP_DIR, laptop_checkpoint
+from atlasnet_lib.metrics import patch_overlap
+from atlasnet_lib.sequence import SequenceError, notebook_paths, run_sequence
+from atlasnet_lib.templates import square_grid
+
+
+def test_laptop_checkpoint_returns_the_committed_file_by_default():
+    path = laptop_checkpoint("ae_25patches", retrain=False)
+    assert path == LAPTOP_DIR / "ae_25patches.pt" and path.is_file()
+
+
+def test_laptop_checkpoint_names_the_known_ones_when_unknown():
+    with pytest.raises(FileNotFoundError, match="no such laptop checkpoint record; known: .*ae_25patches"):
+        laptop_checkpoint("ae_999patches")
+
+
+def _square(offset, n=20):
+    uv, _ = square_grid(n)
+    return np.c_[uv + offset, np.zeros(len(uv))], uv
+
+
+def test_patch_overlap_flags_a_patch_lying_on_another_patch_interior():
+    a, uv_a = _square([0.0, 0.0])
+    b, uv_b = _square([0.5, 0.0])  # covers the right half of patch 0
+    points, uv = np.r_[a, b], np.r_[uv_a, uv_b]
+    ids = np.repeat([0, 1], len(a))
+    over = patch_overlap(points, ids, uv, radius=0.06)  # grid spacing 1/19
+    # points of patch 1 over the interior of patch 0 are flagged; patch 1's far half is not
+    above_interior = (b[:, 0] < 0.85) & (b[:, 1] > 0.15) & (b[:, 1] < 0.85)
+    assert over[len(a):][above_interior].all()
+    assert not over[len(a):][b[:, 0] > 1.05].any()
+
+
+def test_patch_overlap_does_not_count_patches_that_only_touch_along_a_border():
+    a, uv_a = _square([0.0, 0.0])
+    b, uv_b = _square([1.0, 0.0])  # shares the edge x = 1
+    over = patch_overlap(np.r_[a, b], np.repeat([0, 1], len(a)), np.r_[uv_a, uv_b], radius=0.06)
+    assert not over.any()
+
+
+def test_patch_overlap_rejects_mismatched_shapes():
+    a, uv = _square([0.0, 0.0])
+    with pytest.raises(ValueError, match=r"expected patch_ids \[400\] and uv \[400, 2\]"):
+        patch_overlap(a, np.zeros(10), uv, radius=0.1)
+
+
+def test_table3_reports_every_category_seen_and_their_mean():
+    from atlasnet_lib.reproduce import format_table3, table3
+
+    t3 = table3(n_shapes=3, progress=False)
+    for column in ("Points baseline", "Ours - 25 patches"):
+        cats = {k: v for k, v in t3[column].items() if k not in ("mean", "shape_mean_before_icp")}
+        assert cats and all(v > 0 for v in cats.values())
+        assert t3[column]["mean"] == pytest.approx(np.mean(list(cats.values())))
+    assert "paper" in format_table3(t3)
+
+
+def _notebook(path, source):
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(source)]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(nb, path)
+
+
+def test_notebook_paths_are_the_numbered_sequence_in_order():
+    names = [p.name for p in notebook_paths()]
+    assert names == sorted(names) and names[0].startswith("00_") and all(n[:2].isdigit() for n in names)
+    with pytest.raises(ValueError, match="no notebook matches"):
+        notebook_paths(["99"])
+
+
+def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
+    src = tmp_path / "nbs"
+    src.mkdir()
+    _notebook(src / "00_plot.ipynb", "import os\nimport matplotlib.pyplot as plt\nplt.plot([0, 1]); plt.show()\n"
+              "print(os.getcwd(), os.environ['ATLASNET_OUT'], os.environ.get('ATLASNET_QUICK'))")
+    summary = run_sequence(tmp_path / "out", quick=True, progress=False, directory=src)
+    assert summary["notebooks"]["00_plot"]["status"] == "ok"
+    executed = nbformat.read(tmp_path / "out" / "00_plot.ipynb", as_version=4)
+    text = "".join(o.get("text", "") for o in executed.cells[0].outputs)
+    assert str(src) in text and str(tmp_path / "out" / "00_plot") in text and text.strip().endswith("1")
+    assert list((tmp_path / "out" / "figures").glob("00_plot_00_*.png"))
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_plot"]["figures"] >= 1
+
+
+def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_path):
+    src = tmp_path / "nbs"
+    src.mkdir()
+    _notebook(src / "00_fails.ipynb", "raise RuntimeError('broken on purpose')")
+    _notebook(src / "01_never.ipynb", "print('should not run')")
+    with pytest.raises(SequenceError, match="00_fails.ipynb failed"):
+        run_sequence(tmp_path / "out", progress=False, directory=src)
+    assert "broken on purpose" in (tmp_path / "out" / "00_fails.ipynb").read_text()
+    assert not (tmp_path / "out" / "01_never.ipynb").exists()
