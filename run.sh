@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up and go. Two commands (see README):
-#   bash run.sh main   -- set up, then run the main job on the embedded default (writes out/)
+#   bash run.sh main   -- set up, then execute the notebook sequence on the embedded default (writes out/notebooks/)
 #   bash run.sh test   -- set up, then run the whole test suite (unit tests + notebooks)
 # Set-up is idempotent: a venv in .venv (or $ATLASNET_VENV), torch 2.13.0 CPU installed *first* so that nothing
 # can pull a multi-GB CUDA build, then this package with its notebook and test extras.
@@ -32,7 +32,7 @@ case "${1:-}" in
   main)
     setup
     shift
-    exec "$PY" -m atlasnet_lib demo --out out/demo "$@"
+    exec "$PY" -m atlasnet_lib notebooks --out out/notebooks "$@"
     ;;
   test)
     setup
