@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["render_mesh", "image_grid"]
+__all__ = ["render_mesh", "render_points", "image_grid"]
 
 
 def render_mesh(V, F, vertex_colors=None, azimuth: float = 30.0, elevation: float = 25.0, size: int = 220
@@ -25,6 +25,50 @@ def render_mesh(V, F, vertex_colors=None, azimuth: float = 30.0, elevation: floa
     images, _ = render_views(np.asarray(V, np.float64), np.asarray(F), colors, size=size,
                              views=[(azimuth, elevation)])
     return images[0]
+
+
+def render_points(points, colors=None, azimuth: float = 30.0, elevation: float = 25.0, size: int = 220,
+                  radius: int = 1) -> np.ndarray:
+    """RGBA uint8 image of a point cloud seen by the same camera as :func:`render_mesh` (so the two line up in a
+    figure): perspective projection, painter's order (far points first), discs of ``radius`` pixels, coloured by
+    ``colors`` [n, 3] in 0..1 or else by depth."""
+    from .data.render import DISTANCE, FOV_DEGREES
+
+    P = np.asarray(points, np.float64)[:, :3]
+    center = (P.max(0) + P.min(0)) / 2
+    P = (P - center) / max(np.linalg.norm(P - center, axis=1).max(), 1e-12)
+    az, el = np.deg2rad(azimuth), np.deg2rad(elevation)
+    eye = DISTANCE * np.array([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)])
+    forward = -eye / np.linalg.norm(eye)
+    right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = P - eye
+    depth = rel @ forward
+    half = np.tan(np.deg2rad(FOV_DEGREES) / 2)
+    x = (rel @ right) / depth / half  # in [-1, 1] inside the frame
+    y = (rel @ up) / depth / half
+    col = np.clip(((x + 1) / 2 * size).astype(int), 0, size - 1)
+    row = np.clip(((1 - y) / 2 * size).astype(int), 0, size - 1)
+    if colors is None:
+        import matplotlib
+
+        t = (depth - depth.min()) / max(np.ptp(depth), 1e-12)
+        rgb = matplotlib.colormaps["viridis"](1 - t)[:, :3]
+    else:
+        rgb = np.asarray(colors, np.float64)[:, :3]
+        rgb = rgb / 255.0 if rgb.max() > 1.0 else rgb
+    image = np.ones((size, size, 4))
+    image[..., 3] = 0.0
+    offsets = [(dr, dc) for dr in range(-radius, radius + 1) for dc in range(-radius, radius + 1)
+               if dr * dr + dc * dc <= radius * radius + radius]
+    r = np.concatenate([np.clip(row + dr, 0, size - 1) for dr, _ in offsets])
+    c = np.concatenate([np.clip(col + dc, 0, size - 1) for _, dc in offsets])
+    d = np.tile(depth, len(offsets))
+    order = np.argsort(-d, kind="stable")  # far first: with repeated pixels numpy keeps the last (nearest) write
+    image[r[order], c[order], :3] = np.tile(rgb, (len(offsets), 1))[order]
+    image[r[order], c[order], 3] = 1.0
+    return (image * 255 + 0.5).astype(np.uint8)
 
 
 def image_grid(images, titles=None, ncols: int = 5, cell: float = 2.2, row_labels=None, suptitle: str | None = None):
