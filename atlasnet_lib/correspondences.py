@@ -10,7 +10,7 @@ needed to transfer colours or points between shapes, and nothing in training ask
     3D -> atlas         nearest_atlas_coordinates: nearest point of the generated surface, its (patch, coordinate)
     atlas -> 3D         decode_at: evaluate a shape's atlas at arbitrary (patch, coordinate)
     transfers           transfer_points, transfer_colors (+ position_colors, patch_images for pictures)
-    measuring           correspondence_errors, fraction_within, error_summary, random_pairs,
+    measuring           correspondence_errors, vertex_areas, fraction_within, error_summary, random_pairs,
                         nearest_neighbour_correspondences (the baseline), correspondence_benchmark
 
 Template coordinates are d-dimensional: uv in [0, 1]^2 for square patches, a unit vector for the sphere, a point
@@ -26,8 +26,9 @@ import torch
 
 __all__ = ["AtlasMesh", "shape_latents", "interpolate_latents", "interpolation_meshes", "atlas_mesh", "decode_at",
            "nearest_atlas_coordinates", "transfer_points", "position_colors", "transfer_colors", "patch_images",
-           "project_to_surface", "correspondence_errors", "fraction_within", "error_summary", "random_pairs",
-           "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark"]
+           "project_to_surface", "correspondence_errors", "vertex_areas", "fraction_within", "error_summary",
+           "random_pairs", "nearest_neighbour_correspondences", "template_vertex_predictions",
+           "correspondence_benchmark"]
 
 
 @dataclass
@@ -137,12 +138,35 @@ def atlas_mesh(model, latent, n_points: int = 2500, chunk: int = 20_000) -> Atla
                      model.cfg.template)
 
 
+def _single_patch_decoders(model) -> list | None:
+    """One-patch copies of an AtlasNet's PatchDecoder (same weights), so a point costs one patch MLP, not K.
+
+    None when the model's decoder is not a PatchDecoder (then :func:`decode_at` pads instead)."""
+    from .models import PatchDecoder
+
+    decoder = getattr(model, "decoder", None)
+    if not isinstance(decoder, PatchDecoder) or decoder.n_patches == 1:
+        return None
+    cfg, K = model.cfg, decoder.n_patches
+    state = decoder.state_dict()
+    copies = []
+    for k in range(K):
+        one = PatchDecoder(1, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection,
+                           cfg.batch_norm, cfg.activation, cfg.output_activation, decoder.eps, decoder.momentum)
+        # Per-patch tensors are [K, ...] (weights, biases) or [K * width] (batch-norm): slice patch k of each.
+        one.load_state_dict({name: t if t.dim() == 0 else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
+                             if t.shape[0] == K else t.reshape(K, -1)[k] for name, t in state.items()})
+        copies.append(one.eval())
+    return copies
+
+
 @torch.no_grad()
 def decode_at(model, latent, patch_ids, coords) -> np.ndarray:
     """Points [N, 3] of one shape's atlas at template coordinates ``coords`` [N, d] on patches ``patch_ids`` [N].
 
-    The decoder evaluates every patch on the same number of samples, so points are grouped by patch and padded;
-    in eval mode each point's output depends on its own coordinate only, so padding changes nothing."""
+    In eval mode each point's output depends on its own coordinate only. Points are grouped by patch; an AtlasNet
+    PatchDecoder runs each group through that patch's MLP alone, any other decoder gets every patch padded to the
+    largest group (``decode`` evaluates all K patches on equally many samples)."""
     _check_eval(model)
     z = _latent(latent, model)
     K, d = model.cfg.n_patches, model.cfg.template_dim
@@ -158,13 +182,19 @@ def decode_at(model, latent, patch_ids, coords) -> np.ndarray:
         raise ValueError(f"patch_ids must be integers in [0, {K}), got values {patch_ids.min()}..{patch_ids.max()}")
     if not np.isfinite(coords).all():
         raise ValueError("coords contain NaN or Inf")
+    points = np.empty((len(coords), 3), np.float32)
+    singles = _single_patch_decoders(model)
+    if singles is not None:
+        for k in np.unique(patch_ids):
+            rows = np.flatnonzero(patch_ids == k)
+            points[rows] = singles[k](torch.from_numpy(coords[rows])[None, None], z)[0, 0].numpy()
+        return points
     order = np.argsort(patch_ids, kind="stable")
     counts = np.bincount(patch_ids, minlength=K)
     slot = np.arange(len(order)) - np.repeat(np.cumsum(counts) - counts, counts)  # position within its patch
     samples = np.zeros((K, counts.max(), d), np.float32)
     samples[patch_ids[order], slot] = coords[order]
     out = model.decode(z, torch.from_numpy(samples)[None])[0].numpy()  # [K, Pmax, 3]
-    points = np.empty((len(coords), 3), np.float32)
     points[order] = out[patch_ids[order], slot]
     return points
 
@@ -277,26 +307,62 @@ def correspondence_errors(predicted, truth) -> np.ndarray:
     return np.linalg.norm(p - t, axis=1)
 
 
-def fraction_within(errors, thresholds) -> np.ndarray:
-    """Fraction of errors <= each threshold (the "% of correspondences within r" curve)."""
-    e = np.asarray(errors, np.float64).ravel()
+def vertex_areas(V, F) -> np.ndarray:
+    """Area attached to each vertex [n]: a third of each incident triangle's area (sums to the surface area).
+
+    Weights for summaries that count surface rather than vertices: a body mesh puts a fifth of its vertices on the
+    hands, a few percent of its area."""
+    V = _points(V, "V")
+    F = np.asarray(F, np.int64)
+    if F.ndim != 2 or F.shape[1] != 3 or (F.size and (F.min() < 0 or F.max() >= len(V))):
+        raise ValueError(f"F must be [m, 3] indices into {len(V)} vertices, got shape {F.shape}")
+    tri = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    out = np.zeros(len(V))
+    np.add.at(out, F.ravel(), np.repeat(area / 3.0, 3))
+    return out
+
+
+def _weights_like(weights, e: np.ndarray) -> np.ndarray:
+    w = np.asarray(weights, np.float64)
+    if w.shape != e.shape:
+        raise ValueError(f"weights must have the errors' shape {e.shape}, got {w.shape}")
+    if not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+        raise ValueError("weights must be finite, non-negative and not all zero")
+    return w
+
+
+def fraction_within(errors, thresholds, weights=None) -> np.ndarray:
+    """Fraction of errors <= each threshold (the "% of correspondences within r" curve); with ``weights`` (same
+    shape as ``errors``, e.g. :func:`vertex_areas`), the weighted fraction."""
+    e = np.asarray(errors, np.float64)
     if e.size == 0 or not np.isfinite(e).all():
         raise ValueError("errors must be a non-empty array of finite numbers")
     t = np.asarray(thresholds, np.float64)
-    return np.searchsorted(np.sort(e), t, side="right") / e.size
+    if weights is None:
+        return np.searchsorted(np.sort(e.ravel()), t, side="right") / e.size
+    w = _weights_like(weights, e).ravel()
+    order = np.argsort(e.ravel())
+    cumulative = np.concatenate([[0.0], np.cumsum(w[order])]) / w.sum()
+    return cumulative[np.searchsorted(e.ravel()[order], t, side="right")]
 
 
-def error_summary(errors) -> dict:
+def error_summary(errors, weights=None) -> dict:
     """Statistics of errors [n_pairs, n_vertices]: over all vertices pooled (mean, median, 90th and 95th
-    percentile) and over pairs (mean of the per-pair means, and the best / median / worst pair's mean)."""
+    percentile) and over pairs (mean of the per-pair means, and the best / median / worst pair's mean). With
+    ``weights`` of the same shape (e.g. vertex areas), also the weighted mean ``"weighted_mean"``."""
     e = np.asarray(errors, np.float64)
     if e.ndim != 2 or e.size == 0:
         raise ValueError(f"errors must be [n_pairs, n_vertices], got shape {e.shape}")
     per_pair = e.mean(1)
-    return {"mean": float(e.mean()), "median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
-            "p95": float(np.percentile(e, 95)), "pair_best": float(per_pair.min()),
-            "pair_median": float(np.median(per_pair)), "pair_worst": float(per_pair.max()),
-            "n_pairs": int(e.shape[0]), "n_vertices": int(e.shape[1])}
+    out = {"mean": float(e.mean()), "median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
+           "p95": float(np.percentile(e, 95)), "pair_best": float(per_pair.min()),
+           "pair_median": float(np.median(per_pair)), "pair_worst": float(per_pair.max()),
+           "n_pairs": int(e.shape[0]), "n_vertices": int(e.shape[1])}
+    if weights is not None:
+        w = _weights_like(weights, e)
+        out["weighted_mean"] = float((w * e).sum() / w.sum())
+    return out
 
 
 def random_pairs(n_shapes: int, n_pairs: int, seed: int = 0) -> list[tuple[int, int]]:
@@ -358,8 +424,15 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
 
     and the baselines ``"NN, no alignment"`` and ``"NN after ICP"`` (:func:`nearest_neighbour_correspondences`).
 
-    Returns {"errors": {method: float32 [n_pairs, n_vertices]}, "scale": metres (dataset units) per normalised
-    unit of each pair's B [n_pairs], "pairs": pairs}."""
+    Returns a dict:
+      errors            {method: float32 [n_pairs, n_vertices]} in B's normalised units
+      area_weights      [n_pairs, n_vertices] each vertex's area on B (:func:`vertex_areas`), for area-weighted
+                        summaries
+      scale             dataset units (metres for anny) per normalised unit of each pair's B [n_pairs]
+      surface_distance  {name: float32 [n_bodies, n_vertices]}: each body's true vertices to its own generated
+                        surface, the floor under the atlas's error before snapping
+      pairs, bodies, body_scale   the pairs, the body indices used (in surface_distance's order), their scales
+    """
     from tqdm.auto import tqdm
 
     pairs = [(int(a), int(b)) for a, b in pairs]
@@ -377,30 +450,38 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
         raise ValueError(f"shapes do not share one vertex count ({sorted(counts)}): no vertex-to-vertex truth")
     clouds = torch.stack([dataset[i]["points"] for i in bodies])
     errors: dict[str, list] = {}
+    surface_distance = {}
+
+    def record(method, b, pred):
+        errors.setdefault(method, []).append(correspondence_errors(pred, truth[b]))
+
     steps = tqdm(total=len(models) * (len(bodies) + len(pairs)) + len(pairs), desc="correspondences",
                  disable=not progress)
     for name, model in models.items():
         latents = dict(zip(bodies, shape_latents(model, clouds)))
-        lookup = {}  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
+        lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
         for i in bodies:
-            lookup[i] = nearest_atlas_coordinates(atlas_mesh(model, latents[i], n_atlas_points), truth[i])[:2]
+            patch_ids, coords, sq = nearest_atlas_coordinates(atlas_mesh(model, latents[i], n_atlas_points), truth[i])
+            lookup[i] = patch_ids, coords
+            dist.append(np.sqrt(sq))
             steps.update()
+        surface_distance[name] = np.stack(dist).astype(np.float32)
         direct = model.cfg.template == "mesh" and len(model.template_V) == next(iter(counts))
         for a, b in pairs:
             pred = decode_at(model, latents[b], *lookup[a])
-            errors.setdefault(name, []).append(correspondence_errors(pred, truth[b]))
-            snapped = project_to_surface(pred, truth[b], faces[b])
-            errors.setdefault(f"{name} + snap", []).append(correspondence_errors(snapped, truth[b]))
+            record(name, b, pred)
+            record(f"{name} + snap", b, project_to_surface(pred, truth[b], faces[b]))
             if direct:
-                pred = template_vertex_predictions(model, latents[b])
-                errors.setdefault(f"{name}, template vertices", []).append(correspondence_errors(pred, truth[b]))
+                record(f"{name}, template vertices", b, template_vertex_predictions(model, latents[b]))
             steps.update()
     for k, (a, b) in enumerate(pairs):
         for label, align in (("NN, no alignment", "none"), ("NN after ICP", "similarity")):
             index, _ = nearest_neighbour_correspondences(truth[a], truth[b], align, icp_points, seed + k)
-            errors.setdefault(label, []).append(correspondence_errors(truth[b][index], truth[b]))
+            record(label, b, truth[b][index])
         steps.update()
     steps.close()
     scale = np.array([dataset.normalization_of(b)[1] for _, b in pairs])
-    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()}, "scale": scale,
-            "pairs": pairs}
+    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()}, "scale": scale, "pairs": pairs,
+            "area_weights": np.stack([vertex_areas(truth[b], faces[b]) for _, b in pairs]).astype(np.float32),
+            "surface_distance": surface_distance, "bodies": bodies,
+            "body_scale": np.array([dataset.normalization_of(i)[1] for i in bodies])}

@@ -56,8 +56,9 @@ def test_decode_at_evaluates_each_point_on_its_own_patch():
     np.testing.assert_allclose(pts, expected, atol=1e-6)
 
 
-def test_decode_at_matches_the_generated_mesh_vertices_in_any_order():
-    model = _random_model(n_patches=5)
+@pytest.mark.parametrize("injection", ["add", "concat"])
+def test_decode_at_matches_the_generated_mesh_vertices_in_any_order(injection):
+    model = _random_model(n_patches=5, latent_injection=injection)
     z = torch.randn(32)
     mesh = C.atlas_mesh(model, z, 500)
     order = np.random.default_rng(1).permutation(len(mesh.V))
@@ -143,6 +144,22 @@ def test_correspondence_errors_of_a_known_offset():
     assert s["pair_worst"] == pytest.approx(1.0) and s["n_pairs"] == 2 and s["n_vertices"] == 1000
 
 
+def test_area_weighted_summaries_count_surface_not_vertices():
+    # Two triangles of areas 0.5 and 4.5 sharing no vertex: errors 1 on the small one, 0 on the big one.
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [3, 0, 1], [0, 3, 1]], float)
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    w = C.vertex_areas(V, F)
+    np.testing.assert_allclose(w, [0.5 / 3] * 3 + [1.5] * 3)
+    e = np.array([[1.0, 1, 1, 0, 0, 0]])
+    s = C.error_summary(e, np.array([w]))
+    assert s["mean"] == pytest.approx(0.5) and s["weighted_mean"] == pytest.approx(0.1)
+    np.testing.assert_allclose(C.fraction_within(e, [0.5, 1.0], np.array([w])), [0.9, 1.0])
+    with pytest.raises(ValueError, match="weights must have the errors' shape"):
+        C.error_summary(e, w[:3])
+    with pytest.raises(ValueError, match=r"F must be \[m, 3\]"):
+        C.vertex_areas(V, np.array([[0, 1, 9]]))
+
+
 def _lumpy_body(n=3000, seed=0):
     """An asymmetric cloud (three axes of different length, an off-centre bump): no self-similar rotation."""
     rng = np.random.default_rng(seed)
@@ -201,6 +218,9 @@ def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
     assert all(e.shape == (2, len(data.V[0])) for e in r["errors"].values())
     np.testing.assert_allclose(r["scale"], 0.8)
     assert r["errors"]["NN after ICP"].max() < 1e-4  # translated copies: ICP undoes the shift exactly
+    np.testing.assert_allclose(r["area_weights"].sum(1), [C.vertex_areas(*data.ground_truth_mesh(b)).sum()
+                                                          for _, b in pairs], rtol=1e-5)
+    assert r["bodies"] == [0, 1, 2] and r["surface_distance"]["random"].shape == (3, len(data.V[0]))
     again = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
                                        progress=False)
     assert all((again["errors"][k] == v).all() for k, v in r["errors"].items())  # deterministic
