@@ -15,12 +15,14 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
+import sys
 import time
 from pathlib import Path
 
 from .data.paths import atomic_write
 
-__all__ = ["NOTEBOOK_DIR", "notebook_paths", "run_sequence", "SequenceError"]
+__all__ = ["NOTEBOOK_DIR", "notebook_paths", "run_sequence", "strip_progress_bars", "SequenceError"]
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 
@@ -40,6 +42,31 @@ def notebook_paths(only: list[str] | None = None, directory: Path = NOTEBOOK_DIR
             raise ValueError(f"no notebook matches {unknown}; have {[p.name for p in paths]}")
         paths = [p for p in paths if any(p.name.startswith(o) for o in only)]
     return paths
+
+
+TQDM_TEXT = re.compile(r"^\s*(\S.*: )?\s*\d+%\|")
+
+
+def strip_progress_bars(nb) -> int:
+    """Drop the tqdm progress-bar widgets from a notebook's outputs; returns how many were dropped.
+
+    A saved notebook keeps only the *first* text rendering of a tqdm.auto bar ("0%| | 0/26"), and nbstripout removes
+    the widget state that would redraw it, so on GitHub every finished loop would read as not started. The printed
+    results below each loop say what it did.
+    """
+    dropped = 0
+    for cell in nb.cells:
+        if cell.get("cell_type") != "code":
+            continue
+        keep = []
+        for output in cell.get("outputs", []):
+            data = output.get("data", {})
+            if "application/vnd.jupyter.widget-view+json" in data and TQDM_TEXT.match(data.get("text/plain", "")):
+                dropped += 1
+                continue
+            keep.append(output)
+        cell["outputs"] = keep
+    return dropped
 
 
 def _figures(nb, name: str, out: Path) -> list[str]:
@@ -87,6 +114,7 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
             except CellExecutionError as exc:
                 error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             seconds = round(time.time() - started, 1)
+            strip_progress_bars(nb)
             atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
             figures = _figures(nb, name, out / "figures")
             summary["notebooks"][name] = {"seconds": seconds, "figures": len(figures),
@@ -108,3 +136,13 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
 
 def _write_summary(out: Path, summary: dict) -> None:
     atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))
+
+
+if __name__ == "__main__":  # python -m atlasnet_lib.sequence NB.ipynb ...: strip progress bars in place
+    import nbformat
+
+    for arg in sys.argv[1:]:
+        notebook = nbformat.read(arg, as_version=4)
+        n = strip_progress_bars(notebook)
+        atomic_write(Path(arg), lambda tmp: nbformat.write(notebook, tmp))
+        print(f"{arg}: {n} progress bars removed")
