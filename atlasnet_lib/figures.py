@@ -32,17 +32,12 @@ def render_points(points, colors=None, azimuth: float = 30.0, elevation: float =
     """RGBA uint8 image of a point cloud seen by the same camera as :func:`render_mesh` (so the two line up in a
     figure): perspective projection, painter's order (far points first), discs of ``radius`` pixels, coloured by
     ``colors`` [n, 3] in 0..1 or else by depth."""
-    from .data.render import DISTANCE, FOV_DEGREES
+    from .data.render import FOV_DEGREES, camera_frame
 
     P = np.asarray(points, np.float64)[:, :3]
     center = (P.max(0) + P.min(0)) / 2
     P = (P - center) / max(np.linalg.norm(P - center, axis=1).max(), 1e-12)
-    az, el = np.deg2rad(azimuth), np.deg2rad(elevation)
-    eye = DISTANCE * np.array([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)])
-    forward = -eye / np.linalg.norm(eye)
-    right = np.cross(forward, [0.0, 1.0, 0.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
+    eye, forward, right, up = camera_frame(azimuth, elevation)
     rel = P - eye
     depth = rel @ forward
     half = np.tan(np.deg2rad(FOV_DEGREES) / 2)

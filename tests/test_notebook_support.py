@@ -101,3 +101,17 @@ def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_pa
         run_sequence(tmp_path / "out", progress=False, directory=src)
     assert "broken on purpose" in (tmp_path / "out" / "00_fails.ipynb").read_text()
     assert not (tmp_path / "out" / "01_never.ipynb").exists()
+
+
+def test_render_points_paints_the_nearer_of_two_points_on_one_pixel():
+    from atlasnet_lib.data.render import camera_frame
+    from atlasnet_lib.figures import render_points
+
+    eye, forward, _, _ = camera_frame(30.0, 25.0)
+    # two points on the optical axis (the nearer one drawn first), plus two that fix the normalisation
+    near, far = -0.3 * forward, 0.3 * forward
+    points = np.array([near, far, [1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]])
+    colors = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, 1.0, 0], [0, 1.0, 0]])
+    img = render_points(points, colors, size=101, radius=0)
+    assert tuple(img[50, 50, :3]) == (255, 0, 0)
+    assert img[..., 3].astype(bool).sum() == 3  # the axis pair shares one pixel, nothing else is drawn

@@ -40,14 +40,19 @@ def face_colors(F, vertex_colors):
     return out
 
 
-def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, distance=DISTANCE, fov_deg=FOV_DEGREES):
-    """Ray origins and unit directions for a pinhole camera looking at the origin; rows go top to bottom."""
+def camera_frame(azimuth_deg, elevation_deg, distance=DISTANCE):
+    """The camera's position and its forward / right / up unit vectors, looking at the origin with Y up."""
     az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     eye = distance * np.array([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)])
     forward = -eye / np.linalg.norm(eye)
     right = np.cross(forward, [0.0, 1.0, 0.0])
     right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
+    return eye, forward, right, np.cross(right, forward)
+
+
+def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, distance=DISTANCE, fov_deg=FOV_DEGREES):
+    """Ray origins and unit directions for a pinhole camera looking at the origin; rows go top to bottom."""
+    eye, forward, right, up = camera_frame(azimuth_deg, elevation_deg, distance)
     n = size * supersample
     half = np.tan(np.deg2rad(fov_deg) / 2)
     s = (np.arange(n) + 0.5) / n * 2 - 1                    # pixel centres in [-1, 1]
