@@ -28,6 +28,17 @@ setup() {
   fi
 }
 
+browser() {  # Debian's Chromium for tests/test_browser.py: Playwright drives it and never downloads a browser
+  [ -x /usr/bin/chromium ] && return
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "installing Debian's chromium for the browser test ..." >&2
+    apt-get update -qq >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+  else
+    echo "note: /usr/bin/chromium is missing (sudo apt-get install chromium): the browser test will be skipped" >&2
+  fi
+}
+
 case "${1:-}" in
   main)
     setup
@@ -36,6 +47,7 @@ case "${1:-}" in
     ;;
   test)
     setup
+    browser
     shift
     # Notebooks run in quick mode (smaller trainings and samples, every cell executed), each under a timeout.
     ATLASNET_QUICK=1 exec "$PY" -m pytest --nbmake --nbmake-timeout=900 tests notebooks "$@"

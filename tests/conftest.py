@@ -10,3 +10,8 @@ def data_caches():
     report = ensure_caches()
     assert not report["objects"]["skipped"], report["objects"]["skipped"]
     return cache_root()
+
+
+# The deliberately broken notebooks are inputs of tests/test_browser.py (a test of the test), not notebooks to run
+# with nbmake.
+collect_ignore_glob = ["browser/*.ipynb"]
