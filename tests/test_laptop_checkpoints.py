@@ -1,6 +1,7 @@
 """The committed laptop checkpoints: small, documented, and re-evaluating to the numbers recorded beside them."""
 
 import json
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -31,8 +32,11 @@ def test_checkpoints_are_small_and_documented():
 @pytest.mark.parametrize("name", PRESENT)
 def test_checkpoint_reevaluates_to_its_recorded_test_chamfer(name, data_caches):
     record = json.loads((CHECKPOINT_DIR / f"{name}.json").read_text())
+    trained = shlex.split(record["command"])
+    # leave-one-category-out checkpoints recorded their test Chamfer on the categories they were trained on
+    categories = trained[trained.index("--categories"):][:2] if "--categories" in trained else []
     proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "evaluate", "--checkpoint",
-                           str(CHECKPOINT_DIR / f"{name}.pt"), "--data", record["data_spec"]],
+                           str(CHECKPOINT_DIR / f"{name}.pt"), "--data", record["data_spec"], *categories],
                           capture_output=True, text=True, cwd=REPO, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
