@@ -115,3 +115,22 @@ def test_render_points_paints_the_nearer_of_two_points_on_one_pixel():
     img = render_points(points, colors, size=101, radius=0)
     assert tuple(img[50, 50, :3]) == (255, 0, 0)
     assert img[..., 3].astype(bool).sum() == 3  # the axis pair shares one pixel, nothing else is drawn
+
+
+def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypatch, data_caches):
+    import atlasnet_lib.checkpoints as ck
+    from atlasnet_lib.training import load_model
+
+    (tmp_path / "tiny.pt").write_bytes(b"not used in retrain mode")
+    command = (f"python -m atlasnet_lib train --preset laptop --data humans --seed 0 --out {tmp_path / 'run'} "
+               "--quiet --no-eval --set epochs=1 --set n_patches=2 --set lr_steps=")
+    (tmp_path / "tiny.json").write_text(json.dumps({"command": command}))
+    monkeypatch.setattr(ck, "LAPTOP_DIR", tmp_path)
+    path = ck.laptop_checkpoint("tiny", retrain=True)
+    assert path == tmp_path / "run" / "checkpoint.pt"
+    model, cfg = load_model(path)
+    assert cfg.n_patches == 2 and cfg.epochs == 1
+    # the committed file is left alone, and a finished run is reused rather than trained again
+    assert (tmp_path / "tiny.pt").read_bytes() == b"not used in retrain mode"
+    before = path.stat().st_mtime_ns
+    assert ck.laptop_checkpoint("tiny", retrain=True) == path and path.stat().st_mtime_ns == before
