@@ -126,16 +126,16 @@ def interpolation_meshes(model, latent_a, latent_b, weights=7, n_points: int = 2
 @torch.no_grad()
 def atlas_mesh(model, latent, n_points: int = 2500, chunk: int = 20_000) -> AtlasMesh:
     """The regular template grid with at least ``n_points`` vertices, carried to 3D by one shape's atlas."""
+    from .meshing import grid_mesh
+
     _check_eval(model)
     z = _latent(latent, model)
-    grid, F = model.template_grid(n_points)  # [K, P, d], F indexing the flat K*P
-    K, P, d = grid.shape
-    grid_t = torch.from_numpy(np.ascontiguousarray(grid, dtype=np.float32))
-    per_patch = max(1, chunk // K)  # bounded memory for fine grids, as meshing.grid_mesh
-    parts = [model.decode(z, grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3) for s in range(0, P, per_patch)]
-    V = torch.cat(parts, dim=1).reshape(-1, 3).numpy().astype(np.float32)
-    return AtlasMesh(V, np.asarray(F, np.int64), np.repeat(np.arange(K), P), grid.reshape(-1, d).astype(np.float32),
-                     model.cfg.template)
+    cfg, tm = model.cfg, getattr(model, "template_mesh", None)  # None for square and sphere templates
+    V, F, patch_ids = grid_mesh(lambda s: model.decode(z, s), cfg.template, cfg.n_patches, n_points, chunk,
+                                mesh=None if tm is None else (tm[0].numpy(), tm[1].numpy()))
+    grid, _ = model.template_grid(n_points)  # the same samples grid_mesh decoded, [K, P, d]
+    return AtlasMesh(V, np.asarray(F, np.int64), patch_ids, grid.reshape(-1, grid.shape[-1]).astype(np.float32),
+                     cfg.template)
 
 
 def _single_patch_decoders(model) -> list | None:

@@ -561,7 +561,7 @@ def render_textured(V, F, UV, image, azimuth: float = 30.0, elevation: float = 2
     import trimesh
 
     from .data.rays import as_trimesh, first_hits
-    from .data.render import camera_rays
+    from .data.render import camera_rays, composite
 
     V, F, UV = check_mesh_uv(V, F, UV)
     mesh = as_trimesh(_unit_ball(V), F)
@@ -577,8 +577,4 @@ def render_textured(V, F, UV, image, azimuth: float = 30.0, elevation: float = 2
         key = np.array([0.4, 1.0, -0.6]) / np.linalg.norm([0.4, 1.0, -0.6])
         shade = 0.45 + 0.35 * np.abs(np.einsum("ij,ij->i", normals, dirs[hit])) + 0.25 * np.abs(normals @ key)
         rgb[hit] = np.clip(texel * shade[:, None], 0, 1)
-    alpha = hit.astype(np.float64)
-    premult = (rgb * alpha[:, None]).reshape(size, supersample, size, supersample, 3).mean((1, 3))
-    cover = alpha.reshape(size, supersample, size, supersample).mean((1, 3))
-    color = np.where(cover[..., None] > 0, premult / np.maximum(cover[..., None], 1e-8), 1.0)
-    return (np.clip(np.concatenate([color, cover[..., None]], -1), 0, 1) * 255 + 0.5).astype(np.uint8)
+    return composite(rgb, hit.astype(np.float64), size, supersample)

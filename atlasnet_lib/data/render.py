@@ -77,9 +77,13 @@ def render_view(mesh, colors_per_face, azimuth_deg, elevation_deg, size=IMAGE_SI
         head = np.abs(np.einsum("ij,ij->i", normals, dirs[hit]))
         shade = 0.30 + 0.45 * head + 0.35 * np.abs(normals @ key)
         rgb[hit] = np.clip(colors_per_face[tri[hit]] * shade[:, None], 0, 1)
-    alpha = hit.astype(np.float32)
-    n = size * supersample
-    # Average supersamples: premultiplied colour over coverage, so edges are anti-aliased without a halo.
+    return composite(rgb, hit.astype(np.float32), size, supersample)
+
+
+def composite(rgb, alpha, size, supersample):
+    """Supersampled ray colours [(size*s)^2, 3] and coverage [(size*s)^2] -> RGBA uint8 (size, size, 4).
+
+    Averages premultiplied colour over coverage, so edges are anti-aliased without a halo."""
     premult = (rgb * alpha[:, None]).reshape(size, supersample, size, supersample, 3).mean((1, 3))
     cover = alpha.reshape(size, supersample, size, supersample).mean((1, 3))
     color = np.where(cover[..., None] > 0, premult / np.maximum(cover[..., None], 1e-8), 1.0)
