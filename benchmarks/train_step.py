@@ -1,20 +1,45 @@
-"""One Adam training step at the paper's sizes: ours against the official structure and the matmul FLOP floor.
+"""One Adam training step at the paper's sizes: ours (float32 and bfloat16 autocast) against the official
+structure, and each against the matmul FLOP floor of its precision.
 
-    python benchmarks/train_step.py [--preset official|paper|laptop]
+    python benchmarks/train_step.py [--preset official|paper|laptop] [--batch 32] [--small]
 
-Sizes: B=32 shapes, K=25 patches, N=2500 generated (and input) points, latent 1024, hidden 512 (the `official`
-preset's decoder, 1024-512-512-512-3; `--preset paper` times the paper's concat decoder instead).
-Reference: the official code's structure -- PointNet, then one Conv1d decoder module per patch called in a Python
-loop with one template draw shared by the batch, concatenated, then the brute-force float32 Chamfer.
-Floor: the step's matmul FLOPs (forward, and backward for weights and for every input that needs a gradient) at
-the GEMM rate of a 4096^3 float32 matmul measured in the same run.
+Sizes: B=32 shapes, K=25 patches, N=2500 generated (and input) points, latent 1024; the `official` preset's
+decoder, 1024-512-512-512-3 (`--preset paper` times the paper's concat decoder instead). ``--small`` shrinks
+everything (B=4, K=4, N=64, latent 64, narrow widths, 512^2 GEMMs for the rates) for a sanity run: its times
+mean nothing.
 
-Last line: JSON with speedup_vs_reference (goal >= 5) and flop_floor_ratio (goal <= 2).
+What is timed (median of a few steps, each: forward, loss, zero_grad, backward, Adam step; float32 parameters and
+Adam state in every variant):
+
+- ``seconds_ours_fp32``: our model (atlasnet_lib.models) and our exact Chamfer (atlasnet_lib.losses.chamfer_distance),
+  all float32.
+- ``seconds_ours_bf16``: the same, but the model forward (encoder + decoder) runs under
+  ``torch.autocast("cpu", dtype=torch.bfloat16)``, so its matmuls -- and their backward -- run in bfloat16; the
+  generated points are cast back with ``.float()`` and the Chamfer loss and its backward are the exact float32 ones.
+- ``seconds_reference``: the official code's structure in float32 -- Conv1d PointNet, one Conv1d decoder module per
+  patch called in a Python loop with one template draw shared by the batch, concatenated -- with the official
+  *Python* Chamfer (``chamfer_python.distChamfer`` of AtlasNet's ChamferDistancePytorch, reproduced in
+  :func:`official_dist_chamfer`): inputs cast to float64, the full B x N x M distance matrix, four ``min`` passes
+  over it, the minima cast back to float32; loss ``mean(dist1) + mean(dist2)`` as the official trainer. (At the
+  full sizes that matrix is 1.6 GB in float64, and forward and backward hold a few such temporaries at once:
+  budget about 5 GB, an estimate, not measured.)
+
+Speed-ups: ``speedup_vs_reference_fp32`` = reference / ours fp32; ``speedup_vs_reference`` = reference / ours bf16
+(the issue's bar, >= 5).
+
+Floors: ``step_matmul_gflop`` counts the step's matmul FLOPs (forward, and backward for weights and for every input
+that needs a gradient; the Chamfer, batch norm, activations and Adam are not counted). ``seconds_floor_fp32`` divides
+it by ``gemm_gflops_fp32``, the rate of a 4096^2 float32 matmul measured in the same run; ``seconds_floor_bf16`` by
+``gemm_gflops_bf16``, the rate of the same matmul in bfloat16. ``flop_floor_ratio_fp32`` / ``_bf16`` = our step of
+that precision / its floor (1 = every counted FLOP at the GEMM rate and everything else free).
+
+Last line: one JSON object with these numbers, the sizes and the thread count.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -27,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _measure import median_seconds  # noqa: E402
 
 from atlasnet_lib.config import preset  # noqa: E402
-from atlasnet_lib.losses import chamfer_bruteforce, chamfer_distance  # noqa: E402
+from atlasnet_lib.losses import chamfer_distance  # noqa: E402
 from atlasnet_lib.models import build_model  # noqa: E402
 
 
@@ -93,6 +118,36 @@ class OfficialAtlasNet(nn.Module):
         return torch.cat(outs, dim=2).transpose(1, 2)  # [B, N, 3]
 
 
+def official_dist_chamfer(a: torch.Tensor, b: torch.Tensor):
+    """AtlasNet's pure-PyTorch Chamfer, ``chamfer_python.distChamfer``, statement for statement: float64, the full
+    [B, N, M] matrix |x|^2 + |y|^2 - 2 x y^T, and ``torch.min`` taken separately for each of the four outputs.
+
+    Returns (dist1 [B, N] float32: squared distance from each point of ``a`` to its nearest in ``b``; dist2 [B, M]
+    the other way; idx1, idx2 int32). Kept here rather than using ``losses.chamfer_bruteforce`` because the point is
+    to time the official code as written (four min passes, its expand/transpose layout, the casts).
+    """
+    x, y = a.double(), b.double()
+    bs, num_points_x, points_dim = x.size()
+    bs, num_points_y, points_dim = y.size()
+    xx = torch.pow(x, 2).sum(2)
+    yy = torch.pow(y, 2).sum(2)
+    zz = torch.bmm(x, y.transpose(2, 1))
+    rx = xx.unsqueeze(1).expand(bs, num_points_y, num_points_x)
+    ry = yy.unsqueeze(1).expand(bs, num_points_x, num_points_y)
+    P = rx.transpose(2, 1) + ry - 2 * zz
+    return torch.min(P, 2)[0].float(), torch.min(P, 1)[0].float(), torch.min(P, 2)[1].int(), torch.min(P, 1)[1].int()
+
+
+def reference_loss(out: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """The official trainer's loss: ``mean(dist1) + mean(dist2)`` of distChamfer(ground truth, reconstruction)."""
+    dist1, dist2, _, _ = official_dist_chamfer(points, out)
+    return torch.mean(dist1) + torch.mean(dist2)
+
+
+def ours_loss(out: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    return chamfer_distance(out, points).loss.mean()
+
+
 def matmul_flops(cfg, batch: int, n_in: int) -> float:
     """Matmul FLOPs of one training step: 2mnk forward, 2mnk for each weight gradient, 2mnk for each input
     gradient except where the input is data (encoder's first conv, decoder's template input)."""
@@ -112,41 +167,77 @@ def matmul_flops(cfg, batch: int, n_in: int) -> float:
     return enc + dec
 
 
-def gemm_rate(n: int = 4096) -> float:
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def gemm_rate(n: int = 4096, dtype: torch.dtype = torch.float32) -> float:
+    """FLOP/s of one n x n by n x n matmul in ``dtype``, median of 5."""
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     return 2.0 * n ** 3 / median_seconds(lambda: a @ b, repeats=5)
 
 
-def step_fn(model, opt, points, chamfer):
+def step_loss(model, points, loss_fn, bf16: bool = False) -> torch.Tensor:
+    """Forward and loss of one step. With ``bf16`` only the model forward is under bfloat16 autocast; its output is
+    cast back to float32 before the (float32) loss."""
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+    with ctx:
+        out = model(points)
+    return loss_fn(out.float().reshape(points.shape[0], -1, 3), points)
+
+
+def step_fn(model, opt, points, loss_fn, bf16: bool = False):
     def run():
-        out = model(points).reshape(points.shape[0], -1, 3)
-        loss = chamfer(out, points).loss.mean()
+        loss = step_loss(model, points, loss_fn, bf16)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        return loss
     return run
 
 
-def main(preset_name: str = "official", batch: int = 32, seed: int = 0) -> dict:
-    cfg = preset(preset_name, n_patches=25, n_points=2500)
+def sizes(preset_name: str, batch: int, small: bool):
+    """(config, batch): the paper's sizes, or tiny ones of the same structure for a sanity run."""
+    if not small:
+        return preset(preset_name, n_patches=25, n_points=2500, n_input_points=2500), batch
+    base = preset(preset_name)
+    latent = 64
+    widths = tuple(max(4, w // 16) for w in base.decoder_widths)
+    if base.latent_injection == "add":
+        widths = (latent, *widths[1:])
+    return preset(preset_name, n_patches=4, n_points=64, n_input_points=64, latent_dim=latent,
+                  decoder_widths=widths, encoder_widths=(16, 32)), 4
+
+
+def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: bool = False) -> dict:
+    cfg, batch = sizes(preset_name, batch, small)
     torch.manual_seed(seed)
     points = torch.rand(batch, cfg.n_input_points, 3)
-    ours_model = build_model(cfg)
-    ours = median_seconds(step_fn(ours_model, torch.optim.Adam(ours_model.parameters(), cfg.lr), points,
-                                  chamfer_distance), repeats=3)
+
+    def time_ours(bf16: bool) -> float:
+        torch.manual_seed(seed)
+        model = build_model(cfg)
+        opt = torch.optim.Adam(model.parameters(), cfg.lr)
+        return median_seconds(step_fn(model, opt, points, ours_loss, bf16), repeats=3)
+
+    ours_fp32 = time_ours(False)
+    ours_bf16 = time_ours(True)
+    torch.manual_seed(seed)
     ref_model = OfficialAtlasNet(cfg)
     ref = median_seconds(step_fn(ref_model, torch.optim.Adam(ref_model.parameters(), cfg.lr), points,
-                                 lambda a, b: chamfer_bruteforce(a, b, dtype=None)), repeats=2)
-    rate = gemm_rate()
+                                 reference_loss), repeats=2)
+    n_gemm = 512 if small else 4096
+    rate_fp32 = gemm_rate(n_gemm, torch.float32)
+    rate_bf16 = gemm_rate(n_gemm, torch.bfloat16)
     flops = matmul_flops(cfg, batch, cfg.n_input_points)
-    floor = flops / rate
+    floor_fp32, floor_bf16 = flops / rate_fp32, flops / rate_bf16
+    sig = lambda v: float(f"{v:.4g}")  # noqa: E731 -- 4 significant digits, so tiny --small times stay readable
     result = {
-        "preset": preset_name, "batch": batch, "patches": cfg.n_patches, "points": cfg.n_points,
-        "latent": cfg.latent_dim, "decoder_widths": list(cfg.decoder_widths),
-        "seconds_ours": round(ours, 3), "seconds_reference": round(ref, 3),
-        "gemm_gflops": round(rate / 1e9, 1), "step_matmul_gflop": round(flops / 1e9, 1),
-        "seconds_floor": round(floor, 3), "speedup_vs_reference": round(ref / ours, 2),
-        "flop_floor_ratio": round(ours / floor, 2), "threads": torch.get_num_threads(),
+        "preset": preset_name, "small": small, "batch": batch, "patches": cfg.n_patches, "points": cfg.n_points,
+        "input_points": cfg.n_input_points, "latent": cfg.latent_dim, "decoder_widths": list(cfg.decoder_widths),
+        "seconds_ours_fp32": sig(ours_fp32), "seconds_ours_bf16": sig(ours_bf16), "seconds_reference": sig(ref),
+        "speedup_vs_reference_fp32": sig(ref / ours_fp32), "speedup_vs_reference": sig(ref / ours_bf16),
+        "step_matmul_gflop": sig(flops / 1e9), "gemm_n": n_gemm,
+        "gemm_gflops_fp32": sig(rate_fp32 / 1e9), "gemm_gflops_bf16": sig(rate_bf16 / 1e9),
+        "seconds_floor_fp32": sig(floor_fp32), "seconds_floor_bf16": sig(floor_bf16),
+        "flop_floor_ratio_fp32": sig(ours_fp32 / floor_fp32), "flop_floor_ratio_bf16": sig(ours_bf16 / floor_bf16),
+        "threads": torch.get_num_threads(),
     }
     print(json.dumps(result))
     return result
@@ -156,5 +247,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", default="official", choices=["official", "paper", "laptop"])
     parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--small", action="store_true", help="tiny sizes for a sanity run (times mean nothing)")
     args = parser.parse_args()
-    main(args.preset, args.batch)
+    main(args.preset, args.batch, small=args.small)
