@@ -4,7 +4,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def data_caches():
-    """Build or reuse $ATLASNET_CACHE (default <repo>/cache): CC0 objects in AtlasNet layout + 300 anny bodies."""
+    """Build or reuse $ATLASNET_CACHE (default <repo>/cache): CC0 objects in AtlasNet layout + 2,300 anny bodies."""
     from atlasnet_lib.data import cache_root, ensure_caches
 
     report = ensure_caches()

@@ -17,7 +17,7 @@ from .transforms import augment, normalization_params
 
 
 def ensure_caches(cache=None, root=None, seed=0, workers=2):
-    """Build (or reuse) both caches: the CC0 objects in AtlasNet's layout and the 300 anny bodies."""
+    """Build (or reuse) both caches: the CC0 objects in AtlasNet's layout and the 2,300 anny bodies (N_BODIES)."""
     objects = preprocess_objects(root=root, cache=cache, seed=seed, workers=workers)
     humans_path, humans_seconds, _ = build_humans(cache=cache, seed=seed)
     return {"objects": objects, "humans": str(humans_path), "humans_seconds": humans_seconds}

@@ -59,6 +59,16 @@ def sample_surface(V, F, n, rng):
     return points.astype(np.float32), normals.astype(np.float32)
 
 
+NORMALIZATION_SAMPLES = 30000
+
+
+def normalization_cloud(V, F):
+    """The fixed surface sample (NORMALIZATION_SAMPLES points, generator seeded 0) that normalises a mesh source
+    without a cached cloud: ``normalization_params(normalization_cloud(V, F), mode)`` is exactly what
+    ``ShapeDataset.normalization_of`` returns for it."""
+    return sample_surface(V, F, NORMALIZATION_SAMPLES, np.random.default_rng(0))[0]
+
+
 class ShapeDataset(torch.utils.data.Dataset):
     """Base class: a list of Records plus the shared sampling / normalisation / augmentation logic."""
 
@@ -114,8 +124,7 @@ class ShapeDataset(torch.utils.data.Dataset):
         if index not in self._params:
             cloud = self.raw_cloud(index)
             if cloud is None:
-                V, F = self.raw_mesh(index)
-                cloud = sample_surface(V, F, 30000, np.random.default_rng(0))
+                cloud = (normalization_cloud(*self.raw_mesh(index)),)
             self._params[index] = normalization_params(cloud[0], self.normalization)
         return self._params[index]
 

@@ -1,5 +1,29 @@
-"""A FAUST-style set of anny bodies: 300 people (250 train / 50 test, as the paper's FAUST experiment) with
-varied phenotypes and poses, all in one topology, so vertex i of every body is the same point of the body.
+"""A FAUST-style set of anny bodies: 2,300 people (2,250 train / 50 test) with varied phenotypes and poses, all in
+one topology, so vertex i of every body is the same point of the body.
+
+The set (``N_BODIES`` bodies, body ids 0..N_BODIES-1):
+
+- ids 0..299 are the original 300-body set, ``sample_parameters(300, seed)``: 0..249 train, 250..299 test (the
+  paper's FAUST experiment has 50 test bodies too). The 50 test bodies are stored losslessly (float32), bitwise what
+  the 300-body set had, and keep their names (``anny_250``..``anny_299``) and normalisation, so numbers and figures
+  compare across versions.
+- ids 300.. are extra training bodies, ``extra_parameters(N_BODIES - 300, seed)``: the same phenotype/pose ranges
+  (so the test bodies lie inside the training distribution), each body from its own generator (child k of
+  ``SeedSequence(seed)``), so a smaller set's extra bodies are a prefix of a larger one's.
+
+Storage (``$ATLASNET_CACHE/humans/anny_2300_seed0_v2.npz``, np.savez_compressed, written atomically): training
+vertices as int16 multiples of ``VERTEX_STEP`` = 2^-14 m (a fixed grid spanning +-2 m, so a body decodes the same in
+every set), i.e. at most ``MAX_QUANTIZATION_ERROR`` = 2^-15 m = 0.0305 mm from anny's float32 vertices (the build
+checks it and stores the measured maximum, 0.0305 mm; decoding is exact in float32). They are stored as residuals
+from the mean body with low and high bytes apart: the high bytes compress 6x, the low bytes not at all, 104 MB for the
+2,250 training bodies instead of 180 MB of raw int16. The whole file is 112 MB for 2,300 bodies (float32: 368 MB);
+building it took 48 s (5 s posing, 27 s normalisation, the rest quantising and compressing; 1 thread, both cores
+busy) plus anny's construction (``benchmarks/preprocess.py --only humans``). The file also holds each body's UnitBall
+and BoundingBox normalisation, computed at build time exactly as ``ShapeDataset.normalization_of`` would (~12 ms a
+body from a 30k-point surface sample), so the 2,250-body training set does not spend its first epoch on it: an epoch
+of items takes ~11 s, 40 s without. In memory a dataset keeps the int16 training vertices (180 MB, shared by every
+dataset of the same file) and decodes one body per item. ``n_bodies=300`` builds the original 250 / 50 set in this
+format.
 
 anny (NAVER, Apache-2.0 code, CC0 MakeHuman assets) runs offline on CPU. Its first construction builds a
 ~790 MB cache (put under ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set); later ones take 0.2 s.
@@ -17,16 +41,25 @@ the left side; the right side mirrors them (Y and Z components change sign).
 """
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset
+from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset, normalization_cloud
 from .paths import atomic_write, cache_root, configure_anny_cache
+from .transforms import normalization_params
 
 TOPOLOGY = "anny-noeyes-notongue"
-N_BODIES, N_TRAIN = 300, 250
+N_BASE, N_BASE_TRAIN = 300, 250           # the original set: sample_parameters(300, seed), 250 train / 50 test
+N_TEST = N_BASE - N_BASE_TRAIN            # 50: ids 250..299 in every set
+N_BODIES = 2300                           # the default set: the original 300 + 2,000 extra training bodies
+N_TRAIN = N_BODIES - N_TEST               # 2,250
+FORMAT_VERSION = 2
+VERTEX_STEP = 2.0 ** -14                  # metres: training vertices are int16 multiples of it (+-2 m)
+MAX_QUANTIZATION_ERROR = VERTEX_STEP / 2  # 2^-15 m = 0.0305 mm
+STORED_NORMALIZATIONS = ("UnitBall", "BoundingBox")
 
 # Adults only: anny's age anchors are newborn -1/3, baby 0, child 1/3, young 2/3, old 1.
 PHENOTYPE_RANGES = {"gender": (0.0, 1.0), "age": (0.6, 1.0), "muscle": (0.15, 0.85), "weight": (0.15, 0.85),
@@ -59,9 +92,9 @@ def load_anny():
     return anny.Anny(topology=TOPOLOGY)
 
 
-def sample_parameters(n=N_BODIES, seed=0):
+def sample_parameters(n=N_BASE, seed=0):
     """Phenotypes [n, 6] (PHENOTYPE_RANGES order) and pose rotation vectors [n, len(POSED_BONES), 3] in
-    degrees, both deterministic in ``seed``."""
+    degrees, both deterministic in ``seed`` (anything ``np.random.default_rng`` takes)."""
     rng = np.random.default_rng(seed)
     lo, hi = np.array(list(PHENOTYPE_RANGES.values())).T
     phenotypes = rng.uniform(lo, hi, (n, len(lo)))
@@ -98,12 +131,74 @@ def pose_bodies(model, phenotypes, rotvecs, batch_size=64):
     return np.concatenate(out).astype(np.float32)
 
 
+def extra_parameters(n, seed=0):
+    """Parameters of the extra training bodies (ids 300..), like ``sample_parameters``: same ranges, but extra body
+    k is drawn by its own generator, child k of ``SeedSequence(seed)`` (``SeedSequence(seed).spawn(k + 1)[k]``), a
+    stream independent of the base set's ``default_rng(seed)``; the first m of n extra bodies are the m extra bodies."""
+    draws = [sample_parameters(1, np.random.SeedSequence(seed, spawn_key=(k,))) for k in range(n)]
+    if not draws:
+        return np.zeros((0, len(PHENOTYPE_RANGES))), np.zeros((0, len(POSED_BONES), 3))
+    return np.concatenate([d[0] for d in draws]), np.concatenate([d[1] for d in draws])
+
+
+def set_parameters(n=N_BODIES, seed=0):
+    """(phenotypes [n, 6], rotvecs [n, bones, 3]) of bodies 0..n-1 of the set: the base 300, then the extras."""
+    split_ids(n)
+    base, extra = sample_parameters(N_BASE, seed), extra_parameters(n - N_BASE, seed)
+    return np.concatenate([base[0], extra[0]]), np.concatenate([base[1], extra[1]])
+
+
+def split_ids(n=N_BODIES):
+    """(train ids, test ids) of the n-body set: test = 250..299 always, train = 0..249 then 300..n-1."""
+    if n < N_BASE:
+        raise ValueError(f"the body set has at least the original {N_BASE} bodies (got n={n})")
+    return (np.concatenate([np.arange(N_BASE_TRAIN), np.arange(N_BASE, n)]).astype(np.int64),
+            np.arange(N_BASE_TRAIN, N_BASE, dtype=np.int64))
+
+
+def quantize(V):
+    """Vertices (metres) -> int16 multiples of VERTEX_STEP, each coordinate within MAX_QUANTIZATION_ERROR."""
+    V = np.asarray(V)
+    # float32 stays float32 (dividing by a power of two is exact), anything else goes through float64
+    q = np.rint((V if V.dtype == np.float32 else V.astype(np.float64)) / np.float32(VERTEX_STEP))
+    if q.size and np.abs(q).max() > np.iinfo(np.int16).max:
+        raise ValueError(f"a vertex lies {np.abs(V).max():.2f} m from the origin, beyond the int16 grid (+-2 m)")
+    return q.astype(np.int16)
+
+
+def dequantize(q, step=VERTEX_STEP):
+    """int16 grid -> float32 metres; exact (an int16 times a power of two is a float32)."""
+    return np.asarray(q).astype(np.float32) * np.float32(step)
+
+
+def _pack(q):
+    """int16 [n, V, 3] -> (reference int16 [V, 3], low bytes, high bytes uint8 [n, 3, V]) of the residuals from the
+    reference (the rounded mean body) in int16 wrap-around arithmetic, which ``_unpack`` undoes exactly. zlib
+    compresses the split high bytes well (they vary little); the low bytes are nearly random."""
+    ref = np.rint(q.mean(0)).astype(np.int16) if len(q) else np.zeros(q.shape[1:], np.int16)
+    r = np.ascontiguousarray((q - ref).transpose(0, 2, 1), dtype="<i2")
+    b = r.view(np.uint8).reshape(*r.shape, 2)
+    return ref, np.ascontiguousarray(b[..., 0]), np.ascontiguousarray(b[..., 1])
+
+
+def _unpack(ref, lo, hi):
+    r = np.stack([lo, hi], -1).view("<i2")[..., 0]          # [n, 3, V]
+    out = np.empty((r.shape[0], r.shape[2], 3), np.int16)
+    np.add(r.transpose(0, 2, 1), ref, out=out)               # wraps back exactly
+    return out
+
+
 def humans_path(cache=None, n=N_BODIES, seed=0) -> Path:
-    return cache_root(cache) / "humans" / f"anny_{n}_seed{seed}.npz"
+    return cache_root(cache) / "humans" / f"anny_{n}_seed{seed}_v{FORMAT_VERSION}.npz"
 
 
 def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
-    """Generate (or reuse) the body set; returns (path, seconds spent, of which anny construction)."""
+    """Generate (or reuse) the n-body set (see the module doc); returns (path, seconds spent, of which anny
+    construction). ``n_train`` is always n - 50 (accepted for compatibility)."""
+    train_ids, test_ids = split_ids(n)
+    if n_train is not None and n_train != len(train_ids):
+        raise ValueError(f"the {n}-body set has {len(train_ids)} training bodies (the test bodies are fixed), "
+                         f"not n_train={n_train}")
     path = humans_path(cache, n, seed)
     if path.is_file() and not force:
         return path, 0.0, 0.0
@@ -112,20 +207,45 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     t0 = time.perf_counter()
     model = load_anny()
     t_model = time.perf_counter() - t0
-    phenotypes, rotvecs = sample_parameters(n, seed)
-    chunks = []
-    for s in tqdm(range(0, n, 64), desc="humans: anny bodies"):
-        chunks.append(pose_bodies(model, phenotypes[s:s + 64], rotvecs[s:s + 64]))
-    vertices = np.concatenate(chunks)
     faces = model.faces.numpy().astype(np.int32)
-    n_train = round(n * N_TRAIN / N_BODIES) if n_train is None else n_train
+    phenotypes, rotvecs = set_parameters(n, seed)
+    # Posed in the 300-body set's batches (0..63, ..., 256..299), then the extras; anny's output does not depend on
+    # the batch here (checked bitwise), but the test bodies should not depend on it even in principle.
+    starts = [(s, min(s + 64, N_BASE)) for s in range(0, N_BASE, 64)]
+    starts += [(s, min(s + 64, n)) for s in range(N_BASE, n, 64)]
+    vertices = np.concatenate([pose_bodies(model, phenotypes[s:e], rotvecs[s:e])
+                               for s, e in tqdm(starts, desc="humans: anny bodies")])
+    test_vertices = vertices[test_ids]
+    vertices = vertices[train_ids]
+    q = quantize(vertices)
+    decoded = dequantize(q)
+    max_error = float(np.abs(decoded - vertices).max()) if len(q) else 0.0
+    del vertices
+    if max_error > MAX_QUANTIZATION_ERROR:
+        raise AssertionError(f"quantisation error {max_error} m above its bound {MAX_QUANTIZATION_ERROR} m")
+    # What every body's dataset item is normalised by: ShapeDataset.normalization_of on the stored vertices.
+    F = faces.astype(np.int64)
+    norms = {mode: np.zeros((n, 4)) for mode in STORED_NORMALIZATIONS}
+    stored = [*zip(train_ids, decoded), *zip(test_ids, test_vertices)]
+    for i, V in tqdm(stored, desc="humans: normalisation"):
+        cloud = normalization_cloud(V.astype(np.float64), F)
+        for mode in STORED_NORMALIZATIONS:
+            center, scale = normalization_params(cloud, mode)
+            norms[mode][i, :3], norms[mode][i, 3] = center, scale
+    reference, lo, hi = _pack(q)
+    del q, decoded
     import anny
 
-    atomic_write(path, lambda tmp: np.savez(
-        tmp, vertices=vertices, faces=faces, phenotypes=phenotypes.astype(np.float32),
-        phenotype_labels=np.array(list(PHENOTYPE_RANGES)), rotvecs_degrees=rotvecs.astype(np.float32),
-        posed_bones=np.array(POSED_BONES), n_train=np.int64(n_train), seed=np.int64(seed),
-        topology=np.array(TOPOLOGY), anny_version=np.array(anny.__version__)))
+    arrays = dict(
+        format_version=np.int64(FORMAT_VERSION), faces=faces, train_ids=train_ids, test_ids=test_ids,
+        n_train=np.int64(len(train_ids)), seed=np.int64(seed),
+        phenotypes=phenotypes.astype(np.float32), phenotype_labels=np.array(list(PHENOTYPE_RANGES)),
+        rotvecs_degrees=rotvecs.astype(np.float32), posed_bones=np.array(POSED_BONES),
+        test_vertices=test_vertices, train_reference=reference, train_residual_lo=lo, train_residual_hi=hi,
+        vertex_step=np.float64(VERTEX_STEP), quantization_max_error_m=np.float64(max_error),
+        topology=np.array(TOPOLOGY), anny_version=np.array(anny.__version__),
+        **{f"normalization_{mode}": v for mode, v in norms.items()})
+    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
     return path, time.perf_counter() - t0, t_model
 
 
@@ -143,31 +263,75 @@ def reference_human(cache=None) -> tuple[np.ndarray, np.ndarray]:
         return z["vertices"].astype(np.float64), z["faces"].astype(np.int64)
 
 
-def load_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
+@functools.lru_cache(maxsize=2)
+def _read(path: str, mtime_ns: int, size: int) -> dict:
+    """The stored set with the training vertices decoded to int16 [n_train, V, 3]; read-only arrays shared by
+    every dataset made from the same file (a train and a train-for-evaluation set keep one copy)."""
+    with np.load(path) as z:
+        d = {k: z[k] for k in z.files if not k.startswith("train_re")}
+        d["train_q"] = _unpack(z["train_reference"], z["train_residual_lo"], z["train_residual_hi"])
+    for v in d.values():
+        v.setflags(write=False)
+    return d
+
+
+def read_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
+    """The stored n-body set as it is on disk (see ``load_humans`` for plain float32 vertices of every body)."""
     path = humans_path(cache, n, seed)
     if not path.is_file():
         if not build:
             raise FileNotFoundError(f"{path} missing; build it with atlasnet_lib.data.build_humans()")
         build_humans(cache, n, seed)
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    st = path.stat()
+    return _read(str(path), st.st_mtime_ns, st.st_size)
+
+
+def load_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
+    """The n-body set as arrays indexed by body id: ``vertices`` float32 [n, V, 3] (training bodies decoded from
+    the int16 grid, test bodies as stored), ``faces``, ``phenotypes``, ``rotvecs_degrees``, ``train_ids``,
+    ``test_ids``, ``n_train``, ``normalization_<mode>`` [n, 4] (center, scale), and the build's metadata."""
+    d = read_humans(cache, n, seed, build)
+    out = {k: np.array(v) for k, v in d.items() if k not in ("train_q", "test_vertices")}
+    V = np.empty((len(d["phenotypes"]), *d["test_vertices"].shape[1:]), np.float32)
+    V[d["train_ids"]] = dequantize(d["train_q"], float(d["vertex_step"]))
+    V[d["test_ids"]] = d["test_vertices"]
+    out["vertices"] = V
+    return out
 
 
 class HumansDataset(ShapeDataset):
     """The anny bodies: items carry points/normals sampled on the body, plus ``vertices``/``faces`` of the
-    ground-truth mesh, in correspondence across bodies (same vertex index = same body point)."""
+    ground-truth mesh, in correspondence across bodies (same vertex index = same body point).
+
+    ``n_bodies`` / ``body_seed`` choose the set (default: the 2,300 bodies of seed 0, 2,250 train / 50 test;
+    ``n_bodies=300``: the original 250 / 50 set); ``body_ids[i]`` is item i's body id in ``load_humans``'s arrays
+    (the test bodies are ids 250..299 in every set). Normalisation parameters come from the file (the values
+    ``ShapeDataset.normalization_of`` computes, precomputed); the training vertices stay int16 in memory and are
+    decoded per item."""
 
     has_correspondences = True
 
     def __init__(self, root=None, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  n_bodies=N_BODIES, body_seed=0, **augmentation):
-        data = load_humans(root, n_bodies, body_seed)
-        self.vertices, self.faces = data["vertices"], data["faces"].astype(np.int64)
-        n_train = int(data["n_train"])
-        ids = range(n_train) if split == "train" else range(n_train, len(self.vertices))
-        self.body_ids = list(ids)
-        records = [Record(f"anny_{i:03d}", "human") for i in ids]
+        if split not in ("train", "test"):
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        d = read_humans(root, n_bodies, body_seed)
+        self.faces = d["faces"].astype(np.int64)
+        self.vertices = d["train_q"] if split == "train" else d["test_vertices"]
+        self.vertex_step = float(d["vertex_step"]) if split == "train" else None
+        self.body_ids = [int(i) for i in d[f"{split}_ids"]]
+        self._stored_params = d.get(f"normalization_{normalization}")
+        records = [Record(f"anny_{i:03d}", "human") for i in self.body_ids]
         super().__init__(records, split, n_points, normalization, seed, **augmentation)
 
     def raw_mesh(self, index):
-        return self.vertices[self.body_ids[index]].astype(np.float64), self.faces
+        V = self.vertices[index]
+        if self.vertex_step is not None:
+            V = dequantize(V, self.vertex_step)
+        return V.astype(np.float64), self.faces
+
+    def normalization_of(self, index):
+        if index not in self._params and self._stored_params is not None:
+            row = self._stored_params[self.body_ids[index]]
+            self._params[index] = (row[:3].copy(), float(row[3]))
+        return super().normalization_of(index)
