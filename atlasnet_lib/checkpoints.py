@@ -58,8 +58,9 @@ def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple
 
 
 MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "latent_injection", "decoder_widths",
-                "batch_norm", "activation", "output_activation", "encoder_widths", "baseline_widths",
-                "predict_normals", "n_points", "resnet_width", "template_mesh", "image_size")
+                "batch_norm", "encoder_batch_norm", "activation", "output_activation", "encoder_widths",
+                "baseline_widths", "predict_normals", "n_points", "resnet_width", "template_mesh", "template_residual",
+                "image_size")
 
 
 def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,

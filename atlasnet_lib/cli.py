@@ -51,12 +51,14 @@ def parse_overrides(pairs: list[str]) -> dict:
     return out
 
 
-def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None):
-    """A dataset from a ``--data`` spec (see the module docstring)."""
+def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None,
+                 augment: bool = False):
+    """A dataset from a ``--data`` spec (see the module docstring); ``augment``: the config's training-time
+    augmentation (anisotropic scaling, flips)."""
     from . import data
 
     kind, _, root = spec.partition(":")
-    common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed)
+    common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
     if kind == "objects":
         data.preprocess_objects()  # builds the cache once, then reuses it
         return data.ShapeNetDataset(categories=categories, **common)
@@ -97,11 +99,13 @@ def cmd_train(args) -> dict:
         if args.device.startswith("cuda"):
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     try:
-        train_set = open_dataset(args.data, "train", cfg, categories)
+        train_set = open_dataset(args.data, "train", cfg, categories, augment=True)
         test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
+        eval_train = open_dataset(args.data, "train", cfg, categories) if args.eval_train and not args.no_eval else None
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
                     decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
-                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every)
+                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
+                    eval_train_set=eval_train)
         rank = torch.distributed.get_rank() if distributed else 0
     finally:
         if distributed:
@@ -217,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                      "to fine-tune a frozen-decoder single-view model end to end")
     t.add_argument("--stop-after-epochs", type=_positive(int), default=None)
     t.add_argument("--eval-every", type=_positive(int), default=1, help="test-set evaluation every N epochs")
+    t.add_argument("--eval-train", action="store_true",
+                   help="at each evaluation, also measure the training shapes (regular grid, no augmentation)")
     t.add_argument("--quiet", action="store_true")
 
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")

@@ -22,11 +22,13 @@ class AtlasNetConfig:
     encoder: str = "pointnet"  # "pointnet" (auto-encoding) or "resnet18" (single view)
     template: str = "square"  # "square" (K patches), "sphere", or "mesh" (a reference shape, e.g. a human)
     template_mesh: str = ""  # for template="mesh": a mesh file, or "human" for the reference anny body
+    template_residual: bool = False  # sphere / mesh: the decoder outputs a displacement added to the template point
     n_patches: int = 25
     latent_dim: int = 1024
     latent_injection: str = "concat"  # "concat" [uv, z] as the paper, or "add" z after layer 1 as the official code
     decoder_widths: tuple[int, ...] = (1026, 513, 256)  # hidden widths of each patch MLP
-    batch_norm: bool = True
+    batch_norm: bool = True  # batch-norm in the decoder (the patch MLPs; the Points baseline's FC layers)
+    encoder_batch_norm: bool = True  # batch-norm in the PointNet encoder (ResNet-18 always has its own)
     activation: str = "relu"
     output_activation: str = "tanh"  # "tanh" or "none"
     encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
@@ -38,9 +40,18 @@ class AtlasNetConfig:
     resnet_width: int = 64  # channels of ResNet-18's first stage (64 in the standard network)
     # training
     epochs: int = 150
+    steps: int = 0  # optimiser steps of the run; 0: epochs x batches per epoch. Set, it overrides epochs
     batch_size: int = 32
     lr: float = 1e-3
-    lr_steps: tuple[int, ...] = (120, 140, 145)  # lr divided by 10 at each
+    lr_schedule: str = "multistep"  # "multistep" (lr / 10 at each of lr_steps, in epochs) or "cosine"
+    lr_steps: tuple[int, ...] = (120, 140, 145)  # multistep: lr divided by 10 at each epoch listed
+    warmup_steps: int = 0  # cosine: linear warm-up over this many steps (at most a fifth of the run), then cosine
+    lr_final: float = 0.01  # cosine: the last step's lr, as a fraction of lr
+    weight_decay: float = 0.0  # Adam's L2 penalty
+    train_points: int = 0  # at most this many points per shape at training (input, target, generated); 0: no cap
+    precision: str = "fp32"  # "bf16": networks under torch.autocast(bfloat16); Chamfer and loss stay float32
+    anisotropic_scaling: bool = False  # official augmentation of training shapes: per-axis scale in [0.75, 1.25]
+    random_flips: bool = False  # official augmentation: X and Z each mirrored with probability 1/2
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -51,6 +62,8 @@ class AtlasNetConfig:
             "latent_injection": (self.latent_injection, ("concat", "add")),
             "activation": (self.activation, ("relu", "softplus", "tanh")),
             "output_activation": (self.output_activation, ("tanh", "none")),
+            "lr_schedule": (self.lr_schedule, ("multistep", "cosine")),
+            "precision": (self.precision, ("fp32", "bf16")),
         }
         for name, (value, allowed) in checks.items():
             if value not in allowed:
@@ -65,6 +78,9 @@ class AtlasNetConfig:
         if (self.template == "mesh") != bool(self.template_mesh):
             raise ValueError("AtlasNetConfig: template='mesh' and template_mesh go together (a mesh file or "
                              f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}")
+        if self.template_residual and self.template == "square":
+            raise ValueError("AtlasNetConfig: template_residual adds the output to a 3-D template point; the square "
+                             "patches are 2-D (use template='sphere' or 'mesh')")
         if not self.decoder_widths:
             raise ValueError("AtlasNetConfig.decoder_widths must name at least one hidden layer")
         if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:
@@ -74,6 +90,16 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.lr <= 0:
             raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
+        for name in ("steps", "warmup_steps", "train_points"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.lr_final <= 1:
+            raise ValueError(f"AtlasNetConfig.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
+        if self.train_points and self.train_points < self.n_patches:
+            raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}")
+        if self.encoder == "resnet18" and (self.anisotropic_scaling or self.random_flips):
+            raise ValueError("AtlasNetConfig: shape augmentation (anisotropic_scaling, random_flips) with the "
+                             "single-view encoder would change the target without changing the render")
 
     @property
     def template_dim(self) -> int:
@@ -83,12 +109,31 @@ class AtlasNetConfig:
     def points_per_patch(self) -> int:
         return self.n_points // self.n_patches
 
+    @property
+    def augmentation(self) -> dict:
+        """The dataset keyword arguments of the training-time augmentation."""
+        return {"anisotropic_scaling": self.anisotropic_scaling, "random_flips": self.random_flips}
+
+    @property
+    def train_generated_points(self) -> int:
+        return min(self.train_points, self.n_points) if self.train_points else self.n_points
+
     def replace(self, **overrides) -> "AtlasNetConfig":
-        """A copy with some fields changed; unknown field names are an error that lists the valid ones."""
+        """A copy with some fields changed; unknown field names are an error that lists the valid ones.
+
+        Asking for ``epochs`` without ``steps`` asks for an epoch-length run (``steps`` becomes 0), and asking for
+        ``lr_steps`` without ``lr_schedule`` asks for the multistep schedule -- so ``--set epochs=20 --set
+        lr_steps=15`` means what it says on a step-scheduled preset too.
+        """
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(overrides) - names)
         if unknown:
             raise ValueError(f"unknown AtlasNetConfig field(s) {unknown}; valid fields: {sorted(names)}")
+        overrides = dict(overrides)
+        if "epochs" in overrides and "steps" not in overrides:
+            overrides["steps"] = 0
+        if "lr_steps" in overrides and "lr_schedule" not in overrides:
+            overrides["lr_schedule"] = "multistep"
         # Lists from JSON or the CLI become tuples so configs stay hashable and comparable.
         fixed = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
         return dataclasses.replace(self, **fixed)
@@ -105,12 +150,12 @@ PRESETS: dict[str, AtlasNetConfig] = {
     "paper": AtlasNetConfig(),
     "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512),
                                output_activation="none"),
-    # Sized by measurement on 2 cores so one checkpoint trains in <= 15 CPU-minutes on the CC0 set (README,
-    # "Presets") and is <= 8 MB: latent 256, a quarter-width ResNet-18 on 128-pixel renders.
+    # Chosen by the recipe study (benchmarks/recipe.py, recipe.png): see the module docstring.
     "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
                              output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
-                             image_size=128, resnet_width=16, batch_size=16, epochs=120, lr=1e-3,
-                             lr_steps=(90, 110)),
+                             image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=False,
+                             precision="bf16", batch_size=8, train_points=1000, steps=6000, lr=1e-3,
+                             lr_schedule="cosine", warmup_steps=100, lr_final=0.01, epochs=120, lr_steps=()),
 }
 
 

@@ -152,7 +152,8 @@ def _single_patch_decoders(model) -> list | None:
     copies = []
     for k in range(K):
         one = PatchDecoder(1, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection,
-                           cfg.batch_norm, cfg.activation, cfg.output_activation, decoder.eps, decoder.momentum)
+                           cfg.batch_norm, cfg.activation, cfg.output_activation, decoder.eps, decoder.momentum,
+                           decoder.residual)
         # Per-patch tensors are [K, ...] (weights, biases) or [K * width] (batch-norm): slice patch k of each.
         one.load_state_dict({name: t if t.dim() == 0 else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
                              if t.shape[0] == K else t.reshape(K, -1)[k] for name, t in state.items()})

@@ -19,8 +19,8 @@ import torch.nn.functional as F
 from .config import AtlasNetConfig
 from .templates import template_grid, template_samples
 
-__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "PointsBaseline", "build_model",
-           "count_parameters"]
+__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "PointsBaseline", "build_encoder",
+           "build_model", "count_parameters"]
 
 # In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
 # backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
@@ -40,13 +40,15 @@ class PointNetEncoder(nn.Module):
     GEMM per layer, which runs at about twice the speed of the 1x1 convolution on CPU.
     """
 
-    def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3):
+    def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3,
+                 batch_norm: bool = True):
         super().__init__()
         dims = (in_dim, *widths, latent_dim)
+        norm = nn.BatchNorm1d if batch_norm else (lambda _: nn.Identity())
         self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.point_bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.point_bns = nn.ModuleList(norm(b) for b in dims[1:])
         self.fcs = nn.ModuleList(nn.Linear(latent_dim, latent_dim) for _ in range(2))
-        self.fc_bns = nn.ModuleList(nn.BatchNorm1d(latent_dim) for _ in range(2))
+        self.fc_bns = nn.ModuleList(norm(latent_dim) for _ in range(2))
         self.in_dim = in_dim
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
@@ -123,8 +125,12 @@ class PatchDecoder(nn.Module):
 
     def __init__(self, n_patches: int, template_dim: int, latent_dim: int, widths: tuple[int, ...],
                  latent_injection: str = "concat", batch_norm: bool = True, activation: str = "relu",
-                 output_activation: str = "tanh", eps: float = 1e-5, momentum: float = 0.1):
+                 output_activation: str = "tanh", eps: float = 1e-5, momentum: float = 0.1, residual: bool = False):
         super().__init__()
+        if residual and template_dim != 3:
+            raise ValueError(f"residual decoding adds the output to the template point: needs 3-D templates, "
+                             f"got template_dim={template_dim}")
+        self.residual = residual
         if latent_injection == "add" and widths[0] != latent_dim:
             raise ValueError(f"latent_injection='add' needs widths[0] == latent_dim, got {widths[0]} != {latent_dim}")
         self.n_patches, self.template_dim, self.latent_dim = n_patches, template_dim, latent_dim
@@ -177,14 +183,22 @@ class PatchDecoder(nn.Module):
         x = samples.permute(1, 3, 0, 2).reshape(K, d, B * P)  # column n = b * P + p
         n_layers = len(self.weights)
         for i in range(n_layers):
-            h = torch.baddbmm(self.biases[i].unsqueeze(-1), self.weights[i], x)
+            if i == n_layers - 1 and torch.is_autocast_enabled(x.device.type):
+                # The output layer (C -> 3, a sliver of the FLOPs) in float32 under autocast: the coordinates keep
+                # float32 resolution instead of bfloat16's 3 significant digits.
+                with torch.autocast(x.device.type, enabled=False):
+                    h = torch.baddbmm(self.biases[i].unsqueeze(-1), self.weights[i], x.float())
+            else:
+                h = torch.baddbmm(self.biases[i].unsqueeze(-1), self.weights[i], x)
             if i == 0:
                 z = latent.t() if self.latent_injection == "add" else torch.matmul(self.latent_weight, latent.t())
                 h = (h.view(K, -1, B, P) + z.expand(K, -1, -1).unsqueeze(-1)).view(K, -1, B * P)
             x = self._norm_act(h, i) if i < n_layers - 1 else h
         if self.output_tanh:
             x = torch.tanh(x)
-        return x.view(K, 3, B, P).permute(2, 0, 3, 1)
+        out = x.view(K, 3, B, P).permute(2, 0, 3, 1)
+        # residual: the MLP predicts a displacement of the template point, so the untrained network is the template
+        return out + samples if self.residual else out
 
 
 class AtlasNet(nn.Module):
@@ -199,10 +213,10 @@ class AtlasNet(nn.Module):
         if cfg.model != "atlasnet":
             raise ValueError(f"AtlasNet built from a config with model={cfg.model!r}")
         self.cfg = cfg
-        self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
-                        else ResNet18Encoder(cfg.latent_dim, cfg.resnet_width))
+        self.encoder = build_encoder(cfg)
         self.decoder = PatchDecoder(cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
-                                    cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
+                                    cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation,
+                                    residual=cfg.template_residual)
         if cfg.template == "mesh":
             # The template travels with the weights (buffers), so a checkpoint needs no external file.
             V, F = template_mesh if template_mesh is not None else load_template_mesh(cfg.template_mesh)
@@ -244,11 +258,10 @@ class PointsBaseline(nn.Module):
     def __init__(self, cfg: AtlasNetConfig):
         super().__init__()
         self.cfg = cfg
-        self.encoder = (PointNetEncoder(cfg.latent_dim, cfg.encoder_widths) if cfg.encoder == "pointnet"
-                        else ResNet18Encoder(cfg.latent_dim, cfg.resnet_width))
+        self.encoder = build_encoder(cfg)
         dims = (cfg.latent_dim, *cfg.baseline_widths)
         self.fcs = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.bns = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:])
+        self.bns = nn.ModuleList((nn.BatchNorm1d(b) if cfg.batch_norm else nn.Identity()) for b in dims[1:])
         self.out_dim = 6 if cfg.predict_normals else 3
         self.out = nn.Linear(dims[-1], cfg.n_points * self.out_dim)
 
@@ -277,6 +290,12 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
         V, F = mesh.V, mesh.F
     V = V - V.mean(0)
     return V / np.linalg.norm(V, axis=1).max(), F
+
+
+def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
+    if cfg.encoder == "pointnet":
+        return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm)
+    return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
 
 
 def build_model(cfg: AtlasNetConfig, template_mesh: tuple | None = None) -> nn.Module:

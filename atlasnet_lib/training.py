@@ -1,11 +1,16 @@
 """Training and evaluation: one readable loop for the auto-encoder, single-view and Points-baseline models.
 
-- Adam, lr divided by 10 at each of ``cfg.lr_steps`` (paper: 1e-3 for 150 epochs, steps at 120/140/145).
+- Adam. The run's length is ``cfg.steps`` optimiser steps (or ``cfg.epochs`` passes when ``steps`` is 0): a small
+  dataset gets many passes. Learning rate per step: ``multistep`` divides it by 10 at each epoch of
+  ``cfg.lr_steps`` (paper: 1e-3 for 150 epochs, steps at 120/140/145); ``cosine`` warms up linearly over
+  ``cfg.warmup_steps`` and then follows a cosine down to ``lr * lr_final``.
+- ``cfg.precision="bf16"`` runs the networks under ``torch.autocast(bfloat16)`` (AMX/tensor-core matmuls); the
+  generated points are cast back to float32 first, so the Chamfer loss and its gradient are exact float32.
 - Training draws random template samples per shape; evaluation uses regular grids (paper 4.2: regular sampling
   "yields better performance ... All results used this regular sampling").
 - Every source of randomness is re-seeded from (seed, epoch): resuming from the checkpoint of epoch e gives the
-  same numbers as never stopping. A checkpoint (atomic) is written after every epoch; ``resume=True`` continues
-  from it.
+  same numbers as never stopping. A checkpoint (atomic) is written at the end of an epoch at most every
+  ``checkpoint_seconds``, at every evaluation and at the end; ``resume=True`` continues from it.
 - Single view (paper 4.2): the ResNet-18 encoder is trained against the auto-encoder's decoder held *frozen*: its
   parameters are left out of the optimizer and it stays in eval mode, for every learning-rate step (the official
   code rebuilds Adam at each step over all parameters and so silently un-freezes it).
@@ -37,7 +42,7 @@ from .losses import chamfer_distance, fscore
 from .models import AtlasNet, build_model
 
 __all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
-           "load_model", "plot_history"]
+           "load_model", "plot_history", "lr_factor", "autocast"]
 
 
 @dataclass
@@ -85,6 +90,31 @@ def predict_points(model: torch.nn.Module, inputs: torch.Tensor, cfg: AtlasNetCo
         samples = net.sample_template(inputs.shape[0], n_points, generator)
         out = model(inputs, samples=samples)
     return out.reshape(inputs.shape[0], -1, 3)
+
+
+def autocast(cfg: AtlasNetConfig, device: torch.device):
+    """The networks' precision: bfloat16 autocast for ``precision="bf16"``, else a no-op context."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+
+
+def _train_slice(batch: dict, cfg: AtlasNetConfig) -> dict:
+    """The first ``train_points`` points of every item (each item's points are already a random draw)."""
+    if not cfg.train_points or cfg.train_points >= batch["points"].shape[1]:
+        return batch
+    n = cfg.train_points
+    return {k: (v[:, :n] if k in ("points", "normals") else v) for k, v in batch.items()}
+
+
+def lr_factor(cfg: AtlasNetConfig, step: int, steps_per_epoch: int, total_steps: int) -> float:
+    """Learning rate of optimiser step ``step`` (0-based) as a fraction of ``cfg.lr``."""
+    if cfg.lr_schedule == "multistep":
+        epoch = step // steps_per_epoch
+        return 0.1 ** sum(epoch >= s for s in cfg.lr_steps)
+    warmup = min(cfg.warmup_steps, total_steps // 5)  # a short run is not all warm-up
+    if step < warmup:
+        return (step + 1) / warmup
+    t = (step - warmup) / max(1, total_steps - 1 - warmup)
+    return cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
 
 
 # --- the loop ---------------------------------------------------------------------------------------------------
@@ -140,25 +170,26 @@ def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str |
     return {"chamfer": total_cd / count, "fscore": total_f / count, "n_shapes": count}
 
 
-def _state(model, opt, sched, epoch, cfg, history, extra) -> dict:
+def _state(model, opt, epoch, step, cfg, history, extra) -> dict:
     net = model.module if hasattr(model, "module") else model
-    return {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-            "epoch": epoch, "config": cfg.to_dict(), "history": history,
-            "torch_rng": torch.get_rng_state(), **extra}
+    return {"model": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "step": step,
+            "config": cfg.to_dict(), "history": history, "torch_rng": torch.get_rng_state(), **extra}
 
 
 def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathLike | None = None,
           device: str | torch.device = "cpu", resume: bool = True, decoder_from: str | os.PathLike | None = None,
           freeze_decoder: bool = True, init_from: str | os.PathLike | None = None, progress: bool = True,
-          eval_every: int = 1, stop_after_epochs: int | None = None) -> TrainResult:
+          eval_every: int = 1, stop_after_epochs: int | None = None, checkpoint_seconds: float = 60.0,
+          eval_train_set=None) -> TrainResult:
     """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
 
     ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``.
     ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen)
     for single-view training. ``init_from``: a checkpoint of the same network whose weights start this run --
     e.g. fine-tuning a frozen-decoder single-view model end to end (paper 4.2's optional second stage).
-    ``stop_after_epochs`` ends this call early (the schedule still targets
-    ``cfg.epochs``; a later call with ``resume=True`` continues).
+    ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
+    ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
+    augmentation) is evaluated beside ``test_set``, so history shows the train/test gap measured the same way.
     """
     device = torch.device(device)
     rank, world = _distributed()
@@ -187,11 +218,11 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
         model.load_state_dict(init["model"])
         extra["init_from"] = str(init_from)
     params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.Adam(params, lr=cfg.lr)
-    # One optimizer for the whole run and a scheduler for the steps: the frozen decoder never enters it.
-    sched = torch.optim.lr_scheduler.MultiStepLR(opt, list(cfg.lr_steps), gamma=0.1)
+    # One optimizer for the whole run, its lr set at every step from lr_factor: the frozen decoder never enters it.
+    # fused: one kernel for the whole update (4x faster than the per-tensor loop on CPU, same arithmetic).
+    opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
     history: list[dict] = []
-    start_epoch = 0
+    start_epoch, step = 0, 0
     out = Path(out_dir) if out_dir is not None else None
     ckpt_path = out / "checkpoint.pt" if out is not None else None
     if out is not None and rank == 0:
@@ -202,14 +233,20 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
         state = load_checkpoint(ckpt_path, cfg, fields=tuple(cfg.to_dict()))
         (model.module if hasattr(model, "module") else model).load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        history, start_epoch = list(state["history"]), int(state["epoch"]) + 1
+        history, start_epoch, step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
         torch.set_rng_state(state["torch_rng"])
         if frozen:
             _frozen_decoder(model)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
-    end_epoch = cfg.epochs if stop_after_epochs is None else min(cfg.epochs, start_epoch + stop_after_epochs)
+    steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
+    if steps_per_epoch == 0:
+        raise ValueError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
+                         f"{cfg.batch_size})")
+    total_steps = cfg.steps or cfg.epochs * steps_per_epoch
+    n_epochs = math.ceil(total_steps / steps_per_epoch)
+    end_epoch = n_epochs if stop_after_epochs is None else min(n_epochs, start_epoch + stop_after_epochs)
+    last_save = time.monotonic()
     for epoch in range(start_epoch, end_epoch):
         started = time.process_time()
         if hasattr(train_set, "set_epoch"):
@@ -218,33 +255,44 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
         _set_train(model.module if world > 1 else model, frozen)
         loss_sum, n_batches = 0.0, 0
         loader = _loader(train_set, cfg, epoch, True, rank, world)
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress or rank != 0, leave=False)
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{n_epochs}", disable=not progress or rank != 0, leave=False)
         for batch in bar:
-            pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen)
-            loss = chamfer_distance(pred, target_points(batch, cfg, device)).loss.mean()
+            if step >= total_steps:
+                break
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * lr_factor(cfg, step, steps_per_epoch, total_steps)
+            batch = _train_slice(batch, cfg)
+            with autocast(cfg, device):
+                pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen,
+                                      n_points=cfg.train_generated_points)
+            loss = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            step += 1
             loss_sum += loss.item()
             n_batches += 1
             bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
-        if n_batches == 0:
-            raise ValueError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
-                             f"{cfg.batch_size})")
         if world > 1:  # the logged training loss is the mean over every process's batches
             totals = torch.tensor([loss_sum, float(n_batches)], dtype=torch.float64)
             dist.all_reduce(totals)
             loss_sum, n_batches = totals[0].item(), int(totals[1].item())
-        sched.step()
-        row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "train_chamfer": loss_sum / n_batches,
-               "cpu_seconds": time.process_time() - started}
-        if test_set is not None and ((epoch + 1) % eval_every == 0 or epoch + 1 == cfg.epochs) and rank == 0:
+        row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"],
+               "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": time.process_time() - started}
+        last_epoch = epoch + 1 == n_epochs
+        evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
+        if evaluated:
             metrics = evaluate(model.module if world > 1 else model, test_set, cfg, device)
             row.update(test_chamfer=metrics["chamfer"], test_fscore=metrics["fscore"])
+            if eval_train_set is not None:
+                row["train_eval_chamfer"] = evaluate(model.module if world > 1 else model, eval_train_set, cfg,
+                                                     device)["chamfer"]
         history.append(row)
-        if rank == 0 and out is not None:
-            save_checkpoint(ckpt_path, _state(model, opt, sched, epoch, cfg, history, extra))
+        if rank == 0 and out is not None and (evaluated or last_epoch or epoch + 1 == end_epoch
+                                              or time.monotonic() - last_save >= checkpoint_seconds):
+            save_checkpoint(ckpt_path, _state(model, opt, epoch, step, cfg, history, extra))
             _write_history(out, history)
+            last_save = time.monotonic()
     return TrainResult(model.module if world > 1 else model, history, ckpt_path)
 
 

@@ -21,7 +21,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "checkpoints" / "laptop"
 RUNS = REPO / "runs"
-HUMANS = ["--set", "epochs=50", "--set", "lr_steps=38,46"]
+HUMANS: list[str] = []  # the preset's step schedule, on the 2,250 training bodies
+# Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
+EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
 CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
               "table", "vessel"]
@@ -65,7 +67,7 @@ def train_one(name: str) -> dict:
 
     data, extra = CHECKPOINTS[name]
     args = ["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
-            "--out", f"runs/{name}", "--eval-every", "10", "--quiet", *extra]
+            "--out", f"runs/{name}", "--eval-every", str(EVAL_EVERY[data]), "--eval-train", "--quiet", *extra]
     command = "python " + shlex.join(args)
     print(f"== {name}: {command}", flush=True)
     code = commit()  # the code the run starts with
@@ -83,13 +85,17 @@ def train_one(name: str) -> dict:
         "name": name, "command": command, "commit": code, "seed": 0,
         "data": {"objects": "CC0 ShapeNet-lite, 124 models ($ATLASNET_DATA, default ../shared/data/objects), "
                             "cached by atlasnet_lib.data.preprocess_objects (seed 0 split)",
-                 "humans": "300 anny bodies, atlasnet_lib.data.build_humans(seed=0), 250 train / 50 test"}[data],
+                 "humans": "anny bodies, atlasnet_lib.data.HumansDataset() defaults (build_humans)"}[data],
         "data_spec": data, "epochs": last["epoch"],
         "cpu_minutes_this_run": round(cpu_minutes, 2),
         "cpu_minutes_total": round(sum(r["cpu_seconds"] for r in history) / 60, 2),
         "wall_minutes": round((time.time() - started) / 60, 2),
-        "final_train_chamfer": last["train_chamfer"], "final_test_chamfer": last.get("test_chamfer"),
-        "final_test_fscore": last.get("test_fscore"),
+        "steps": last.get("step"),
+        # the training loss of the last epoch (random samples, augmented shapes) -- not comparable to test
+        "final_train_loss": last["train_chamfer"],
+        # the training shapes measured as the test shapes are (regular grid, 2,500 points, no augmentation)
+        "final_train_chamfer": last.get("train_eval_chamfer"),
+        "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
         "machine": "2 CPU cores, no GPU", "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
     }
     export_weights(RUNS / name / "checkpoint.pt", dst, **record)

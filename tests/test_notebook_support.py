@@ -123,13 +123,14 @@ def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypa
 
     (tmp_path / "tiny.pt").write_bytes(b"not used in retrain mode")
     command = (f"python -m atlasnet_lib train --preset laptop --data humans --seed 0 --out {tmp_path / 'run'} "
-               "--quiet --no-eval --set epochs=1 --set n_patches=2 --set lr_steps=")
+               "--quiet --no-eval --set steps=3 --set n_patches=2")
     (tmp_path / "tiny.json").write_text(json.dumps({"command": command}))
     monkeypatch.setattr(ck, "LAPTOP_DIR", tmp_path)
     path = ck.laptop_checkpoint("tiny", retrain=True)
     assert path == tmp_path / "run" / "checkpoint.pt"
     model, cfg = load_model(path)
-    assert cfg.n_patches == 2 and cfg.epochs == 1
+    assert cfg.n_patches == 2 and cfg.steps == 3
+    assert json.loads((tmp_path / "run" / "history.json").read_text())[-1]["step"] == 3
     # the committed file is left alone, and a finished run is reused rather than trained again
     assert (tmp_path / "tiny.pt").read_bytes() == b"not used in retrain mode"
     before = path.stat().st_mtime_ns

@@ -91,7 +91,7 @@ def test_single_view_decoder_stays_frozen_across_learning_rate_steps(tmp_path):
     before = {k: v.clone() for k, v in ae.model.decoder.state_dict().items()}
     svr = train(svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt",
                 progress=False)
-    assert [r["lr"] for r in svr.history] == pytest.approx([1e-4, 1e-5, 1e-6, 1e-6])
+    assert [r["lr"] for r in svr.history] == pytest.approx([1e-3, 1e-4, 1e-5, 1e-6])  # the lr each epoch used
     for k, v in svr.model.decoder.state_dict().items():
         assert torch.equal(v, before[k]), f"decoder tensor {k} changed"  # weights and BN statistics
     enc_changed = any(not torch.equal(p, q) for p, q in zip(

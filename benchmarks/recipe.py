@@ -1,0 +1,210 @@
+"""The training-recipe study behind the ``laptop`` preset: train and test Chamfer against CPU-minutes.
+
+    python benchmarks/recipe.py --rows o8_square_paper,o8_square_nobn   # run some rows (1 thread each)
+    python benchmarks/recipe.py --plot                                   # recipe.json + recipe.png from all rows
+
+Every row is one call of ``atlasnet_lib.training.train`` with the ``laptop`` preset and some fields overridden,
+evaluated every few epochs on its training shapes and on the test shapes with the same function the checkpoints
+are judged by (``evaluate``: regular grid, 2,500 points, Chamfer x 10^3 for objects, x 10^4 for humans).
+
+- ``o8_*`` rows are the sanity check: *over-fit 8 shapes* (the first 8 training shapes, batch 8, 1,500 steps).
+  A recipe that cannot drive those 8 shapes to a small Chamfer is wrong before it is slow.
+- ``full_*`` rows train on the whole training split and show the train/test gap.
+- ``--from-runs NAME ...`` adds the histories of checkpoint runs (``runs/<name>/history.json``, trained with
+  ``--eval-train``) as rows, so the shipped checkpoints sit on the same axes.
+
+Each row's result goes to ``benchmarks/recipe/<row>.json`` (command-free: the row's overrides are in it); the
+plot step reads them all. The last printed line is a JSON summary (final train/test Chamfer and CPU-minutes per row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "recipe"
+REPO = HERE.parent
+
+# The recipe the study chose (config.py's laptop preset) and the one before it, as overrides of the preset.
+OLD = dict(batch_norm=True, encoder_batch_norm=True, precision="fp32", lr_schedule="multistep")
+NEW = {}  # the preset itself
+O8 = dict(batch_size=8, steps=1500)
+
+
+def _o8(**kw):
+    return {"data": "objects", "subset": 8, **O8, **kw}
+
+
+ROWS: dict[str, dict] = {
+    # over-fit 8 objects, 25 patches: what each lever buys
+    "o8_square_old": _o8(**OLD, lr_steps=(1125, 1375)),
+    "o8_square_old_bf16": _o8(**{**OLD, "precision": "bf16"}, lr_steps=(1125, 1375)),
+    "o8_square_nobn_decoder": _o8(**{**OLD, "batch_norm": False}, lr_steps=(1125, 1375)),
+    "o8_square_nobn": _o8(**{**OLD, "batch_norm": False, "encoder_batch_norm": False}, lr_steps=(1125, 1375)),
+    "o8_square": _o8(**NEW),
+    "o8_square_lr3e-3": _o8(**NEW, lr=3e-3),
+    "o8_square_2500pts": _o8(**NEW, train_points=0),
+    # the other templates, same recipe
+    "o8_sphere": _o8(**NEW, template="sphere", n_patches=1),
+    "o8_humans_square": {**_o8(**NEW), "data": "humans"},
+    "o8_humans_sphere": {**_o8(**NEW, template="sphere", n_patches=1), "data": "humans"},
+    "o8_humans_ref_human": {**_o8(**NEW, template="mesh", template_mesh="human", n_patches=1), "data": "humans"},
+    "o8_humans_ref_human_residual": {**_o8(**NEW, template="mesh", template_mesh="human", n_patches=1,
+                                          template_residual=True), "data": "humans"},
+    "o8_humans_sphere_residual": {**_o8(**NEW, template="sphere", n_patches=1, template_residual=True),
+                                  "data": "humans"},
+    "o8_sphere_residual": _o8(**NEW, template="sphere", n_patches=1, template_residual=True),
+    "o8_humans_ref_human_old": {**_o8(**OLD, lr_steps=(1125, 1375), template="mesh", template_mesh="human",
+                                      n_patches=1), "data": "humans"},
+    # the whole training split
+    "full_square_old_720": {"data": "objects", **OLD, "steps": 720, "batch_size": 16, "lr_steps": (90, 110),
+                            "train_points": 0},
+    "full_square_3k": {"data": "objects", **NEW, "steps": 3000},
+    "full_square_3k_aniso": {"data": "objects", **NEW, "steps": 3000, "anisotropic_scaling": True},
+    "full_square_3k_flips": {"data": "objects", **NEW, "steps": 3000, "random_flips": True},
+    "full_square_3k_b16": {"data": "objects", **NEW, "steps": 3000, "batch_size": 16},
+    "full_square_3k_wd": {"data": "objects", **NEW, "steps": 3000, "weight_decay": 1e-5},
+}
+NOT_CONFIG = ("data", "subset")
+
+
+class Subset:
+    """The first ``n`` items of a dataset, forwarding ``set_epoch`` (torch's Subset does not)."""
+
+    def __init__(self, dataset, n):
+        self.dataset, self.n = dataset, min(n, len(dataset))
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        return self.dataset[i]
+
+    def set_epoch(self, epoch):
+        self.dataset.set_epoch(epoch)
+
+
+def run_row(name: str, progress: bool) -> dict:
+    import torch
+
+    from atlasnet_lib.cli import open_dataset
+    from atlasnet_lib.config import preset
+    from atlasnet_lib.training import train
+
+    spec = ROWS[name]
+    cfg = preset("laptop", **{k: v for k, v in spec.items() if k not in NOT_CONFIG})
+    data = spec["data"]
+    train_set = open_dataset(data, "train", cfg, augment=True)
+    eval_train = open_dataset(data, "train", cfg)
+    test_set = open_dataset(data, "test", cfg)
+    if spec.get("subset"):
+        train_set, eval_train = Subset(train_set, spec["subset"]), Subset(eval_train, spec["subset"])
+    steps_per_epoch = max(1, len(train_set) // cfg.batch_size)
+    epochs = -(-cfg.steps // steps_per_epoch)
+    started = time.process_time()
+    res = train(cfg, train_set, test_set, progress=progress, eval_every=max(1, epochs // 10),
+                eval_train_set=eval_train, checkpoint_seconds=1e9)
+    record = {"row": name, "spec": {k: list(v) if isinstance(v, tuple) else v for k, v in spec.items()},
+              "config": cfg.to_dict(), "threads": torch.get_num_threads(),
+              "cpu_minutes": round((time.process_time() - started) / 60, 2), "history": res.history}
+    OUT.mkdir(exist_ok=True)
+    (OUT / f"{name}.json").write_text(json.dumps(record, indent=1))
+    return record
+
+
+def from_run(name: str) -> dict:
+    """A checkpoint run's history (runs/<name>/history.json) as a study row."""
+    history = json.loads((REPO / "runs" / name / "history.json").read_text())
+    record = {"row": f"run_{name}", "spec": {"run": f"runs/{name}"}, "history": history,
+              "cpu_minutes": round(sum(r["cpu_seconds"] for r in history) / 60, 2)}
+    OUT.mkdir(exist_ok=True)
+    (OUT / f"run_{name}.json").write_text(json.dumps(record, indent=1))
+    return record
+
+
+def _scale(record) -> tuple[float, str]:
+    humans = record["spec"].get("data") == "humans" or "humans" in record["row"]
+    return (1e4, "x10^4") if humans else (1e3, "x10^3")
+
+
+def summary(records: list[dict]) -> dict:
+    rows = {}
+    for r in records:
+        evals = [h for h in r["history"] if "test_chamfer" in h]
+        if not evals:
+            continue
+        s, unit = _scale(r)
+        last = evals[-1]
+        rows[r["row"]] = {"cpu_minutes": r["cpu_minutes"], "steps": last.get("step"), "unit": unit,
+                          "train": round(last.get("train_eval_chamfer", float("nan")) * s, 3),
+                          "test": round(last["test_chamfer"] * s, 3)}
+    return rows
+
+
+def plot(records: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = [("over-fit 8 objects", lambda r: r["row"].startswith("o8_") and "humans" not in r["row"]),
+              ("over-fit 8 anny bodies", lambda r: r["row"].startswith("o8_humans")),
+              ("objects, whole training split", lambda r: r["row"].startswith(("full_", "run_ae", "run_svr"))),
+              ("humans, whole training split", lambda r: r["row"].startswith("run_humans"))]
+    fig, axes = plt.subplots(1, len(groups), figsize=(6 * len(groups), 4.6))
+    for ax, (title, keep) in zip(axes, groups):
+        for r in filter(keep, records):
+            s, unit = _scale(r)
+            cpu, rows = 0.0, []
+            for h in r["history"]:
+                cpu += h["cpu_seconds"] / 60
+                if "test_chamfer" in h:
+                    rows.append((cpu, h.get("train_eval_chamfer", float("nan")) * s, h["test_chamfer"] * s))
+            if not rows:
+                continue
+            x, tr, te = zip(*rows)
+            line, = ax.semilogy(x, tr, "-", label=f"{r['row']} (train)")
+            if not r["row"].startswith("o8_"):
+                ax.semilogy(x, te, "--", color=line.get_color(), label=f"{r['row']} (test)")
+            ax.set_ylabel(f"Chamfer {unit}")
+        ax.set_title(title)
+        ax.set_xlabel("CPU-minutes")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6.5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rows", default="", help=f"comma-separated rows: {', '.join(ROWS)}")
+    parser.add_argument("--from-runs", nargs="*", default=[], help="checkpoint runs to add as rows")
+    parser.add_argument("--plot", action="store_true", help="write recipe.json and recipe.png from every row")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--progress", action="store_true")
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    for name in filter(None, args.rows.split(",")):
+        if name not in ROWS:
+            sys.exit(f"error: unknown row {name!r}; known: {', '.join(ROWS)}")
+        rec = run_row(name, args.progress)
+        print(json.dumps({name: summary([rec]).get(name)}), flush=True)
+    for name in args.from_runs:
+        from_run(name)
+    records = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    if args.plot:
+        plot(records, HERE / "recipe.png")
+        (HERE / "recipe.json").write_text(json.dumps(summary(records), indent=1) + "\n")
+    print(json.dumps(summary(records)))
+
+
+if __name__ == "__main__":
+    main()
