@@ -153,8 +153,8 @@ PRESETS: dict[str, AtlasNetConfig] = {
     # Chosen by the recipe study (benchmarks/recipe.py, recipe.png): see the module docstring.
     "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
                              output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
-                             image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=False,
-                             precision="bf16", batch_size=8, train_points=1000, steps=6000, lr=1e-3,
+                             image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=True,
+                             precision="bf16", batch_size=8, train_points=1000, steps=8000, lr=1e-3,
                              lr_schedule="cosine", warmup_steps=100, lr_final=0.01, epochs=120, lr_steps=()),
 }
 

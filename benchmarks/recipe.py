@@ -68,6 +68,9 @@ ROWS: dict[str, dict] = {
     "full_square_3k_flips": {"data": "objects", **NEW, "steps": 3000, "random_flips": True},
     "full_square_3k_b16": {"data": "objects", **NEW, "steps": 3000, "batch_size": 16},
     "full_square_3k_wd": {"data": "objects", **NEW, "steps": 3000, "weight_decay": 1e-5},
+    "full_square_3k_encbn": {"data": "objects", **NEW, "steps": 3000, "encoder_batch_norm": True},
+    "full_square_3k_aniso_encbn": {"data": "objects", **NEW, "steps": 3000, "anisotropic_scaling": True,
+                                   "encoder_batch_norm": True},
 }
 NOT_CONFIG = ("data", "subset")
 

@@ -21,7 +21,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "checkpoints" / "laptop"
 RUNS = REPO / "runs"
-HUMANS: list[str] = []  # the preset's step schedule, on the 2,250 training bodies
+HUMANS: list[str] = []  # the preset as it is, on the 2,250 training bodies (no augmentation: they are many)
+# The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap (recipe study).
+AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
+# The Points baseline's step is cheaper than AtlasNet's: it gets more steps, so that both use about the same CPU time.
+POINTS = ["--set", "model=points", "--set", "steps=12000"]  # 1.5 x the preset's 8,000 (measured: 60 vs 96 ms)
+POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true"]  # its 6-D step costs as much as ours
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
 EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
@@ -35,22 +40,24 @@ def all_but(category: str) -> list[str]:
 
 # name: (data, CLI arguments after the common ones)
 CHECKPOINTS = {
-    "ae_25patches": ("objects", []),
-    "ae_5patches": ("objects", ["--set", "n_patches=5"]),
-    "ae_1patch": ("objects", ["--set", "n_patches=1"]),
-    "ae_sphere": ("objects", ["--set", "template=sphere", "--set", "n_patches=1"]),
-    "ae_points": ("objects", ["--set", "model=points"]),
-    "ae_points_normals": ("objects", ["--set", "model=points", "--set", "predict_normals=true"]),
+    "ae_25patches": ("objects", AUGMENT),
+    "ae_5patches": ("objects", [*AUGMENT, "--set", "n_patches=5"]),
+    "ae_1patch": ("objects", [*AUGMENT, "--set", "n_patches=1"]),
+    "ae_sphere": ("objects", [*AUGMENT, "--set", "template=sphere", "--set", "n_patches=1"]),
+    "ae_points": ("objects", [*AUGMENT, *POINTS]),
+    "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
+    # single view: the render is not augmented, so neither is the shape
     "svr_25patches": ("objects", ["--set", "encoder=resnet18", "--decoder-from",
                                   "checkpoints/laptop/ae_25patches.pt"]),
-    "svr_points": ("objects", ["--set", "model=points", "--set", "encoder=resnet18"]),
+    "svr_points": ("objects", ["--set", "encoder=resnet18", *POINTS]),
     "humans_25patches": ("humans", HUMANS),
     "humans_sphere": ("humans", HUMANS + ["--set", "template=sphere", "--set", "n_patches=1"]),
+    # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
     "humans_ref_human": ("humans", HUMANS + ["--set", "template=mesh", "--set", "template_mesh=human",
-                                             "--set", "n_patches=1"]),
-    "ae_25patches_no_chair": ("objects", all_but("chair")),
-    "ae_points_no_chair": ("objects", ["--set", "model=points", *all_but("chair")]),
-    "ae_1patch_no_chair": ("objects", ["--set", "n_patches=1", *all_but("chair")]),
+                                             "--set", "n_patches=1", "--set", "template_residual=true"]),
+    "ae_25patches_no_chair": ("objects", [*AUGMENT, *all_but("chair")]),
+    "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", [*AUGMENT, "--set", "n_patches=1", *all_but("chair")]),
 }
 
 
