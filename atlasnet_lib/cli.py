@@ -101,7 +101,11 @@ def cmd_train(args) -> dict:
     try:
         train_set = open_dataset(args.data, "train", cfg, categories, augment=True)
         test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
-        eval_train = open_dataset(args.data, "train", cfg, categories) if args.eval_train and not args.no_eval else None
+        eval_train = None
+        if args.eval_train and not args.no_eval:
+            from .data import FirstItems
+
+            eval_train = FirstItems(open_dataset(args.data, "train", cfg, categories), args.eval_train_shapes)
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
                     decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
                     progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
@@ -223,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-every", type=_positive(int), default=1, help="test-set evaluation every N epochs")
     t.add_argument("--eval-train", action="store_true",
                    help="at each evaluation, also measure the training shapes (regular grid, no augmentation)")
+    t.add_argument("--eval-train-shapes", type=_positive(int), default=250,
+                   help="with --eval-train: measure the first N training shapes (default 250)")
     t.add_argument("--quiet", action="store_true")
 
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")

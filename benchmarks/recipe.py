@@ -75,29 +75,12 @@ ROWS: dict[str, dict] = {
 NOT_CONFIG = ("data", "subset")
 
 
-class Subset:
-    """The first ``n`` items of a dataset, forwarding ``set_epoch`` (torch's Subset does not)."""
-
-    def __init__(self, dataset, n):
-        self.dataset, self.n = dataset, min(n, len(dataset))
-
-    def __len__(self):
-        return self.n
-
-    def __getitem__(self, i):
-        if not 0 <= i < self.n:
-            raise IndexError(i)
-        return self.dataset[i]
-
-    def set_epoch(self, epoch):
-        self.dataset.set_epoch(epoch)
-
-
 def run_row(name: str, progress: bool) -> dict:
     import torch
 
     from atlasnet_lib.cli import open_dataset
     from atlasnet_lib.config import preset
+    from atlasnet_lib.data import FirstItems
     from atlasnet_lib.training import train
 
     spec = ROWS[name]
@@ -107,7 +90,8 @@ def run_row(name: str, progress: bool) -> dict:
     eval_train = open_dataset(data, "train", cfg)
     test_set = open_dataset(data, "test", cfg)
     if spec.get("subset"):
-        train_set, eval_train = Subset(train_set, spec["subset"]), Subset(eval_train, spec["subset"])
+        train_set = FirstItems(train_set, spec["subset"])
+    eval_train = FirstItems(eval_train, spec.get("subset") or 250)  # a cheap measure on a large split
     steps_per_epoch = max(1, len(train_set) // cfg.batch_size)
     epochs = -(-cfg.steps // steps_per_epoch)
     started = time.process_time()

@@ -4,7 +4,8 @@
     ensure_caches()                               # builds or reuses $ATLASNET_CACHE (minutes the first time)
     train = ShapeNetDataset(split="train")        # CC0 objects; root=<AtlasNet data dir> for real ShapeNet
 """
-from .dataset import FaustDataset, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset, sample_surface
+from .dataset import (FaustDataset, FirstItems, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset,
+                      sample_surface)
 from .formats import CATEGORY_SYNSETS, composite_on_white, read_points, read_render
 from .humans import HumansDataset, build_humans, load_humans
 from .meshes import Mesh, MeshError, check_mesh, load_mesh

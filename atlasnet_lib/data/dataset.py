@@ -263,3 +263,22 @@ class MeshFolderDataset(ShapeDataset):
             chosen = split_names(rels, seed=split_seed)[0 if split == "train" else 1]
             records += [Record(Path(rel).stem, category, mesh=str(root / rel)) for rel in chosen]
         super().__init__(records, split, n_points, normalization, seed, **augmentation)
+
+
+class FirstItems(torch.utils.data.Dataset):
+    """The first ``n`` items of a dataset (all of them if it has fewer), forwarding ``set_epoch`` -- e.g. a cheap
+    measure of the fit on a large training split."""
+
+    def __init__(self, dataset, n: int):
+        self.dataset, self.n = dataset, min(int(n), len(dataset))
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        if not 0 <= i < self.n:
+            raise IndexError(f"index {i} out of range for the first {self.n} items")
+        return self.dataset[i]
+
+    def set_epoch(self, epoch: int):
+        self.dataset.set_epoch(epoch)
