@@ -4,7 +4,24 @@
                 tanh output, 2500 training points, Adam lr 1e-3 for 150 epochs (steps at 120, 140, 145).
 ``official`` -- the official code's current master: the latent is added after the first layer, 1024-512-512-512-3,
                 no output tanh (same sizes of input, output and latent as the paper).
-``laptop``   -- sized by measurement (benchmarks/train_step.py) so the notebooks train in minutes on 2 CPU cores.
+``laptop``   -- what trains well on 2 CPU cores, chosen by the recipe study (``benchmarks/recipe.py``, its rows and
+                curves in ``benchmarks/recipe.json`` / ``recipe.png``; Chamfer x 10^3, 2,500 regular-grid points):
+
+  * the network: latent 256 added after layer 1 of 256-128-128-3 patch MLPs (1.5 M parameters for 25 patches,
+    5.7 MB), a quarter-width ResNet-18 on 128-pixel renders for single view;
+  * **no batch-norm in the decoder**: over-fitting 8 shapes for 1,500 steps reaches 1.79 without it against 3.30
+    with it (the paper's decoder); the batch statistics of 8 shapes x 40 points per patch are noise;
+  * **batch-norm in the encoder**: on the whole 98-shape training split it is the regulariser that matters
+    (3,000 steps: test 5.17 with it, 6.00 without; without it the 8 shapes over-fit further, 0.79);
+  * **bf16 autocast** for the MLPs (AMX: the step takes ~55 % of the float32 time), with the output layer, the
+    Chamfer loss and every metric in float32 -- same fit as float32 (8 shapes: 3.28 vs 3.30);
+  * **batch 8 x 1,000 points** per step: per CPU-minute this beats batch 16 (3,000 steps: test 5.93 at 6.6 CPU-min
+    for batch 16, 6.00 at 3.5 for batch 8), and a run is **8,000 optimiser steps** (about 650 passes over the CC0
+    training split -- schedule by steps, not epochs, so a small dataset gets many passes), Adam 1e-3 with 100
+    warm-up steps and a cosine decay to 1e-5;
+  * weight decay hurts (1e-5: test 6.50 vs 6.00); the official augmentations (``anisotropic_scaling``,
+    ``random_flips``) help the 98 objects (5.40 and 5.47 vs 6.00) and are switched on for them by the checkpoint
+    commands (scripts/train_checkpoints.py), not here: the 2,250 anny bodies need none, single view cannot use them.
 """
 
 from __future__ import annotations

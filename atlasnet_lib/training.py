@@ -324,17 +324,22 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
 
 
 def plot_history(history: list[dict], ax=None, title: str | None = None):
-    """Train (and test) Chamfer per epoch on a log scale; returns the matplotlib Axes."""
+    """Training loss, test (and train, when measured) Chamfer against optimiser steps, log scale; returns the Axes.
+
+    The training loss is measured on random samples of (possibly augmented) shapes; the "measured" curves use the
+    regular grid on unaugmented shapes, the way checkpoints are judged."""
     import matplotlib.pyplot as plt
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 3.5))
-    epochs = [r["epoch"] for r in history]
-    ax.semilogy(epochs, [r["train_chamfer"] for r in history], label="train (random samples)")
-    test = [(r["epoch"], r["test_chamfer"]) for r in history if "test_chamfer" in r]
-    if test:
-        ax.semilogy(*zip(*test), "o-", label="test (regular grid)")
-    ax.set_xlabel("epoch")
+    key = "step" if all("step" in r for r in history) else "epoch"
+    ax.semilogy([r[key] for r in history], [r["train_chamfer"] for r in history], alpha=0.6,
+                label="training loss (random samples)")
+    for name, label in (("train_eval_chamfer", "train shapes (regular grid)"), ("test_chamfer", "test (regular grid)")):
+        points = [(r[key], r[name]) for r in history if name in r]
+        if points:
+            ax.semilogy(*zip(*points), "o-", ms=3, label=label)
+    ax.set_xlabel("optimiser step" if key == "step" else "epoch")
     ax.set_ylabel("Chamfer distance")
     ax.grid(True, alpha=0.3)
     ax.legend()

@@ -129,3 +129,31 @@ def test_predict_points_under_autocast_is_deterministic():
         a = predict_points(model, x, cfg, regular=True)
         b = predict_points(model, x, cfg, regular=True)
     assert torch.equal(a, b)
+
+
+def test_first_items_is_a_prefix_that_forwards_set_epoch_and_bounds_its_index():
+    from atlasnet_lib.data import FirstItems
+
+    base = Blobs(6, 0)
+    first = FirstItems(base, 4)
+    assert len(first) == 4 and len(FirstItems(base, 100)) == 6
+    first.set_epoch(3)
+    assert base.epoch == 3
+    assert torch.equal(first[2]["points"], base[2]["points"])
+    with pytest.raises(IndexError, match="first 4"):
+        first[4]
+
+
+def test_plot_history_draws_loss_train_and_test_against_steps(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from atlasnet_lib.training import plot_history
+
+    res = train(step_cfg(steps=6), Blobs(8, 0), Blobs(4, 1), progress=False, eval_every=1,
+                eval_train_set=Blobs(4, 0))
+    ax = plot_history(res.history)
+    assert ax.get_xlabel() == "optimiser step"
+    assert [line.get_label() for line in ax.get_lines()] == ["training loss (random samples)",
+                                                             "train shapes (regular grid)", "test (regular grid)"]
+    assert list(ax.get_lines()[2].get_xdata()) == [r["step"] for r in res.history]
