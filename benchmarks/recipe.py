@@ -10,6 +10,8 @@ are judged by (``evaluate``: regular grid, 2,500 points, Chamfer x 10^3 for obje
 - ``o8_*`` rows are the sanity check: *over-fit 8 shapes* (the first 8 training shapes, batch 8, 1,500 steps).
   A recipe that cannot drive those 8 shapes to a small Chamfer is wrong before it is slow.
 - ``full_*`` rows train on the whole training split and show the train/test gap.
+- the objects panel also draws the *nearest-training-shape* baseline: each test shape's Chamfer to the closest of
+  the 98 training shapes, the score of perfect memorisation.
 - ``--from-runs NAME ...`` adds the histories of checkpoint runs (``runs/<name>/history.json``, trained with
   ``--eval-train``) as rows, so the shipped checkpoints sit on the same axes.
 
@@ -115,6 +117,21 @@ def from_run(name: str) -> dict:
     return record
 
 
+def retrieval_baseline() -> float:
+    """Mean over the test shapes of the Chamfer to the *nearest training shape* (2,500 points each): what a
+    network that only memorised its 98 training shapes -- and picked the right one -- would score."""
+    import torch
+
+    from atlasnet_lib.data import ShapeNetDataset
+    from atlasnet_lib.losses import chamfer_distance
+
+    train, test = ShapeNetDataset(split="train"), ShapeNetDataset(split="test")
+    shapes = torch.stack([train[i]["points"] for i in range(len(train))])
+    best = [chamfer_distance(test[j]["points"][None].expand(len(train), -1, -1).contiguous(), shapes).loss.min().item()
+            for j in range(len(test))]
+    return sum(best) / len(best)
+
+
 def _scale(record) -> tuple[float, str]:
     humans = record["spec"].get("data") == "humans" or "humans" in record["row"]
     return (1e4, "x10^4") if humans else (1e3, "x10^3")
@@ -134,7 +151,7 @@ def summary(records: list[dict]) -> dict:
     return rows
 
 
-def plot(records: list[dict], path: Path) -> None:
+def plot(records: list[dict], path: Path, retrieval: float | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,6 +177,8 @@ def plot(records: list[dict], path: Path) -> None:
             if not r["row"].startswith("o8_"):
                 ax.semilogy(x, te, "--", color=line.get_color(), label=f"{r['row']} (test)")
             ax.set_ylabel(f"Chamfer {unit}")
+        if retrieval is not None and title.startswith("objects"):
+            ax.axhline(retrieval * 1e3, color="0.4", ls=":", label="nearest training shape (test)")
         ax.set_title(title)
         ax.set_xlabel("CPU-minutes")
         ax.grid(True, which="both", alpha=0.3)
@@ -187,10 +206,13 @@ def main() -> None:
     for name in args.from_runs:
         from_run(name)
     records = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    result = summary(records)
     if args.plot:
-        plot(records, HERE / "recipe.png")
-        (HERE / "recipe.json").write_text(json.dumps(summary(records), indent=1) + "\n")
-    print(json.dumps(summary(records)))
+        retrieval = retrieval_baseline()
+        plot(records, HERE / "recipe.png", retrieval)
+        result = {"rows": result, "objects_nearest_training_shape_test_x1e3": round(retrieval * 1e3, 3)}
+        (HERE / "recipe.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

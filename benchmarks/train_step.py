@@ -12,7 +12,7 @@ What is timed (median of a few steps, each: forward, loss, zero_grad, backward, 
 Adam state in every variant):
 
 - ``seconds_ours_fp32``: our model (atlasnet_lib.models) and our exact Chamfer (atlasnet_lib.losses.chamfer_distance),
-  all float32.
+  all float32, with the trainer's fused Adam (the reference keeps the official per-tensor Adam).
 - ``seconds_ours_bf16``: the same, but the model forward (encoder + decoder) runs under
   ``torch.autocast("cpu", dtype=torch.bfloat16)``, so its matmuls -- and their backward -- run in bfloat16; the
   generated points are cast back with ``.float()`` and the Chamfer loss and its backward are the exact float32 ones.
@@ -213,7 +213,7 @@ def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: b
     def time_ours(bf16: bool) -> float:
         torch.manual_seed(seed)
         model = build_model(cfg)
-        opt = torch.optim.Adam(model.parameters(), cfg.lr)
+        opt = torch.optim.Adam(model.parameters(), cfg.lr, fused=True)  # as atlasnet_lib.training.train runs it
         return median_seconds(step_fn(model, opt, points, ours_loss, bf16), repeats=3)
 
     ours_fp32 = time_ours(False)
