@@ -31,9 +31,11 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE / "recipe"
 REPO = HERE.parent
 
-# The recipe the study chose (config.py's laptop preset) and the one before it, as overrides of the preset.
+# The levers as overrides of the laptop preset. OLD: the recipe before the study (batch-norm everywhere, float32,
+# multistep lr). EARLY: the first candidate (no batch-norm at all, bf16, cosine) -- the preset minus encoder
+# batch-norm, which the full-split rows then showed to matter (full_square_3k_encbn).
 OLD = dict(batch_norm=True, encoder_batch_norm=True, precision="fp32", lr_schedule="multistep")
-NEW = {}  # the preset itself
+EARLY = dict(encoder_batch_norm=False)
 O8 = dict(batch_size=8, steps=1500)
 
 
@@ -47,32 +49,29 @@ ROWS: dict[str, dict] = {
     "o8_square_old_bf16": _o8(**{**OLD, "precision": "bf16"}, lr_steps=(1125, 1375)),
     "o8_square_nobn_decoder": _o8(**{**OLD, "batch_norm": False}, lr_steps=(1125, 1375)),
     "o8_square_nobn": _o8(**{**OLD, "batch_norm": False, "encoder_batch_norm": False}, lr_steps=(1125, 1375)),
-    "o8_square": _o8(**NEW),
-    "o8_square_lr3e-3": _o8(**NEW, lr=3e-3),
-    "o8_square_2500pts": _o8(**NEW, train_points=0),
-    # the other templates, same recipe
-    "o8_sphere": _o8(**NEW, template="sphere", n_patches=1),
-    "o8_humans_square": {**_o8(**NEW), "data": "humans"},
-    "o8_humans_sphere": {**_o8(**NEW, template="sphere", n_patches=1), "data": "humans"},
-    "o8_humans_ref_human": {**_o8(**NEW, template="mesh", template_mesh="human", n_patches=1), "data": "humans"},
-    "o8_humans_ref_human_residual": {**_o8(**NEW, template="mesh", template_mesh="human", n_patches=1,
+    "o8_square": _o8(**EARLY),
+    "o8_square_preset": _o8(),
+    # the other templates
+    "o8_sphere": _o8(**EARLY, template="sphere", n_patches=1),
+    "o8_humans_square": {**_o8(**EARLY), "data": "humans"},
+    "o8_humans_sphere": {**_o8(**EARLY, template="sphere", n_patches=1), "data": "humans"},
+    "o8_humans_ref_human": {**_o8(**EARLY, template="mesh", template_mesh="human", n_patches=1), "data": "humans"},
+    "o8_humans_ref_human_residual": {**_o8(**EARLY, template="mesh", template_mesh="human", n_patches=1,
                                           template_residual=True), "data": "humans"},
-    "o8_humans_sphere_residual": {**_o8(**NEW, template="sphere", n_patches=1, template_residual=True),
+    "o8_humans_sphere_residual": {**_o8(**EARLY, template="sphere", n_patches=1, template_residual=True),
                                   "data": "humans"},
-    "o8_sphere_residual": _o8(**NEW, template="sphere", n_patches=1, template_residual=True),
+    "o8_sphere_preset": _o8(template="sphere", n_patches=1),
+    "o8_humans_ref_human_preset": {**_o8(template="mesh", template_mesh="human", n_patches=1,
+                                        template_residual=True), "data": "humans"},
     "o8_humans_ref_human_old": {**_o8(**OLD, lr_steps=(1125, 1375), template="mesh", template_mesh="human",
                                       n_patches=1), "data": "humans"},
-    # the whole training split
-    "full_square_old_720": {"data": "objects", **OLD, "steps": 720, "batch_size": 16, "lr_steps": (90, 110),
-                            "train_points": 0},
-    "full_square_3k": {"data": "objects", **NEW, "steps": 3000},
-    "full_square_3k_aniso": {"data": "objects", **NEW, "steps": 3000, "anisotropic_scaling": True},
-    "full_square_3k_flips": {"data": "objects", **NEW, "steps": 3000, "random_flips": True},
-    "full_square_3k_b16": {"data": "objects", **NEW, "steps": 3000, "batch_size": 16},
-    "full_square_3k_wd": {"data": "objects", **NEW, "steps": 3000, "weight_decay": 1e-5},
-    "full_square_3k_encbn": {"data": "objects", **NEW, "steps": 3000, "encoder_batch_norm": True},
-    "full_square_3k_aniso_encbn": {"data": "objects", **NEW, "steps": 3000, "anisotropic_scaling": True,
-                                   "encoder_batch_norm": True},
+    # the whole training split, 3,000 steps
+    "full_square_3k": {"data": "objects", **EARLY, "steps": 3000},
+    "full_square_3k_aniso": {"data": "objects", **EARLY, "steps": 3000, "anisotropic_scaling": True},
+    "full_square_3k_flips": {"data": "objects", **EARLY, "steps": 3000, "random_flips": True},
+    "full_square_3k_b16": {"data": "objects", **EARLY, "steps": 3000, "batch_size": 16},
+    "full_square_3k_wd": {"data": "objects", **EARLY, "steps": 3000, "weight_decay": 1e-5},
+    "full_square_3k_encbn": {"data": "objects", "steps": 3000},
 }
 NOT_CONFIG = ("data", "subset")
 
