@@ -24,21 +24,12 @@ RUNS = REPO / "runs"
 HUMANS: list[str] = []  # the preset as it is, on the 2,250 training bodies (no augmentation: they are many)
 # The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap (recipe study).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
-# The Points baseline's step is cheaper than AtlasNet's: it gets more steps, so that both use about the same CPU time.
-POINTS = ["--set", "model=points", "--set", "steps=12000"]  # 1.5 x the preset's 8,000 (measured: 60 vs 96 ms)
-POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true"]  # its 6-D step costs as much as ours
-# Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
-EVAL_EVERY = {"objects": 50, "humans": 2}
-# Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
-CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
-              "table", "vessel"]
+# Table 1 at one CPU budget (~10 CPU-minutes, what 8,000 AtlasNet steps cost): the Points baseline's step costs
+# about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores), the 6-D Chamfer of the baseline + normals ~200.
+POINTS = ["--set", "model=points", "--set", "steps=6000"]
+POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=3000"]
 
 
-def all_but(category: str) -> list[str]:
-    return ["--categories", ",".join(c for c in CATEGORIES if c != category)]
-
-
-# name: (data, CLI arguments after the common ones)
 CHECKPOINTS = {
     "ae_25patches": ("objects", AUGMENT),
     "ae_5patches": ("objects", [*AUGMENT, "--set", "n_patches=5"]),
@@ -49,7 +40,7 @@ CHECKPOINTS = {
     # single view: the render is not augmented, so neither is the shape
     "svr_25patches": ("objects", ["--set", "encoder=resnet18", "--decoder-from",
                                   "checkpoints/laptop/ae_25patches.pt"]),
-    "svr_points": ("objects", ["--set", "encoder=resnet18", *POINTS]),
+    "svr_points": ("objects", ["--set", "encoder=resnet18", "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),
     "humans_sphere": ("humans", HUMANS + ["--set", "template=sphere", "--set", "n_patches=1"]),
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
