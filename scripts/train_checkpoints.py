@@ -28,6 +28,8 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
 # about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores), the 6-D Chamfer of the baseline + normals ~200.
 POINTS = ["--set", "model=points", "--set", "steps=6000"]
 POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=3000"]
+# Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
+EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
 CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
               "table", "vessel"]
