@@ -24,8 +24,11 @@ def test_checkpoints_are_small_and_documented():
         total += size
         assert size <= 8.0, f"{name}: {size:.1f} MB"
         assert record["command"].startswith("python -m atlasnet_lib train") and record["seed"] == 0
-        assert record["cpu_minutes_total"] > 0 and record["commit"]
-        assert record["final_test_chamfer"] is not None
+        assert 0 < record["cpu_minutes_total"] <= 30, f"{name}: {record['cpu_minutes_total']} CPU-minutes"
+        assert record["commit"] and "uncommitted" not in record["commit"], f"{name}: trained from {record['commit']}"
+        # both measured the same way (regular grid, unaugmented shapes), so the train/test gap is readable
+        assert record["final_test_chamfer"] is not None and record["final_train_chamfer"] is not None
+        assert record["steps"] > 0
     assert total <= 60.0
 
 
