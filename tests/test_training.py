@@ -51,7 +51,7 @@ def tiny(**kw):
 
 
 def test_training_reduces_chamfer_and_writes_history_and_checkpoint(tmp_path):
-    cfg = tiny(epochs=6, lr=3e-3, lr_steps=(5,))
+    cfg = tiny(epochs=6, lr=3e-3, lr_steps=(5,), encoder_batch_norm=False)  # batch-norm of 4 shapes slows a 24-step fit
     res = train(cfg, Blobs(16, 0), Blobs(4, 1), tmp_path, progress=False)
     h = res.history
     assert len(h) == 6 and h[-1]["train_chamfer"] < 0.6 * h[0]["train_chamfer"]
