@@ -87,11 +87,14 @@ def test_ten_million_point_cloud_is_subsampled_with_a_notice(folder, tmp_path):
     cloud = tmp_path / "big.npy"
     np.save(cloud, np.random.default_rng(0).random((10_000_000, 3), dtype=np.float32))
     probe = textwrap.dedent(f"""
-        import resource, sys
+        import sys
+        sys.path.insert(0, "benchmarks")
+        from _measure import _status_kb
         from atlasnet_lib.cli import main
         code = main(["reconstruct", "--checkpoint", "{ckpt / 'checkpoint.pt'}", "--input", "{cloud}",
                      "--out", "{tmp_path / 'big.ply'}", "--points", "2000"])
-        print("PEAK_MB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+        # VmHWM is this process's own peak; ru_maxrss would carry the forking pytest process's peak over exec
+        print("PEAK_MB", _status_kb("VmHWM") / 1024)
         sys.exit(code)
     """)
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=REPO, timeout=600)
