@@ -21,7 +21,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "checkpoints" / "laptop"
 RUNS = REPO / "runs"
-HUMANS: list[str] = []  # the preset as it is, on the 2,250 training bodies (no augmentation: they are many)
+# The humans: the preset on the 2,250 training bodies (no augmentation: they are many), for 16,000 steps -- at
+# 8,000 the test curves of all three templates were still falling (reference human 10.1 x10^4, recipe study).
+HUMANS: list[str] = ["--set", "steps=16000"]
 # The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap (recipe study).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
 # Table 1 at one CPU budget (~10 CPU-minutes, what 8,000 AtlasNet steps cost): the Points baseline's step costs
