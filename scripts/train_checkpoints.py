@@ -27,9 +27,10 @@ HUMANS: list[str] = ["--set", "steps=16000"]
 # The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap (recipe study).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
 # Table 1 at one CPU budget (~10 CPU-minutes, what 8,000 AtlasNet steps cost): the Points baseline's step costs
-# about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores), the 6-D Chamfer of the baseline + normals ~200.
+# about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores); with normals it measured the same (3,000 steps
+# took 5.0 CPU-minutes), so both baselines get 6,000.
 POINTS = ["--set", "model=points", "--set", "steps=6000"]
-POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=3000"]
+POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=6000"]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
 EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
