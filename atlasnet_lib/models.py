@@ -267,7 +267,11 @@ class PointsBaseline(nn.Module):
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals."""
-        x = self.encoder(inputs)
+        return self.decode(self.encoder(inputs))
+
+    def decode(self, latent: torch.Tensor) -> torch.Tensor:
+        """The FC head: latent [B, L] -> [B, N, 3] (or [B, N, 6])."""
+        x = latent
         for fc, bn in zip(self.fcs, self.bns):
             x = F.relu(bn(fc(x)))
         out = self.out(x).view(x.shape[0], self.cfg.n_points, self.out_dim)

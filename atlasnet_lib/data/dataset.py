@@ -139,6 +139,29 @@ class ShapeDataset(torch.utils.data.Dataset):
         center, scale = self.normalization_of(index)
         return (V - center) / scale, np.asarray(F, np.int64)
 
+    def held_out_points(self, index, n_points: int | None = None) -> np.ndarray:
+        """Points of item ``index`` that its ``points`` do not contain, in the same (normalised, un-augmented)
+        frame: [n, 3] float32, ``n_points`` of them (default: as many as an item has). Cloud sources: a sample of
+        the cloud's other points; mesh sources: an independent surface sample. A network fitted to the item's
+        points (test-time refinement) is measured against these, never against the points it was fitted to."""
+        n = self.n_points if n_points is None else int(n_points)
+        cloud = self.raw_cloud(index)
+        # a different stream from __getitem__'s ([seed, epoch, index]), fixed per item
+        rng = np.random.default_rng([self.seed, self.epoch, index, 1])
+        if cloud is not None:
+            P = cloud[0]
+            used = np.random.default_rng([self.seed, self.epoch, index]).choice(len(P), self.n_points,
+                                                                                replace=len(P) < self.n_points)
+            rest = np.setdiff1d(np.arange(len(P)), used)
+            if len(rest) < n:
+                raise ValueError(f"{self.records[index].name}: its cloud has {len(rest)} points besides the item's "
+                                 f"{self.n_points}, fewer than the {n} held-out points asked for")
+            points = P[rng.choice(rest, n, replace=False)]
+        else:
+            points, _ = sample_surface(*self.raw_mesh(index), n, rng)
+        center, scale = self.normalization_of(index)
+        return ((points - center) / scale).astype(np.float32)
+
     # --- items -----------------------------------------------------------------------------------------------
     def __getitem__(self, index):
         r = self.records[index]
