@@ -410,7 +410,7 @@ def template_vertex_predictions(model, latent) -> np.ndarray:
 
 
 def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int = 10_000, icp_points: int = 2000,
-                             seed: int = 0, progress: bool = True) -> dict:
+                             seed: int = 0, progress: bool = True, refinements: dict | None = None) -> dict:
     """Correspondence errors on shapes with ground-truth correspondences (``dataset.correspondence_vertices``).
 
     For each pair (a, b) and each method, every vertex i of A is sent to a predicted position on B and compared
@@ -424,6 +424,11 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
       :func:`template_vertex_predictions`): B's vertex i predicted without A at all;
 
     and the baselines ``"NN, no alignment"`` and ``"NN after ICP"`` (:func:`nearest_neighbour_correspondences`).
+
+    ``refinements``: {name: :class:`~atlasnet_lib.refine.RefineConfig`} -- that model's atlas of each body is
+    refined to the body's point cloud first (3D-CODED's pipeline: template deformation, then regression), e.g.
+    ``models={"ref": m, "ref, refined": m}, refinements={"ref, refined": RefineConfig(what="latent+decoder")}``.
+    The refinement sees the same 2,500 points the encoder does, never the vertices it is measured on.
 
     Returns a dict:
       errors            {method: float32 [n_pairs, n_vertices]} in B's normalised units
@@ -458,22 +463,35 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
 
     steps = tqdm(total=len(models) * (len(bodies) + len(pairs)) + len(pairs), desc="correspondences",
                  disable=not progress)
+    unknown = sorted(set(refinements or {}) - set(models))
+    if unknown:
+        raise ValueError(f"refinements for models not given: {unknown} (models: {sorted(models)})")
     for name, model in models.items():
-        latents = dict(zip(bodies, shape_latents(model, clouds)))
+        config = (refinements or {}).get(name)
+        if config is None:
+            atlases = {i: (model, z) for i, z in zip(bodies, shape_latents(model, clouds))}
+        else:
+            from .refine import refine
+
+            _check_eval(model)
+            atlases = {}
+            for i, cloud in zip(bodies, clouds):
+                refined = refine(model, cloud, config, progress=False)
+                atlases[i] = refined.model, refined.latent
         lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
         for i in bodies:
-            patch_ids, coords, sq = nearest_atlas_coordinates(atlas_mesh(model, latents[i], n_atlas_points), truth[i])
+            patch_ids, coords, sq = nearest_atlas_coordinates(atlas_mesh(*atlases[i], n_atlas_points), truth[i])
             lookup[i] = patch_ids, coords
             dist.append(np.sqrt(sq))
             steps.update()
         surface_distance[name] = np.stack(dist).astype(np.float32)
         direct = model.cfg.template == "mesh" and len(model.template_V) == next(iter(counts))
         for a, b in pairs:
-            pred = decode_at(model, latents[b], *lookup[a])
+            pred = decode_at(*atlases[b], *lookup[a])
             record(name, b, pred)
             record(f"{name} + snap", b, project_to_surface(pred, truth[b], faces[b]))
             if direct:
-                record(f"{name}, template vertices", b, template_vertex_predictions(model, latents[b]))
+                record(f"{name}, template vertices", b, template_vertex_predictions(*atlases[b]))
             steps.update()
     for k, (a, b) in enumerate(pairs):
         for label, align in (("NN, no alignment", "none"), ("NN after ICP", "similarity")):

@@ -40,7 +40,7 @@ WHAT = ("latent", "latent+decoder")
 
 @dataclass(frozen=True)
 class RefineConfig:
-    steps: int = 300
+    steps: int = 200
     what: str = "latent"  # "latent", or "latent+decoder" (a copy of the decoder is optimised too)
     lr: float = 1e-2  # Adam on the latent code
     decoder_lr: float = 1e-4  # Adam on the decoder copy: small, so the copy stays near the trained decoder
@@ -67,7 +67,8 @@ class Refined:
     latent: torch.Tensor  # [1, L]
     config: RefineConfig
     losses: list[float] = field(default_factory=list)  # Chamfer to the input points, before each step
-    seconds: float = 0.0
+    seconds: float = 0.0  # the refinement loop's wall time (held-out measurements excluded)
+    held_out: list[tuple[int, float]] = field(default_factory=list)  # (step, Chamfer of points() to held-out points)
 
     @torch.no_grad()
     def decode(self, samples: torch.Tensor | None = None) -> torch.Tensor:
@@ -125,13 +126,17 @@ def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
 
 
 def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
-           progress: bool | None = None) -> Refined:
+           progress: bool | None = None, held_out=None, held_out_every: int = 25) -> Refined:
     """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
     Chamfer distance to ``points``.
 
     ``latent``: the starting code [1, L]; by default the encoder's code of ``points`` (a single-view network has
     no point encoder: pass ``model.encoder(image)``). ``progress``: a tqdm bar (default: only in an interactive
     session). Deterministic on CPU for a given ``config.seed``; runs on the model's device.
+
+    ``held_out``: other points of the same shape [M, 3]; every ``held_out_every`` steps (and at the end) the Chamfer
+    of the regular-grid surface (:meth:`Refined.points`) to them is recorded in ``held_out`` -- the honest curve,
+    since the loss itself is measured on the points being fitted.
     """
     if not isinstance(model, (AtlasNet, PointsBaseline)):
         raise TypeError(f"refine expects an AtlasNet or PointsBaseline model, got {type(model).__name__}")
@@ -139,6 +144,9 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
         raise ValueError("refine fits positions by Chamfer; the Points baseline + normals would need its 6-D target")
     target = _check_points(points, model)
     device = target.device
+    check = None if held_out is None else _check_points(held_out, model)[None]
+    if held_out_every < 1:
+        raise ValueError(f"refine: held_out_every must be >= 1, got {held_out_every}")
     with torch.no_grad(), _evaluating(model), _precision(model, device):
         if latent is None:
             if model.cfg.encoder != "pointnet":
@@ -163,7 +171,16 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     if progress is None:
         progress = _interactive()
     flags = [p.requires_grad for p in decoder.parameters()]
-    started = time.perf_counter()
+    started, measuring = time.perf_counter(), 0.0
+
+    def measure(step: int) -> None:
+        nonlocal measuring
+        t = time.perf_counter()
+        result.latent = code.detach()
+        result.held_out.append((step, chamfer_distance(result.points()[None], check)
+                                .loss.item()))
+        measuring += time.perf_counter() - t
+
     # eval: batch-norm (if any) keeps its running statistics -- one shape is no batch
     with _evaluating(net):
         try:
@@ -178,6 +195,8 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
                         pred = net.decode(code)
                 loss = chamfer_distance(pred.float(), target[None]).loss.mean()
                 result.losses.append(loss.item())
+                if check is not None and (step % held_out_every == 0 or step == config.steps):
+                    measure(step)
                 if step == config.steps:  # the last entry is the loss of the final code: no step after it
                     break
                 opt.zero_grad(set_to_none=True)
@@ -188,7 +207,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
             for p, flag in zip(decoder.parameters(), flags):
                 p.requires_grad_(flag)
     result.latent = code.detach()
-    result.seconds = time.perf_counter() - started
+    result.seconds = time.perf_counter() - started - measuring
     return result
 
 

@@ -26,7 +26,7 @@ from .losses import chamfer_distance, fscore
 from .meshing import grid_mesh
 from .training import load_model, model_inputs, predict_points
 
-__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_FAUST", "CHECKPOINT_DIR", "table1", "table2",
+__all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_FAUST", "CHECKPOINT_DIR", "table1", "table2",
            "table3", "faust_table", "claims", "format_table1", "format_faust", "format_table2", "format_table3",
            "reproduce"]
 
@@ -69,16 +69,23 @@ FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_spher
                      "1 Ref. Human": "humans_ref_human"}
 
 
+# Test-time refinement rows of Table 1 (3D-CODED's regression step on the 25-patch network, atlasnet_lib.refine).
+REFINED_ROWS = {"Ours - 25 patches + refinement (latent)": "latent",
+                "Ours - 25 patches + refinement (+ decoder)": "latent+decoder"}
+HELD_OUT_ROW = "Ours - 25 patches, held-out pts"  # the feed-forward network measured as the refined rows are
+
+
 @dataclass(frozen=True)
 class Budget:
     n_shapes: int | None  # test shapes evaluated (None: all)
     metro_samples: int
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
+    refine_steps: int = 200  # test-time refinement steps per shape (RefineConfig.steps)
 
     @classmethod
     def of(cls, quick: bool) -> "Budget":
-        return cls(4, 5_000, 2_500, 6) if quick else cls(None, 30_000, 10_000, 8)
+        return cls(4, 5_000, 2_500, 6, 20) if quick else cls(None, 30_000, 10_000, 8)
 
 
 def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
@@ -129,6 +136,38 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
             "metro_max": float(np.mean(maxes)) if maxes else None, "n_shapes": n}
 
 
+def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True) -> dict:
+    """Table 1's refinement rows for one checkpoint: each test shape's code (then code + a decoder copy) refined to
+    the encoder's 2,500 input points, then measured against 2,500 *held-out* points of the shape
+    (``held_out_points``) -- the refined network has seen the input points, so measuring on them would flatter it.
+    The feed-forward network measured the same way is the ``HELD_OUT_ROW``. Metro is to the true mesh, as above;
+    ``seconds``: mean wall time of the refinement per shape."""
+    from .refine import RefineConfig, refine
+
+    model, cfg = load_model(path)
+    n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
+    variants = {HELD_OUT_ROW: None, **{row: RefineConfig(steps=budget.refine_steps, what=what)
+                                      for row, what in REFINED_ROWS.items()}}
+    acc = {row: {"chamfer": [], "fscore": [], "metro_mean": [], "metro_max": [], "seconds": []} for row in variants}
+    for i in tqdm(range(n), desc=f"{path.stem} refined", disable=not progress, leave=False):
+        points = dataset[i]["points"]
+        held = torch.from_numpy(dataset.held_out_points(i))[None]
+        for row, config in variants.items():
+            r = refine(model, points, config or RefineConfig(steps=0), progress=False)
+            res = chamfer_distance(r.points()[None], held)
+            a = acc[row]
+            a["chamfer"].append(res.loss.item())
+            a["fscore"].append(fscore(res.dist_xy, res.dist_yx).item())
+            a["seconds"].append(r.seconds if config is not None else 0.0)
+            if metro:
+                V, F, _ = r.mesh(budget.mesh_points)
+                m = _metro(V, F, dataset.ground_truth_mesh(i), budget, seed=i)
+                a["metro_mean"].append(m[0])
+                a["metro_max"].append(m[1])
+    return {row: {k: (float(np.mean(v)) if v else None) for k, v in a.items()} | {"n_shapes": n}
+            for row, a in acc.items()}
+
+
 def _oracles(dataset, budget: Budget, progress: bool) -> dict:
     from .metrics import oracle_psr
 
@@ -157,7 +196,9 @@ def _locate(checkpoints: Checkpoints, name: str) -> Path:
     return checkpoints(name) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
 
 
-def table1(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def table1(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True,
+           refined: bool = True) -> dict:
+    """Table 1's rows on the CC0 test split; ``refined``: with the test-time refinement rows (:func:`refined_rows`)."""
     from .data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
@@ -165,6 +206,9 @@ def table1(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: 
     rows = _oracles(test, budget, progress)
     for row, name in TABLE1_CHECKPOINTS.items():
         rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress)
+    if refined:
+        rows.update(refined_rows(_locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]), test, budget,
+                                 progress))
     return rows
 
 
@@ -246,6 +290,10 @@ def claims(t1: dict | None, faust: dict | None) -> dict[str, bool]:
         "1 sphere beats 1 patch (CD)": cd["Ours - 1 sphere"] < cd["Ours - 1 patch"],
         "predicting normals worsens the baseline's CD": cd["Points baseline + normals"] >= cd["Points baseline"],
         })
+        if all(row in cd for row in (HELD_OUT_ROW, *REFINED_ROWS)):
+            latent, decoder = (cd[row] for row in REFINED_ROWS)
+            checked["test-time refinement lowers the 25-patch CD (held-out points): latent, then + decoder"] = (
+                decoder < latent < cd[HELD_OUT_ROW])
     if faust is not None:
         checked["FAUST: 25 patches no worse than the sphere (CD)"] = (faust["25 patches"]["chamfer"]
                                                                      <= faust["1 Sphere"]["chamfer"])
@@ -266,6 +314,15 @@ def format_table1(t1: dict) -> str:
             continue
         lines.append(f"{row:28s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
                      f"{_fmt(pmetro, 1):>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
+    extra = [row for row in (HELD_OUT_ROW, *REFINED_ROWS) if row in t1]
+    if extra:
+        lines.append("measured on 2,500 held-out points (the refinement fits the encoder's input points), "
+                     "s = refinement seconds per shape:")
+    for row in extra:
+        r = t1[row]
+        seconds = f"{r['seconds']:5.1f} s" if r.get("seconds") else ""
+        lines.append(f"{row:42s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(r.get('metro_mean'), 10):>7s} "
+                     f"{_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s} {seconds}")
     return "\n".join(lines)
 
 
