@@ -226,6 +226,22 @@ def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
     assert all((again["errors"][k] == v).all() for k, v in r["errors"].items())  # deterministic
 
 
+def test_correspondence_benchmark_refines_the_named_models_atlases_to_each_body():
+    from atlasnet_lib.refine import RefineConfig
+
+    data = _CopiesDataset()
+    pairs = [(0, 1), (2, 0)]
+    model = _random_model(n_patches=4)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    r = C.correspondence_benchmark(data, pairs, {"ff": model, "refined": model}, n_atlas_points=400, progress=False,
+                                   refinements={"refined": RefineConfig(steps=15, what="latent+decoder", n_points=400)})
+    # the refined atlases lie closer to each body's true vertices than the feed-forward ones
+    assert r["surface_distance"]["refined"].mean() < r["surface_distance"]["ff"].mean()
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+    with pytest.raises(ValueError, match="refinements for models not given"):
+        C.correspondence_benchmark(data, pairs, {"ff": model}, progress=False, refinements={"x": RefineConfig()})
+
+
 def test_bad_inputs_raise_clear_errors():
     model = _random_model(n_patches=4)
     z = torch.randn(32)
