@@ -3,7 +3,12 @@
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
 ``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
 (the FAUST folder with training/registrations) and ``folder:DIR`` (any folder of meshes).
-Errors in files or options are printed as one line ``error: ...`` and exit code 2.
+Errors in files or options are printed as one line ``error: ...`` and exit code 2; nothing is written over a
+user's file: ``train --out`` takes a new or empty folder or an earlier run folder (locked while training),
+``reconstruct --out`` a new file unless ``--overwrite``, never the input or the checkpoint.
+
+The networks expect +Y up, the front towards -Z (objects) or +Z (humans); ``reconstruct --up/--front`` describe
+an input in another frame.
 """
 
 from __future__ import annotations
@@ -87,9 +92,11 @@ def _config_from_args(args) -> AtlasNetConfig:
 def cmd_train(args) -> dict:
     import torch
 
+    from .runfolder import check_run_folder
     from .training import train
 
     cfg = _config_from_args(args)
+    check_run_folder(args.out)  # refuse at once, not after the datasets (maybe a cache build) are ready
     categories = args.categories.split(",") if args.categories else None
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     if distributed:
@@ -125,7 +132,7 @@ def cmd_train(args) -> dict:
 def cmd_evaluate(args) -> dict:
     from .training import evaluate, load_model
 
-    model, cfg = load_model(args.checkpoint, args.device)
+    model, cfg = load_model(_checkpoint_file(args.checkpoint), args.device)
     categories = args.categories.split(",") if args.categories else None
     dataset = open_dataset(args.data, args.split, cfg, categories)
     metrics = evaluate(model, dataset, cfg, args.device)
@@ -133,48 +140,97 @@ def cmd_evaluate(args) -> dict:
             "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
 
 
-def cmd_reconstruct(args) -> dict:
-    import numpy as np
-    import torch
+def _checkpoint_file(path: str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        hint = f" (the run's checkpoint is {path / 'checkpoint.pt'})" if (path / "checkpoint.pt").is_file() else ""
+        raise UsageError(f"--checkpoint {path} is a folder, not a checkpoint file{hint}")
+    return path
 
-    from .inputs import read_input
-    from .meshing import grid_mesh, patch_colors, save_mesh
-    from .training import load_model
 
-    model, cfg = load_model(args.checkpoint, args.device)
-    inp = read_input(args.input, "image" if cfg.encoder == "resnet18" else "points", cfg.n_input_points,
-                     cfg.image_size, args.seed)
-    if inp.notice:
-        print(f"notice: {inp.notice}", file=sys.stderr)
+def _output_file(args) -> Path:
+    """``--out`` as reconstruct may write it: never a folder, the input or the checkpoint (also through a link or
+    under another name), and not an existing file unless ``--overwrite``."""
     out = Path(args.out)
-    with torch.no_grad():
-        x = inp.tensor.to(args.device)
-        if cfg.model == "points":
-            pred = model(x)[0].cpu().numpy()
-            if args.method == "psr" and cfg.predict_normals:
-                from .poisson import psr_mesh_from_points
+    if out.is_dir():
+        raise UsageError(f"--out {out} is a folder: give a file name, e.g. {out / 'reconstruction.ply'}")
+    for option in ("input", "checkpoint"):
+        other = Path(getattr(args, option))
+        if out.exists() and other.exists() and os.path.samefile(out, other):
+            raise UsageError(f"--out {out} is the --{option} file {other}: refusing to write over it "
+                             "(choose another output name)")
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"--out {out} already exists: pass --overwrite to replace it, or choose another name")
+    return out
 
-                normals = pred[:, 3:] / np.linalg.norm(pred[:, 3:], axis=1, keepdims=True).clip(1e-12)
-                V, F = psr_mesh_from_points(pred[:, :3], normals, augment=True, seed=args.seed)
-                save_mesh(out, V * inp.scale + inp.center, F)
-                return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "psr"}
-            if args.method == "psr":
-                raise UsageError("--method psr needs normals: this Points baseline predicts positions only")
-            save_mesh(out, pred[:, :3] * inp.scale + inp.center, None)
-            return {"output": str(out), "n_points": len(pred), "note": "Points baseline: a point cloud"}
-        latent = model.encoder(x)
-        tm = model.template_mesh
-        V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
-                              args.points, mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
+
+def _trained_on(path: Path, cfg) -> str:
+    """The training data's frame: "humans" (facing +Z) for networks trained on anny or FAUST bodies -- known from
+    the data source recorded with the project's checkpoints, or a human template -- else "objects"."""
+    from .checkpoints import load_checkpoint
+
+    spec = str(load_checkpoint(path).get("metadata", {}).get("data_spec", ""))
+    return "humans" if spec.split(":")[0] in ("humans", "faust") or cfg.template_mesh == "human" else "objects"
+
+
+def _points_baseline_output(pred, cfg, args):
+    """(V, F or None, colours, report) from the Points baseline's prediction [N, 3 or 6]."""
+    import numpy as np
+
+    if args.method == "psr":
+        from .poisson import psr_mesh_from_points
+
+        normals = pred[:, 3:] / np.linalg.norm(pred[:, 3:], axis=1, keepdims=True).clip(1e-12)
+        V, F = psr_mesh_from_points(pred[:, :3], normals, augment=True, seed=args.seed)
+        return V, F, None, {"n_vertices": len(V), "n_faces": len(F), "method": "psr"}
+    return pred[:, :3], None, None, {"n_points": len(pred), "note": "Points baseline: a point cloud"}
+
+
+def _atlas_output(model, latent, cfg, args):
+    """(V, F, colours, report): the template's grid carried through the decoder at ``latent``, or its PSR mesh."""
+    from .meshing import grid_mesh, patch_colors
+
+    tm = model.template_mesh
+    V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
+                          args.points, mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
     if args.method == "psr":
         from .poisson import psr_mesh_from_generated
 
         V, F = psr_mesh_from_generated(V, F, seed=args.seed)
-        save_mesh(out, V * inp.scale + inp.center, F)
-        return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "psr"}
-    V = V * inp.scale + inp.center.astype(np.float32)
-    save_mesh(out, V, F, patch_colors(ids))
-    return {"output": str(out), "n_vertices": len(V), "n_faces": len(F), "method": "grid"}
+        return V, F, None, {"n_vertices": len(V), "n_faces": len(F), "method": "psr"}
+    return V, F, patch_colors(ids), {"n_vertices": len(V), "n_faces": len(F), "method": "grid"}
+
+
+def cmd_reconstruct(args) -> dict:
+    import torch
+
+    from .inputs import read_input
+    from .meshing import check_output_format, save_mesh
+    from .training import load_model
+
+    out = _output_file(args)
+    checkpoint = _checkpoint_file(args.checkpoint)
+    model, cfg = load_model(checkpoint, args.device)
+    if cfg.model == "points" and args.method == "psr" and not cfg.predict_normals:
+        raise UsageError("--method psr needs normals: this Points baseline predicts positions only")
+    check_output_format(out, mesh=not (cfg.model == "points" and args.method == "grid"))
+    inp = read_input(args.input, "image" if cfg.encoder == "resnet18" else "points", cfg.n_input_points,
+                     cfg.image_size, args.seed, up=args.up, front=args.front, trained_on=_trained_on(checkpoint, cfg))
+    for notice in inp.notices:
+        print(f"notice: {notice}", file=sys.stderr)
+    with torch.no_grad():
+        x = inp.tensor.to(args.device)
+        if cfg.model == "points":
+            V, F, colors, report = _points_baseline_output(model(x)[0].cpu().numpy(), cfg, args)
+        else:
+            V, F, colors, report = _atlas_output(model, model.encoder(x), cfg, args)
+    # the output goes back to the input's frame (and units), so it overlays the input
+    save_mesh(out, inp.to_file_frame(V), F, colors, overwrite=args.overwrite)
+    if F is not None and out.suffix.lower() in (".xyz", ".npy"):
+        report["note"] = f"{out.suffix} holds points: the mesh's {len(V)} vertices, without its faces"
+    if args.up or args.front:
+        report["input_frame"] = {"up": args.up or "y", "front": args.front}
+    return {"output": str(out), **report}
 
 
 def cmd_reproduce(args) -> dict:
@@ -201,6 +257,19 @@ def _positive(kind):
     return parse
 
 
+AXIS_CHOICES = ["x", "y", "z", "-x", "-y", "-z"]
+RECONSTRUCT_DESCRIPTION = """\
+Encode one file with a trained network and write its reconstruction, in the input's own frame and units.
+
+Input frame: the networks were trained with +Y up and the front towards -Z (the objects, ShapeNet's convention)
+or +Z (the human bodies, FAUST's). For an input in another frame, say which of its axes points up (--up) and
+which way it faces (--front), e.g. --up z --front -y for a Z-up file facing -Y (as Blender's front view shows
+it): the input is rotated into the networks' frame before encoding and the output rotated back, so it overlays
+the input. --up alone turns the given axis to +Y by the smallest rotation. Without them nothing is rotated; when
+the input looks clearly not Y-up (its vertical spread below any training shape's) a notice: line suggests --up.
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -215,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     model_options(t)
     t.add_argument("--data", default="objects")
     t.add_argument("--categories", default=None, help="comma-separated category names")
-    t.add_argument("--out", required=True)
+    t.add_argument("--out", required=True, help="run folder: new, empty, or an earlier run to continue (never "
+                                                "a folder holding other files); locked while training")
     t.add_argument("--device", default="cpu")
     t.add_argument("--no-resume", action="store_true")
     t.add_argument("--no-eval", action="store_true")
@@ -238,10 +308,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--device", default="cpu")
 
-    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file")
+    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file",
+                       description=RECONSTRUCT_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("--checkpoint", required=True)
     r.add_argument("--input", required=True)
-    r.add_argument("--out", required=True, help="output mesh (.ply, .obj, .glb)")
+    r.add_argument("--out", required=True, help="output file, new unless --overwrite: a mesh (.ply, .obj, .glb, "
+                                                ".off, .stl) or points (.xyz, .npy: the vertices)")
+    r.add_argument("--overwrite", action="store_true", help="replace --out if it exists (never the input or the "
+                                                            "checkpoint); the file is replaced whole, atomically")
+    r.add_argument("--up", choices=AXIS_CHOICES, default=None,
+                   help="the input's up axis (default y: the networks expect +Y up)")
+    r.add_argument("--front", choices=AXIS_CHOICES, default=None,
+                   help="the way the input faces (default: the networks' front, -z for objects, z for humans)")
     r.add_argument("--points", type=_positive(int), default=22_500, help="vertices of the output mesh")
     r.add_argument("--method", default="grid", choices=["grid", "psr"],
                    help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
@@ -283,15 +361,30 @@ COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_rec
             "reproduce": cmd_reproduce, "notebooks": cmd_notebooks}
 
 
+def _attach_axis_values(argv: list[str]) -> list[str]:
+    """``--up -x`` as ``--up=-x``: argparse would take the ``-x`` for an option and stop."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in ("--up", "--front") and i + 1 < len(argv) and argv[i + 1] in AXIS_CHOICES:
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     from .checkpoints import CheckpointError
     from .inputs import InputError
+    from .runfolder import RunFolderError
     from .sequence import SequenceError
 
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         result = COMMANDS[args.command](args)
-    except (UsageError, InputError, CheckpointError, FileNotFoundError, ValueError, SequenceError) as exc:
+    except (UsageError, InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError, ValueError,
+            SequenceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if result is not None:

@@ -1,13 +1,21 @@
 """Reading a user's file as model input: a mesh, a point cloud (.ply/.npy/.xyz) or an image.
 
 Every failure is one ``InputError`` naming the file and the problem. Inputs are normalised to the unit ball as in
-training; the returned ``(center, scale)`` maps outputs back to the file's own frame.
+training; ``ModelInput.to_file_frame`` maps outputs back to the file's own frame.
+
+The frame the networks expect is the training data's (``atlasnet_lib.data``): **+Y up** for every network; the
+front of the CC0 objects towards **-Z** (ShapeNetCore's convention, ``data/objects.py``), the anny bodies facing
+**+Z** (FAUST's, ``data/humans.py``). A file in another frame is described by ``up`` / ``front`` (``--up`` /
+``--front`` on the command line): which of its axes (x, y, z, -x, -y, -z) points up and which way the shape
+faces. The input is rotated into the networks' frame before encoding and the output rotated back, so it overlays
+the input; without them nothing is rotated. Only when the input is clearly not Y-up (see ``UP_SHARE``) is a notice
+added suggesting ``--up``, never a silent rotation.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,12 +23,28 @@ import torch
 
 from .data.meshes import MeshError
 
-__all__ = ["InputError", "ModelInput", "read_input", "read_point_cloud", "read_image", "MAX_POINTS"]
+__all__ = ["InputError", "ModelInput", "read_input", "read_point_cloud", "read_image", "frame_rotation", "up_shares",
+           "AXES", "NETWORK_FRONT", "UP_SHARE", "MAX_POINTS"]
 
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
 CLOUD_SUFFIXES = {".npy", ".xyz", ".txt", ".pts", ".ply"}
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".webp"}
 MAX_POINTS = 1_000_000  # larger clouds are subsampled (with a notice) before any per-point work
+
+AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1)}
+NETWORK_UP = "y"
+NETWORK_FRONT = {"objects": "-z", "humans": "z"}  # by training data, see the module docstring
+
+# "Up share" of a shape: s_y / |s|, s = the standard deviation of its points along x, y, z -- how much of its
+# spread is vertical. Measured with up_shares() on the training splits (2,500 points per item, no augmentation):
+#   objects, the 98 CC0 training shapes: min 0.135, median 0.395, max 0.984 (airplanes flat, lamps tall)
+#   humans, the 2,250 anny training bodies: min 0.786, median 0.872, max 0.910
+# A notice when the input's up share is below the training minimum by UP_SHARE_MARGIN; it names the axis whose
+# share is nearest the training median. For humans this catches every X-up or Z-up copy of a training body and none
+# of the 50 test bodies as they are; objects vary too much for the extents to tell (it catches only shapes flatter
+# along Y than any training object: 5 % of the X-up and none of the Z-up copies of the training shapes).
+UP_SHARE = {"objects": {"min": 0.135, "median": 0.395}, "humans": {"min": 0.786, "median": 0.872}}
+UP_SHARE_MARGIN = 0.05
 
 
 class InputError(MeshError):
@@ -29,11 +53,19 @@ class InputError(MeshError):
 
 @dataclass
 class ModelInput:
-    tensor: torch.Tensor  # [1, N, 3] points or [1, 3, S, S] image
+    tensor: torch.Tensor  # [1, N, 3] points or [1, 3, S, S] image, in the networks' frame
     kind: str  # "points" or "image"
-    center: np.ndarray  # the normalisation: original = normalised * scale + center
+    center: np.ndarray  # the normalisation, in the networks' frame: canonical = normalised * scale + center
     scale: float
-    notice: str | None = None
+    notices: list[str] = field(default_factory=list)
+    rotation: np.ndarray | None = None  # canonical = rotation @ file-frame point; None: the file is in the frame
+
+    def to_file_frame(self, points: np.ndarray) -> np.ndarray:
+        """Points [N, 3] in the networks' normalised frame (e.g. a reconstruction) -> the file's frame and units."""
+        points = np.asarray(points)
+        canonical = points * self.scale + self.center.astype(points.dtype)
+        # a signed permutation: the inverse is the transpose, and the product is exact
+        return canonical if self.rotation is None else canonical @ self.rotation.astype(points.dtype)
 
 
 def _check_cloud(points: np.ndarray, path) -> np.ndarray:
@@ -53,13 +85,21 @@ def _check_cloud(points: np.ndarray, path) -> np.ndarray:
     return points.astype(np.float64)
 
 
+def _check_file(path: Path) -> None:
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a file: give one mesh, point cloud or image file")
+    if not path.exists():
+        raise InputError(path, "file does not exist")
+    if not path.is_file():
+        raise InputError(path, "is not a regular file")
+    if path.stat().st_size == 0:
+        raise InputError(path, "file is empty")
+
+
 def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     """Points [N, 3] float64 from .npy, .xyz/.txt/.pts (whitespace columns) or a .ply without faces."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
-    if path.stat().st_size == 0:
-        raise InputError(path, "file is empty")
+    _check_file(path)
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
@@ -83,8 +123,7 @@ def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
+    _check_file(path)
     try:
         with Image.open(path) as im:
             im.load()
@@ -111,20 +150,78 @@ def _normalise(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return (points - center) / scale, center, scale
 
 
+def frame_rotation(up: str | None = None, front: str | None = None, trained_on: str = "objects") -> np.ndarray | None:
+    """The rotation R (canonical = R @ point) taking a file whose ``up`` / ``front`` axes are given into the frame of
+    networks trained on ``trained_on`` ("objects" or "humans"); None when that is no rotation.
+
+    ``front`` alone keeps +Y up; ``up`` alone is the smallest rotation taking it to +Y (for -y: half a turn about
+    Z, which keeps the front axis). The result is always a proper rotation, never a mirror."""
+    if trained_on not in NETWORK_FRONT:
+        raise ValueError(f"trained_on must be one of {sorted(NETWORK_FRONT)}, got {trained_on!r}")
+    for option, name in (("up", up), ("front", front)):
+        if name is not None and name not in AXES:
+            raise ValueError(f"{option}: expected one of {', '.join(AXES)}, got {name!r}")
+    U, Fc = np.array(AXES[NETWORK_UP], float), np.array(AXES[NETWORK_FRONT[trained_on]], float)
+    u = np.array(AXES[up], float) if up is not None else U
+    if front is not None:
+        f = np.array(AXES[front], float)
+        if abs(u @ f) > 0:
+            raise ValueError(f"front {front} is parallel to up {up or NETWORK_UP}: give two perpendicular axes")
+        R = np.stack([U, Fc, np.cross(U, Fc)]).T @ np.stack([u, f, np.cross(u, f)])
+    elif u @ U == 1:
+        R = np.eye(3)
+    elif u @ U == -1:
+        R = np.diag([-1.0, -1.0, 1.0])
+    else:  # a quarter turn about u x U (Rodrigues at 90 degrees: I + K + K^2)
+        k = np.cross(u, U)
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R = np.eye(3) + K + K @ K
+    return None if np.array_equal(R, np.eye(3)) else R
+
+
+def _axis_name(vector: np.ndarray) -> str:
+    return "xyz"[int(np.argmax(np.abs(vector)))]
+
+
+def _frame_notice(points: np.ndarray, path: Path, trained_on: str, rotation: np.ndarray | None) -> str | None:
+    """The ``UP_SHARE`` heuristic on points in the networks' frame; the suggestion names the file's own axis."""
+    spread = points.std(0)
+    share = spread / np.linalg.norm(spread)
+    ref = UP_SHARE[trained_on]
+    if share[1] >= ref["min"] - UP_SHARE_MARGIN:
+        return None
+    best = min((0, 2), key=lambda a: abs(share[a] - ref["median"]))
+    file_axis = _axis_name(rotation[best] if rotation is not None else np.eye(3)[best])
+    shape = {"objects": "object", "humans": "body"}[trained_on]
+    return (f"{path}: only {share[1]:.0%} of its spread lies along the up axis the network expects (+Y; every "
+            f"training {shape} has at least {ref['min']:.0%}); if the file is not Y-up, pass "
+            f"--up {file_axis} (or --up -{file_axis}); nothing was rotated")
+
+
+def up_shares(dataset) -> np.ndarray:
+    """The up share (see ``UP_SHARE``) of every item of ``dataset``, in its stored frame: how ``UP_SHARE`` was
+    measured, e.g. ``up_shares(ShapeNetDataset(split="train", n_points=2500))``."""
+    shares = []
+    for i in range(len(dataset)):
+        spread = np.asarray(dataset[i]["points"], np.float64).std(0)
+        shares.append(spread[1] / np.linalg.norm(spread))
+    return np.array(shares)
+
+
 def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_size: int = 224,
-               seed: int = 0) -> ModelInput:
+               seed: int = 0, up: str | None = None, front: str | None = None,
+               trained_on: str = "objects") -> ModelInput:
     """The file as the encoder's input. ``kind`` "points": a mesh (surface-sampled) or a point cloud
-    (subsampled to ``n_points``); "image": a picture."""
+    (subsampled to ``n_points``); "image": a picture. ``up`` / ``front``: the file's axes (see the module
+    docstring) for networks ``trained_on`` "objects" or "humans"; an image's output is rotated into that frame."""
     path = Path(path)
     suffix = path.suffix.lower()
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
-    if path.stat().st_size == 0:
-        raise InputError(path, "file is empty")
+    _check_file(path)
+    rotation = frame_rotation(up, front, trained_on)
     if kind == "image":
         if suffix not in IMAGE_SUFFIXES:
             raise InputError(path, f"this model reads images ({sorted(IMAGE_SUFFIXES)}), got a {suffix or 'no'} file")
-        return ModelInput(read_image(path, image_size), "image", np.zeros(3), 1.0)
+        return ModelInput(read_image(path, image_size), "image", np.zeros(3), 1.0, rotation=rotation)
     if kind != "points":
         raise ValueError(f"read_input: kind must be 'points' or 'image', got {kind!r}")
     if suffix in IMAGE_SUFFIXES:
@@ -133,7 +230,7 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
         raise InputError(path, f"unknown file type {suffix or '(none)'}: expected a mesh "
                                f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}")
     rng = np.random.default_rng(seed)
-    notice = None
+    notices = []
     faces = None
     if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and _ply_has_faces(path)):
         from .data.dataset import sample_surface
@@ -149,14 +246,19 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
     else:
         points = read_point_cloud(path)
         if len(points) > MAX_POINTS:
-            notice = f"{path}: {len(points):,} points, subsampled to {MAX_POINTS:,} before normalising"
+            notices.append(f"{path}: {len(points):,} points, subsampled to {MAX_POINTS:,} before normalising")
             points = points[rng.choice(len(points), MAX_POINTS, replace=False)]
+    if rotation is not None:
+        points = points @ rotation.T
     normalised, center, scale = _normalise(points)
     pick = rng.choice(len(normalised), n_points, replace=len(normalised) < n_points)
     tensor = torch.from_numpy(normalised[pick].astype(np.float32))[None]
     if faces is None and len(points) < n_points:
-        notice = f"{path}: {len(points)} points, resampled with repetition to the {n_points} the model takes"
-    return ModelInput(tensor, "points", center, scale, notice)
+        notices.append(f"{path}: {len(points)} points, resampled with repetition to the {n_points} the model takes")
+    frame = _frame_notice(normalised, path, trained_on, rotation)
+    if frame:
+        notices.append(frame)
+    return ModelInput(tensor, "points", center, scale, notices, rotation)
 
 
 def _ply_has_faces(path: Path) -> bool:

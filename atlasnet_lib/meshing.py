@@ -16,7 +16,7 @@ import torch
 
 from .templates import template_grid
 
-__all__ = ["grid_mesh", "patch_colors", "save_mesh"]
+__all__ = ["grid_mesh", "patch_colors", "save_mesh", "check_output_format", "MESH_FORMATS", "POINT_FORMATS"]
 
 
 @torch.no_grad()
@@ -42,18 +42,40 @@ def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
     return (np.asarray(colors) * 255).round().astype(np.uint8)
 
 
+# trimesh writes these; .gltf is left out because it is several files (use .glb), .xyz and .npy hold points only.
+MESH_FORMATS = (".glb", ".obj", ".off", ".ply", ".stl")
+POINT_FORMATS = (".npy", ".obj", ".ply", ".xyz")
+
+
+def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
+    """Raise ``ValueError`` naming the accepted extensions unless ``path``'s suffix can hold the output (a mesh, or
+    points when ``mesh`` is False). A mesh may go to a point format: its vertices are written, without faces."""
+    suffix = Path(path).suffix.lower()
+    accepted = sorted(set(MESH_FORMATS) | set(POINT_FORMATS)) if mesh else list(POINT_FORMATS)
+    if suffix not in accepted:
+        what = "a mesh" if mesh else "a point cloud (points, no faces)"
+        raise ValueError(f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: "
+                         f"{', '.join(accepted)}")
+
+
 def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray | None,
-              vertex_colors: np.ndarray | None = None) -> Path:
-    """Write a mesh (format from the suffix: .ply, .obj, .glb, ...), or a point cloud when ``F`` is None,
-    atomically: temp file in the same folder, then rename, so an interrupted export never leaves a half-written
-    file."""
+              vertex_colors: np.ndarray | None = None, overwrite: bool = True) -> Path:
+    """Write a mesh (format from the suffix: .ply, .obj, .glb, .off, .stl), or a point cloud when ``F`` is None or
+    the suffix is a point format (.xyz: text columns, .npy: float32 [N, 3]), atomically: temp file in the same
+    folder, then rename, so an interrupted export never leaves a half-written file. ``overwrite=False``: raise
+    ``FileExistsError`` rather than replace an existing file."""
     import trimesh
 
     from .data.paths import atomic_write
 
     path = Path(path)
-    if F is None:
-        mesh = trimesh.PointCloud(np.asarray(V), colors=vertex_colors)
+    suffix = path.suffix.lower()
+    check_output_format(path, mesh=F is not None)
+    points_only = F is None or suffix in (".xyz", ".npy")
+    if suffix == ".npy":
+        return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(V, np.float32)), overwrite)
+    if points_only:
+        mesh = trimesh.PointCloud(np.asarray(V), colors=None if suffix == ".xyz" else vertex_colors)
     else:
         mesh = trimesh.Trimesh(np.asarray(V), np.asarray(F), vertex_colors=vertex_colors, process=False)
-    return atomic_write(path, lambda tmp: mesh.export(tmp, file_type=path.suffix.lstrip(".").lower()))
+    return atomic_write(path, lambda tmp: mesh.export(tmp, file_type=suffix.lstrip(".")), overwrite)

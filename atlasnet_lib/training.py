@@ -40,6 +40,7 @@ from .config import AtlasNetConfig
 from .data.paths import atomic_write
 from .losses import chamfer_distance, fscore
 from .models import AtlasNet, build_model
+from .runfolder import run_folder
 
 __all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
            "load_model", "plot_history", "lr_factor", "autocast"]
@@ -190,7 +191,20 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
     ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
     ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
     augmentation) is evaluated beside ``test_set``, so history shows the train/test gap measured the same way.
+
+    ``out_dir`` must be new, empty or a run folder of this project, and is locked while training
+    (:mod:`atlasnet_lib.runfolder`): a user's files are never written over, nor one run by two processes.
     """
+    args = (cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
+            eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set)
+    if out_dir is None or _distributed()[0] != 0:  # only rank 0 writes, so only rank 0 holds the folder
+        return _train(*args)
+    with run_folder(out_dir):
+        return _train(*args)
+
+
+def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
+           eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set) -> TrainResult:
     device = torch.device(device)
     rank, world = _distributed()
     torch.manual_seed(cfg.seed)

@@ -47,10 +47,12 @@ def configure_anny_cache() -> Path:
     return Path(os.environ["ANNY_CACHE_DIR"])
 
 
-def atomic_write(path: str | os.PathLike, write) -> Path:
+def atomic_write(path: str | os.PathLike, write, overwrite: bool = True) -> Path:
     """Call ``write(tmp_path)`` then rename onto ``path``, so a crash never leaves a half-written file.
 
-    The temporary name keeps the real suffix because numpy/PIL pick the format from it.
+    The temporary name keeps the real suffix because numpy/PIL pick the format from it. ``overwrite=False``
+    raises ``FileExistsError`` if ``path`` exists when the file is put in place (a hard link, which unlike a
+    rename refuses to replace: no window between the check and the write).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -58,9 +60,25 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     os.close(fd)
     try:
         write(tmp)
-        os.replace(tmp, path)
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            _place_new(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def _place_new(tmp: str, path: Path) -> None:
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise FileExistsError(f"{path} already exists") from None
+    except OSError:  # a file system without hard links: check, then rename
+        if path.exists():
+            raise FileExistsError(f"{path} already exists") from None
+        os.replace(tmp, path)
+        return
+    os.unlink(tmp)
