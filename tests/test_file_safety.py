@@ -321,3 +321,21 @@ def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_
                            timeout=300)
     assert third.returncode == 0, third.stderr[-2000:]
     assert f"taking over the stale lock of process {first.pid} (no longer running)" in third.stderr
+
+
+def test_atomic_writes_give_new_files_the_umask_mode_and_keep_an_existing_files_mode(tmp_path):
+    import os
+
+    from atlasnet_lib.data.paths import atomic_write
+
+    umask = os.umask(0o022)
+    try:
+        new = atomic_write(tmp_path / "new.txt", lambda t: open(t, "w").write("a"))
+        assert new.stat().st_mode & 0o777 == 0o644
+        kept = tmp_path / "kept.txt"
+        kept.write_text("old")
+        kept.chmod(0o640)
+        atomic_write(kept, lambda t: open(t, "w").write("b"))
+        assert kept.stat().st_mode & 0o777 == 0o640 and kept.read_text() == "b"
+    finally:
+        os.umask(umask)

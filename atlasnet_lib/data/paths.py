@@ -60,6 +60,8 @@ def atomic_write(path: str | os.PathLike, write, overwrite: bool = True) -> Path
     os.close(fd)
     try:
         write(tmp)
+        # mkstemp makes the file 0600; give it what a plain open() would: the existing file's mode, else 0666 & ~umask
+        os.chmod(tmp, _existing_mode(path))
         if overwrite:
             os.replace(tmp, path)
         else:
@@ -69,6 +71,15 @@ def atomic_write(path: str | os.PathLike, write, overwrite: bool = True) -> Path
             os.unlink(tmp)
         raise
     return path
+
+
+def _existing_mode(path: Path) -> int:
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _place_new(tmp: str, path: Path) -> None:
