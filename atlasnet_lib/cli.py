@@ -201,6 +201,31 @@ def _atlas_output(model, latent, cfg, args):
     return V, F, patch_colors(ids), {"n_vertices": len(V), "n_faces": len(F), "method": "grid"}
 
 
+def _refine(model, cfg, inp, args):
+    """Test-time refinement of the input's code (and, with --refine-decoder, of a decoder copy) to its points;
+    the Chamfer before and after, to held-out points of the input, goes to stderr and into the report."""
+    from .losses import chamfer_distance
+    from .refine import RefineConfig, refine
+
+    if inp.kind != "points":
+        raise UsageError("--refine fits the surface to the input's points: a single-view network's input is an "
+                         "image, which has none")
+    if cfg.model == "points" and cfg.predict_normals:
+        raise UsageError("--refine: the Points baseline + normals is not supported (its output is 6-D)")
+    config = RefineConfig(steps=args.refine, what="latent+decoder" if args.refine_decoder else "latent",
+                          seed=args.seed)
+    target = inp.tensor[0]
+    check, on = (inp.held_out, f"{len(inp.held_out)} held-out input points") if inp.held_out is not None else (
+        target, "the input points themselves (too few spare points to hold some out)")
+    result = refine(model, target, config, progress=sys.stderr.isatty())
+    start = refine(model, target, RefineConfig(steps=0, seed=args.seed), progress=False)
+    before, after = (chamfer_distance(r.points()[None].cpu(), check[None]).loss.item() for r in (start, result))
+    print(f"refinement ({config.what}, {config.steps} steps, {result.seconds:.1f} s): Chamfer x1e3 to {on} "
+          f"{before * 1e3:.3f} -> {after * 1e3:.3f}", file=sys.stderr)
+    return result, {"what": config.what, "steps": config.steps, "seconds": round(result.seconds, 2),
+                    "chamfer_before": before, "chamfer_after": after, "measured_on": on}
+
+
 def cmd_reconstruct(args) -> dict:
     import torch
 
@@ -208,6 +233,8 @@ def cmd_reconstruct(args) -> dict:
     from .meshing import check_output_format, save_mesh
     from .training import load_model
 
+    if args.refine_decoder and not args.refine:
+        raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
     out = _output_file(args)
     checkpoint = _checkpoint_file(args.checkpoint)
     model, cfg = load_model(checkpoint, args.device)
@@ -218,12 +245,18 @@ def cmd_reconstruct(args) -> dict:
                      cfg.image_size, args.seed, up=args.up, front=args.front, trained_on=_trained_on(checkpoint, cfg))
     for notice in inp.notices:
         print(f"notice: {notice}", file=sys.stderr)
+    refined, refinement = _refine(model, cfg, inp, args) if args.refine else (None, None)
     with torch.no_grad():
         x = inp.tensor.to(args.device)
         if cfg.model == "points":
-            V, F, colors, report = _points_baseline_output(model(x)[0].cpu().numpy(), cfg, args)
-        else:
+            pred = model(x)[0] if refined is None else refined.decode()[0]
+            V, F, colors, report = _points_baseline_output(pred.cpu().numpy(), cfg, args)
+        elif refined is None:
             V, F, colors, report = _atlas_output(model, model.encoder(x), cfg, args)
+        else:
+            V, F, colors, report = _atlas_output(refined.model, refined.latent, cfg, args)
+    if refinement is not None:
+        report["refinement"] = refinement
     # the output goes back to the input's frame (and units), so it overlays the input
     save_mesh(out, inp.to_file_frame(V), F, colors, overwrite=args.overwrite)
     if F is not None and out.suffix.lower() in (".xyz", ".npy"):
@@ -324,6 +357,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--method", default="grid", choices=["grid", "psr"],
                    help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
                         "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
+    r.add_argument("--refine", type=_positive(int), default=None, metavar="N",
+                   help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
+                        "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points")
+    r.add_argument("--refine-decoder", action="store_true",
+                   help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)")
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
 

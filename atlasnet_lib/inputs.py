@@ -29,6 +29,7 @@ __all__ = ["InputError", "ModelInput", "read_input", "read_point_cloud", "read_i
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
 CLOUD_SUFFIXES = {".npy", ".xyz", ".txt", ".pts", ".ply"}
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".webp"}
+HELD_OUT_MIN = 500  # fewer spare points than this make no held-out measurement
 MAX_POINTS = 1_000_000  # larger clouds are subsampled (with a notice) before any per-point work
 
 AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1)}
@@ -59,6 +60,9 @@ class ModelInput:
     scale: float
     notices: list[str] = field(default_factory=list)
     rotation: np.ndarray | None = None  # canonical = rotation @ file-frame point; None: the file is in the frame
+    # up to 2,500 other points of the input, normalised as ``tensor`` and disjoint from it (None: too few, or an
+    # image): what a reconstruction fitted to ``tensor`` (test-time refinement) is measured against
+    held_out: torch.Tensor | None = None
 
     def to_file_frame(self, points: np.ndarray) -> np.ndarray:
         """Points [N, 3] in the networks' normalised frame (e.g. a reconstruction) -> the file's frame and units."""
@@ -253,12 +257,17 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
     normalised, center, scale = _normalise(points)
     pick = rng.choice(len(normalised), n_points, replace=len(normalised) < n_points)
     tensor = torch.from_numpy(normalised[pick].astype(np.float32))[None]
+    rest = np.setdiff1d(np.arange(len(normalised)), pick)
+    held_out = None
+    if len(rest) >= HELD_OUT_MIN:
+        held_out = torch.from_numpy(normalised[rng.choice(rest, min(len(rest), 2500), replace=False)]
+                                    .astype(np.float32))
     if faces is None and len(points) < n_points:
         notices.append(f"{path}: {len(points)} points, resampled with repetition to the {n_points} the model takes")
     frame = _frame_notice(normalised, path, trained_on, rotation)
     if frame:
         notices.append(frame)
-    return ModelInput(tensor, "points", center, scale, notices, rotation)
+    return ModelInput(tensor, "points", center, scale, notices, rotation, held_out)
 
 
 def _ply_has_faces(path: Path) -> bool:

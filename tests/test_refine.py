@@ -100,3 +100,36 @@ def test_a_single_view_network_needs_a_starting_latent():
                                    resnet_width=8)
     with pytest.raises(ValueError, match="latent=model.encoder"):
         refine(build_model(cfg), np.random.rand(50, 3), RefineConfig(steps=1), progress=False)
+
+
+def test_reconstruct_refine_prints_the_held_out_chamfer_before_and_after_and_leaves_the_checkpoint(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import trimesh
+
+    trimesh.creation.box(extents=[1, 0.6, 0.4]).export(tmp_path / "box.obj")
+    digest = hashlib.sha256(open(CHECKPOINT, "rb").read()).hexdigest()
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reconstruct", "--checkpoint", CHECKPOINT,
+                           "--input", str(tmp_path / "box.obj"), "--out", str(tmp_path / "box.ply"),
+                           "--points", "2500", "--refine", "40", "--refine-decoder"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)["refinement"]
+    assert report["what"] == "latent+decoder" and report["steps"] == 40
+    assert report["measured_on"] == "2500 held-out input points"
+    assert report["chamfer_after"] < report["chamfer_before"]
+    assert "refinement (latent+decoder, 40 steps" in proc.stderr and " -> " in proc.stderr
+    assert (tmp_path / "box.ply").is_file()
+    assert hashlib.sha256(open(CHECKPOINT, "rb").read()).hexdigest() == digest
+
+
+def test_refine_decoder_without_refine_is_a_usage_error(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reconstruct", "--checkpoint", CHECKPOINT,
+                           "--input", "nothing.obj", "--out", str(tmp_path / "x.ply"), "--refine-decoder"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "--refine-decoder goes with --refine N" in proc.stderr
