@@ -371,10 +371,11 @@ def format_table3(t3: dict) -> str:
     return "\n".join(lines)
 
 
-def reproduce(quick: bool = False, checkpoints: Path = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def reproduce(quick: bool = False, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
     budget = Budget.of(quick)
-    missing = [n for n in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())
-               if not (checkpoints / f"{n}.pt").is_file()]
+    # a folder is checked up front; a function (e.g. laptop_checkpoint) finds or makes each checkpoint itself
+    missing = [] if callable(checkpoints) else [n for n in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())
+                                                if not (Path(checkpoints) / f"{n}.pt").is_file()]
     if missing:
         raise FileNotFoundError(f"missing checkpoints in {checkpoints}: {missing}; train them with "
                                 f"python scripts/train_checkpoints.py {' '.join(missing)}")
