@@ -54,8 +54,12 @@ def test_reproduce_command_prints_tables_and_claims(data_caches):
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = proc.stdout.strip().splitlines()
     result = json.loads(out[-1])
-    assert len(result["claims"]) == 5 and all(isinstance(v, bool) for v in result["claims"].values())
+    # Table 1's four claims, the refinement's, the FAUST table's
+    assert len(result["claims"]) == 6 and all(isinstance(v, bool) for v in result["claims"].values())
     assert "Ours - 25 patches" in result["table1"] and "1 Ref. Human" in result["faust"]
+    assert {"Ours - 25 patches, held-out pts", "Ours - 25 patches + refinement (latent)",
+            "Ours - 25 patches + refinement (+ decoder)"} <= set(result["table1"])
+    assert result["table1"]["Ours - 25 patches + refinement (+ decoder)"]["seconds"] > 0
     assert any(line.startswith("Ours - 25 patches") for line in out)
     for row in result["table1"].values():
         assert row["metro_mean"] is None or row["metro_mean"] > 0
