@@ -16,7 +16,9 @@ import base64
 import json
 import os
 import re
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -91,11 +93,13 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
     from tqdm.auto import tqdm
+    from traitlets.config import Config
 
     out = Path(out).resolve()
     paths = notebook_paths(only, Path(directory))
     summary: dict = {"quick": quick, "notebooks": {}}
     env_before = {k: os.environ.get(k) for k in ("ATLASNET_QUICK", "ATLASNET_OUT")}
+    ipc_dir = tempfile.mkdtemp(prefix="atlasnet-kernels-")  # short path: a Unix socket's name has ~100 bytes
     try:
         for path in tqdm(paths, desc="notebooks", disable=not progress):
             name = path.stem
@@ -105,7 +109,11 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
                 os.environ["ATLASNET_QUICK"] = "1"
             else:
                 os.environ.pop("ATLASNET_QUICK", None)
-            client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+            # Kernel sockets over local IPC, not TCP: nothing listens on the network, and ipykernel's warning about
+            # unencrypted TCP (printed once per notebook) is not there to alarm a reader of the job's log.
+            ipc = {"transport": "ipc", "ip": os.path.join(ipc_dir, f"k{len(summary['notebooks'])}")}
+            sockets = Config({"KernelManager": ipc})
+            client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=sockets,
                                     resources={"metadata": {"path": str(path.parent)}})
             started = time.time()
             error = None
@@ -126,6 +134,7 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
             if progress:
                 tqdm.write(f"{path.name}: {seconds / 60:.1f} min, {len(figures)} figures")
     finally:
+        shutil.rmtree(ipc_dir, ignore_errors=True)
         for k, v in env_before.items():
             if v is None:
                 os.environ.pop(k, None)

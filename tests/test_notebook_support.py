@@ -92,6 +92,19 @@ def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_plot"]["figures"] >= 1
 
 
+def test_run_sequence_kernels_use_local_sockets_and_print_no_tcp_warning(tmp_path, capfd):
+    src = tmp_path / "nbs"
+    src.mkdir()
+    _notebook(src / "00_a.ipynb", "import json\nfrom ipykernel import get_connection_file\n"
+              "print(json.load(open(get_connection_file()))['transport'])")
+    _notebook(src / "01_b.ipynb", "print(1 + 1)")
+    summary = run_sequence(tmp_path / "out", quick=True, progress=False, directory=src)
+    assert [v["status"] for v in summary["notebooks"].values()] == ["ok", "ok"]
+    executed = nbformat.read(tmp_path / "out" / "00_a.ipynb", as_version=4)
+    assert "".join(o.get("text", "") for o in executed.cells[0].outputs).strip() == "ipc"
+    assert "without encryption" not in capfd.readouterr().err
+
+
 def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()
