@@ -118,6 +118,11 @@ def cmd_train(args) -> dict:
                     progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
                     eval_train_set=eval_train)
         rank = torch.distributed.get_rank() if distributed else 0
+        if distributed:
+            # no rank tears the group down while another still talks to it (rank 0 writes the last checkpoint):
+            # a gloo peer that vanished mid-call aborted the other process ("terminate called without an active
+            # exception"), seen once in three full CI runs
+            torch.distributed.barrier()
     finally:
         if distributed:
             import torch.distributed as dist
