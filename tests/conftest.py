@@ -12,6 +12,20 @@ def data_caches():
     return cache_root()
 
 
+@pytest.fixture(scope="session")
+def boxes_and_cans(tmp_path_factory):
+    """A folder of 10 small meshes in two categories (MeshFolderDataset layout) for tiny CLI trainings."""
+    import trimesh
+
+    root = tmp_path_factory.mktemp("boxes_and_cans")
+    for cat, make in {"boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
+                      "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i)}.items():
+        (root / cat).mkdir()
+        for i in range(5):
+            make(i).export(root / cat / f"{cat}{i}.obj")
+    return root
+
+
 # The deliberately broken notebooks are inputs of tests/test_browser.py (a test of the test), not notebooks to run
 # with nbmake.
 collect_ignore_glob = ["browser/*.ipynb"]

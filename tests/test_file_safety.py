@@ -286,20 +286,9 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over_with_a_notice(tmp_path, ca
     assert (tmp_path / LOCK_FILE).read_text() == ""
 
 
-@pytest.fixture(scope="module")
-def mesh_folder(tmp_path_factory):
-    root = tmp_path_factory.mktemp("meshes")
-    for cat, make in {"boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
-                      "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i)}.items():
-        (root / cat).mkdir()
-        for i in range(5):
-            make(i).export(root / cat / f"{cat}{i}.obj")
-    return root
-
-
-def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_taken_over(mesh_folder, tmp_path):
+def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_taken_over(boxes_and_cans, tmp_path):
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "atlasnet_lib", "train", "--data", f"folder:{mesh_folder}", "--out", str(out),
+    args = [sys.executable, "-m", "atlasnet_lib", "train", "--data", f"folder:{boxes_and_cans}", "--out", str(out),
             "--quiet", "--no-eval", *TINY, "--set", "epochs=100000"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     first = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from atlasnet_lib.checkpoints import load_checkpoint
 
@@ -37,27 +36,16 @@ SLOW_SAVE = textwrap.dedent("""
 """)
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    root = tmp_path_factory.mktemp("shapes")
-    for cat, make in {"boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
-                      "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i)}.items():
-        (root / cat).mkdir()
-        for i in range(5):
-            make(i).export(root / cat / f"{cat}{i}.obj")
-    return root
-
-
 def _train_args(folder, out):
     return ["train", "--data", f"folder:{folder}", "--out", str(out), "--quiet", *TINY]
 
 
-def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes_exactly(folder, tmp_path):
-    ref = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(folder, tmp_path / "ref")],
+def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes_exactly(boxes_and_cans, tmp_path):
+    ref = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, tmp_path / "ref")],
                          capture_output=True, text=True, cwd=REPO, timeout=600)
     assert ref.returncode == 0, ref.stderr[-2000:]
     out, marker = tmp_path / "run", tmp_path / "saving"
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_SAVE, str(marker), *_train_args(folder, out)], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SAVE, str(marker), *_train_args(boxes_and_cans, out)], cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while not marker.exists() and time.time() < deadline:
@@ -69,7 +57,7 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
     assert stale, "the kill should land while the temp file exists"
     state = load_checkpoint(out / "checkpoint.pt")  # the previous checkpoint is whole and loadable
     assert state["epoch"] == 1  # epochs are 0-based: epoch 2 (index 1) was the last complete one
-    resumed = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(folder, out)],
+    resumed = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, out)],
                              capture_output=True, text=True, cwd=REPO, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert not list(out.glob(".checkpoint.pt.*.tmp"))  # the stale temp file was cleaned up
@@ -80,9 +68,9 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
     assert b[-1]["test_chamfer"] == a[-1]["test_chamfer"]
 
 
-def test_ten_million_point_cloud_is_subsampled_with_a_notice(folder, tmp_path):
+def test_ten_million_point_cloud_is_subsampled_with_a_notice(boxes_and_cans, tmp_path):
     ckpt = tmp_path / "m"
-    subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(folder, ckpt), "--set", "epochs=1"],
+    subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, ckpt), "--set", "epochs=1"],
                    check=True, capture_output=True, cwd=REPO, timeout=600)
     cloud = tmp_path / "big.npy"
     np.save(cloud, np.random.default_rng(0).random((10_000_000, 3), dtype=np.float32))
