@@ -1,6 +1,8 @@
-# conda env create -f environment.yml && conda activate atlasnet && pip install -e ".[notebooks,test]"
-# Same dependencies as pyproject.toml. On a CUDA machine, replace the pip torch pin by the pytorch/pytorch-cuda
-# packages of your CUDA version; the code is device-agnostic.
+# conda env create -f environment.yml && conda activate atlasnet && pip install -c constraints.txt -e ".[notebooks,test]"
+# Same dependencies as pyproject.toml (with its notebooks and test extras; tests/test_packaging.py checks it), the
+# exact versions from constraints.txt (torch 2.13.0, the CPU build that run.sh installs). On a CUDA machine, drop
+# torch and the constraints line below for the pytorch/pytorch-cuda packages of your CUDA version; the code is
+# device-agnostic.
 name: atlasnet
 channels:
   - conda-forge
@@ -18,7 +20,8 @@ dependencies:
   - ipywidgets>=8
   - pytest>=8
   - pip:
-      - torch==2.13.0
+      - -c constraints.txt
+      - torch
       - embreex>=2.17
       - pymeshlab>=2023.12
       - libigl>=2.5
@@ -26,3 +29,5 @@ dependencies:
       - anny>=0.6
       - nbmake>=1.5
       - nbstripout>=0.7
+      - k3d>=3.2
+      - playwright>=1.50

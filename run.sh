@@ -3,7 +3,8 @@
 #   bash run.sh main   -- set up, then execute the notebook sequence on the embedded default (writes out/notebooks/)
 #   bash run.sh test   -- set up, then run the whole test suite (unit tests + notebooks)
 # Set-up is idempotent: a venv in .venv (or $ATLASNET_VENV), torch 2.13.0 CPU installed *first* so that nothing
-# can pull a multi-GB CUDA build, then this package with its notebook and test extras.
+# can pull a multi-GB CUDA build, then this package with its notebook and test extras. The exact versions are in
+# constraints.txt (pyproject.toml declares ranges, for people installing the package into their own environment).
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV="${ATLASNET_VENV:-.venv}"
@@ -20,10 +21,10 @@ setup() {
   "$PY" -c 'import sys; assert sys.version_info >= (3, 11), sys.version' \
     || { echo "error: Python >= 3.11 is needed for $VENV" >&2; exit 1; }
   stamp="$VENV/.atlasnet-setup"
-  want="$(cat pyproject.toml run.sh | sha256sum | cut -d' ' -f1)"
+  want="$(cat pyproject.toml constraints.txt run.sh | sha256sum | cut -d' ' -f1)"
   if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-    quiet_pip torch==2.13.0
-    quiet_pip -e ".[notebooks,test]"
+    quiet_pip -c constraints.txt torch
+    quiet_pip -c constraints.txt -e ".[notebooks,test]"
     echo "$want" > "$stamp"
   fi
 }

@@ -1,17 +1,6 @@
 """AtlasNet (Groueix et al., CVPR 2018) for notebooks: templates, models, exact Chamfer, meshing, metrics."""
 
-import os
-
 __version__ = "0.1.0"
 
-
-def quick_mode() -> bool:
-    """True when ``ATLASNET_QUICK=1``: notebooks shrink their training and sample sizes (CI runs them so),
-    running every cell with the same code."""
-    return os.environ.get("ATLASNET_QUICK", "") == "1"
-
-
-def retrain_mode() -> bool:
-    """True when ``ATLASNET_RETRAIN=1``: notebooks retrain every model with the laptop preset instead of loading
-    the project's checkpoints."""
-    return os.environ.get("ATLASNET_RETRAIN", "") == "1"
+# The notebooks' tooling (quick/retrain modes, the repository's folders, the laptop checkpoints, the notebook
+# runner) is in atlasnet_lib.notebook; nothing here depends on a clone of the project.

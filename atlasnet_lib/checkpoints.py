@@ -16,8 +16,7 @@ import torch
 
 from .config import AtlasNetConfig
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights",
-           "laptop_checkpoint"]
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights"]
 
 FORMAT_VERSION = 1
 
@@ -99,48 +98,3 @@ def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -
     keep = {k: state[k] for k in ("model", "config", "history", "epoch") if k in state}
     return save_checkpoint(dst, {**keep, "metadata": metadata})
 
-
-# --------------------------------------------------------------------------------------------------------------
-# The project's laptop checkpoints, as the notebooks use them
-# --------------------------------------------------------------------------------------------------------------
-
-REPO = Path(__file__).resolve().parents[1]
-LAPTOP_DIR = REPO / "checkpoints" / "laptop"
-
-
-def laptop_checkpoint(name: str, retrain: bool | None = None) -> Path:
-    """Path of the project's laptop checkpoint ``name`` (``checkpoints/laptop/<name>.pt``), or -- with
-    ``retrain=True`` (default: ``ATLASNET_RETRAIN=1``) -- of a fresh run of the exact command recorded in its JSON.
-
-    The notebooks' "load if present, else train" pattern: by default they read the committed weights; in retrain
-    mode they re-run ``python -m atlasnet_lib train ...`` into ``runs/<name>/`` (resumable, so an interrupted
-    notebook picks up where it stopped; an already finished run returns at once) and use that checkpoint instead,
-    leaving the committed files untouched.
-    """
-    import json
-    import shlex
-    import subprocess
-    import sys
-
-    from . import retrain_mode
-
-    path = LAPTOP_DIR / f"{name}.pt"
-    record_path = path.with_suffix(".json")
-    if not record_path.is_file():
-        raise FileNotFoundError(f"{record_path}: no such laptop checkpoint record; known: "
-                                f"{sorted(p.stem for p in LAPTOP_DIR.glob('*.json'))}")
-    if not (retrain_mode() if retrain is None else retrain):
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: missing; make it with python scripts/train_checkpoints.py {name}")
-        return path
-    args = shlex.split(json.loads(record_path.read_text())["command"])
-    if args[:3] != ["python", "-m", "atlasnet_lib"] or "--out" not in args:
-        raise CheckpointError(f"{record_path}: unexpected recorded command {args!r}")
-    out = REPO / args[args.index("--out") + 1]
-    for i, arg in enumerate(args):  # e.g. single view's --decoder-from: use the retrained auto-encoder too
-        dep = Path(arg)
-        if dep.parent == Path("checkpoints/laptop") and dep.suffix == ".pt":
-            args[i] = str(laptop_checkpoint(dep.stem, retrain=True))
-    print(f"retraining {name}: {shlex.join(args)}", flush=True)
-    subprocess.run([sys.executable, *args[1:]], cwd=REPO, check=True)
-    return out / "checkpoint.pt"

@@ -3,9 +3,10 @@
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
 ``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
 (the FAUST folder with training/registrations) and ``folder:DIR`` (any folder of meshes).
-Errors in files or options are printed as one line ``error: ...`` and exit code 2; nothing is written over a
-user's file: ``train --out`` takes a new or empty folder or an earlier run folder (locked while training),
-``reconstruct --out`` a new file unless ``--overwrite``, never the input or the checkpoint.
+Errors in files or options (``checks.InputError``, a bad checkpoint or run folder, a missing or existing file) are
+printed as one line ``error: ...`` and exit code 2; any other exception is a bug and shows its traceback (exit code
+1). Nothing is written over a user's file: ``train --out`` takes a new or empty folder or an earlier run folder
+(locked while training), ``reconstruct --out`` a new file unless ``--overwrite``, never the input or the checkpoint.
 
 The networks expect +Y up, the front towards -Z (objects) or +Z (humans); ``reconstruct --up/--front`` describe
 an input in another frame.
@@ -21,13 +22,14 @@ import sys
 import typing
 from pathlib import Path
 
+from .checks import InputError
 from .config import PRESETS, AtlasNetConfig, preset
 
-EXIT_USAGE = 2
+EXIT_USAGE = 2  # as argparse: the input files or options cannot be used
 
 
-class UsageError(ValueError):
-    pass
+class UsageError(InputError):
+    """A command-line option, or a combination of options, that cannot be used."""
 
 
 def parse_overrides(pairs: list[str]) -> dict:
@@ -86,7 +88,10 @@ def _config_from_args(args) -> AtlasNetConfig:
     overrides = parse_overrides(args.set or [])
     if getattr(args, "seed", None) is not None:
         overrides["seed"] = args.seed
-    return preset(args.preset, **overrides)
+    try:
+        return preset(args.preset, **overrides)
+    except ValueError as exc:  # the config's own validation of the values given with --set
+        raise UsageError(f"--set: {exc}") from None
 
 
 def cmd_train(args) -> dict:
@@ -193,11 +198,10 @@ def _points_baseline_output(pred, cfg, args):
 
 def _atlas_output(model, latent, cfg, args):
     """(V, F, colours, report): the template's grid carried through the decoder at ``latent``, or its PSR mesh."""
-    from .meshing import grid_mesh, patch_colors
+    from .meshing import patch_colors
 
-    tm = model.template_mesh
-    V, F, ids = grid_mesh(lambda s: model.decode(latent, s.to(args.device)), cfg.template, cfg.n_patches,
-                          args.points, mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
+    mesh = model.generate_mesh(latent, args.points)
+    V, F, ids = mesh.vertices, mesh.faces, mesh.patch_ids
     if args.method == "psr":
         from .poisson import psr_mesh_from_generated
 
@@ -274,11 +278,20 @@ def cmd_reconstruct(args) -> dict:
 def cmd_reproduce(args) -> dict:
     from .reproduce import reproduce
 
-    return reproduce(quick=args.quick, progress=not args.quiet)
+    if args.checkpoints is None:
+        from .notebook.repo import LAPTOP_DIR, in_checkout
+
+        if not in_checkout():
+            raise UsageError("reproduce: give --checkpoints DIR (the default, checkpoints/laptop, is a folder of a "
+                             "clone of the project)")
+        checkpoints = LAPTOP_DIR
+    else:
+        checkpoints = Path(args.checkpoints)
+    return reproduce(checkpoints, quick=args.quick, progress=not args.quiet, device=args.device)
 
 
 def cmd_demo(args) -> dict:
-    from .demo import run_demo
+    from .notebook.demo import run_demo
     from .fitting import FitConfig
 
     config = FitConfig(n_patches=1 if args.sphere else args.patches, template="sphere" if args.sphere else "square",
@@ -372,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
     rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
+    rp.add_argument("--checkpoints", default=None, metavar="DIR",
+                    help="folder of the <name>.pt checkpoints (default: the project's checkpoints/laptop)")
+    rp.add_argument("--device", default="cpu")
     rp.add_argument("--quiet", action="store_true")
 
     nb = sub.add_parser("notebooks", help="execute the notebook sequence; write executed copies and figures")
@@ -392,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_notebooks(args) -> dict:
-    from .sequence import run_sequence
+    from .notebook.sequence import run_sequence
 
     only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
     summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout)
@@ -419,15 +435,17 @@ def _attach_axis_values(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     from .checkpoints import CheckpointError
-    from .inputs import InputError
+    from .notebook.repo import use_checkout_defaults
     from .runfolder import RunFolderError
-    from .sequence import SequenceError
 
+    use_checkout_defaults()  # run from a clone: its data and cache folders unless $ATLASNET_DATA/CACHE say otherwise
     args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         result = COMMANDS[args.command](args)
-    except (UsageError, InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError, ValueError,
-            SequenceError) as exc:
+    # Only what the user can fix is a usage error: every input check raises InputError (UsageError among them), and
+    # the library's missing-file / existing-file errors name the path. Anything else -- a plain ValueError included,
+    # or a notebook of the sequence failing -- propagates with its traceback (exit code 1).
+    except (InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if result is not None:

@@ -27,7 +27,7 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 __all__ = ["AtlasNetConfig", "PRESETS", "preset"]
 

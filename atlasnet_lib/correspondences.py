@@ -6,7 +6,8 @@ The same (k, uv) on two shapes' atlases is, by construction, "the same point" of
 needed to transfer colours or points between shapes, and nothing in training asks for it (Chamfer only).
 
     latent codes        shape_latents, interpolate_latents, interpolation_meshes
-    the atlas as a mesh atlas_mesh -> AtlasMesh (generated V, F, patch id and template coordinate per vertex)
+    the atlas as a mesh model.generate_mesh -> models.AtlasMesh (vertices, faces, patch id and template
+                        coordinate uv per vertex)
     3D -> atlas         nearest_atlas_coordinates: nearest point of the generated surface, its (patch, coordinate)
     atlas -> 3D         decode_at: evaluate a shape's atlas at arbitrary (patch, coordinate)
     transfers           transfer_points, transfer_colors (+ position_colors, patch_images for pictures)
@@ -19,27 +20,17 @@ of the template surface for a mesh template (the "1 Ref. Human" row). Points are
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
-__all__ = ["AtlasMesh", "shape_latents", "interpolate_latents", "interpolation_meshes", "atlas_mesh", "decode_at",
-           "nearest_atlas_coordinates", "transfer_points", "position_colors", "transfer_colors", "patch_images",
-           "project_to_surface", "correspondence_errors", "vertex_areas", "fraction_within", "error_summary",
-           "random_pairs", "nearest_neighbour_correspondences", "template_vertex_predictions",
-           "correspondence_benchmark"]
+from . import checks
+from .models import AtlasMesh
 
+__all__ = ["shape_latents", "interpolate_latents", "interpolation_meshes", "decode_at", "nearest_atlas_coordinates",
+           "transfer_points", "position_colors", "transfer_colors", "patch_images", "project_to_surface",
+           "correspondence_errors", "vertex_areas", "fraction_within", "error_summary", "random_pairs",
+           "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark"]
 
-@dataclass
-class AtlasMesh:
-    """A shape's generated surface that remembers where each vertex comes from on the template."""
-
-    V: np.ndarray          # [n, 3] float32 generated vertices
-    F: np.ndarray          # [m, 3] int64 faces (the template's regular triangulation, carried to 3D)
-    patch_ids: np.ndarray  # [n] int64
-    coords: np.ndarray     # [n, d] float32 template coordinate of each vertex
-    template: str          # "square", "sphere" or "mesh"
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -68,17 +59,6 @@ def _latent(latent, model=None) -> torch.Tensor:
     return z
 
 
-def _points(points, name: str) -> np.ndarray:
-    arr = np.asarray(points.detach().cpu().numpy() if isinstance(points, torch.Tensor) else points, np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must be an [N, 3] array, got shape {arr.shape}")
-    if len(arr) == 0:
-        raise ValueError(f"{name} is empty")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or Inf")
-    return arr
-
-
 # --------------------------------------------------------------------------------------------------------------
 # Latent codes and interpolation (paper Figure "Shape interpolation")
 # --------------------------------------------------------------------------------------------------------------
@@ -87,8 +67,8 @@ def _points(points, name: str) -> np.ndarray:
 def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
     """Latent codes [B, L] of point clouds [B, N, 3] (or one cloud [N, 3] -> [1, L]) from the model's encoder."""
     _check_eval(model)
-    x = clouds.detach().cpu() if isinstance(clouds, torch.Tensor) else torch.as_tensor(np.asarray(clouds))
-    x = x.to(torch.float32)
+    x = clouds.detach() if isinstance(clouds, torch.Tensor) else torch.as_tensor(np.asarray(clouds))
+    x = x.to(next(model.parameters()).device, torch.float32)
     if x.dim() == 2:
         x = x[None]
     if x.dim() != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
@@ -107,7 +87,7 @@ def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
         if weights < 2:
             raise ValueError(f"need at least 2 interpolation steps, got {weights}")
         weights = np.linspace(0.0, 1.0, int(weights))
-    w = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1, 1)
+    w = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1, 1).to(za.device)
     if w.numel() == 0 or not torch.isfinite(w).all():
         raise ValueError("interpolation weights must be a non-empty sequence of finite numbers")
     return (1 - w) * za + w * zb
@@ -116,27 +96,12 @@ def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
 def interpolation_meshes(model, latent_a, latent_b, weights=7, n_points: int = 2500) -> list[AtlasMesh]:
     """The generated surface at each interpolated latent code; all share one template grid, so vertex j of every
     mesh has the same (patch, uv) and ``patch_ids`` colour them consistently."""
-    return [atlas_mesh(model, z, n_points) for z in interpolate_latents(latent_a, latent_b, weights)]
+    return [model.generate_mesh(z, n_points) for z in interpolate_latents(latent_a, latent_b, weights)]
 
 
 # --------------------------------------------------------------------------------------------------------------
 # The atlas, forwards and backwards
 # --------------------------------------------------------------------------------------------------------------
-
-@torch.no_grad()
-def atlas_mesh(model, latent, n_points: int = 2500, chunk: int = 20_000) -> AtlasMesh:
-    """The regular template grid with at least ``n_points`` vertices, carried to 3D by one shape's atlas."""
-    from .meshing import grid_mesh
-
-    _check_eval(model)
-    z = _latent(latent, model)
-    cfg, tm = model.cfg, getattr(model, "template_mesh", None)  # None for square and sphere templates
-    V, F, patch_ids = grid_mesh(lambda s: model.decode(z, s), cfg.template, cfg.n_patches, n_points, chunk,
-                                mesh=None if tm is None else (tm[0].numpy(), tm[1].numpy()))
-    grid, _ = model.template_grid(n_points)  # the same samples grid_mesh decoded, [K, P, d]
-    return AtlasMesh(V, np.asarray(F, np.int64), patch_ids, grid.reshape(-1, grid.shape[-1]).astype(np.float32),
-                     cfg.template)
-
 
 def _single_patch_decoders(model) -> list | None:
     """One-patch copies of an AtlasNet's PatchDecoder (same weights), so a point costs one patch MLP, not K.
@@ -148,6 +113,7 @@ def _single_patch_decoders(model) -> list | None:
     if not isinstance(decoder, PatchDecoder) or decoder.n_patches == 1:
         return None
     cfg, K = model.cfg, decoder.n_patches
+    device = next(decoder.parameters()).device
     state = decoder.state_dict()
     copies = []
     for k in range(K):
@@ -157,7 +123,7 @@ def _single_patch_decoders(model) -> list | None:
         # Per-patch tensors are [K, ...] (weights, biases) or [K * width] (batch-norm): slice patch k of each.
         one.load_state_dict({name: t if t.dim() == 0 else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
                              if t.shape[0] == K else t.reshape(K, -1)[k] for name, t in state.items()})
-        copies.append(one.eval())
+        copies.append(one.to(device).eval())
     return copies
 
 
@@ -169,33 +135,31 @@ def decode_at(model, latent, patch_ids, coords) -> np.ndarray:
     PatchDecoder runs each group through that patch's MLP alone, any other decoder gets every patch padded to the
     largest group (``decode`` evaluates all K patches on equally many samples)."""
     _check_eval(model)
-    z = _latent(latent, model)
+    device = next(model.parameters()).device
+    z = _latent(latent, model).to(device)
     K, d = model.cfg.n_patches, model.cfg.template_dim
-    coords = np.asarray(coords, np.float32)
+    coords = checks.points(coords, "decode_at: coords", dims=d, min_count=0)
+    coords = coords.astype(np.float32)
     patch_ids = np.asarray(patch_ids)
-    if coords.ndim != 2 or coords.shape[1] != d:
-        raise ValueError(f"coords must be [N, {d}] for the {model.cfg.template} template, got shape {coords.shape}")
     if patch_ids.shape != (len(coords),):
         raise ValueError(f"patch_ids must be [N] = [{len(coords)}], got shape {patch_ids.shape}")
     if len(coords) == 0:
         return np.zeros((0, 3), np.float32)
     if not np.issubdtype(patch_ids.dtype, np.integer) or patch_ids.min() < 0 or patch_ids.max() >= K:
         raise ValueError(f"patch_ids must be integers in [0, {K}), got values {patch_ids.min()}..{patch_ids.max()}")
-    if not np.isfinite(coords).all():
-        raise ValueError("coords contain NaN or Inf")
     points = np.empty((len(coords), 3), np.float32)
     singles = _single_patch_decoders(model)
     if singles is not None:
         for k in np.unique(patch_ids):
             rows = np.flatnonzero(patch_ids == k)
-            points[rows] = singles[k](torch.from_numpy(coords[rows])[None, None], z)[0, 0].numpy()
+            points[rows] = singles[k](torch.from_numpy(coords[rows]).to(device)[None, None], z)[0, 0].cpu().numpy()
         return points
     order = np.argsort(patch_ids, kind="stable")
     counts = np.bincount(patch_ids, minlength=K)
     slot = np.arange(len(order)) - np.repeat(np.cumsum(counts) - counts, counts)  # position within its patch
     samples = np.zeros((K, counts.max(), d), np.float32)
     samples[patch_ids[order], slot] = coords[order]
-    out = model.decode(z, torch.from_numpy(samples)[None])[0].numpy()  # [K, Pmax, 3]
+    out = model.decode(z, torch.from_numpy(samples).to(device)[None])[0].cpu().numpy()  # [K, Pmax, 3]
     points[order] = out[patch_ids[order], slot]
     return points
 
@@ -209,9 +173,9 @@ def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.n
     the template's own, so the interpolated point already lies on it."""
     import igl
 
-    P = _points(points, "points")
-    V = np.asarray(mesh.V, np.float64)
-    F = np.asarray(mesh.F, np.int64)
+    P = checks.points(points, "points")
+    V = np.asarray(mesh.vertices, np.float64)
+    F = np.asarray(mesh.faces, np.int64)
     sq, tri, closest = igl.point_mesh_squared_distance(P, V, F)
     corners = F[tri]
     bary = igl.barycentric_coordinates(closest, V[corners[:, 0]], V[corners[:, 1]], V[corners[:, 2]])
@@ -222,7 +186,7 @@ def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.n
         bary[bad] = np.eye(3)[d2.argmin(1)]
     bary = np.clip(bary, 0.0, None)
     bary /= bary.sum(1, keepdims=True)
-    coords = (np.asarray(mesh.coords, np.float64)[corners] * bary[..., None]).sum(1)
+    coords = (np.asarray(mesh.uv, np.float64)[corners] * bary[..., None]).sum(1)
     if mesh.template == "sphere":
         coords /= np.linalg.norm(coords, axis=1, keepdims=True).clip(1e-12)
     return np.asarray(mesh.patch_ids)[corners[:, 0]].astype(np.int64), coords.astype(np.float32), sq
@@ -232,7 +196,7 @@ def transfer_points(model, latent_a, latent_b, points_a, n_points: int = 10_000,
                     mesh_a: AtlasMesh | None = None) -> np.ndarray:
     """Where points of shape A land on shape B through the atlas: nearest point of A's generated surface ->
     (patch, coordinate) -> B's atlas at that coordinate. ``mesh_a`` reuses A's generated mesh if already made."""
-    mesh_a = atlas_mesh(model, latent_a, n_points) if mesh_a is None else mesh_a
+    mesh_a = model.generate_mesh(latent_a, n_points) if mesh_a is None else mesh_a
     patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, points_a)
     return decode_at(model, latent_b, patch_ids, coords)
 
@@ -247,7 +211,7 @@ def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.nda
     (the main paper's "according to its 3D position")."""
     import matplotlib
 
-    P = _points(points, "points")
+    P = checks.points(points, "points")
     if mode == "distance":
         r = np.linalg.norm(P - P.mean(0), axis=1)
         return matplotlib.colormaps[cmap](r / max(r.max(), 1e-12))[:, :3]
@@ -264,12 +228,12 @@ def transfer_colors(model, latent_ref, latents, n_points: int = 2500, mode: str 
     The colour of vertex j is a colour of the template point (patch, uv) of vertex j (the pull-back to the atlas);
     every shape is generated on the same template grid, so vertex j of every other mesh receives that colour.
     Returns (reference mesh, colours [n, 3] per template grid vertex, other meshes)."""
-    ref = atlas_mesh(model, latent_ref, n_points)
-    colors = position_colors(ref.V, mode)
+    ref = model.generate_mesh(latent_ref, n_points)
+    colors = position_colors(ref.vertices, mode)
     latents = latents if isinstance(latents, torch.Tensor) else torch.as_tensor(np.asarray(latents))
     if latents.dim() == 1:
         latents = latents[None]
-    return ref, colors, [atlas_mesh(model, z, n_points) for z in latents]
+    return ref, colors, [model.generate_mesh(z, n_points) for z in latents]
 
 
 def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
@@ -278,10 +242,10 @@ def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
     if mesh.template != "square":
         raise ValueError(f"patch_images needs square patches, this atlas has a {mesh.template} template")
     values = np.asarray(values)
-    if len(values) != len(mesh.V):
-        raise ValueError(f"values has {len(values)} rows for {len(mesh.V)} vertices")
+    if len(values) != len(mesh.vertices):
+        raise ValueError(f"values has {len(values)} rows for {len(mesh.vertices)} vertices")
     K = int(mesh.patch_ids.max()) + 1
-    first = mesh.coords[mesh.patch_ids == 0]
+    first = mesh.uv[mesh.patch_ids == 0]
     rows, cols = len(np.unique(first[:, 1])), len(np.unique(first[:, 0]))
     return values.reshape(K, rows, cols, *values.shape[1:])  # square_grid's row-major vertex order
 
@@ -294,14 +258,14 @@ def project_to_surface(points, V, F) -> np.ndarray:
     """Nearest point of the mesh (V, F) to each point [N, 3] (exact, libigl)."""
     import igl
 
-    P = _points(points, "points")
-    V = _points(V, "V")
-    return igl.point_mesh_squared_distance(P, V, np.asarray(F, np.int64))[2]
+    P = checks.points(points, "points")
+    V, F = checks.mesh(V, F)
+    return igl.point_mesh_squared_distance(P, V, F)[2]
 
 
 def correspondence_errors(predicted, truth) -> np.ndarray:
     """Euclidean distance [N] between each predicted position and the true corresponding point."""
-    p, t = _points(predicted, "predicted"), _points(truth, "truth")
+    p, t = checks.points(predicted, "predicted"), checks.points(truth, "truth")
     if p.shape != t.shape:
         raise ValueError(f"predicted and truth must have the same shape (one prediction per true point), got "
                          f"{p.shape} and {t.shape}")
@@ -313,10 +277,8 @@ def vertex_areas(V, F) -> np.ndarray:
 
     Weights for summaries that count surface rather than vertices: a body mesh puts a fifth of its vertices on the
     hands, a few percent of its area."""
-    V = _points(V, "V")
-    F = np.asarray(F, np.int64)
-    if F.ndim != 2 or F.shape[1] != 3 or (F.size and (F.min() < 0 or F.max() >= len(V))):
-        raise ValueError(f"F must be [m, 3] indices into {len(V)} vertices, got shape {F.shape}")
+    V = checks.points(V, "V")
+    F = checks.faces(F, len(V), "F", allow_empty=True)
     tri = V[F]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     out = np.zeros(len(V))
@@ -387,7 +349,7 @@ def nearest_neighbour_correspondences(V_a, V_b, align: str = "similarity", n_icp
 
     from .metrics import icp_similarity
 
-    A, B = _points(V_a, "V_a"), _points(V_b, "V_b")
+    A, B = checks.points(V_a, "V_a"), checks.points(V_b, "V_b")
     M = np.eye(4)
     if align == "similarity":
         rng = np.random.default_rng(seed)
@@ -480,7 +442,8 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
                 atlases[i] = refined.model, refined.latent
         lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
         for i in bodies:
-            patch_ids, coords, sq = nearest_atlas_coordinates(atlas_mesh(*atlases[i], n_atlas_points), truth[i])
+            atlas, z = atlases[i]
+            patch_ids, coords, sq = nearest_atlas_coordinates(atlas.generate_mesh(z, n_atlas_points), truth[i])
             lookup[i] = patch_ids, coords
             dist.append(np.sqrt(sq))
             steps.update()

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from . import checks
 from .losses import chamfer_distance
 from .models import PatchDecoder
 from .templates import template_samples
@@ -60,11 +61,7 @@ class FittedAtlas:
 def fit_surface(target: torch.Tensor | np.ndarray, config: FitConfig = FitConfig(),
                 progress: bool = True) -> FittedAtlas:
     """Fit ``config.n_patches`` MLP patches to a target point cloud [N, 3] by minimising Chamfer distance."""
-    target = torch.as_tensor(np.asarray(target, dtype=np.float32))
-    if target.dim() != 2 or target.shape[1] != 3 or target.shape[0] < 1:
-        raise ValueError(f"fit_surface expects target points [N, 3], got shape {tuple(target.shape)}")
-    if not torch.isfinite(target).all():
-        raise ValueError("fit_surface: target points contain NaN or Inf")
+    target = torch.from_numpy(checks.points(target, "fit_surface: target points").astype(np.float32))
     torch.manual_seed(config.seed)
     d = 2 if config.template == "square" else 3
     # No shape feature: a zero-width latent, so the patches are plain MLPs of the template point (Prop. 1 setting:

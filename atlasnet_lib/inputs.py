@@ -1,7 +1,7 @@
 """Reading a user's file as model input: a mesh, a point cloud (.ply/.npy/.xyz) or an image.
 
-Every failure is one ``InputError`` naming the file and the problem. Inputs are normalised to the unit ball as in
-training; ``ModelInput.to_file_frame`` maps outputs back to the file's own frame.
+Every failure is one ``checks.InputError`` naming the file and the problem. Inputs are normalised to the unit ball
+as in training; ``ModelInput.to_file_frame`` maps outputs back to the file's own frame.
 
 The frame the networks expect is the training data's (``atlasnet_lib.data``): **+Y up** for every network; the
 front of the CC0 objects towards **-Z** (ShapeNetCore's convention, ``data/objects.py``), the anny bodies facing
@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data.meshes import MeshError
+from . import checks
+from .checks import InputError
 
-__all__ = ["InputError", "ModelInput", "read_input", "read_point_cloud", "read_image", "frame_rotation", "up_shares",
+__all__ = ["ModelInput", "read_input", "read_point_cloud", "read_image", "frame_rotation", "up_shares",
            "AXES", "NETWORK_FRONT", "UP_SHARE", "MAX_POINTS"]
 
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
@@ -48,10 +49,6 @@ UP_SHARE = {"objects": {"min": 0.135, "median": 0.395}, "humans": {"min": 0.786,
 UP_SHARE_MARGIN = 0.05
 
 
-class InputError(MeshError):
-    """A user's input file (mesh, point cloud or image) that cannot be used; the message names file and problem."""
-
-
 @dataclass
 class ModelInput:
     tensor: torch.Tensor  # [1, N, 3] points or [1, 3, S, S] image, in the networks' frame
@@ -73,31 +70,23 @@ class ModelInput:
 
 
 def _check_cloud(points: np.ndarray, path) -> np.ndarray:
-    if points.ndim != 2 or points.shape[1] < 3:
-        raise InputError(path, f"expected an [N, 3] (or [N, 6] with normals) point array, got shape {points.shape}")
-    points = points[:, :3]
-    if not np.issubdtype(points.dtype, np.number):
-        raise InputError(path, f"point array has non-numeric dtype {points.dtype}")
-    if len(points) < 3:
-        raise InputError(path, f"a point cloud needs at least 3 points, got {len(points)}")
-    if not np.isfinite(points).all():
-        raise InputError(path, f"{int((~np.isfinite(points).all(1)).sum())} of {len(points)} points have NaN or Inf "
-                               "coordinates")
+    # fewer than 3 points span no surface to fit; an [N, 6] file carries normals, which are not read
+    points = checks.points(points, f"{path}: points", min_count=3, extra_columns=True)
     extent = points.max(0) - points.min(0)
     if extent.max() <= 0:
-        raise InputError(path, "all points coincide: the cloud has no extent")
-    return points.astype(np.float64)
+        raise InputError(f"{path}: all points coincide: the cloud has no extent")
+    return points
 
 
 def _check_file(path: Path) -> None:
     if path.is_dir():
-        raise InputError(path, "is a folder, not a file: give one mesh, point cloud or image file")
+        raise InputError(f"{path}: is a folder, not a file: give one mesh, point cloud or image file")
     if not path.exists():
-        raise InputError(path, "file does not exist")
+        raise InputError(f"{path}: file does not exist")
     if not path.is_file():
-        raise InputError(path, "is not a regular file")
+        raise InputError(f"{path}: is not a regular file")
     if path.stat().st_size == 0:
-        raise InputError(path, "file is empty")
+        raise InputError(f"{path}: file is empty")
 
 
 def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
@@ -118,7 +107,8 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     except InputError:
         raise
     except Exception as exc:
-        raise InputError(path, f"unreadable point cloud ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+        raise InputError(f"{path}: unreadable point cloud "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
     return _check_cloud(np.asarray(points), path)
 
 
@@ -138,13 +128,14 @@ def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
                 im = Image.alpha_composite(white, im)
             im = im.convert("RGB")
             if min(im.size) < 16:
-                raise InputError(path, f"image is {im.size[0]}x{im.size[1]} pixels: too small (at least 16x16)")
+                raise InputError(f"{path}: image is {im.size[0]}x{im.size[1]} pixels: too small (at least 16x16)")
             im = im.resize((size, size), Image.BILINEAR)
             array = np.asarray(im, dtype=np.float32) / 255.0
     except InputError:
         raise
     except (UnidentifiedImageError, OSError, ValueError) as exc:
-        raise InputError(path, f"not a readable image ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+        raise InputError(f"{path}: not a readable image "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
     return torch.from_numpy(array.transpose(2, 0, 1).copy())[None]
 
 
@@ -164,13 +155,13 @@ def frame_rotation(up: str | None = None, front: str | None = None, trained_on: 
         raise ValueError(f"trained_on must be one of {sorted(NETWORK_FRONT)}, got {trained_on!r}")
     for option, name in (("up", up), ("front", front)):
         if name is not None and name not in AXES:
-            raise ValueError(f"{option}: expected one of {', '.join(AXES)}, got {name!r}")
+            raise InputError(f"{option}: expected one of {', '.join(AXES)}, got {name!r}")
     U, Fc = np.array(AXES[NETWORK_UP], float), np.array(AXES[NETWORK_FRONT[trained_on]], float)
     u = np.array(AXES[up], float) if up is not None else U
     if front is not None:
         f = np.array(AXES[front], float)
         if abs(u @ f) > 0:
-            raise ValueError(f"front {front} is parallel to up {up or NETWORK_UP}: give two perpendicular axes")
+            raise InputError(f"front {front} is parallel to up {up or NETWORK_UP}: give two perpendicular axes")
         R = np.stack([U, Fc, np.cross(U, Fc)]).T @ np.stack([u, f, np.cross(u, f)])
     elif u @ U == 1:
         R = np.eye(3)
@@ -224,14 +215,14 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
     rotation = frame_rotation(up, front, trained_on)
     if kind == "image":
         if suffix not in IMAGE_SUFFIXES:
-            raise InputError(path, f"this model reads images ({sorted(IMAGE_SUFFIXES)}), got a {suffix or 'no'} file")
+            raise InputError(f"{path}: this model reads images ({sorted(IMAGE_SUFFIXES)}), got a {suffix or 'no'} file")
         return ModelInput(read_image(path, image_size), "image", np.zeros(3), 1.0, rotation=rotation)
     if kind != "points":
         raise ValueError(f"read_input: kind must be 'points' or 'image', got {kind!r}")
     if suffix in IMAGE_SUFFIXES:
-        raise InputError(path, "this model auto-encodes 3D shapes: give a mesh or point cloud, not an image")
+        raise InputError(f"{path}: this model auto-encodes 3D shapes: give a mesh or point cloud, not an image")
     if suffix not in MESH_SUFFIXES | CLOUD_SUFFIXES:
-        raise InputError(path, f"unknown file type {suffix or '(none)'}: expected a mesh "
+        raise InputError(f"{path}: unknown file type {suffix or '(none)'}: expected a mesh "
                                f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}")
     rng = np.random.default_rng(seed)
     notices = []
@@ -240,10 +231,7 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
         from .data.dataset import sample_surface
         from .data.meshes import load_mesh
 
-        try:
-            mesh = load_mesh(path)
-        except MeshError as exc:
-            raise InputError(path, exc.problem) from None
+        mesh = load_mesh(path)
         points, _ = sample_surface(mesh.V, mesh.F, max(n_points, 30_000), rng)
         points = points.astype(np.float64)
         faces = len(mesh.F)
@@ -276,9 +264,9 @@ def _ply_has_faces(path: Path) -> bool:
         with open(path, "rb") as f:
             head = f.read(4096)
     except OSError as exc:
-        raise InputError(path, f"unreadable ({exc})") from None
+        raise InputError(f"{path}: unreadable ({exc})") from None
     if not head.startswith(b"ply"):
-        raise InputError(path, "not a PLY file (no 'ply' magic at the start)")
+        raise InputError(f"{path}: not a PLY file (no 'ply' magic at the start)")
     for line in head.split(b"\n"):
         parts = line.split()
         if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":

@@ -58,8 +58,8 @@ def _stack_batch(points: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int) -> tuple[torch.Tensor, torch.Tensor]:
-    xn = x.detach().to("cpu", torch.float64).numpy()
-    yn = y.detach().to("cpu", torch.float64).numpy()
+    xn = x.detach().cpu().double().numpy()
+    yn = y.detach().cpu().double().numpy()
     if not (np.isfinite(xn).all() and np.isfinite(yn).all()):
         raise ValueError("chamfer_distance: point sets contain NaN or Inf")
     b, n, _ = xn.shape

@@ -1,8 +1,9 @@
 """Meshes from a learned atlas (paper section 4.3): propagate the template's regular triangulation to 3D.
 
-``generate`` is any function from template samples [1, K, P, d] to points [1, K, P, 3] -- a trained AtlasNet's
-``decode`` with a fixed latent, or a directly fitted atlas. Points are generated in chunks of the template so a very
-fine mesh (122,500 vertices and more) needs memory for one chunk of activations only.
+``generate`` is any function from template samples [1, K, P, d] to points [1, K, P, 3] -- a directly fitted atlas
+(fitting.py), or a trained network's decoder at one latent code (``AtlasNet.generate_mesh`` wraps that case, with the
+template's coordinates per vertex). Points are generated in chunks of the template so a very fine mesh (122,500
+vertices and more) needs memory for one chunk of activations only.
 """
 
 from __future__ import annotations
@@ -14,24 +15,34 @@ from typing import Callable
 import numpy as np
 import torch
 
+from .checks import InputError
 from .templates import template_grid
 
-__all__ = ["grid_mesh", "patch_colors", "save_mesh", "check_output_format", "MESH_FORMATS", "POINT_FORMATS"]
+__all__ = ["grid_mesh", "decode_grid", "patch_colors", "save_mesh", "check_output_format", "MESH_FORMATS",
+           "POINT_FORMATS"]
 
 
 @torch.no_grad()
 def grid_mesh(generate: Callable[[torch.Tensor], torch.Tensor], template: str, n_patches: int, n_points: int,
-              chunk: int = 20_000, mesh: tuple[np.ndarray, np.ndarray] | None = None
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              chunk: int = 20_000, mesh: tuple[np.ndarray, np.ndarray] | None = None,
+              device: str | torch.device = "cpu") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n].
-    ``mesh``: the template (V, F) when ``template`` is "mesh"."""
+    ``mesh``: the template (V, F) when ``template`` is "mesh"; ``device``: where ``generate`` runs."""
     grid, F = template_grid(template, n_patches, n_points, mesh)  # [K, P, d]
     K, P, _ = grid.shape
-    grid_t = torch.from_numpy(np.ascontiguousarray(grid))
+    return decode_grid(generate, grid, chunk, device), F, np.repeat(np.arange(K), P)
+
+
+@torch.no_grad()
+def decode_grid(generate: Callable[[torch.Tensor], torch.Tensor], grid: np.ndarray, chunk: int = 20_000,
+                device: str | torch.device = "cpu") -> np.ndarray:
+    """``generate`` on template samples ``grid`` [K, P, d], about ``chunk`` samples at a time, on ``device``:
+    the points [K * P, 3] float32, patch by patch, as a CPU array."""
+    K, P, _ = grid.shape
+    grid_t = torch.from_numpy(np.ascontiguousarray(grid, np.float32)).to(device)
     per_patch = max(1, chunk // K)
-    parts = [generate(grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3).cpu() for s in range(0, P, per_patch)]
-    V = torch.cat(parts, dim=1).reshape(-1, 3).numpy().astype(np.float32)
-    return V, F, np.repeat(np.arange(K), P)
+    parts = [generate(grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3) for s in range(0, P, per_patch)]
+    return torch.cat(parts, dim=1).reshape(-1, 3).float().cpu().numpy()
 
 
 def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
@@ -48,13 +59,13 @@ POINT_FORMATS = (".npy", ".obj", ".ply", ".xyz")
 
 
 def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
-    """Raise ``ValueError`` naming the accepted extensions unless ``path``'s suffix can hold the output (a mesh, or
+    """Raise ``InputError`` naming the accepted extensions unless ``path``'s suffix can hold the output (a mesh, or
     points when ``mesh`` is False). A mesh may go to a point format: its vertices are written, without faces."""
     suffix = Path(path).suffix.lower()
     accepted = sorted(set(MESH_FORMATS) | set(POINT_FORMATS)) if mesh else list(POINT_FORMATS)
     if suffix not in accepted:
         what = "a mesh" if mesh else "a point cloud (points, no faces)"
-        raise ValueError(f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: "
+        raise InputError(f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: "
                          f"{', '.join(accepted)}")
 
 

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from .losses import chamfer_distance, fscore
-from .poisson import check_mesh, check_normals, check_points, poisson_reconstruct, tangent_plane_augment
+from . import checks
+from .poisson import poisson_reconstruct, tangent_plane_augment
 
 __all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_similarity", "oracle_psr",
            "subsample"]
@@ -32,7 +33,7 @@ __all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_si
 
 def subsample(points, n_points: int, seed: int = 0) -> np.ndarray:
     """``n_points`` distinct rows of ``points`` [N, 3], drawn uniformly at random (seeded)."""
-    points = check_points(points, "subsample: points")
+    points = checks.points(points, "subsample: points")
     if n_points > len(points):
         raise ValueError(f"subsample: asked for {n_points} points out of {len(points)}")
     idx = np.random.default_rng(seed).choice(len(points), n_points, replace=False)
@@ -41,14 +42,7 @@ def subsample(points, n_points: int, seed: int = 0) -> np.ndarray:
 
 def _point_batch(points, name: str) -> tuple[torch.Tensor, bool]:
     """[N, 3] or [B, N, 3] (numpy or torch) -> float64 tensor [B, N, 3], and whether the input had a batch axis."""
-    t = points.detach().cpu() if isinstance(points, torch.Tensor) else torch.from_numpy(np.asarray(points))
-    if t.dim() not in (2, 3) or t.shape[-1] != 3:
-        raise ValueError(f"{name} must be [N, 3] or [B, N, 3], got shape {tuple(t.shape)}")
-    if t.shape[-2] == 0:
-        raise ValueError(f"{name} is empty")
-    t = t.to(torch.float64)
-    if not torch.isfinite(t).all():
-        raise ValueError(f"{name} contains NaN or Inf")
+    t = torch.from_numpy(checks.points(points, name, batch=True))
     return (t, True) if t.dim() == 3 else (t[None], False)
 
 
@@ -78,7 +72,7 @@ def chamfer_x1e3(pred_points, gt_points, n_points: int | None = None, seed: int 
     of each set at random with ``seed``; None uses every point.
     """
     x, y, batched = _pair(pred_points, gt_points, n_points, seed)
-    cd = 1e3 * chamfer_distance(x, y).loss.numpy()
+    cd = 1e3 * chamfer_distance(x, y).loss.cpu().numpy()
     return cd if batched else float(cd[0])
 
 
@@ -88,7 +82,7 @@ def fscore_at(pred_points, gt_points, threshold: float = 0.001, n_points: int | 
     """
     x, y, batched = _pair(pred_points, gt_points, n_points, seed)
     r = chamfer_distance(x, y)
-    f = fscore(r.dist_xy, r.dist_yx, threshold).numpy()
+    f = fscore(r.dist_xy, r.dist_yx, threshold).cpu().numpy()
     return f if batched else float(f[0])
 
 
@@ -124,8 +118,8 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     import pymeshlab
     import trimesh
 
-    V1, F1 = check_mesh(V1, F1, "metro_distance: mesh 1")
-    V2, F2 = check_mesh(V2, F2, "metro_distance: mesh 2")
+    V1, F1 = checks.mesh(V1, F1, "metro_distance: mesh 1", min_vertices=3)
+    V2, F2 = checks.mesh(V2, F2, "metro_distance: mesh 2", min_vertices=3)
     if n_samples < 1:
         raise ValueError(f"metro_distance: n_samples must be >= 1, got {n_samples}")
     rng = np.random.default_rng(seed)
@@ -202,8 +196,8 @@ def icp_similarity(source_points, target_points, initial: np.ndarray | None = No
     """
     import scipy.spatial
 
-    a0 = check_points(source_points, "icp_similarity: source_points", min_points=3)
-    b = check_points(target_points, "icp_similarity: target_points", min_points=3)
+    a0 = checks.points(source_points, "icp_similarity: source_points", min_count=3)
+    b = checks.points(target_points, "icp_similarity: target_points", min_count=3)
     M = np.eye(4) if initial is None else np.asarray(initial, dtype=np.float64)
     if M.shape != (4, 4) or not np.isfinite(M).all():
         raise ValueError(f"icp_similarity: initial must be a finite 4x4 matrix, got shape {M.shape}")
@@ -242,8 +236,8 @@ def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0
     the oracles, so it is off by default. Returns (V, F) to compare with the ground-truth mesh by
     :func:`metro_distance`.
     """
-    points = check_points(gt_points, "oracle_psr: gt_points")
-    normals = check_normals(gt_normals, len(points), "oracle_psr: gt_normals")
+    points = checks.points(gt_points, "oracle_psr: gt_points")
+    normals = checks.normals(gt_normals, len(points), "oracle_psr: gt_normals")
     if n_points is not None and n_points < len(points):
         if n_points < 1:
             raise ValueError(f"oracle_psr: n_points must be >= 1 or None, got {n_points}")
@@ -270,7 +264,7 @@ def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> 
     """
     import scipy.spatial
 
-    p = check_points(points, "patch_overlap: points")
+    p = checks.points(points, "patch_overlap: points")
     ids = np.asarray(patch_ids)
     uv = np.asarray(uv, dtype=np.float64)
     if ids.shape != (len(p),) or uv.shape != (len(p), 2):

@@ -10,17 +10,20 @@ Conv1d modules, so batch-norm over (shape, point) for every (patch, channel) is 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .checks import InputError
 from .config import AtlasNetConfig
+from .meshing import decode_grid
 from .templates import template_grid, template_samples
 
-__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "PointsBaseline", "build_encoder",
-           "build_model", "count_parameters"]
+__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "AtlasMesh", "PointsBaseline",
+           "build_encoder", "build_model", "count_parameters"]
 
 # In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
 # backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
@@ -201,11 +204,24 @@ class PatchDecoder(nn.Module):
         return out + samples if self.residual else out
 
 
+@dataclass
+class AtlasMesh:
+    """One shape's generated surface (:meth:`AtlasNet.generate_mesh`) that remembers where each vertex comes from
+    on the template: vertex j is the decoder's image of template sample ``uv[j]`` on patch ``patch_ids[j]``."""
+
+    vertices: np.ndarray   # [n, 3] float32
+    faces: np.ndarray      # [m, 3] int64: the template's regular triangulation, carried to 3D
+    patch_ids: np.ndarray  # [n] int64
+    uv: np.ndarray         # [n, d] float32 template sample: d = 2 (square patches), 3 (sphere, mesh template)
+    template: str          # "square", "sphere" or "mesh"
+
+
 class AtlasNet(nn.Module):
     """Encoder (PointNet or ResNet-18) + K-patch (or sphere) decoder.
 
     ``forward(inputs)`` draws fresh random template samples per shape (training); pass ``samples`` (e.g. a regular
-    grid from ``templates.template_grid`` broadcast to [B, K, P, d]) for evaluation and meshing.
+    grid from ``templates.template_grid`` broadcast to [B, K, P, d]) for evaluation. ``encode(inputs)`` gives the
+    latent codes and ``generate_mesh(latent, n)`` one shape's surface as a mesh (paper section 4.3).
     """
 
     def __init__(self, cfg: AtlasNetConfig, template_mesh: tuple | None = None):
@@ -219,9 +235,9 @@ class AtlasNet(nn.Module):
                                     residual=cfg.template_residual)
         if cfg.template == "mesh":
             # The template travels with the weights (buffers), so a checkpoint needs no external file.
-            V, F = template_mesh if template_mesh is not None else load_template_mesh(cfg.template_mesh)
-            self.register_buffer("template_V", torch.as_tensor(np.asarray(V), dtype=torch.float32))
-            self.register_buffer("template_F", torch.as_tensor(np.asarray(F), dtype=torch.long))
+            vertices, faces = template_mesh if template_mesh is not None else load_template_mesh(cfg.template_mesh)
+            self.register_buffer("template_V", torch.as_tensor(np.asarray(vertices), dtype=torch.float32))
+            self.register_buffer("template_F", torch.as_tensor(np.asarray(faces), dtype=torch.long))
 
     @property
     def template_mesh(self) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -241,6 +257,50 @@ class AtlasNet(nn.Module):
 
     def decode(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
         return self.decoder(samples, latent)
+
+    @torch.no_grad()
+    def encode(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Latent codes [B, L] of inputs, on the model's device: point clouds [B, N, 3] (PointNet) or images
+        [B, 3, S, S] (ResNet-18, at ``cfg.image_size`` as ``training.model_inputs`` makes them); one input without
+        the batch axis ([N, 3] or [3, S, S]) gives [1, L]."""
+        if self.training:
+            # Batch-norm in training mode would normalise by this batch's statistics and update the running ones.
+            raise InputError("encode: the model is in training mode; call model.eval() first")
+        x = torch.as_tensor(inputs)
+        if x.dim() == (2 if self.cfg.encoder == "pointnet" else 3):
+            x = x[None]
+        return self.encoder(x.to(next(self.parameters()).device, torch.float32))
+
+    @torch.no_grad()
+    def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
+        """One shape's surface with at least ``n_points`` vertices: the template's regular grid decoded at
+        ``latent`` ([L] or [1, L], e.g. ``model.encoder(x)`` for one input) -- the paper's meshing, section 4.3.
+
+        Runs on the model's device, ``chunk`` template samples at a time (a 122,500-vertex mesh needs memory for one
+        chunk of activations); the arrays come back on the CPU. Float32 even for a ``precision="bf16"`` model:
+        meshes are measured (Metro) beside the float32 Chamfer of ``training.evaluate``, so they decode the same
+        function."""
+        if self.training:
+            # Batch-norm in training mode would normalise by the grid's own statistics and update the running ones.
+            raise InputError("generate_mesh: the model is in training mode; call model.eval() first")
+        z = torch.as_tensor(latent).detach()
+        if z.dim() == 1:
+            z = z[None]
+        if z.dim() != 2 or z.shape[0] != 1:
+            raise InputError(f"generate_mesh meshes one shape: expected one latent code [L] or [1, L], got shape "
+                             f"{tuple(z.shape)} (call it once per shape)")
+        if z.shape[1] != self.cfg.latent_dim:
+            raise InputError(f"generate_mesh: the latent code has {z.shape[1]} values, the model expects "
+                             f"latent_dim={self.cfg.latent_dim}")
+        if not torch.isfinite(z).all():
+            raise InputError("generate_mesh: the latent code contains NaN or Inf")
+        device = next(self.parameters()).device
+        z = z.to(device, torch.float32)
+        grid, faces = self.template_grid(n_points)  # [K, P, d]
+        K, P, d = grid.shape
+        vertices = decode_grid(lambda s: self.decode(z, s), grid, chunk, device)
+        return AtlasMesh(vertices, np.asarray(faces, np.int64), np.repeat(np.arange(K), P),
+                         grid.reshape(-1, d).astype(np.float32), self.cfg.template)
 
     def forward(self, inputs: torch.Tensor, samples: torch.Tensor | None = None,
                 generator: torch.Generator | None = None) -> torch.Tensor:
@@ -286,14 +346,14 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
     if spec == "human":
         from .data.humans import reference_human
 
-        V, F = reference_human()
+        vertices, faces = reference_human()
     else:
         from .data.meshes import load_mesh
 
         mesh = load_mesh(spec)
-        V, F = mesh.V, mesh.F
-    V = V - V.mean(0)
-    return V / np.linalg.norm(V, axis=1).max(), F
+        vertices, faces = mesh.V, mesh.F
+    vertices = vertices - vertices.mean(0)
+    return vertices / np.linalg.norm(vertices, axis=1).max(), faces
 
 
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:

@@ -35,12 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
+
 __all__ = [
     "DEGENERATE_TOL", "Distortion", "SlimResult", "Parameterization",
     "check_mesh_uv", "triangle_jacobians", "degenerate_faces", "flipped_faces", "distortion",
     "chart_of_faces", "scale_charts_to_area", "slim_charts", "pack_charts", "xatlas_atlas",
     "parameterize_atlas", "distortion_colors", "checker_texture", "textured_mesh", "save_textured_glb",
-    "load_textured_glb", "render_face_colors", "render_textured",
+    "load_textured_glb",
 ]
 
 # float32 decoder output carries ~6e-8 relative rounding: a triangle thinner than 1e-6 of its longest edge is flat
@@ -49,27 +51,14 @@ DEGENERATE_TOL = 1e-6
 
 
 def check_mesh_uv(V, F, UV=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """V [n, 3] float, F [m, 3] int in [0, n), UV [n, 2] float, all finite, as float64 / int64; else ValueError."""
-    V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
-        raise ValueError(f"V must be a non-empty [n, 3] array of 3D positions, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise ValueError(f"F must be a non-empty [m, 3] array of triangles, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise ValueError(f"F must hold integer vertex indices, got dtype {F.dtype}")
-    if F.min() < 0 or F.max() >= len(V):
-        raise ValueError(f"F indexes vertices {F.min()}..{F.max()} but V has {len(V)} rows")
-    V = V.astype(np.float64)
-    if not np.isfinite(V).all():
-        raise ValueError(f"V has {int((~np.isfinite(V)).any(1).sum())} of {len(V)} vertices with NaN/inf")
+    """V [n, 3] float, F [m, 3] int in [0, n), UV [n, 2] float, all finite, as float64 / int64; else
+    ``checks.InputError`` (a ValueError)."""
+    V, F = checks.mesh(V, F)
     if UV is not None:
-        UV = np.asarray(UV, np.float64)
-        if UV.shape != (len(V), 2):
-            raise ValueError(f"UV must be [n, 2] with one row per vertex (n = {len(V)}), got shape {UV.shape}")
-        if not np.isfinite(UV).all():
-            raise ValueError(f"UV has {int((~np.isfinite(UV)).any(1).sum())} of {len(UV)} rows with NaN/inf")
-    return V, F.astype(np.int64), UV
+        UV = checks.points(UV, "UV", dims=2)
+        if len(UV) != len(V):
+            raise checks.InputError(f"UV must be [n, 2] with one row per vertex (n = {len(V)}), got {len(UV)} rows")
+    return V, F, UV
 
 
 def _frames(V, F):
@@ -105,12 +94,8 @@ def signed_uv_area(F, UV) -> np.ndarray:
 
 def flipped_faces(F, UV) -> np.ndarray:
     """bool [m]: triangles whose signed UV area is <= 0 (clockwise or collapsed in the UV plane)."""
-    F = np.asarray(F)
-    UV = np.asarray(UV, np.float64)
-    if UV.ndim != 2 or UV.shape[1] != 2:
-        raise ValueError(f"UV must be [n, 2], got shape {UV.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or (len(F) and (F.min() < 0 or F.max() >= len(UV))):
-        raise ValueError(f"F must be [m, 3] indices into the {len(UV)} UV rows, got shape {F.shape}")
+    UV = checks.points(UV, "UV", dims=2, min_count=0)
+    F = checks.faces(F, len(UV), "F", allow_empty=True)
     return ~(signed_uv_area(F, UV) > 0)
 
 
@@ -344,10 +329,8 @@ def pack_charts(UV, F, chart: np.ndarray, padding: float = 0.01, rotate: bool = 
     ``rotate``: first turn each chart to its smallest (landscape) bounding box, a rotation, so no distortion.
     ``padding``: gap between charts as a fraction of the atlas side. Returns (UV in [0, 1], fraction of the atlas
     square covered by UV triangles)."""
-    UV = np.asarray(UV, np.float64)
-    F = np.asarray(F, np.int64)
-    if UV.ndim != 2 or UV.shape[1] != 2 or F.ndim != 2 or F.shape[1] != 3 or F.max() >= len(UV):
-        raise ValueError(f"pack_charts needs UV [n, 2] and F [m, 3] indexing it, got {UV.shape} and {F.shape}")
+    UV = checks.points(UV, "pack_charts: UV", dims=2)
+    F = checks.faces(F, len(UV), "pack_charts: F")
     if not 0 <= padding < 0.25:
         raise ValueError(f"padding must be in [0, 0.25), got {padding}")
     chart = _check_charts(F, chart)
@@ -531,50 +514,3 @@ def load_textured_glb(path: str | os.PathLike):
             return np.asarray(m.vertices), np.asarray(m.faces), np.asarray(uv, np.float64), image
     raise ValueError(f"{path}: no mesh with UV coordinates and a texture")
 
-
-def _unit_ball(V):
-    centre = (V.max(0) + V.min(0)) / 2
-    return (V - centre) / np.linalg.norm(V - centre, axis=1).max()
-
-
-def render_face_colors(V, F, face_colors, azimuth: float = 30.0, elevation: float = 25.0, size: int = 320,
-                       supersample: int = 2) -> np.ndarray:
-    """RGBA uint8 image of the mesh with one colour per face (RGB(A) uint8 or float in [0, 1]), by the project's
-    ray-cast renderer ``data.render.render_view`` after centring and scaling into the unit ball."""
-    from .data.rays import as_trimesh
-    from .data.render import render_view
-
-    V, F, _ = check_mesh_uv(V, F)
-    colors = np.asarray(face_colors)
-    if colors.shape[0] != len(F) or colors.ndim != 2 or colors.shape[1] not in (3, 4):
-        raise ValueError(f"face_colors must be [m, 3|4] with m = {len(F)} faces, got shape {colors.shape}")
-    colors = colors[:, :3] / 255.0 if np.issubdtype(colors.dtype, np.integer) else colors[:, :3]
-    return render_view(as_trimesh(_unit_ball(V), F), colors.astype(np.float32), azimuth, elevation, size,
-                       supersample)
-
-
-def render_textured(V, F, UV, image, azimuth: float = 30.0, elevation: float = 25.0, size: int = 320,
-                    supersample: int = 2) -> np.ndarray:
-    """RGBA uint8 image of the textured mesh by ray casting (the project's camera, ``data.render``): the UV of
-    each hit is interpolated from its triangle's barycentrics and looked up in ``image`` (nearest texel, as
-    trimesh does), then shaded like ``data.render.render_view``."""
-    import trimesh
-
-    from .data.rays import as_trimesh, first_hits
-    from .data.render import camera_rays, composite
-
-    V, F, UV = check_mesh_uv(V, F, UV)
-    mesh = as_trimesh(_unit_ball(V), F)
-    origins, dirs, _ = camera_rays(azimuth, elevation, size, supersample)
-    hit, tri, points = first_hits(mesh, origins, dirs)
-    rgb = np.ones((len(dirs), 3))
-    if hit.any():
-        t = tri[hit]
-        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[t], points[hit])
-        uv = np.einsum("ij,ijk->ik", bary, UV[F[t]])
-        texel = trimesh.visual.color.uv_to_color(uv, image)[:, :3] / 255.0
-        normals = mesh.face_normals[t]
-        key = np.array([0.4, 1.0, -0.6]) / np.linalg.norm([0.4, 1.0, -0.6])
-        shade = 0.45 + 0.35 * np.abs(np.einsum("ij,ij->i", normals, dirs[hit])) + 0.25 * np.abs(normals @ key)
-        rgb[hit] = np.clip(texel * shade[:, None], 0, 1)
-    return composite(rgb, hit.astype(np.float64), size, supersample)

@@ -23,57 +23,13 @@ import math
 
 import numpy as np
 
+from . import checks
+
 __all__ = ["ray_shot_points", "poisson_reconstruct", "tangent_plane_augment", "psr_mesh_from_generated",
            "psr_mesh_from_points", "fibonacci_directions"]
 
 # Fewer points than this and PSR's octree is mostly empty: the "surface" is a few blobs, not a mesh to measure.
 MIN_PSR_POINTS = 16
-
-
-# --------------------------------------------------------------------------------------------------------------
-# Input checks (shared with metrics.py)
-# --------------------------------------------------------------------------------------------------------------
-
-def check_points(points, name: str = "points", min_points: int = 1) -> np.ndarray:
-    """``points`` as a float64 [N, 3] array, or ValueError naming the problem (shape, NaN/Inf, too few)."""
-    arr = np.asarray(points.detach().cpu().numpy() if hasattr(points, "detach") else points, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must be an [N, 3] array, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or Inf")
-    if len(arr) < min_points:
-        raise ValueError(f"{name}: too few points ({len(arr)}), need at least {min_points}")
-    return arr
-
-
-def check_normals(normals, n: int, name: str = "normals") -> np.ndarray:
-    """Unit normals [n, 3] float64; ValueError for a wrong shape, NaN/Inf or a zero-length normal.
-
-    Lengths are discarded on purpose: the Points baseline outputs normals of length 0.1 (paper section 5) and PSR
-    would read other lengths as confidences only if asked to.
-    """
-    arr = check_points(normals, name)
-    if len(arr) != n:
-        raise ValueError(f"{name}: {len(arr)} normals for {n} points")
-    length = np.linalg.norm(arr, axis=1, keepdims=True)
-    if (length < 1e-12).any():
-        raise ValueError(f"{name}: {int((length < 1e-12).sum())} zero-length normal(s) have no orientation")
-    return arr / length
-
-
-def check_mesh(V, F, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
-    """(V float64 [n, 3], F int64 [m, 3]) or ValueError: shapes, NaN/Inf, no faces, indices out of range."""
-    V = check_points(V, f"{name} V", min_points=3)
-    F = np.asarray(F)
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"{name} F must be an [m, 3] array of triangles, got shape {F.shape}")
-    if len(F) == 0:
-        raise ValueError(f"{name} has no faces")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise ValueError(f"{name} F must hold integer vertex indices, got dtype {F.dtype}")
-    if F.min() < 0 or F.max() >= len(V):
-        raise ValueError(f"{name} F indexes vertices outside [0, {len(V)})")
-    return V, F.astype(np.int64)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -127,7 +83,7 @@ def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int =
     """
     import trimesh
 
-    V, F = check_mesh(V, F, "ray_shot_points: mesh")
+    V, F = checks.mesh(V, F, "ray_shot_points: mesh", min_vertices=3)
     if n_points < 1 or n_views < 1:
         raise ValueError(f"ray_shot_points: n_points and n_views must be >= 1, got {n_points}, {n_views}")
     if not trimesh.ray.has_embree:
@@ -205,8 +161,8 @@ def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float
     """
     import pymeshlab
 
-    points = check_points(points, "poisson_reconstruct: points", min_points=MIN_PSR_POINTS)
-    normals = check_normals(normals, len(points), "poisson_reconstruct: normals")
+    points = checks.points(points, "poisson_reconstruct: points", min_count=MIN_PSR_POINTS)
+    normals = checks.normals(normals, len(points), "poisson_reconstruct: normals")
     if depth < 1:
         raise ValueError(f"poisson_reconstruct: depth must be >= 1, got {depth}")
     ms = pymeshlab.MeshSet()
@@ -231,8 +187,8 @@ def tangent_plane_augment(points, normals, k: int = 20, radius: float | None = N
     unit length. ``radius`` defaults to half the median distance from a point to its nearest neighbour, so the
     disks of neighbouring points barely overlap (the paper says only "a small radius").
     """
-    points = check_points(points, "tangent_plane_augment: points", min_points=2 if radius is None else 1)
-    normals = check_normals(normals, len(points), "tangent_plane_augment: normals")
+    points = checks.points(points, "tangent_plane_augment: points", min_count=2 if radius is None else 1)
+    normals = checks.normals(normals, len(points), "tangent_plane_augment: normals")
     if k < 0:
         raise ValueError(f"tangent_plane_augment: k must be >= 0, got {k}")
     if radius is None:

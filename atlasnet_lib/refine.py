@@ -15,7 +15,7 @@ only the networks run under the model's precision (bf16 autocast for ``precision
 
     refined = refine(model, points)                      # points: [N, 3] in the network's normalised frame
     refined.losses                                       # Chamfer to the input per step
-    V, F, patch = refined.mesh(10_000)                   # the refined surface, meshed on the template grid
+    mesh = refined.mesh(10_000)                          # the refined surface, meshed on the template grid
 """
 
 from __future__ import annotations
@@ -29,11 +29,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from . import checks
 from .losses import chamfer_distance
-from .meshing import grid_mesh
-from .models import AtlasNet, PointsBaseline
+from .models import AtlasMesh, AtlasNet, PointsBaseline
+from .training import autocast
 
-__all__ = ["RefineConfig", "Refined", "refine"]
+__all__ = ["RefineConfig", "Refined", "refine", "refine_many"]
 
 WHAT = ("latent", "latent+decoder")
 
@@ -74,7 +75,7 @@ class Refined:
     def decode(self, samples: torch.Tensor | None = None) -> torch.Tensor:
         """Template samples [1, K, P, d] -> points [1, K, P, 3] (AtlasNet); the Points baseline's [1, N, 3|6]."""
         device = self.latent.device
-        with _evaluating(self.model), _precision(self.model, device):
+        with _evaluating(self.model), autocast(self.model.cfg, device):
             if isinstance(self.model, PointsBaseline):
                 return self.model.decode(self.latent).float()
             return self.model.decode(self.latent, samples.to(device)).float()
@@ -87,18 +88,12 @@ class Refined:
         grid, _ = self.model.template_grid(n_points)
         return self.decode(torch.from_numpy(grid)[None]).reshape(-1, 3)
 
-    def mesh(self, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """V, F, patch id per vertex of the refined surface (``meshing.grid_mesh`` on the template grid)."""
+    def mesh(self, n_points: int) -> AtlasMesh:
+        """The refined surface meshed on the template grid (:meth:`AtlasNet.generate_mesh`, so in float32)."""
         if isinstance(self.model, PointsBaseline):
             raise ValueError("the Points baseline generates a point cloud, not a surface: use points()")
-        tm = self.model.template_mesh
-        cfg = self.model.cfg
-        return grid_mesh(self.decode, cfg.template, cfg.n_patches, n_points,
-                         mesh=None if tm is None else (tm[0].cpu().numpy(), tm[1].cpu().numpy()))
-
-
-def _precision(model: torch.nn.Module, device: torch.device):
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=model.cfg.precision == "bf16")
+        with _evaluating(self.model):
+            return self.model.generate_mesh(self.latent, n_points)
 
 
 @contextlib.contextmanager
@@ -114,15 +109,10 @@ def _evaluating(model: torch.nn.Module):
 
 def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
     device = next(model.parameters()).device
-    points = torch.as_tensor(np.asarray(points.detach().cpu() if isinstance(points, torch.Tensor) else points,
-                                        dtype=np.float32)).to(device)
-    if points.dim() == 3 and points.shape[0] == 1:
+    if getattr(points, "ndim", None) == 3 and len(points) == 1:  # a batch of one shape, as the encoder takes
         points = points[0]
-    if points.dim() != 2 or points.shape[1] != 3 or len(points) < 1:
-        raise ValueError(f"refine expects target points [N, 3] (or [1, N, 3]), got shape {tuple(points.shape)}")
-    if not torch.isfinite(points).all():
-        raise ValueError(f"refine: {int((~torch.isfinite(points).all(1)).sum())} target points have NaN or Inf")
-    return points
+    points = checks.points(points, "refine: target points")
+    return torch.from_numpy(points.astype(np.float32)).to(device)
 
 
 def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
@@ -147,7 +137,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     check = None if held_out is None else _check_points(held_out, model)[None]
     if held_out_every < 1:
         raise ValueError(f"refine: held_out_every must be >= 1, got {held_out_every}")
-    with torch.no_grad(), _evaluating(model), _precision(model, device):
+    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
         if latent is None:
             if model.cfg.encoder != "pointnet":
                 raise ValueError("a single-view network encodes images: pass latent=model.encoder(image)")
@@ -188,7 +178,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
                 p.requires_grad_(refine_decoder)  # the shipped decoder accumulates no gradient
             bar = tqdm(range(config.steps + 1), desc=f"refining ({config.what})", disable=not progress, leave=False)
             for step in bar:
-                with _precision(net, device):
+                with autocast(net.cfg, device):
                     if isinstance(net, AtlasNet):
                         pred = net.decode(code, net.sample_template(1, config.n_points, gen)).reshape(1, -1, 3)
                     else:
@@ -209,6 +199,120 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     result.latent = code.detach()
     result.seconds = time.perf_counter() - started - measuring
     return result
+
+
+def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineConfig(), latents=None,
+                progress: bool | None = None, chunk: int = 16) -> list[Refined]:
+    """:func:`refine` for many shapes at once: ``shapes`` is [S, N, 3] (or a list of [N_i, 3] arrays), the result
+    one :class:`Refined` per shape, in order.
+
+    Each shape is refined as :func:`refine` would refine it alone -- its own code, its own decoder copy for
+    ``"latent+decoder"``, its own template draws from ``config.seed`` -- but ``chunk`` shapes share every network
+    call: the codes are one [chunk, L] tensor, the decoder copies one stack of weights evaluated with
+    ``torch.func.vmap``, and the loss is the sum of the per-shape Chamfer distances, whose gradient with respect to
+    one shape's code or decoder copy is that shape's own. Adam acts element-wise, so the result equals the
+    one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it), in a fraction of
+    the time on a CPU, where a single shape's small matmuls leave the cores idle. ``seconds`` of each result is the
+    chunk's wall time divided among its shapes. Shapes with different point counts are batched by count.
+    The Points baseline has no template to vmap over: its shapes are refined one by one (same results).
+    """
+    if not isinstance(model, (AtlasNet, PointsBaseline)):
+        raise TypeError(f"refine_many expects an AtlasNet or PointsBaseline model, got {type(model).__name__}")
+    if chunk < 1:
+        raise ValueError(f"refine_many: chunk must be >= 1, got {chunk}")
+    targets = [_check_points(s, model) for s in (shapes if not isinstance(shapes, (np.ndarray, torch.Tensor))
+                                                 or shapes.ndim == 3 else [shapes])]
+    if latents is not None:
+        latents = torch.as_tensor(latents).detach().float()
+        if latents.shape != (len(targets), model.cfg.latent_dim):
+            raise ValueError(f"refine_many: latents must be [{len(targets)}, {model.cfg.latent_dim}] (one code per "
+                             f"shape), got {tuple(latents.shape)}")
+    if progress is None:
+        progress = _interactive()
+    starts = [None if latents is None else latents[i:i + 1] for i in range(len(targets))]
+    if isinstance(model, PointsBaseline):
+        return [refine(model, t, config, latent=z, progress=progress) for t, z in zip(targets, starts)]
+    results: list[Refined | None] = [None] * len(targets)
+    by_count: dict[int, list[int]] = {}
+    for i, t in enumerate(targets):
+        by_count.setdefault(len(t), []).append(i)
+    groups = [idx[s:s + chunk] for idx in by_count.values() for s in range(0, len(idx), chunk)]
+    bar = tqdm(total=len(targets), desc=f"refining {len(targets)} shapes ({config.what})", disable=not progress,
+               leave=False)
+    for idx in groups:
+        for i, r in zip(idx, _refine_batch(model, [targets[i] for i in idx], config, [starts[i] for i in idx])):
+            results[i] = r
+        bar.update(len(idx))
+    bar.close()
+    return results
+
+
+def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineConfig,
+                  starts: list[torch.Tensor | None]) -> list[Refined]:
+    """One vmapped refinement of len(targets) shapes with equal point counts (see :func:`refine_many`)."""
+    from torch.func import functional_call, stack_module_state, vmap
+
+    device = targets[0].device
+    S = len(targets)
+    target = torch.stack(targets)  # [S, N, 3]
+    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
+        codes = []
+        for t, z in zip(targets, starts):
+            if z is None:
+                if model.cfg.encoder != "pointnet":
+                    raise ValueError("a single-view network encodes images: pass latents=model.encoder(images)")
+                # the same input subsample refine() draws, so each shape starts from refine()'s code
+                idx = torch.randperm(len(t), generator=torch.Generator().manual_seed(config.seed))
+                z = model.encoder(t[idx[:model.cfg.n_input_points].to(device)][None])
+            codes.append(z.to(device))
+    code = torch.nn.Parameter(torch.cat(codes).float().clone())
+    refine_decoder = config.what == "latent+decoder"
+    decoder = model.decoder
+    groups = [{"params": [code], "lr": config.lr}]
+    if refine_decoder:
+        params, buffers = stack_module_state([decoder] * S)  # [S, ...] copies of every weight
+        params = {k: v.detach().clone().requires_grad_(v.is_floating_point()) for k, v in params.items()}
+        groups.append({"params": [p for p in params.values() if p.requires_grad], "lr": config.decoder_lr})
+
+        def one(p, b, z, s):  # one shape through its own decoder copy
+            return functional_call(decoder, (p, b), (s[None], z[None]))[0]
+
+        decode = vmap(one)
+    opt = torch.optim.Adam(groups)
+    gens = [torch.Generator().manual_seed(config.seed) for _ in range(S)]  # refine()'s draws, per shape
+    losses: list[list[float]] = [[] for _ in range(S)]
+    flags = [p.requires_grad for p in decoder.parameters()]
+    started = time.perf_counter()
+    with _evaluating(model):
+        try:
+            for p in decoder.parameters():
+                p.requires_grad_(False)  # gradients go to the copies (or the codes), never to the shipped decoder
+            for step in range(config.steps + 1):
+                samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
+                with autocast(model.cfg, device):
+                    pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
+                loss = chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss  # [S]
+                for s, value in enumerate(loss.tolist()):
+                    losses[s].append(value)
+                if step == config.steps:
+                    break
+                opt.zero_grad(set_to_none=True)
+                loss.sum().backward()
+                opt.step()
+        finally:
+            for p, flag in zip(decoder.parameters(), flags):
+                p.requires_grad_(flag)
+    seconds = (time.perf_counter() - started) / S
+    out = []
+    for s in range(S):
+        net = model
+        if refine_decoder:
+            net = copy.deepcopy(model)
+            with torch.no_grad():
+                for name, p in net.decoder.named_parameters():
+                    p.copy_(params[name][s])
+        out.append(Refined(net, code.detach()[s:s + 1].clone(), config, losses[s], seconds))
+    return out
 
 
 def _interactive() -> bool:

@@ -1,7 +1,7 @@
 """Rebuild the laptop-scale analogues of Table 1 (auto-encoding) and the supplementary FAUST table from the
 project's checkpoints, print them beside the paper's numbers, and check the paper's claims.
 
-    python -m atlasnet_lib reproduce [--quick]
+    python -m atlasnet_lib reproduce [--quick] [--checkpoints DIR]   # default DIR: a clone's checkpoints/laptop
 
 Conventions (paper section 5): Chamfer is squared, mean both ways, on 2500 points, reported x10^3 (x10^4 for
 FAUST); Metro is the symmetric mean Euclidean surface distance (also the symmetric max, what the official code
@@ -23,18 +23,15 @@ import torch
 from tqdm.auto import tqdm
 
 from .losses import chamfer_distance, fscore
-from .meshing import grid_mesh
 from .training import load_model, model_inputs, predict_points
 
-__all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3", "PAPER_FAUST", "CHECKPOINT_DIR", "table1", "table2",
-           "table3", "faust_table", "claims", "format_table1", "format_faust", "format_table2", "format_table3",
-           "reproduce"]
+__all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
+           "PAPER_FAUST", "PAPER_PARAMETERIZATION", "table1", "table2", "table3", "faust_table", "claims",
+           "format_claims", "format_table1", "format_faust", "format_table2", "format_table3", "reproduce"]
 
 # Where checkpoints come from: a folder holding <name>.pt, or a function name -> path
-# (e.g. atlasnet_lib.checkpoints.laptop_checkpoint, which retrains under ATLASNET_RETRAIN=1).
-Checkpoints = Path | Callable[[str], Path]
-
-CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints" / "laptop"
+# (e.g. atlasnet_lib.notebook.laptop_checkpoint: the project's, retrained under ATLASNET_RETRAIN=1).
+Checkpoints = str | Path | Callable[[str], Path]
 
 # Table 1 of the paper: CD x1e3, Metro x10 (None where the paper prints "-").
 PAPER_TABLE1 = {
@@ -67,6 +64,9 @@ PAPER_TABLE3 = {
 PAPER_FAUST = {"25 patches": (15.47, 11.62), "1 Sphere": (15.78, 15.22), "1 Ref. Human": (16.39, 13.46)}
 FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_sphere",
                      "1 Ref. Human": "humans_ref_human"}
+# Section 4.4, "Mesh parameterization": average per-triangle distortion (E_a, E_s; 1 = undistorted) of the inferred
+# atlas, and after optimising it (AQP, Kovalsky et al. 2016).
+PAPER_PARAMETERIZATION = {"inferred atlas": (1.9004, 6.1613), "optimised": (1.0016, 1.025)}
 
 
 # Test-time refinement rows of Table 1 (3D-CODED's regression step on the 25-patch network, atlasnet_lib.refine).
@@ -102,28 +102,27 @@ def _generated_mesh(model, cfg, x: torch.Tensor, budget: Budget, seed: int):
             return None
         from .poisson import psr_mesh_from_points
 
-        out = model(x)[0].numpy()
+        out = model(x)[0].cpu().numpy()
         normals = out[:, 3:] / np.linalg.norm(out[:, 3:], axis=1, keepdims=True).clip(1e-12)
         return psr_mesh_from_points(out[:, :3], normals, augment=True, seed=seed, depth=budget.psr_depth)
-    latent = model.encoder(x)
-    tm = model.template_mesh
-    V, F, _ = grid_mesh(lambda s: model.decode(latent, s), cfg.template, cfg.n_patches, budget.mesh_points,
-                        mesh=None if tm is None else (tm[0].numpy(), tm[1].numpy()))
-    return V, F
+    mesh = model.generate_mesh(model.encoder(x), budget.mesh_points)
+    return mesh.vertices, mesh.faces
 
 
 @torch.no_grad()
-def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True) -> dict:
-    """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling)."""
-    model, cfg = load_model(path)
+def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
+                        device: str | torch.device = "cpu") -> dict:
+    """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling), with
+    the network on ``device``."""
+    model, cfg = load_model(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     cds, fs, means, maxes = [], [], [], []
     for i in tqdm(range(n), desc=path.stem, disable=not progress, leave=False):
         item = dataset[i]
         batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
-        x = model_inputs(batch, cfg, torch.device("cpu"))
+        x = model_inputs(batch, cfg, device)
         pred = predict_points(model, x, cfg, regular=True)[..., :3]
-        res = chamfer_distance(pred, batch["points"])
+        res = chamfer_distance(pred, batch["points"].to(device))
         cds.append(res.loss.item())
         fs.append(fscore(res.dist_xy, res.dist_yx).item())
         mesh = _generated_mesh(model, cfg, x, budget, seed=i) if metro else None
@@ -136,22 +135,23 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
             "metro_max": float(np.mean(maxes)) if maxes else None, "n_shapes": n}
 
 
-def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True) -> dict:
+def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
+                 device: str | torch.device = "cpu") -> dict:
     """Table 1's refinement rows for one checkpoint: each test shape's code (then code + a decoder copy) refined to
     the encoder's 2,500 input points, then measured against 2,500 *held-out* points of the shape
     (``held_out_points``) -- the refined network has seen the input points, so measuring on them would flatter it.
     The feed-forward network measured the same way is the ``HELD_OUT_ROW``. Metro is to the true mesh, as above;
-    ``seconds``: mean wall time of the refinement per shape."""
+    ``seconds``: mean wall time of the refinement per shape. The network (and the refinement) runs on ``device``."""
     from .refine import RefineConfig, refine
 
-    model, cfg = load_model(path)
+    model, cfg = load_model(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     variants = {HELD_OUT_ROW: None, **{row: RefineConfig(steps=budget.refine_steps, what=what)
                                       for row, what in REFINED_ROWS.items()}}
     acc = {row: {"chamfer": [], "fscore": [], "metro_mean": [], "metro_max": [], "seconds": []} for row in variants}
     for i in tqdm(range(n), desc=f"{path.stem} refined", disable=not progress, leave=False):
         points = dataset[i]["points"]
-        held = torch.from_numpy(dataset.held_out_points(i))[None]
+        held = torch.from_numpy(dataset.held_out_points(i))[None].to(device)
         for row, config in variants.items():
             r = refine(model, points, config or RefineConfig(steps=0), progress=False)
             res = chamfer_distance(r.points()[None], held)
@@ -160,8 +160,8 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
             a["fscore"].append(fscore(res.dist_xy, res.dist_yx).item())
             a["seconds"].append(r.seconds if config is not None else 0.0)
             if metro:
-                V, F, _ = r.mesh(budget.mesh_points)
-                m = _metro(V, F, dataset.ground_truth_mesh(i), budget, seed=i)
+                mesh = r.mesh(budget.mesh_points)
+                m = _metro(mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, seed=i)
                 a["metro_mean"].append(m[0])
                 a["metro_max"].append(m[1])
     return {row: {k: (float(np.mean(v)) if v else None) for k, v in a.items()} | {"n_shapes": n}
@@ -181,7 +181,7 @@ def _oracles(dataset, budget: Budget, progress: bool) -> dict:
         dataset.set_epoch(0)
         cd.append(chamfer_distance(item["points"][None], eval_points[None]).loss.item())
         gt = dataset.ground_truth_mesh(i)
-        V, F = oracle_psr(item["points"].numpy(), item["normals"].numpy(), n_points=None, seed=i,
+        V, F = oracle_psr(item["points"].cpu().numpy(), item["normals"].cpu().numpy(), n_points=None, seed=i,
                           depth=budget.psr_depth)
         m2500.append(_metro(V, F, gt, budget, seed=i)[0])
         points, normals = dataset.raw_cloud(i)
@@ -193,37 +193,39 @@ def _oracles(dataset, budget: Budget, progress: bool) -> dict:
 
 
 def _locate(checkpoints: Checkpoints, name: str) -> Path:
-    return checkpoints(name) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
+    return Path(checkpoints(name)) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
 
 
-def table1(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True,
-           refined: bool = True) -> dict:
-    """Table 1's rows on the CC0 test split; ``refined``: with the test-time refinement rows (:func:`refined_rows`)."""
+def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
+           refined: bool = True, device: str | torch.device = "cpu") -> dict:
+    """Table 1's rows on the CC0 test split, the networks on ``device``; ``refined``: with the test-time refinement
+    rows (:func:`refined_rows`)."""
     from .data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
     rows = _oracles(test, budget, progress)
     for row, name in TABLE1_CHECKPOINTS.items():
-        rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress)
+        rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device)
     if refined:
         rows.update(refined_rows(_locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]), test, budget,
-                                 progress))
+                                 progress, device=device))
     return rows
 
 
-def faust_table(budget: Budget, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True,
-                dataset=None) -> dict:
+def faust_table(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
+                dataset=None, device: str | torch.device = "cpu") -> dict:
     """The supplementary FAUST table on ``dataset`` (default: the 50 anny test bodies; or e.g.
     ``FaustDataset(root, split="test")`` for the real FAUST registrations)."""
     from .data import HumansDataset
 
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
-    return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress)
+    return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device)
             for row, name in FAUST_CHECKPOINTS.items()}
 
 
-def table2(category: str = "chair", checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def table2(category: str, checkpoints: Checkpoints, progress: bool = True,
+           device: str | torch.device = "cpu") -> dict:
     """Leave-one-category-out (Table 2): CD of the models trained on every category ("All") and on every category
     but ``category`` ("LOO"), on ``category``'s test shapes -- the same shapes for both, so the rows compare.
     The LOO checkpoints are ``<name>_no_<category>`` (scripts/train_checkpoints.py). Chamfer only, so no budget."""
@@ -237,14 +239,15 @@ def table2(category: str = "chair", checkpoints: Checkpoints = CHECKPOINT_DIR, p
     rows = {}
     for label, suffix in (("LOO", f"_no_{category}"), ("All", "")):
         for column, name in TABLE2_COLUMNS.items():
-            res = evaluate_checkpoint(_locate(checkpoints, name + suffix), test, budget, progress, metro=False)
+            res = evaluate_checkpoint(_locate(checkpoints, name + suffix), test, budget, progress, metro=False,
+                                      device=device)
             rows.setdefault(label, {})[column] = res
     return rows
 
 
 @torch.no_grad()
-def table3(checkpoints: Checkpoints = CHECKPOINT_DIR, n_points: int = 1024, n_shapes: int | None = None,
-           progress: bool = True) -> dict:
+def table3(checkpoints: Checkpoints, n_points: int = 1024, n_shapes: int | None = None,
+           progress: bool = True, device: str | torch.device = "cpu") -> dict:
     """Single-view reconstruction per category (Table 3): Chamfer x1e3 on ``n_points`` points after aligning the
     prediction to the ground truth by ICP over similarity transforms (the paper's protocol), for the single-view
     Points baseline and AtlasNet (25 patches, frozen auto-encoder decoder). Each test shape is seen through its
@@ -257,15 +260,15 @@ def table3(checkpoints: Checkpoints = CHECKPOINT_DIR, n_points: int = 1024, n_sh
     n = len(test) if n_shapes is None else min(n_shapes, len(test))
     out = {}
     for column, name in (("Points baseline", "svr_points"), ("Ours - 25 patches", "svr_25patches")):
-        model, cfg = load_model(_locate(checkpoints, name))
+        model, cfg = load_model(_locate(checkpoints, name), device)
         per_cat: dict[str, list[float]] = {}
         before = []
         for i in tqdm(range(n), desc=name, disable=not progress, leave=False):
             item = test[i]
             batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
-            pred = predict_points(model, model_inputs(batch, cfg, torch.device("cpu")), cfg, regular=True)
-            pred = subsample(pred[0, :, :3].numpy(), n_points, seed=i)
-            gt = subsample(item["points"].numpy(), n_points, seed=i + 1)
+            pred = predict_points(model, model_inputs(batch, cfg, device), cfg, regular=True)
+            pred = subsample(pred[0, :, :3].cpu().numpy(), n_points, seed=i)
+            gt = subsample(item["points"].cpu().numpy(), n_points, seed=i + 1)
             aligned, _ = icp_similarity(pred, gt)
             gt_t = torch.from_numpy(gt)[None].float()
             before.append(chamfer_distance(torch.from_numpy(pred)[None].float(), gt_t).loss.item())
@@ -278,8 +281,9 @@ def table3(checkpoints: Checkpoints = CHECKPOINT_DIR, n_points: int = 1024, n_sh
     return out
 
 
-def claims(t1: dict | None, faust: dict | None) -> dict[str, bool]:
-    """The paper's claims, checked on our numbers (Chamfer; lower is better); either table may be None."""
+def claims(t1: dict | None = None, faust: dict | None = None, t2: dict | None = None) -> dict[str, bool]:
+    """The paper's claims, checked on our numbers (Chamfer; lower is better): {claim: holds}, for whichever of
+    Table 1, the FAUST table and Table 2 (leave-one-category-out) are given."""
     checked = {}
     if t1 is not None:
         cd = {k: v["chamfer"] for k, v in t1.items()}
@@ -297,7 +301,20 @@ def claims(t1: dict | None, faust: dict | None) -> dict[str, bool]:
     if faust is not None:
         checked["FAUST: 25 patches no worse than the sphere (CD)"] = (faust["25 patches"]["chamfer"]
                                                                      <= faust["1 Sphere"]["chamfer"])
+    if t2 is not None:
+        loo, every = ({column: r["chamfer"] for column, r in t2[label].items()} for label in ("LOO", "All"))
+        checked.update({
+        "every method is worse on the held-out category when it never saw one (LOO > All)":
+            all(loo[c] > every[c] for c in loo),
+        "LOO: 25 patches beat the Points baseline": loo["Ours - 25 patches"] < loo["Points baseline"],
+        "LOO: 25 patches beat 1 patch": loo["Ours - 25 patches"] < loo["Ours - 1 patch"],
+        })
     return checked
+
+
+def format_claims(checked: dict[str, bool]) -> str:
+    """One line per claim of :func:`claims`: ``[holds]`` or ``[FAILS]``, then the claim."""
+    return "\n".join(f"  [{'holds' if holds else 'FAILS'}] {claim}" for claim, holds in checked.items())
 
 
 def _fmt(x, scale, digits=2):
@@ -371,18 +388,20 @@ def format_table3(t3: dict) -> str:
     return "\n".join(lines)
 
 
-def reproduce(quick: bool = False, checkpoints: Checkpoints = CHECKPOINT_DIR, progress: bool = True) -> dict:
+def reproduce(checkpoints: Checkpoints, quick: bool = False, progress: bool = True,
+              device: str | torch.device = "cpu") -> dict:
+    """Table 1 and the FAUST table from ``checkpoints`` (a folder of ``<name>.pt`` or a function name -> path),
+    printed beside the paper's numbers with the claims checked; returns the tables and the claims."""
     budget = Budget.of(quick)
-    # a folder is checked up front; a function (e.g. laptop_checkpoint) finds or makes each checkpoint itself
-    missing = [] if callable(checkpoints) else [n for n in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())
-                                                if not (Path(checkpoints) / f"{n}.pt").is_file()]
+    # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
+    # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
+    paths = {name: _locate(checkpoints, name) for name in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())}
+    missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
     if missing:
-        raise FileNotFoundError(f"missing checkpoints in {checkpoints}: {missing}; train them with "
-                                f"python scripts/train_checkpoints.py {' '.join(missing)}")
-    t1 = table1(budget, checkpoints, progress)
-    faust = faust_table(budget, checkpoints, progress)
+        raise FileNotFoundError(f"missing checkpoints: {missing}")
+    t1 = table1(budget, paths.__getitem__, progress, device=device)
+    faust = faust_table(budget, paths.__getitem__, progress, device=device)
     print(format_tables(t1, faust))
     checked = claims(t1, faust)
-    for claim, holds in checked.items():
-        print(f"  [{'holds' if holds else 'FAILS'}] {claim}")
+    print(format_claims(checked))
     return {"quick": quick, "claims": checked, "table1": t1, "faust": faust}

@@ -29,17 +29,17 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from .checks import InputError
 from .config import AtlasNetConfig
 from .data.paths import atomic_write
 from .losses import chamfer_distance, fscore
-from .models import AtlasNet, build_model
+from .models import build_model
 from .runfolder import run_folder
 
 __all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
@@ -60,7 +60,7 @@ def model_inputs(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> torc
     if cfg.encoder == "pointnet":
         return batch["points"].to(device)
     if "image" not in batch:
-        raise ValueError("single-view training needs renders: this dataset's items have no 'image'")
+        raise InputError("single-view training needs renders: this dataset's items have no 'image'")
     image = batch["image"].to(device)
     if image.shape[-1] != cfg.image_size or image.shape[-2] != cfg.image_size:
         image = F.interpolate(image, size=(cfg.image_size, cfg.image_size), mode="bilinear", align_corners=False)
@@ -72,7 +72,7 @@ def target_points(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> tor
     points = batch["points"].to(device)
     if cfg.model == "points" and cfg.predict_normals:
         if "normals" not in batch:
-            raise ValueError("predict_normals needs a dataset with normals: its items have no 'normals'")
+            raise InputError("predict_normals needs a dataset with normals: its items have no 'normals'")
         return torch.cat([points, 0.1 * batch["normals"].to(device)], dim=-1)
     return points
 
@@ -167,7 +167,7 @@ def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str |
         total_f += fscore(res.dist_xy, res.dist_yx, threshold).sum().item()
         count += len(res.loss)
     if count == 0:
-        raise ValueError("evaluate: the dataset is empty")
+        raise InputError("evaluate: the dataset is empty")
     return {"chamfer": total_cd / count, "fscore": total_f / count, "n_shapes": count}
 
 
@@ -213,7 +213,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     extra = {}
     if decoder_from is not None:
         if cfg.model != "atlasnet":
-            raise ValueError("decoder_from applies to AtlasNet models, not the Points baseline")
+            raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
         ae = load_checkpoint(decoder_from)
         ae_cfg = AtlasNetConfig.from_dict(ae["config"])
         clash = {k: (getattr(ae_cfg, k), getattr(cfg, k)) for k in
@@ -255,7 +255,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
         model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
     steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
     if steps_per_epoch == 0:
-        raise ValueError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
+        raise InputError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
                          f"{cfg.batch_size})")
     total_steps = cfg.steps or cfg.epochs * steps_per_epoch
     n_epochs = math.ceil(total_steps / steps_per_epoch)

@@ -24,6 +24,11 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+# One camera for every picture (atlasnet_lib.viz.camera): the static picture and the k3d view start from the
+# project's default view (AZIMUTH, ELEVATION) unless told otherwise.
+from .viz import (AZIMUTH, ELEVATION, camera_frame, checker_colors, crop, draw_mesh, draw_points, frame,
+                  view_direction)
+
 __all__ = [
     "Shape", "AtlasViewer", "Explorer", "render_png", "to_rgb", "side_by_side", "screen_right", "png_bytes",
     "resolution_explorer", "interpolation_explorer", "correspondence_explorer", "toggle_explorer",
@@ -31,7 +36,6 @@ __all__ = [
 
 GREY = np.array([200, 200, 200], dtype=np.uint8)
 DEFAULT_RGB = np.array([90, 140, 210], dtype=np.uint8)
-ELEV, AZIM = 22.0, -55.0  # the notebooks' matplotlib view; the k3d camera starts from the same direction
 
 
 @dataclass
@@ -100,10 +104,10 @@ def side_by_side(shapes: Sequence[Shape], gap: float = 0.15, direction=(1.0, 0.0
     return out
 
 
-def screen_right(elev: float = ELEV, azim: float = AZIM) -> np.ndarray:
-    """The horizontal direction that points right on screen for the view (elev, azim), in data coordinates."""
-    right = np.cross(-_view_direction(elev, azim), [0.0, 1.0, 0.0])
-    return right / max(np.linalg.norm(right), 1e-12)
+def screen_right(azimuth: float = AZIMUTH, elevation: float = ELEVATION) -> np.ndarray:
+    """The horizontal direction that points right on screen for the view (azimuth, elevation), in data
+    coordinates."""
+    return camera_frame(azimuth, elevation)[2]
 
 
 def png_bytes(image) -> bytes:
@@ -119,18 +123,6 @@ def png_bytes(image) -> bytes:
     return buf.getvalue()
 
 
-def _checker_rgb(uvs: np.ndarray, squares: int) -> np.ndarray:
-    k = np.floor(np.asarray(uvs) * squares).astype(np.int64).sum(1) % 2
-    return np.where(k[:, None] == 0, 235, 60).astype(np.uint8).repeat(3, 1)
-
-
-def _view_direction(elev: float = ELEV, azim: float = AZIM) -> np.ndarray:
-    """The direction from the target to the camera, in data coordinates (Y up), for matplotlib's (elev, azim)
-    applied to the axes (x, -z, y) (a rotation, so nothing is mirrored)."""
-    e, a = math.radians(elev), math.radians(azim)
-    return np.array([math.cos(e) * math.cos(a), math.sin(e), -math.cos(e) * math.sin(a)])
-
-
 def _bounds(shapes: Sequence[Shape]) -> tuple[np.ndarray, float]:
     V = np.concatenate([s.V for s in shapes]) if shapes else np.zeros((1, 3), np.float32)
     lo, hi = V.min(0).astype(np.float64), V.max(0).astype(np.float64)
@@ -139,47 +131,31 @@ def _bounds(shapes: Sequence[Shape]) -> tuple[np.ndarray, float]:
 
 def render_png(shapes: Shape | Sequence[Shape], title: str | None = None, size: tuple[float, float] = (6.0, 4.0),
                dpi: int = 140, texture_squares: int | None = None, max_faces: int = 100_000,
-               point_size: float = 1.0, elev: float = ELEV, azim: float = AZIM) -> bytes:
-    """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib, no pyplot
-    figure is left open). Meshes are flat-shaded per face; with ``texture_squares`` faces take the checker colour
-    of their UV centroid."""
+               point_size: float = 1.0, azimuth: float = AZIMUTH, elevation: float = ELEVATION) -> bytes:
+    """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib through
+    :mod:`atlasnet_lib.viz.mpl`, no pyplot figure is left open). Meshes are flat-shaded per face; with
+    ``texture_squares`` faces take the checker colour of their UV centroid."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
     fig = Figure(figsize=size, dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
-    to_axes = lambda P: np.stack([P[..., 0], -P[..., 2], P[..., 1]], -1)  # noqa: E731  (x, -z, y): Y up
-    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
     for s in shapes:
         if s.F is None or len(s.F) == 0:
-            P = to_axes(s.V)
-            ax.scatter(P[:, 0], P[:, 1], P[:, 2], s=point_size, c=s.rgb / 255.0, linewidths=0, depthshade=False)
+            draw_points(ax, s.V, s.rgb, point_size, azimuth, elevation)
             continue
         F = s.F.astype(np.int64)
-        if len(F) > max_faces:
+        if len(F) > max_faces:  # matplotlib draws every triangle
             F = F[np.random.default_rng(0).choice(len(F), max_faces, replace=False)]
-        tris = to_axes(s.V[F].astype(np.float64))
-        nrm = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True).clip(1e-12)
-        shade = 0.45 + 0.55 * np.abs(nrm @ light)
         if texture_squares and s.uvs is not None:
-            base = _checker_rgb(s.uvs[F].mean(1), texture_squares)
+            colors = dict(face_colors=checker_colors(s.uvs[F].mean(1), texture_squares))
         else:
-            base = s.rgb[F[:, 0]]
-        edges = dict(edgecolor=(0.15, 0.15, 0.15, 0.45), linewidths=0.15) if s.edges else dict(edgecolor="none")
-        ax.add_collection3d(Poly3DCollection(tris, facecolors=base / 255.0 * shade[:, None], **edges))
-    A = to_axes(np.concatenate([s.V for s in shapes]).astype(np.float64))
-    lo, hi = A.min(0), A.max(0)
-    half = np.maximum((hi - lo) / 2, (hi - lo).max() * 0.02) * 1.02
-    mid = (lo + hi) / 2
-    for set_lim, m, h in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, half):
-        set_lim(m - h, m + h)
-    ax.set_box_aspect(tuple(half), zoom=1.0)  # nothing is cut off; the white margin is trimmed below
-    ax.view_init(elev, azim)
-    ax.set_axis_off()
+            colors = dict(vertex_colors=s.rgb)
+        draw_mesh(ax, s.V, F, edges=s.edges, azimuth=azimuth, elevation=elevation, **colors)
+    # nothing is cut off; the white margin is trimmed below
+    frame(ax, np.concatenate([s.V for s in shapes]), zoom=1.0)
     fig.subplots_adjust(0, 0, 1, 1)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -212,15 +188,9 @@ def _trim(png: bytes, margin: int = 6) -> bytes:
     """The PNG cropped to its non-white content plus ``margin`` pixels."""
     from PIL import Image
 
-    img = Image.open(io.BytesIO(png)).convert("RGB")
-    ink = np.asarray(img).min(-1) < 250
-    if not ink.any():
-        return png
-    rows, cols = np.flatnonzero(ink.any(1)), np.flatnonzero(ink.any(0))
-    box = (max(cols[0] - margin, 0), max(rows[0] - margin, 0), min(cols[-1] + margin + 1, img.width),
-           min(rows[-1] + margin + 1, img.height))
     buf = io.BytesIO()
-    img.crop(box).save(buf, format="PNG", optimize=True)
+    Image.fromarray(crop(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), margin)).save(
+        buf, format="PNG", optimize=True)
     return buf.getvalue()
 
 
@@ -230,12 +200,12 @@ class AtlasViewer:
     ``texture``: an image (PNG bytes, PIL image or array) applied with each shape's ``uvs`` to every mesh that
     has UVs, repeated outside [0, 1]: e.g. ``parameterization.checker_texture(256, 8)``, whose ``squares`` per
     side the static picture redraws (``texture_squares``). ``point_size``: ball diameter for point clouds, in
-    data units (default: 1/150 of the scene's diagonal). ``elev``, ``azim``: the initial view, in matplotlib's
-    degrees (the static picture uses the same)."""
+    data units (default: 1/150 of the scene's diagonal). ``azimuth``, ``elevation``: the initial view, in degrees
+    as everywhere in the project (:mod:`atlasnet_lib.viz.camera`; the static picture uses the same)."""
 
     def __init__(self, shapes: Shape | Sequence[Shape], height: int = 420, texture: bytes | None = None,
-                 point_size: float | None = None, background: int = 0xFFFFFF, elev: float = ELEV,
-                 azim: float = AZIM):
+                 point_size: float | None = None, background: int = 0xFFFFFF, azimuth: float = AZIMUTH,
+                 elevation: float = ELEVATION):
         import k3d
 
         shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
@@ -243,7 +213,7 @@ class AtlasViewer:
             raise ValueError("AtlasViewer needs at least one shape")
         self.texture = None if texture is None else png_bytes(texture)
         self.point_size = point_size
-        self.elev, self.azim = elev, azim
+        self.azimuth, self.elevation = azimuth, elevation
         self.aspect = 2.0 if height >= 300 else 1.5
         self.texture_squares = 8
         # camera_up_axis="y": the data are Y up (ShapeNet); the camera is placed, not auto-fitted, so that the view
@@ -294,13 +264,13 @@ class AtlasViewer:
                 obj.vertices = V
                 obj.indices = F
 
-    def reset_camera(self, elev: float | None = None, azim: float | None = None):
-        elev = self.elev if elev is None else elev
-        azim = self.azim if azim is None else azim
+    def reset_camera(self, azimuth: float | None = None, elevation: float | None = None):
+        """Place the k3d camera at the view (azimuth, elevation), default the viewer's, framing all shapes."""
+        azimuth = self.azimuth if azimuth is None else azimuth
+        elevation = self.elevation if elevation is None else elevation
         center, _ = _bounds(self.shapes)
-        back = _view_direction(elev, azim)              # from the target towards the camera
-        right = screen_right(elev, azim)
-        up = np.cross(right, -back)
+        back = view_direction(azimuth, elevation)       # from the target towards the camera
+        _, _, right, up = camera_frame(azimuth, elevation)
         P = np.concatenate([s.V[:: max(1, len(s.V) // 20_000)] for s in self.shapes]).astype(np.float64) - center
         half_w, half_h = np.abs(P @ right).max(), np.abs(P @ up).max()
         near = max(float((P @ back).max()), 0.0)
@@ -339,8 +309,8 @@ class AtlasViewer:
         """The static picture of the current shapes (see :func:`render_png`)."""
         if self.texture is not None:
             kwargs.setdefault("texture_squares", self.texture_squares)
-        kwargs.setdefault("elev", self.elev)
-        kwargs.setdefault("azim", self.azim)
+        kwargs.setdefault("azimuth", self.azimuth)
+        kwargs.setdefault("elevation", self.elevation)
         return render_png(self.shapes, title, **kwargs)
 
     def show(self, title: str | None = None):
@@ -376,16 +346,17 @@ class Explorer:
 
     def __init__(self, control, compute: Callable[[object], tuple[Sequence[Shape] | Shape, str]],
                  title: str | None = None, extra: Sequence = (), height: int = 420, texture: bytes | None = None,
-                 texture_squares: int = 8, point_size: float | None = None, elev: float = ELEV,
-                 azim: float = AZIM, static_size: tuple[float, float] | None = None, static_values: Sequence = ()):
+                 texture_squares: int = 8, point_size: float | None = None, azimuth: float = AZIMUTH,
+                 elevation: float = ELEVATION, static_size: tuple[float, float] | None = None,
+                 static_values: Sequence = ()):
         import ipywidgets as widgets
 
         self.control, self.compute, self.title = control, compute, title
         self.static_values = list(static_values)
         self.static_size = static_size or ((2.4 * len(self.static_values), 3.2) if self.static_values else (6.0, 4.0))
         shapes, sentence = compute(control.value)
-        self.viewer = AtlasViewer(shapes, height=height, texture=texture, point_size=point_size, elev=elev,
-                                  azim=azim)
+        self.viewer = AtlasViewer(shapes, height=height, texture=texture, point_size=point_size, azimuth=azimuth,
+                                  elevation=elevation)
         self.viewer.texture_squares = texture_squares
         self.echo = widgets.Label(self._echo_text(sentence))
         control.add_class("atlas-control")
@@ -426,9 +397,9 @@ class Explorer:
                   for v in self.static_values]
         title = f"{self.title + ': ' if self.title else ''}{self.control.description} = {', '.join(labels)}"
         kwargs = {"texture_squares": self.viewer.texture_squares} if self.viewer.texture is not None else {}
-        laid = side_by_side(row, direction=screen_right(self.viewer.elev, self.viewer.azim))
-        return render_png(laid, title, size=self.static_size, elev=self.viewer.elev,
-                          azim=self.viewer.azim, **kwargs)
+        laid = side_by_side(row, direction=screen_right(self.viewer.azimuth, self.viewer.elevation))
+        return render_png(laid, title, size=self.static_size, azimuth=self.viewer.azimuth,
+                          elevation=self.viewer.elevation, **kwargs)
 
     def show(self):
         """Display the static PNG of the first state (what a saved notebook shows without a kernel), then the
@@ -476,27 +447,24 @@ def resolution_explorer(generate: Callable, template: str, n_patches: int,
     return Explorer(slider, compute, title or f"{n_patches}-patch atlas", **kwargs)
 
 
-def interpolation_explorer(decode: Callable, z_a, z_b, template: str, n_patches: int, n_points: int = 2_500,
-                           names: tuple[str, str] = ("A", "B"), steps: int = 10,
-                           mesh: tuple[np.ndarray, np.ndarray] | None = None, title: str | None = None,
-                           **kwargs) -> Explorer:
-    """Decode ``(1 - t) z_a + t z_b`` for t in [0, 1] (``decode(latent [1, D], samples [1, K, P, d])``) on a
-    regular grid, coloured by patch: the paper's latent-space interpolation."""
+def interpolation_explorer(model, z_a, z_b, n_points: int = 2_500, names: tuple[str, str] = ("A", "B"),
+                           steps: int = 10, title: str | None = None, **kwargs) -> Explorer:
+    """The AtlasNet ``model``'s mesh (:meth:`AtlasNet.generate_mesh`, ``n_points`` vertices) of the latent code
+    ``(1 - t) z_a + t z_b`` for t in [0, 1], coloured by patch: the paper's latent-space interpolation."""
     import ipywidgets as widgets
     import torch
 
-    from .meshing import grid_mesh, patch_colors
+    from .meshing import patch_colors
 
-    z_a = torch.as_tensor(z_a).reshape(1, -1).float()
-    z_b = torch.as_tensor(z_b).reshape(1, -1).float()
+    z_a = torch.as_tensor(z_a).detach().reshape(1, -1).float()
+    z_b = torch.as_tensor(z_b).detach().reshape(1, -1).float()
     slider = widgets.FloatSlider(value=0.0, min=0.0, max=1.0, step=1.0 / steps, description="t",
                                  readout_format=".2f", continuous_update=False, layout=widgets.Layout(width="420px"))
 
-    @torch.no_grad()
     def compute(t):
-        z = (1.0 - t) * z_a + t * z_b
-        V, F, ids = grid_mesh(lambda s: decode(z, s), template, n_patches, n_points, mesh=mesh)
-        return Shape(V, F, patch_colors(ids)), f"{1 - t:.0%} {names[0]} + {t:.0%} {names[1]}, {len(V):,} vertices"
+        mesh = model.generate_mesh((1.0 - t) * z_a + t * z_b, n_points)
+        return (Shape(mesh.vertices, mesh.faces, patch_colors(mesh.patch_ids)),
+                f"{1 - t:.0%} {names[0]} + {t:.0%} {names[1]}, {len(mesh.vertices):,} vertices")
 
     kwargs.setdefault("static_values", [0.0, 0.25, 0.5, 0.75, 1.0])
     return Explorer(slider, compute, title or f"{names[0]} (t = 0) to {names[1]} (t = 1)", **kwargs)
@@ -506,7 +474,7 @@ def correspondence_explorer(shapes: Mapping[str, tuple[np.ndarray, np.ndarray, n
                             reference: str | None = None, colors=None, gap: float = 0.15,
                             title: str | None = None, **kwargs) -> Explorer:
     """Several shapes decoded from the *same* template grid (``name -> (V, F, patch ids)``, e.g. the fields of
-    ``correspondences.atlas_mesh``; same vertex order), shown in a row, all painted with one colour per template
+    ``AtlasNet.generate_mesh``'s mesh; same vertex order), shown in a row, all painted with one colour per template
     grid vertex: ``colors`` (e.g. from ``correspondences.transfer_colors``), by default the reference shape's
     ``position_colors(V, "position")`` -- the paper's colour transfer through the atlas. The slider picks one
     patch: it keeps its colours on every shape and the rest turns grey, so corresponding regions can be followed
@@ -530,7 +498,7 @@ def correspondence_explorer(shapes: Mapping[str, tuple[np.ndarray, np.ndarray, n
     ids = np.asarray(shapes[reference][2])
     K = int(ids.max()) + 1
     laid = side_by_side([Shape(shapes[k][0], shapes[k][1], colors, name=k) for k in names], gap,
-                        screen_right(kwargs.get("elev", ELEV), kwargs.get("azim", AZIM)))
+                        screen_right(kwargs.get("azimuth", AZIMUTH), kwargs.get("elevation", ELEVATION)))
     kwargs.setdefault("static_size", (3.0 * len(names), 3.5))
     slider = widgets.SelectionSlider(options=["all"] + [str(k) for k in range(1, K + 1)], value="all",
                                      description="patch", continuous_update=False,

@@ -23,7 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _measure import median_seconds, peak_extra_mb_fresh  # noqa: E402
 
 from atlasnet_lib.config import preset  # noqa: E402
-from atlasnet_lib.meshing import grid_mesh  # noqa: E402
 from atlasnet_lib.models import AtlasNet  # noqa: E402
 from atlasnet_lib.poisson import poisson_reconstruct, ray_shot_points  # noqa: E402
 
@@ -44,13 +43,14 @@ def encoded_model(seed: int = 0):
 
 def mesh_122500(inputs):
     model, latent = inputs
-    return grid_mesh(lambda samples: model.decode(latent, samples), model.cfg.template, N_PATCHES, N_VERTICES)
+    return model.generate_mesh(latent, N_VERTICES)
 
 
 def main(seed: int = 0) -> dict:
     print("model: laptop preset, 25 patches, RANDOM INIT (no trained checkpoint exists yet)")
     inputs = encoded_model(seed)
-    V, F, _ = mesh_122500(inputs)
+    mesh = mesh_122500(inputs)
+    V, F = mesh.vertices, mesh.faces
     seconds = median_seconds(lambda: mesh_122500(inputs), repeats=5)
     # Fresh process: the first call's peak, with no earlier call having grown the heap.
     extra = peak_extra_mb_fresh(encoded_model, mesh_122500)

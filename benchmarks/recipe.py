@@ -27,9 +27,10 @@ import sys
 import time
 from pathlib import Path
 
+from atlasnet_lib.notebook import RUNS_DIR  # importing it also sets the clone's data and cache folders
+
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "recipe"
-REPO = HERE.parent
 
 # The levers as overrides of the laptop preset. OLD: the recipe before the study (batch-norm everywhere, float32,
 # multistep lr). EARLY: the first candidate (no batch-norm at all, bf16, cosine) -- the preset minus encoder
@@ -108,7 +109,7 @@ def run_row(name: str, progress: bool) -> dict:
 
 def from_run(name: str) -> dict:
     """A checkpoint run's history (runs/<name>/history.json) as a study row."""
-    history = json.loads((REPO / "runs" / name / "history.json").read_text())
+    history = json.loads((RUNS_DIR / name / "history.json").read_text())
     record = {"row": f"run_{name}", "spec": {"run": f"runs/{name}"}, "history": history,
               "cpu_minutes": round(sum(r["cpu_seconds"] for r in history) / 60, 2)}
     OUT.mkdir(exist_ok=True)

@@ -19,23 +19,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from atlasnet_lib.losses import chamfer_distance
+from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
+from atlasnet_lib.refine import RefineConfig, refine
+from atlasnet_lib.training import load_model
+
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
 OUT = HERE / "refine"
-sys.path.insert(0, str(REPO))
-
-from atlasnet_lib.losses import chamfer_distance  # noqa: E402
-from atlasnet_lib.refine import RefineConfig, refine  # noqa: E402
-from atlasnet_lib.training import load_model  # noqa: E402
-
-CHECKPOINTS = REPO / "checkpoints" / "laptop"
 VARIANTS = {"latent": RefineConfig(what="latent"), "latent+decoder": RefineConfig(what="latent+decoder")}
 
 

@@ -16,11 +16,9 @@ import shlex
 import subprocess
 import sys
 import time
-from pathlib import Path
+from atlasnet_lib.notebook.repo import LAPTOP_DIR as OUT, RUNS_DIR as RUNS, repo_root
 
-REPO = Path(__file__).resolve().parents[1]
-OUT = REPO / "checkpoints" / "laptop"
-RUNS = REPO / "runs"
+REPO = repo_root()
 # The humans: the preset on the 2,250 training bodies (no augmentation: they are many), for 16,000 steps -- at
 # 8,000 the test curves of all three templates were still falling (reference human 10.1 x10^4, recipe study).
 HUMANS: list[str] = ["--set", "steps=16000"]

@@ -1,10 +1,35 @@
-"""Shared fixtures for the data tests: the real caches are built once per session (or reused from disk)."""
+"""Shared fixtures for the data tests: the real caches are built once per session (or reused from disk); the
+``checkout`` marker for the tests that need the project's clone around them."""
+from pathlib import Path
+
 import pytest
+
+from atlasnet_lib.notebook.repo import in_checkout, use_checkout_defaults
+
+# In a clone: its data and cache folders, unless $ATLASNET_DATA / $ATLASNET_CACHE are set. A copy of these tests run
+# against an installed wheel (scripts/check_wheel.sh) gets both from the environment instead.
+use_checkout_defaults()
+CHECKOUT = in_checkout() and (Path(__file__).resolve().parents[1] / "notebooks").is_dir()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "checkout: needs the project's clone around the tests and the installed "
+                                       "package (notebooks, checkpoints/laptop, benchmarks or scripts)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if CHECKOUT:
+        return
+    skip = pytest.mark.skip(reason="needs the project's clone (notebooks, checkpoints/laptop, benchmarks or "
+                                   "scripts): the library is installed outside it here")
+    for item in items:
+        if "checkout" in item.keywords:
+            item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")
 def data_caches():
-    """Build or reuse $ATLASNET_CACHE (default <repo>/cache): CC0 objects in AtlasNet layout + 2,300 anny bodies."""
+    """Build or reuse $ATLASNET_CACHE (in a clone: <repo>/cache): CC0 objects in AtlasNet layout + 2,300 anny bodies."""
     from atlasnet_lib.data import cache_root, ensure_caches
 
     report = ensure_caches()

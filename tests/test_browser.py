@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.checkout  # the notebooks and JupyterLab of the clone
+
 REPO = Path(__file__).resolve().parents[1]
 BROKEN = sorted((REPO / "tests" / "browser").glob("broken_*.ipynb"))
 ARTIFACTS = Path(os.environ.get("ATLASNET_ARTIFACTS", REPO / "out" / "test-artifacts")) / "browser"

@@ -148,7 +148,7 @@ BAD_INPUTS = {
     "flat.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n", "degenerate"),
     "nofaces.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", ""),
     "empty.npy": (None, "at least 3 points"),
-    "shape.npy": ("wrongshape", "expected an [N, 3]"),
+    "shape.npy": ("wrongshape", "points must be [N, 3]"),
     "pic.png": (None, "not an image"),
     "data.csv": (b"1,2,3\n", "unknown file type"),
 }
@@ -185,6 +185,39 @@ def test_cli_reconstruct_rejects_bad_input_files_with_one_clear_line(trained, tm
 def test_cli_reports_bad_options_clearly(args, message, tmp_path):
     proc = run_cli(*args, cwd=tmp_path)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+# evaluate with training.load_model replaced by one that raises ``error``: the CLI as a user runs it, otherwise
+BROKEN_LOAD_MODEL = """import sys
+import atlasnet_lib.training
+from atlasnet_lib.checks import InputError
+
+def broken(*args, **kwargs):
+    raise {error}
+
+atlasnet_lib.training.load_model = broken
+from atlasnet_lib.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("error, code", [("ValueError('operands could not be broadcast together')", 1),
+                                         ("InputError('run.pt: operands could not be broadcast together')", 2)])
+def test_cli_reports_an_internal_value_error_with_its_traceback_and_only_bad_input_as_usage(tmp_path, error, code):
+    script = BROKEN_LOAD_MODEL.format(error=error)
+    proc = subprocess.run([sys.executable, "-c", script, "evaluate", "--checkpoint", str(tmp_path / "run.pt")],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert proc.returncode == code, proc.stderr[-2000:]
+    assert "operands could not be broadcast together" in proc.stderr
+    if code == 1:  # a bug: Python's own report, with the stack that leads to it
+        assert "Traceback" in proc.stderr and "in broken" in proc.stderr and "error:" not in proc.stderr
+    else:  # the user's input: one line, no stack
+        assert proc.stderr.strip().splitlines() == ["error: run.pt: operands could not be broadcast together"]
+    # a bad option in the same program is still a usage error
+    proc = subprocess.run([sys.executable, "-c", script, "evaluate", "--checkpoint", str(tmp_path)],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert proc.returncode == 2 and "is a folder, not a checkpoint file" in proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
 def test_cli_training_killed_with_sigkill_resumes_and_matches_an_uninterrupted_run(mesh_folder, tmp_path):

@@ -1,29 +1,23 @@
 """Correspondences through the atlas: inverse lookup, transfers, errors, the nearest-neighbour baseline."""
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import torch
 
 from atlasnet_lib import correspondences as C
 from atlasnet_lib.config import preset
-from atlasnet_lib.models import build_model
-from atlasnet_lib.templates import template_grid
+from atlasnet_lib.models import AtlasNet, build_model
 
 
-class AnalyticAtlas(torch.nn.Module):
+class AnalyticAtlas(AtlasNet):
     """A known atlas: patch k maps uv to a bumpy square at x offset 1.5 k (patches 0.5 apart, so the nearest
-    patch is never ambiguous); latent [scale, tx, ty, tz] scales and moves the whole shape."""
+    patch is never ambiguous); latent [scale, tx, ty, tz] scales and moves the whole shape. An AtlasNet whose
+    ``decode`` is that formula (no PatchDecoder), so ``generate_mesh`` and ``decode_at`` run on it unchanged."""
 
     def __init__(self, n_patches=3):
-        super().__init__()
-        self.cfg = SimpleNamespace(template="square", n_patches=n_patches, template_dim=2, latent_dim=4)
-        self.encoder = lambda x: torch.cat([torch.ones(len(x), 1), x.mean(1)], dim=1)
+        super().__init__(preset("laptop", n_patches=n_patches, latent_dim=4, decoder_widths=(4,)))
+        self.decoder = None
         self.eval()
-
-    def template_grid(self, n_points):
-        return template_grid("square", self.cfg.n_patches, n_points)
 
     @staticmethod
     def surface(patch, uv):
@@ -60,9 +54,9 @@ def test_decode_at_evaluates_each_point_on_its_own_patch():
 def test_decode_at_matches_the_generated_mesh_vertices_in_any_order(injection):
     model = _random_model(n_patches=5, latent_injection=injection)
     z = torch.randn(32)
-    mesh = C.atlas_mesh(model, z, 500)
-    order = np.random.default_rng(1).permutation(len(mesh.V))
-    np.testing.assert_allclose(C.decode_at(model, z, mesh.patch_ids[order], mesh.coords[order]), mesh.V[order],
+    mesh = model.generate_mesh(z, 500)
+    order = np.random.default_rng(1).permutation(len(mesh.vertices))
+    np.testing.assert_allclose(C.decode_at(model, z, mesh.patch_ids[order], mesh.uv[order]), mesh.vertices[order],
                                atol=1e-5)
 
 
@@ -70,7 +64,7 @@ def test_nearest_atlas_coordinates_recover_known_patch_and_uv_on_an_analytic_atl
     model = AnalyticAtlas()
     z = torch.tensor([1.0, 0.0, 0.0, 0.0])
     patch, uv, pts = _random_atlas_points(model, 500, z)
-    mesh = C.atlas_mesh(model, z, 3 * 60 * 60)
+    mesh = model.generate_mesh(z, 3 * 60 * 60)
     found_patch, found_uv, sq = C.nearest_atlas_coordinates(mesh, pts)
     assert (found_patch == patch).all()
     assert np.abs(found_uv - uv).max() < 2e-3  # a 60 x 60 grid: spacing 0.017, linear interpolation inside it
@@ -89,14 +83,14 @@ def test_transfer_points_follows_a_known_change_of_latent():
 def test_transfer_between_identical_latents_returns_the_atlas_points(template):
     model = _random_model(template=template, n_patches=25 if template == "square" else 1)
     z = torch.randn(32)
-    mesh = C.atlas_mesh(model, z, 1000)
-    np.testing.assert_allclose(C.transfer_points(model, z, z, mesh.V, mesh_a=mesh), mesh.V, atol=1e-4)
+    mesh = model.generate_mesh(z, 1000)
+    np.testing.assert_allclose(C.transfer_points(model, z, z, mesh.vertices, mesh_a=mesh), mesh.vertices, atol=1e-4)
 
 
 def test_sphere_coordinates_stay_on_the_unit_sphere():
     model = _random_model(template="sphere", n_patches=1)
-    mesh = C.atlas_mesh(model, torch.randn(32), 500)
-    query = mesh.V[:100] + 0.01 * np.random.default_rng(0).normal(size=(100, 3))
+    mesh = model.generate_mesh(torch.randn(32), 500)
+    query = mesh.vertices[:100] + 0.01 * np.random.default_rng(0).normal(size=(100, 3))
     _, coords, _ = C.nearest_atlas_coordinates(mesh, query)
     np.testing.assert_allclose(np.linalg.norm(coords, axis=1), 1.0, atol=1e-5)
 
@@ -115,17 +109,17 @@ def test_interpolation_meshes_share_one_template_grid():
     meshes = C.interpolation_meshes(model, torch.randn(32), torch.randn(32), weights=3, n_points=500)
     assert len(meshes) == 3
     for m in meshes[1:]:
-        assert (m.F == meshes[0].F).all() and (m.patch_ids == meshes[0].patch_ids).all()
-    assert not np.allclose(meshes[0].V, meshes[-1].V)
+        assert (m.faces == meshes[0].faces).all() and (m.patch_ids == meshes[0].patch_ids).all()
+    assert not np.allclose(meshes[0].vertices, meshes[-1].vertices)
 
 
 def test_transferred_colours_are_the_reference_colours_at_the_same_template_points():
     model = _random_model(n_patches=4)
     ref, colors, others = C.transfer_colors(model, torch.randn(32), torch.randn(2, 32), n_points=400)
-    assert colors.shape == (len(ref.V), 3) and colors.min() >= 0 and colors.max() <= 1
-    np.testing.assert_allclose(colors, C.position_colors(ref.V))
-    assert all((o.coords == ref.coords).all() and (o.patch_ids == ref.patch_ids).all() for o in others)
-    images = C.patch_images(ref, ref.coords)  # each pixel holds its own (u, v): row = v, column = u
+    assert colors.shape == (len(ref.vertices), 3) and colors.min() >= 0 and colors.max() <= 1
+    np.testing.assert_allclose(colors, C.position_colors(ref.vertices))
+    assert all((o.uv == ref.uv).all() and (o.patch_ids == ref.patch_ids).all() for o in others)
+    images = C.patch_images(ref, ref.uv)  # each pixel holds its own (u, v): row = v, column = u
     rows, cols = images.shape[1:3]
     assert images.shape[0] == 4
     np.testing.assert_allclose(images[2, :, -1, 0], 1.0)
@@ -156,7 +150,7 @@ def test_area_weighted_summaries_count_surface_not_vertices():
     np.testing.assert_allclose(C.fraction_within(e, [0.5, 1.0], np.array([w])), [0.9, 1.0])
     with pytest.raises(ValueError, match="weights must have the errors' shape"):
         C.error_summary(e, w[:3])
-    with pytest.raises(ValueError, match=r"F must be \[m, 3\]"):
+    with pytest.raises(ValueError, match=r"F indexes vertices outside \[0, 6\)"):
         C.vertex_areas(V, np.array([[0, 1, 9]]))
 
 
@@ -250,15 +244,15 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match=r"\[N, 3\]"):
         C.correspondence_errors(np.zeros((10, 2)), np.zeros((10, 2)))
     with pytest.raises(ValueError, match="NaN"):
-        C.nearest_atlas_coordinates(C.atlas_mesh(model, z, 100), np.full((3, 3), np.nan))
+        C.nearest_atlas_coordinates(model.generate_mesh(z, 100), np.full((3, 3), np.nan))
     with pytest.raises(ValueError, match=r"coords must be \[N, 2\]"):
         C.decode_at(model, z, np.zeros(5, int), np.zeros((5, 3)))
     with pytest.raises(ValueError, match=r"patch_ids must be integers in \[0, 4\)"):
         C.decode_at(model, z, np.full(5, 4), np.zeros((5, 2)))
     with pytest.raises(ValueError, match="latent_dim=32"):
-        C.atlas_mesh(model, torch.randn(16), 100)
+        model.generate_mesh(torch.randn(16), 100)
     with pytest.raises(ValueError, match="one latent code"):
-        C.atlas_mesh(model, torch.randn(2, 32), 100)
+        model.generate_mesh(torch.randn(2, 32), 100)
     with pytest.raises(ValueError, match="differ in size"):
         C.interpolate_latents(torch.randn(8), torch.randn(9))
     with pytest.raises(ValueError, match="n_pairs"):
@@ -267,7 +261,7 @@ def test_bad_inputs_raise_clear_errors():
         C.nearest_neighbour_correspondences(np.zeros((5, 3)), np.zeros((5, 3)), "affine")
     with pytest.raises(ValueError, match="patch_images needs square"):
         sphere = _random_model(template="sphere", n_patches=1)
-        C.patch_images(C.atlas_mesh(sphere, z, 100), np.zeros((100, 3)))
+        C.patch_images(sphere.generate_mesh(z, 100), np.zeros((100, 3)))
     model.train()
     with pytest.raises(ValueError, match="training mode"):
         C.shape_latents(model, torch.zeros(2, 100, 3))

@@ -1,9 +1,9 @@
-"""Bad meshes raise one MeshError naming the file and the problem; bulk preprocessing reports what it skipped."""
-import numpy as np
+"""Bad meshes raise one InputError naming the file and the problem; bulk preprocessing reports what it skipped."""
 import pytest
 import trimesh
 
-from atlasnet_lib.data import MeshError, load_mesh, preprocess_objects
+from atlasnet_lib.checks import InputError
+from atlasnet_lib.data import load_mesh, preprocess_objects
 from atlasnet_lib.data.objects import ObjectEntry
 
 
@@ -24,9 +24,9 @@ def _write_bad(tmp_path):
 @pytest.mark.parametrize("kind, words", [("unreadable", "unreadable"), ("empty", "empty"),
                                          ("non-finite", "non-finite"), ("degenerate", "degenerate"),
                                          ("missing", "does not exist")])
-def test_bad_meshes_raise_mesh_error_naming_file_and_problem(tmp_path, kind, words):
+def test_bad_meshes_raise_input_error_naming_file_and_problem(tmp_path, kind, words):
     path = _write_bad(tmp_path)[kind]
-    with pytest.raises(MeshError) as info:
+    with pytest.raises(InputError) as info:
         load_mesh(path)
     assert str(path) in str(info.value) and words in str(info.value)
     assert isinstance(info.value, ValueError)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from atlasnet_lib.data import ShapeNetDataset, formats, list_objects, load_mesh, split_names
+from atlasnet_lib.data import ShapeNetDataset, formats, list_objects, split_names
 from atlasnet_lib.data.objects import canonical_mesh, read_orientation_table
 from atlasnet_lib.data.paths import data_root
 

@@ -68,6 +68,7 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
     assert b[-1]["test_chamfer"] == a[-1]["test_chamfer"]
 
 
+@pytest.mark.checkout
 def test_ten_million_point_cloud_is_subsampled_with_a_notice(boxes_and_cans, tmp_path):
     ckpt = tmp_path / "m"
     subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, ckpt), "--set", "epochs=1"],
@@ -99,14 +100,13 @@ MEMORY_PROBE = textwrap.dedent("""
     from _measure import peak_extra_mb
     from atlasnet_lib.config import preset
     from atlasnet_lib.losses import chamfer_distance
-    from atlasnet_lib.meshing import grid_mesh
     from atlasnet_lib.models import build_model
     torch.manual_seed(0)
     if sys.argv[1] == "mesh":
         model = build_model(preset("laptop")).eval()
         with torch.no_grad():
             z = model.encoder(torch.rand(1, 2500, 3))
-        run = lambda: grid_mesh(lambda s: model.decode(z, s), "square", 25, 122_500)
+        run = lambda: model.generate_mesh(z, 122_500)
     else:
         x, y = torch.rand(1, 30_000, 3, requires_grad=True), torch.rand(1, 30_000, 3)
         run = lambda: chamfer_distance(x, y).loss.sum().backward()
@@ -114,6 +114,7 @@ MEMORY_PROBE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.checkout
 @pytest.mark.parametrize("what, bound_mb", [("mesh", 500), ("chamfer", 150)])
 def test_peak_memory_stays_within_the_issue_bounds(what, bound_mb):
     proc = subprocess.run([sys.executable, "-c", MEMORY_PROBE, what], capture_output=True, text=True, cwd=REPO,

@@ -8,18 +8,21 @@ from pathlib import Path
 
 import pytest
 
-from atlasnet_lib.reproduce import CHECKPOINT_DIR, FAUST_CHECKPOINTS, TABLE1_CHECKPOINTS
+from atlasnet_lib.notebook import LAPTOP_DIR
+from atlasnet_lib.reproduce import FAUST_CHECKPOINTS, TABLE1_CHECKPOINTS
+
+pytestmark = pytest.mark.checkout
 
 REPO = Path(__file__).resolve().parents[1]
 EXPECTED = sorted({*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values(), "svr_25patches", "svr_points"})
-PRESENT = sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+PRESENT = sorted(p.stem for p in LAPTOP_DIR.glob("*.pt"))
 
 
 def test_checkpoints_are_small_and_documented():
     total = 0.0
     for name in PRESENT:
-        pt = CHECKPOINT_DIR / f"{name}.pt"
-        record = json.loads((CHECKPOINT_DIR / f"{name}.json").read_text())
+        pt = LAPTOP_DIR / f"{name}.pt"
+        record = json.loads((LAPTOP_DIR / f"{name}.json").read_text())
         size = pt.stat().st_size / 2 ** 20
         total += size
         assert size <= 8.0, f"{name}: {size:.1f} MB"
@@ -34,12 +37,12 @@ def test_checkpoints_are_small_and_documented():
 
 @pytest.mark.parametrize("name", PRESENT)
 def test_checkpoint_reevaluates_to_its_recorded_test_chamfer(name, data_caches):
-    record = json.loads((CHECKPOINT_DIR / f"{name}.json").read_text())
+    record = json.loads((LAPTOP_DIR / f"{name}.json").read_text())
     trained = shlex.split(record["command"])
     # leave-one-category-out checkpoints recorded their test Chamfer on the categories they were trained on
     categories = trained[trained.index("--categories"):][:2] if "--categories" in trained else []
     proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "evaluate", "--checkpoint",
-                           str(CHECKPOINT_DIR / f"{name}.pt"), "--data", record["data_spec"], *categories],
+                           str(LAPTOP_DIR / f"{name}.pt"), "--data", record["data_spec"], *categories],
                           capture_output=True, text=True, cwd=REPO, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])

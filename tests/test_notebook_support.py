@@ -2,22 +2,25 @@
 notebook-sequence runner (the README's main job)."""
 
 import json
+import shlex
 
 import nbformat
 import numpy as np
 import pytest
 
-from atlasnet_lib.checkpoints import LAPTOP_DIR, laptop_checkpoint
 from atlasnet_lib.metrics import patch_overlap
-from atlasnet_lib.sequence import SequenceError, notebook_paths, run_sequence
+from atlasnet_lib.notebook import LAPTOP_DIR, laptop_checkpoint
+from atlasnet_lib.notebook.sequence import SequenceError, notebook_paths, run_sequence
 from atlasnet_lib.templates import square_grid
 
 
+@pytest.mark.checkout
 def test_laptop_checkpoint_returns_the_committed_file_by_default():
     path = laptop_checkpoint("ae_25patches", retrain=False)
     assert path == LAPTOP_DIR / "ae_25patches.pt" and path.is_file()
 
 
+@pytest.mark.checkout
 def test_laptop_checkpoint_names_the_known_ones_when_unknown():
     with pytest.raises(FileNotFoundError, match="no such laptop checkpoint record; known: .*ae_25patches"):
         laptop_checkpoint("ae_999patches")
@@ -53,10 +56,11 @@ def test_patch_overlap_rejects_mismatched_shapes():
         patch_overlap(a, np.zeros(10), uv, radius=0.1)
 
 
+@pytest.mark.checkout
 def test_table3_reports_every_category_seen_and_their_mean():
     from atlasnet_lib.reproduce import format_table3, table3
 
-    t3 = table3(n_shapes=3, progress=False)
+    t3 = table3(LAPTOP_DIR, n_shapes=3, progress=False)
     for column in ("Points baseline", "Ours - 25 patches"):
         cats = {k: v for k, v in t3[column].items() if k not in ("mean", "shape_mean_before_icp")}
         assert cats and all(v > 0 for v in cats.values())
@@ -71,6 +75,7 @@ def _notebook(path, source):
     nbformat.write(nb, path)
 
 
+@pytest.mark.checkout
 def test_notebook_paths_are_the_numbered_sequence_in_order():
     names = [p.name for p in notebook_paths()]
     assert names == sorted(names) and names[0].startswith("00_") and all(n[:2].isdigit() for n in names)
@@ -116,35 +121,84 @@ def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_pa
     assert not (tmp_path / "out" / "01_never.ipynb").exists()
 
 
-def test_render_points_paints_the_nearer_of_two_points_on_one_pixel():
-    from atlasnet_lib.data.render import camera_frame
-    from atlasnet_lib.figures import render_points
-
-    eye, forward, _, _ = camera_frame(30.0, 25.0)
-    # two points on the optical axis (the nearer one drawn first), plus two that fix the normalisation
-    near, far = -0.3 * forward, 0.3 * forward
-    points = np.array([near, far, [1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]])
-    colors = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, 1.0, 0], [0, 1.0, 0]])
-    img = render_points(points, colors, size=101, radius=0)
-    assert tuple(img[50, 50, :3]) == (255, 0, 0)
-    assert img[..., 3].astype(bool).sum() == 3  # the axis pair shares one pixel, nothing else is drawn
+def _tiny_record(folder, out, data="humans"):
+    """A laptop-checkpoint record whose command trains 3 steps; ``out`` has a space, so it is quoted in the
+    command, as shlex.join writes it (a str.split of the command would break it in two)."""
+    (folder / "tiny.pt").write_bytes(b"not used in retrain mode")
+    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
+                                      "--out", str(out), "--quiet", "--no-eval", "--set", "steps=3",
+                                      "--set", "n_patches=2"]))
+    (folder / "tiny.json").write_text(json.dumps({"command": command}))
 
 
+@pytest.mark.checkout
 def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypatch, data_caches):
-    import atlasnet_lib.checkpoints as ck
+    import atlasnet_lib.notebook.laptop as laptop
     from atlasnet_lib.training import load_model
 
-    (tmp_path / "tiny.pt").write_bytes(b"not used in retrain mode")
-    command = (f"python -m atlasnet_lib train --preset laptop --data humans --seed 0 --out {tmp_path / 'run'} "
-               "--quiet --no-eval --set steps=3 --set n_patches=2")
-    (tmp_path / "tiny.json").write_text(json.dumps({"command": command}))
-    monkeypatch.setattr(ck, "LAPTOP_DIR", tmp_path)
-    path = ck.laptop_checkpoint("tiny", retrain=True)
-    assert path == tmp_path / "run" / "checkpoint.pt"
+    _tiny_record(tmp_path, tmp_path / "the run")
+    monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
+    path = laptop.laptop_checkpoint("tiny", retrain=True)
+    assert path == tmp_path / "the run" / "checkpoint.pt"
     model, cfg = load_model(path)
     assert cfg.n_patches == 2 and cfg.steps == 3
-    assert json.loads((tmp_path / "run" / "history.json").read_text())[-1]["step"] == 3
+    assert json.loads((tmp_path / "the run" / "history.json").read_text())[-1]["step"] == 3
     # the committed file is left alone, and a finished run is reused rather than trained again
     assert (tmp_path / "tiny.pt").read_bytes() == b"not used in retrain mode"
     before = path.stat().st_mtime_ns
-    assert ck.laptop_checkpoint("tiny", retrain=True) == path and path.stat().st_mtime_ns == before
+    assert laptop.laptop_checkpoint("tiny", retrain=True) == path and path.stat().st_mtime_ns == before
+
+
+@pytest.mark.checkout
+def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(tmp_path, monkeypatch,
+                                                                                      boxes_and_cans, capsys):
+    import atlasnet_lib.notebook.laptop as laptop
+    from atlasnet_lib.training import load_model
+
+    _tiny_record(tmp_path, tmp_path / "recorded run")
+    monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
+    path = laptop.retrain_checkpoint("tiny", data=f"folder:{boxes_and_cans}", out=tmp_path / "on boxes")
+    assert path == tmp_path / "on boxes" / "checkpoint.pt" and not (tmp_path / "recorded run").exists()
+    assert load_model(path)[1].n_patches == 2
+    assert shlex.join(["--data", f"folder:{boxes_and_cans}"]) in capsys.readouterr().out  # what it ran, printed
+
+
+@pytest.mark.checkout
+def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_path, monkeypatch, data_caches,
+                                                                            capsys):
+    import atlasnet_lib.notebook.laptop as laptop
+
+    _tiny_record(tmp_path, tmp_path / "base run")
+    (tmp_path / "tiny.json").rename(tmp_path / "base.json")
+    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", "humans",
+                                      "--seed", "0", "--out", str(tmp_path / "fine run"), "--quiet", "--no-eval",
+                                      "--set", "steps=6", "--set", "n_patches=2",
+                                      "--init-from", str(tmp_path / "base.pt")]))
+    (tmp_path / "fine.json").write_text(json.dumps({"command": command}))
+    monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
+    assert laptop.retrain_checkpoint("fine") == tmp_path / "fine run" / "checkpoint.pt"
+    printed = capsys.readouterr().out
+    assert "retraining base:" in printed  # first the checkpoint it starts from ...
+    assert f"--init-from '{tmp_path / 'base run' / 'checkpoint.pt'}'" in printed  # ... then from the retrained one
+
+
+@pytest.mark.checkout
+def test_load_laptop_model_names_the_network_and_its_recorded_command(capsys):
+    from atlasnet_lib.notebook import laptop_record, load_laptop_model
+
+    model, cfg = load_laptop_model("ae_sphere", retrain=False)
+    assert cfg.template == "sphere" and not model.training
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("ae_sphere (sphere x1, latent 256) <- python -m atlasnet_lib train")
+    assert line.endswith(laptop_record("ae_sphere")["command"])
+
+
+def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):
+    from atlasnet_lib.notebook import quick_mode, retrain_mode
+
+    monkeypatch.setenv("ATLASNET_QUICK", "1")
+    monkeypatch.setenv("ATLASNET_RETRAIN", "0")
+    assert quick_mode() and not retrain_mode()
+    monkeypatch.delenv("ATLASNET_QUICK")
+    monkeypatch.setenv("ATLASNET_RETRAIN", "1")
+    assert not quick_mode() and retrain_mode()

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from atlasnet_lib import parameterization as P
 from atlasnet_lib.templates import square_grid
@@ -212,15 +211,6 @@ def test_glb_round_trip_keeps_uv_in_unit_square_and_texture(tmp_path):
     assert np.array_equal(np.asarray(image.convert("RGB")), np.asarray(texture))
 
 
-def test_render_textured_shows_the_texture_colour():
-    V, F, UV = _flat_grid(rows=3, seed=2)
-    red = Image.new("RGB", (8, 8), (255, 0, 0))
-    img = P.render_textured(V, F, UV, red, azimuth=0, elevation=25, size=32, supersample=1)
-    hit = img[..., 3] == 255
-    assert hit.any()
-    assert (img[hit][:, 1] == 0).all() and (img[hit][:, 0] > 0).all()
-
-
 def test_checker_texture_alternates_and_rejects_bad_sizes():
     tex = np.asarray(P.checker_texture(16, 4))
     assert tex.shape == (16, 16, 3)
@@ -230,7 +220,7 @@ def test_checker_texture_alternates_and_rejects_bad_sizes():
 
 
 @pytest.mark.parametrize("change, message", [
-    (lambda V, F, UV: (V[:, :2], F, UV), r"V must be .*\[n, 3\]"),
+    (lambda V, F, UV: (V[:, :2], F, UV), r"V must be \[N, 3\], got \[9, 2\]"),
     (lambda V, F, UV: (V, F[:, :2], UV), r"F must be .*\[m, 3\]"),
     (lambda V, F, UV: (V, F.astype(float), UV), "integer"),
     (lambda V, F, UV: (V, F + 1, UV), "indexes vertices"),

@@ -9,10 +9,10 @@ import torch
 from atlasnet_lib.config import preset
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.models import build_model
-from atlasnet_lib.refine import RefineConfig, refine
+from atlasnet_lib.refine import RefineConfig, refine, refine_many
 from atlasnet_lib.training import load_model
 
-CHECKPOINT = "checkpoints/laptop/ae_25patches.pt"
+CHECKPOINT = "checkpoints/laptop/ae_25patches.pt"  # relative to the clone, where the suite runs (marker "checkout")
 
 
 @pytest.fixture(scope="module")
@@ -28,6 +28,7 @@ def _held_out_chamfer(refined, held_out):
     return chamfer_distance(refined.points()[None], held_out[None]).loss.item()
 
 
+@pytest.mark.checkout
 @pytest.mark.parametrize("what", ["latent", "latent+decoder"])
 def test_refinement_lowers_the_chamfer_to_held_out_points_of_an_unseen_shape(test_shape, what):
     model, points, held_out = test_shape
@@ -38,6 +39,7 @@ def test_refinement_lowers_the_chamfer_to_held_out_points_of_an_unseen_shape(tes
     assert len(after.losses) == 41
 
 
+@pytest.mark.checkout
 def test_held_out_points_are_disjoint_from_the_items_points(test_shape, data_caches):
     _, points, held_out = test_shape
     d = torch.cdist(held_out, points).min().item()
@@ -45,6 +47,7 @@ def test_held_out_points_are_disjoint_from_the_items_points(test_shape, data_cac
     assert held_out.shape == points.shape
 
 
+@pytest.mark.checkout
 def test_refinement_leaves_the_checkpoint_file_and_the_model_unchanged(test_shape):
     model, points, _ = test_shape
     digest = hashlib.sha256(open(CHECKPOINT, "rb").read()).hexdigest()
@@ -87,6 +90,44 @@ def test_points_baseline_refines_its_latent_too():
     assert refined.losses[-1] < refined.losses[0]
 
 
+
+def _small_model(precision="fp32"):
+    torch.manual_seed(0)
+    cfg = preset("laptop").replace(n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
+                                   n_input_points=300, n_points=200, precision=precision)
+    return build_model(cfg).eval()
+
+
+@pytest.mark.parametrize("what", ["latent", "latent+decoder"])
+def test_refine_many_refines_each_shape_as_refine_does_alone(what):
+    model = _small_model()
+    shapes = [torch.rand(300, 3) - 0.5, torch.rand(300, 3) * 0.5, torch.rand(250, 3) - 0.2]  # two point counts
+    config = RefineConfig(steps=8, what=what, n_points=200)
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    alone = [refine(model, s, config, progress=False) for s in shapes]
+    together = refine_many(model, shapes, config, progress=False, chunk=2)
+    assert len(together) == 3
+    for a, b in zip(alone, together):
+        np.testing.assert_allclose(b.losses, a.losses, rtol=1e-4, atol=1e-7)
+        torch.testing.assert_close(b.latent, a.latent, rtol=1e-4, atol=1e-5)
+        if what == "latent":
+            assert b.model is model
+        else:
+            assert b.model is not model  # its own decoder copy
+            for pa, pb in zip(a.model.decoder.parameters(), b.model.decoder.parameters()):
+                torch.testing.assert_close(pb, pa, rtol=1e-4, atol=1e-5)
+    if what == "latent+decoder":
+        assert len({id(r.model) for r in together}) == len(shapes)
+    assert all(torch.equal(state[k], v) for k, v in model.state_dict().items())  # the shipped network is untouched
+    assert all(p.grad is None for p in model.parameters())
+
+
+def test_refine_many_refuses_latents_that_are_not_one_per_shape():
+    model = _small_model()
+    with pytest.raises(ValueError, match=r"latents must be \[2, 32\]"):
+        refine_many(model, torch.rand(2, 300, 3), RefineConfig(steps=1), latents=torch.zeros(3, 32), progress=False)
+
+
 @pytest.mark.parametrize("bad, message", [(np.zeros((10, 2)), r"\[N, 3\]"),
                                           (np.full((10, 3), np.nan), "NaN or Inf")])
 def test_bad_target_points_are_refused_with_their_shape_or_problem(bad, message):
@@ -102,6 +143,7 @@ def test_a_single_view_network_needs_a_starting_latent():
         refine(build_model(cfg), np.random.rand(50, 3), RefineConfig(steps=1), progress=False)
 
 
+@pytest.mark.checkout
 def test_reconstruct_refine_prints_the_held_out_chamfer_before_and_after_and_leaves_the_checkpoint(tmp_path):
     import json
     import subprocess

@@ -11,6 +11,7 @@ import torch
 from atlasnet_lib.losses import chamfer_distance
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "train_step.py"
+pytestmark = pytest.mark.checkout
 
 
 @pytest.fixture(scope="module")

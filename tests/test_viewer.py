@@ -13,8 +13,10 @@ import torch
 pytest.importorskip("k3d")
 
 from atlasnet_lib import viewer  # noqa: E402
+from atlasnet_lib.config import preset  # noqa: E402
 from atlasnet_lib.meshing import grid_mesh  # noqa: E402
-from atlasnet_lib.models import PatchDecoder  # noqa: E402
+from atlasnet_lib.models import AtlasNet, PatchDecoder  # noqa: E402
+from atlasnet_lib.viz import AZIMUTH, ELEVATION, view_direction  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
@@ -65,11 +67,12 @@ def test_resolution_explorer_echoes_after_updating_the_mesh(decoder):
     assert "atlas-control" in ex.control._dom_classes and "atlas-echo" in ex.echo._dom_classes
 
 
-def test_interpolation_explorer_ends_at_both_codes(decoder):
+def test_interpolation_explorer_ends_at_both_codes():
+    torch.manual_seed(0)
+    model = AtlasNet(preset("laptop", n_patches=4, latent_dim=8, decoder_widths=(8, 32))).eval()
     za, zb = torch.randn(1, 8), torch.randn(1, 8)
-    ex = viewer.interpolation_explorer(decoder, za, zb, "square", 4, n_points=400, names=("a", "b"), steps=4)
-    Va, _, _ = grid_mesh(lambda s: decoder(za, s), "square", 4, 400)
-    Vb, _, _ = grid_mesh(lambda s: decoder(zb, s), "square", 4, 400)
+    ex = viewer.interpolation_explorer(model, za, zb, n_points=400, names=("a", "b"), steps=4)
+    Va, Vb = model.generate_mesh(za, 400).vertices, model.generate_mesh(zb, 400).vertices
     np.testing.assert_allclose(ex.viewer.objects[0].vertices, Va, atol=1e-6)
     ex.control.value = 1.0
     np.testing.assert_allclose(ex.viewer.objects[0].vertices, Vb, atol=1e-6)
@@ -147,7 +150,7 @@ def test_point_clouds_and_static_pictures(decoder):
     # the camera looks at the scene from the static picture's direction
     eye, target = np.array(ex.viewer.plot.camera[:3]), np.array(ex.viewer.plot.camera[3:6])
     direction = (eye - target) / np.linalg.norm(eye - target)
-    np.testing.assert_allclose(direction, viewer._view_direction(), atol=1e-6)
+    np.testing.assert_allclose(direction, view_direction(AZIMUTH, ELEVATION), atol=1e-6)
 
 
 def _widget_notebooks():
@@ -157,6 +160,7 @@ def _widget_notebooks():
             yield path, nb
 
 
+@pytest.mark.checkout
 def test_saved_notebooks_pair_every_interactive_view_with_a_png_and_carry_no_widget_state():
     """Every cell that shows an atlas viewer also shows its static PNG, and no widget state is saved."""
     found = list(_widget_notebooks())

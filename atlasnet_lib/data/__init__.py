@@ -8,11 +8,10 @@ from .dataset import (FaustDataset, FirstItems, MeshFolderDataset, Record, Shape
                       sample_surface)
 from .formats import CATEGORY_SYNSETS, composite_on_white, read_points, read_render
 from .humans import HumansDataset, build_humans, load_humans
-from .meshes import Mesh, MeshError, check_mesh, load_mesh
+from .meshes import Mesh, load_mesh
 from .objects import canonical_mesh, list_objects, preprocess_objects, split_names
 from .paths import cache_root, configure_anny_cache, data_root
-from .plots import contact_sheet, plot_dataset, plot_grid
-from .render import render_views
+from .plots import contact_sheet
 from .scanner import virtual_scan
 from .transforms import augment, normalization_params
 

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .meshes import MeshError, load_mesh
+from ..checks import InputError
+from .meshes import load_mesh
 from .paths import atomic_write
 
 MANIFEST = Path(__file__).with_name("objects_manifest.csv")
@@ -85,7 +86,7 @@ def verify(path, row) -> str | None:
 
     try:
         m = load_mesh(path)
-    except MeshError as exc:
+    except InputError as exc:
         return str(exc)
     watertight = trimesh.Trimesh(m.V, m.F, process=False).is_watertight
     got = (len(m.V), len(m.F), watertight)

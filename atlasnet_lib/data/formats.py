@@ -14,12 +14,12 @@ correspondence), ``training/scans/tr_scan_000..099.ply`` and ``test/scans/test_s
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 
+from ..checks import InputError
 from .paths import atomic_write
 
 # The 13 ShapeNetCore v1 categories AtlasNet uses (names as the official code's taxonomy.json shortens them).
@@ -51,7 +51,7 @@ def read_points(path):
     """(points [N,3] float32, normals [N,3] float32 or None) from an AtlasNet ``.points.ply.npy``."""
     data = np.load(path)
     if data.ndim != 2 or data.shape[1] not in (3, 6):
-        raise ValueError(f"{path}: expected an [N, 3] or [N, 6] array, got {data.shape}")
+        raise InputError(f"{path}: expected an [N, 3] or [N, 6] array, got {data.shape}")
     data = data.astype(np.float32, copy=False)
     return data[:, :3], (data[:, 3:6] if data.shape[1] == 6 else None)
 

@@ -1,4 +1,4 @@
-"""Reading one triangle mesh safely: plain arrays out, or one ``MeshError`` that names the file and the problem."""
+"""Reading one triangle mesh safely: plain arrays out, or one ``checks.InputError`` naming the file and the problem."""
 from __future__ import annotations
 
 import os
@@ -6,13 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-class MeshError(ValueError):
-    """A mesh file that cannot serve as a shape: unreadable, empty, non-finite or degenerate."""
-
-    def __init__(self, path, problem: str):
-        self.path, self.problem = str(path), problem
-        super().__init__(f"{path}: {problem}")
+from .. import checks
+from ..checks import InputError
 
 
 @dataclass
@@ -22,43 +17,32 @@ class Mesh:
     colors: np.ndarray | None = None  # (n, 3) float32 RGB in [0, 1], or None when the file has no colour
 
 
-def check_mesh(V, F, path="<array>") -> None:
-    """Raise MeshError unless (V, F) is a usable triangle mesh."""
-    V, F = np.asarray(V), np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
-        raise MeshError(path, f"empty mesh: no triangles or vertices could be read (vertex array shape {V.shape})")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise MeshError(path, f"empty mesh: no triangles (face array shape {F.shape})")
-    if not np.isfinite(V).all():
-        raise MeshError(path, f"non-finite vertices: {int((~np.isfinite(V).all(1)).sum())} of {len(V)} "
-                              "have NaN or inf coordinates")
-    if F.min() < 0 or F.max() >= len(V):
-        raise MeshError(path, f"face indices out of range [0, {len(V)})")
+def _check_not_degenerate(V, F, path) -> None:
     extent = V.max(0) - V.min(0)
     if extent.max() <= 0 or (extent / extent.max()).min() < 1e-6:
         # A flat or point-like bounding box cannot be normalised to a unit ball/box without blowing up an axis.
-        raise MeshError(path, f"degenerate mesh: bounding box extent {extent.tolist()} is flat")
+        raise InputError(f"{path}: degenerate mesh: bounding box extent {extent.tolist()} is flat")
     tri = V[F]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     if not area.sum() > 1e-12 * extent.max() ** 2:
-        raise MeshError(path, "degenerate mesh: every triangle has zero area")
+        raise InputError(f"{path}: degenerate mesh: every triangle has zero area")
 
 
 def load_mesh(path: str | os.PathLike) -> Mesh:
-    """Load any file trimesh reads as one mesh (scenes are flattened with their node transforms)."""
+    """Load any file trimesh reads as one mesh (scenes are flattened with their node transforms); ``InputError``
+    naming the file for an unreadable, empty, non-finite or degenerate (flat, zero-area) mesh."""
     import trimesh
 
     if not os.path.isfile(path):
-        raise MeshError(path, "unreadable: file does not exist")
+        raise InputError(f"{path}: unreadable: file does not exist")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for a broken file; report them all the same way
-        raise MeshError(path, f"unreadable: {type(exc).__name__}: {exc}") from exc
+        raise InputError(f"{path}: unreadable: {type(exc).__name__}: {exc}") from exc
     if not isinstance(mesh, trimesh.Trimesh):
-        raise MeshError(path, f"empty mesh: file holds no triangles ({type(mesh).__name__})")
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
-    check_mesh(V, F, path)
+        raise InputError(f"{path}: empty mesh: file holds no triangles ({type(mesh).__name__})")
+    V, F = checks.mesh(mesh.vertices, np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3), str(path))
+    _check_not_degenerate(V, F, path)
     colors = None
     if mesh.visual.kind == "vertex":
         rgba = np.asarray(mesh.visual.vertex_colors)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import time
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -18,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import formats, render, scanner
-from .meshes import Mesh, MeshError, load_mesh
+from ..checks import InputError
+from ..viz import raycast
+from . import formats, scanner
+from .meshes import Mesh, load_mesh
 from .paths import atomic_write, cache_root, data_root
 
 ORIENTATION_TABLE = Path(__file__).with_name("orientation.csv")
@@ -65,14 +66,10 @@ def yaw_matrix(degrees: float) -> np.ndarray:
 
 
 def canonical_mesh(path, yaw_degrees=0.0, scale=1.0) -> Mesh:
-    """Load a mesh and put it in canonical pose (raises MeshError naming the file on bad input)."""
+    """Load a mesh and put it in canonical pose (raises InputError naming the file on bad input)."""
     mesh = load_mesh(path)
     mesh.V = (mesh.V @ yaw_matrix(yaw_degrees).T) * scale
     return mesh
-
-
-def load_object(entry: ObjectEntry, root=None) -> Mesh:
-    return canonical_mesh(data_root(root) / entry.file, entry.yaw_degrees, entry.scale)
 
 
 def split_names(names, seed=0, train_fraction=0.8):
@@ -104,20 +101,20 @@ def preprocess_one(args):
         mesh = canonical_mesh(source, entry.yaw_degrees, entry.scale)
         pts, nrm = scanner.virtual_scan(mesh.V, mesh.F, n_points=n_points, seed=_seed_of(seed, entry.shape_id))
         formats.write_points(formats.points_path(cache, entry.synset, entry.shape_id), pts, nrm)
-        images, views = render.render_views(mesh.V, mesh.F, mesh.colors, n_views=n_views,
-                                            seed=_seed_of(seed + 1, entry.shape_id))
+        images, views = raycast.render_views(mesh.V, mesh.F, mesh.colors, n_views=n_views,
+                                             seed=_seed_of(seed + 1, entry.shape_id))
         formats.write_renders(formats.rendering_dir(cache, entry.synset, entry.shape_id), images, views,
-                              render.metadata_lines(views))
-    except MeshError as exc:
+                              raycast.metadata_lines(views))
+    except InputError as exc:
         return entry, time.perf_counter() - t0, str(exc)
     return entry, time.perf_counter() - t0, None
 
 
 def preprocess_objects(root=None, cache=None, categories=None, n_points=scanner.N_POINTS,
-                       n_views=render.N_VIEWS, seed=0, workers=2, force=False, entries=None, progress=True):
+                       n_views=raycast.N_VIEWS, seed=0, workers=2, force=False, entries=None, progress=True):
     """Build (or reuse) the object cache in AtlasNet's layout. Returns a report dict.
 
-    A file that fails to load (MeshError) is skipped and listed in the printed report, never silently.
+    A file that fails to load (InputError) is skipped and listed in the printed report, never silently.
     """
     from tqdm import tqdm
 

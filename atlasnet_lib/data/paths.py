@@ -2,10 +2,12 @@
 
 Two environment variables, each overridable by a function argument:
 
-- ``ATLASNET_DATA``  root of the CC0 object set (``manifest.csv`` + ``<category>/*.glb``). Default: the shared
-  copy ``<repo>/../shared/data/objects`` when it exists.
-- ``ATLASNET_CACHE`` root of everything this package computes (point clouds, renders, bodies). Default
-  ``<repo>/cache`` (gitignored).
+- ``ATLASNET_DATA``  root of the CC0 object set (``manifest.csv`` + ``<category>/*.glb``).
+- ``ATLASNET_CACHE`` root of everything this package computes (point clouds, renders, bodies).
+
+Neither has a default here: the library knows no repository, so it runs the same from an installed wheel. In a
+clone of the project, ``atlasnet_lib.notebook`` (imported by the notebooks, the command line and the tests) sets
+them to ``<repo>/../shared/data/objects`` and ``<repo>/cache`` unless they are set.
 
 anny keeps its own ~790 MB model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
 """
@@ -15,25 +17,30 @@ import os
 import tempfile
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SHARED_OBJECTS = REPO_ROOT.parent / "shared" / "data" / "objects"
 FETCH_HINT = "python -m atlasnet_lib.data.fetch --dest <dir>   (then export ATLASNET_DATA=<dir>)"
 
 
 def data_root(root: str | os.PathLike | None = None) -> Path:
-    """The CC0 object set: the argument, else $ATLASNET_DATA, else the shared copy next to the repo."""
+    """The CC0 object set: the argument, else $ATLASNET_DATA."""
     candidate = root or os.environ.get("ATLASNET_DATA")
-    path = Path(candidate) if candidate else SHARED_OBJECTS
+    if not candidate:
+        raise FileNotFoundError(f"no object set given: pass its folder as an argument or set $ATLASNET_DATA to it. "
+                                f"Download it with: {FETCH_HINT}")
+    path = Path(candidate)
     if not (path / "manifest.csv").is_file():
-        how = "argument" if root else ("$ATLASNET_DATA" if os.environ.get("ATLASNET_DATA") else "default")
+        how = "argument" if root else "$ATLASNET_DATA"
         raise FileNotFoundError(f"no object set at {path} ({how}): manifest.csv is missing. "
                                 f"Download it with: {FETCH_HINT}")
     return path
 
 
 def cache_root(root: str | os.PathLike | None = None) -> Path:
-    """Cache of preprocessed data: the argument, else $ATLASNET_CACHE, else <repo>/cache (created)."""
-    path = Path(root or os.environ.get("ATLASNET_CACHE") or REPO_ROOT / "cache")
+    """Cache of preprocessed data: the argument, else $ATLASNET_CACHE (created)."""
+    candidate = root or os.environ.get("ATLASNET_CACHE")
+    if not candidate:
+        raise FileNotFoundError("no cache folder given: pass it as an argument or set $ATLASNET_CACHE to a folder "
+                                "where atlasnet_lib may keep the data it computes (point clouds, renders, bodies)")
+    path = Path(candidate)
     path.mkdir(parents=True, exist_ok=True)
     return path
 

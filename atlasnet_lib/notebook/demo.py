@@ -16,19 +16,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data.paths import atomic_write
-from .fitting import FitConfig, fit_surface
-from .losses import chamfer_distance
-from .meshing import grid_mesh, patch_colors, save_mesh
+from ..data.paths import atomic_write
+from ..fitting import FitConfig, fit_surface
+from ..losses import chamfer_distance
+from ..meshing import grid_mesh, patch_colors, save_mesh
 
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
 
 
 def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> np.ndarray:
     """Points sampled uniformly on a mesh's surface, normalised to the unit ball (the official UnitBall)."""
-    from .data import load_mesh, normalization_params, sample_surface
+    from ..data import load_mesh, normalization_params, sample_surface
 
-    mesh = load_mesh(mesh_path)  # one MeshError naming the file and the problem
+    mesh = load_mesh(mesh_path)  # one InputError naming the file and the problem
     points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))
     center, scale = normalization_params(points, "UnitBall")
     return ((points - center) / scale).astype(np.float32)
@@ -36,36 +36,23 @@ def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> np.nd
 
 def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float],
                      title: str, path: Path) -> Path:
+    """The demo's picture, written to ``path``: the target points and the fitted patches (same view, see
+    :mod:`atlasnet_lib.viz`) beside the training curve."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ..viz import draw_mesh, draw_points, frame
 
     fig = plt.figure(figsize=(15, 5), dpi=110)
-    # ShapeNet convention is Y up: plot (x, z, y) so the shape stands upright; zoom to the shape's extent.
-    pts = target[:, [0, 2, 1]]
-    lo, hi = pts.min(0), pts.max(0)
-    centre, half = (lo + hi) / 2, (hi - lo).max() / 2 * 1.05
-    tris = V[F][:, :, [0, 2, 1]]
-    normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True).clip(1e-12)
-    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-    shade = 0.45 + 0.55 * np.abs(normals @ light)  # two-sided: patches have no consistent outside
-    colors = patch_colors(patch_ids)[F[:, 0], :3] / 255.0 * shade[:, None]
     ax = fig.add_subplot(1, 3, 1, projection="3d")
-    ax.scatter(*pts.T, s=0.3, c="0.25")
-    ax.set_title(f"target: {len(target)} surface points")
+    draw_points(ax, target, size=0.3)
+    frame(ax, target, zoom=1.5, margin=1.05, title=f"target: {len(target)} surface points", fontsize=None)
     ax2 = fig.add_subplot(1, 3, 2, projection="3d")
-    ax2.add_collection3d(Poly3DCollection(tris, facecolors=colors, edgecolor="none"))
-    ax2.set_title(f"{patch_ids.max() + 1} fitted patches: {len(V)} vertices, {len(F)} triangles")
-    for a in (ax, ax2):
-        a.set_xlim(centre[0] - half, centre[0] + half)
-        a.set_ylim(centre[1] - half, centre[1] + half)
-        a.set_zlim(centre[2] - half, centre[2] + half)
-        a.set_box_aspect((1, 1, 1), zoom=1.5)
-        a.view_init(elev=25, azim=-60)
-        a.set_axis_off()
+    draw_mesh(ax2, V, F, patch_colors(patch_ids))
+    frame(ax2, target, zoom=1.5, margin=1.05, fontsize=None,
+          title=f"{patch_ids.max() + 1} fitted patches: {len(V)} vertices, {len(F)} triangles")
     ax3 = fig.add_subplot(1, 3, 3)
     ax3.semilogy(losses)
     ax3.set_xlabel("step")
@@ -83,7 +70,7 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
 def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig = FitConfig(),
              mesh_points: int = 22_500, n_target: int = 10_000, progress: bool = True) -> dict:
     """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
-    from .data.paths import data_root
+    from ..data.paths import data_root
 
     out = Path(out)
     shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE

@@ -1,6 +1,7 @@
 """Execute the notebook sequence (the project's main job) and collect the executed notebooks and their figures.
 
     python -m atlasnet_lib notebooks [--out out/notebooks] [--only 01,03] [--quick]
+    python -m atlasnet_lib.notebook.sequence NB.ipynb ...   # drop the tqdm progress bars of saved notebooks
 
 Each notebook runs in a fresh kernel with ``notebooks/`` as its working directory, exactly as a reader's JupyterLab
 would run it (default mode: checkpoints loaded, nothing retrained, unless ``ATLASNET_RETRAIN=1``). The executed copy
@@ -22,11 +23,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from .data.paths import atomic_write
+from ..data.paths import atomic_write
+from .repo import NOTEBOOK_DIR
 
-__all__ = ["NOTEBOOK_DIR", "notebook_paths", "run_sequence", "strip_progress_bars", "SequenceError"]
-
-NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+__all__ = ["notebook_paths", "run_sequence", "strip_progress_bars", "SequenceError"]
 
 
 class SequenceError(RuntimeError):
@@ -147,7 +147,7 @@ def _write_summary(out: Path, summary: dict) -> None:
     atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))
 
 
-if __name__ == "__main__":  # python -m atlasnet_lib.sequence NB.ipynb ...: strip progress bars in place
+if __name__ == "__main__":  # python -m atlasnet_lib.notebook.sequence NB.ipynb ...: strip progress bars in place
     import nbformat
 
     for arg in sys.argv[1:]:

@@ -1,0 +1,110 @@
+"""Input checks shared by the library, and the one error type they raise.
+
+Every function here takes the input as numpy, torch (any device) or nested lists, returns plain numpy arrays
+(``V`` float64 [n, 3], ``F`` int64 [m, 3], as in libigl) and otherwise raises ``InputError`` with a message that
+starts with ``name`` -- what was checked and where, e.g. ``"chair.obj: V"`` or ``"metro_distance: mesh 1: V"`` --
+and says what is wrong: the shape it got, how many rows are NaN or Inf and the first of them, the face index out
+of range.
+
+``InputError`` is a ``ValueError``, so ``except ValueError`` keeps catching it. The command line reports it as a
+usage error (one line, exit code 2); any other exception there is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["InputError", "points", "normals", "faces", "mesh"]
+
+
+class InputError(ValueError):
+    """Input that cannot be used -- a user's file, an array given to a library function, a command-line option.
+
+    The message names the input (a file, or the function and argument) and the problem."""
+
+
+def _numpy(x, name: str) -> np.ndarray:
+    """``x`` as a numpy array, values unchanged (a torch tensor is detached and copied to the CPU)."""
+    if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch.Tensor, without importing torch here
+        x = x.detach().cpu().numpy()
+    try:
+        return np.asarray(x)
+    except ValueError as exc:  # ragged nested lists
+        raise InputError(f"{name} is not an array: {exc}") from None
+
+
+def _shape(arr: np.ndarray) -> str:
+    return "[" + ", ".join(str(n) for n in arr.shape) + "]"
+
+
+def points(x, name: str = "points", dims: int = 3, min_count: int = 1, batch: bool = False,
+           extra_columns: bool = False) -> np.ndarray:
+    """``x`` as a finite float64 array [N, dims] with at least ``min_count`` rows, else ``InputError``.
+
+    ``batch``: [B, N, dims] is accepted too (and returned as such; ``min_count`` applies to each item).
+    ``extra_columns``: [N, dims + k] is accepted and only the first ``dims`` columns are kept (e.g. the
+    positions of an [N, 6] file of points and normals)."""
+    arr = _numpy(x, name)
+    wanted = f"[N, {dims}]" + (f" or [B, N, {dims}]" if batch else "")
+    if extra_columns:
+        wanted += " (further columns, e.g. normals, are ignored)"
+    columns_ok = arr.ndim > 0 and (arr.shape[-1] >= dims if extra_columns else arr.shape[-1] == dims)
+    if arr.ndim not in ((2, 3) if batch else (2,)) or not columns_ok:
+        raise InputError(f"{name} must be {wanted}, got {_shape(arr)}")
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(f"{name} must hold numbers, got dtype {arr.dtype}")
+    arr = np.asarray(arr[..., :dims] if arr.shape[-1] > dims else arr, dtype=np.float64)
+    if arr.shape[-2] < min_count:
+        raise InputError(f"{name} has too few points ({arr.shape[-2]}), need at least {min_count} points")
+    bad = ~np.isfinite(arr).all(-1)
+    if bad.any():
+        first = np.argwhere(bad)[0]
+        where = f"point {first[-1]}" + (f" of item {first[0]}" if arr.ndim == 3 else "")
+        raise InputError(f"{name} has {int(bad.sum())} of {bad.size} points non-finite (NaN or Inf); "
+                         f"the first is {where}")
+    return arr
+
+
+def normals(x, n: int, name: str = "normals") -> np.ndarray:
+    """``n`` unit normals [n, 3] float64 from ``x``; ``InputError`` for a wrong shape or count, NaN/Inf, or a
+    zero-length normal. Lengths are discarded (the Points baseline outputs normals of length 0.1, paper
+    section 5)."""
+    arr = points(x, name)
+    if len(arr) != n:
+        raise InputError(f"{name}: {len(arr)} normals for {n} points")
+    length = np.linalg.norm(arr, axis=1, keepdims=True)
+    zero = length[:, 0] < 1e-12
+    if zero.any():
+        raise InputError(f"{name}: {int(zero.sum())} zero-length normal(s) have no orientation; the first is "
+                         f"normal {int(np.argmax(zero))}")
+    return arr / length
+
+
+def faces(x, n_vertices: int, name: str = "F", allow_empty: bool = False) -> np.ndarray:
+    """``x`` as int64 triangles [m, 3] indexing ``n_vertices`` vertices, else ``InputError`` (shape, no faces
+    unless ``allow_empty``, non-integer dtype, an index out of [0, n_vertices))."""
+    arr = _numpy(x, name)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must be [m, 3] vertex indices (one row per triangle), got {_shape(arr)}")
+    if len(arr) == 0:
+        if allow_empty:
+            return arr.astype(np.int64, copy=False)
+        raise InputError(f"{name} has no triangles (an empty mesh)")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(f"{name} must hold integer vertex indices, got dtype {arr.dtype}")
+    outside = (arr < 0) | (arr >= n_vertices)
+    if outside.any():
+        rows = outside.any(1)
+        first = int(np.argmax(rows))
+        raise InputError(f"{name} indexes vertices outside [0, {n_vertices}) in {int(rows.sum())} of {len(arr)} "
+                         f"faces; the first is face {first} {arr[first].tolist()}")
+    return arr.astype(np.int64, copy=False)
+
+
+def mesh(V, F, name: str = "", min_vertices: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(V float64 [n, 3], F int64 [m, 3]) of a triangle mesh with at least one face, else ``InputError``: checks
+    as :func:`points` for ``V`` (at least ``min_vertices``) and :func:`faces` for ``F``. Messages name
+    ``"{name}: V"`` and ``"{name}: F"`` (just ``V`` / ``F`` when ``name`` is empty)."""
+    prefix = f"{name}: " if name else ""
+    V = points(V, f"{prefix}V", min_count=min_vertices)
+    return V, faces(F, len(V), f"{prefix}F")
