@@ -29,7 +29,8 @@ from .models import AtlasMesh
 __all__ = ["shape_latents", "interpolate_latents", "interpolation_meshes", "decode_at", "nearest_atlas_coordinates",
            "transfer_points", "position_colors", "transfer_colors", "patch_images", "project_to_surface",
            "correspondence_errors", "vertex_areas", "fraction_within", "error_summary", "random_pairs",
-           "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark"]
+           "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark",
+           "pull_colors"]
 
 
 
@@ -433,13 +434,12 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
         if config is None:
             atlases = {i: (model, z) for i, z in zip(bodies, shape_latents(model, clouds))}
         else:
-            from .refine import refine
+            from .refine import refine_many
 
             _check_eval(model)
-            atlases = {}
-            for i, cloud in zip(bodies, clouds):
-                refined = refine(model, cloud, config, progress=False)
-                atlases[i] = refined.model, refined.latent
+            # every body at once: each refined as alone, the network calls shared (refine_many)
+            refined = refine_many(model, clouds, config, progress=progress)
+            atlases = {i: (r.model, r.latent) for i, r in zip(bodies, refined)}
         lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
         for i in bodies:
             atlas, z = atlases[i]
@@ -467,3 +467,25 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
             "area_weights": np.stack([vertex_areas(truth[b], faces[b]) for _, b in pairs]).astype(np.float32),
             "surface_distance": surface_distance, "bodies": bodies,
             "body_scale": np.array([dataset.normalization_of(i)[1] for i in bodies])}
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Showing predicted correspondences as colours
+# --------------------------------------------------------------------------------------------------------------
+
+def pull_colors(colors_a, predicted_a, vertices_b) -> np.ndarray:
+    """Colours [M, c] of shape B's vertices taken from shape A through predicted correspondences: vertex j of B
+    gets the colour of the A point whose prediction on B (``predicted_a`` [N, 3], e.g. :func:`transfer_points`)
+    lies nearest to it. ``colors_a`` [N, c]: one colour per A point (:func:`position_colors`).
+
+    Pulled rather than pushed so that every vertex of B is coloured, also where no prediction lands: a method
+    that piles A's points onto one part of B shows that part's colours spreading."""
+    from scipy.spatial import cKDTree
+
+    pred = checks.points(predicted_a, "pull_colors: predicted_a")
+    B = checks.points(vertices_b, "pull_colors: vertices_b")
+    colors = np.asarray(colors_a)
+    if len(colors) != len(pred):
+        raise checks.InputError(f"pull_colors: colors_a has {len(colors)} rows for {len(pred)} predicted points "
+                                "(one colour per point of A)")
+    return colors[cKDTree(pred).query(B)[1]]

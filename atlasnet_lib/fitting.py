@@ -19,7 +19,7 @@ from .losses import chamfer_distance
 from .models import PatchDecoder
 from .templates import template_samples
 
-__all__ = ["FitConfig", "FittedAtlas", "fit_surface"]
+__all__ = ["FitConfig", "FittedAtlas", "fit_surface", "target_points"]
 
 
 @dataclass(frozen=True)
@@ -85,3 +85,14 @@ def fit_surface(target: torch.Tensor | np.ndarray, config: FitConfig = FitConfig
         result.losses.append(loss.item())
         bar.set_postfix(chamfer=f"{result.losses[-1]:.2e}", refresh=False)
     return result
+
+
+def target_points(mesh_path, n_points: int, seed: int) -> np.ndarray:
+    """A fitting target: ``n_points`` points sampled uniformly on the surface of the mesh file ``mesh_path``,
+    normalised to the unit ball (the official UnitBall), float32 [n_points, 3]."""
+    from .data import load_mesh, normalization_params, sample_surface
+
+    mesh = load_mesh(mesh_path)  # one InputError naming the file and the problem
+    points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))
+    center, scale = normalization_params(points, "UnitBall")
+    return ((points - center) / scale).astype(np.float32)

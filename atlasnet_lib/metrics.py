@@ -24,7 +24,7 @@ from . import checks
 from .poisson import poisson_reconstruct, tangent_plane_augment
 
 __all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_similarity", "oracle_psr",
-           "subsample"]
+           "subsample", "log_area_ratio", "patch_overlap"]
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -246,6 +246,33 @@ def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0
     if augment:
         points, normals = tangent_plane_augment(points, normals, seed=seed + 1)
     return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The paper's first limitation: area distortion of the propagated grid
+# --------------------------------------------------------------------------------------------------------------
+
+def log_area_ratio(V, F, patch_ids) -> np.ndarray:
+    """Per face [m]: log2 of its 3D area over the mean 3D area of its patch's faces.
+
+    The template grid's triangles all have one area in the unit square, so the spread of these values over a
+    grid-propagated mesh (``AtlasNet.generate_mesh``) is the area distortion of the learned map, which the paper's
+    section 6 names as the limitation of one patch stretched over a whole object: 0 for every face of a patch
+    mapped without changing relative areas (a uniform scale included), +1 for a face twice its patch's mean.
+    ``patch_ids`` [n] per vertex; a face belongs to the patch of its first vertex (grid faces never cross
+    patches). ``parameterization.distortion`` measures distortion per triangle against the UV map instead.
+    """
+    V, F = checks.mesh(V, F, "log_area_ratio")
+    ids = np.asarray(patch_ids)
+    if ids.shape != (len(V),) or not np.issubdtype(ids.dtype, np.integer) or (ids < 0).any():
+        raise checks.InputError(f"log_area_ratio: patch_ids must be [{len(V)}] non-negative integers (one per "
+                                f"vertex), got shape {list(ids.shape)}, dtype {ids.dtype}")
+    tri = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    face_patch = ids[F[:, 0]]
+    mean = np.bincount(face_patch, area) / np.maximum(np.bincount(face_patch), 1)
+    # A face squashed to zero area (the decoder can collapse one) would give -inf: floor it at 1e-12 (2^-40).
+    return np.log2(np.maximum(area, 1e-12) / np.maximum(mean[face_patch], 1e-12))
 
 
 # --------------------------------------------------------------------------------------------------------------

@@ -40,14 +40,18 @@ from . import checks
 __all__ = [
     "DEGENERATE_TOL", "Distortion", "SlimResult", "Parameterization",
     "check_mesh_uv", "triangle_jacobians", "degenerate_faces", "flipped_faces", "distortion",
-    "chart_of_faces", "scale_charts_to_area", "slim_charts", "pack_charts", "xatlas_atlas",
-    "parameterize_atlas", "distortion_colors", "checker_texture", "textured_mesh", "save_textured_glb",
-    "load_textured_glb",
+    "chart_of_faces", "chart_outlines", "scale_charts_to_area", "slim_charts", "pack_charts", "xatlas_atlas",
+    "parameterize_atlas", "LAYOUT_LABELS", "format_layout_table", "distortion_study", "format_distortion_study",
+    "distortion_colors", "checker_texture", "textured_mesh", "save_textured_glb", "load_textured_glb",
 ]
 
 # float32 decoder output carries ~6e-8 relative rounding: a triangle thinner than 1e-6 of its longest edge is flat
 # to within that noise, its Jacobian meaningless.
 DEGENERATE_TOL = 1e-6
+
+# The four layouts of :func:`parameterize_atlas`, as figures and tables name them.
+LAYOUT_LABELS = {"atlasnet": "AtlasNet (equal tiles)", "atlasnet_scaled": "AtlasNet, charts scaled",
+                 "slim": "after SLIM", "xatlas": "xatlas"}
 
 
 def check_mesh_uv(V, F, UV=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -219,6 +223,16 @@ def chart_of_faces(F, n_vertices: int | None = None) -> np.ndarray:
     face_label = labels[F[:, 0]]
     _, first, inverse = np.unique(face_label, return_index=True, return_inverse=True)
     return np.argsort(np.argsort(first))[inverse]
+
+
+def chart_outlines(UV, F) -> np.ndarray:
+    """The charts' outlines as segments [k, 2, 2] of UV (for ``matplotlib.collections.LineCollection``): the edges
+    of F used by one triangle only, i.e. every chart's boundary (and the rim of any hole)."""
+    UV = checks.points(UV, "chart_outlines: UV", dims=2)
+    F = checks.faces(F, len(UV), "chart_outlines: F")
+    edges = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    return UV[unique[count == 1]]
 
 
 def _check_charts(F, chart) -> np.ndarray:
@@ -421,6 +435,17 @@ class Parameterization:
         return rows
 
 
+def format_layout_table(rows: list[dict]) -> str:
+    """:meth:`Parameterization.table` as a text table, one line per layout."""
+    lines = [f"{'layout':16s} {'E_a':>7s} {'E_s':>7s} {'E_d':>7s} {'charts':>6s} {'flipped':>8s} {'mirrored':>8s} "
+             f"{'folded':>6s} {'degen.':>6s} {'UV=0':>5s} {'atlas used':>10s}"]
+    for r in rows:
+        lines.append(f"{r['atlas']:16s} {r['E_a']:7.4f} {r['E_s']:7.4f} {r['E_d']:7.4f} {r['charts']:6d} "
+                     f"{r['flipped']:8d} {r['mirrored charts']:8d} {r['folded']:6d} {r['degenerate']:6d} "
+                     f"{r['collapsed']:5d} {r['utilization']:10.1%}")
+    return "\n".join(lines)
+
+
 def parameterize_atlas(V, F, UV, chart=None, max_iterations: int = 100, rel_tol: float = 1e-5,
                        with_xatlas: bool = True, padding: float = 0.01, progress=None) -> Parameterization:
     """The notebook's pipeline for one decoded mesh with per-patch square UVs:
@@ -445,6 +470,81 @@ def parameterize_atlas(V, F, UV, chart=None, max_iterations: int = 100, rel_tol:
         result.distortion["xatlas"] = distortion(V[vm], Fx, UVx)
         result.utilization["xatlas"] = float(np.abs(signed_uv_area(Fx, UVx)).sum())
     return result
+
+
+def distortion_study(model, dataset, resolution: int, max_iterations: int = 100, shapes=None,
+                     progress=None) -> list[dict]:
+    """Section 4.4's measures over a set of shapes: each shape ``dataset[i]["points"]`` through the auto-encoder
+    ``model`` (square patches), decoded on a ``resolution`` x ``resolution`` grid per patch, then
+    :func:`parameterize_atlas` (SLIM at most ``max_iterations`` per chart, and xatlas). ``shapes``: indices into
+    ``dataset`` (default all); ``progress``: optional wrapper for the shape loop, e.g. ``tqdm.auto.tqdm``.
+
+    One row per shape: ``category``, ``name`` (from ``dataset.records``), ``{layout}_E_a`` and ``{layout}_E_s``
+    for each layout of :data:`LAYOUT_LABELS`, ``degenerate`` 3D triangles, ``atlasnet_charts``, ``xatlas_charts``,
+    ``xatlas_mirrored`` charts, ``xatlas_folded`` triangles, ``slim_utilization`` / ``xatlas_utilization`` (share
+    of the atlas square used) and ``slim_seconds``. Raises RuntimeError if SLIM leaves a flipped triangle (its line
+    search should make that impossible); runs on the model's device."""
+    if model.cfg.template != "square":
+        raise ValueError(f"distortion_study needs square patches (UV in the unit square); this model has a "
+                         f"{model.cfg.template!r} template")
+    if resolution < 2:
+        raise ValueError(f"resolution must be >= 2 grid vertices per patch side, got {resolution}")
+    shapes = range(len(dataset)) if shapes is None else shapes
+    n_points = model.cfg.n_patches * resolution ** 2
+    rows = []
+    for i in (progress(shapes) if progress else shapes):
+        mesh = model.generate_mesh(model.encode(dataset[i]["points"]), n_points)
+        r = parameterize_atlas(mesh.vertices, mesh.faces, mesh.uv, max_iterations=max_iterations)
+        slim, xat = r.distortion["slim"], r.distortion["xatlas"]
+        if slim.n_flipped:
+            raise RuntimeError(f"shape {i}: SLIM left {slim.n_flipped} flipped triangles")
+        record = dataset.records[i]
+        rows.append({"category": record.category, "name": record.name,
+                     **{f"{k}_{m}": getattr(d, m) for k, d in r.distortion.items() for m in ("E_a", "E_s")},
+                     "degenerate": r.distortion["atlasnet"].n_degenerate,
+                     "atlasnet_charts": len(np.unique(r.chart)),
+                     "xatlas_charts": len(np.unique(r.xatlas[3])),
+                     "xatlas_mirrored": len(xat.mirrored_charts(r.xatlas[3])),
+                     "xatlas_folded": xat.n_folded(r.xatlas[3]),
+                     "slim_utilization": r.utilization["slim"], "xatlas_utilization": r.utilization["xatlas"],
+                     "slim_seconds": r.slim.seconds})
+    return rows
+
+
+def format_distortion_study(rows: list[dict], paper: dict | None = None, labels: dict = LAYOUT_LABELS) -> str:
+    """:func:`distortion_study`'s rows as text: totals (degenerate, folded, charts, atlas use, SLIM time), the mean
+    E_a and E_s per layout beside the paper's (``paper``: label -> (E_a, E_s), default
+    ``reproduce.PAPER_PARAMETERIZATION``), and the means per category."""
+    if not rows:
+        raise ValueError("format_distortion_study: no rows (distortion_study of no shapes)")
+    if paper is None:
+        from .reproduce import PAPER_PARAMETERIZATION as paper
+
+    def mean(key):
+        return np.mean([r[key] for r in rows])
+
+    lines = [
+        f"{len(rows)} shapes, {sum(r['degenerate'] for r in rows)} degenerate 3D triangles in total, 0 flipped after "
+        f"SLIM on every shape (asserted), xatlas triangles folded inside a chart: "
+        f"{sum(r['xatlas_folded'] for r in rows)}; SLIM {mean('slim_seconds'):.1f} s per shape",
+        f"xatlas: {mean('xatlas_charts'):.0f} charts per shape on average "
+        f"(min {min(r['xatlas_charts'] for r in rows)}, max {max(r['xatlas_charts'] for r in rows)}), "
+        f"{np.mean([r['xatlas_mirrored'] / r['xatlas_charts'] for r in rows]):.0%} of them mirrored; AtlasNet: "
+        f"{mean('atlasnet_charts'):.0f}. Atlas square used: SLIM + shelf packing {mean('slim_utilization'):.0%}, "
+        f"xatlas {mean('xatlas_utilization'):.0%}",
+        "",
+        f"{'':24s}{'E_a':>8s}{'E_s':>8s}",
+    ]
+    lines += [f"{'paper, ' + label:24s}{e_a:8.4f}{e_s:8.4f}" for label, (e_a, e_s) in paper.items()]
+    lines += [f"{label:24s}{mean(name + '_E_a'):8.4f}{mean(name + '_E_s'):8.4f}" for name, label in labels.items()]
+    columns = {"atlasnet_E_a": "AtlasNet E_a", "atlasnet_E_s": "AtlasNet E_s", "slim_E_a": "SLIM E_a",
+               "slim_E_s": "SLIM E_s", "xatlas_E_s": "xatlas E_s"}
+    lines += ["", "per category (mean over its shapes):",
+              f"{'category':12s}{'n':>3s}" + "".join(f"{h:>13s}" for h in columns.values())]
+    for cat in sorted({r["category"] for r in rows}):
+        sub = [r for r in rows if r["category"] == cat]
+        lines.append(f"{cat:12s}{len(sub):3d}" + "".join(f"{np.mean([r[k] for r in sub]):13.4f}" for k in columns))
+    return "\n".join(lines)
 
 
 def distortion_colors(values, vmax: float = 4.0, cmap: str = "magma_r") -> np.ndarray:

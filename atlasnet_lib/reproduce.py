@@ -13,7 +13,9 @@ propagated to 3D (AtlasNet), screened Poisson on the predicted oriented points w
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,6 +84,9 @@ class Budget:
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
     refine_steps: int = 200  # test-time refinement steps per shape (RefineConfig.steps)
+    # processes for the surface measurements (PSR, Metro: single-threaded C++, so one process per core pays);
+    # None: one per CPU core, at most 8. The figures do not depend on it (every measurement is seeded per shape).
+    workers: int | None = None
 
     @classmethod
     def of(cls, quick: bool) -> "Budget":
@@ -95,28 +100,65 @@ def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
     return res.mean, res.max
 
 
-def _generated_mesh(model, cfg, x: torch.Tensor, budget: Budget, seed: int):
-    """The mesh the paper would measure by Metro for this model, or None (Points baseline without normals)."""
+def _surface_job(model, cfg, x: torch.Tensor, i: int, dataset, budget: Budget) -> tuple | None:
+    """What Metro measures for this model and shape, as a job for :func:`_surface_metro`: the generated mesh, or
+    the Points baseline + normals' predicted oriented points for PSR; None for the Points baseline without normals."""
     if cfg.model == "points":
         if not cfg.predict_normals:
             return None
-        from .poisson import psr_mesh_from_points
-
         out = model(x)[0].cpu().numpy()
         normals = out[:, 3:] / np.linalg.norm(out[:, 3:], axis=1, keepdims=True).clip(1e-12)
-        return psr_mesh_from_points(out[:, :3], normals, augment=True, seed=seed, depth=budget.psr_depth)
+        return "psr", out[:, :3], normals, dataset.ground_truth_mesh(i), budget, i
     mesh = model.generate_mesh(model.encoder(x), budget.mesh_points)
-    return mesh.vertices, mesh.faces
+    return "mesh", mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, i
+
+
+def _surface_metro(job: tuple) -> tuple[float, float]:
+    """Metro (mean, max) of one job to its ground-truth mesh: ("mesh", V, F, ...), ("psr", points, normals, ...) --
+    screened Poisson with tangent-plane augmentation first, the baseline's route -- or ("oracle", points,
+    normals, ...), PSR of ground-truth oriented points. A top-level function, so worker processes can run it."""
+    kind, a, b, gt, budget, seed = job
+    if kind == "psr":
+        from .poisson import psr_mesh_from_points
+
+        a, b = psr_mesh_from_points(a, b, augment=True, seed=seed, depth=budget.psr_depth)
+    elif kind == "oracle":
+        from .metrics import oracle_psr
+
+        a, b = oracle_psr(a, b, n_points=None, seed=seed, depth=budget.psr_depth)
+    return _metro(a, b, gt, budget, seed)
+
+
+@contextlib.contextmanager
+def surface_workers(budget: Budget):
+    """A ``map`` for :func:`_surface_metro` jobs over ``budget.workers`` processes (forkserver: no copy of a
+    running torch's threads), or the built-in ``map`` for one worker."""
+    workers = budget.workers or min(os.cpu_count() or 1, 8)
+    if workers <= 1:
+        yield map
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+        yield lambda fn, jobs: pool.map(fn, jobs, chunksize=1)
+
+
+def _mean_metro(results) -> tuple[float | None, float | None]:
+    results = list(results)
+    if not results:
+        return None, None
+    return float(np.mean([m[0] for m in results])), float(np.mean([m[1] for m in results]))
 
 
 @torch.no_grad()
 def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
-                        device: str | torch.device = "cpu") -> dict:
+                        device: str | torch.device = "cpu", pmap=map) -> dict:
     """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling), with
-    the network on ``device``."""
+    the network on ``device``; ``pmap`` runs the surface measurements (e.g. :func:`surface_workers`)."""
     model, cfg = load_model(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
-    cds, fs, means, maxes = [], [], [], []
+    cds, fs, jobs = [], [], []
     for i in tqdm(range(n), desc=path.stem, disable=not progress, leave=False):
         item = dataset[i]
         batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
@@ -125,54 +167,53 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
         res = chamfer_distance(pred, batch["points"].to(device))
         cds.append(res.loss.item())
         fs.append(fscore(res.dist_xy, res.dist_yx).item())
-        mesh = _generated_mesh(model, cfg, x, budget, seed=i) if metro else None
-        if mesh is not None:
-            m = _metro(mesh[0], mesh[1], dataset.ground_truth_mesh(i), budget, seed=i)
-            means.append(m[0])
-            maxes.append(m[1])
-    return {"chamfer": float(np.mean(cds)), "fscore": float(np.mean(fs)),
-            "metro_mean": float(np.mean(means)) if means else None,
-            "metro_max": float(np.mean(maxes)) if maxes else None, "n_shapes": n}
+        job = _surface_job(model, cfg, x, i, dataset, budget) if metro else None
+        if job is not None:
+            jobs.append(job)
+    metro_mean, metro_max = _mean_metro(pmap(_surface_metro, jobs))
+    return {"chamfer": float(np.mean(cds)), "fscore": float(np.mean(fs)), "metro_mean": metro_mean,
+            "metro_max": metro_max, "n_shapes": n}
 
 
 def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
-                 device: str | torch.device = "cpu") -> dict:
+                 device: str | torch.device = "cpu", pmap=map) -> dict:
     """Table 1's refinement rows for one checkpoint: each test shape's code (then code + a decoder copy) refined to
     the encoder's 2,500 input points, then measured against 2,500 *held-out* points of the shape
     (``held_out_points``) -- the refined network has seen the input points, so measuring on them would flatter it.
     The feed-forward network measured the same way is the ``HELD_OUT_ROW``. Metro is to the true mesh, as above;
-    ``seconds``: mean wall time of the refinement per shape. The network (and the refinement) runs on ``device``."""
-    from .refine import RefineConfig, refine
+    ``seconds``: the refinement's wall time per shape, all shapes refined together (:func:`~atlasnet_lib.refine.
+    refine_many`). The network (and the refinement) runs on ``device``."""
+    from .refine import RefineConfig, refine_many
 
     model, cfg = load_model(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
-    variants = {HELD_OUT_ROW: None, **{row: RefineConfig(steps=budget.refine_steps, what=what)
-                                      for row, what in REFINED_ROWS.items()}}
-    acc = {row: {"chamfer": [], "fscore": [], "metro_mean": [], "metro_max": [], "seconds": []} for row in variants}
-    for i in tqdm(range(n), desc=f"{path.stem} refined", disable=not progress, leave=False):
-        points = dataset[i]["points"]
-        held = torch.from_numpy(dataset.held_out_points(i))[None].to(device)
-        for row, config in variants.items():
-            r = refine(model, points, config or RefineConfig(steps=0), progress=False)
+    variants = {HELD_OUT_ROW: RefineConfig(steps=0), **{row: RefineConfig(steps=budget.refine_steps, what=what)
+                                                       for row, what in REFINED_ROWS.items()}}
+    points = torch.stack([dataset[i]["points"] for i in range(n)])
+    acc = {row: {"chamfer": [], "fscore": [], "seconds": []} for row in variants}
+    metro_of = {}
+    for row, config in variants.items():
+        # all shapes at once (refine_many: each refined as alone, the network calls shared)
+        refined = refine_many(model, points, config, progress=progress and config.steps > 0)
+        jobs = []
+        for i, r in enumerate(tqdm(refined, desc=f"{path.stem}: {row}", disable=not progress, leave=False)):
+            held = torch.from_numpy(dataset.held_out_points(i))[None].to(device)
             res = chamfer_distance(r.points()[None], held)
             a = acc[row]
             a["chamfer"].append(res.loss.item())
             a["fscore"].append(fscore(res.dist_xy, res.dist_yx).item())
-            a["seconds"].append(r.seconds if config is not None else 0.0)
+            a["seconds"].append(r.seconds if config.steps else 0.0)
             if metro:
                 mesh = r.mesh(budget.mesh_points)
-                m = _metro(mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, seed=i)
-                a["metro_mean"].append(m[0])
-                a["metro_max"].append(m[1])
-    return {row: {k: (float(np.mean(v)) if v else None) for k, v in a.items()} | {"n_shapes": n}
-            for row, a in acc.items()}
+                jobs.append(("mesh", mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, i))
+        metro_of[row] = _mean_metro(pmap(_surface_metro, jobs))
+    return {row: {k: float(np.mean(v)) for k, v in a.items()} | dict(zip(("metro_mean", "metro_max"), metro_of[row]))
+            | {"n_shapes": n} for row, a in acc.items()}
 
 
-def _oracles(dataset, budget: Budget, progress: bool) -> dict:
-    from .metrics import oracle_psr
-
+def _oracles(dataset, budget: Budget, progress: bool, pmap=map) -> dict:
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
-    cd, m2500, mall = [], [], []
+    cd, jobs2500, jobs_all = [], [], []
     for i in tqdm(range(n), desc="oracles", disable=not progress, leave=False):
         dataset.set_epoch(0)
         eval_points = dataset[i]["points"]
@@ -181,15 +222,13 @@ def _oracles(dataset, budget: Budget, progress: bool) -> dict:
         dataset.set_epoch(0)
         cd.append(chamfer_distance(item["points"][None], eval_points[None]).loss.item())
         gt = dataset.ground_truth_mesh(i)
-        V, F = oracle_psr(item["points"].cpu().numpy(), item["normals"].cpu().numpy(), n_points=None, seed=i,
-                          depth=budget.psr_depth)
-        m2500.append(_metro(V, F, gt, budget, seed=i)[0])
+        jobs2500.append(("oracle", item["points"].cpu().numpy(), item["normals"].cpu().numpy(), gt, budget, i))
         points, normals = dataset.raw_cloud(i)
         center, scale = dataset.normalization_of(i)
-        V, F = oracle_psr((points - center) / scale, normals, n_points=None, seed=i, depth=budget.psr_depth)
-        mall.append(_metro(V, F, gt, budget, seed=i)[0])
-    return {"Oracle 2500 pts": {"chamfer": float(np.mean(cd)), "metro_mean": float(np.mean(m2500))},
-            "Oracle 125K pts": {"chamfer": None, "metro_mean": float(np.mean(mall))}}
+        jobs_all.append(("oracle", (points - center) / scale, normals, gt, budget, i))
+    return {"Oracle 2500 pts": {"chamfer": float(np.mean(cd)),
+                                "metro_mean": _mean_metro(pmap(_surface_metro, jobs2500))[0]},
+            "Oracle 125K pts": {"chamfer": None, "metro_mean": _mean_metro(pmap(_surface_metro, jobs_all))[0]}}
 
 
 def _locate(checkpoints: Checkpoints, name: str) -> Path:
@@ -204,12 +243,14 @@ def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
-    rows = _oracles(test, budget, progress)
-    for row, name in TABLE1_CHECKPOINTS.items():
-        rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device)
-    if refined:
-        rows.update(refined_rows(_locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]), test, budget,
-                                 progress, device=device))
+    with surface_workers(budget) as pmap:
+        rows = _oracles(test, budget, progress, pmap)
+        for row, name in TABLE1_CHECKPOINTS.items():
+            rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device,
+                                            pmap=pmap)
+        if refined:
+            rows.update(refined_rows(_locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]), test, budget,
+                                     progress, device=device, pmap=pmap))
     return rows
 
 
@@ -220,8 +261,9 @@ def faust_table(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
     from .data import HumansDataset
 
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
-    return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device)
-            for row, name in FAUST_CHECKPOINTS.items()}
+    with surface_workers(budget) as pmap:
+        return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
+                for row, name in FAUST_CHECKPOINTS.items()}
 
 
 def table2(category: str, checkpoints: Checkpoints, progress: bool = True,

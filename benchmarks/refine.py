@@ -27,7 +27,7 @@ import torch
 
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
-from atlasnet_lib.refine import RefineConfig, refine
+from atlasnet_lib.refine import RefineConfig, refine, refine_many
 from atlasnet_lib.training import load_model
 
 HERE = Path(__file__).resolve().parent
@@ -66,10 +66,22 @@ def objects(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
             rows[name].append(r.held_out[-1][1])
             seconds[name].append(r.seconds)
             curves[name].append(r.held_out)
+    # The same refinements with every shape in one batch (refine_many): the same per-shape fits, shared calls.
+    points = torch.stack([ds[i]["points"] for i in range(n)])
+    held = [torch.from_numpy(ds.held_out_points(i)) for i in range(n)]
+    batched = {}
+    for name, config in VARIANTS.items():
+        t = time.perf_counter()
+        results = refine_many(model, points, config, progress=True)
+        elapsed = time.perf_counter() - t
+        cd = [chamfer_distance(r.points()[None], h[None]).loss.item() for r, h in zip(results, held)]
+        batched[name] = {"chamfer_x1e3": round(float(np.mean(cd)) * 1e3, 3),
+                         "seconds_per_shape": round(elapsed / n, 2)}
     record = {
         "checkpoint": checkpoint, "n_shapes": n, "split": "test (CC0 objects)", "torch_threads": torch.get_num_threads(),
         "chamfer_x1e3": {k: round(float(np.mean(v)) * 1e3, 3) for k, v in rows.items()},
         "seconds_per_shape": {k: round(float(np.mean(v)), 2) for k, v in seconds.items()},
+        "refine_many": batched,
         "configs": {k: vars(c) for k, c in VARIANTS.items()},
         "curves": {k: {"steps": [s for s, _ in c[0]],
                        "chamfer_x1e3": [round(float(np.mean([cv[j][1] for cv in c])) * 1e3, 4)

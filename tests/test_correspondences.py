@@ -273,3 +273,18 @@ def test_random_pairs_are_distinct_ordered_pairs_of_different_shapes_and_seeded(
     assert all(0 <= a < 5 and 0 <= b < 5 for a, b in pairs)
     assert C.random_pairs(5, 8, seed=3) == C.random_pairs(5, 8, seed=3)
     assert C.random_pairs(50, 8, seed=3) != C.random_pairs(50, 8, seed=4)
+
+
+def test_pulled_colours_follow_exact_correspondences_and_colour_every_vertex_of_b():
+    rng = np.random.default_rng(0)
+    V_b = rng.normal(size=(50, 3))
+    perm = rng.permutation(50)
+    colors_a = rng.uniform(size=(50, 3))
+    # A's point i lands exactly on B's vertex perm[i]: that vertex takes colour i
+    pulled = C.pull_colors(colors_a, V_b[perm], V_b)
+    np.testing.assert_array_equal(pulled[perm], colors_a)
+    # two predictions only: every vertex of B still gets a colour, that of the prediction nearest to it
+    piled = C.pull_colors(colors_a[:2], np.array([[-1.0, 0, 0], [1.0, 0, 0]]), V_b)
+    assert piled.shape == (50, 3) and (piled == colors_a[np.where(V_b[:, 0] > 0, 1, 0)]).all()
+    with pytest.raises(ValueError, match="colors_a has 3 rows for 50 predicted points"):
+        C.pull_colors(colors_a[:3], V_b, V_b)

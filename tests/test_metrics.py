@@ -6,7 +6,7 @@ import torch
 import trimesh
 
 from atlasnet_lib.losses import chamfer_distance, fscore
-from atlasnet_lib.metrics import chamfer_x1e3, fscore_at, icp_similarity, metro_distance, oracle_psr
+from atlasnet_lib.metrics import chamfer_x1e3, fscore_at, icp_similarity, log_area_ratio, metro_distance, oracle_psr
 
 
 def _sphere(radius=1.0, center=(0.0, 0.0, 0.0), subdivisions=4):
@@ -183,3 +183,19 @@ def test_bad_inputs_raise_value_errors_that_name_the_problem():
         icp_similarity(V, V, initial=np.eye(3))
     with pytest.raises(ValueError, match="zero-length"):
         oracle_psr(V, np.zeros_like(V))
+
+
+def test_log_area_ratio_compares_each_face_with_its_own_patch_and_ignores_a_uniform_scale():
+    # patch 0: two triangles of areas 1 and 3 (mean 2); patch 1: one triangle, its own mean
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [5, 0, 0], [6, 0, 0], [5, 6, 0], [9, 0, 0], [9, 1, 0], [9, 0, 7]],
+                 dtype=np.float64)
+    F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    ids = np.array([0, 0, 0, 0, 0, 0, 1, 1, 1])
+    expected = [-1.0, np.log2(1.5), 0.0]
+    np.testing.assert_allclose(log_area_ratio(V, F, ids), expected, atol=1e-12)
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    np.testing.assert_allclose(log_area_ratio(4.0 * V @ q.T + 1.0, F, ids), expected, atol=1e-12)
+    with pytest.raises(ValueError, match=r"patch_ids must be \[9\] non-negative integers"):
+        log_area_ratio(V, F, ids[:-1])
+    with pytest.raises(ValueError, match="patch_ids"):
+        log_area_ratio(V, F, ids.astype(float))

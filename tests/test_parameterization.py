@@ -1,9 +1,13 @@
-"""Distortion measures, SLIM per chart, packing and the textured GLB of ``atlasnet_lib.parameterization``."""
+"""Distortion measures, SLIM per chart, packing, the textured GLB and the test-set study of
+``atlasnet_lib.parameterization``."""
 
 import numpy as np
 import pytest
+import torch
 
 from atlasnet_lib import parameterization as P
+from atlasnet_lib.config import preset
+from atlasnet_lib.models import AtlasNet
 from atlasnet_lib.templates import square_grid
 
 
@@ -240,3 +244,115 @@ def test_uv_outside_the_unit_square_cannot_be_textured(tmp_path):
         P.save_textured_glb(tmp_path / "x.glb", V, F, UV * 2, P.checker_texture(16, 4))
     with pytest.raises(ValueError, match=".glb"):
         P.save_textured_glb(tmp_path / "x.obj", V, F, UV, P.checker_texture(16, 4))
+
+
+def test_chart_outlines_are_the_edges_of_one_triangle_only():
+    UV, F = square_grid(4)  # 4 x 4 vertices, 18 triangles: the boundary is 12 unit-grid edges
+    segments = P.chart_outlines(UV, F)
+    assert segments.shape == (12, 2, 2)
+    on_border = (np.isclose(segments, 0) | np.isclose(segments, 1))
+    # each boundary segment lies on one side of the unit square: both ends share a coordinate that is 0 or 1
+    assert all((on_border[k, 0] & on_border[k, 1] & np.isclose(segments[k, 0], segments[k, 1])).any()
+               for k in range(len(segments)))
+    # two charts side by side (no shared vertices): twice the outline
+    two = P.chart_outlines(np.r_[UV, UV + [2.0, 0.0]], np.r_[F, F + len(UV)])
+    assert len(two) == 24
+    with pytest.raises(ValueError, match="chart_outlines: F"):
+        P.chart_outlines(UV, F + len(UV))
+
+
+def test_layout_table_has_a_header_and_one_aligned_line_per_layout():
+    V, F, UV = _bent_patch(6)
+    rows = P.parameterize_atlas(V, F, UV, max_iterations=5).table()
+    lines = P.format_layout_table(rows).splitlines()
+    assert lines[0].split() == ["layout", "E_a", "E_s", "E_d", "charts", "flipped", "mirrored", "folded", "degen.",
+                                "UV=0", "atlas", "used"]
+    assert [line.split()[0] for line in lines[1:]] == [r["atlas"] for r in rows]
+    assert len({len(line) for line in lines}) == 1  # fixed-width columns
+    slim = lines[1 + [r["atlas"] for r in rows].index("slim")].split()
+    assert float(slim[1]) == pytest.approx(rows[2]["E_a"], abs=1e-4) and slim[-1] == f"{rows[2]['utilization']:.1%}"
+
+
+class _Records:
+    """A dataset stand-in: ``records[i].category / .name`` and ``[i]["points"]``, as ShapeNetDataset gives."""
+
+    def __init__(self, categories):
+        from types import SimpleNamespace
+
+        self.records = [SimpleNamespace(category=c, name=f"{c}_{i}") for i, c in enumerate(categories)]
+        self.points = torch.rand(len(categories), 300, 3, generator=torch.Generator().manual_seed(0)) - 0.5
+
+    def __len__(self):
+        return len(self.records)
+
+    def __getitem__(self, i):
+        return {"points": self.points[i]}
+
+
+class _FlatRectangles(AtlasNet):
+    """Whatever the shape, patch k decodes uv to the flat rectangle (2u + 3k, v, 0): the decoded UVs stretch every
+    triangle by exactly 2 in one direction and keep areas equal, and an isometric flattening exists."""
+
+    def __init__(self, n_patches=2):
+        super().__init__(preset("laptop", n_patches=n_patches, latent_dim=8, decoder_widths=(8,)))
+        self.decoder = None
+        self.eval()
+
+    def decode(self, latent, samples):
+        patch = torch.arange(samples.shape[1], dtype=samples.dtype).view(1, -1, 1)  # [1, K, P] with samples
+        u, v = samples[..., 0], samples[..., 1]
+        rect = torch.stack([2 * u + 3.0 * patch, v, torch.zeros_like(u)], dim=-1)
+        return rect.expand(latent.shape[0], *rect.shape[1:])
+
+
+def test_distortion_study_measures_the_decoded_atlas_and_slim_removes_a_known_stretch():
+    data = _Records(["car", "chair", "car"])
+    seen = []
+    rows = P.distortion_study(_FlatRectangles(), data, resolution=6, max_iterations=50, shapes=[0, 2],
+                              progress=lambda shapes: seen.append(list(shapes)) or shapes)
+    assert seen == [[0, 2]] and [r["name"] for r in rows] == ["car_0", "car_2"]
+    for r in rows:
+        assert r["atlasnet_E_s"] == pytest.approx(2.0) and r["atlasnet_E_a"] == pytest.approx(1.0)
+        assert r["atlasnet_scaled_E_s"] == pytest.approx(2.0)  # a scale per chart cannot undo a stretch
+        assert r["slim_E_s"] < 1.01 and r["slim_E_a"] < 1.01
+        assert r["xatlas_E_s"] < 1.01 and r["xatlas_folded"] == 0
+        assert r["atlasnet_charts"] == 2 and r["degenerate"] == 0
+        assert 0 < r["slim_utilization"] <= 1 and 0 < r["xatlas_utilization"] <= 1
+    with pytest.raises(ValueError, match="square patches"):
+        P.distortion_study(_random_sphere_model(), data, resolution=6)
+
+
+def _random_sphere_model():
+    torch.manual_seed(0)
+    return AtlasNet(preset("laptop", template="sphere", n_patches=1, latent_dim=8, decoder_widths=(8,))).eval()
+
+
+def _study_row(category, name, e_a, e_s, xatlas_charts=50, mirrored=25):
+    return {"category": category, "name": name, "degenerate": 1, "atlasnet_charts": 25,
+            "xatlas_charts": xatlas_charts, "xatlas_mirrored": mirrored, "xatlas_folded": 2,
+            "slim_utilization": 0.5, "xatlas_utilization": 0.6, "slim_seconds": 1.0,
+            **{f"{layout}_{m}": {"E_a": e_a, "E_s": e_s}[m] + k
+               for k, layout in enumerate(P.LAYOUT_LABELS) for m in ("E_a", "E_s")}}
+
+
+def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
+    rows = [_study_row("car", "a", 2.0, 3.0), _study_row("car", "b", 3.0, 5.0, 100, 25),
+            _study_row("bench", "c", 1.0, 1.0)]
+    text = P.format_distortion_study(rows, paper={"inferred atlas": (1.9004, 6.1613)})
+    lines = text.splitlines()
+    assert lines[0].startswith("3 shapes, 3 degenerate 3D triangles in total") and "chart: 6;" in lines[0]
+    assert "xatlas: 67 charts per shape on average (min 50, max 100), 42% of them mirrored; AtlasNet: 25." in lines[1]
+    by_label = {line[:24].strip(): line[24:].split() for line in lines if line[:24].strip()}
+    assert by_label["paper, inferred atlas"] == ["1.9004", "6.1613"]
+    # layout k adds k to every value of _study_row: the mean of (2, 3, 1) + k and of (3, 5, 1) + k
+    for k, label in enumerate(P.LAYOUT_LABELS.values()):
+        assert by_label[label] == [f"{2 + k:.4f}", f"{3 + k:.4f}"]
+    first = lines.index("per category (mean over its shapes):") + 2
+    cats = {line.split()[0]: line.split()[1:] for line in lines[first:]}
+    assert list(cats) == ["bench", "car"]
+    # n, then the means of AtlasNet's E_a and E_s, SLIM's E_a and E_s, xatlas's E_s
+    assert cats["car"] == ["2", "2.5000", "4.0000", "4.5000", "6.0000", "7.0000"]
+    default = P.format_distortion_study(rows)  # the paper's two rows of section 4.4
+    assert "paper, optimised" in default and "1.0016" in default
+    with pytest.raises(ValueError, match="no rows"):
+        P.format_distortion_study([])

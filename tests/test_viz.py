@@ -324,3 +324,20 @@ def test_checker_colors_alternate_over_the_unit_square():
     assert rgb.tolist() == [[1, 2, 3], [9, 8, 7], [1, 2, 3], [9, 8, 7]]
     with pytest.raises(ValueError, match="uv must be \\[n, 2\\]"):
         viz.checker_colors(np.zeros((3, 3)))
+
+
+def test_draw_uv_fills_each_uv_triangle_with_its_colour():
+    import matplotlib.pyplot as plt
+
+    uv = np.array([[0.1, 0.1], [0.9, 0.1], [0.1, 0.9], [0.9, 0.9]])
+    F = np.array([[0, 1, 2], [1, 3, 2]])
+    fig, ax = plt.subplots()
+    try:
+        collection = viz.draw_uv(ax, uv, F, np.array([[255, 0, 0], [0, 0, 255]], np.uint8), title="two")
+        np.testing.assert_allclose(collection.get_facecolors()[:, :3], [[1, 0, 0], [0, 0, 1]])
+        assert [np.asarray(p.vertices[:3]).tolist() for p in collection.get_paths()] == uv[F].tolist()
+        assert ax.get_xlim() == (0.0, 1.0) and ax.get_ylim() == (0.0, 1.0) and ax.get_title() == "two"
+        with pytest.raises(ValueError, match=r"face_colors must be \[2, 3\] or \[2, 4\]"):
+            viz.draw_uv(ax, uv, F, np.zeros((4, 3)))
+    finally:
+        plt.close(fig)

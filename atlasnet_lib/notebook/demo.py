@@ -17,21 +17,11 @@ import numpy as np
 import torch
 
 from ..data.paths import atomic_write
-from ..fitting import FitConfig, fit_surface
+from ..fitting import FitConfig, fit_surface, target_points
 from ..losses import chamfer_distance
 from ..meshing import grid_mesh, patch_colors, save_mesh
 
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
-
-
-def load_target_points(mesh_path: str | Path, n_points: int, seed: int) -> np.ndarray:
-    """Points sampled uniformly on a mesh's surface, normalised to the unit ball (the official UnitBall)."""
-    from ..data import load_mesh, normalization_params, sample_surface
-
-    mesh = load_mesh(mesh_path)  # one InputError naming the file and the problem
-    points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))
-    center, scale = normalization_params(points, "UnitBall")
-    return ((points - center) / scale).astype(np.float32)
 
 
 def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float],
@@ -75,12 +65,12 @@ def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig
     out = Path(out)
     shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE
     started = time.process_time()
-    target = load_target_points(shape_path, n_target, config.seed)
+    target = target_points(shape_path, n_target, config.seed)
     fitted = fit_surface(target, config, progress=progress)
     V, F, patch_ids = grid_mesh(fitted, config.template, config.n_patches, mesh_points)
     # Evaluation on regular grid samples (paper: "sampling points regularly on a grid ... yields better
     # performance") against fresh target points the fit never saw.
-    fresh = load_target_points(shape_path, n_target, config.seed + 1)
+    fresh = target_points(shape_path, n_target, config.seed + 1)
     Vg, _, _ = grid_mesh(fitted, config.template, config.n_patches, 2500)
     cd = chamfer_distance(torch.from_numpy(Vg)[None], torch.from_numpy(fresh)[None]).loss.item()
     mesh_path = save_mesh(out / "fitted_patches.ply", V, F, patch_colors(patch_ids))

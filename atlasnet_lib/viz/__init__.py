@@ -1,7 +1,7 @@
 """Every picture of the project: one camera and light (:mod:`.camera`), the ray-caster (:mod:`.raycast`, also the
-single-view training renders), matplotlib 3D panels in the same frame and views (:mod:`.mpl`), image grids
-(:mod:`.grid`). The k3d viewer (:mod:`atlasnet_lib.viewer`) places its camera and draws its static pictures with
-these.
+single-view training renders), matplotlib 3D panels in the same frame and views (:mod:`.mpl`), flat UV layouts
+(:mod:`.uv`), image grids (:mod:`.grid`). The k3d viewer (:mod:`atlasnet_lib.viewer`) places its camera and draws
+its static pictures with these.
 
     from atlasnet_lib.viz import image_grid, render_mesh, render_points
     fig = image_grid([render_mesh(V, F, patch_colors(ids)), render_points(points)], ["mesh", "points"])
@@ -14,7 +14,8 @@ from .colors import checker_colors
 from .grid import crop, image_grid, mosaic
 from .mpl import draw_mesh, draw_points, frame, set_view, to_axes
 from .raycast import render_mesh, render_points, render_textured, render_views
+from .uv import draw_uv
 
 __all__ = ["AZIMUTH", "ELEVATION", "camera_frame", "view_direction", "shade", "render_mesh", "render_points",
            "render_textured", "render_views", "draw_mesh", "draw_points", "frame", "set_view", "to_axes",
-           "image_grid", "mosaic", "crop", "checker_colors"]
+           "image_grid", "mosaic", "crop", "checker_colors", "draw_uv"]
