@@ -211,8 +211,10 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     call: the codes are one [chunk, L] tensor, the decoder copies one stack of weights evaluated with
     ``torch.func.vmap``, and the loss is the sum of the per-shape Chamfer distances, whose gradient with respect to
     one shape's code or decoder copy is that shape's own. Adam acts element-wise, so the result equals the
-    one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it), in a fraction of
-    the time on a CPU, where a single shape's small matmuls leave the cores idle. ``seconds`` of each result is the
+    one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it; under bf16 autocast
+    the rounding differs more, the fits are equally good). Measured on 2 CPU cores with the 25-patch network, 8
+    shapes x 50 steps: 1.4x faster than one by one for ``"latent"`` (0.44 vs 0.61 s per shape), no faster for
+    ``"latent+decoder"`` (0.78 vs 0.74 s: there the per-point work dominates). ``seconds`` of each result is the
     chunk's wall time divided among its shapes. Shapes with different point counts are batched by count.
     The Points baseline has no template to vmap over: its shapes are refined one by one (same results).
     """
