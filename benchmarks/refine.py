@@ -2,6 +2,7 @@
 
     python benchmarks/refine.py objects     # ae_25patches on the 26 CC0 test shapes -> benchmarks/refine/objects.json
     python benchmarks/refine.py humans      # humans_ref_human, correspondences on the 100 test pairs -> humans.json
+    python benchmarks/refine.py batched     # refine_many vs refine one by one, 8 test shapes -> batched.json
     python benchmarks/refine.py --plot      # benchmarks/refine.png from the JSONs
 
 Fair measurement: the refinement sees the encoder's 2,500 input points of a shape; every Chamfer printed here is
@@ -66,22 +67,10 @@ def objects(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
             rows[name].append(r.held_out[-1][1])
             seconds[name].append(r.seconds)
             curves[name].append(r.held_out)
-    # The same refinements with every shape in one batch (refine_many): the same per-shape fits, shared calls.
-    points = torch.stack([ds[i]["points"] for i in range(n)])
-    held = [torch.from_numpy(ds.held_out_points(i)) for i in range(n)]
-    batched = {}
-    for name, config in VARIANTS.items():
-        t = time.perf_counter()
-        results = refine_many(model, points, config, progress=True)
-        elapsed = time.perf_counter() - t
-        cd = [chamfer_distance(r.points()[None], h[None]).loss.item() for r, h in zip(results, held)]
-        batched[name] = {"chamfer_x1e3": round(float(np.mean(cd)) * 1e3, 3),
-                         "seconds_per_shape": round(elapsed / n, 2)}
     record = {
         "checkpoint": checkpoint, "n_shapes": n, "split": "test (CC0 objects)", "torch_threads": torch.get_num_threads(),
         "chamfer_x1e3": {k: round(float(np.mean(v)) * 1e3, 3) for k, v in rows.items()},
         "seconds_per_shape": {k: round(float(np.mean(v)), 2) for k, v in seconds.items()},
-        "refine_many": batched,
         "configs": {k: vars(c) for k, c in VARIANTS.items()},
         "curves": {k: {"steps": [s for s, _ in c[0]],
                        "chamfer_x1e3": [round(float(np.mean([cv[j][1] for cv in c])) * 1e3, 4)
@@ -122,6 +111,36 @@ def humans(n_pairs: int, checkpoint: str = "humans_ref_human") -> dict:
     return record
 
 
+def batched(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
+    """``refine_many`` (all shapes in shared network calls) against ``refine`` one shape at a time: wall seconds per
+    shape and the held-out Chamfer of each, on the first ``n_shapes`` test shapes (default 8)."""
+    from atlasnet_lib.data import ShapeNetDataset, preprocess_objects
+
+    preprocess_objects()
+    model, cfg = load_model(CHECKPOINTS / f"{checkpoint}.pt")
+    ds = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
+    n = min(n_shapes or 8, len(ds))
+    points = torch.stack([ds[i]["points"] for i in range(n)])
+    held = [torch.from_numpy(ds.held_out_points(i)) for i in range(n)]
+    out = {}
+    for name, config in VARIANTS.items():
+        t = time.perf_counter()
+        alone = [refine(model, p, config, progress=False) for p in points]
+        t_alone = time.perf_counter() - t
+        t = time.perf_counter()
+        together = refine_many(model, points, config, progress=False)
+        t_together = time.perf_counter() - t
+        cd = {k: round(float(np.mean([chamfer_distance(r.points()[None], h[None]).loss.item()
+                                      for r, h in zip(rs, held)])) * 1e3, 3)
+              for k, rs in (("refine", alone), ("refine_many", together))}
+        out[name] = {"seconds_per_shape": {"refine": round(t_alone / n, 3), "refine_many": round(t_together / n, 3)},
+                     "speedup": round(t_alone / t_together, 2), "chamfer_x1e3": cd}
+    record = {"checkpoint": checkpoint, "n_shapes": n, "torch_threads": torch.get_num_threads(), "variants": out,
+              "configs": {k: vars(c) for k, c in VARIANTS.items()}}
+    _write("batched", record)
+    return record
+
+
 def plot() -> Path:
     import matplotlib
 
@@ -148,8 +167,8 @@ def plot() -> Path:
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("part", nargs="?", choices=["objects", "humans"])
-    p.add_argument("--shapes", type=int, default=None, help="objects: only the first N test shapes")
+    p.add_argument("part", nargs="?", choices=["objects", "humans", "batched"])
+    p.add_argument("--shapes", type=int, default=None, help="objects / batched: only the first N test shapes")
     p.add_argument("--pairs", type=int, default=100, help="humans: ordered test pairs")
     p.add_argument("--plot", action="store_true")
     args = p.parse_args()
@@ -157,6 +176,8 @@ if __name__ == "__main__":
         objects(args.shapes)
     elif args.part == "humans":
         humans(args.pairs)
+    elif args.part == "batched":
+        batched(args.shapes)
     if args.plot:
         plot()
     if not args.part and not args.plot:
