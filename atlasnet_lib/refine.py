@@ -213,9 +213,10 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     one shape's code or decoder copy is that shape's own. Adam acts element-wise, so the result equals the
     one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it; under bf16 autocast
     the rounding differs more, the fits are equally good). Measured on 2 CPU cores with the 25-patch network, 8
-    shapes x 50 steps: 1.4x faster than one by one for ``"latent"`` (0.44 vs 0.61 s per shape), no faster for
-    ``"latent+decoder"`` (0.78 vs 0.74 s: there the per-point work dominates). ``seconds`` of each result is the
-    chunk's wall time divided among its shapes. Shapes with different point counts are batched by count.
+    shapes x 200 steps (``benchmarks/refine.py batched``): 1.33x faster than one by one for ``"latent"`` (1.89 vs
+    2.51 s per shape), 1.04x for ``"latent+decoder"`` (3.27 vs 3.40 s: there the per-point work dominates).
+    ``seconds`` of each result is the chunk's wall time divided among its shapes. Shapes with different point
+    counts are batched by count.
     The Points baseline has no template to vmap over: its shapes are refined one by one (same results).
     """
     if not isinstance(model, (AtlasNet, PointsBaseline)):
