@@ -115,6 +115,16 @@ def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
     return torch.from_numpy(points.astype(np.float32)).to(device)
 
 
+def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineConfig, hint: str) -> torch.Tensor:
+    """The starting code [1, L]: the encoder's code of ``n_input_points`` of ``target`` drawn with ``config.seed``
+    (the same draw for :func:`refine` and :func:`refine_many`, so both start from the same code)."""
+    if model.cfg.encoder != "pointnet":
+        raise ValueError(f"a single-view network encodes images: pass {hint}")
+    idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
+    with torch.no_grad(), _evaluating(model), autocast(model.cfg, target.device):
+        return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
+
+
 def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
            progress: bool | None = None, held_out=None, held_out_every: int = 25) -> Refined:
     """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
@@ -137,12 +147,8 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     check = None if held_out is None else _check_points(held_out, model)[None]
     if held_out_every < 1:
         raise ValueError(f"refine: held_out_every must be >= 1, got {held_out_every}")
-    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
-        if latent is None:
-            if model.cfg.encoder != "pointnet":
-                raise ValueError("a single-view network encodes images: pass latent=model.encoder(image)")
-            idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
-            latent = model.encoder(target[idx[:model.cfg.n_input_points].to(device)][None])
+    if latent is None:
+        latent = _encoder_code(model, target, config, "latent=model.encoder(image)")
     start = latent.detach().float().clone().to(device)
     if start.shape != (1, model.cfg.latent_dim):
         raise ValueError(f"refine: latent must be [1, {model.cfg.latent_dim}], got {tuple(start.shape)}")
@@ -258,16 +264,8 @@ def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineCo
     device = targets[0].device
     S = len(targets)
     target = torch.stack(targets)  # [S, N, 3]
-    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
-        codes = []
-        for t, z in zip(targets, starts):
-            if z is None:
-                if model.cfg.encoder != "pointnet":
-                    raise ValueError("a single-view network encodes images: pass latents=model.encoder(images)")
-                # the same input subsample refine() draws, so each shape starts from refine()'s code
-                idx = torch.randperm(len(t), generator=torch.Generator().manual_seed(config.seed))
-                z = model.encoder(t[idx[:model.cfg.n_input_points].to(device)][None])
-            codes.append(z.to(device))
+    codes = [_encoder_code(model, t, config, "latents=model.encoder(images)") if z is None else z.to(device)
+             for t, z in zip(targets, starts)]
     code = torch.nn.Parameter(torch.cat(codes).float().clone())
     refine_decoder = config.what == "latent+decoder"
     decoder = model.decoder
