@@ -69,6 +69,10 @@ class AtlasNetConfig:
     precision: str = "fp32"  # "bf16": networks under torch.autocast(bfloat16); Chamfer and loss stay float32
     anisotropic_scaling: bool = False  # official augmentation of training shapes: per-axis scale in [0.75, 1.25]
     random_flips: bool = False  # official augmentation: X and Z each mirrored with probability 1/2
+    # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
+    # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
+    # (momentum 0.1) remember ~10 batches, noise that shows at test time (reference human: 8.57 -> 7.97).
+    bn_recalibration: int = 0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -107,7 +111,7 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.lr <= 0:
             raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
-        for name in ("steps", "warmup_steps", "train_points"):
+        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.lr_final <= 1:

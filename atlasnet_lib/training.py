@@ -151,6 +151,51 @@ def _set_train(model: torch.nn.Module, frozen: bool) -> None:
 
 
 @torch.no_grad()
+def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, batches: int,
+                           device: str | torch.device = "cpu", frozen_decoder: bool = False) -> int:
+    """Precise batch-norm: reset the running statistics of every trained batch-norm layer and re-estimate them as
+    plain means over ``batches`` training batches (the inputs training sees, under its precision) at the current
+    weights; returns the number of batches used. A frozen decoder keeps its statistics.
+
+    Why: the running averages (momentum 0.1) are dominated by the last ~10 batches; at batch 8 that is ~80 shapes
+    seen at slightly older weights, and the noise shows as test-error jitter between evaluations.
+    """
+    device = torch.device(device)
+    net = model.module if hasattr(model, "module") else model
+    skip = set(net.decoder.modules()) if frozen_decoder and hasattr(net, "decoder") else set()
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) and m not in skip]
+    if not norms or batches <= 0:
+        return 0
+    saved = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over the batches below
+    _set_train(net, frozen_decoder)
+    gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + 999_983)
+    used, epoch = 0, 0
+    try:
+        while used < batches:
+            n_before = used
+            for batch in _loader(dataset, cfg, 10_000 + epoch, True, 0, 1):
+                batch = _train_slice(batch, cfg)
+                with autocast(cfg, device):
+                    predict_points(net, model_inputs(batch, cfg, device), cfg, generator=gen,
+                                   n_points=cfg.train_generated_points)
+                used += 1
+                if used >= batches:
+                    break
+            if used == n_before:
+                raise InputError(f"recalibrate_batch_norm: no batch of {cfg.batch_size} in a dataset of "
+                                 f"{len(dataset)} items")
+            epoch += 1
+    finally:
+        for m, momentum in zip(norms, saved):
+            m.momentum = momentum
+        net.eval()
+    return used
+
+
+@torch.no_grad()
 def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str | torch.device = "cpu",
              n_points: int | None = None, threshold: float = 0.001) -> dict:
     """Mean Chamfer (paper convention, squared, mean both ways) and F-score over ``dataset``, regular sampling.
@@ -287,13 +332,15 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             loss_sum += loss.item()
             n_batches += 1
             bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
+        last_epoch = epoch + 1 == n_epochs
+        if last_epoch and cfg.bn_recalibration:
+            recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
         if world > 1:  # the logged training loss is the mean over every process's batches
             totals = torch.tensor([loss_sum, float(n_batches)], dtype=torch.float64)
             dist.all_reduce(totals)
             loss_sum, n_batches = totals[0].item(), int(totals[1].item())
         row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"],
                "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": time.process_time() - started}
-        last_epoch = epoch + 1 == n_epochs
         evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
         if evaluated:
             metrics = evaluate(model.module if world > 1 else model, test_set, cfg, device)

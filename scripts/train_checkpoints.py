@@ -22,6 +22,12 @@ REPO = repo_root()
 # The humans: the preset on the 2,250 training bodies (no augmentation: they are many), for 16,000 steps -- at
 # 8,000 the test curves of all three templates were still falling (reference human 10.1 x10^4, recipe study).
 HUMANS: list[str] = ["--set", "steps=16000"]
+# The two one-patch templates that the paper compares (reference human vs sphere): 20,000 steps (~28 CPU-minutes,
+# inside the 30-minute budget) and precise batch-norm statistics at the end. The reference human's last evaluations
+# of a 20,000-step run jittered 8.17 / 8.28 / 8.57 x10^4 with the running statistics; re-estimated over 300
+# training batches the same weights measured 7.97 (runs/exp_ref_human_20k). 25 patches stay at 16,000 steps:
+# 20,000 of its steps would cost ~31 CPU-minutes.
+HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibration=300"]
 # The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap (recipe study).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true"]
 # Table 1 at one CPU budget (~10 CPU-minutes, what 8,000 AtlasNet steps cost): the Points baseline's step costs
@@ -52,9 +58,9 @@ CHECKPOINTS = {
                                   "checkpoints/laptop/ae_25patches.pt"]),
     "svr_points": ("objects", ["--set", "encoder=resnet18", "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),
-    "humans_sphere": ("humans", HUMANS + ["--set", "template=sphere", "--set", "n_patches=1"]),
+    "humans_sphere": ("humans", HUMANS_ONE_PATCH + ["--set", "template=sphere", "--set", "n_patches=1"]),
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
-    "humans_ref_human": ("humans", HUMANS + ["--set", "template=mesh", "--set", "template_mesh=human",
+    "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
     "ae_25patches_no_chair": ("objects", [*AUGMENT, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),

@@ -169,3 +169,37 @@ def test_single_view_fine_tuning_starts_from_the_frozen_stage_and_trains_the_dec
     with pytest.raises(CheckpointError, match="n_patches"):
         train(tiny(encoder="resnet18", image_size=32, n_patches=3), Blobs(8, 0), None,
               init_from=tmp_path / "svr" / "checkpoint.pt", progress=False)
+
+
+def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batches():
+    from atlasnet_lib.training import _loader, _train_slice, model_inputs, recalibrate_batch_norm
+    from atlasnet_lib.models import build_model
+
+    cfg = tiny(precision="fp32")
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    data = Blobs(12, 0)
+    bn = model.encoder.point_bns[0]
+    bn.running_mean.fill_(5.0)  # stale statistics that the recalibration must replace, not blend in
+    used = recalibrate_batch_norm(model, data, cfg, batches=5)
+    assert used == 5 and not model.training and bn.momentum == 0.1
+    # the same 5 batches (3 per pass over 12 shapes): the first layer's input mean, averaged over batches
+    means = []
+    for epoch in (10_000, 10_001):
+        for batch in _loader(data, cfg, epoch, True, 0, 1):
+            x = model_inputs(_train_slice(batch, cfg), cfg, torch.device("cpu")).reshape(-1, 3)
+            means.append(model.encoder.point_layers[0](x).mean(0))
+    expected = torch.stack(means[:5]).mean(0)
+    torch.testing.assert_close(bn.running_mean, expected.detach(), rtol=1e-4, atol=1e-5)
+
+
+def test_training_with_bn_recalibration_is_deterministic_and_changes_only_the_statistics(tmp_path):
+    cfg = tiny(epochs=2, bn_recalibration=4)
+    a = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "a", progress=False)
+    b = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "b", progress=False)
+    plain = train(cfg.replace(bn_recalibration=0), Blobs(12, 0), Blobs(4, 1), tmp_path / "c", progress=False)
+    assert a.history[-1]["test_chamfer"] == b.history[-1]["test_chamfer"]
+    sa, sp = a.model.state_dict(), plain.model.state_dict()
+    stats = {k for k in sa if k.endswith(("running_mean", "running_var"))}
+    assert stats and all(torch.equal(sa[k], sp[k]) for k in sa if k not in stats and not k.endswith("num_batches_tracked"))
+    assert any(not torch.equal(sa[k], sp[k]) for k in stats)
