@@ -395,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("--only", default=None, help="comma-separated notebook numbers, e.g. 01,03 (default: all)")
     nb.add_argument("--quick", action="store_true", help="ATLASNET_QUICK=1: smaller runs, every cell executed")
     nb.add_argument("--timeout", type=_positive(int), default=1800, help="seconds allowed per cell")
+    nb.add_argument("--jobs", type=_positive(int), default=min(2, os.cpu_count() or 1),
+                    help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
+                         "machine has 2 cores or more: one notebook alone leaves the second core idle most of the time)")
 
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
     d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
@@ -411,7 +414,7 @@ def cmd_notebooks(args) -> dict:
     from .notebook.sequence import run_sequence
 
     only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
-    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout)
+    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs)
     print(f"executed notebooks and figures in {Path(args.out).resolve()}")
     return summary
 

@@ -73,6 +73,10 @@ class AtlasNetConfig:
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (reference human: 8.57 -> 7.97).
     bn_recalibration: int = 0
+    # Single view from an auto-encoder (decoder_from): "chamfer" trains the image encoder through the frozen decoder
+    # (the paper, section 3.2); "latent" regresses the auto-encoder's own code of each training shape (its PointNet,
+    # frozen) by mean squared error, so the image codes stay on the auto-encoder's latent manifold.
+    svr_loss: str = "chamfer"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -85,6 +89,7 @@ class AtlasNetConfig:
             "output_activation": (self.output_activation, ("tanh", "none")),
             "lr_schedule": (self.lr_schedule, ("multistep", "cosine")),
             "precision": (self.precision, ("fp32", "bf16")),
+            "svr_loss": (self.svr_loss, ("chamfer", "latent")),
         }
         for name, (value, allowed) in checks.items():
             if value not in allowed:
@@ -118,6 +123,9 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
         if self.train_points and self.train_points < self.n_patches:
             raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}")
+        if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
+            raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it needs "
+                             f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
         if self.encoder == "resnet18" and (self.anisotropic_scaling or self.random_flips):
             raise ValueError("AtlasNetConfig: shape augmentation (anisotropic_scaling, random_flips) with the "
                              "single-view encoder would change the target without changing the render")

@@ -303,11 +303,13 @@ class AtlasNet(nn.Module):
                          grid.reshape(-1, d).astype(np.float32), self.cfg.template)
 
     def forward(self, inputs: torch.Tensor, samples: torch.Tensor | None = None,
-                generator: torch.Generator | None = None) -> torch.Tensor:
+                generator: torch.Generator | None = None, with_latent: bool = False):
+        """Decoded points [B, K, P, 3]; with ``with_latent``, (points, latent codes [B, L])."""
         latent = self.encoder(inputs)
         if samples is None:
             samples = self.sample_template(latent.shape[0], generator=generator)
-        return self.decoder(samples, latent)
+        out = self.decoder(samples, latent)
+        return (out, latent) if with_latent else out
 
 
 class PointsBaseline(nn.Module):

@@ -78,18 +78,21 @@ def target_points(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> tor
 
 
 def predict_points(model: torch.nn.Module, inputs: torch.Tensor, cfg: AtlasNetConfig, regular: bool = False,
-                   n_points: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Generated points [B, N, 3] (or [B, N, 6]); ``regular`` samples the template on its regular grid."""
+                   n_points: int | None = None, generator: torch.Generator | None = None,
+                   with_latent: bool = False):
+    """Generated points [B, N, 3] (or [B, N, 6]); ``regular`` samples the template on its regular grid.
+    ``with_latent`` (AtlasNet): (points, latent codes [B, L]), from the same forward pass."""
     net = model.module if hasattr(model, "module") else model
     if cfg.model == "points":
         return model(inputs)
     if regular:
         grid, _ = net.template_grid(n_points)
         samples = torch.from_numpy(grid).to(inputs.device).expand(inputs.shape[0], -1, -1, -1)
-        out = model(inputs, samples=samples)
     else:
         samples = net.sample_template(inputs.shape[0], n_points, generator)
-        out = model(inputs, samples=samples)
+    out = model(inputs, samples=samples, with_latent=with_latent)
+    if with_latent:
+        return out[0].reshape(inputs.shape[0], -1, 3), out[1]
     return out.reshape(inputs.shape[0], -1, 3)
 
 
@@ -142,6 +145,21 @@ def _frozen_decoder(model: torch.nn.Module) -> None:
     for p in model.decoder.parameters():
         p.requires_grad_(False)
     model.decoder.eval()
+
+
+def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
+    """The auto-encoder's PointNet, frozen in eval mode: the codes that ``svr_loss="latent"`` regresses."""
+    from .models import build_encoder
+
+    ae_cfg = AtlasNetConfig.from_dict(ae["config"])
+    if ae_cfg.encoder != "pointnet":
+        raise CheckpointError(f"{path}: svr_loss='latent' needs a point-cloud auto-encoder, this one has a "
+                              f"{ae_cfg.encoder} encoder")
+    teacher = build_encoder(ae_cfg)
+    teacher.load_state_dict({k[len("encoder."):]: v for k, v in ae["model"].items() if k.startswith("encoder.")})
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    return teacher.to(device).eval()
 
 
 def _set_train(model: torch.nn.Module, frozen: bool) -> None:
@@ -256,6 +274,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     model = build_model(cfg).to(device)
     frozen = False
     extra = {}
+    teacher = None
     if decoder_from is not None:
         if cfg.model != "atlasnet":
             raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
@@ -272,6 +291,10 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
         if freeze_decoder:
             _frozen_decoder(model)
             frozen = True
+        if cfg.svr_loss == "latent":
+            teacher = _teacher_encoder(ae, decoder_from, device)
+    if cfg.svr_loss == "latent" and teacher is None:
+        raise InputError("svr_loss='latent' regresses an auto-encoder's codes: give the auto-encoder as decoder_from")
     if init_from is not None:
         init = load_checkpoint(init_from, cfg)  # must be the same network
         model.load_state_dict(init["model"])
@@ -312,7 +335,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             train_set.set_epoch(epoch)
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * world + rank)
         _set_train(model.module if world > 1 else model, frozen)
-        loss_sum, n_batches = 0.0, 0
+        loss_sum, mse_sum, n_batches = 0.0, 0.0, 0
         loader = _loader(train_set, cfg, epoch, True, rank, world)
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{n_epochs}", disable=not progress or rank != 0, leave=False)
         for batch in bar:
@@ -323,24 +346,34 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             batch = _train_slice(batch, cfg)
             with autocast(cfg, device):
                 pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen,
-                                      n_points=cfg.train_generated_points)
-            loss = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
+                                      n_points=cfg.train_generated_points, with_latent=teacher is not None)
+            if teacher is None:
+                loss = chamfer = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
+            else:  # the codes are regressed; the Chamfer through the frozen decoder is only logged
+                pred, latent = pred
+                with torch.no_grad():
+                    code = teacher(batch["points"].to(device))
+                    chamfer = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
+                loss = F.mse_loss(latent.float(), code)
+                mse_sum += loss.item()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step += 1
-            loss_sum += loss.item()
+            loss_sum += chamfer.item()
             n_batches += 1
             bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
         last_epoch = epoch + 1 == n_epochs
         if last_epoch and cfg.bn_recalibration:
             recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
         if world > 1:  # the logged training loss is the mean over every process's batches
-            totals = torch.tensor([loss_sum, float(n_batches)], dtype=torch.float64)
+            totals = torch.tensor([loss_sum, mse_sum, float(n_batches)], dtype=torch.float64)
             dist.all_reduce(totals)
-            loss_sum, n_batches = totals[0].item(), int(totals[1].item())
+            loss_sum, mse_sum, n_batches = totals[0].item(), totals[1].item(), int(totals[2].item())
         row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"],
                "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": time.process_time() - started}
+        if teacher is not None:
+            row["train_latent_mse"] = mse_sum / max(1, n_batches)
         evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
         if evaluated:
             metrics = evaluate(model.module if world > 1 else model, test_set, cfg, device)

@@ -2,7 +2,9 @@
 notebook-sequence runner (the README's main job)."""
 
 import json
+import os
 import shlex
+import time
 
 import nbformat
 import numpy as np
@@ -119,6 +121,36 @@ def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_pa
         run_sequence(tmp_path / "out", progress=False, directory=src)
     assert "broken on purpose" in (tmp_path / "out" / "00_fails.ipynb").read_text()
     assert not (tmp_path / "out" / "01_never.ipynb").exists()
+
+
+def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_own_env(tmp_path):
+    src = tmp_path / "nbs"
+    src.mkdir()
+    code = ("import os, time\ntime.sleep(3)\n"
+            "print(os.environ['ATLASNET_OUT'], os.environ['OMP_NUM_THREADS'], os.environ.get('ATLASNET_QUICK'))")
+    for name in ("00_a", "01_b"):
+        _notebook(src / f"{name}.ipynb", code)
+    started = time.time()
+    summary = run_sequence(tmp_path / "out", quick=False, progress=False, directory=src, jobs=2)
+    both = sum(v["seconds"] for v in summary["notebooks"].values())
+    assert time.time() - started < both  # side by side, not one after the other
+    assert summary["jobs"] == 2 and [summary["notebooks"][n]["status"] for n in ("00_a", "01_b")] == ["ok", "ok"]
+    threads = str(max(1, (os.cpu_count() or 1) // 2))
+    for name in ("00_a", "01_b"):
+        text = "".join(o.get("text", "") for o in nbformat.read(tmp_path / "out" / f"{name}.ipynb",
+                                                                as_version=4).cells[0].outputs).split()
+        assert text == [str(tmp_path / "out" / name), threads, "None"]
+
+
+def test_run_sequence_with_two_jobs_reports_the_failing_notebook(tmp_path):
+    src = tmp_path / "nbs"
+    src.mkdir()
+    _notebook(src / "00_ok.ipynb", "print('fine')")
+    _notebook(src / "01_fails.ipynb", "raise RuntimeError('broken on purpose')")
+    with pytest.raises(SequenceError, match="01_fails.ipynb failed"):
+        run_sequence(tmp_path / "out", progress=False, directory=src, jobs=2)
+    assert "broken on purpose" in (tmp_path / "out" / "01_fails.ipynb").read_text()
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_ok"]["status"] == "ok"
 
 
 def _tiny_record(folder, out, data="humans"):

@@ -105,6 +105,38 @@ def test_decoder_from_a_mismatched_autoencoder_is_refused(tmp_path):
               decoder_from=tmp_path / "ae" / "checkpoint.pt", progress=False)
 
 
+def test_single_view_latent_regression_fits_the_autoencoder_codes_and_keeps_the_decoder(tmp_path):
+    from atlasnet_lib.training import _teacher_encoder
+    from atlasnet_lib.checkpoints import load_checkpoint
+
+    train(tiny(epochs=3), Blobs(8, 0), None, tmp_path / "ae", progress=False)
+    ae_path = tmp_path / "ae" / "checkpoint.pt"
+    cfg = tiny(encoder="resnet18", image_size=32, epochs=12, lr=3e-3, lr_steps=(), svr_loss="latent")
+    svr = train(cfg, Blobs(8, 0), Blobs(4, 1), tmp_path / "svr", decoder_from=ae_path, progress=False)
+    mse = [r["train_latent_mse"] for r in svr.history]
+    assert mse[-1] < 0.5 * mse[0]
+    assert {"train_chamfer", "test_chamfer"} <= set(svr.history[-1])  # Chamfer through the frozen decoder, logged
+    ae = load_checkpoint(ae_path)
+    for k, v in svr.model.decoder.state_dict().items():
+        assert torch.equal(v, ae["model"]["decoder." + k])
+    # the regressed targets are the auto-encoder's codes of the training shapes
+    teacher = _teacher_encoder(ae, ae_path, torch.device("cpu"))
+    batch = torch.utils.data.default_collate([Blobs(8, 0)[i] for i in range(8)])
+    with torch.no_grad():
+        err = torch.nn.functional.mse_loss(svr.model.eval().encoder(batch["image"]), teacher(batch["points"]))
+    assert err.item() < mse[0]
+
+
+def test_latent_regression_without_an_autoencoder_is_refused():
+    with pytest.raises(ValueError, match="resnet18"):
+        tiny(svr_loss="latent")
+    from atlasnet_lib.checks import InputError
+
+    with pytest.raises(InputError, match="decoder_from"):
+        train(tiny(encoder="resnet18", image_size=32, epochs=1, svr_loss="latent"), Blobs(8, 0), None,
+              progress=False)
+
+
 def test_checkpoint_from_another_config_names_the_differing_fields(tmp_path):
     train(tiny(epochs=1), Blobs(8, 0), None, tmp_path, progress=False)
     other = tiny(n_patches=5, latent_dim=64, decoder_widths=(64, 16))

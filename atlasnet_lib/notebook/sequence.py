@@ -87,60 +87,104 @@ def _figures(nb, name: str, out: Path) -> list[str]:
 
 
 def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | None = None, quick: bool = False,
-                 timeout: int = 1800, progress: bool = True, directory: Path = NOTEBOOK_DIR) -> dict:
-    """Execute the notebooks in order; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}."""
+                 timeout: int = 1800, progress: bool = True, directory: Path = NOTEBOOK_DIR,
+                 jobs: int = 1) -> dict:
+    """Execute the notebooks; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}.
+
+    ``jobs`` > 1 runs that many notebooks at once, each kernel with ``cpu_count // jobs`` threads (the notebooks are
+    independent: each loads what it needs from checkpoints and caches). A notebook's own run is one process most of
+    the time -- meshing, Poisson, Metro and small-batch networks leave the second core idle -- so two at a time fill
+    both cores. The longest notebooks of the previous run (``OUT/summary.json``) start first; the first failure
+    stops new notebooks from starting and is raised when the running ones have finished.
+    """
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    from tqdm.auto import tqdm
+
+    if jobs < 1:
+        raise ValueError(f"run_sequence: jobs must be >= 1, got {jobs}")
+    out = Path(out).resolve()
+    paths = notebook_paths(only, Path(directory))
+    if jobs > 1:
+        paths = sorted(paths, key=lambda p: -_previous_seconds(out).get(p.stem, 0.0))
+    summary: dict = {"quick": quick, "jobs": jobs, "notebooks": {}}
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    ipc_dir = tempfile.mkdtemp(prefix="atlasnet-kernels-")  # short path: a Unix socket's name has ~100 bytes
+    bar = tqdm(total=len(paths), desc="notebooks", disable=not progress)
+    failure = None
+    try:
+        with ThreadPoolExecutor(jobs) as pool:
+            queue = list(enumerate(paths))
+            running: dict = {}
+            while queue or running:
+                while queue and len(running) < jobs and failure is None:
+                    k, path = queue.pop(0)
+                    env = _kernel_env(out / path.stem, quick, threads if jobs > 1 else None)
+                    running[pool.submit(_execute, path, out, env, os.path.join(ipc_dir, f"k{k}"), timeout)] = path
+                if not running:
+                    break
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    path = running.pop(future)
+                    seconds, figures, error = future.result()
+                    summary["notebooks"][path.stem] = {"seconds": seconds, "figures": figures,
+                                                       "status": "error" if error else "ok"}
+                    _write_summary(out, summary)
+                    bar.update()
+                    if error and failure is None:
+                        failure = SequenceError(f"{path.name} failed after {seconds:.0f} s: {error} "
+                                                f"(the executed copy with the traceback: {out / path.name})")
+                    elif progress and not error:
+                        tqdm.write(f"{path.name}: {seconds / 60:.1f} min, {figures} figures")
+    finally:
+        bar.close()
+        shutil.rmtree(ipc_dir, ignore_errors=True)
+    if failure is not None:
+        raise failure
+    return summary
+
+
+def _previous_seconds(out: Path) -> dict:
+    try:
+        return {k: float(v["seconds"]) for k, v in json.loads((out / "summary.json").read_text())["notebooks"].items()}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+def _kernel_env(notebook_out: Path, quick: bool, threads: int | None) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "ATLASNET_QUICK"}
+    env["ATLASNET_OUT"] = str(notebook_out)
+    if quick:
+        env["ATLASNET_QUICK"] = "1"
+    if threads is not None:
+        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env[name] = str(threads)
+    return env
+
+
+def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[float, int, str | None]:
+    """Run one notebook in a fresh kernel; write the executed copy and its figures; (seconds, figures, error)."""
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
-    from tqdm.auto import tqdm
     from traitlets.config import Config
 
-    out = Path(out).resolve()
-    paths = notebook_paths(only, Path(directory))
-    summary: dict = {"quick": quick, "notebooks": {}}
-    env_before = {k: os.environ.get(k) for k in ("ATLASNET_QUICK", "ATLASNET_OUT")}
-    ipc_dir = tempfile.mkdtemp(prefix="atlasnet-kernels-")  # short path: a Unix socket's name has ~100 bytes
+    nb = nbformat.read(path, as_version=4)
+    # Kernel sockets over local IPC, not TCP: nothing listens on the network, and ipykernel's warning about
+    # unencrypted TCP (printed once per notebook) is not there to alarm a reader of the job's log.
+    sockets = Config({"KernelManager": {"transport": "ipc", "ip": ipc}})
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=sockets,
+                            resources={"metadata": {"path": str(path.parent)}})
+    started = time.time()
+    error = None
     try:
-        for path in tqdm(paths, desc="notebooks", disable=not progress):
-            name = path.stem
-            nb = nbformat.read(path, as_version=4)
-            os.environ["ATLASNET_OUT"] = str(out / name)
-            if quick:
-                os.environ["ATLASNET_QUICK"] = "1"
-            else:
-                os.environ.pop("ATLASNET_QUICK", None)
-            # Kernel sockets over local IPC, not TCP: nothing listens on the network, and ipykernel's warning about
-            # unencrypted TCP (printed once per notebook) is not there to alarm a reader of the job's log.
-            ipc = {"transport": "ipc", "ip": os.path.join(ipc_dir, f"k{len(summary['notebooks'])}")}
-            sockets = Config({"KernelManager": ipc})
-            client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=sockets,
-                                    resources={"metadata": {"path": str(path.parent)}})
-            started = time.time()
-            error = None
-            try:
-                client.execute()
-            except CellExecutionError as exc:
-                error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
-            seconds = round(time.time() - started, 1)
-            strip_progress_bars(nb)
-            atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
-            figures = _figures(nb, name, out / "figures")
-            summary["notebooks"][name] = {"seconds": seconds, "figures": len(figures),
-                                          "status": "error" if error else "ok"}
-            _write_summary(out, summary)
-            if error:
-                raise SequenceError(f"{path.name} failed after {seconds:.0f} s: {error} "
-                                    f"(the executed copy with the traceback: {out / path.name})")
-            if progress:
-                tqdm.write(f"{path.name}: {seconds / 60:.1f} min, {len(figures)} figures")
-    finally:
-        shutil.rmtree(ipc_dir, ignore_errors=True)
-        for k, v in env_before.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return summary
+        client.execute(env=env)
+    except CellExecutionError as exc:
+        error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+    seconds = round(time.time() - started, 1)
+    strip_progress_bars(nb)
+    atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
+    return seconds, len(_figures(nb, path.stem, out / "figures")), error
 
 
 def _write_summary(out: Path, summary: dict) -> None:
