@@ -71,11 +71,14 @@ class AtlasNetConfig:
     random_flips: bool = False  # official augmentation: X and Z each mirrored with probability 1/2
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
-    # (momentum 0.1) remember ~10 batches, noise that shows at test time (reference human: 8.57 -> 7.97).
+    # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
+    # 8.57 x10^4 with the running averages, 7.98 re-estimated over 300 batches).
     bn_recalibration: int = 0
     # Single view from an auto-encoder (decoder_from): "chamfer" trains the image encoder through the frozen decoder
-    # (the paper, section 3.2); "latent" regresses the auto-encoder's own code of each training shape (its PointNet,
-    # frozen) by mean squared error, so the image codes stay on the auto-encoder's latent manifold.
+    # (the paper's "Implementation details"); "latent" regresses the auto-encoder's own code of each
+    # training shape (its PointNet, frozen) by mean squared error, so the image codes aim at the auto-encoder's
+    # latent manifold. Measured on the CC0 objects (8,000 steps): test CD 13.39 x10^3 against 13.51 for "chamfer",
+    # no real difference -- the 98 training shapes, not the loss, limit single view here (benchmarks/recipe.py).
     svr_loss: str = "chamfer"
     seed: int = 0
 

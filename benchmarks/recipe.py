@@ -13,7 +13,8 @@ are judged by (``evaluate``: regular grid, 2,500 points, Chamfer x 10^3 for obje
 - the objects panel also draws the *nearest-training-shape* baseline: each test shape's Chamfer to the closest of
   the 98 training shapes, the score of perfect memorisation.
 - ``--from-runs NAME ...`` adds the histories of checkpoint runs (``runs/<name>/history.json``, trained with
-  ``--eval-train``) as rows, so the shipped checkpoints sit on the same axes.
+  ``--eval-train``) as rows, so the shipped checkpoints sit on the same axes; ``EXPERIMENTS`` lists the commands
+  of the other CLI runs added this way (single view from the auto-encoder, checkpoint-length runs).
 
 Each row's result goes to ``benchmarks/recipe/<row>.json`` (command-free: the row's overrides are in it); the
 plot step reads them all. The last printed line is a JSON summary (final train/test Chamfer and CPU-minutes per row).
@@ -76,6 +77,20 @@ ROWS: dict[str, dict] = {
 }
 NOT_CONFIG = ("data", "subset")
 
+# Runs made with the CLI for levers that rows above cannot express (single view from an auto-encoder, checkpoint-
+# length runs), added with --from-runs; their commands, so that each can be made again (1 thread each, two at a time).
+_TRAIN = "python -m atlasnet_lib train --preset laptop --seed 0 --eval-train --quiet"
+_SVR = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches.pt"
+EXPERIMENTS = {
+    "exp_ref_human_20k": f"{_TRAIN} --data humans --out runs/exp_ref_human_20k --eval-every 4 --set steps=20000 "
+                         "--set template=mesh --set template_mesh=human --set n_patches=1 --set template_residual=true",
+    "exp_ae25_24k": f"{_TRAIN} --data objects --out runs/exp_ae25_24k --eval-every 150 --set anisotropic_scaling=true "
+                    "--set random_flips=true --set steps=24000",
+    "exp_svr_wd_w32": f"{_TRAIN} {_SVR} --out runs/exp_svr_wd_w32 --set weight_decay=1e-4 --set resnet_width=32",
+    "exp_svr_latent": f"{_TRAIN} {_SVR} --out runs/exp_svr_latent --set svr_loss=latent",
+    "exp_svr_joint": f"{_TRAIN} {_SVR} --out runs/exp_svr_joint --finetune-decoder",
+}
+
 
 def run_row(name: str, progress: bool) -> dict:
     import torch
@@ -110,7 +125,9 @@ def run_row(name: str, progress: bool) -> dict:
 def from_run(name: str) -> dict:
     """A checkpoint run's history (runs/<name>/history.json) as a study row."""
     history = json.loads((RUNS_DIR / name / "history.json").read_text())
-    record = {"row": f"run_{name}", "spec": {"run": f"runs/{name}"}, "history": history,
+    data = "humans" if "human" in name else "objects"  # the project's run names say which data they trained on
+    spec = {"run": f"runs/{name}", "data": data, **({"command": EXPERIMENTS[name]} if name in EXPERIMENTS else {})}
+    record = {"row": f"run_{name}", "spec": spec, "history": history,
               "cpu_minutes": round(sum(r["cpu_seconds"] for r in history) / 60, 2)}
     OUT.mkdir(exist_ok=True)
     (OUT / f"run_{name}.json").write_text(json.dumps(record, indent=1))
@@ -133,7 +150,7 @@ def retrieval_baseline() -> float:
 
 
 def _scale(record) -> tuple[float, str]:
-    humans = record["spec"].get("data") == "humans" or "humans" in record["row"]
+    humans = record["spec"].get("data", "humans" if "humans" in record["row"] else "objects") == "humans"
     return (1e4, "x10^4") if humans else (1e3, "x10^3")
 
 
@@ -159,8 +176,9 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
     groups = [("over-fit 8 objects", lambda r: r["row"].startswith("o8_") and "humans" not in r["row"]),
               ("over-fit 8 anny bodies", lambda r: r["row"].startswith("o8_humans")),
-              ("objects, whole training split", lambda r: r["row"].startswith(("full_", "run_ae", "run_svr"))),
-              ("humans, whole training split", lambda r: r["row"].startswith("run_humans"))]
+              ("objects, whole training split",
+               lambda r: r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3"),
+              ("humans, whole training split", lambda r: r["row"].startswith("run_") and _scale(r)[1] == "x10^4")]
     fig, axes = plt.subplots(1, len(groups), figsize=(6 * len(groups), 4.6))
     for ax, (title, keep) in zip(axes, groups):
         for r in filter(keep, records):
