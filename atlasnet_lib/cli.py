@@ -398,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("--jobs", type=_positive(int), default=min(2, os.cpu_count() or 1),
                     help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
                          "machine has 2 cores or more: one notebook alone leaves the second core idle most of the time)")
+    nb.add_argument("--threads", type=_positive(int), default=None,
+                    help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
 
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
     d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
@@ -414,7 +416,8 @@ def cmd_notebooks(args) -> dict:
     from .notebook.sequence import run_sequence
 
     only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
-    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs)
+    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs,
+                           threads=args.threads)
     print(f"executed notebooks and figures in {Path(args.out).resolve()}")
     return summary
 

@@ -142,6 +142,25 @@ def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_ow
         assert text == [str(tmp_path / "out" / name), threads, "None"]
 
 
+def test_executed_copies_record_their_time_and_several_jobs_start_the_longest_first(tmp_path):
+    from atlasnet_lib.notebook.sequence import schedule
+
+    src = tmp_path / "nbs"
+    src.mkdir()
+    for name in ("00_a", "01_b", "02_c"):
+        _notebook(src / f"{name}.ipynb", "print(1)")
+    summary = run_sequence(tmp_path / "out", progress=False, directory=src)
+    copy = nbformat.read(tmp_path / "out" / "01_b.ipynb", as_version=4)
+    assert copy.metadata["atlasnet"] == {"seconds": summary["notebooks"]["01_b"]["seconds"], "quick": False}
+    for name, seconds in (("00_a", 1.0), ("01_b", 30.0), ("02_c", 5.0)):  # as if these runs had been saved
+        nb = nbformat.read(src / f"{name}.ipynb", as_version=4)
+        nb.metadata["atlasnet"] = {"seconds": seconds, "quick": False}
+        nbformat.write(nb, src / f"{name}.ipynb")
+    paths = notebook_paths(directory=src)
+    assert [p.stem for p in schedule(paths, 2)] == ["01_b", "02_c", "00_a"]
+    assert schedule(paths, 1) == paths
+
+
 def test_run_sequence_with_two_jobs_reports_the_failing_notebook(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()

@@ -26,7 +26,7 @@ from pathlib import Path
 from ..data.paths import atomic_write
 from .repo import NOTEBOOK_DIR
 
-__all__ = ["notebook_paths", "run_sequence", "strip_progress_bars", "SequenceError"]
+__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "SequenceError"]
 
 
 class SequenceError(RuntimeError):
@@ -88,14 +88,15 @@ def _figures(nb, name: str, out: Path) -> list[str]:
 
 def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | None = None, quick: bool = False,
                  timeout: int = 1800, progress: bool = True, directory: Path = NOTEBOOK_DIR,
-                 jobs: int = 1) -> dict:
+                 jobs: int = 1, threads: int | None = None) -> dict:
     """Execute the notebooks; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}.
 
-    ``jobs`` > 1 runs that many notebooks at once, each kernel with ``cpu_count // jobs`` threads (the notebooks are
+    ``jobs`` > 1 runs that many notebooks at once, each kernel with ``threads`` threads (default: the machine's
+    cores divided among the jobs; ``threads=None`` with one job leaves the kernel's default) (the notebooks are
     independent: each loads what it needs from checkpoints and caches). A notebook's own run is one process most of
     the time -- meshing, Poisson, Metro and small-batch networks leave the second core idle -- so two at a time fill
-    both cores. The longest notebooks of the previous run (``OUT/summary.json``) start first; the first failure
-    stops new notebooks from starting and is raised when the running ones have finished.
+    both cores. The notebooks whose saved copies took longest (``metadata.atlasnet.seconds``) start first;
+    the first failure stops new notebooks from starting and is raised when the running ones have finished.
     """
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
@@ -105,10 +106,10 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
         raise ValueError(f"run_sequence: jobs must be >= 1, got {jobs}")
     out = Path(out).resolve()
     paths = notebook_paths(only, Path(directory))
-    if jobs > 1:
-        paths = sorted(paths, key=lambda p: -_previous_seconds(out).get(p.stem, 0.0))
+    paths = schedule(paths, jobs)
     summary: dict = {"quick": quick, "jobs": jobs, "notebooks": {}}
-    threads = max(1, (os.cpu_count() or 1) // jobs)
+    if threads is None and jobs > 1:
+        threads = max(1, (os.cpu_count() or 1) // jobs)
     ipc_dir = tempfile.mkdtemp(prefix="atlasnet-kernels-")  # short path: a Unix socket's name has ~100 bytes
     bar = tqdm(total=len(paths), desc="notebooks", disable=not progress)
     failure = None
@@ -119,7 +120,7 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
             while queue or running:
                 while queue and len(running) < jobs and failure is None:
                     k, path = queue.pop(0)
-                    env = _kernel_env(out / path.stem, quick, threads if jobs > 1 else None)
+                    env = _kernel_env(out / path.stem, quick, threads)
                     running[pool.submit(_execute, path, out, env, os.path.join(ipc_dir, f"k{k}"), timeout)] = path
                 if not running:
                     break
@@ -144,11 +145,19 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     return summary
 
 
-def _previous_seconds(out: Path) -> dict:
+def schedule(paths: list[Path], jobs: int) -> list[Path]:
+    """The order notebooks start in: as given for one job; longest recorded run first for several, so that the
+    long ones do not start last and leave a core idle at the end."""
+    return list(paths) if jobs <= 1 else sorted(paths, key=lambda p: -_recorded_seconds(p))
+
+
+def _recorded_seconds(path: Path) -> float:
+    """How long the saved copy of a notebook took when this runner executed it (``metadata.atlasnet.seconds``,
+    which :func:`_execute` writes into every executed copy; 0 when absent)."""
     try:
-        return {k: float(v["seconds"]) for k, v in json.loads((out / "summary.json").read_text())["notebooks"].items()}
+        return float(json.loads(Path(path).read_text())["metadata"]["atlasnet"]["seconds"])
     except (OSError, ValueError, KeyError, TypeError):
-        return {}
+        return 0.0
 
 
 def _kernel_env(notebook_out: Path, quick: bool, threads: int | None) -> dict:
@@ -183,6 +192,8 @@ def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[
         error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
     seconds = round(time.time() - started, 1)
     strip_progress_bars(nb)
+    # the schedule of the next run with jobs > 1 (longest first) reads this from the saved copy
+    nb.metadata["atlasnet"] = {"seconds": seconds, "quick": env.get("ATLASNET_QUICK") == "1"}
     atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
     return seconds, len(_figures(nb, path.stem, out / "figures")), error
 
