@@ -112,15 +112,27 @@ def test_run_sequence_kernels_use_local_sockets_and_print_no_tcp_warning(tmp_pat
     assert "without encryption" not in capfd.readouterr().err
 
 
-def test_run_sequence_stops_at_a_failing_notebook_and_keeps_its_traceback(tmp_path):
+def _sources(tmp_path, cells: dict):
+    """A folder of one-cell notebooks: {name: code}."""
     src = tmp_path / "nbs"
     src.mkdir()
-    _notebook(src / "00_fails.ipynb", "raise RuntimeError('broken on purpose')")
-    _notebook(src / "01_never.ipynb", "print('should not run')")
+    for name, code in cells.items():
+        _notebook(src / f"{name}.ipynb", code)
+    return src
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_run_sequence_reports_the_failing_notebook_and_keeps_its_traceback(tmp_path, jobs):
+    # one job: the failure stops the sequence; two: the notebook beside it still finishes
+    src = _sources(tmp_path, {"00_fails": "raise RuntimeError('broken on purpose')", "01_other": "print('fine')"})
     with pytest.raises(SequenceError, match="00_fails.ipynb failed"):
-        run_sequence(tmp_path / "out", progress=False, directory=src)
+        run_sequence(tmp_path / "out", progress=False, directory=src, jobs=jobs)
     assert "broken on purpose" in (tmp_path / "out" / "00_fails.ipynb").read_text()
-    assert not (tmp_path / "out" / "01_never.ipynb").exists()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]
+    if jobs == 1:
+        assert not (tmp_path / "out" / "01_other.ipynb").exists() and "01_other" not in summary
+    else:
+        assert summary["01_other"]["status"] == "ok"
 
 
 def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_own_env(tmp_path):
@@ -159,17 +171,6 @@ def test_executed_copies_record_their_time_and_several_jobs_start_the_longest_fi
     paths = notebook_paths(directory=src)
     assert [p.stem for p in schedule(paths, 2)] == ["01_b", "02_c", "00_a"]
     assert schedule(paths, 1) == paths
-
-
-def test_run_sequence_with_two_jobs_reports_the_failing_notebook(tmp_path):
-    src = tmp_path / "nbs"
-    src.mkdir()
-    _notebook(src / "00_ok.ipynb", "print('fine')")
-    _notebook(src / "01_fails.ipynb", "raise RuntimeError('broken on purpose')")
-    with pytest.raises(SequenceError, match="01_fails.ipynb failed"):
-        run_sequence(tmp_path / "out", progress=False, directory=src, jobs=2)
-    assert "broken on purpose" in (tmp_path / "out" / "01_fails.ipynb").read_text()
-    assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_ok"]["status"] == "ok"
 
 
 def _tiny_record(folder, out, data="humans"):
