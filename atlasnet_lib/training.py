@@ -147,6 +147,12 @@ def _frozen_decoder(model: torch.nn.Module) -> None:
     model.decoder.eval()
 
 
+def _submodule_state(state: dict, name: str) -> dict:
+    """The weights of submodule ``name`` (e.g. "decoder") from a whole model's state dict, keys without the prefix."""
+    prefix = name + "."
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+
 def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
     """The auto-encoder's PointNet, frozen in eval mode: the codes that ``svr_loss="latent"`` regresses."""
     from .models import build_encoder
@@ -156,7 +162,7 @@ def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
         raise CheckpointError(f"{path}: svr_loss='latent' needs a point-cloud auto-encoder, this one has a "
                               f"{ae_cfg.encoder} encoder")
     teacher = build_encoder(ae_cfg)
-    teacher.load_state_dict({k[len("encoder."):]: v for k, v in ae["model"].items() if k.startswith("encoder.")})
+    teacher.load_state_dict(_submodule_state(ae["model"], "encoder"))
     for p in teacher.parameters():
         p.requires_grad_(False)
     return teacher.to(device).eval()
@@ -285,8 +291,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
                   "activation", "output_activation") if getattr(ae_cfg, k) != getattr(cfg, k)}
         if clash:
             raise CheckpointError(f"{decoder_from}: its decoder does not fit this config ({clash})")
-        model.decoder.load_state_dict({k[len("decoder."):]: v for k, v in ae["model"].items()
-                                       if k.startswith("decoder.")})
+        model.decoder.load_state_dict(_submodule_state(ae["model"], "decoder"))
         extra["decoder_from"] = str(decoder_from)
         if freeze_decoder:
             _frozen_decoder(model)

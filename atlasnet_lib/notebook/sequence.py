@@ -91,9 +91,9 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
                  jobs: int = 1, threads: int | None = None) -> dict:
     """Execute the notebooks; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}.
 
-    ``jobs`` > 1 runs that many notebooks at once, each kernel with ``threads`` threads (default: the machine's
-    cores divided among the jobs; ``threads=None`` with one job leaves the kernel's default) (the notebooks are
-    independent: each loads what it needs from checkpoints and caches). A notebook's own run is one process most of
+    ``jobs`` > 1 runs that many notebooks at once; the notebooks are independent (each loads what it needs from
+    checkpoints and caches). Each kernel gets ``threads`` threads: by default the machine's cores divided among the
+    jobs, or the kernel's own default with one job. A notebook's own run is one process most of
     the time -- meshing, Poisson, Metro and small-batch networks leave the second core idle -- so two at a time fill
     both cores. The notebooks whose saved copies took longest (``metadata.atlasnet.seconds``) start first;
     the first failure stops new notebooks from starting and is raised when the running ones have finished.
