@@ -69,6 +69,10 @@ class AtlasNetConfig:
     precision: str = "fp32"  # "bf16": networks under torch.autocast(bfloat16); Chamfer and loss stay float32
     anisotropic_scaling: bool = False  # official augmentation of training shapes: per-axis scale in [0.75, 1.25]
     random_flips: bool = False  # official augmentation: X and Z each mirrored with probability 1/2
+    random_warp: float = 0.0  # not official: a smooth random deformation of this RMS amplitude (0 = off)
+    image_augmentation: bool = False  # not official: zoom, shift, colour permutation of renders (single view)
+    shape_mixing: float = 0.0  # not official: probability that a training item is two same-category shapes cut
+                               # and joined (ShapeDataset._mix)
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
@@ -129,8 +133,16 @@ class AtlasNetConfig:
         if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
             raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it needs "
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
-        if self.encoder == "resnet18" and (self.anisotropic_scaling or self.random_flips):
-            raise ValueError("AtlasNetConfig: shape augmentation (anisotropic_scaling, random_flips) with the "
+        if self.random_warp < 0:
+            raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
+        if not 0 <= self.shape_mixing <= 1:
+            raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+        if self.image_augmentation and self.encoder != "resnet18":
+            raise ValueError("AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got "
+                             f"{self.encoder!r})")
+        if self.encoder == "resnet18" and any(self.augmentation.values()):
+            raise ValueError("AtlasNetConfig: shape augmentation (anisotropic_scaling, random_flips, random_warp, "
+                             "shape_mixing) with the "
                              "single-view encoder would change the target without changing the render")
 
     @property
@@ -144,7 +156,8 @@ class AtlasNetConfig:
     @property
     def augmentation(self) -> dict:
         """The dataset keyword arguments of the training-time augmentation."""
-        return {"anisotropic_scaling": self.anisotropic_scaling, "random_flips": self.random_flips}
+        return {"anisotropic_scaling": self.anisotropic_scaling, "random_flips": self.random_flips,
+                "random_warp": self.random_warp, "shape_mixing": self.shape_mixing}
 
     @property
     def train_generated_points(self) -> int:

@@ -38,6 +38,7 @@ from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .checks import InputError
 from .config import AtlasNetConfig
 from .data.paths import atomic_write
+from .data.transforms import augment_images
 from .losses import chamfer_distance, fscore
 from .models import build_model
 from .runfolder import run_folder
@@ -349,6 +350,8 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             for group in opt.param_groups:
                 group["lr"] = cfg.lr * lr_factor(cfg, step, steps_per_epoch, total_steps)
             batch = _train_slice(batch, cfg)
+            if cfg.image_augmentation:
+                batch["image"] = augment_images(batch["image"], gen)
             with autocast(cfg, device):
                 pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen,
                                       n_points=cfg.train_generated_points, with_latent=teacher is not None)

@@ -235,3 +235,11 @@ def test_training_with_bn_recalibration_is_deterministic_and_changes_only_the_st
     stats = {k for k in sa if k.endswith(("running_mean", "running_var"))}
     assert stats and all(torch.equal(sa[k], sp[k]) for k in sa if k not in stats and not k.endswith("num_batches_tracked"))
     assert any(not torch.equal(sa[k], sp[k]) for k in stats)
+
+
+def test_image_augmentation_changes_single_view_training_and_stays_deterministic():
+    cfg = tiny(encoder="resnet18", image_size=32, epochs=2)
+    plain = train(cfg, Blobs(8, 0), None, progress=False)
+    aug = [train(cfg.replace(image_augmentation=True), Blobs(8, 0), None, progress=False) for _ in range(2)]
+    assert [r["train_chamfer"] for r in aug[0].history] == [r["train_chamfer"] for r in aug[1].history]
+    assert aug[0].history[-1]["train_chamfer"] != plain.history[-1]["train_chamfer"]

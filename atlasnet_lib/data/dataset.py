@@ -80,15 +80,22 @@ class ShapeDataset(torch.utils.data.Dataset):
     has_correspondences = False
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
-                 anisotropic_scaling=False, axis_rotation=False, random_flips=False):
+                 anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
+                 shape_mixing=0.0):
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        if not 0 <= shape_mixing <= 1:
+            raise ValueError(f"shape_mixing is a probability in [0, 1], got {shape_mixing}")
+        if shape_mixing and self.has_correspondences:
+            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
+                             "items (mix only sources without them)")
         self.records, self.split, self.n_points = list(records), split, n_points
         self.normalization, self.seed, self.epoch = normalization, seed, 0
         self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
-                                 random_flips=random_flips)
+                                 random_flips=random_flips, random_warp=float(random_warp))
+        self.shape_mixing = float(shape_mixing)
         self._clouds, self._meshes, self._params = {}, {}, {}
 
     def __len__(self):
@@ -163,9 +170,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         return ((points - center) / scale).astype(np.float32)
 
     # --- items -----------------------------------------------------------------------------------------------
-    def __getitem__(self, index):
-        r = self.records[index]
-        rng = np.random.default_rng([self.seed, self.epoch, index])
+    def _sample(self, index, rng):
+        """(points, normals or None) of item ``index``, normalised, drawn with ``rng``."""
         cloud = self.raw_cloud(index)
         if cloud is not None:
             P, N = cloud
@@ -175,7 +181,12 @@ class ShapeDataset(torch.utils.data.Dataset):
             V, F = self.raw_mesh(index)
             points, normals = sample_surface(V, F, self.n_points, rng)
         center, scale = self.normalization_of(index)
-        points = ((points - center) / scale).astype(np.float32)
+        return ((points - center) / scale).astype(np.float32), normals
+
+    def __getitem__(self, index):
+        r = self.records[index]
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        points, normals = self._sample(index, rng)
         item = {"category": r.category, "name": r.name}
         extra = self.correspondence_vertices(index)
         if any(self.augmentation.values()):
@@ -185,6 +196,10 @@ class ShapeDataset(torch.utils.data.Dataset):
             if extra is not None:
                 rng.bit_generator.state = state
                 extra, _ = augment(extra, None, rng, **self.augmentation)
+        if self.shape_mixing:
+            # its own stream, so the unmixed items draw what they drew without mixing
+            mix_rng = np.random.default_rng([self.seed, self.epoch, index, 2])
+            points, normals = self._mix(index, points, normals, mix_rng)
         item["points"] = torch.from_numpy(np.ascontiguousarray(points))
         if normals is not None:
             item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
@@ -195,6 +210,34 @@ class ShapeDataset(torch.utils.data.Dataset):
             item["vertices"] = torch.from_numpy(np.ascontiguousarray(extra, dtype=np.float32))
             item["faces"] = torch.from_numpy(np.asarray(self.raw_mesh(index)[1], np.int64))
         return item
+
+    def _mix(self, index, points, normals, rng):
+        """With probability ``shape_mixing``: this item's points on one side of a random axis-aligned cut, another
+        same-category item's on the other (a new shape made of two real shapes' parts -- a chair's back and seat
+        over another chair's legs), resampled to ``n_points``. The partner is augmented independently."""
+        if rng.random() >= self.shape_mixing:
+            return points, normals
+        same = [j for j, q in enumerate(self.records) if q.category == self.records[index].category and j != index]
+        if not same:
+            return points, normals
+        j = int(rng.choice(same))
+        other, other_normals = self._sample(j, rng)
+        if any(self.augmentation.values()):
+            other, other_normals = augment(other, other_normals, rng, **self.augmentation)
+        if (normals is None) != (other_normals is None):
+            return points, normals
+        axis = int(rng.integers(3))
+        q = rng.uniform(0.25, 0.75)  # the cut at this quantile of both shapes' extent along the axis
+        lo = min(points[:, axis].min(), other[:, axis].min())
+        hi = max(points[:, axis].max(), other[:, axis].max())
+        cut = lo + q * (hi - lo)
+        keep_a, keep_b = points[:, axis] < cut, other[:, axis] >= cut
+        if keep_a.sum() == 0 or keep_b.sum() == 0:
+            return points, normals
+        P = np.concatenate([points[keep_a], other[keep_b]])
+        pick = rng.choice(len(P), self.n_points, replace=len(P) < self.n_points)
+        N = None if normals is None else np.concatenate([normals[keep_a], other_normals[keep_b]])[pick]
+        return P[pick].astype(np.float32), None if N is None else N.astype(np.float32)
 
     def correspondence_vertices(self, index):
         """Normalised vertices for sources whose meshes share one topology (vertex i ↔ vertex i), else None."""

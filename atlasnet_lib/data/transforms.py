@@ -28,11 +28,14 @@ def normalization_params(points: np.ndarray, mode: str = "UnitBall"):
     raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {mode!r}")
 
 
-def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False):
+def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False,
+            random_warp=0.0):
     """Official AtlasNet augmentations, applied in that order; normals follow (inverse-transpose, renormalised).
 
     anisotropic_scaling: per-axis factors uniform in [0.75, 1.25]; axis_rotation: a uniform angle about the
     up axis (+Y here); random_flips: each of X and Z mirrored with probability 1/2 (Y, the up axis, never).
+    random_warp (not official; 0 = off): then a smooth random deformation of that amplitude (``smooth_warp``), so
+    a few training shapes stand for a neighbourhood of plausible shapes rather than for themselves.
     """
     M = np.eye(3)
     if anisotropic_scaling:
@@ -43,10 +46,67 @@ def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False
         M = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ M
     if random_flips:
         M = np.diag([rng.choice([-1.0, 1.0]), 1.0, rng.choice([-1.0, 1.0])]) @ M
-    if np.array_equal(M, np.eye(3)):
+    if np.array_equal(M, np.eye(3)) and not random_warp:
         return points, normals
-    points = points @ M.T
-    if normals is not None:
-        normals = normals @ np.linalg.inv(M)      # (M^-T n) as row vectors
-        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    if not np.array_equal(M, np.eye(3)):
+        points = points @ M.T
+        if normals is not None:
+            normals = normals @ np.linalg.inv(M)      # (M^-T n) as row vectors
+            normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    if random_warp:
+        points, normals = smooth_warp(points, normals, rng, random_warp)
     return points.astype(np.float32), None if normals is None else normals.astype(np.float32)
+
+
+WARP_WAVES = 4  # sine waves summed by smooth_warp
+WARP_FREQUENCIES = (0.25, 0.75)  # their frequency range, in cycles per unit length (the unit ball is 2 across)
+
+
+def smooth_warp(points, normals, rng, amplitude):
+    """x + sum_k a_k sin(2 pi f_k . x + phi_k): WARP_WAVES random low-frequency sine waves of random directions and
+    phases, displacement vectors a_k ~ N(0, (amplitude^2 / WARP_WAVES) I), so the RMS displacement is about
+    ``amplitude``. Normals follow the Jacobian (n' ~ J^-T n). Low frequencies bend, taper and bulge whole parts
+    (a chair's back leans, a wing sweeps) without wrinkling the surface; while every wave's slope
+    (2 pi |f| |a|) stays below 1 the map is one-to-one."""
+    if amplitude < 0:
+        raise ValueError(f"random_warp amplitude must be >= 0, got {amplitude}")
+    directions = rng.normal(size=(WARP_WAVES, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    freq = 2 * np.pi * rng.uniform(*WARP_FREQUENCIES, WARP_WAVES)[:, None] * directions  # [W, 3]
+    phase = rng.uniform(0, 2 * np.pi, WARP_WAVES)
+    disp = rng.normal(0, amplitude / np.sqrt(WARP_WAVES), (WARP_WAVES, 3))  # [W, 3]
+    arg = np.asarray(points, np.float64) @ freq.T + phase  # [n, W]
+    warped = points + np.sin(arg) @ disp
+    if normals is not None:
+        # J = I + sum_k cos(arg_k) disp_k freq_k^T; J^-T n per point
+        J = np.eye(3) + np.einsum("nw,wi,wj->nij", np.cos(arg), disp, freq)
+        normals = np.linalg.solve(np.transpose(J, (0, 2, 1)), np.asarray(normals, np.float64)[..., None])[..., 0]
+        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    return warped, normals
+
+
+IMAGE_SHIFT = 0.08  # augment_images: largest shift, as a fraction of the image's half-width
+IMAGE_SCALE = (0.9, 1.1)  # and the zoom range
+
+
+def augment_images(images, generator):
+    """Single-view training augmentation of renders on white ([B, 3, H, W] in [0, 1]; not official), drawn from a
+    ``torch.Generator``: a random zoom and shift (the border -- white -- fills in), a random permutation of the
+    colour channels, and a random darkening or lightening of the object against the white background. With ~100
+    training shapes a shape's colours identify it, so an image encoder can memorise renders by colour instead of
+    reading their silhouette and shading; permuted colours take that shortcut away."""
+    import torch
+    import torch.nn.functional as F
+
+    B = images.shape[0]
+    u = torch.rand(B, 4, generator=generator)
+    scale = IMAGE_SCALE[0] + (IMAGE_SCALE[1] - IMAGE_SCALE[0]) * u[:, 0]
+    theta = torch.zeros(B, 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
+    theta[:, :, 2] = (u[:, 1:3] * 2 - 1) * IMAGE_SHIFT
+    grid = F.affine_grid(theta.to(images), list(images.shape), align_corners=False)
+    out = F.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    perm = torch.argsort(torch.rand(B, 3, generator=generator), dim=1)
+    out = torch.gather(out, 1, perm[:, :, None, None].expand_as(out).to(out.device))
+    ink = (0.7 + 0.6 * u[:, 3]).to(out)[:, None, None, None]  # scales the distance to white
+    return (1 - (1 - out) * ink).clamp(0, 1)
