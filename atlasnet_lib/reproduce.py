@@ -83,7 +83,10 @@ class Budget:
     metro_samples: int
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
-    refine_steps: int = 200  # test-time refinement steps per shape (RefineConfig.steps)
+    # test-time refinement steps per shape (RefineConfig.steps). 100: on the 26 CC0 test shapes most of the gain is
+    # in by then (benchmarks/refine.png: held-out CD 2.20 / 1.40 x1e3 for latent / + decoder, 1.99 / 1.32 at 200)
+    # at half the time -- the notebooks' main job has to fit in 10 minutes on 2 cores.
+    refine_steps: int = 100
     # processes for the surface measurements (PSR, Metro: single-threaded C++, so one process per core pays);
     # None: one per CPU core, at most 8. The figures do not depend on it (every measurement is seeded per shape).
     workers: int | None = None

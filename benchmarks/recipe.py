@@ -101,6 +101,8 @@ EXPERIMENTS = {
     "exp_svr_wd_w32": f"{_TRAIN} {_SVR} --out runs/exp_svr_wd_w32 --set weight_decay=1e-4 --set resnet_width=32",
     "exp_svr_latent": f"{_TRAIN} {_SVR} --out runs/exp_svr_latent --set svr_loss=latent",
     "exp_svr_joint": f"{_TRAIN} {_SVR} --out runs/exp_svr_joint --finetune-decoder",
+    # through the decoder of the earlier ae_25patches (8,000 steps, official augmentations only; commit 2e0d098)
+    "exp_svr_imgaug": f"{_TRAIN} {_SVR} --out runs/exp_svr_imgaug --set image_augmentation=true",
 }
 
 
