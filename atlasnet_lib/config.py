@@ -22,6 +22,11 @@
   * weight decay hurts (1e-5: test 6.50 vs 6.00); the official augmentations (``anisotropic_scaling``,
     ``random_flips``) help the 98 objects (5.40 and 5.47 vs 6.00) and are switched on for them by the checkpoint
     commands (scripts/train_checkpoints.py), not here: the 2,250 anny bodies need none, single view cannot use them.
+    Two augmentations of ours do the same for the objects at 8,000 steps (test 4.54 with the official ones alone):
+    a smooth random warp (``random_warp=0.05``: 4.29) and same-category shape mixing (``shape_mixing=0.5``: 4.36).
+    The gap they attack is the encoder's: refining a test shape's latent code alone, through the same decoder,
+    brings 4.6 down to 2.0 (benchmarks/refine.py), so the decoder can draw the test shapes; the encoder, trained on
+    98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever.
 """
 
 from __future__ import annotations
