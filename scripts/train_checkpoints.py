@@ -39,6 +39,7 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 # took 5.0 CPU-minutes), so both baselines get three quarters of the steps, 9,000.
 POINTS = ["--set", "model=points", "--set", "steps=9000"]
 POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=9000"]
+SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true"]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
 EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
@@ -57,10 +58,11 @@ CHECKPOINTS = {
     "ae_sphere": ("objects", [*AUGMENT, "--set", "template=sphere", "--set", "n_patches=1"]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
-    # single view: the render is not augmented, so neither is the shape
-    "svr_25patches": ("objects", ["--set", "encoder=resnet18", "--decoder-from",
-                                  "checkpoints/laptop/ae_25patches.pt"]),
-    "svr_points": ("objects", ["--set", "encoder=resnet18", "--set", "model=points"]),  # its step costs as svr's
+    # single view: the shape is not augmented (the render would not match it); the render is (zoom, shift, colour
+    # permutation): through the earlier 8,000-step auto-encoder's decoder, test 11.7 against 14.1 x10^3 after 5,400
+    # steps without it (runs/exp_svr_imgaug, recipe study)
+    "svr_25patches": ("objects", [*SVR, "--decoder-from", "checkpoints/laptop/ae_25patches.pt"]),
+    "svr_points": ("objects", [*SVR, "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),
     "humans_sphere": ("humans", HUMANS_ONE_PATCH + ["--set", "template=sphere", "--set", "n_patches=1"]),
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
