@@ -75,17 +75,13 @@ ROWS: dict[str, dict] = {
     "full_square_3k_b16": {"data": "objects", **EARLY, "steps": 3000, "batch_size": 16},
     "full_square_3k_wd": {"data": "objects", **EARLY, "steps": 3000, "weight_decay": 1e-5},
     "full_square_3k_encbn": {"data": "objects", "steps": 3000},
-    # the checkpoints' recipe (preset + the official augmentations) and the levers tried on top of it
+    # the earlier checkpoints' recipe (preset + the official augmentations) and the levers tried on top of it
     "full_square_3k_aug": {"data": "objects", "steps": 3000, **AUG},
     "full_square_3k_aug_warp05": {"data": "objects", "steps": 3000, **AUG, "random_warp": 0.05},
-    "full_square_3k_aug_warp10": {"data": "objects", "steps": 3000, **AUG, "random_warp": 0.10},
-    # 8,000 steps (the checkpoints' length): regularisers pay later than 3,000 steps show
+    # 8,000 steps (the earlier checkpoints' length): regularisers pay later than 3,000 steps show; the two together
+    # are the checkpoints' recipe now (12,000 steps: run_ae_25patches)
     "full_square_8k_aug_warp05": {"data": "objects", "steps": 8000, **AUG, "random_warp": 0.05},
     "full_square_8k_aug_mix50": {"data": "objects", "steps": 8000, **AUG, "shape_mixing": 0.5},
-    "full_square_8k_aug_warp05_mix50": {"data": "objects", "steps": 8000, **AUG, "random_warp": 0.05,
-                                        "shape_mixing": 0.5},
-    "full_square_3k_aug_latent64": {"data": "objects", "steps": 3000, **AUG, "latent_dim": 64,
-                                    "decoder_widths": (64, 128, 128)},
 }
 NOT_CONFIG = ("data", "subset")
 
