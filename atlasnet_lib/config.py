@@ -146,9 +146,10 @@ class AtlasNetConfig:
             raise ValueError("AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got "
                              f"{self.encoder!r})")
         if self.encoder == "resnet18" and any(self.augmentation.values()):
-            raise ValueError("AtlasNetConfig: shape augmentation (anisotropic_scaling, random_flips, random_warp, "
-                             "shape_mixing) with the "
-                             "single-view encoder would change the target without changing the render")
+            on = ", ".join(f"{k}={v}" for k, v in self.augmentation.items() if v)
+            raise ValueError(f"AtlasNetConfig: shape augmentation ({on}) with the single-view encoder would change "
+                             "the target without changing the render; switch it off (e.g. an auto-encoder's config: "
+                             "cfg.replace(encoder='resnet18', **cfg.no_shape_augmentation))")
 
     @property
     def template_dim(self) -> int:
@@ -163,6 +164,11 @@ class AtlasNetConfig:
         """The dataset keyword arguments of the training-time augmentation."""
         return {"anisotropic_scaling": self.anisotropic_scaling, "random_flips": self.random_flips,
                 "random_warp": self.random_warp, "shape_mixing": self.shape_mixing}
+
+    @property
+    def no_shape_augmentation(self) -> dict:
+        """The overrides that switch every shape augmentation off (single view from an auto-encoder's config)."""
+        return {"anisotropic_scaling": False, "random_flips": False, "random_warp": 0.0, "shape_mixing": 0.0}
 
     @property
     def train_generated_points(self) -> int:

@@ -119,3 +119,11 @@ def test_augment_images_is_seeded_keeps_white_white_and_changes_the_object():
     with pytest.raises(ValueError, match="image_augmentation"):
         preset("laptop", image_augmentation=True)  # the point-cloud encoder has no renders
     assert preset("laptop", encoder="resnet18", image_augmentation=True).image_augmentation
+
+
+def test_single_view_from_an_augmented_auto_encoder_config_names_what_to_switch_off():
+    ae = preset("laptop", anisotropic_scaling=True, random_warp=0.05, shape_mixing=0.5)
+    with pytest.raises(ValueError, match="random_warp=0.05.*no_shape_augmentation"):
+        ae.replace(encoder="resnet18")
+    svr = ae.replace(encoder="resnet18", **ae.no_shape_augmentation)
+    assert not any(svr.augmentation.values())
