@@ -34,7 +34,7 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # longer, so the objects train 12,000 steps.
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
            "--set", "shape_mixing=0.5", "--set", "steps=12000"]
-# Table 1 at one CPU budget (~15 CPU-minutes, what 12,000 AtlasNet steps cost): the Points baseline's step costs
+# Table 1 at one CPU budget (17-19 CPU-minutes, what 12,000 AtlasNet steps cost): the Points baseline's step costs
 # about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores); with normals it measured the same (3,000 steps
 # took 5.0 CPU-minutes), so both baselines get three quarters of the steps, 9,000.
 POINTS = ["--set", "model=points", "--set", "steps=9000"]
@@ -59,8 +59,8 @@ CHECKPOINTS = {
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
     # single view: the shape is not augmented (the render would not match it); the render is (zoom, shift, colour
-    # permutation): through the earlier 8,000-step auto-encoder's decoder, test 11.7 against 14.1 x10^3 after 5,400
-    # steps without it (runs/exp_svr_imgaug, recipe study)
+    # permutation): through the earlier 8,000-step auto-encoder's decoder, test 11.50 against 13.51 x10^3 without it
+    # (runs/exp_svr_imgaug, recipe study)
     "svr_25patches": ("objects", [*SVR, "--decoder-from", "checkpoints/laptop/ae_25patches.pt"]),
     "svr_points": ("objects", [*SVR, "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),

@@ -96,6 +96,9 @@ class ShapeDataset(torch.utils.data.Dataset):
         self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
                                  random_flips=random_flips, random_warp=float(random_warp))
         self.shape_mixing = float(shape_mixing)
+        self._by_category: dict[str, list[int]] = {}  # shape mixing's partners, built once (not per item)
+        for j, q in enumerate(self.records):
+            self._by_category.setdefault(q.category, []).append(j)
         self._clouds, self._meshes, self._params = {}, {}, {}
 
     def __len__(self):
@@ -217,7 +220,7 @@ class ShapeDataset(torch.utils.data.Dataset):
         over another chair's legs), resampled to ``n_points``. The partner is augmented independently."""
         if rng.random() >= self.shape_mixing:
             return points, normals
-        same = [j for j, q in enumerate(self.records) if q.category == self.records[index].category and j != index]
+        same = [j for j in self._by_category[self.records[index].category] if j != index]
         if not same:
             return points, normals
         j = int(rng.choice(same))

@@ -46,9 +46,10 @@ def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False
         M = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ M
     if random_flips:
         M = np.diag([rng.choice([-1.0, 1.0]), 1.0, rng.choice([-1.0, 1.0])]) @ M
-    if np.array_equal(M, np.eye(3)) and not random_warp:
+    linear = not np.array_equal(M, np.eye(3))
+    if not linear and not random_warp:
         return points, normals
-    if not np.array_equal(M, np.eye(3)):
+    if linear:
         points = points @ M.T
         if normals is not None:
             normals = normals @ np.linalg.inv(M)      # (M^-T n) as row vectors
