@@ -46,20 +46,21 @@ def save_checkpoint(path: str | os.PathLike, state: dict) -> Path:
 def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple]:
     """Fields whose values differ: {name: (in checkpoint, expected)}; training-schedule fields included."""
     want = expected.to_dict()
+    defaults = AtlasNetConfig().to_dict()  # a field newer than the checkpoint reads as its default, as in from_dict
     diffs = {}
     for name in sorted(set(saved) | set(want)):
-        a, b = saved.get(name), want.get(name)
+        a, b = saved.get(name, defaults.get(name)), want.get(name)
         if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
             a, b = list(a), list(b)
         if a != b:
-            diffs[name] = (saved.get(name), want.get(name))
+            diffs[name] = (a, b)
     return diffs
 
 
 MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "latent_injection", "decoder_widths",
                 "batch_norm", "encoder_batch_norm", "activation", "output_activation", "encoder_widths",
-                "baseline_widths", "predict_normals", "n_points", "resnet_width", "template_mesh", "template_residual",
-                "image_size")
+                "encoder_pool_dim", "baseline_widths", "predict_normals", "n_points", "resnet_width", "template_mesh",
+                "template_residual", "image_size")
 
 
 def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,

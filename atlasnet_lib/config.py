@@ -54,6 +54,7 @@ class AtlasNetConfig:
     activation: str = "relu"
     output_activation: str = "tanh"  # "tanh" or "none"
     encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
+    encoder_pool_dim: int = 0  # PointNet features max-pooled (then Linear to the latent); 0: latent_dim
     baseline_widths: tuple[int, ...] = (1024, 512, 256)  # Points baseline FC widths before the N x 3 output
     predict_normals: bool = False  # Points baseline + normals (N x 6 output)
     n_points: int = 2500  # generated points per shape at training (split evenly over the patches)
@@ -128,7 +129,7 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.lr <= 0:
             raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
-        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration"):
+        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim"):
             if getattr(self, name) < 0:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.lr_final <= 1:

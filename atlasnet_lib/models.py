@@ -35,8 +35,9 @@ def count_parameters(module: nn.Module) -> int:
 
 
 class PointNetEncoder(nn.Module):
-    """PointNet as in the official code: shared per-point MLP 3-64-128-L with BN, max-pool, then two
-    Linear(L, L) + BN + ReLU. Input [B, N, 3], output [B, L].
+    """PointNet as in the official code: shared per-point MLP 3-64-128-P with BN, max-pool, then
+    Linear(P, L) and Linear(L, L), each with BN + ReLU. Input [B, N, 3], output [B, L]. The official code pools
+    P = L = 1024 features; ``pool_dim`` (default L) lets a small latent come from a wide pooled feature.
 
     The shared MLP is written as Linear layers on the [B*N, C] matrix of all points rather than the official
     kernel-1 Conv1d: the same function (BN statistics over every point of the batch, per channel), but one large
@@ -44,13 +45,14 @@ class PointNetEncoder(nn.Module):
     """
 
     def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3,
-                 batch_norm: bool = True):
+                 batch_norm: bool = True, pool_dim: int | None = None):
         super().__init__()
-        dims = (in_dim, *widths, latent_dim)
+        pool_dim = pool_dim or latent_dim
+        dims = (in_dim, *widths, pool_dim)
         norm = nn.BatchNorm1d if batch_norm else (lambda _: nn.Identity())
         self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
         self.point_bns = nn.ModuleList(norm(b) for b in dims[1:])
-        self.fcs = nn.ModuleList(nn.Linear(latent_dim, latent_dim) for _ in range(2))
+        self.fcs = nn.ModuleList([nn.Linear(pool_dim, latent_dim), nn.Linear(latent_dim, latent_dim)])
         self.fc_bns = nn.ModuleList(norm(latent_dim) for _ in range(2))
         self.in_dim = in_dim
 
@@ -360,7 +362,8 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
-        return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm)
+        return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
+                               pool_dim=cfg.encoder_pool_dim or None)
     return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
 
 

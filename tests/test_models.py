@@ -174,6 +174,15 @@ def test_pointnet_equals_the_official_conv1d_formulation():
     assert torch.allclose(enc(pts), x, atol=1e-12)
 
 
+def test_pointnet_pools_a_wider_feature_than_its_latent_when_asked():
+    cfg = preset("laptop", encoder_pool_dim=96, latent_dim=32, decoder_widths=(32, 16), n_points=100)
+    enc = build_model(cfg).encoder
+    assert enc.point_layers[-1].out_features == 96 and enc.fcs[0].in_features == 96
+    assert enc.eval()(torch.rand(2, 50, 3)).shape == (2, 32)
+    default = build_model(cfg.replace(encoder_pool_dim=0)).encoder  # 0: pool latent_dim features, as before
+    assert default.point_layers[-1].out_features == 32
+
+
 def test_pointnet_rejects_wrong_shape_with_clear_error():
     with pytest.raises(ValueError, match=r"\[B, N, 3\]"):
         PointNetEncoder(64)(torch.rand(2, 3, 100))

@@ -147,6 +147,17 @@ def test_checkpoint_from_another_config_names_the_differing_fields(tmp_path):
     assert "decoder_widths" in message and "epochs" not in message  # only the fields that define the network
 
 
+def test_checkpoint_older_than_a_config_field_reads_it_as_the_default(tmp_path):
+    cfg = tiny(epochs=1)
+    train(cfg, Blobs(8, 0), None, tmp_path, progress=False)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    del state["config"]["encoder_pool_dim"]  # as written before the field existed
+    torch.save(state, tmp_path / "old.pt")
+    assert load_checkpoint(tmp_path / "old.pt", cfg)["config"] == state["config"]
+    with pytest.raises(CheckpointError, match="encoder_pool_dim: checkpoint 0 vs expected 64"):
+        load_checkpoint(tmp_path / "old.pt", cfg.replace(encoder_pool_dim=64))
+
+
 def test_truncated_and_empty_checkpoints_give_one_clear_error(tmp_path):
     train(tiny(epochs=1), Blobs(8, 0), None, tmp_path, progress=False)
     data = (tmp_path / "checkpoint.pt").read_bytes()
