@@ -124,9 +124,13 @@ def cmd_train(args) -> dict:
                     eval_train_set=eval_train)
         rank = torch.distributed.get_rank() if distributed else 0
         if distributed:
-            # no rank tears the group down while another still talks to it (rank 0 writes the last checkpoint):
-            # a gloo peer that vanished mid-call aborted the other process ("terminate called without an active
-            # exception"), seen once in three full CI runs
+            import gc
+
+            # The DDP wrapper (its reducer holds the group and hooks into autograd) sits in reference cycles: free
+            # it now, while the group is alive, not during the interpreter's teardown. Then no rank tears the group
+            # down while another still talks to it (rank 0 writes the last checkpoint). Both guard against a gloo
+            # abort at the end of a run ("terminate called without an active exception") seen in CI.
+            gc.collect()
             torch.distributed.barrier()
     finally:
         if distributed:

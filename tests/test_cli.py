@@ -69,11 +69,12 @@ def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
 
 def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
     torchrun = Path(sys.executable).with_name("torchrun")
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    # faulthandler: a worker that aborts prints every thread's Python stack, so a failure says where it happened
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "atlasnet_lib", "train",
                            "--data", f"folder:{mesh_folder}", "--out", str(tmp_path), "--quiet", *TINY,
                            "--set", "batch_size=2"], capture_output=True, text=True, cwd=REPO, timeout=600, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == 0, f"{proc.stderr[:4000]}\n...\n{proc.stderr[-2000:]}\nstdout: {proc.stdout[-1000:]}"
     lines = [json.loads(l) for l in proc.stdout.splitlines() if l.startswith("{")]
     assert len(lines) == 1  # only rank 0 reports
     history = json.loads((tmp_path / "history.json").read_text())
