@@ -61,11 +61,13 @@ def parse_overrides(pairs: list[str]) -> dict:
 def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None,
                  augment: bool = False):
     """A dataset from a ``--data`` spec (see the module docstring); ``augment``: the config's training-time
-    augmentation (anisotropic scaling, flips)."""
+    augmentation (anisotropic scaling, flips, warps, mixing; warped renders for single view)."""
     from . import data
 
     kind, _, root = spec.partition(":")
     common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
+    if augment and cfg.warped_renders:
+        common["warped_renders"] = cfg.warped_renders
     if kind == "objects":
         data.preprocess_objects()  # builds the cache once, then reuses it
         return data.ShapeNetDataset(categories=categories, **common)

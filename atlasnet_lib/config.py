@@ -79,6 +79,9 @@ class AtlasNetConfig:
     image_augmentation: bool = False  # not official: zoom, shift, colour permutation of renders (single view)
     shape_mixing: float = 0.0  # not official: probability that a training item is two same-category shapes cut
                                # and joined (ShapeDataset._mix)
+    # Not official, single view: this many smoothly warped variants of each training shape, each rendered once and
+    # cached; half of the training items are a variant (its warped points, its render). data/warped_renders.py.
+    warped_renders: int = 0
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
@@ -129,7 +132,8 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.lr <= 0:
             raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
-        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim"):
+        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim",
+                     "warped_renders"):
             if getattr(self, name) < 0:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.lr_final <= 1:
@@ -143,6 +147,9 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+        if self.warped_renders and self.encoder != "resnet18":
+            raise ValueError("AtlasNetConfig: warped_renders makes image/shape pairs, for encoder='resnet18' (got "
+                             f"{self.encoder!r}; an auto-encoder has random_warp)")
         if self.image_augmentation and self.encoder != "resnet18":
             raise ValueError("AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got "
                              f"{self.encoder!r})")

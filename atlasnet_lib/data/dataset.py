@@ -81,7 +81,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0):
+                 shape_mixing=0.0, warped_renders=0, warped_cache=None):
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
@@ -100,9 +100,26 @@ class ShapeDataset(torch.utils.data.Dataset):
         for j, q in enumerate(self.records):
             self._by_category.setdefault(q.category, []).append(j)
         self._clouds, self._meshes, self._params = {}, {}, {}
+        self.warped_renders, self._warped_cache = int(warped_renders), None
+        if self.warped_renders:
+            self._prepare_warped_renders(warped_cache)
 
     def __len__(self):
         return len(self.records)
+
+    def _prepare_warped_renders(self, cache):
+        from .paths import cache_root
+        from .warped_renders import build_warped_renders, check_renderable
+
+        if self.warped_renders < 0:
+            raise ValueError(f"warped_renders is a number of variants per shape, >= 0; got {self.warped_renders}")
+        on = [k for k, v in {**self.augmentation, "shape_mixing": self.shape_mixing}.items() if v]
+        if on:
+            raise ValueError(f"warped_renders pairs each warped shape with its own render; other shape augmentations "
+                             f"({', '.join(on)}) would change the shape and not the render: switch them off")
+        check_renderable(self)
+        self._warped_cache = cache_root(cache)
+        build_warped_renders(self, self.warped_renders, self._warped_cache)
 
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
@@ -203,10 +220,25 @@ class ShapeDataset(torch.utils.data.Dataset):
             # its own stream, so the unmixed items draw what they drew without mixing
             mix_rng = np.random.default_rng([self.seed, self.epoch, index, 2])
             points, normals = self._mix(index, points, normals, mix_rng)
+        variant = None
+        if self.warped_renders:
+            # its own stream too; the variant's warp itself is fixed per (seed, shape, variant), as its render
+            from .warped_renders import SHARE, warp_variant
+
+            warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
+            if warp_rng.random() < SHARE:
+                variant = int(warp_rng.integers(self.warped_renders))
+                points, normals = warp_variant(points, normals, self.seed, r.name, variant)
+                points = points.astype(np.float32)
         item["points"] = torch.from_numpy(np.ascontiguousarray(points))
         if normals is not None:
             item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
-        if r.image_dir is not None:
+        if variant is not None:
+            from .warped_renders import variants_dir
+
+            render = formats.read_render(variants_dir(self._warped_cache, self.seed, r.image_dir), variant)
+            item["image"] = torch.from_numpy(formats.composite_on_white(render))
+        elif r.image_dir is not None:
             view = int(rng.integers(1, 24)) if self.split == "train" else 0
             item["image"] = torch.from_numpy(formats.composite_on_white(formats.read_render(r.image_dir, view)))
         if extra is not None:

@@ -1,0 +1,84 @@
+"""Warped renders for single view: each warped training shape comes with a render of that same warped shape."""
+import numpy as np
+import pytest
+
+from atlasnet_lib.config import preset
+from atlasnet_lib.data import ShapeNetDataset, formats
+from atlasnet_lib.data.warped_renders import variants_dir, warp_variant
+from atlasnet_lib.viz import raycast
+from atlasnet_lib.viz.camera import DISTANCE, FOV_DEGREES, camera_frame
+
+
+@pytest.fixture(scope="module")
+def warped(data_caches, tmp_path_factory):
+    cache = tmp_path_factory.mktemp("warped")
+    return ShapeNetDataset(split="train", categories=["table", "bench"], warped_renders=2, warped_cache=cache), cache
+
+
+def pixels_of(points, azimuth, elevation, size):
+    """Where the renders' camera puts ``points`` (already in the unit ball): (row, col) integer pixels."""
+    eye, forward, right, up = camera_frame(azimuth, elevation, DISTANCE)
+    d = points - eye
+    depth = d @ forward
+    half = np.tan(np.deg2rad(FOV_DEGREES) / 2)
+    x, y = (d @ right) / depth / half, (d @ up) / depth / half
+    return (((1 - y) / 2 * size).astype(int).clip(0, size - 1), ((x + 1) / 2 * size).astype(int).clip(0, size - 1))
+
+
+def test_every_training_shape_gets_its_variants_rendered_once(warped):
+    ds, cache = warped
+    for r in ds.records:
+        assert formats.count_renders(variants_dir(cache, ds.seed, r.image_dir)) == 2, r.name
+    stamp = [(variants_dir(cache, ds.seed, r.image_dir) / "00.png").stat().st_mtime_ns for r in ds.records]
+    again = ShapeNetDataset(split="train", categories=["table", "bench"], warped_renders=2, warped_cache=cache)
+    assert [(variants_dir(cache, 0, r.image_dir) / "00.png").stat().st_mtime_ns for r in again.records] == stamp
+
+
+def test_a_variant_render_shows_the_warped_points_not_the_original_shape(warped):
+    ds, cache = warped
+    plain = ShapeNetDataset(split="train", categories=["table", "bench"])
+    gains = []
+    for i, r in enumerate(ds.records):
+        d = variants_dir(cache, ds.seed, r.image_dir)
+        views = [list(map(float, line.split()[:2])) for line in (d / "rendering_metadata.txt").read_text().splitlines()]
+        points = plain[i]["points"].numpy().astype(np.float64)
+        for k, (az, el) in enumerate(views):
+            mask = formats.read_render(d, k)[..., 3] > 0
+            mask = mask | np.roll(mask, 1, 0) | np.roll(mask, -1, 0) | np.roll(mask, 1, 1) | np.roll(mask, -1, 1)
+            warped_points, _ = warp_variant(points, None, ds.seed, r.name, k)
+            inside = {}
+            for label, P in (("warped", warped_points), ("plain", points)):
+                c = (P.max(0) + P.min(0)) / 2  # the render's framing (unit_ball of the mesh), up to the scan
+                rows, cols = pixels_of((P - c) / np.linalg.norm(P - c, axis=1).max(), az, el, mask.shape[0])
+                inside[label] = mask[rows, cols].mean()
+            assert inside["warped"] > 0.95, (r.name, k, inside)
+            gains.append(inside["warped"] - inside["plain"])
+    assert np.mean(gains) > 0.03  # the unwarped shape fits the variant's picture worse
+
+
+def test_half_the_items_are_variants_whose_points_are_warped_and_seeded(warped):
+    ds, _ = warped
+    plain = ShapeNetDataset(split="train", categories=["table", "bench"])
+    ds.set_epoch(3), plain.set_epoch(3)
+    varied = 0
+    for i in range(len(ds)):
+        a, b = ds[i], plain[i]
+        if not np.array_equal(a["points"].numpy(), b["points"].numpy()):
+            varied += 1
+            assert not np.array_equal(a["image"].numpy(), b["image"].numpy())
+            k = [j for j in range(2) if np.allclose(
+                warp_variant(b["points"].numpy().astype(np.float64), None, ds.seed, ds.records[i].name, j)[0],
+                a["points"].numpy(), atol=1e-6)]
+            assert len(k) == 1, ds.records[i].name
+        assert np.array_equal(ds[i]["points"].numpy(), a["points"].numpy())  # the same item twice
+    assert 0.2 < varied / len(ds) < 0.8
+
+
+def test_warped_renders_are_refused_where_they_cannot_hold(data_caches, tmp_path):
+    with pytest.raises(ValueError, match="resnet18"):
+        preset("laptop", warped_renders=4)
+    with pytest.raises(ValueError, match="random_flips"):
+        ShapeNetDataset(split="train", categories=["table"], warped_renders=2, warped_cache=tmp_path,
+                        random_flips=True)
+    with pytest.raises(ValueError, match=">= 0"):
+        preset("laptop", encoder="resnet18", warped_renders=-1)
