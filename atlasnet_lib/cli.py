@@ -67,7 +67,7 @@ def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[st
     kind, _, root = spec.partition(":")
     common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
     if augment and cfg.warped_renders:
-        common["warped_renders"] = cfg.warped_renders
+        common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude)
     if kind == "objects":
         data.preprocess_objects()  # builds the cache once, then reuses it
         return data.ShapeNetDataset(categories=categories, **common)

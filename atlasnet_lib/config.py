@@ -82,6 +82,7 @@ class AtlasNetConfig:
     # Not official, single view: this many smoothly warped variants of each training shape, each rendered once and
     # cached; half of the training items are a variant (its warped points, its render). data/warped_renders.py.
     warped_renders: int = 0
+    warped_amplitude: float = 0.05  # their warps' RMS displacement (the normalised shapes fit in the unit ball)
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
@@ -147,6 +148,8 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+        if self.warped_amplitude <= 0:
+            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
         if self.warped_renders and self.encoder != "resnet18":
             raise ValueError("AtlasNetConfig: warped_renders makes image/shape pairs, for encoder='resnet18' (got "
                              f"{self.encoder!r}; an auto-encoder has random_warp)")

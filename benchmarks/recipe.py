@@ -99,6 +99,12 @@ EXPERIMENTS = {
     "exp_svr_joint": f"{_TRAIN} {_SVR} --out runs/exp_svr_joint --finetune-decoder",
     # through the decoder of the earlier ae_25patches (8,000 steps, official augmentations only; commit 2e0d098)
     "exp_svr_imgaug": f"{_TRAIN} {_SVR} --out runs/exp_svr_imgaug --set image_augmentation=true",
+    # through the decoder of ae_25patches at commit 0f478cb (12,000 steps, all four augmentations)
+    "exp_svr_warped16": f"{_TRAIN} {_SVR} --out runs/exp_svr_warped16 --set image_augmentation=true "
+                        "--set warped_renders=16",
+    "exp_ae25_pool1024": f"{_TRAIN} --data objects --out runs/exp_ae25_pool1024 --eval-every 50 "
+                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                         "--set shape_mixing=0.5 --set steps=12000 --set encoder_pool_dim=1024",
 }
 
 

@@ -81,7 +81,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0, warped_renders=0, warped_cache=None):
+                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None):
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
@@ -100,7 +100,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         for j, q in enumerate(self.records):
             self._by_category.setdefault(q.category, []).append(j)
         self._clouds, self._meshes, self._params = {}, {}, {}
-        self.warped_renders, self._warped_cache = int(warped_renders), None
+        self.warped_renders, self.warped_amplitude = int(warped_renders), float(warped_amplitude)
+        self._warped_cache = None
         if self.warped_renders:
             self._prepare_warped_renders(warped_cache)
 
@@ -119,7 +120,9 @@ class ShapeDataset(torch.utils.data.Dataset):
                              f"({', '.join(on)}) would change the shape and not the render: switch them off")
         check_renderable(self)
         self._warped_cache = cache_root(cache)
-        build_warped_renders(self, self.warped_renders, self._warped_cache)
+        if self.warped_amplitude <= 0:
+            raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
+        build_warped_renders(self, self.warped_renders, self._warped_cache, self.warped_amplitude)
 
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
@@ -228,7 +231,7 @@ class ShapeDataset(torch.utils.data.Dataset):
             warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
             if warp_rng.random() < SHARE:
                 variant = int(warp_rng.integers(self.warped_renders))
-                points, normals = warp_variant(points, normals, self.seed, r.name, variant)
+                points, normals = warp_variant(points, normals, self.seed, r.name, variant, self.warped_amplitude)
                 points = points.astype(np.float32)
         item["points"] = torch.from_numpy(np.ascontiguousarray(points))
         if normals is not None:
@@ -236,7 +239,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         if variant is not None:
             from .warped_renders import variants_dir
 
-            render = formats.read_render(variants_dir(self._warped_cache, self.seed, r.image_dir), variant)
+            folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
+            render = formats.read_render(folder, variant)
             item["image"] = torch.from_numpy(formats.composite_on_white(render))
         elif r.image_dir is not None:
             view = int(rng.integers(1, 24)) if self.split == "train" else 0

@@ -6,7 +6,7 @@ single-view network cannot use that augmentation as it is, because the render wo
 So each training shape gets ``n_variants`` warped copies, each with its own render:
 
 - variant k of a shape is the smooth warp (:func:`~atlasnet_lib.data.transforms.smooth_warp`, RMS amplitude
-  ``AMPLITUDE`` in the normalised frame) drawn from a generator seeded by (seed, shape name, k);
+  ``warped_amplitude``, default ``AMPLITUDE``, in the normalised frame) drawn from a generator seeded by (seed, shape name, k);
 - its mesh -- the shape's canonical mesh in the same normalised frame, subdivided -- is warped by that map and
   rendered once, from a random 3D-R2N2 view, with the renders' camera and shading; the renders are cached
   (``<cache>/warped_renders/v1_a<amplitude>_seed<seed>/<synset>/<id>/00.png..``) and built once;
@@ -24,7 +24,7 @@ from ..checks import InputError
 from . import formats
 from .transforms import smooth_warp
 
-AMPLITUDE = 0.05  # the auto-encoders' random_warp
+AMPLITUDE = 0.05  # default RMS amplitude of the warps: the auto-encoders' random_warp
 MAX_EDGE = 0.1  # meshes are subdivided to edges this long (normalised frame) before they are warped
 SHARE = 0.5  # fraction of the training items drawn from the warped variants
 VERSION = 1  # bump when the rendering of a variant changes, so old caches are not reused
@@ -35,20 +35,20 @@ def variant_generator(seed: int, name: str, k: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), zlib.crc32(name.encode()), int(k), 4])
 
 
-def warp_variant(points, normals, seed: int, name: str, k: int):
+def warp_variant(points, normals, seed: int, name: str, k: int, amplitude: float = AMPLITUDE):
     """Points (and normals) of shape ``name`` in its normalised frame, moved by variant ``k``'s warp."""
-    return smooth_warp(points, normals, variant_generator(seed, name, k), AMPLITUDE)
+    return smooth_warp(points, normals, variant_generator(seed, name, k), amplitude)
 
 
-def variants_dir(cache, seed: int, image_dir) -> Path:
+def variants_dir(cache, seed: int, image_dir, amplitude: float = AMPLITUDE) -> Path:
     """Where the variants of the shape whose renders are in ``image_dir`` (``.../<synset>/<id>/rendering``) go."""
     synset, shape_id = Path(image_dir).parts[-3:-1]
-    return Path(cache) / "warped_renders" / f"v{VERSION}_a{AMPLITUDE}_seed{seed}" / synset / shape_id
+    return Path(cache) / "warped_renders" / f"v{VERSION}_a{amplitude:g}_seed{seed}" / synset / shape_id
 
 
-def build_warped_renders(dataset, n_variants: int, cache, progress: bool = True) -> int:
-    """Render the ``n_variants`` warped variants of every item of ``dataset`` (a ShapeDataset with renders and
-    ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
+def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMPLITUDE, progress: bool = True) -> int:
+    """Render the ``n_variants`` warped variants (RMS ``amplitude``) of every item of ``dataset`` (a ShapeDataset
+    with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
     from tqdm.auto import tqdm
 
     import trimesh
@@ -58,7 +58,7 @@ def build_warped_renders(dataset, n_variants: int, cache, progress: bool = True)
     from .rays import as_trimesh
 
     todo = [i for i, r in enumerate(dataset.records)
-            if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir)) < n_variants]
+            if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude)) < n_variants]
     for i in tqdm(todo, desc="warped renders", disable=not progress or not todo):
         r = dataset.records[i]
         mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)  # the frame of the cloud (and of the renders)
@@ -71,11 +71,11 @@ def build_warped_renders(dataset, n_variants: int, cache, progress: bool = True)
         images, views = [], []
         for k in range(n_variants):
             rng = variant_generator(dataset.seed, r.name, k)
-            warped, _ = smooth_warp(V, None, rng, AMPLITUDE)
+            warped, _ = smooth_warp(V, None, rng, amplitude)
             (az, el), = raycast.random_views(1, rng.integers(2**32))
             images.append(raycast.render_view(as_trimesh(raycast.unit_ball(warped), F), face_colors[parent], az, el))
             views.append((az, el))
-        formats.write_renders(variants_dir(cache, dataset.seed, r.image_dir), images, np.array(views),
+        formats.write_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude), images, np.array(views),
                               raycast.metadata_lines(views))
     return len(todo)
 
