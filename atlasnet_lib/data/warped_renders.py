@@ -12,6 +12,10 @@ So each training shape gets ``n_variants`` warped copies, each with its own rend
   (``<cache>/warped_renders/v1_a<amplitude>_seed<seed>/<synset>/<id>/00.png..``) and built once;
 - at training time the item's sampled points are warped by the same map (the same generator draws the same
   waves), so the points and the picture show one shape.
+
+It needs every training item's ground-truth mesh (the CC0 objects have them; real ShapeNet: ``mesh_root``). With
+real ShapeNet the variants are drawn by this project's ray-caster while the other renders are 3D-R2N2's Blender
+images, so the two kinds of training picture differ in style.
 """
 from __future__ import annotations
 
