@@ -39,7 +39,11 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 # took 5.0 CPU-minutes), so both baselines get three quarters of the steps, 9,000.
 POINTS = ["--set", "model=points", "--set", "steps=9000"]
 POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=9000"]
-SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true"]
+# Single view: the renders augmented (zoom, shift, colour permutation) and, for half of the items, one of 16 warped
+# variants of the shape with its own render (data/warped_renders.py): through the frozen decoder of ae_25patches,
+# test 9.22 x10^3 against 9.85 without the variants (runs/exp_svr_warped16, recipe study); 16,000 steps with 32
+# variants measured 9.46 (amplitude 0.05) and 9.85 (0.1), so the runs stay at 8,000 steps.
+SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16"]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
 EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
@@ -58,9 +62,9 @@ CHECKPOINTS = {
     "ae_sphere": ("objects", [*AUGMENT, "--set", "template=sphere", "--set", "n_patches=1"]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
-    # single view: the shape is not augmented (the render would not match it); the render is (zoom, shift, colour
-    # permutation): through the earlier 8,000-step auto-encoder's decoder, test 11.50 against 13.51 x10^3 without it
-    # (runs/exp_svr_imgaug, recipe study)
+    # single view: the shape is not augmented on its own (the render would not match it), only with its render (the
+    # warped variants); the render is (zoom, shift, colour permutation): through the earlier 8,000-step
+    # auto-encoder's decoder, test 11.50 against 13.51 x10^3 without it (runs/exp_svr_imgaug, recipe study)
     "svr_25patches": ("objects", [*SVR, "--decoder-from", "checkpoints/laptop/ae_25patches.pt"]),
     "svr_points": ("objects", [*SVR, "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),
