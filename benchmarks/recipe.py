@@ -196,13 +196,21 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def objects(r):
+        return r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3"
+
+    def levers(r):  # the 25-patch auto-encoder's levers, and the checkpoints they led to
+        return objects(r) and "svr" not in r["row"] and (r["row"].startswith(("full_", "run_exp_ae25"))
+                                                          or r["row"].startswith("run_ae_25patches"))
+
     groups = [("over-fit 8 objects", lambda r: r["row"].startswith("o8_") and "humans" not in r["row"]),
               ("over-fit 8 anny bodies", lambda r: r["row"].startswith("o8_humans")),
-              ("objects, whole training split",
-               lambda r: r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3"),
+              ("objects, 25 patches: the levers", levers),
+              ("objects, the other Table 1 networks", lambda r: objects(r) and "svr" not in r["row"] and not levers(r)),
+              ("objects, single view", lambda r: objects(r) and "svr" in r["row"]),
               ("humans, whole training split", lambda r: r["row"].startswith("run_") and _scale(r)[1] == "x10^4")]
-    fig, axes = plt.subplots(1, len(groups), figsize=(6 * len(groups), 4.6))
-    for ax, (title, keep) in zip(axes, groups):
+    fig, axes = plt.subplots(2, 3, figsize=(19, 11))
+    for ax, (title, keep) in zip(axes.flat, groups):
         for r in filter(keep, records):
             s, unit = _scale(r)
             cpu, rows = 0.0, []
@@ -217,12 +225,12 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
             if not r["row"].startswith("o8_"):
                 ax.semilogy(x, te, "--", color=line.get_color(), label=f"{r['row']} (test)")
             ax.set_ylabel(f"Chamfer {unit}")
-        if retrieval is not None and title.startswith("objects"):
+        if retrieval is not None and title.startswith("objects"):  # the same test split for all three
             ax.axhline(retrieval * 1e3, color="0.4", ls=":", label="nearest training shape (test)")
         ax.set_title(title)
         ax.set_xlabel("CPU-minutes")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6.5)
+        ax.legend(fontsize=6.5, ncol=2 if len(ax.lines) > 16 else 1)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
