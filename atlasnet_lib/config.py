@@ -27,6 +27,9 @@
     The gap they attack is the encoder's: refining a test shape's latent code alone, through the same decoder,
     brings 4.6 down to 2.0 (benchmarks/refine.py), so the decoder can draw the test shapes; the encoder, trained on
     98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever.
+  * single view (scripts/train_checkpoints.py) adds, to the renders' augmentation (``image_augmentation``), 16
+    warped variants of each training shape with their own renders (``warped_renders=16``): through the frozen
+    decoder of ae_25patches, test 9.22 against 9.85 without them.
 """
 
 from __future__ import annotations
