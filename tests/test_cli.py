@@ -67,6 +67,15 @@ def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
     assert again["epochs"] == 3 and len(history) == 3  # nothing left to train: no epoch repeated
 
 
+def test_torchrun_worker_with_bad_input_fails_the_run_with_its_message(tmp_path):
+    torchrun = Path(sys.executable).with_name("torchrun")
+    proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "atlasnet_lib", "train",
+                           "--data", f"folder:{tmp_path / 'missing'}", "--out", str(tmp_path / "run"), "--quiet",
+                           *TINY], capture_output=True, text=True, cwd=REPO, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode != 0 and "is not a folder" in proc.stderr
+
+
 def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
     torchrun = Path(sys.executable).with_name("torchrun")
     # faulthandler: a worker that aborts prints every thread's Python stack, so a failure says where it happened
