@@ -108,6 +108,10 @@ EXPERIMENTS = {
     "exp_svr_warped32_a0.1_16k": f"{_TRAIN} {_SVR} --out runs/exp_svr_warped32_a0.1_16k --eval-every 100 "
                                  "--set image_augmentation=true --set warped_renders=32 --set warped_amplitude=0.1 "
                                  "--set steps=16000",
+    # the checkpoint's command with a warp of twice the amplitude: test 4.27 against 4.08 x10^3, train 3.46 vs 2.89
+    "exp_ae25_warp10": f"{_TRAIN} --data objects --out runs/exp_ae25_warp10 --eval-every 50 "
+                       "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.1 "
+                       "--set shape_mixing=0.5 --set steps=12000",
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
     # followed the 256-feature encoder's test curve (5.85 vs 5.80 x10^3 at 5,400 of 12,000 steps) at 1.7x its step
     # cost (159 vs 93 ms), and was stopped there: the encoder's width is not what limits the objects.
