@@ -118,10 +118,10 @@ class ShapeDataset(torch.utils.data.Dataset):
         if on:
             raise ValueError(f"warped_renders pairs each warped shape with its own render; other shape augmentations "
                              f"({', '.join(on)}) would change the shape and not the render: switch them off")
-        check_renderable(self)
-        self._warped_cache = cache_root(cache)
         if self.warped_amplitude <= 0:
             raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
+        check_renderable(self)
+        self._warped_cache = cache_root(cache)
         build_warped_renders(self, self.warped_renders, self._warped_cache, self.warped_amplitude)
 
     def set_epoch(self, epoch: int):
