@@ -112,6 +112,14 @@ EXPERIMENTS = {
     "exp_ae25_warp10": f"{_TRAIN} --data objects --out runs/exp_ae25_warp10 --eval-every 50 "
                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.1 "
                        "--set shape_mixing=0.5 --set steps=12000",
+    # more mixing (test 4.24, train 3.16: worse), and the checkpoint's command at 19,000 steps (test 3.75, train 2.55,
+    # 30.9 CPU-minutes measured with up to three processes on the 2 cores: about the 30 CPU-minute budget)
+    "exp_ae25_mix80": f"{_TRAIN} --data objects --out runs/exp_ae25_mix80 --eval-every 50 "
+                      "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                      "--set shape_mixing=0.8 --set steps=12000",
+    "exp_ae25_19k": f"{_TRAIN} --data objects --out runs/exp_ae25_19k --eval-every 80 "
+                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                    "--set shape_mixing=0.5 --set steps=19000",
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
     # followed the 256-feature encoder's test curve (5.85 vs 5.80 x10^3 at 5,400 of 12,000 steps) at 1.7x its step
     # cost (159 vs 93 ms), and was stopped there: the encoder's width is not what limits the objects.
