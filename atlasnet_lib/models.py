@@ -45,9 +45,9 @@ class PointNetEncoder(nn.Module):
     """
 
     def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3,
-                 batch_norm: bool = True, pool_dim: int | None = None):
+                 batch_norm: bool = True, pool_dim: int = 0):
         super().__init__()
-        pool_dim = pool_dim or latent_dim
+        pool_dim = pool_dim or latent_dim  # 0: pool as many features as the latent has
         dims = (in_dim, *widths, pool_dim)
         norm = nn.BatchNorm1d if batch_norm else (lambda _: nn.Identity())
         self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
@@ -363,7 +363,7 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
         return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
-                               pool_dim=cfg.encoder_pool_dim or None)
+                               pool_dim=cfg.encoder_pool_dim)
     return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
 
 

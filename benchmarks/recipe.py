@@ -212,8 +212,7 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
         return r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3"
 
     def levers(r):  # the 25-patch auto-encoder's levers, and the checkpoints they led to
-        return objects(r) and "svr" not in r["row"] and (r["row"].startswith(("full_", "run_exp_ae25"))
-                                                          or r["row"].startswith("run_ae_25patches"))
+        return objects(r) and r["row"].startswith(("full_", "run_exp_ae25", "run_ae_25patches"))
 
     groups = [("over-fit 8 objects", lambda r: r["row"].startswith("o8_") and "humans" not in r["row"]),
               ("over-fit 8 anny bodies", lambda r: r["row"].startswith("o8_humans")),

@@ -28,6 +28,7 @@ import torch
 from . import formats
 from .meshes import load_mesh
 from .transforms import NORMALIZATIONS, augment, normalization_params
+from .warped_renders import SHARE, build_warped_renders, check_renderable, variants_dir, warp_variant
 
 DEFAULT_N_POINTS = 2500
 
@@ -110,7 +111,6 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def _prepare_warped_renders(self, cache):
         from .paths import cache_root
-        from .warped_renders import build_warped_renders, check_renderable
 
         if self.warped_renders < 0:
             raise ValueError(f"warped_renders is a number of variants per shape, >= 0; got {self.warped_renders}")
@@ -226,8 +226,6 @@ class ShapeDataset(torch.utils.data.Dataset):
         variant = None
         if self.warped_renders:
             # its own stream too; the variant's warp itself is fixed per (seed, shape, variant), as its render
-            from .warped_renders import SHARE, warp_variant
-
             warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
             if warp_rng.random() < SHARE:
                 variant = int(warp_rng.integers(self.warped_renders))
@@ -237,8 +235,6 @@ class ShapeDataset(torch.utils.data.Dataset):
         if normals is not None:
             item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
         if variant is not None:
-            from .warped_renders import variants_dir
-
             folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
             render = formats.read_render(folder, variant)
             item["image"] = torch.from_numpy(formats.composite_on_white(render))
