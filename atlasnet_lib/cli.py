@@ -66,6 +66,9 @@ def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[st
 
     kind, _, root = spec.partition(":")
     common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
+    if augment:  # a training set: its items carry only what the network reads
+        common.update(with_normals=cfg.model == "points" and cfg.predict_normals,
+                      with_images=cfg.encoder == "resnet18")
     if augment and cfg.warped_renders:
         common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude)
     if kind == "objects":

@@ -31,14 +31,17 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap, and so do
 # two of ours, a smooth random warp and same-category shape mixing (recipe study, 8,000 steps of 25 patches: test
 # 4.54 with the official ones alone, 4.29 with the warp, 4.36 with mixing). With them the test curve falls for
-# longer, so the objects train 12,000 steps.
+# longer: 12,000 steps measured 4.08, 19,000 steps 3.75 (runs/exp_ae25_19k). The objects train 18,000 steps,
+# about 24 CPU-minutes now that a training item carries only what the network reads (no normals, no render:
+# ~77 ms a step with two runs sharing the 2 cores, against ~96 before).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
-           "--set", "shape_mixing=0.5", "--set", "steps=12000"]
-# Table 1 at one CPU budget (17-19 CPU-minutes, what 12,000 AtlasNet steps cost): the Points baseline's step costs
-# about 100 ms here against AtlasNet's ~75 (2 runs sharing 2 cores); with normals it measured the same (3,000 steps
-# took 5.0 CPU-minutes), so both baselines get three quarters of the steps, 9,000.
-POINTS = ["--set", "model=points", "--set", "steps=9000"]
-POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=9000"]
+           "--set", "shape_mixing=0.5", "--set", "steps=18000"]
+# Table 1 at one CPU budget (what 18,000 AtlasNet steps cost): measured side by side (two runs sharing the 2 cores,
+# 600 steps each), the Points baseline's step takes ~66 ms against AtlasNet's ~77-86, and with normals ~107 (its
+# items carry normals, which the warp moves by a per-point Jacobian solve). So the baseline gets 21,000 steps and
+# the baseline with normals 14,500.
+POINTS = ["--set", "model=points", "--set", "steps=21000"]
+POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=14500"]
 # Single view: the renders augmented (zoom, shift, colour permutation) and, for half of the items, one of 16 warped
 # variants of the shape with its own render (data/warped_renders.py): through the frozen decoder of ae_25patches,
 # test 9.22 x10^3 against 9.85 without the variants (runs/exp_svr_warped16, recipe study); 16,000 steps with 32

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from atlasnet_lib.data import ShapeNetDataset, formats, list_objects, split_names
@@ -122,6 +123,30 @@ def test_augmentation_is_off_by_default_and_changes_points_when_on(data_caches):
                           random_flips=True)[0]
     assert not np.allclose(plain["points"], aug["points"])
     assert np.allclose(np.linalg.norm(aug["normals"].numpy(), axis=1), 1, atol=1e-4)
+
+
+def test_training_items_leave_out_what_the_network_does_not_read_with_the_same_points(data_caches):
+    from atlasnet_lib.cli import open_dataset
+    from atlasnet_lib.config import preset
+
+    aug = dict(anisotropic_scaling=True, random_flips=True, random_warp=0.05, shape_mixing=0.5)
+    full = ShapeNetDataset(split="train", categories=["chair", "car"], **aug)
+    nets = {"pointnet": preset("laptop", **aug), "points+normals": preset("laptop", model="points",
+                                                                          predict_normals=True, **aug),
+            "resnet18": preset("laptop", encoder="resnet18")}
+    lean = {k: open_dataset("objects", "train", cfg, ["chair", "car"], augment=True) for k, cfg in nets.items()}
+    for epoch in (0, 1):
+        for ds in (full, *lean.values()):
+            ds.set_epoch(epoch)
+        for i in range(len(full)):
+            item, ae, pn = full[i], lean["pointnet"][i], lean["points+normals"][i]
+            assert {"normals", "image"} <= set(item) and not {"normals", "image"} & set(ae)
+            assert "normals" in pn and "image" not in pn
+            assert torch.equal(item["points"], ae["points"]) and torch.equal(item["points"], pn["points"])
+            assert torch.equal(item["normals"], pn["normals"])
+    assert {"image"} <= set(lean["resnet18"][0]) and "normals" not in lean["resnet18"][0]
+    with pytest.raises(ValueError, match="with_images"):
+        ShapeNetDataset(split="train", categories=["car"], warped_renders=2, with_images=False)
 
 
 def test_orientation_table_covers_every_file_with_a_reason():

@@ -82,7 +82,11 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None):
+                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None, with_normals=True,
+                 with_images=True):
+        # with_normals / with_images False: items leave out their normals / render. A training set whose network
+        # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
+        # time); every random draw stays the same, so the points are identical either way.
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
@@ -101,8 +105,11 @@ class ShapeDataset(torch.utils.data.Dataset):
         for j, q in enumerate(self.records):
             self._by_category.setdefault(q.category, []).append(j)
         self._clouds, self._meshes, self._params = {}, {}, {}
+        self.with_normals, self.with_images = bool(with_normals), bool(with_images)
         self.warped_renders, self.warped_amplitude = int(warped_renders), float(warped_amplitude)
         self._warped_cache = None
+        if self.warped_renders and not self.with_images:
+            raise ValueError("warped_renders are renders of warped shapes: they need with_images=True")
         if self.warped_renders:
             self._prepare_warped_renders(warped_cache)
 
@@ -204,7 +211,7 @@ class ShapeDataset(torch.utils.data.Dataset):
             V, F = self.raw_mesh(index)
             points, normals = sample_surface(V, F, self.n_points, rng)
         center, scale = self.normalization_of(index)
-        return ((points - center) / scale).astype(np.float32), normals
+        return ((points - center) / scale).astype(np.float32), normals if self.with_normals else None
 
     def __getitem__(self, index):
         r = self.records[index]
@@ -238,7 +245,7 @@ class ShapeDataset(torch.utils.data.Dataset):
             folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
             render = formats.read_render(folder, variant)
             item["image"] = torch.from_numpy(formats.composite_on_white(render))
-        elif r.image_dir is not None:
+        elif r.image_dir is not None and self.with_images:
             view = int(rng.integers(1, 24)) if self.split == "train" else 0
             item["image"] = torch.from_numpy(formats.composite_on_white(formats.read_render(r.image_dir, view)))
         if extra is not None:
