@@ -86,6 +86,10 @@ class AtlasNetConfig:
     # cached; half of the training items are a variant (its warped points, its render). data/warped_renders.py.
     warped_renders: int = 0
     warped_amplitude: float = 0.05  # their warps' RMS displacement (the normalised shapes fit in the unit ball)
+    # Not official, single view: this many mixed variants of each training shape (cut by an axis-aligned plane and
+    # joined to another same-category shape's other side, as shape_mixing does with points), rendered once and
+    # cached; drawn, with the warped ones, for half of the training items. data/warped_renders.py.
+    mixed_renders: int = 0
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
@@ -137,7 +141,7 @@ class AtlasNetConfig:
         if self.lr <= 0:
             raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
         for name in ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim",
-                     "warped_renders"):
+                     "warped_renders", "mixed_renders"):
             if getattr(self, name) < 0:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.lr_final <= 1:
@@ -153,9 +157,10 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
         if self.warped_amplitude <= 0:
             raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
-        if self.warped_renders and self.encoder != "resnet18":
-            raise ValueError("AtlasNetConfig: warped_renders makes image/shape pairs, for encoder='resnet18' (got "
-                             f"{self.encoder!r}; an auto-encoder has random_warp)")
+        if (self.warped_renders or self.mixed_renders) and self.encoder != "resnet18":
+            raise ValueError("AtlasNetConfig: warped_renders / mixed_renders make image/shape pairs, for "
+                             f"encoder='resnet18' (got {self.encoder!r}; an auto-encoder has random_warp and "
+                             "shape_mixing)")
         if self.image_augmentation and self.encoder != "resnet18":
             raise ValueError("AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got "
                              f"{self.encoder!r})")

@@ -4,7 +4,7 @@ import pytest
 
 from atlasnet_lib.config import preset
 from atlasnet_lib.data import ShapeNetDataset, formats
-from atlasnet_lib.data.warped_renders import variants_dir, warp_variant
+from atlasnet_lib.data.warped_renders import mix_points, mixed_dir, read_mix_plans, variants_dir, warp_variant
 from atlasnet_lib.viz import raycast
 from atlasnet_lib.viz.camera import DISTANCE, FOV_DEGREES, camera_frame
 
@@ -82,3 +82,56 @@ def test_warped_renders_are_refused_where_they_cannot_hold(data_caches, tmp_path
                         random_flips=True)
     with pytest.raises(ValueError, match=">= 0"):
         preset("laptop", encoder="resnet18", warped_renders=-1)
+    with pytest.raises(ValueError, match="resnet18"):
+        preset("laptop", mixed_renders=4)
+    with pytest.raises(ValueError, match="shape_mixing"):
+        ShapeNetDataset(split="train", categories=["table"], mixed_renders=2, warped_cache=tmp_path, shape_mixing=0.5)
+    with pytest.raises(ValueError, match="with_images"):
+        ShapeNetDataset(split="train", categories=["table"], mixed_renders=2, warped_cache=tmp_path, with_images=False)
+
+
+@pytest.fixture(scope="module")
+def mixed(data_caches, tmp_path_factory):
+    cache = tmp_path_factory.mktemp("mixed")
+    return ShapeNetDataset(split="train", categories=["table", "bench"], mixed_renders=2, warped_cache=cache), cache
+
+
+def test_a_mixed_render_shows_the_two_joined_halves(mixed):
+    ds, cache = mixed
+    plain = ShapeNetDataset(split="train", categories=["table", "bench"])
+    by_name = {r.name: j for j, r in enumerate(ds.records)}
+    rng = np.random.default_rng(0)
+    for i, r in enumerate(ds.records):
+        d = mixed_dir(cache, ds.seed, r.image_dir)
+        if not (d / "mix.json").is_file():  # alone in its category: nothing to join it to
+            assert [q.category for q in ds.records].count(r.category) == 1, r.name
+            continue
+        plans = read_mix_plans(cache, ds.seed, r.image_dir)
+        assert formats.count_renders(d) == 2 and len(plans) == 2, r.name
+        views = [list(map(float, line.split()[:2])) for line in (d / "rendering_metadata.txt").read_text().splitlines()]
+        for k, ((az, el), plan) in enumerate(zip(views, plans)):
+            assert plan["partner"] != r.name
+            assert ds.records[by_name[plan["partner"]]].category == r.category
+            mask = formats.read_render(d, k)[..., 3] > 0
+            mask = mask | np.roll(mask, 1, 0) | np.roll(mask, -1, 0) | np.roll(mask, 1, 1) | np.roll(mask, -1, 1)
+            a = plain[i]["points"].numpy().astype(np.float64)
+            b = plain[by_name[plan["partner"]]]["points"].numpy().astype(np.float64)
+            P, _ = mix_points((a, None), (b, None), plan, 2500, rng)
+            P = P * plan["scale"] + np.asarray(plan["center"])  # the render frames the joined mesh itself
+            c = (P.max(0) + P.min(0)) / 2
+            rows, cols = pixels_of((P - c) / np.linalg.norm(P - c, axis=1).max(), az, el, mask.shape[0])
+            assert mask[rows, cols].mean() > 0.9, (r.name, k)
+            # the joined shape is normalised as the dataset normalises every shape (UnitBall: radius 1)
+            assert abs(np.linalg.norm(P - np.asarray(plan["center"]), axis=1).max() / plan["scale"] - 1) < 0.05
+
+
+def test_mixed_variants_are_items_half_of_the_time_and_seeded(mixed):
+    ds, _ = mixed
+    plain = ShapeNetDataset(split="train", categories=["table", "bench"])
+    ds.set_epoch(2), plain.set_epoch(2)
+    varied = sum(not np.array_equal(ds[i]["points"].numpy(), plain[i]["points"].numpy()) for i in range(len(ds)))
+    assert 0.2 < varied / len(ds) < 0.8
+    assert all(np.array_equal(ds[i]["points"].numpy(), ds[i]["points"].numpy()) for i in range(len(ds)))
+    again = ShapeNetDataset(split="train", categories=["table", "bench"], mixed_renders=2, warped_cache=mixed[1])
+    again.set_epoch(2)
+    assert all(np.array_equal(ds[i]["image"].numpy(), again[i]["image"].numpy()) for i in range(len(ds)))

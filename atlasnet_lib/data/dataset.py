@@ -28,7 +28,8 @@ import torch
 from . import formats
 from .meshes import load_mesh
 from .transforms import NORMALIZATIONS, augment, normalization_params
-from .warped_renders import SHARE, build_warped_renders, check_renderable, variants_dir, warp_variant
+from .warped_renders import (SHARE, build_mixed_renders, build_warped_renders, check_renderable, mix_points, mixed_dir,
+                             read_mix_plans, variants_dir, warp_variant)
 
 DEFAULT_N_POINTS = 2500
 
@@ -82,8 +83,8 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None, with_normals=True,
-                 with_images=True):
+                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None, mixed_renders=0,
+                 with_normals=True, with_images=True):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network
         # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
         # time); every random draw stays the same, so the points are identical either way.
@@ -107,10 +108,11 @@ class ShapeDataset(torch.utils.data.Dataset):
         self._clouds, self._meshes, self._params = {}, {}, {}
         self.with_normals, self.with_images = bool(with_normals), bool(with_images)
         self.warped_renders, self.warped_amplitude = int(warped_renders), float(warped_amplitude)
-        self._warped_cache = None
-        if self.warped_renders and not self.with_images:
-            raise ValueError("warped_renders are renders of warped shapes: they need with_images=True")
-        if self.warped_renders:
+        self.mixed_renders = int(mixed_renders)
+        self._warped_cache, self._mix_plans = None, {}
+        if (self.warped_renders or self.mixed_renders) and not self.with_images:
+            raise ValueError("warped_renders / mixed_renders are renders of new shapes: they need with_images=True")
+        if self.warped_renders or self.mixed_renders:
             self._prepare_warped_renders(warped_cache)
 
     def __len__(self):
@@ -119,17 +121,27 @@ class ShapeDataset(torch.utils.data.Dataset):
     def _prepare_warped_renders(self, cache):
         from .paths import cache_root
 
-        if self.warped_renders < 0:
-            raise ValueError(f"warped_renders is a number of variants per shape, >= 0; got {self.warped_renders}")
+        for name in ("warped_renders", "mixed_renders"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} is a number of variants per shape, >= 0; got {getattr(self, name)}")
         on = [k for k, v in {**self.augmentation, "shape_mixing": self.shape_mixing}.items() if v]
         if on:
-            raise ValueError(f"warped_renders pairs each warped shape with its own render; other shape augmentations "
-                             f"({', '.join(on)}) would change the shape and not the render: switch them off")
+            raise ValueError(f"warped_renders / mixed_renders pair each new shape with its own render; other shape "
+                             f"augmentations ({', '.join(on)}) would change the shape and not the render: switch them "
+                             "off")
         if self.warped_amplitude <= 0:
             raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
         check_renderable(self)
         self._warped_cache = cache_root(cache)
-        build_warped_renders(self, self.warped_renders, self._warped_cache, self.warped_amplitude)
+        if self.warped_renders:
+            build_warped_renders(self, self.warped_renders, self._warped_cache, self.warped_amplitude)
+        if self.mixed_renders:
+            build_mixed_renders(self, self.mixed_renders, self._warped_cache)
+            by_name = {r.name: j for j, r in enumerate(self.records)}
+            for i, r in enumerate(self.records):
+                if (mixed_dir(self._warped_cache, self.seed, r.image_dir) / "mix.json").is_file():
+                    plans = read_mix_plans(self._warped_cache, self.seed, r.image_dir)[:self.mixed_renders]
+                    self._mix_plans[i] = [dict(p, partner_index=by_name[p["partner"]]) for p in plans]
 
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
@@ -230,19 +242,28 @@ class ShapeDataset(torch.utils.data.Dataset):
             # its own stream, so the unmixed items draw what they drew without mixing
             mix_rng = np.random.default_rng([self.seed, self.epoch, index, 2])
             points, normals = self._mix(index, points, normals, mix_rng)
-        variant = None
-        if self.warped_renders:
-            # its own stream too; the variant's warp itself is fixed per (seed, shape, variant), as its render
+        variant = folder = None
+        if self.warped_renders or self.mixed_renders:
+            # its own stream too; the variant's warp or cut is fixed per (seed, shape, variant), as its render
             warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
             if warp_rng.random() < SHARE:
-                variant = int(warp_rng.integers(self.warped_renders))
+                variant = int(warp_rng.integers(self.warped_renders + self.mixed_renders))
+            if variant is not None and variant < self.warped_renders:
                 points, normals = warp_variant(points, normals, self.seed, r.name, variant, self.warped_amplitude)
                 points = points.astype(np.float32)
+                folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
+            elif variant is not None and index in self._mix_plans:  # no partner: no mixed variant, the real render
+                variant -= self.warped_renders
+                plan = self._mix_plans[index][variant]
+                partner = self._sample(plan["partner_index"], warp_rng)
+                points, normals = mix_points((points, normals), partner, plan, self.n_points, warp_rng)
+                folder = mixed_dir(self._warped_cache, self.seed, r.image_dir)
+            else:
+                variant = None
         item["points"] = torch.from_numpy(np.ascontiguousarray(points))
         if normals is not None:
             item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
         if variant is not None:
-            folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
             render = formats.read_render(folder, variant)
             item["image"] = torch.from_numpy(formats.composite_on_white(render))
         elif r.image_dir is not None and self.with_images:

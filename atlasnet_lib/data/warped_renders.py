@@ -13,12 +13,20 @@ So each training shape gets ``n_variants`` warped copies, each with its own rend
 - at training time the item's sampled points are warped by the same map (the same generator draws the same
   waves), so the points and the picture show one shape.
 
+``mixed_renders`` does the same with shape mixing (the auto-encoders' ``shape_mixing``): mixed variant k of a shape
+is cut by an axis-aligned plane and joined to the other side of another training shape of its category, both picked
+by a generator seeded by (seed, shape name, k). The joined mesh is rendered once (cached under
+``<cache>/mixed_renders/v1_seed<seed>/``, with the cut and the joined shape's normalisation in ``mix.json``); at
+training time the item's points below the cut and the partner's above it, resampled and normalised as one shape,
+are the target. A shape with no other shape in its category has no mixed variants (its items use the others).
+
 It needs every training item's ground-truth mesh (the CC0 objects have them; real ShapeNet: ``mesh_root``). With
 real ShapeNet the variants are drawn by this project's ray-caster while the other renders are 3D-R2N2's Blender
 images, so the two kinds of training picture differ in style.
 """
 from __future__ import annotations
 
+import json
 import zlib
 from pathlib import Path
 
@@ -31,6 +39,7 @@ from .transforms import smooth_warp
 AMPLITUDE = 0.05  # default RMS amplitude of the warps: the auto-encoders' random_warp
 MAX_EDGE = 0.1  # meshes are subdivided to edges this long (normalised frame) before they are warped
 SHARE = 0.5  # fraction of the training items drawn from the warped variants
+MIX_QUANTILES = (0.25, 0.75)  # a mixed variant's cut: at this quantile range of both shapes' extent along its axis
 VERSION = 1  # bump when the rendering of a variant changes, so old caches are not reused
 
 
@@ -84,10 +93,132 @@ def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMP
     return len(todo)
 
 
+def mixed_dir(cache, seed: int, image_dir) -> Path:
+    """Where the mixed variants of the shape whose renders are in ``image_dir`` go."""
+    synset, shape_id = Path(image_dir).parts[-3:-1]
+    return Path(cache) / "mixed_renders" / f"v{VERSION}_seed{seed}" / synset / shape_id
+
+
+def _partners(dataset, i: int) -> list[int]:
+    """The other items of item ``i``'s category, in name order (so the pick does not depend on the file order)."""
+    same = [j for j in dataset._by_category[dataset.records[i].category] if j != i]
+    return sorted(same, key=lambda j: dataset.records[j].name)
+
+
+def _normalised_cloud(dataset, i: int) -> np.ndarray:
+    """Item ``i``'s full cloud (mesh sources: the fixed normalisation sample) in its normalised frame."""
+    from .dataset import normalization_cloud
+
+    cloud = dataset.raw_cloud(i)
+    P = cloud[0] if cloud is not None else normalization_cloud(*dataset.raw_mesh(i))
+    center, scale = dataset.normalization_of(i)
+    return (np.asarray(P, np.float64) - center) / scale
+
+
+def mix_plan(dataset, i: int, k: int) -> dict | None:
+    """Mixed variant ``k`` of item ``i``: its partner (by name), cut axis and position in the normalised frames, and
+    the joined shape's normalisation (center, scale, as the dataset's own); None if ``i`` has no partner."""
+    from .transforms import normalization_params
+
+    partners = _partners(dataset, i)
+    if not partners:
+        return None
+    r = dataset.records[i]
+    rng = np.random.default_rng([int(dataset.seed), zlib.crc32(r.name.encode()), int(k), 5])
+    j = partners[int(rng.integers(len(partners)))]
+    axis = int(rng.integers(3))
+    A, B = _normalised_cloud(dataset, i), _normalised_cloud(dataset, j)
+    lo, hi = min(A[:, axis].min(), B[:, axis].min()), max(A[:, axis].max(), B[:, axis].max())
+    cut = float(lo + rng.uniform(*MIX_QUANTILES) * (hi - lo))
+    joined = np.concatenate([A[A[:, axis] < cut], B[B[:, axis] >= cut]])
+    center, scale = normalization_params(joined, dataset.normalization)
+    return {"partner": dataset.records[j].name, "axis": axis, "cut": cut, "center": [float(c) for c in center],
+            "scale": float(scale), "view_seed": int(rng.integers(2**32))}
+
+
+def mix_points(a, b, plan: dict, n: int, rng):
+    """The target of a mixed variant: ``a`` = (points, normals or None) of the item, normalised, below the cut and
+    ``b`` (the partner's) above it; ``n`` of them drawn with ``rng``, in the joined shape's normalised frame."""
+    axis, cut = plan["axis"], plan["cut"]
+    keep_a, keep_b = a[0][:, axis] < cut, b[0][:, axis] >= cut
+    P = np.concatenate([a[0][keep_a], b[0][keep_b]])
+    if len(P) == 0:
+        raise ValueError(f"mixed variant with partner {plan['partner']}: no point on either side of its cut")
+    pick = rng.choice(len(P), n, replace=len(P) < n)
+    P = ((P[pick] - np.asarray(plan["center"])) / plan["scale"]).astype(np.float32)
+    if a[1] is None or b[1] is None:
+        return P, None
+    return P, np.concatenate([a[1][keep_a], b[1][keep_b]])[pick].astype(np.float32)
+
+
+def read_mix_plans(cache, seed: int, image_dir) -> list[dict]:
+    return json.loads((mixed_dir(cache, seed, image_dir) / "mix.json").read_text())
+
+
+def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) -> int:
+    """Render the ``n_variants`` mixed variants of every item of ``dataset`` that has a partner and does not have
+    them yet (their plans in ``mix.json`` beside the renders); returns how many shapes were rendered."""
+    from tqdm.auto import tqdm
+
+    import trimesh
+
+    from ..viz import raycast
+    from .objects import canonical_mesh
+    from .rays import as_trimesh
+
+    def done(i):
+        d = mixed_dir(cache, dataset.seed, dataset.records[i].image_dir)
+        return (d / "mix.json").is_file() and formats.count_renders(d) >= n_variants and \
+            len(read_mix_plans(cache, dataset.seed, dataset.records[i].image_dir)) >= n_variants
+
+    todo = [i for i in range(len(dataset.records)) if _partners(dataset, i) and not done(i)]
+    meshes = {}
+
+    def normalised_mesh(i):  # subdivided (as the warped variants') so that a cut through long faces stays close
+        if i not in meshes:
+            r = dataset.records[i]
+            mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)
+            center, scale = dataset.normalization_of(i)
+            V, F, parent = trimesh.remesh.subdivide_to_size((mesh.V - center) / scale, mesh.F, MAX_EDGE,
+                                                            max_iter=12, return_index=True)
+            meshes[i] = V, F, raycast.vertex_to_face_colors(mesh.F, mesh.colors)[parent]
+        return meshes[i]
+
+    by_name = {r.name: j for j, r in enumerate(dataset.records)}
+    for i in tqdm(todo, desc="mixed renders", disable=not progress or not todo):
+        r = dataset.records[i]
+        plans, images, views = [], [], []
+        for k in range(n_variants):
+            plan = mix_plan(dataset, i, k)
+            axis, cut = plan["axis"], plan["cut"]
+            parts = []
+            for j, below in ((i, True), (by_name[plan["partner"]], False)):
+                V, F, colors = normalised_mesh(j)
+                side = V[F].mean(1)[:, axis] < cut  # whole faces, by their centroid's side of the cut
+                keep = side if below else ~side
+                parts.append((V, F[keep], colors[keep]))
+            offset = len(parts[0][0])
+            V = np.concatenate([parts[0][0], parts[1][0]])
+            F = np.concatenate([parts[0][1], parts[1][1] + offset])
+            colors = np.concatenate([parts[0][2], parts[1][2]])
+            used, F = np.unique(F, return_inverse=True)  # only the kept faces' vertices: they frame the render
+            V, F = V[used], F.reshape(-1, 3)
+            (az, el), = raycast.random_views(1, plan["view_seed"])
+            images.append(raycast.render_view(as_trimesh(raycast.unit_ball(V), F), colors, az, el))
+            views.append((az, el))
+            plans.append(plan)
+        folder = mixed_dir(cache, dataset.seed, r.image_dir)
+        formats.write_renders(folder, images, np.array(views), raycast.metadata_lines(views))
+        tmp = folder / "mix.json.tmp"
+        tmp.write_text(json.dumps(plans, indent=1) + "\n")
+        tmp.replace(folder / "mix.json")
+    return len(todo)
+
+
 def check_renderable(dataset) -> None:
     """One clear error when warped renders cannot be made for ``dataset``'s items."""
     missing = [r.name for r in dataset.records if r.image_dir is None or r.mesh is None]
     if missing:
-        raise InputError(f"warped_renders needs every training item's renders and ground-truth mesh; "
+        raise InputError(f"warped_renders / mixed_renders need every training item's renders and ground-truth mesh; "
                          f"{len(missing)} of {len(dataset.records)} lack one (e.g. {missing[0]}; real ShapeNet: "
                          "pass mesh_root=ShapeNetCore.v1)")
