@@ -120,6 +120,11 @@ EXPERIMENTS = {
     "exp_ae25_19k": f"{_TRAIN} --data objects --out runs/exp_ae25_19k --eval-every 80 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=19000",
+    # single view through the 18,000-step ae_25patches: the checkpoint's 16 warped variants plus 16 mixed ones
+    "exp_svr_mixed16": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16 --set image_augmentation=true "
+                       "--set warped_renders=16 --set mixed_renders=16",
+    # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
+    # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
     # followed the 256-feature encoder's test curve (5.85 vs 5.80 x10^3 at 5,400 of 12,000 steps) at 1.7x its step
     # cost (159 vs 93 ms), and was stopped there: the encoder's width is not what limits the objects.
