@@ -26,10 +26,13 @@
     a smooth random warp (``random_warp=0.05``: 4.29) and same-category shape mixing (``shape_mixing=0.5``: 4.36).
     The gap they attack is the encoder's: refining a test shape's latent code alone, through the same decoder,
     brings 4.6 down to 2.0 (benchmarks/refine.py), so the decoder can draw the test shapes; the encoder, trained on
-    98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever.
+    98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever. With them
+    the test curve falls for longer, so the object checkpoints train 18,000 steps (25 patches: test 4.08 at
+    12,000, 3.87 at 18,000; ~24 CPU-minutes).
   * single view (scripts/train_checkpoints.py) adds, to the renders' augmentation (``image_augmentation``), 16
-    warped variants of each training shape with their own renders (``warped_renders=16``): through the frozen
-    decoder of ae_25patches, test 9.22 against 9.85 without them.
+    warped and 16 mixed variants of each training shape with their own renders (``warped_renders=16``,
+    ``mixed_renders=16``): through the frozen decoder of the 18,000-step ae_25patches, test 8.10 with both kinds,
+    9.44 with the warped ones alone.
 """
 
 from __future__ import annotations

@@ -43,10 +43,13 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 POINTS = ["--set", "model=points", "--set", "steps=21000"]
 POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=14500"]
 # Single view: the renders augmented (zoom, shift, colour permutation) and, for half of the items, one of 16 warped
-# variants of the shape with its own render (data/warped_renders.py): through the frozen decoder of ae_25patches,
-# test 9.22 x10^3 against 9.85 without the variants (runs/exp_svr_warped16, recipe study); 16,000 steps with 32
-# variants measured 9.46 (amplitude 0.05) and 9.85 (0.1), so the runs stay at 8,000 steps.
-SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16"]
+# or 16 mixed variants of the shape with its own render (data/warped_renders.py: a smooth warp, or the shape cut by
+# a plane and joined to another same-category shape's other side). Through the frozen decoder of the 18,000-step
+# ae_25patches: test 8.10 x10^3 with both kinds (runs/exp_svr_mixed16), 9.44 with the warped ones alone (recipe
+# study; through the earlier 12,000-step decoder, 9.22 with them and 9.85 without; 16,000 steps with 32 warped
+# variants measured 9.46). The runs stay at 8,000 steps.
+SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16",
+       "--set", "mixed_renders=16"]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study.
 EVAL_EVERY = {"objects": 50, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
