@@ -91,9 +91,19 @@ def commit() -> str:
     return sha + ("+uncommitted-library-changes" if dirty else "")
 
 
+def n_parameters(path) -> int:
+    """Counted by a fresh interpreter, with the library as it is now: this process may have imported an older one
+    (a queue of runs outlives edits to the library, and a checkpoint with a newer config field would not load)."""
+    code = ("import sys; from atlasnet_lib.training import load_model; m, _ = load_model(sys.argv[1]); "
+            "print(sum(p.numel() for p in m.parameters()))")
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=REPO)
+    if proc.returncode != 0:
+        raise SystemExit(f"{path}: the exported checkpoint does not load:\n{proc.stderr[-3000:]}")
+    return int(proc.stdout.strip().splitlines()[-1])
+
+
 def train_one(name: str) -> dict:
     from atlasnet_lib.checkpoints import export_weights
-    from atlasnet_lib.training import load_model
 
     data, extra = CHECKPOINTS[name]
     args = ["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
@@ -129,8 +139,7 @@ def train_one(name: str) -> dict:
         "machine": "2 CPU cores, no GPU", "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
     }
     export_weights(RUNS / name / "checkpoint.pt", dst, **record)
-    model, _ = load_model(dst)
-    record["n_parameters"] = sum(p.numel() for p in model.parameters())
+    record["n_parameters"] = n_parameters(dst)
     record["file_mb"] = round(dst.stat().st_size / 2 ** 20, 2)
     tmp = dst.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
