@@ -120,6 +120,10 @@ EXPERIMENTS = {
     "exp_ae25_19k": f"{_TRAIN} --data objects --out runs/exp_ae25_19k --eval-every 80 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=19000",
+    # single view through the 18,000-step ae_25patches with the previous checkpoint command (16 warped variants); it
+    # ran as runs/svr_25patches and was moved aside when the mixed variants below measured better
+    "svr_25patches_warped_only": f"{_TRAIN} {_SVR} --out runs/svr_25patches --set image_augmentation=true "
+                                 "--set warped_renders=16",
     # single view through the 18,000-step ae_25patches: the checkpoint's 16 warped variants plus 16 mixed ones
     "exp_svr_mixed16": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16 --set image_augmentation=true "
                        "--set warped_renders=16 --set mixed_renders=16",
