@@ -127,6 +127,9 @@ EXPERIMENTS = {
     # single view through the 18,000-step ae_25patches: the checkpoint's 16 warped variants plus 16 mixed ones
     "exp_svr_mixed16": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16 --set image_augmentation=true "
                        "--set warped_renders=16 --set mixed_renders=16",
+    # the same with 32 mixed variants
+    "exp_svr_mixed32": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed32 --set image_augmentation=true "
+                       "--set warped_renders=16 --set mixed_renders=32",
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
