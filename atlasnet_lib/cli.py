@@ -69,9 +69,9 @@ def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[st
     if augment:  # a training set: its items carry only what the network reads
         common.update(with_normals=cfg.model == "points" and cfg.predict_normals,
                       with_images=cfg.encoder == "resnet18")
-    if augment and (cfg.warped_renders or cfg.mixed_renders):
-        common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude,
-                      mixed_renders=cfg.mixed_renders)
+        if cfg.warped_renders or cfg.mixed_renders:
+            common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude,
+                          mixed_renders=cfg.mixed_renders)
     if kind == "objects":
         data.preprocess_objects()  # builds the cache once, then reuses it
         return data.ShapeNetDataset(categories=categories, **common)

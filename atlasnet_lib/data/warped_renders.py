@@ -59,34 +59,43 @@ def variants_dir(cache, seed: int, image_dir, amplitude: float = AMPLITUDE) -> P
     return Path(cache) / "warped_renders" / f"v{VERSION}_a{amplitude:g}_seed{seed}" / synset / shape_id
 
 
+def subdivided_mesh(dataset, i: int):
+    """Item ``i``'s canonical mesh in its normalised frame (the frame of its cloud and of the renders), subdivided to
+    edges of ``MAX_EDGE``, with one colour per face: (V, F, face_colors). Subdivided because a warp moves vertices
+    (a low-poly model's long edges would stay straight where the warped points bend; edges of 0.1 follow the waves,
+    1.3 units long at least, to ~1e-3) and a cut keeps whole faces (small ones keep it close to the plane)."""
+    import trimesh
+
+    from ..viz import raycast
+    from .objects import canonical_mesh
+
+    r = dataset.records[i]
+    mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)
+    center, scale = dataset.normalization_of(i)
+    V, F, parent = trimesh.remesh.subdivide_to_size((mesh.V - center) / scale, mesh.F, MAX_EDGE, max_iter=12,
+                                                    return_index=True)
+    return V, F, raycast.vertex_to_face_colors(mesh.F, mesh.colors)[parent]
+
+
 def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMPLITUDE, progress: bool = True) -> int:
     """Render the ``n_variants`` warped variants (RMS ``amplitude``) of every item of ``dataset`` (a ShapeDataset
     with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
     from tqdm.auto import tqdm
 
-    import trimesh
-
     from ..viz import raycast
-    from .objects import canonical_mesh
     from .rays import as_trimesh
 
     todo = [i for i, r in enumerate(dataset.records)
             if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude)) < n_variants]
     for i in tqdm(todo, desc="warped renders", disable=not progress or not todo):
         r = dataset.records[i]
-        mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)  # the frame of the cloud (and of the renders)
-        center, scale = dataset.normalization_of(i)
-        # Subdivided first: a warp moves vertices, and a low-poly model's long edges would stay straight where the
-        # warped points bend (edges of 0.1 follow the waves, 1.3 units long at least, to ~1e-3).
-        face_colors = raycast.vertex_to_face_colors(mesh.F, mesh.colors)
-        V, F, parent = trimesh.remesh.subdivide_to_size((mesh.V - center) / scale, mesh.F, MAX_EDGE, max_iter=12,
-                                                        return_index=True)
+        V, F, face_colors = subdivided_mesh(dataset, i)
         images, views = [], []
         for k in range(n_variants):
             rng = variant_generator(dataset.seed, r.name, k)
             warped, _ = smooth_warp(V, None, rng, amplitude)
             (az, el), = raycast.random_views(1, rng.integers(2**32))
-            images.append(raycast.render_view(as_trimesh(raycast.unit_ball(warped), F), face_colors[parent], az, el))
+            images.append(raycast.render_view(as_trimesh(raycast.unit_ball(warped), F), face_colors, az, el))
             views.append((az, el))
         formats.write_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude), images, np.array(views),
                               raycast.metadata_lines(views))
@@ -160,10 +169,7 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
     them yet (their plans in ``mix.json`` beside the renders); returns how many shapes were rendered."""
     from tqdm.auto import tqdm
 
-    import trimesh
-
     from ..viz import raycast
-    from .objects import canonical_mesh
     from .rays import as_trimesh
 
     def done(i):
@@ -174,14 +180,9 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
     todo = [i for i in range(len(dataset.records)) if _partners(dataset, i) and not done(i)]
     meshes = {}
 
-    def normalised_mesh(i):  # subdivided (as the warped variants') so that a cut through long faces stays close
+    def normalised_mesh(i):  # each shape is the partner of several others: subdivided once
         if i not in meshes:
-            r = dataset.records[i]
-            mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)
-            center, scale = dataset.normalization_of(i)
-            V, F, parent = trimesh.remesh.subdivide_to_size((mesh.V - center) / scale, mesh.F, MAX_EDGE,
-                                                            max_iter=12, return_index=True)
-            meshes[i] = V, F, raycast.vertex_to_face_colors(mesh.F, mesh.colors)[parent]
+            meshes[i] = subdivided_mesh(dataset, i)
         return meshes[i]
 
     by_name = {r.name: j for j, r in enumerate(dataset.records)}
