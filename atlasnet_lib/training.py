@@ -317,8 +317,11 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
         # A run killed inside save_checkpoint leaves its temp file behind (the checkpoint itself is intact).
         for stale in out.glob(".checkpoint.pt.*.tmp"):
             stale.unlink(missing_ok=True)
+    saved_recalibration = None
     if resume and ckpt_path is not None and ckpt_path.exists():
-        state = load_checkpoint(ckpt_path, cfg, fields=tuple(cfg.to_dict()))
+        # bn_recalibration acts only after the last step, so a run may resume with another value of it
+        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f != "bn_recalibration"))
+        saved_recalibration = int(state["config"].get("bn_recalibration", 0))
         (model.module if hasattr(model, "module") else model).load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         history, start_epoch, step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
@@ -334,6 +337,9 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     total_steps = cfg.steps or cfg.epochs * steps_per_epoch
     n_epochs = math.ceil(total_steps / steps_per_epoch)
     end_epoch = n_epochs if stop_after_epochs is None else min(n_epochs, start_epoch + stop_after_epochs)
+    if start_epoch >= n_epochs and saved_recalibration not in (None, cfg.bn_recalibration):
+        _refinish(model.module if world > 1 else model, cfg, saved_recalibration, train_set, test_set, eval_train_set, device, frozen, n_epochs,
+                  history, ckpt_path, opt, step, extra, rank)
     last_save = time.monotonic()
     for epoch in range(start_epoch, end_epoch):
         started = time.process_time()
@@ -396,6 +402,30 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             _write_history(out, history)
             last_save = time.monotonic()
     return TrainResult(model.module if world > 1 else model, history, ckpt_path)
+
+
+def _refinish(model, cfg, saved_recalibration, train_set, test_set, eval_train_set, device, frozen, n_epochs,
+              history, ckpt_path, opt, step, extra, rank) -> None:
+    """A finished run asked for another ``bn_recalibration``: redo what follows its last step (the statistics'
+    re-estimate, the last evaluation), as a run trained with that value from the start would have done them."""
+    if not cfg.bn_recalibration:
+        raise CheckpointError(f"{ckpt_path}: this run finished with bn_recalibration={saved_recalibration}; its "
+                              "running averages are gone, so it cannot be made a bn_recalibration=0 run")
+    started = time.process_time()
+    if hasattr(train_set, "set_epoch"):
+        train_set.set_epoch(n_epochs - 1)  # the dataset as the last epoch left it
+    recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
+    row = dict(history[-1])
+    row["cpu_seconds"] += time.process_time() - started  # as a run's last epoch counts its re-estimate
+    if test_set is not None and rank == 0:
+        metrics = evaluate(model, test_set, cfg, device)
+        row.update(test_chamfer=metrics["chamfer"], test_fscore=metrics["fscore"])
+        if eval_train_set is not None:
+            row["train_eval_chamfer"] = evaluate(model, eval_train_set, cfg, device)["chamfer"]
+    history[-1] = row
+    if rank == 0 and ckpt_path is not None:
+        save_checkpoint(ckpt_path, _state(model, opt, n_epochs - 1, step, cfg, history, extra))
+        _write_history(ckpt_path.parent, history)
 
 
 def _write_history(out: Path, history: list[dict]) -> None:

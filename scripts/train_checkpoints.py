@@ -33,9 +33,13 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # 4.54 with the official ones alone, 4.29 with the warp, 4.36 with mixing). With them the test curve falls for
 # longer: 12,000 steps measured 4.08, 19,000 steps 3.75 (runs/exp_ae25_19k). The objects train 18,000 steps,
 # about 24 CPU-minutes now that a training item carries only what the network reads (no normals, no render:
-# ~77 ms a step with two runs sharing the 2 cores, against ~96 before).
+# ~77 ms a step with two runs sharing the 2 cores, against ~96 before). After the last step, the encoder's
+# batch-norm statistics are re-estimated over 300 augmented training batches (precise BN, ~10 CPU-seconds): the
+# running averages of batch 8 remember ~10 batches. Measured on the 18,000-step networks: 25 patches 3.87 -> 3.77,
+# 5 patches 4.27 -> 4.20 (test CD x10^3).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
-           "--set", "shape_mixing=0.5", "--set", "steps=18000"]
+           "--set", "shape_mixing=0.5", "--set", "bn_recalibration=300"]
+ATLASNET_STEPS = ["--set", "steps=18000"]
 # Table 1 at one CPU budget (what 18,000 AtlasNet steps cost): measured side by side (two runs sharing the 2 cores,
 # 600 steps each), the Points baseline's step takes ~66 ms against AtlasNet's ~77-86, and with normals ~107 (its
 # items carry normals, which the warp moves by a per-point Jacobian solve). So the baseline gets 21,000 steps and
@@ -62,10 +66,10 @@ def all_but(category: str) -> list[str]:
 
 
 CHECKPOINTS = {
-    "ae_25patches": ("objects", AUGMENT),
-    "ae_5patches": ("objects", [*AUGMENT, "--set", "n_patches=5"]),
-    "ae_1patch": ("objects", [*AUGMENT, "--set", "n_patches=1"]),
-    "ae_sphere": ("objects", [*AUGMENT, "--set", "template=sphere", "--set", "n_patches=1"]),
+    "ae_25patches": ("objects", [*AUGMENT, *ATLASNET_STEPS]),
+    "ae_5patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=5"]),
+    "ae_1patch": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=1"]),
+    "ae_sphere": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "template=sphere", "--set", "n_patches=1"]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
     # single view: the shape is not augmented on its own (the render would not match it), only with its render (the
@@ -78,9 +82,9 @@ CHECKPOINTS = {
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
-    "ae_25patches_no_chair": ("objects", [*AUGMENT, *all_but("chair")]),
+    "ae_25patches_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
-    "ae_1patch_no_chair": ("objects", [*AUGMENT, "--set", "n_patches=1", *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=1", *all_but("chair")]),
 }
 
 

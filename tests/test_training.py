@@ -248,6 +248,23 @@ def test_training_with_bn_recalibration_is_deterministic_and_changes_only_the_st
     assert any(not torch.equal(sa[k], sp[k]) for k in stats)
 
 
+def test_a_finished_run_resumed_with_bn_recalibration_equals_a_run_trained_with_it(tmp_path):
+    cfg = tiny(epochs=3, bn_recalibration=5)
+    fresh = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "fresh", progress=False, eval_train_set=Blobs(4, 2))
+    train(cfg.replace(bn_recalibration=0), Blobs(12, 0), Blobs(4, 1), tmp_path / "late", progress=False,
+          eval_train_set=Blobs(4, 2))
+    late = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "late", progress=False, eval_train_set=Blobs(4, 2))
+    for (k, a), b in zip(fresh.model.state_dict().items(), late.model.state_dict().values()):
+        assert torch.equal(a, b), k
+    keys = ("step", "train_chamfer", "test_chamfer", "test_fscore", "train_eval_chamfer")
+    assert [[r.get(k) for k in keys] for r in late.history] == [[r.get(k) for k in keys] for r in fresh.history]
+    saved = load_checkpoint(tmp_path / "late" / "checkpoint.pt")
+    assert saved["config"]["bn_recalibration"] == 5 and saved["history"][-1] == late.history[-1]
+    # the other way cannot be done: the running averages were replaced
+    with pytest.raises(CheckpointError, match="bn_recalibration=5"):
+        train(cfg.replace(bn_recalibration=0), Blobs(12, 0), Blobs(4, 1), tmp_path / "late", progress=False)
+
+
 def test_image_augmentation_changes_single_view_training_and_stays_deterministic():
     cfg = tiny(encoder="resnet18", image_size=32, epochs=2)
     plain = train(cfg, Blobs(8, 0), None, progress=False)
