@@ -71,7 +71,7 @@ def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[st
                       with_images=cfg.encoder == "resnet18")
         if cfg.warped_renders or cfg.mixed_renders:
             common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude,
-                          mixed_renders=cfg.mixed_renders)
+                          mixed_renders=cfg.mixed_renders, variant_share=cfg.variant_share)
     if kind == "objects":
         data.preprocess_objects()  # builds the cache once, then reuses it
         return data.ShapeNetDataset(categories=categories, **common)

@@ -93,6 +93,7 @@ class AtlasNetConfig:
     # joined to another same-category shape's other side, as shape_mixing does with points), rendered once and
     # cached; drawn, with the warped ones, for half of the training items. data/warped_renders.py.
     mixed_renders: int = 0
+    variant_share: float = 0.5  # the fraction of training items that are one of those variants (the rest: real)
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
     # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
@@ -156,6 +157,8 @@ class AtlasNetConfig:
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
         if self.random_warp < 0:
             raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
+        if not 0 <= self.variant_share <= 1:
+            raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
         if self.warped_amplitude <= 0:

@@ -33,12 +33,13 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # 4.54 with the official ones alone, 4.29 with the warp, 4.36 with mixing). With them the test curve falls for
 # longer: 12,000 steps measured 4.08, 19,000 steps 3.75 (runs/exp_ae25_19k). The objects train 18,000 steps,
 # about 24 CPU-minutes now that a training item carries only what the network reads (no normals, no render:
-# ~77 ms a step with two runs sharing the 2 cores, against ~96 before). After the last step, the encoder's
-# batch-norm statistics are re-estimated over 300 augmented training batches (precise BN, ~10 CPU-seconds): the
-# running averages of batch 8 remember ~10 batches. Measured on the 18,000-step networks: 25 patches 3.87 -> 3.77,
-# 5 patches 4.27 -> 4.20 (test CD x10^3).
+# ~77 ms a step with two runs sharing the 2 cores, against ~96 before). Precise batch-norm (the encoder's statistics
+# re-estimated over 300 augmented training batches) is not used for the objects: on ae_25patches' weights, five
+# re-estimates from five epochs' batches measured 3.77, 3.94, 3.96, 3.91 and 3.77 x10^3 against 3.87 with the
+# running averages -- no gain on average, and a reminder that the 26-shape test figure moves by ~0.1 with the
+# statistics alone (logs of session 21; the humans, 2,250 bodies, do gain from it: HUMANS_ONE_PATCH).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
-           "--set", "shape_mixing=0.5", "--set", "bn_recalibration=300"]
+           "--set", "shape_mixing=0.5"]
 ATLASNET_STEPS = ["--set", "steps=18000"]
 # Table 1 at one CPU budget (what 18,000 AtlasNet steps cost): measured side by side (two runs sharing the 2 cores,
 # 600 steps each), the Points baseline's step takes ~66 ms against AtlasNet's ~77-86, and with normals ~107 (its

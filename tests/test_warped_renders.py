@@ -135,3 +135,18 @@ def test_mixed_variants_are_items_half_of_the_time_and_seeded(mixed):
     again = ShapeNetDataset(split="train", categories=["table", "bench"], mixed_renders=2, warped_cache=mixed[1])
     again.set_epoch(2)
     assert all(np.array_equal(ds[i]["image"].numpy(), again[i]["image"].numpy()) for i in range(len(ds)))
+
+
+def test_variant_share_sets_the_fraction_of_items_that_are_variants(warped):
+    ds, cache = warped
+    plain = ShapeNetDataset(split="train", categories=["table", "bench"])
+
+    def varied(share):
+        d = ShapeNetDataset(split="train", categories=["table", "bench"], warped_renders=2, warped_cache=cache,
+                            variant_share=share)
+        return sum(not np.array_equal(d[i]["points"].numpy(), plain[i]["points"].numpy()) for i in range(len(d)))
+
+    assert varied(0.0) == 0 and varied(1.0) == len(ds)
+    with pytest.raises(ValueError, match="variant_share"):
+        ShapeNetDataset(split="train", categories=["table", "bench"], warped_renders=2, warped_cache=cache,
+                        variant_share=1.5)

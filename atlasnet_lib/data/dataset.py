@@ -84,7 +84,7 @@ class ShapeDataset(torch.utils.data.Dataset):
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
                  shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None, mixed_renders=0,
-                 with_normals=True, with_images=True):
+                 variant_share=SHARE, with_normals=True, with_images=True):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network
         # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
         # time); every random draw stays the same, so the points are identical either way.
@@ -94,6 +94,8 @@ class ShapeDataset(torch.utils.data.Dataset):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         if not 0 <= shape_mixing <= 1:
             raise ValueError(f"shape_mixing is a probability in [0, 1], got {shape_mixing}")
+        if not 0 <= variant_share <= 1:
+            raise ValueError(f"variant_share is a fraction in [0, 1], got {variant_share}")
         if shape_mixing and self.has_correspondences:
             raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
                              "items (mix only sources without them)")
@@ -108,7 +110,7 @@ class ShapeDataset(torch.utils.data.Dataset):
         self._clouds, self._meshes, self._params = {}, {}, {}
         self.with_normals, self.with_images = bool(with_normals), bool(with_images)
         self.warped_renders, self.warped_amplitude = int(warped_renders), float(warped_amplitude)
-        self.mixed_renders = int(mixed_renders)
+        self.mixed_renders, self.variant_share = int(mixed_renders), float(variant_share)
         self._warped_cache, self._mix_plans = None, {}
         if (self.warped_renders or self.mixed_renders) and not self.with_images:
             raise ValueError("warped_renders / mixed_renders are renders of new shapes: they need with_images=True")
@@ -246,7 +248,7 @@ class ShapeDataset(torch.utils.data.Dataset):
         if self.warped_renders or self.mixed_renders:
             # its own stream too; the variant's warp or cut is fixed per (seed, shape, variant), as its render
             warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
-            if warp_rng.random() < SHARE:
+            if warp_rng.random() < self.variant_share:
                 variant = int(warp_rng.integers(self.warped_renders + self.mixed_renders))
             if variant is not None and variant < self.warped_renders:
                 points, normals = warp_variant(points, normals, self.seed, r.name, variant, self.warped_amplitude)

@@ -38,7 +38,7 @@ from .transforms import smooth_warp
 
 AMPLITUDE = 0.05  # default RMS amplitude of the warps: the auto-encoders' random_warp
 MAX_EDGE = 0.1  # meshes are subdivided to edges this long (normalised frame) before they are warped
-SHARE = 0.5  # fraction of the training items drawn from the warped variants
+SHARE = 0.5  # default fraction of the training items drawn from the variants (warped or mixed)
 MIX_QUANTILES = (0.25, 0.75)  # a mixed variant's cut: at this quantile range of both shapes' extent along its axis
 VERSION = 1  # bump when the rendering of a variant changes, so old caches are not reused
 
