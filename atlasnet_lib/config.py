@@ -57,6 +57,7 @@ class AtlasNetConfig:
     decoder_widths: tuple[int, ...] = (1026, 513, 256)  # hidden widths of each patch MLP
     batch_norm: bool = True  # batch-norm in the decoder (the patch MLPs; the Points baseline's FC layers)
     encoder_batch_norm: bool = True  # batch-norm in the PointNet encoder (ResNet-18 always has its own)
+    encoder_fc_norm: str = "batch"  # the PointNet's two FC layers: "batch" (as its point layers), "layer", "none"
     activation: str = "relu"
     output_activation: str = "tanh"  # "tanh" or "none"
     encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
@@ -157,6 +158,9 @@ class AtlasNetConfig:
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
         if self.random_warp < 0:
             raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
+        if self.encoder_fc_norm not in ("batch", "layer", "none"):
+            raise ValueError(f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got "
+                             f"{self.encoder_fc_norm!r}")
         if not 0 <= self.variant_share <= 1:
             raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
         if not 0 <= self.shape_mixing <= 1:

@@ -45,7 +45,7 @@ class PointNetEncoder(nn.Module):
     """
 
     def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3,
-                 batch_norm: bool = True, pool_dim: int = 0):
+                 batch_norm: bool = True, pool_dim: int = 0, fc_norm: str = "batch"):
         super().__init__()
         pool_dim = pool_dim or latent_dim  # 0: pool as many features as the latent has
         dims = (in_dim, *widths, pool_dim)
@@ -53,7 +53,11 @@ class PointNetEncoder(nn.Module):
         self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
         self.point_bns = nn.ModuleList(norm(b) for b in dims[1:])
         self.fcs = nn.ModuleList([nn.Linear(pool_dim, latent_dim), nn.Linear(latent_dim, latent_dim)])
-        self.fc_bns = nn.ModuleList(norm(latent_dim) for _ in range(2))
+        # The two FC layers see one vector per shape: their batch statistics come from only batch_size shapes
+        # (8 on the laptop), where the point layers' come from every point of the batch. fc_norm chooses their
+        # normalisation: "batch" (the official code), "layer" (per shape, no batch statistics) or "none".
+        fc = {"batch": norm, "layer": nn.LayerNorm, "none": lambda _: nn.Identity()}[fc_norm]
+        self.fc_bns = nn.ModuleList(fc(latent_dim) for _ in range(2))
         self.in_dim = in_dim
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
@@ -363,6 +367,7 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
         return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
+                               fc_norm=cfg.encoder_fc_norm,
                                pool_dim=cfg.encoder_pool_dim)
     return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
 

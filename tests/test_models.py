@@ -215,3 +215,16 @@ def test_config_rejects_unknown_fields_and_presets():
         preset("huge")
     cfg = preset("paper")
     assert AtlasNetConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize("fc_norm", ["layer", "none"])
+def test_encoder_fc_layers_without_batch_norm_encode_a_shape_independently_of_its_batch(fc_norm):
+    torch.manual_seed(0)
+    enc = PointNetEncoder(32, (16, 32), batch_norm=False, fc_norm=fc_norm).train()
+    shapes = torch.randn(4, 100, 3)
+    alone, together = enc(shapes[:1]), enc(shapes)[:1]
+    torch.testing.assert_close(alone, together)
+    batch = PointNetEncoder(32, (16, 32), batch_norm=True, fc_norm="batch").train()
+    assert not torch.allclose(batch(shapes[:2])[:1], batch(shapes)[:1])  # batch statistics: the batch matters
+    with pytest.raises(ValueError, match="encoder_fc_norm"):
+        preset("laptop", encoder_fc_norm="group")
