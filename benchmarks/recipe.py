@@ -130,6 +130,32 @@ EXPERIMENTS = {
     # the same with 32 mixed variants
     "exp_svr_mixed32": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed32 --set image_augmentation=true "
                        "--set warped_renders=16 --set mixed_renders=32",
+    # single view, the checkpoint's command with three quarters of the items drawn from the variants (half before):
+    # test 8.88, worse than 8.10
+    "exp_svr_share75": f"{_TRAIN} {_SVR} --out runs/exp_svr_share75 --set image_augmentation=true "
+                       "--set warped_renders=16 --set mixed_renders=16 --set variant_share=0.75",
+    # the checkpoint's command with seed 1 (its own variants, initialisation and batches): how far two seeds of one
+    # recipe land apart on the 26 test shapes -- 9.18 against seed 0's 8.10 (9.18 also on seed 0's test sample)
+    "exp_svr_mixed16_seed1": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed1 --seed 1 "
+                             "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
+    # the auto-encoder checkpoint's command with the encoder's two FC layers normalised per shape (LayerNorm) or not
+    # at all, instead of by the statistics of the batch's 8 shapes: layer norm test 3.70, train 2.37 (against 3.87 /
+    # 2.71), adopted for the object checkpoints
+    "exp_ae25_fclayer": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer --eval-every 50 "
+                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                        "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=layer",
+    # (none was stopped at 10,200 steps to free a core: it followed the checkpoint's curve, 4.59 vs 4.57 there)
+    "exp_ae25_fcnone": f"{_TRAIN} --data objects --out runs/exp_ae25_fcnone --eval-every 50 "
+                       "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                       "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=none",
+    # seed 2 of the single-view checkpoint's command
+    "exp_svr_mixed16_seed2": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed2 --seed 2 "
+                             "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
+    # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
+    # stopped at 8,700 steps when the FC layer norm above measured better (test 5.25 at 9,600 steps)
+    "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
+                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                    "--set shape_mixing=0.5 --set steps=30000",
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
@@ -258,6 +284,55 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
     fig.savefig(path, dpi=110)
 
 
+# The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
+# budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
+BUDGET_AE = ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k", "run_exp_ae25_30k"]
+BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
+              "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
+              "run_exp_svr_mixed16_seed1": "the same, seed 1",
+              "run_exp_svr_mixed16_seed2": "the same, seed 2",
+              "run_exp_svr_mixed32": "16 warped + 32 mixed",
+              "run_exp_svr_share75": "16 + 16, 3/4 of the items variants"}
+BARS = {"ae_test": 3.5, "ae_train": 2.0, "svr_test": 8.0, "cpu_minutes": 30}
+
+
+def plot_budget(records: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary(records)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
+    ae = sorted((rows[n]["steps"], rows[n]) for n in BUDGET_AE if n in rows)
+    if ae:
+        steps = [a for a, _ in ae]
+        for key, style, label in (("test", "o--", "test (26 shapes)"), ("train", "s-", "train (98 shapes)")):
+            left.plot(steps, [r[key] for _, r in ae], style, label=label)
+        for (x, r) in ae:
+            left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
+                          xytext=(0, 7), ha="center", fontsize=7)
+        left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
+        left.axhline(BARS["ae_train"], color="C1", ls=":", label="bar: train 2.0")
+    left.set(title="25 patches, the checkpoint's command at several step budgets", xlabel="optimiser steps",
+             ylabel="Chamfer x10^3 at the end of the run")
+    left.grid(True, alpha=0.3)
+    left.legend(fontsize=8)
+    svr = [(label, rows[n]) for n, label in BUDGET_SVR.items() if n in rows]
+    if svr:
+        y = range(len(svr))
+        right.barh(y, [r["test"] for _, r in svr], color="C0", label="test")
+        right.barh(y, [r["train"] for _, r in svr], color="C1", height=0.4, label="train")
+        right.set_yticks(list(y), [n for n, _ in svr], fontsize=8)
+        for k, (_, r) in enumerate(svr):
+            right.text(r["test"] + 0.05, k, f"{r['test']:.2f}", va="center", fontsize=8)
+        right.axvline(BARS["svr_test"], color="k", ls=":", label="bar: test 8")
+    right.set(title="single view through the 18,000-step decoder (8,000 steps each)", xlabel="Chamfer x10^3")
+    right.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", default="", help=f"comma-separated rows: {', '.join(ROWS)}")
@@ -281,6 +356,7 @@ def main() -> None:
     if args.plot:
         retrieval = retrieval_baseline()
         plot(records, HERE / "recipe.png", retrieval)
+        plot_budget(records, HERE / "recipe_budget.png")
         result = {"rows": result, "objects_nearest_training_shape_test_x1e3": round(retrieval * 1e3, 3)}
         (HERE / "recipe.json").write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result))
