@@ -286,9 +286,10 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
 # The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
 # budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
-BUDGET_AE = ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k", "run_exp_ae25_30k"]
+BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches_s20", "run_exp_ae25_19k"],
+             "FC layer norm": ["run_exp_ae25_fclayer"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
-              "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
+              "run_svr_25patches_s20": "16 warped + 16 mixed (svr_25patches)",
               "run_exp_svr_mixed16_seed1": "the same, seed 1",
               "run_exp_svr_mixed16_seed2": "the same, seed 2",
               "run_exp_svr_mixed32": "16 warped + 32 mixed",
@@ -303,18 +304,22 @@ def plot_budget(records: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     rows = summary(records)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
-    ae = sorted((rows[n]["steps"], rows[n]) for n in BUDGET_AE if n in rows)
-    if ae:
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.6), gridspec_kw={"width_ratios": [1, 1.15]})
+    for k, (variant, names) in enumerate(BUDGET_AE.items()):
+        ae = sorted((rows[n]["steps"], rows[n]) for n in names if n in rows)
+        if not ae:
+            continue
         steps = [a for a, _ in ae]
-        for key, style, label in (("test", "o--", "test (26 shapes)"), ("train", "s-", "train (98 shapes)")):
-            left.plot(steps, [r[key] for _, r in ae], style, label=label)
+        marker = "os"[k % 2]
+        for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
+            left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color,
+                      label=f"{key}, {variant}")
         for (x, r) in ae:
             left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
                           xytext=(0, 7), ha="center", fontsize=7)
-        left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
-        left.axhline(BARS["ae_train"], color="C1", ls=":", label="bar: train 2.0")
-    left.set(title="25 patches, the checkpoint's command at several step budgets", xlabel="optimiser steps",
+    left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
+    left.axhline(BARS["ae_train"], color="C1", ls=":", label="bar: train 2.0")
+    left.set(title="auto-encoder, 25 patches, the checkpoints' augmentations", xlabel="optimiser steps",
              ylabel="Chamfer x10^3 at the end of the run")
     left.grid(True, alpha=0.3)
     left.legend(fontsize=8)
@@ -327,8 +332,9 @@ def plot_budget(records: list[dict], path: Path) -> None:
         for k, (_, r) in enumerate(svr):
             right.text(r["test"] + 0.05, k, f"{r['test']:.2f}", va="center", fontsize=8)
         right.axvline(BARS["svr_test"], color="k", ls=":", label="bar: test 8")
-    right.set(title="single view through the 18,000-step decoder (8,000 steps each)", xlabel="Chamfer x10^3")
-    right.legend(fontsize=8, loc="lower right")
+        right.set_xlim(0, max(r["test"] for _, r in svr) * 1.12)
+    right.set(title="single view, 8,000 steps through the 18,000-step decoder", xlabel="Chamfer x10^3")
+    right.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
