@@ -33,10 +33,10 @@
     warped and 16 mixed variants of each training shape with their own renders (``warped_renders=16``,
     ``mixed_renders=16``): through the frozen decoder of the 18,000-step ae_25patches, test 8.10 with both kinds,
     9.44 with the warped ones alone (seed 1 of the same command: 9.18 -- on 26 test shapes two seeds land ~1 apart).
-  * the object checkpoints layer-normalise the PointNet's two FC layers (``encoder_fc_norm="layer"``, set by
-    scripts/train_checkpoints.py; this preset keeps the official batch-norm, which the human checkpoints were
-    trained with): those layers see one vector per shape, so their batch statistics come from 8 shapes and their
-    running averages jitter. 25 patches, 18,000 steps: test 3.70, train 2.37 against 3.87 / 2.71.
+  * the PointNet's two FC layers keep the official batch-norm (``encoder_fc_norm="batch"``), although they see one
+    vector per shape, so their batch statistics come from 8 shapes: layer norm there helps 25 patches (18,000
+    steps: test 3.70, train 2.37 against 3.87 / 2.71) but hurts the Points baseline behind the same encoder (test
+    5.82 against 4.99 at 18,000 steps), and Table 1 compares decoders behind one encoder.
 """
 
 from __future__ import annotations

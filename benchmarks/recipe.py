@@ -140,7 +140,7 @@ EXPERIMENTS = {
                              "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
     # the auto-encoder checkpoint's command with the encoder's two FC layers normalised per shape (LayerNorm) or not
     # at all, instead of by the statistics of the batch's 8 shapes: layer norm test 3.70, train 2.37 (against 3.87 /
-    # 2.71), adopted for the object checkpoints
+    # 2.71); not adopted, see exp_points_fclayer
     "exp_ae25_fclayer": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer --eval-every 50 "
                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                         "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=layer",
@@ -151,6 +151,16 @@ EXPERIMENTS = {
     # seed 2 of the single-view checkpoint's command
     "exp_svr_mixed16_seed2": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed2 --seed 2 "
                              "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
+    # the layer norm for the Points baseline (ae_points' command; stopped at 18,000 of its 21,000 steps: test 5.82,
+    # train 3.81 against ae_points' 4.99 / 3.32 at 18,000) and single view through the layer-norm decoder
+    # (exp_ae25_fclayer's weights): test 9.06. Not adopted. Both ran as runs/ae_points and runs/svr_25patches from
+    # scripts/train_checkpoints.py and were moved aside.
+    "exp_points_fclayer": f"{_TRAIN} --data objects --out runs/exp_points_fclayer --eval-every 50 "
+                          "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                          "--set shape_mixing=0.5 --set encoder_fc_norm=layer --set model=points --set steps=21000",
+    "exp_svr_fclayer_decoder": f"{_TRAIN} --data objects --eval-every 50 --set encoder=resnet18 "
+                               "--decoder-from runs/exp_ae25_fclayer/checkpoint.pt --out runs/exp_svr_fclayer_decoder "
+                               "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
     # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
     # stopped at 8,700 steps when the FC layer norm above measured better (test 5.25 at 9,600 steps)
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
@@ -286,10 +296,10 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
 # The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
 # budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
-BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches_s20", "run_exp_ae25_19k"],
+BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k"],
              "FC layer norm": ["run_exp_ae25_fclayer"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
-              "run_svr_25patches_s20": "16 warped + 16 mixed (svr_25patches)",
+              "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
               "run_exp_svr_mixed16_seed1": "the same, seed 1",
               "run_exp_svr_mixed16_seed2": "the same, seed 2",
               "run_exp_svr_mixed32": "16 warped + 32 mixed",

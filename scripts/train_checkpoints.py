@@ -39,13 +39,14 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # running averages -- no gain on average, and a reminder that the 26-shape test figure moves by ~0.1 with the
 # statistics alone (logs of session 21; the humans, 2,250 bodies, do gain from it: HUMANS_ONE_PATCH).
 #
-# The PointNet's two FC layers are layer-normalised (encoder_fc_norm=layer) rather than batch-normalised: their batch
-# statistics come from 8 shapes a step, and the running averages of such noisy statistics are what made the test
-# curve jitter by ~0.1-0.2 between evaluations (and precise batch-norm no better). With layer norm, 25 patches at
-# 18,000 steps: test 3.70, train 2.37 x10^3 against 3.87 / 2.71, its last six evaluations within 3.70-3.73
-# (runs/exp_ae25_fclayer in the recipe study; no normalisation at all followed the batch-norm curve).
+# The PointNet's two FC layers keep their batch-norm (as the official code), although their batch statistics come
+# from only 8 shapes a step: layer-normalising them (encoder_fc_norm=layer) helps 25 patches (18,000 steps: test
+# 3.70, train 2.37 x10^3 against 3.87 / 2.71; runs/exp_ae25_fclayer) but hurts the Points baseline, whose encoder
+# is the same PointNet (its command at 18,000 of 21,000 steps: test 5.82, train 3.81 against 4.99 / 3.32;
+# runs/exp_points_fclayer). Table 1 compares decoders behind one encoder, so the encoder stays the one that does
+# not handicap either.
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
-           "--set", "shape_mixing=0.5", "--set", "encoder_fc_norm=layer"]
+           "--set", "shape_mixing=0.5"]
 ATLASNET_STEPS = ["--set", "steps=18000"]
 # Table 1 at one CPU budget (what 18,000 AtlasNet steps cost): measured side by side (two runs sharing the 2 cores,
 # 600 steps each), the Points baseline's step takes ~66 ms against AtlasNet's ~77-86, and with normals ~107 (its
