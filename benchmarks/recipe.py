@@ -144,7 +144,7 @@ EXPERIMENTS = {
     "exp_ae25_fclayer": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer --eval-every 50 "
                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                         "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=layer",
-    # (none was stopped at 10,200 steps to free a core: it followed the checkpoint's curve, 4.59 vs 4.57 there)
+    # (none was stopped at 10,800 steps to free a core: 4.44 there, the checkpoint run 4.34)
     "exp_ae25_fcnone": f"{_TRAIN} --data objects --out runs/exp_ae25_fcnone --eval-every 50 "
                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                        "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=none",
@@ -162,7 +162,7 @@ EXPERIMENTS = {
                                "--decoder-from runs/exp_ae25_fclayer/checkpoint.pt --out runs/exp_svr_fclayer_decoder "
                                "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
     # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
-    # stopped at 8,700 steps when the FC layer norm above measured better (test 5.25 at 9,600 steps)
+    # stopped after 9,600 steps to free a core (test 5.25 there, its learning rate still high on the longer schedule)
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=30000",
