@@ -161,6 +161,14 @@ EXPERIMENTS = {
     "exp_svr_fclayer_decoder": f"{_TRAIN} --data objects --eval-every 50 --set encoder=resnet18 "
                                "--decoder-from runs/exp_ae25_fclayer/checkpoint.pt --out runs/exp_svr_fclayer_decoder "
                                "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
+    # seed 1 of ae_25patches' and ae_points' commands (Table 1's ordering across seeds): 25 patches test 3.98 (3.99 on
+    # seed 0's test sample; seed 0: 3.87), train 2.61; Points 5.02 (4.99; seed 0: 4.86), train 3.33
+    "exp_ae25_seed1": f"{_TRAIN} --data objects --out runs/exp_ae25_seed1 --seed 1 --eval-every 50 "
+                      "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                      "--set shape_mixing=0.5 --set steps=18000",
+    "exp_points_seed1": f"{_TRAIN} --data objects --out runs/exp_points_seed1 --seed 1 --eval-every 50 "
+                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                        "--set shape_mixing=0.5 --set model=points --set steps=21000",
     # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
     # stopped after 9,600 steps to free a core (test 5.25 there, its learning rate still high on the longer schedule)
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
