@@ -367,8 +367,7 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
         return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
-                               fc_norm=cfg.encoder_fc_norm,
-                               pool_dim=cfg.encoder_pool_dim)
+                               pool_dim=cfg.encoder_pool_dim, fc_norm=cfg.encoder_fc_norm)
     return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
 
 

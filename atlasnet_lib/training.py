@@ -338,8 +338,8 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     n_epochs = math.ceil(total_steps / steps_per_epoch)
     end_epoch = n_epochs if stop_after_epochs is None else min(n_epochs, start_epoch + stop_after_epochs)
     if start_epoch >= n_epochs and saved_recalibration not in (None, cfg.bn_recalibration):
-        _refinish(model.module if world > 1 else model, cfg, saved_recalibration, train_set, test_set, eval_train_set, device, frozen, n_epochs,
-                  history, ckpt_path, opt, step, extra, rank)
+        _refinish(model.module if world > 1 else model, cfg, saved_recalibration, train_set, test_set,
+                  eval_train_set, device, frozen, n_epochs, history, ckpt_path, opt, step, extra, rank)
     last_save = time.monotonic()
     for epoch in range(start_epoch, end_epoch):
         started = time.process_time()
@@ -390,11 +390,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             row["train_latent_mse"] = mse_sum / max(1, n_batches)
         evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
         if evaluated:
-            metrics = evaluate(model.module if world > 1 else model, test_set, cfg, device)
-            row.update(test_chamfer=metrics["chamfer"], test_fscore=metrics["fscore"])
-            if eval_train_set is not None:
-                row["train_eval_chamfer"] = evaluate(model.module if world > 1 else model, eval_train_set, cfg,
-                                                     device)["chamfer"]
+            row.update(_evaluation_row(model.module if world > 1 else model, test_set, eval_train_set, cfg, device))
         history.append(row)
         if rank == 0 and out is not None and (evaluated or last_epoch or epoch + 1 == end_epoch
                                               or time.monotonic() - last_save >= checkpoint_seconds):
@@ -402,6 +398,16 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             _write_history(out, history)
             last_save = time.monotonic()
     return TrainResult(model.module if world > 1 else model, history, ckpt_path)
+
+
+def _evaluation_row(model, test_set, eval_train_set, cfg, device) -> dict:
+    """The metrics a history row records at an evaluation: test Chamfer and F-score, and the training shapes'
+    Chamfer measured the same way when ``eval_train_set`` is given."""
+    metrics = evaluate(model, test_set, cfg, device)
+    row = {"test_chamfer": metrics["chamfer"], "test_fscore": metrics["fscore"]}
+    if eval_train_set is not None:
+        row["train_eval_chamfer"] = evaluate(model, eval_train_set, cfg, device)["chamfer"]
+    return row
 
 
 def _refinish(model, cfg, saved_recalibration, train_set, test_set, eval_train_set, device, frozen, n_epochs,
@@ -418,10 +424,7 @@ def _refinish(model, cfg, saved_recalibration, train_set, test_set, eval_train_s
     row = dict(history[-1])
     row["cpu_seconds"] += time.process_time() - started  # as a run's last epoch counts its re-estimate
     if test_set is not None and rank == 0:
-        metrics = evaluate(model, test_set, cfg, device)
-        row.update(test_chamfer=metrics["chamfer"], test_fscore=metrics["fscore"])
-        if eval_train_set is not None:
-            row["train_eval_chamfer"] = evaluate(model, eval_train_set, cfg, device)["chamfer"]
+        row.update(_evaluation_row(model, test_set, eval_train_set, cfg, device))
     history[-1] = row
     if rank == 0 and ckpt_path is not None:
         save_checkpoint(ckpt_path, _state(model, opt, n_epochs - 1, step, cfg, history, extra))
