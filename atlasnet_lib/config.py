@@ -72,6 +72,7 @@ class AtlasNetConfig:
     n_input_points: int = 2500  # points fed to the encoder
     image_size: int = 224
     resnet_width: int = 64  # channels of ResNet-18's first stage (64 in the standard network)
+    resnet_norm: str = "batch"  # ResNet-18's normalisation: "batch" (the standard network) or "group" (per image)
     # training
     epochs: int = 150
     steps: int = 0  # optimiser steps of the run; 0: epochs x batches per epoch. Set, it overrides epochs
@@ -123,6 +124,7 @@ class AtlasNetConfig:
             "lr_schedule": (self.lr_schedule, ("multistep", "cosine")),
             "precision": (self.precision, ("fp32", "bf16")),
             "svr_loss": (self.svr_loss, ("chamfer", "latent")),
+            "resnet_norm": (self.resnet_norm, ("batch", "group")),
         }
         for name, (value, allowed) in checks.items():
             if value not in allowed:

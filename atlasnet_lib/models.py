@@ -76,16 +76,26 @@ class PointNetEncoder(nn.Module):
         return x
 
 
+def _image_norm(kind: str, channels: int) -> nn.Module:
+    """ResNet's normalisation: "batch" (torchvision's BatchNorm2d) or "group" (GroupNorm, Wu & He 2018: statistics
+    of each image alone, up to 32 groups of at least 2 channels), which has no batch statistics to mis-estimate."""
+    if kind == "batch":
+        return nn.BatchNorm2d(channels)
+    if kind == "group":
+        return nn.GroupNorm(max(1, min(32, channels // 2)), channels)
+    raise ValueError(f"ResNet18Encoder: norm must be 'batch' or 'group', got {kind!r}")
+
+
 class _BasicBlock(nn.Module):
-    def __init__(self, c_in: int, c_out: int, stride: int):
+    def __init__(self, c_in: int, c_out: int, stride: int, norm: str = "batch"):
         super().__init__()
         self.conv1 = nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(c_out)
+        self.bn1 = _image_norm(norm, c_out)
         self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(c_out)
+        self.bn2 = _image_norm(norm, c_out)
         self.down = None
         if stride != 1 or c_in != c_out:
-            self.down = nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+            self.down = nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), _image_norm(norm, c_out))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = F.relu(self.bn1(self.conv1(x)))
@@ -97,23 +107,24 @@ class ResNet18Encoder(nn.Module):
     """ResNet-18 (He et al. 2016) with its classifier replaced by Linear(8 * width, L), written here because
     torchvision does not install beside the CPU torch build. Input [B, 3, H, W] (224 x 224 in the paper), output
     [B, L]. With ``width=64`` it has exactly torchvision's resnet18(num_classes=L) layers and initialisation;
-    a smaller width keeps the 18-layer structure with fewer channels (the laptop preset)."""
+    a smaller width keeps the 18-layer structure with fewer channels (the laptop preset). ``norm="group"``
+    replaces every BatchNorm2d by a GroupNorm."""
 
-    def __init__(self, latent_dim: int = 1024, width: int = 64):
+    def __init__(self, latent_dim: int = 1024, width: int = 64, norm: str = "batch"):
         super().__init__()
         w = width
-        self.stem = nn.Sequential(nn.Conv2d(3, w, 7, 2, 3, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True),
+        self.stem = nn.Sequential(nn.Conv2d(3, w, 7, 2, 3, bias=False), _image_norm(norm, w), nn.ReLU(inplace=True),
                                   nn.MaxPool2d(3, 2, 1))
         layers, c_in = [], w
         for c_out, stride in ((w, 1), (2 * w, 2), (4 * w, 2), (8 * w, 2)):
-            layers += [_BasicBlock(c_in, c_out, stride), _BasicBlock(c_out, c_out, 1)]
+            layers += [_BasicBlock(c_in, c_out, stride, norm), _BasicBlock(c_out, c_out, 1, norm)]
             c_in = c_out
         self.layers = nn.Sequential(*layers)
         self.fc = nn.Linear(8 * w, latent_dim)
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-            elif isinstance(m, nn.BatchNorm2d):
+            elif isinstance(m, (nn.BatchNorm2d, nn.GroupNorm)):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
 
@@ -368,7 +379,7 @@ def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
         return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
                                pool_dim=cfg.encoder_pool_dim, fc_norm=cfg.encoder_fc_norm)
-    return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width)
+    return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width, cfg.resnet_norm)
 
 
 def build_model(cfg: AtlasNetConfig, template_mesh: tuple | None = None) -> nn.Module:

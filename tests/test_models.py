@@ -228,3 +228,16 @@ def test_encoder_fc_layers_without_batch_norm_encode_a_shape_independently_of_it
     assert not torch.allclose(batch(shapes[:2])[:1], batch(shapes)[:1])  # batch statistics: the batch matters
     with pytest.raises(ValueError, match="encoder_fc_norm"):
         preset("laptop", encoder_fc_norm="group")
+
+
+def test_resnet_with_group_norm_encodes_an_image_independently_of_its_batch():
+    torch.manual_seed(0)
+    enc = ResNet18Encoder(16, width=4, norm="group").train()
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in enc.modules())
+    images = torch.rand(3, 3, 32, 32)
+    torch.testing.assert_close(enc(images[:1]), enc(images)[:1])
+    torch.testing.assert_close(enc.eval()(images), enc.train()(images))  # no running statistics either
+    batch = ResNet18Encoder(16, width=4).train()
+    assert not torch.allclose(batch(images[:2])[:1], batch(images)[:1])
+    with pytest.raises(ValueError, match="resnet_norm"):
+        preset("laptop", resnet_norm="layer")
