@@ -62,6 +62,7 @@ class AtlasNetConfig:
     batch_norm: bool = True  # batch-norm in the decoder (the patch MLPs; the Points baseline's FC layers)
     encoder_batch_norm: bool = True  # batch-norm in the PointNet encoder (ResNet-18 always has its own)
     encoder_fc_norm: str = "batch"  # the PointNet's two FC layers: "batch" (as its point layers), "layer", "none"
+    latent_noise: float = 0.0  # std of Gaussian noise added to the code the decoder reads at training (0: none)
     activation: str = "relu"
     output_activation: str = "tanh"  # "tanh" or "none"
     encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
@@ -162,6 +163,8 @@ class AtlasNetConfig:
         if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
             raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it needs "
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
+        if self.latent_noise < 0:
+            raise ValueError(f"AtlasNetConfig.latent_noise is a standard deviation, >= 0; got {self.latent_noise}")
         if self.random_warp < 0:
             raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
         if self.encoder_fc_norm not in ("batch", "layer", "none"):

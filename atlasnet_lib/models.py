@@ -233,6 +233,16 @@ class AtlasMesh:
     template: str          # "square", "sphere" or "mesh"
 
 
+def _noisy(latent: torch.Tensor, std: float, training: bool, generator: torch.Generator | None = None):
+    """The code the decoder reads: at training, with ``latent_noise`` > 0, plus Gaussian noise of that std -- so the
+    decoder learns to draw a shape from a neighbourhood of its code, not the code alone (the encoder's codes of
+    unseen shapes are off by more than its codes of training shapes)."""
+    if not (training and std):
+        return latent
+    noise = torch.randn(latent.shape, generator=generator, device=latent.device, dtype=torch.float32)
+    return latent + std * noise.to(latent.dtype)
+
+
 class AtlasNet(nn.Module):
     """Encoder (PointNet or ResNet-18) + K-patch (or sphere) decoder.
 
@@ -325,7 +335,7 @@ class AtlasNet(nn.Module):
         latent = self.encoder(inputs)
         if samples is None:
             samples = self.sample_template(latent.shape[0], generator=generator)
-        out = self.decoder(samples, latent)
+        out = self.decoder(samples, _noisy(latent, self.cfg.latent_noise, self.training, generator))
         return (out, latent) if with_latent else out
 
 
@@ -346,7 +356,7 @@ class PointsBaseline(nn.Module):
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals."""
-        return self.decode(self.encoder(inputs))
+        return self.decode(_noisy(self.encoder(inputs), self.cfg.latent_noise, self.training))
 
     def decode(self, latent: torch.Tensor) -> torch.Tensor:
         """The FC head: latent [B, L] -> [B, N, 3] (or [B, N, 6])."""

@@ -241,3 +241,22 @@ def test_resnet_with_group_norm_encodes_an_image_independently_of_its_batch():
     assert not torch.allclose(batch(images[:2])[:1], batch(images)[:1])
     with pytest.raises(ValueError, match="resnet_norm"):
         preset("laptop", resnet_norm="layer")
+
+
+@pytest.mark.parametrize("model", ["atlasnet", "points"])
+def test_latent_noise_perturbs_the_decoded_code_only_while_training(model):
+    cfg = preset("laptop", model=model, latent_noise=0.1, n_patches=4, n_points=64, n_input_points=64,
+                 baseline_widths=(32, 32, 16))
+    torch.manual_seed(0)
+    net = build_model(cfg)
+    clean = build_model(cfg.replace(latent_noise=0.0))
+    clean.load_state_dict(net.state_dict())
+    x = torch.randn(4, 64, 3)
+    samples = torch.rand(4, 4, 16, 2)
+    run = (lambda m: m(x, samples=samples)) if model == "atlasnet" else (lambda m: m(x))
+    net.eval(), clean.eval()
+    torch.testing.assert_close(run(net), run(clean))  # evaluation reads the code as it is
+    net.train(), clean.train()
+    assert not torch.allclose(run(net), run(clean))
+    with pytest.raises(ValueError, match="latent_noise"):
+        preset("laptop", latent_noise=-0.1)
