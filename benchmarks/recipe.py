@@ -174,6 +174,28 @@ EXPERIMENTS = {
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=30000",
+    # single view, the checkpoint's command with GroupNorm in place of the ResNet's batch-norm (per image: no batch
+    # statistics of 8 renders to mis-estimate; resnet_norm=group): test 9.73, train 4.03 -- worse than 8.10 / 3.55
+    "exp_svr_gn": f"{_TRAIN} {_SVR} --out runs/exp_svr_gn --set image_augmentation=true --set warped_renders=16 "
+                  "--set mixed_renders=16 --set resnet_norm=group",
+    # the auto-encoder checkpoint's command with a 128-dimensional code (the decoder's first layer follows it, as the
+    # "add" injection needs; the encoder still pools 256 features): test 4.04, train 2.81 -- a smaller code does not
+    # generalise better here (ae_25patches: 3.87 / 2.71)
+    "exp_ae25_latent128": f"{_TRAIN} --data objects --out runs/exp_ae25_latent128 --eval-every 50 "
+                          "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                          "--set shape_mixing=0.5 --set steps=18000 --set latent_dim=128 "
+                          "--set decoder_widths=128,128,128 --set encoder_pool_dim=256",
+    # the same with Gaussian noise of std 0.1 on the code the decoder reads at training (latent_noise=0.1; the codes'
+    # per-dimension spread over the training shapes is ~0.4): a decoder that draws a shape from a neighbourhood of
+    # its code should forgive the encoder's errors on unseen shapes
+    "exp_ae25_noise10": f"{_TRAIN} --data objects --out runs/exp_ae25_noise10 --eval-every 50 "
+                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                        "--set shape_mixing=0.5 --set steps=18000 --set latent_noise=0.1",
+    # the auto-encoder checkpoint's command at twice its budget (~50 CPU-minutes): where its curve goes past the
+    # 30-minute budget
+    "exp_ae25_36k": f"{_TRAIN} --data objects --out runs/exp_ae25_36k --eval-every 100 "
+                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                    "--set shape_mixing=0.5 --set steps=36000",
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
@@ -304,14 +326,17 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
 # The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
 # budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
-BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k"],
-             "FC layer norm": ["run_exp_ae25_fclayer"]}
+BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k", "run_exp_ae25_36k"],
+             "FC layer norm": ["run_exp_ae25_fclayer"],
+             "code of 128": ["run_exp_ae25_latent128"],
+             "code noise 0.1": ["run_exp_ae25_noise10"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
               "run_exp_svr_mixed16_seed1": "the same, seed 1",
               "run_exp_svr_mixed16_seed2": "the same, seed 2",
               "run_exp_svr_mixed32": "16 warped + 32 mixed",
-              "run_exp_svr_share75": "16 + 16, 3/4 of the items variants"}
+              "run_exp_svr_share75": "16 + 16, 3/4 of the items variants",
+              "run_exp_svr_gn": "16 + 16, GroupNorm in the ResNet"}
 BARS = {"ae_test": 3.5, "ae_train": 2.0, "svr_test": 8.0, "cpu_minutes": 30}
 
 
@@ -328,7 +353,7 @@ def plot_budget(records: list[dict], path: Path) -> None:
         if not ae:
             continue
         steps = [a for a, _ in ae]
-        marker = "os"[k % 2]
+        marker = "osD^v"[k % 5]
         for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
             left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color,
                       label=f"{key}, {variant}")
