@@ -187,7 +187,9 @@ EXPERIMENTS = {
                           "--set decoder_widths=128,128,128 --set encoder_pool_dim=256",
     # the same with Gaussian noise of std 0.1 on the code the decoder reads at training (latent_noise=0.1; the codes'
     # per-dimension spread over the training shapes is ~0.4): a decoder that draws a shape from a neighbourhood of
-    # its code should forgive the encoder's errors on unseen shapes
+    # its code should forgive the encoder's errors on unseen shapes. Test 4.00, train 2.68 (ae_25patches: 3.87 / 2.71)
+    # -- no gain. 35 CPU-minutes: measured on 2026-12-20 with ~25 % of the CPU taken by the host, where the same step
+    # count took 24.5 before.
     "exp_ae25_noise10": f"{_TRAIN} --data objects --out runs/exp_ae25_noise10 --eval-every 50 "
                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                         "--set shape_mixing=0.5 --set steps=18000 --set latent_noise=0.1",
