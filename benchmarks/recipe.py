@@ -193,8 +193,10 @@ EXPERIMENTS = {
     "exp_ae25_noise10": f"{_TRAIN} --data objects --out runs/exp_ae25_noise10 --eval-every 50 "
                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                         "--set shape_mixing=0.5 --set steps=18000 --set latent_noise=0.1",
-    # the auto-encoder checkpoint's command at twice its budget (~50 CPU-minutes): where its curve goes past the
-    # 30-minute budget
+    # the auto-encoder checkpoint's command at twice its steps: where its curve goes past the 30-minute budget. Test
+    # 3.49, train 2.20: the test bar is met at 36,000 steps, the train bar not yet -- the curve has not flattened, the
+    # budget is what binds. 64 CPU-minutes on 2026-12-20, with ~25 % of the CPU taken by the host (the 18,000-step
+    # run of the same command took 24.5 on 2026-12-15; at that rate this one is ~50).
     "exp_ae25_36k": f"{_TRAIN} --data objects --out runs/exp_ae25_36k --eval-every 100 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=36000",
@@ -359,7 +361,7 @@ def plot_budget(records: list[dict], path: Path) -> None:
         for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
             left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color,
                       label=f"{key}, {variant}")
-        for (x, r) in ae:
+        for (x, r) in ae if k == 0 else ():  # the single-point variants sit at 18,000 steps: labels would overlap
             left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
                           xytext=(0, 7), ha="center", fontsize=7)
     left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
@@ -367,7 +369,8 @@ def plot_budget(records: list[dict], path: Path) -> None:
     left.set(title="auto-encoder, 25 patches, the checkpoints' augmentations", xlabel="optimiser steps",
              ylabel="Chamfer x10^3 at the end of the run")
     left.grid(True, alpha=0.3)
-    left.legend(fontsize=8)
+    left.set_ylim(bottom=1.3)  # room for the legend below the bars
+    left.legend(fontsize=7, loc="lower center", ncol=3)
     svr = [(label, rows[n]) for n, label in BUDGET_SVR.items() if n in rows]
     if svr:
         y = range(len(svr))
