@@ -200,6 +200,13 @@ EXPERIMENTS = {
     "exp_ae25_36k": f"{_TRAIN} --data objects --out runs/exp_ae25_36k --eval-every 100 "
                     "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                     "--set shape_mixing=0.5 --set steps=36000",
+    # the same 36,000 steps with 500 points a step (train_points=500: the encoder's input, the generated points and
+    # the Chamfer target): ~55 % of a 1,000-point step's CPU time (61 against 111 ms, measured side by side). Test 3.59,
+    # train 2.28 (1,000 points: 3.49 / 2.20) in 35.4 CPU-minutes measured with the host's steal (~25 at the earlier
+    # rate): per step nearly as good at about half the cost -- the lever for a longer run inside the budget
+    "exp_ae25_36k_p500": f"{_TRAIN} --data objects --out runs/exp_ae25_36k_p500 --eval-every 100 "
+                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
+                         "--set shape_mixing=0.5 --set steps=36000 --set train_points=500",
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
@@ -333,7 +340,8 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k", "run_exp_ae25_36k"],
              "FC layer norm": ["run_exp_ae25_fclayer"],
              "code of 128": ["run_exp_ae25_latent128"],
-             "code noise 0.1": ["run_exp_ae25_noise10"]}
+             "code noise 0.1": ["run_exp_ae25_noise10"],
+             "500 points a step": ["run_exp_ae25_36k_p500"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
               "run_exp_svr_mixed16_seed1": "the same, seed 1",
