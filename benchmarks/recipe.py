@@ -89,6 +89,8 @@ NOT_CONFIG = ("data", "subset")
 # length runs), added with --from-runs; their commands, so that each can be made again (1 thread each, two at a time).
 _TRAIN = "python -m atlasnet_lib train --preset laptop --seed 0 --eval-train --quiet"
 _SVR = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches.pt"
+# the objects checkpoints' four augmentations (scripts/train_checkpoints.py AUGMENT)
+_AUG = "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 --set shape_mixing=0.5"
 EXPERIMENTS = {
     "exp_ref_human_20k": f"{_TRAIN} --data humans --out runs/exp_ref_human_20k --eval-every 4 --set steps=20000 "
                          "--set template=mesh --set template_mesh=human --set n_patches=1 --set template_residual=true",
@@ -118,8 +120,7 @@ EXPERIMENTS = {
                       "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                       "--set shape_mixing=0.8 --set steps=12000",
     "exp_ae25_19k": f"{_TRAIN} --data objects --out runs/exp_ae25_19k --eval-every 80 "
-                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                    "--set shape_mixing=0.5 --set steps=19000",
+                    f"{_AUG} --set steps=19000",
     # single view through the 18,000-step ae_25patches with the previous checkpoint command (16 warped variants); it
     # ran as runs/svr_25patches and was moved aside when the mixed variants below measured better
     "svr_25patches_warped_only": f"{_TRAIN} {_SVR} --out runs/svr_25patches --set image_augmentation=true "
@@ -142,12 +143,10 @@ EXPERIMENTS = {
     # at all, instead of by the statistics of the batch's 8 shapes: layer norm test 3.70, train 2.37 (against 3.87 /
     # 2.71); not adopted, see exp_points_fclayer
     "exp_ae25_fclayer": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer --eval-every 50 "
-                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                        "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=layer",
+                        f"{_AUG} --set steps=18000 --set encoder_fc_norm=layer",
     # (none was stopped at 10,800 steps to free a core: 4.44 there, the checkpoint run 4.34)
     "exp_ae25_fcnone": f"{_TRAIN} --data objects --out runs/exp_ae25_fcnone --eval-every 50 "
-                       "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                       "--set shape_mixing=0.5 --set steps=18000 --set encoder_fc_norm=none",
+                       f"{_AUG} --set steps=18000 --set encoder_fc_norm=none",
     # seed 2 of the single-view checkpoint's command
     "exp_svr_mixed16_seed2": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed2 --seed 2 "
                              "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
@@ -156,24 +155,20 @@ EXPERIMENTS = {
     # (exp_ae25_fclayer's weights): test 9.06. Not adopted. Both ran as runs/ae_points and runs/svr_25patches from
     # scripts/train_checkpoints.py and were moved aside.
     "exp_points_fclayer": f"{_TRAIN} --data objects --out runs/exp_points_fclayer --eval-every 50 "
-                          "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                          "--set shape_mixing=0.5 --set encoder_fc_norm=layer --set model=points --set steps=21000",
+                          f"{_AUG} --set encoder_fc_norm=layer --set model=points --set steps=21000",
     "exp_svr_fclayer_decoder": f"{_TRAIN} --data objects --eval-every 50 --set encoder=resnet18 "
                                "--decoder-from runs/exp_ae25_fclayer/checkpoint.pt --out runs/exp_svr_fclayer_decoder "
                                "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
     # seed 1 of ae_25patches' and ae_points' commands (Table 1's ordering across seeds): 25 patches test 3.98 (3.99 on
     # seed 0's test sample; seed 0: 3.87), train 2.61; Points 5.02 (4.99; seed 0: 4.86), train 3.33
     "exp_ae25_seed1": f"{_TRAIN} --data objects --out runs/exp_ae25_seed1 --seed 1 --eval-every 50 "
-                      "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                      "--set shape_mixing=0.5 --set steps=18000",
+                      f"{_AUG} --set steps=18000",
     "exp_points_seed1": f"{_TRAIN} --data objects --out runs/exp_points_seed1 --seed 1 --eval-every 50 "
-                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                        "--set shape_mixing=0.5 --set model=points --set steps=21000",
+                        f"{_AUG} --set model=points --set steps=21000",
     # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
     # stopped after 9,600 steps to free a core (test 5.25 there, its learning rate still high on the longer schedule)
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
-                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                    "--set shape_mixing=0.5 --set steps=30000",
+                    f"{_AUG} --set steps=30000",
     # single view, the checkpoint's command with GroupNorm in place of the ResNet's batch-norm (per image: no batch
     # statistics of 8 renders to mis-estimate; resnet_norm=group): test 9.73, train 4.03 -- worse than 8.10 / 3.55
     "exp_svr_gn": f"{_TRAIN} {_SVR} --out runs/exp_svr_gn --set image_augmentation=true --set warped_renders=16 "
@@ -182,8 +177,7 @@ EXPERIMENTS = {
     # "add" injection needs; the encoder still pools 256 features): test 4.04, train 2.81 -- a smaller code does not
     # generalise better here (ae_25patches: 3.87 / 2.71)
     "exp_ae25_latent128": f"{_TRAIN} --data objects --out runs/exp_ae25_latent128 --eval-every 50 "
-                          "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                          "--set shape_mixing=0.5 --set steps=18000 --set latent_dim=128 "
+                          f"{_AUG} --set steps=18000 --set latent_dim=128 "
                           "--set decoder_widths=128,128,128 --set encoder_pool_dim=256",
     # the same with Gaussian noise of std 0.1 on the code the decoder reads at training (latent_noise=0.1; the codes'
     # per-dimension spread over the training shapes is ~0.4): a decoder that draws a shape from a neighbourhood of
@@ -191,22 +185,19 @@ EXPERIMENTS = {
     # -- no gain. 35 CPU-minutes: measured on 2026-12-20 with ~25 % of the CPU taken by the host, where the same step
     # count took 24.5 before.
     "exp_ae25_noise10": f"{_TRAIN} --data objects --out runs/exp_ae25_noise10 --eval-every 50 "
-                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                        "--set shape_mixing=0.5 --set steps=18000 --set latent_noise=0.1",
+                        f"{_AUG} --set steps=18000 --set latent_noise=0.1",
     # the auto-encoder checkpoint's command at twice its steps: where its curve goes past the 30-minute budget. Test
     # 3.49, train 2.20: the test bar is met at 36,000 steps, the train bar not yet -- the curve has not flattened, the
     # budget is what binds. 64 CPU-minutes on 2026-12-20, with ~25 % of the CPU taken by the host (the 18,000-step
     # run of the same command took 24.5 on 2026-12-15; at that rate this one is ~50).
     "exp_ae25_36k": f"{_TRAIN} --data objects --out runs/exp_ae25_36k --eval-every 100 "
-                    "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                    "--set shape_mixing=0.5 --set steps=36000",
+                    f"{_AUG} --set steps=36000",
     # the same 36,000 steps with 500 points a step (train_points=500: the encoder's input, the generated points and
     # the Chamfer target): ~55 % of a 1,000-point step's CPU time (61 against 111 ms, measured side by side). Test 3.59,
     # train 2.28 (1,000 points: 3.49 / 2.20) in 35.4 CPU-minutes measured with the host's steal (~25 at the earlier
     # rate): per step nearly as good at about half the cost -- the lever for a longer run inside the budget
     "exp_ae25_36k_p500": f"{_TRAIN} --data objects --out runs/exp_ae25_36k_p500 --eval-every 100 "
-                         "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
-                         "--set shape_mixing=0.5 --set steps=36000 --set train_points=500",
+                         f"{_AUG} --set steps=36000 --set train_points=500",
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
