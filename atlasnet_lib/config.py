@@ -92,6 +92,10 @@ class AtlasNetConfig:
     image_augmentation: bool = False  # not official: zoom, shift, colour permutation of renders (single view)
     shape_mixing: float = 0.0  # not official: probability that a training item is two same-category shapes cut
                                # and joined (ShapeDataset._mix)
+    # shape mixing only in this first fraction of the steps; the epochs after it draw the real shapes (as detectors
+    # switch mosaic augmentation off for their last epochs): the mixed shapes help the test shapes, and the last
+    # steps, at a small learning rate, then fit the training shapes themselves
+    mixing_until: float = 1.0
     # Not official, single view: this many smoothly warped variants of each training shape, each rendered once and
     # cached; half of the training items are a variant (its warped points, its render). data/warped_renders.py.
     warped_renders: int = 0
@@ -174,6 +178,8 @@ class AtlasNetConfig:
             raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+        if not 0 < self.mixing_until <= 1:
+            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}")
         if self.warped_amplitude <= 0:
             raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
         if (self.warped_renders or self.mixed_renders) and self.encoder != "resnet18":

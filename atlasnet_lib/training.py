@@ -142,6 +142,18 @@ def _loader(dataset, cfg: AtlasNetConfig, epoch: int, shuffle: bool, rank: int, 
     return DataLoader(dataset, cfg.batch_size, shuffle=shuffle, generator=g, drop_last=shuffle and len(dataset) > cfg.batch_size)
 
 
+def _end_mixing(train_set, cfg: AtlasNetConfig, step: int, total_steps: int) -> None:
+    """``mixing_until``: from the first epoch that starts at or past that fraction of the steps, the training set
+    stops mixing shapes. Only ever switched off, so a dataset built without mixing is never given any."""
+    if not cfg.shape_mixing or cfg.mixing_until >= 1:
+        return
+    if not hasattr(train_set, "set_shape_mixing"):
+        raise InputError(f"mixing_until={cfg.mixing_until}: the training set ({type(train_set).__name__}) has no "
+                         "set_shape_mixing(probability) to switch its shape mixing off")
+    if step >= cfg.mixing_until * total_steps:
+        train_set.set_shape_mixing(0.0)
+
+
 def _frozen_decoder(model: torch.nn.Module) -> None:
     for p in model.decoder.parameters():
         p.requires_grad_(False)
@@ -345,6 +357,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
         started = time.process_time()
         if hasattr(train_set, "set_epoch"):
             train_set.set_epoch(epoch)
+        _end_mixing(train_set, cfg, step, total_steps)
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * world + rank)
         _set_train(model.module if world > 1 else model, frozen)
         loss_sum, mse_sum, n_batches = 0.0, 0.0, 0
@@ -420,6 +433,7 @@ def _refinish(model, cfg, saved_recalibration, train_set, test_set, eval_train_s
     started = time.process_time()
     if hasattr(train_set, "set_epoch"):
         train_set.set_epoch(n_epochs - 1)  # the dataset as the last epoch left it
+    _end_mixing(train_set, cfg, step, step)
     recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
     row = dict(history[-1])
     row["cpu_seconds"] += time.process_time() - started  # as a run's last epoch counts its re-estimate

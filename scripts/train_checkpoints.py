@@ -96,6 +96,19 @@ CHECKPOINTS = {
 }
 
 
+def cpu_model() -> str:
+    """The CPU's model name: CPU-minutes are only comparable on one kind of CPU (the project's machines have been
+    an Intel Xeon with AMX-BF16 and an AMD EPYC without AMX, where the same bf16 step costs more)."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+    return platform.processor() or "unknown"
+
+
 def commit() -> str:
     sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True,
@@ -148,7 +161,7 @@ def train_one(name: str) -> dict:
         # the training shapes measured as the test shapes are (regular grid, 2,500 points, no augmentation)
         "final_train_chamfer": last.get("train_eval_chamfer"),
         "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
-        "machine": "2 CPU cores, no GPU", "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
+        "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
     }
     export_weights(RUNS / name / "checkpoint.pt", dst, **record)
     record["n_parameters"] = n_parameters(dst)

@@ -271,3 +271,41 @@ def test_image_augmentation_changes_single_view_training_and_stays_deterministic
     aug = [train(cfg.replace(image_augmentation=True), Blobs(8, 0), None, progress=False) for _ in range(2)]
     assert [r["train_chamfer"] for r in aug[0].history] == [r["train_chamfer"] for r in aug[1].history]
     assert aug[0].history[-1]["train_chamfer"] != plain.history[-1]["train_chamfer"]
+
+
+class MixingBlobs(Blobs):
+    """Blobs that record, per epoch, the shape-mixing probability their items were drawn with."""
+
+    def __init__(self, n, seed, shape_mixing):
+        super().__init__(n, seed)
+        self.shape_mixing, self.drawn = shape_mixing, {}
+
+    def set_shape_mixing(self, probability):
+        self.shape_mixing = probability
+
+    def __getitem__(self, i):
+        self.drawn[self.epoch] = self.shape_mixing
+        return super().__getitem__(i)
+
+
+def test_mixing_until_switches_shape_mixing_off_for_the_last_epochs_and_resumes_so(tmp_path):
+    cfg = tiny(epochs=4, shape_mixing=0.5, mixing_until=0.5)  # 12 shapes, batch 4: 3 steps an epoch, 12 in all
+    data = MixingBlobs(12, 0, 0.5)
+    train(cfg, data, None, tmp_path / "full", progress=False)
+    assert data.drawn == {0: 0.5, 1: 0.5, 2: 0.0, 3: 0.0}  # epochs 2 and 3 start at steps 6 and 9 of 12
+    part = MixingBlobs(12, 0, 0.5)
+    train(cfg, part, None, tmp_path / "part", progress=False, stop_after_epochs=3)
+    resumed = MixingBlobs(12, 0, 0.5)  # a fresh process: its dataset mixes again until told otherwise
+    train(cfg, resumed, None, tmp_path / "part", progress=False)
+    assert resumed.drawn == {3: 0.0}
+    kept = MixingBlobs(12, 0, 0.5)
+    train(tiny(epochs=4, shape_mixing=0.5), kept, None, None, progress=False)
+    assert set(kept.drawn.values()) == {0.5}  # the default, mixing_until=1: mixing throughout
+
+
+def test_mixing_until_needs_a_training_set_that_can_stop_mixing():
+    with pytest.raises(ValueError, match="mixing_until"):
+        tiny(mixing_until=0.0)
+    with pytest.raises(ValueError, match="set_shape_mixing"):
+        train(tiny(epochs=2, shape_mixing=0.5, mixing_until=0.5), Blobs(8, 0), None, None, progress=False)
+    train(tiny(epochs=2, mixing_until=0.5), Blobs(8, 0), None, None, progress=False)  # no mixing: nothing to stop

@@ -127,3 +127,12 @@ def test_single_view_from_an_augmented_auto_encoder_config_names_what_to_switch_
         ae.replace(encoder="resnet18")
     svr = ae.replace(encoder="resnet18", **ae.no_shape_augmentation)
     assert not any(svr.augmentation.values())
+
+
+def test_set_shape_mixing_off_draws_the_items_a_dataset_without_mixing_draws(tmp_path):
+    mixed = _two_shapes(tmp_path, shape_mixing=1.0)
+    assert not np.array_equal(mixed[0]["points"], _two_shapes(tmp_path)[0]["points"])
+    mixed.set_shape_mixing(0.0)
+    assert np.array_equal(mixed[0]["points"], _two_shapes(tmp_path)[0]["points"])
+    with pytest.raises(ValueError, match="shape_mixing"):
+        mixed.set_shape_mixing(2.0)

@@ -148,6 +148,14 @@ class ShapeDataset(torch.utils.data.Dataset):
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
 
+    def set_shape_mixing(self, probability: float):
+        """Change ``shape_mixing`` between epochs (the config's ``mixing_until`` switches it off for the last ones)."""
+        if not 0 <= probability <= 1:
+            raise ValueError(f"shape_mixing is a probability in [0, 1], got {probability}")
+        if probability and self.has_correspondences:
+            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its items")
+        self.shape_mixing = float(probability)
+
     @property
     def categories(self):
         return sorted({r.category for r in self.records})
@@ -413,3 +421,6 @@ class FirstItems(torch.utils.data.Dataset):
 
     def set_epoch(self, epoch: int):
         self.dataset.set_epoch(epoch)
+
+    def set_shape_mixing(self, probability: float):
+        self.dataset.set_shape_mixing(probability)
