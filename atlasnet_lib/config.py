@@ -36,7 +36,10 @@
   * the PointNet's two FC layers keep the official batch-norm (``encoder_fc_norm="batch"``), although they see one
     vector per shape, so their batch statistics come from 8 shapes: layer norm there helps 25 patches (18,000
     steps: test 3.70, train 2.37 against 3.87 / 2.71) but hurts the Points baseline behind the same encoder (test
-    5.82 against 4.99 at 18,000 steps), and Table 1 compares decoders behind one encoder.
+    5.82 against 4.99 at 18,000 steps), and Table 1 compares decoders behind one encoder. With 500 points a step
+    (``train_points=500``: ~55 % of a 1,000-point step's cost) and shape mixing for the first 75 % of 29,000 steps
+    only (``mixing_until=0.75``), the layer-norm 25 patches reach test 3.39, train 2.03 inside 30 CPU-minutes -- but
+    single view through that decoder is worse (9.74 against 8.10): its codes are harder to reach from a render.
 """
 
 from __future__ import annotations
