@@ -198,6 +198,39 @@ EXPERIMENTS = {
     # rate): per step nearly as good at about half the cost -- the lever for a longer run inside the budget
     "exp_ae25_36k_p500": f"{_TRAIN} --data objects --out runs/exp_ae25_36k_p500 --eval-every 100 "
                          f"{_AUG} --set steps=36000 --set train_points=500",
+    # The layer norm of the PointNet's FC layers with 500 points a step, inside the budget on the AMD EPYC host of
+    # 2026-12-20 (~55 ms a step, no AMX): 30,000 steps. Test 3.51, train 2.10 (28.9 CPU-minutes of training epochs,
+    # 30.2 with the evaluations): ahead of the batch-norm 500-point run at every evaluation. Without shape mixing
+    # the training shapes fit better and the test shapes worse: test 3.92, train 1.80 (26.2 CPU-minutes).
+    "exp_ae25_fclayer_p500_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer_p500_30k --eval-every 100 "
+                                 f"{_AUG} --set train_points=500 --set encoder_fc_norm=layer --set steps=30000",
+    "exp_ae25_fclayer_p500_30k_nomix": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer_p500_30k_nomix "
+                                       "--eval-every 100 --set anisotropic_scaling=true --set random_flips=true "
+                                       "--set random_warp=0.05 --set train_points=500 --set encoder_fc_norm=layer "
+                                       "--set steps=30000",
+    # The same at 29,000 steps (inside 30 CPU-minutes with the evaluations on that host) with shape mixing only for
+    # the first 75 / 62.5 / 50 % of the steps (mixing_until): the last steps, at a small learning rate, fit the real
+    # shapes. 75 %: test 3.39, train 2.03 (28.5 CPU-minutes in all); 50 %: test 3.52, train 1.91 (27.7).
+    "exp_ae25_fclayer_p500_29k_until75": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
+                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.75 "
+                                         "--out runs/exp_ae25_fclayer_p500_29k_until75",
+    "exp_ae25_fclayer_p500_29k_until62": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
+                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.625 "
+                                         "--out runs/exp_ae25_fclayer_p500_29k_until62",
+    "exp_ae25_fclayer_p500_29k_until50": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
+                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.5 "
+                                         "--out runs/exp_ae25_fclayer_p500_29k_until50",
+    # single view, svr_25patches' command through exp_ae25_fclayer_p500_29k_until75's decoder: test 9.74, train 3.55
+    # (through the batch-norm encoder's 18,000-step decoder: 8.10 / 3.55; through the 18,000-step layer-norm one:
+    # 9.06). The layer-norm auto-encoder's codes are harder to reach from a render: single view keeps a batch-norm
+    # encoder's decoder.
+    "exp_svr_until75_decoder": "python -m atlasnet_lib train --preset laptop --data objects --seed 0 "
+                               "--out runs/exp_svr_until75_decoder --eval-every 50 --eval-train --quiet "
+                               "--set encoder=resnet18 --set image_augmentation=true --set warped_renders=16 "
+                               "--set mixed_renders=16 --decoder-from runs/exp_ae25_fclayer_p500_29k_until75/checkpoint.pt",
+    # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
+    # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
+    # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).
     # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
     # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
     # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
@@ -332,14 +365,21 @@ BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_
              "FC layer norm": ["run_exp_ae25_fclayer"],
              "code of 128": ["run_exp_ae25_latent128"],
              "code noise 0.1": ["run_exp_ae25_noise10"],
-             "500 points a step": ["run_exp_ae25_36k_p500"]}
+             "500 points a step": ["run_exp_ae25_36k_p500"],
+             "layer norm + 500 points (AMD host)": ["run_exp_ae25_fclayer_p500_30k"],
+             "the same, no mixing": ["run_exp_ae25_fclayer_p500_30k_nomix"],
+             "the same, mixing for the first 75 % of the steps": ["run_exp_ae25_fclayer_p500_29k_until75"],
+             "... for 62.5 %": ["run_exp_ae25_fclayer_p500_29k_until62"],
+             "... for 50 %": ["run_exp_ae25_fclayer_p500_29k_until50"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
               "run_exp_svr_mixed16_seed1": "the same, seed 1",
               "run_exp_svr_mixed16_seed2": "the same, seed 2",
               "run_exp_svr_mixed32": "16 warped + 32 mixed",
               "run_exp_svr_share75": "16 + 16, 3/4 of the items variants",
-              "run_exp_svr_gn": "16 + 16, GroupNorm in the ResNet"}
+              "run_exp_svr_gn": "16 + 16, GroupNorm in the ResNet",
+              "run_exp_svr_fclayer_decoder": "16 + 16, through the 18,000-step layer-norm decoder",
+              "run_exp_svr_until75_decoder": "16 + 16, through the 29,000-step layer-norm decoder"}
 BARS = {"ae_test": 3.5, "ae_train": 2.0, "svr_test": 8.0, "cpu_minutes": 30}
 
 
@@ -356,11 +396,11 @@ def plot_budget(records: list[dict], path: Path) -> None:
         if not ae:
             continue
         steps = [a for a, _ in ae]
-        marker = "osD^v"[k % 5]
+        marker = "osD^v<>P*Xh"[k % 11]
         for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
             left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color,
                       label=f"{key}, {variant}")
-        for (x, r) in ae if k == 0 else ():  # the single-point variants sit at 18,000 steps: labels would overlap
+        for (x, r) in ae if k == 0 else ():  # the single-point variants sit near 18,000 or 29,000 steps: labels would overlap
             left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
                           xytext=(0, 7), ha="center", fontsize=7)
     left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
@@ -380,7 +420,7 @@ def plot_budget(records: list[dict], path: Path) -> None:
             right.text(r["test"] + 0.05, k, f"{r['test']:.2f}", va="center", fontsize=8)
         right.axvline(BARS["svr_test"], color="k", ls=":", label="bar: test 8")
         right.set_xlim(0, max(r["test"] for _, r in svr) * 1.12)
-    right.set(title="single view, 8,000 steps through the 18,000-step decoder", xlabel="Chamfer x10^3")
+    right.set(title="single view, 8,000 steps through an auto-encoder's frozen decoder (18,000 steps unless named)", xlabel="Chamfer x10^3")
     right.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -1,6 +1,7 @@
 """Train the project's laptop checkpoints with the CLI, one after the other, and record how each was made.
 
     python scripts/train_checkpoints.py [NAME ...]        # all of them, or only the named ones
+    python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT   # a finished run started by hand (see adopt)
 
 Each run trains in runs/<name>/ (resumable: run the script again after an interruption), then exports the
 weights (no optimizer state) to checkpoints/laptop/<name>.pt with <name>.json beside it: the exact command, the
@@ -16,6 +17,8 @@ import shlex
 import subprocess
 import sys
 import time
+from pathlib import Path
+
 from atlasnet_lib.notebook.repo import LAPTOP_DIR as OUT, RUNS_DIR as RUNS, repo_root
 
 REPO = repo_root()
@@ -128,8 +131,6 @@ def n_parameters(path) -> int:
 
 
 def train_one(name: str) -> dict:
-    from atlasnet_lib.checkpoints import export_weights
-
     data, extra = CHECKPOINTS[name]
     args = ["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
             "--out", f"runs/{name}", "--eval-every", str(EVAL_EVERY[data]), "--eval-train", "--quiet", *extra]
@@ -143,7 +144,52 @@ def train_one(name: str) -> dict:
         raise SystemExit(f"{name} failed:\n{proc.stderr[-3000:]}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu_minutes = (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / 60
-    history = json.loads((RUNS / name / "history.json").read_text())
+    return export(name, RUNS / name, command, code, cpu_minutes, (time.time() - started) / 60)
+
+
+def adopt(name: str, time_log: str, code: str) -> dict:
+    """Make checkpoint ``name`` from a finished run started by hand under GNU time (``/usr/bin/time -v python -m
+    atlasnet_lib train ... --out runs/X``, its report in ``time_log``), so a study run that meets the bars is not
+    trained twice. The record keeps what ran: the command and CPU time from the report, and ``code``, the commit the
+    run started from (refused if the library has changed since)."""
+    import re
+
+    report = Path(time_log).read_text()
+
+    def field(label):
+        match = re.search(rf"^\s*{re.escape(label)}: (.+)$", report, re.M)
+        if match is None:
+            raise SystemExit(f"{time_log}: no '{label}' line: not a GNU time -v report")
+        return match.group(1).strip()
+
+    ran = shlex.split(field("Command being timed").strip('"'))
+    if ran[1:4] != ["-m", "atlasnet_lib", "train"] or "--out" not in ran:
+        raise SystemExit(f"{time_log}: not an atlasnet_lib training command: {ran}")
+    code = subprocess.run(["git", "rev-parse", "--verify", code + "^{commit}"], capture_output=True, text=True,
+                          cwd=REPO).stdout.strip() or code
+    changed = subprocess.run(["git", "diff", "--quiet", code, "HEAD", "--", "atlasnet_lib"], cwd=REPO)
+    if changed.returncode != 0 or commit().endswith("changes"):
+        raise SystemExit(f"the library differs from {code}, where the run started: train {name} again instead")
+    h, m, s = ([0, 0] + [float(x) for x in field("Elapsed (wall clock) time (h:mm:ss or m:ss)").split(":")])[-3:]
+    cpu_minutes = (float(field("User time (seconds)")) + float(field("System time (seconds)"))) / 60
+    command = "python " + shlex.join(ran[1:])
+    run = REPO / ran[ran.index("--out") + 1]
+    from atlasnet_lib.checkpoints import load_checkpoint
+
+    state = load_checkpoint(run / "checkpoint.pt")
+    steps, epochs = state["config"].get("steps") or 0, state["config"].get("epochs")
+    if (steps and state["step"] < steps) or (not steps and state["epoch"] + 1 < epochs):
+        raise SystemExit(f"{run}: the run stopped at step {state['step']} of {steps or epochs} "
+                         f"{'steps' if steps else 'epochs'}: finish it first")
+    return export(name, run, command, code, cpu_minutes, h * 60 + m + s / 60)
+
+
+def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wall_minutes: float) -> dict:
+    """checkpoints/laptop/<name>.pt (the run's weights, no optimizer state) and <name>.json: how it was made."""
+    from atlasnet_lib.checkpoints import export_weights
+
+    data = CHECKPOINTS[name][0]
+    history = json.loads((run / "history.json").read_text())
     last = history[-1]
     dst = OUT / f"{name}.pt"
     record = {
@@ -154,7 +200,7 @@ def train_one(name: str) -> dict:
         "data_spec": data, "epochs": last["epoch"],
         "cpu_minutes_this_run": round(cpu_minutes, 2),
         "cpu_minutes_total": round(sum(r["cpu_seconds"] for r in history) / 60, 2),
-        "wall_minutes": round((time.time() - started) / 60, 2),
+        "wall_minutes": round(wall_minutes, 2),
         "steps": last.get("step"),
         # the training loss of the last epoch (random samples, augmented shapes) -- not comparable to test
         "final_train_loss": last["train_chamfer"],
@@ -163,7 +209,7 @@ def train_one(name: str) -> dict:
         "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
         "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
     }
-    export_weights(RUNS / name / "checkpoint.pt", dst, **record)
+    export_weights(run / "checkpoint.pt", dst, **record)
     record["n_parameters"] = n_parameters(dst)
     record["file_mb"] = round(dst.stat().st_size / 2 ** 20, 2)
     tmp = dst.with_suffix(".json.tmp")
@@ -174,6 +220,11 @@ def train_one(name: str) -> dict:
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--adopt"]:
+        if len(sys.argv) != 5 or sys.argv[2] not in CHECKPOINTS:
+            raise SystemExit("usage: python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT")
+        adopt(*sys.argv[2:])
+        raise SystemExit(0)
     names = sys.argv[1:] or list(CHECKPOINTS)
     unknown = [n for n in names if n not in CHECKPOINTS]
     if unknown:
