@@ -210,7 +210,8 @@ EXPERIMENTS = {
                                        "--set steps=30000",
     # The same at 29,000 steps (inside 30 CPU-minutes with the evaluations on that host) with shape mixing only for
     # the first 75 / 62.5 / 50 % of the steps (mixing_until): the last steps, at a small learning rate, fit the real
-    # shapes. 75 %: test 3.39, train 2.03 (28.5 CPU-minutes in all); 50 %: test 3.52, train 1.91 (27.7).
+    # shapes. 75 %: test 3.39, train 2.03 (28.5 CPU-minutes in all); 62.5 %: test 3.43, train 1.97 (27.0) -- both of
+    # issue 11's bars; 50 %: test 3.52, train 1.91 (27.7).
     "exp_ae25_fclayer_p500_29k_until75": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                          "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.75 "
                                          "--out runs/exp_ae25_fclayer_p500_29k_until75",
@@ -390,7 +391,7 @@ def plot_budget(records: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     rows = summary(records)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.6), gridspec_kw={"width_ratios": [1, 1.15]})
+    fig, (left, right) = plt.subplots(1, 2, figsize=(15, 5.2), gridspec_kw={"width_ratios": [1, 1.1]})
     for k, (variant, names) in enumerate(BUDGET_AE.items()):
         ae = sorted((rows[n]["steps"], rows[n]) for n in names if n in rows)
         if not ae:
@@ -398,18 +399,19 @@ def plot_budget(records: list[dict], path: Path) -> None:
         steps = [a for a, _ in ae]
         marker = "osD^v<>P*Xh"[k % 11]
         for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
-            left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color,
-                      label=f"{key}, {variant}")
+            left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color)
+        left.plot([], [], marker=marker, ls="none", color="0.4", label=variant)  # one legend entry per variant
         for (x, r) in ae if k == 0 else ():  # the single-point variants sit near 18,000 or 29,000 steps: labels would overlap
             left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
                           xytext=(0, 7), ha="center", fontsize=7)
+    left.plot([], [], color="C0", ls="--", label="test (blue, dashed)")
+    left.plot([], [], color="C1", ls="-", label="train (orange, solid)")
     left.axhline(BARS["ae_test"], color="C0", ls=":", label="bar: test 3.5")
     left.axhline(BARS["ae_train"], color="C1", ls=":", label="bar: train 2.0")
     left.set(title="auto-encoder, 25 patches, the checkpoints' augmentations", xlabel="optimiser steps",
              ylabel="Chamfer x10^3 at the end of the run")
     left.grid(True, alpha=0.3)
-    left.set_ylim(bottom=1.3)  # room for the legend below the bars
-    left.legend(fontsize=7, loc="lower center", ncol=3)
+    left.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)  # below: many variants
     svr = [(label, rows[n]) for n, label in BUDGET_SVR.items() if n in rows]
     if svr:
         y = range(len(svr))
@@ -420,10 +422,11 @@ def plot_budget(records: list[dict], path: Path) -> None:
             right.text(r["test"] + 0.05, k, f"{r['test']:.2f}", va="center", fontsize=8)
         right.axvline(BARS["svr_test"], color="k", ls=":", label="bar: test 8")
         right.set_xlim(0, max(r["test"] for _, r in svr) * 1.12)
-    right.set(title="single view, 8,000 steps through an auto-encoder's frozen decoder (18,000 steps unless named)", xlabel="Chamfer x10^3")
+    right.set(title="single view, 8,000 steps, frozen decoder\n(the 18,000-step batch-norm one unless named)",
+              xlabel="Chamfer x10^3")
     right.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
 def main() -> None:
