@@ -226,6 +226,11 @@ EXPERIMENTS = {
     "exp_ae5_fclayer_p500_29k_until62": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.625 "
                                         "--set n_patches=5 --out runs/exp_ae5_fclayer_p500_29k_until62",
+    # and 1 patch: test 4.51, train 3.08 (28.3 CPU-minutes in all, run niced beside CI; the 18,000-step ae_1patch
+    # 5.31 / 4.28): 25 < 5 < 1 holds under the recipe
+    "exp_ae1_fclayer_p500_29k_until62": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
+                                        "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.625 "
+                                        "--set n_patches=1 --out runs/exp_ae1_fclayer_p500_29k_until62",
     # single view, svr_25patches' command through exp_ae25_fclayer_p500_29k_until75's decoder: test 9.74, train 3.55
     # (through the batch-norm encoder's 18,000-step decoder: 8.10 / 3.55; through the 18,000-step layer-norm one:
     # 9.06). The layer-norm auto-encoder's codes are harder to reach from a render: single view keeps a batch-norm
