@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import resource
 import shlex
 import subprocess
@@ -152,7 +153,7 @@ def adopt(name: str, time_log: str, code: str) -> dict:
     atlasnet_lib train ... --out runs/X``, its report in ``time_log``), so a study run that meets the bars is not
     trained twice. The record keeps what ran: the command and CPU time from the report, and ``code``, the commit the
     run started from (refused if the library has changed since)."""
-    import re
+    from atlasnet_lib.checkpoints import load_checkpoint
 
     report = Path(time_log).read_text()
 
@@ -174,8 +175,6 @@ def adopt(name: str, time_log: str, code: str) -> dict:
     cpu_minutes = (float(field("User time (seconds)")) + float(field("System time (seconds)"))) / 60
     command = "python " + shlex.join(ran[1:])
     run = REPO / ran[ran.index("--out") + 1]
-    from atlasnet_lib.checkpoints import load_checkpoint
-
     state = load_checkpoint(run / "checkpoint.pt")
     steps, epochs = state["config"].get("steps") or 0, state["config"].get("epochs")
     if (steps and state["step"] < steps) or (not steps and state["epoch"] + 1 < epochs):

@@ -8,12 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from atlasnet_lib.config import preset
 from atlasnet_lib.training import train
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
-from test_training import Blobs  # noqa: E402
+from test_training import Blobs, tiny  # noqa: E402
 
 
 def _script():
@@ -34,9 +33,7 @@ def test_adopt_records_the_command_and_cpu_time_of_the_run_that_ran(tmp_path, mo
     if clean.returncode != 0 or clean.stdout.strip():
         pytest.skip("needs a git checkout whose library is committed")
     run = tmp_path / "run"
-    cfg = preset("laptop", n_patches=2, n_points=100, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                 batch_size=4, epochs=2, seed=0)
-    train(cfg, Blobs(8, 0), Blobs(4, 1), run, progress=False)
+    train(tiny(epochs=2), Blobs(8, 0), Blobs(4, 1), run, progress=False)
     command = f".venv/bin/python -m atlasnet_lib train --preset laptop --data objects --out {run}"
     (tmp_path / "time.log").write_text(_report(command))
     monkeypatch.setattr(script, "OUT", tmp_path / "out")
@@ -64,9 +61,7 @@ def test_adopt_refuses_a_report_that_is_not_a_training_run(tmp_path):
 def test_adopt_refuses_an_unfinished_run(tmp_path):
     script = _script()
     run = tmp_path / "run"
-    cfg = preset("laptop", n_patches=2, n_points=100, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                 batch_size=4, epochs=3, seed=0)
-    train(cfg, Blobs(8, 0), None, run, progress=False, stop_after_epochs=1)
+    train(tiny(epochs=3), Blobs(8, 0), None, run, progress=False, stop_after_epochs=1)
     (tmp_path / "time.log").write_text(_report(f"python -m atlasnet_lib train --out {run}"))
     with pytest.raises(SystemExit, match="finish it first"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "HEAD")

@@ -92,13 +92,9 @@ class ShapeDataset(torch.utils.data.Dataset):
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
-        if not 0 <= shape_mixing <= 1:
-            raise ValueError(f"shape_mixing is a probability in [0, 1], got {shape_mixing}")
+        self._check_shape_mixing(shape_mixing)
         if not 0 <= variant_share <= 1:
             raise ValueError(f"variant_share is a fraction in [0, 1], got {variant_share}")
-        if shape_mixing and self.has_correspondences:
-            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
-                             "items (mix only sources without them)")
         self.records, self.split, self.n_points = list(records), split, n_points
         self.normalization, self.seed, self.epoch = normalization, seed, 0
         self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
@@ -148,12 +144,16 @@ class ShapeDataset(torch.utils.data.Dataset):
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
 
-    def set_shape_mixing(self, probability: float):
-        """Change ``shape_mixing`` between epochs (the config's ``mixing_until`` switches it off for the last ones)."""
+    def _check_shape_mixing(self, probability: float) -> None:
         if not 0 <= probability <= 1:
             raise ValueError(f"shape_mixing is a probability in [0, 1], got {probability}")
         if probability and self.has_correspondences:
-            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its items")
+            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
+                             "items (mix only sources without them)")
+
+    def set_shape_mixing(self, probability: float):
+        """Change ``shape_mixing`` between epochs (the config's ``mixing_until`` switches it off for the last ones)."""
+        self._check_shape_mixing(probability)
         self.shape_mixing = float(probability)
 
     @property
