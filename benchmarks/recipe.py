@@ -79,7 +79,7 @@ ROWS: dict[str, dict] = {
     "full_square_3k_aug": {"data": "objects", "steps": 3000, **AUG},
     "full_square_3k_aug_warp05": {"data": "objects", "steps": 3000, **AUG, "random_warp": 0.05},
     # 8,000 steps (the earlier checkpoints' length): regularisers pay later than 3,000 steps show; the two together
-    # are the checkpoints' recipe now (12,000 steps: run_ae_25patches)
+    # became the checkpoints' recipe (12,000 steps: run_ae_25patches_s19; 18,000: run_ae_25patches_bn)
     "full_square_8k_aug_warp05": {"data": "objects", "steps": 8000, **AUG, "random_warp": 0.05},
     "full_square_8k_aug_mix50": {"data": "objects", "steps": 8000, **AUG, "shape_mixing": 0.5},
 }
@@ -239,6 +239,17 @@ EXPERIMENTS = {
                                "--out runs/exp_svr_until75_decoder --eval-every 50 --eval-train --quiet "
                                "--set encoder=resnet18 --set image_augmentation=true --set warped_renders=16 "
                                "--set mixed_renders=16 --decoder-from runs/exp_ae25_fclayer_p500_29k_until75/checkpoint.pt",
+    # svr_25patches' command (through the same batch-norm decoder, now named ae_25patches_bn) on this AMD EPYC host
+    # (AVX-512 BF16, no AMX): test 9.78, train 3.56 against the checkpoint's 8.10 / 3.55, which was trained on the
+    # Intel Xeon host with AMX. The library is not the cause: commit 0c4b3c2's library, run here, gives this run's
+    # first-epoch loss to the last digit (0.065955), not the checkpoint's (0.065925) -- bf16 matmuls round
+    # differently on the two CPUs, and the runs diverge from the first step. It also means exp_svr_until75_decoder's
+    # 9.74 (layer-norm decoder, this host) is no worse than the batch-norm decoder here. Ran as runs/svr_25patches
+    # from scripts/train_checkpoints.py and was moved aside (the Intel checkpoint stays).
+    "exp_svr_mixed16_amd": "python -m atlasnet_lib train --preset laptop --data objects --seed 0 "
+                           "--out runs/svr_25patches --eval-every 100 --eval-train --quiet --set encoder=resnet18 "
+                           "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16 "
+                           "--decoder-from checkpoints/laptop/ae_25patches_bn.pt",
     # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
     # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
     # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).
@@ -372,7 +383,7 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
 # The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
 # budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
-BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches", "run_exp_ae25_19k", "run_exp_ae25_36k"],
+BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches_bn", "run_exp_ae25_19k", "run_exp_ae25_36k"],
              "FC layer norm": ["run_exp_ae25_fclayer"],
              "code of 128": ["run_exp_ae25_latent128"],
              "code noise 0.1": ["run_exp_ae25_noise10"],
@@ -390,7 +401,8 @@ BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_exp_svr_share75": "16 + 16, 3/4 of the items variants",
               "run_exp_svr_gn": "16 + 16, GroupNorm in the ResNet",
               "run_exp_svr_fclayer_decoder": "16 + 16, through the 18,000-step layer-norm decoder",
-              "run_exp_svr_until75_decoder": "16 + 16, through the 29,000-step layer-norm decoder"}
+              "run_exp_svr_until75_decoder": "16 + 16, through the 29,000-step layer-norm decoder (AMD host)",
+              "run_exp_svr_mixed16_amd": "16 + 16 (svr_25patches' command), AMD host"}
 BARS = {"ae_test": 3.5, "ae_train": 2.0, "svr_test": 8.0, "cpu_minutes": 30}
 
 

@@ -52,10 +52,13 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 ATLASNET_STEPS = ["--set", "steps=29000", "--set", "train_points=500", "--set", "encoder_fc_norm=layer",
                   "--set", "mixing_until=0.625"]
 # The earlier recipe (batch-norm FC layers, 1,000 points, mixing throughout, 18,000 steps): test 3.87, train 2.71.
-# Single view keeps its decoder: through the layer-norm auto-encoder's frozen decoder the ResNet reaches only
-# 9.74 x10^3 (runs/exp_svr_until75_decoder) against 8.10 through this one -- the layer-norm codes are harder for an
-# image encoder to reach. The Points baseline keeps the batch-norm encoder too: layer norm hurt it (its command at
-# 18,000 of 21,000 steps: test 5.82, train 3.81 against 4.99 / 3.32; runs/exp_points_fclayer).
+# It stays as ae_25patches_bn, the frozen decoder that svr_25patches was trained through (test 8.10, on the Intel
+# host with AMX). Single view's figure moves more with the seed and the CPU than with the decoder: svr_25patches'
+# command gave 8.10, 9.18 and 8.80 for seeds 0-2 on the Intel host, and 9.78 for seed 0 on the AMD EPYC host
+# (bf16 rounds differently there, the runs part from the first step), where the layer-norm 29,000-step decoder gave
+# 9.74 (runs/exp_svr_mixed16_amd, runs/exp_svr_until75_decoder). The Points baseline keeps the batch-norm encoder:
+# layer norm hurt it (its command at 18,000 of 21,000 steps: test 5.82, train 3.81 against 4.99 / 3.32;
+# runs/exp_points_fclayer).
 BN_STEPS = ["--set", "steps=18000"]
 # Table 1 at one CPU budget (what 18,000 batch-norm AtlasNet steps cost, ~24 CPU-minutes; the layer-norm ones above
 # cost 25-28): measured side by side (two runs sharing the 2 cores, 600 steps each), the Points baseline's step
