@@ -27,19 +27,22 @@
     The gap they attack is the encoder's: refining a test shape's latent code alone, through the same decoder,
     brings 4.6 down to 2.0 (benchmarks/refine.py), so the decoder can draw the test shapes; the encoder, trained on
     98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever. With them
-    the test curve falls for longer, so the object checkpoints train 18,000 steps (25 patches: test 4.08 at
-    12,000, 3.87 at 18,000; ~24 CPU-minutes).
+    the test curve falls for longer: the batch-norm recipe's 25 patches measured test 4.08 at 12,000 steps and
+    3.87 at 18,000 (~24 CPU-minutes; ae_25patches_bn).
   * single view (scripts/train_checkpoints.py) adds, to the renders' augmentation (``image_augmentation``), 16
     warped and 16 mixed variants of each training shape with their own renders (``warped_renders=16``,
-    ``mixed_renders=16``): through the frozen decoder of the 18,000-step ae_25patches, test 8.10 with both kinds,
+    ``mixed_renders=16``): through the frozen decoder of ae_25patches_bn, test 8.10 with both kinds,
     9.44 with the warped ones alone (seed 1 of the same command: 9.18 -- on 26 test shapes two seeds land ~1 apart).
-  * the PointNet's two FC layers keep the official batch-norm (``encoder_fc_norm="batch"``), although they see one
-    vector per shape, so their batch statistics come from 8 shapes: layer norm there helps 25 patches (18,000
-    steps: test 3.70, train 2.37 against 3.87 / 2.71) but hurts the Points baseline behind the same encoder (test
-    5.82 against 4.99 at 18,000 steps), and Table 1 compares decoders behind one encoder. With 500 points a step
-    (``train_points=500``: ~55 % of a 1,000-point step's cost) and shape mixing for the first 75 % of 29,000 steps
-    only (``mixing_until=0.75``), the layer-norm 25 patches reach test 3.39, train 2.03 inside 30 CPU-minutes -- but
-    single view through that decoder is worse (9.74 against 8.10): its codes are harder to reach from a render.
+  * the preset keeps the official batch-norm in the PointNet's two FC layers (``encoder_fc_norm="batch"``), and
+    the Points baseline keeps it (layer norm there: test 5.82 against 4.99 at 18,000 steps). The AtlasNet object
+    auto-encoders' checkpoint commands override three fields: those FC layers see one vector per shape, so their
+    batch statistics come from 8 shapes, and layer norm there helps (``encoder_fc_norm="layer"``; 18,000 steps:
+    test 3.70, train 2.37 against 3.87 / 2.71); 500 points a step (``train_points=500``) cost ~55 % of 1,000, so
+    29,000 steps fit in 30 CPU-minutes; and shape mixing only for the first 62.5 % of the steps
+    (``mixing_until=0.625``) lets the last epochs fit the real shapes. 25 patches: test 3.43, train 1.97 in 27
+    CPU-minutes (mixing throughout: 3.52 / 2.10; never: 3.93 / 1.80). Single view through that decoder measured
+    9.74 on the AMD host, where the batch-norm decoder's shipped command measured 9.78 (8.10 on the Intel host it
+    was trained on): the seed and the CPU move single view's figure more than the decoder does.
 """
 
 from __future__ import annotations
