@@ -49,8 +49,11 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 #   all: 3.93 / 1.80 -- mixing is what the test shapes need and what costs the training shapes' fit).
 # 5 and 1 patches under the same command: 4.05 / 2.34 and 4.51 / 3.08 (the 18,000-step batch-norm recipe gave
 # 4.27 / 3.01 and 5.31 / 4.28).
-ATLASNET_STEPS = ["--set", "steps=29000", "--set", "train_points=500", "--set", "encoder_fc_norm=layer",
-                  "--set", "mixing_until=0.625"]
+ATLASNET_RECIPE = ["--set", "train_points=500", "--set", "encoder_fc_norm=layer", "--set", "mixing_until=0.625"]
+ATLASNET_STEPS = ["--set", "steps=29000"]
+# The sphere was trained a day later, when the same host ran ~30 % slower (ae_25patches' command, re-run then,
+# gave identical weights in 30.9 CPU-minutes against 25.7): 22,000 steps is what 30 CPU-minutes bought then.
+SPHERE_STEPS = ["--set", "steps=22000"]
 # The earlier recipe (batch-norm FC layers, 1,000 points, mixing throughout, 18,000 steps): test 3.87, train 2.71.
 # It stays as ae_25patches_bn, the frozen decoder that svr_25patches was trained through (test 8.10, on the Intel
 # host with AMX). Single view's figure moves more with the seed and the CPU than with the decoder: svr_25patches'
@@ -88,10 +91,11 @@ def all_but(category: str) -> list[str]:
 
 
 CHECKPOINTS = {
-    "ae_25patches": ("objects", [*AUGMENT, *ATLASNET_STEPS]),
-    "ae_5patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=5"]),
-    "ae_1patch": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=1"]),
-    "ae_sphere": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "template=sphere", "--set", "n_patches=1"]),
+    "ae_25patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE]),
+    "ae_5patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=5"]),
+    "ae_1patch": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=1"]),
+    "ae_sphere": ("objects", [*AUGMENT, *SPHERE_STEPS, *ATLASNET_RECIPE, "--set", "template=sphere",
+                              "--set", "n_patches=1"]),
     # single view's frozen decoder (BN_STEPS above)
     "ae_25patches_bn": ("objects", [*AUGMENT, *BN_STEPS]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
@@ -106,9 +110,11 @@ CHECKPOINTS = {
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
-    "ae_25patches_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *all_but("chair")]),
+    # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS), one recipe
+    # for the whole leave-one-out row; they were not retrained under the layer-norm one
+    "ae_25patches_no_chair": ("objects", [*AUGMENT, *BN_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
-    "ae_1patch_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, "--set", "n_patches=1", *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", [*AUGMENT, *BN_STEPS, "--set", "n_patches=1", *all_but("chair")]),
 }
 
 
