@@ -2,6 +2,7 @@
 
     python scripts/train_checkpoints.py [NAME ...]        # all of them, or only the named ones
     python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT   # a finished run started by hand (see adopt)
+    python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT --reproduced-by RUN COMMIT2
 
 Each run trains in runs/<name>/ (resumable: run the script again after an interruption), then exports the
 weights (no optimizer state) to checkpoints/laptop/<name>.pt with <name>.json beside it: the exact command, the
@@ -10,6 +11,7 @@ commit, the data, the seed, the CPU minutes and the final train and test metrics
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import re
@@ -166,13 +168,53 @@ def train_one(name: str) -> dict:
     return export(name, RUNS / name, command, code, cpu_minutes, (time.time() - started) / 60)
 
 
-def adopt(name: str, time_log: str, code: str) -> dict:
+def library_code(commit: str) -> dict[str, str]:
+    """What the library at ``commit`` computes with: each module's syntax tree without its docstrings (comments
+    are not in it), and the bytes of its data files -- so a commit that changes only documentation changes nothing
+    here."""
+    files = subprocess.run(["git", "ls-tree", "-r", "--name-only", commit, "atlasnet_lib"], capture_output=True,
+                           text=True, cwd=REPO, check=True).stdout.split()
+    code = {}
+    for path in files:
+        text = subprocess.run(["git", "show", f"{commit}:{path}"], capture_output=True, cwd=REPO, check=True).stdout
+        if not path.endswith(".py"):
+            code[path] = text.hex()
+            continue
+        tree = ast.parse(text)
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                    and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+        code[path] = ast.dump(tree)
+    return code
+
+
+def _resolve(code: str) -> str:
+    return subprocess.run(["git", "rev-parse", "--verify", code + "^{commit}"], capture_output=True, text=True,
+                          cwd=REPO).stdout.strip() or code
+
+
+def _finished(run: Path) -> dict:
+    from atlasnet_lib.checkpoints import load_checkpoint
+
+    state = load_checkpoint(run / "checkpoint.pt")
+    steps, epochs = state["config"].get("steps") or 0, state["config"].get("epochs")
+    if (steps and state["step"] < steps) or (not steps and state["epoch"] + 1 < epochs):
+        raise SystemExit(f"{run}: the run stopped at step {state['step']} of {steps or epochs} "
+                         f"{'steps' if steps else 'epochs'}: finish it first")
+    return state
+
+
+def adopt(name: str, time_log: str, code: str, reproduced_by: tuple[str, str] | None = None) -> dict:
     """Make checkpoint ``name`` from a finished run started by hand under GNU time (``/usr/bin/time -v python -m
     atlasnet_lib train ... --out runs/X``, its report in ``time_log``), so a study run that meets the bars is not
     trained twice. The record keeps what ran: the command and CPU time from the report, and ``code``, the commit the
-    run started from (refused if the library has changed since)."""
-    from atlasnet_lib.checkpoints import load_checkpoint
-
+    run started from. Refused if the library's code has changed since (documentation may change), unless
+    ``reproduced_by`` = (RUN, COMMIT2) names a finished run of the same configuration started from COMMIT2, whose
+    code is the library's now, that ended with the very same weights: then the adopted run is what the library
+    trains today, and the record says which run showed it (and what that one cost)."""
     report = Path(time_log).read_text()
 
     def field(label):
@@ -184,24 +226,37 @@ def adopt(name: str, time_log: str, code: str) -> dict:
     ran = shlex.split(field("Command being timed").strip('"'))
     if ran[1:4] != ["-m", "atlasnet_lib", "train"] or "--out" not in ran:
         raise SystemExit(f"{time_log}: not an atlasnet_lib training command: {ran}")
-    code = subprocess.run(["git", "rev-parse", "--verify", code + "^{commit}"], capture_output=True, text=True,
-                          cwd=REPO).stdout.strip() or code
-    changed = subprocess.run(["git", "diff", "--quiet", code, "HEAD", "--", "atlasnet_lib"], cwd=REPO)
-    if changed.returncode != 0 or commit().endswith("changes"):
-        raise SystemExit(f"the library differs from {code}, where the run started: train {name} again instead")
+    code = _resolve(code)
+    if commit().endswith("changes"):
+        raise SystemExit("the library has uncommitted changes: commit them first")
+    run = REPO / ran[ran.index("--out") + 1]
+    state = _finished(run)
+    extra = {}
+    if library_code(code) != library_code("HEAD"):
+        if reproduced_by is None:
+            raise SystemExit(f"the library's code differs from {code}, where the run started: train {name} again "
+                             "instead, or name a run that reproduced it (--reproduced-by RUN COMMIT2)")
+        again, code2 = REPO / reproduced_by[0], _resolve(reproduced_by[1])
+        if library_code(code2) != library_code("HEAD"):
+            raise SystemExit(f"the library's code differs from {code2}, where {again} started: it shows nothing "
+                             "about the library now")
+        other = _finished(again)
+        if other["config"] != state["config"]:
+            raise SystemExit(f"{again} trained another configuration than {run}")
+        a, b = state["model"], other["model"]
+        if a.keys() != b.keys() or not all(a[k].equal(b[k]) for k in a):
+            raise SystemExit(f"{again} ended with other weights than {run}: the library no longer trains that run")
+        cpu = sum(r["cpu_seconds"] for r in json.loads((again / "history.json").read_text())) / 60
+        extra = {"reproduced_by": {"run": reproduced_by[0], "commit": code2, "cpu_minutes_total": round(cpu, 2),
+                                   "weights": "identical"}}
     h, m, s = ([0, 0] + [float(x) for x in field("Elapsed (wall clock) time (h:mm:ss or m:ss)").split(":")])[-3:]
     cpu_minutes = (float(field("User time (seconds)")) + float(field("System time (seconds)"))) / 60
     command = "python " + shlex.join(ran[1:])
-    run = REPO / ran[ran.index("--out") + 1]
-    state = load_checkpoint(run / "checkpoint.pt")
-    steps, epochs = state["config"].get("steps") or 0, state["config"].get("epochs")
-    if (steps and state["step"] < steps) or (not steps and state["epoch"] + 1 < epochs):
-        raise SystemExit(f"{run}: the run stopped at step {state['step']} of {steps or epochs} "
-                         f"{'steps' if steps else 'epochs'}: finish it first")
-    return export(name, run, command, code, cpu_minutes, h * 60 + m + s / 60)
+    return export(name, run, command, code, cpu_minutes, h * 60 + m + s / 60, **extra)
 
 
-def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wall_minutes: float) -> dict:
+def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wall_minutes: float,
+           **extra) -> dict:
     """checkpoints/laptop/<name>.pt (the run's weights, no optimizer state) and <name>.json: how it was made."""
     from atlasnet_lib.checkpoints import export_weights
 
@@ -225,6 +280,7 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
         "final_train_chamfer": last.get("train_eval_chamfer"),
         "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
         "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
+        **extra,
     }
     export_weights(run / "checkpoint.pt", dst, **record)
     record["n_parameters"] = n_parameters(dst)
@@ -238,9 +294,12 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--adopt"]:
-        if len(sys.argv) != 5 or sys.argv[2] not in CHECKPOINTS:
-            raise SystemExit("usage: python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT")
-        adopt(*sys.argv[2:])
+        args = sys.argv[2:]
+        again = tuple(args[4:6]) if args[3:4] == ["--reproduced-by"] else None
+        if len(args) != (6 if again else 3) or args[0] not in CHECKPOINTS:
+            raise SystemExit("usage: python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT "
+                             "[--reproduced-by RUN COMMIT2]")
+        adopt(*args[:3], reproduced_by=again)
         raise SystemExit(0)
     names = sys.argv[1:] or list(CHECKPOINTS)
     unknown = [n for n in names if n not in CHECKPOINTS]

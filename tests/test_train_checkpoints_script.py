@@ -65,3 +65,53 @@ def test_adopt_refuses_an_unfinished_run(tmp_path):
     (tmp_path / "time.log").write_text(_report(f"python -m atlasnet_lib train --out {run}"))
     with pytest.raises(SystemExit, match="finish it first"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "HEAD")
+
+
+def test_library_code_ignores_documentation_but_not_code(tmp_path, monkeypatch):
+    script = _script()
+    git = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True, text=True).stdout
+    git("init", "-q")
+    git("config", "user.email", "t@t"), git("config", "user.name", "t")
+    lib = tmp_path / "atlasnet_lib"
+    lib.mkdir()
+
+    def commit(text):
+        (lib / "m.py").write_text(text)
+        git("add", "-A"), git("commit", "-qm", "x")
+        return git("rev-parse", "HEAD").strip()
+
+    first = commit('"""Module."""\n\ndef f(x):\n    """Twice x."""\n    return 2 * x\n')
+    docs = commit('"""Module, documented."""\n\n\ndef f(x):  # why\n    """Two times x."""\n    return 2 * x\n')
+    code = commit('"""Module, documented."""\n\n\ndef f(x):\n    return 3 * x\n')
+    monkeypatch.setattr(script, "REPO", tmp_path)
+    assert script.library_code(first) == script.library_code(docs) != script.library_code(code)
+
+
+def test_adopt_across_a_code_change_needs_a_run_that_reproduced_the_weights(tmp_path, monkeypatch):
+    script = _script()
+    clean = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True, cwd=REPO)
+    if clean.returncode != 0 or clean.stdout.strip():
+        pytest.skip("needs a git checkout whose library is committed")
+    # the library at "OLD" computes otherwise than at HEAD
+    monkeypatch.setattr(script, "library_code", lambda commit: {"m.py": "old" if commit == "OLD" else "new"})
+    monkeypatch.setattr(script, "OUT", tmp_path / "out")
+    (tmp_path / "out").mkdir()
+    for name, shapes in (("run", 0), ("again", 0), ("other", 2)):  # "other": the same config on other shapes
+        train(tiny(epochs=2), Blobs(8, shapes), Blobs(4, 1), tmp_path / name, progress=False)
+    train(tiny(epochs=2, lr=2e-3), Blobs(8, 0), Blobs(4, 1), tmp_path / "changed", progress=False)
+    (tmp_path / "time.log").write_text(_report(f"python -m atlasnet_lib train --out {tmp_path / 'run'}"))
+    with pytest.raises(SystemExit, match="code differs from OLD"):
+        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD")
+    with pytest.raises(SystemExit, match="another configuration"):
+        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "changed"), "HEAD"))
+    with pytest.raises(SystemExit, match="other weights"):
+        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "other"), "HEAD"))
+    with pytest.raises(SystemExit, match="shows nothing about the library now"):
+        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "again"), "OLD"))
+    record = script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD",
+                          reproduced_by=(str(tmp_path / "again"), "HEAD"))
+    assert record["commit"] == "OLD" and record["cpu_minutes_this_run"] == 2.0
+    again_cpu = sum(h["cpu_seconds"] for h in json.loads((tmp_path / "again" / "history.json").read_text())) / 60
+    assert record["reproduced_by"] == {"run": str(tmp_path / "again"), "commit": record["reproduced_by"]["commit"],
+                                       "cpu_minutes_total": round(again_cpu, 2), "weights": "identical"}
+    assert json.loads((tmp_path / "out" / "ae_25patches.json").read_text()) == record
