@@ -54,7 +54,9 @@ AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "-
 ATLASNET_RECIPE = ["--set", "train_points=500", "--set", "encoder_fc_norm=layer", "--set", "mixing_until=0.625"]
 ATLASNET_STEPS = ["--set", "steps=29000"]
 # The sphere was trained a day later, when the same host ran ~30 % slower (ae_25patches' command, re-run then,
-# gave identical weights in 30.9 CPU-minutes against 25.7): 22,000 steps is what 30 CPU-minutes bought then.
+# gave identical weights in 30.9 CPU-minutes against 25.7), so it was given the 22,000 steps that 30 CPU-minutes
+# bought at that rate; the host sped up again during the run, which took 20.9. Fewer steps than the other three:
+# a handicap in Table 1, not an advantage (it still beats 1 patch: 4.14 against 4.51).
 SPHERE_STEPS = ["--set", "steps=22000"]
 # The earlier recipe (batch-norm FC layers, 1,000 points, mixing throughout, 18,000 steps): test 3.87, train 2.71.
 # It stays as ae_25patches_bn, the frozen decoder that svr_25patches was trained through (test 8.10, on the Intel
