@@ -391,7 +391,7 @@ BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches_bn", "r
              "layer norm + 500 points (AMD host)": ["run_exp_ae25_fclayer_p500_30k"],
              "the same, no mixing": ["run_exp_ae25_fclayer_p500_30k_nomix"],
              "the same, mixing for the first 75 % of the steps": ["run_exp_ae25_fclayer_p500_29k_until75"],
-             "... for 62.5 %": ["run_exp_ae25_fclayer_p500_29k_until62"],
+             "... for 62.5 % (ae_25patches)": ["run_exp_ae25_fclayer_p500_29k_until62"],
              "... for 50 %": ["run_exp_ae25_fclayer_p500_29k_until50"]}
 BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_svr_25patches": "16 warped + 16 mixed (svr_25patches)",
