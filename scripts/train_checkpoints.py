@@ -233,13 +233,13 @@ def adopt(name: str, time_log: str, code: str, reproduced_by: tuple[str, str] | 
         raise SystemExit("the library has uncommitted changes: commit them first")
     run = REPO / ran[ran.index("--out") + 1]
     state = _finished(run)
-    extra = {}
-    if library_code(code) != library_code("HEAD"):
+    extra, now = {}, library_code("HEAD")
+    if library_code(code) != now:
         if reproduced_by is None:
             raise SystemExit(f"the library's code differs from {code}, where the run started: train {name} again "
                              "instead, or name a run that reproduced it (--reproduced-by RUN COMMIT2)")
         again, code2 = REPO / reproduced_by[0], _resolve(reproduced_by[1])
-        if library_code(code2) != library_code("HEAD"):
+        if library_code(code2) != now:
             raise SystemExit(f"the library's code differs from {code2}, where {again} started: it shows nothing "
                              "about the library now")
         other = _finished(again)

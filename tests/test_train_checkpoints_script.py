@@ -22,6 +22,12 @@ def _script():
     return module
 
 
+def _needs_a_committed_library():
+    clean = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True, cwd=REPO)
+    if clean.returncode != 0 or clean.stdout.strip():
+        pytest.skip("needs a git checkout whose library is committed")
+
+
 def _report(command: str) -> str:
     return (f'\tCommand being timed: "{command}"\n\tUser time (seconds): 90.00\n\tSystem time (seconds): 30.00\n'
             "\tPercent of CPU this job got: 99%\n\tElapsed (wall clock) time (h:mm:ss or m:ss): 2:05.50\n")
@@ -29,9 +35,7 @@ def _report(command: str) -> str:
 
 def test_adopt_records_the_command_and_cpu_time_of_the_run_that_ran(tmp_path, monkeypatch):
     script = _script()
-    clean = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True, cwd=REPO)
-    if clean.returncode != 0 or clean.stdout.strip():
-        pytest.skip("needs a git checkout whose library is committed")
+    _needs_a_committed_library()
     run = tmp_path / "run"
     train(tiny(epochs=2), Blobs(8, 0), Blobs(4, 1), run, progress=False)
     command = f".venv/bin/python -m atlasnet_lib train --preset laptop --data objects --out {run}"
@@ -89,9 +93,7 @@ def test_library_code_ignores_documentation_but_not_code(tmp_path, monkeypatch):
 
 def test_adopt_across_a_code_change_needs_a_run_that_reproduced_the_weights(tmp_path, monkeypatch):
     script = _script()
-    clean = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True, cwd=REPO)
-    if clean.returncode != 0 or clean.stdout.strip():
-        pytest.skip("needs a git checkout whose library is committed")
+    _needs_a_committed_library()
     # the library at "OLD" computes otherwise than at HEAD
     monkeypatch.setattr(script, "library_code", lambda commit: {"m.py": "old" if commit == "OLD" else "new"})
     monkeypatch.setattr(script, "OUT", tmp_path / "out")
