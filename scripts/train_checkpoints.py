@@ -102,9 +102,6 @@ CHECKPOINTS = {
                               "--set", "n_patches=1"]),
     # single view's frozen decoder (BN_STEPS above)
     "ae_25patches_bn": ("objects", [*AUGMENT, *BN_STEPS]),
-    # the same with Gaussian noise of std 0.1 on the code the decoder reads at training (runs/exp_ae25_noise10):
-    # a decoder that draws a shape from a neighbourhood of its code, for single view's frozen decoder
-    "ae_25patches_noise": ("objects", [*AUGMENT, *BN_STEPS, "--set", "latent_noise=0.1"]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
     # single view: the shape is not augmented on its own (the render would not match it), only with its render (the
