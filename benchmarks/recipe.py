@@ -91,6 +91,11 @@ _TRAIN = "python -m atlasnet_lib train --preset laptop --seed 0 --eval-train --q
 _SVR = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches.pt"
 # the objects checkpoints' four augmentations (scripts/train_checkpoints.py AUGMENT)
 _AUG = "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 --set shape_mixing=0.5"
+# single view as svr_25patches trains it (the --seed given after _TRAIN's overrides it)
+_SVR_VARIANTS = "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16"
+_SVR_BN = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches_bn.pt"
+_SVR_NOISE = ("--data objects --eval-every 50 --set encoder=resnet18 "
+              "--decoder-from runs/exp_ae25_noise10/checkpoint.pt")
 EXPERIMENTS = {
     "exp_ref_human_20k": f"{_TRAIN} --data humans --out runs/exp_ref_human_20k --eval-every 4 --set steps=20000 "
                          "--set template=mesh --set template_mesh=human --set n_patches=1 --set template_residual=true",
@@ -250,6 +255,19 @@ EXPERIMENTS = {
                            "--out runs/svr_25patches --eval-every 100 --eval-train --quiet --set encoder=resnet18 "
                            "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16 "
                            "--decoder-from checkpoints/laptop/ae_25patches_bn.pt",
+    # Single view's spread over seeds on this (AMD) host, and two levers against the crumpled surfaces the frozen
+    # decoder draws from an unseen shape's code (benchmarks/svr_spread.py measures them per shape, on seed 0's test
+    # sample): svr_25patches' command with seeds 1 and 2 (seed 0: exp_svr_mixed16_amd, 9.78): 10.43 / 7.97 ...
+    "exp_svr_mixed16_amd_seed1": f"{_TRAIN} {_SVR_BN} --seed 1 --out runs/exp_svr_mixed16_amd_seed1 {_SVR_VARIANTS}",
+    "exp_svr_mixed16_amd_seed2": f"{_TRAIN} {_SVR_BN} --seed 2 --out runs/exp_svr_mixed16_amd_seed2 {_SVR_VARIANTS}",
+    # ... through a decoder trained with noise on its codes (exp_ae25_noise10; its command, re-run from
+    # scripts/train_checkpoints.py at commit 49c3c14, ended with the same weights bit for bit in 21.4 CPU-minutes),
+    # seeds 0-2: 8.63 / 10.32 / 8.17, mean 9.04 against 9.40 -- inside the seeds' spread, not adopted ...
+    "exp_svr_noisedec": f"{_TRAIN} {_SVR_NOISE} --out runs/exp_svr_noisedec {_SVR_VARIANTS}",
+    "exp_svr_noisedec_seed1": f"{_TRAIN} {_SVR_NOISE} --seed 1 --out runs/exp_svr_noisedec_seed1 {_SVR_VARIANTS}",
+    "exp_svr_noisedec_seed2": f"{_TRAIN} {_SVR_NOISE} --seed 2 --out runs/exp_svr_noisedec_seed2 {_SVR_VARIANTS}",
+    # ... and noise of std 0.1 on the image encoder's code while it trains (the batch-norm decoder): 8.81
+    "exp_svr_latnoise": f"{_TRAIN} {_SVR_BN} --out runs/exp_svr_latnoise {_SVR_VARIANTS} --set latent_noise=0.1",
     # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
     # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
     # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).
@@ -402,7 +420,13 @@ BUDGET_SVR = {"run_svr_25patches_warped_only": "16 warped variants",
               "run_exp_svr_gn": "16 + 16, GroupNorm in the ResNet",
               "run_exp_svr_fclayer_decoder": "16 + 16, through the 18,000-step layer-norm decoder",
               "run_exp_svr_until75_decoder": "16 + 16, through the 29,000-step layer-norm decoder (AMD host)",
-              "run_exp_svr_mixed16_amd": "16 + 16 (svr_25patches' command), AMD host"}
+              "run_exp_svr_mixed16_amd": "16 + 16 (svr_25patches' command), AMD host",
+              "run_exp_svr_mixed16_amd_seed1": "the same, AMD host, seed 1",
+              "run_exp_svr_mixed16_amd_seed2": "the same, AMD host, seed 2",
+              "run_exp_svr_latnoise": "the same, AMD, noise 0.1 on the code",
+              "run_exp_svr_noisedec": "the same, AMD, noise-trained decoder",
+              "run_exp_svr_noisedec_seed1": "the same, noise-trained decoder, seed 1",
+              "run_exp_svr_noisedec_seed2": "the same, noise-trained decoder, seed 2"}
 BARS = {"ae_test": 3.5, "ae_train": 2.0, "svr_test": 8.0, "cpu_minutes": 30}
 
 

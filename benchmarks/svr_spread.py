@@ -1,0 +1,199 @@
+"""Single view's test figure over seeds: where it flattens, and why. Per-shape test Chamfer x10^3 of finished
+single-view runs (the 26 CC0 test shapes, each seen through its first render, ``training.evaluate``'s protocol),
+with the two cheap variance levers measured on them: averaging several image encoders into one frozen decoder
+(their codes averaged, or their decoded points averaged sample by sample), and test-time augmentation (the code
+averaged over the six colour permutations, or over eight draws of the training-time image augmentation).
+
+    python benchmarks/svr_spread.py        # the runs of RUNS (runs/<name>/checkpoint.pt) -> svr_spread.{json,png}
+
+The runs are the recipe study's (benchmarks/recipe.py EXPERIMENTS gives each one's command; 1 thread each, ~12
+CPU-minutes on the AMD host) plus the shipped ``svr_25patches``. A run that is missing is skipped and listed.
+The last printed line is the JSON summary.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from atlasnet_lib.cli import open_dataset
+from atlasnet_lib.data.transforms import augment_images
+from atlasnet_lib.losses import chamfer_distance
+from atlasnet_lib.notebook import LAPTOP_DIR, RUNS_DIR
+from atlasnet_lib.training import evaluate, load_model, model_inputs, predict_points
+
+HERE = Path(__file__).resolve().parent
+# {label: (checkpoint, decoder it was trained through)}: svr_25patches' command (16 warped + 16 mixed variants,
+# 8,000 steps) over seeds, hosts and frozen decoders
+RUNS = {
+    "seed 0, Intel (svr_25patches)": (LAPTOP_DIR / "svr_25patches.pt", "batch-norm"),
+    "seed 1, Intel": (RUNS_DIR / "exp_svr_mixed16_seed1/checkpoint.pt", "batch-norm"),
+    "seed 2, Intel": (RUNS_DIR / "exp_svr_mixed16_seed2/checkpoint.pt", "batch-norm"),
+    "seed 0, AMD": (RUNS_DIR / "exp_svr_mixed16_amd/checkpoint.pt", "batch-norm"),
+    "seed 1, AMD": (RUNS_DIR / "exp_svr_mixed16_amd_seed1/checkpoint.pt", "batch-norm"),
+    "seed 2, AMD": (RUNS_DIR / "exp_svr_mixed16_amd_seed2/checkpoint.pt", "batch-norm"),
+    "seed 0, AMD, code noise 0.1": (RUNS_DIR / "exp_svr_latnoise/checkpoint.pt", "batch-norm"),
+    "seed 0, AMD, GroupNorm ResNet": (RUNS_DIR / "exp_svr_gn/checkpoint.pt", "batch-norm"),
+    "seed 0, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec/checkpoint.pt", "noise 0.1"),
+    "seed 1, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec_seed1/checkpoint.pt", "noise 0.1"),
+    "seed 2, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec_seed2/checkpoint.pt", "noise 0.1"),
+    "seed 0, AMD, layer-norm decoder": (RUNS_DIR / "exp_svr_until75_decoder/checkpoint.pt", "layer-norm"),
+}
+# encoders trained through one decoder, averaged
+ENSEMBLES = {"batch-norm decoder, seeds 0-2 on the AMD host": ["seed 0, AMD", "seed 1, AMD", "seed 2, AMD"],
+             "noise decoder, seeds 0-2": ["seed 0, AMD, noise decoder", "seed 1, AMD, noise decoder",
+                                          "seed 2, AMD, noise decoder"]}
+HARD = 6  # the shapes with the largest mean error over the runs: how much of the mean they carry
+
+
+class _Averaged(torch.nn.Module):
+    """Several image encoders as one: their codes averaged."""
+
+    def __init__(self, encoders):
+        super().__init__()
+        self.encoders = torch.nn.ModuleList(encoders)
+
+    def forward(self, images):
+        return torch.stack([e(images) for e in self.encoders]).mean(0)
+
+
+class _TestTimeAugmented(torch.nn.Module):
+    """One image encoder, its code averaged over transformed copies of the input render."""
+
+    def __init__(self, encoder, kind: str):
+        super().__init__()
+        self.encoder, self.kind = encoder, kind
+
+    def forward(self, images):
+        if self.kind == "colour permutations":
+            views = [images[:, list(p)] for p in itertools.permutations(range(3))]
+        else:  # the training-time augmentation, 7 draws beside the render itself
+            gen = torch.Generator().manual_seed(0)
+            views = [images] + [augment_images(images, gen) for _ in range(7)]
+        return torch.stack([self.encoder(v) for v in views]).mean(0)
+
+
+@torch.no_grad()
+def per_shape(model, cfg, test) -> np.ndarray:
+    model.eval()
+    out = []
+    for i in range(len(test)):
+        item = test[i]
+        x = model_inputs({"image": item["image"][None]}, cfg, "cpu")
+        pred = predict_points(model, x, cfg, regular=True)[..., :3]
+        out.append(chamfer_distance(pred.float(), item["points"][None]).loss.item() * 1e3)
+    return np.array(out)
+
+
+def _grid(model):
+    grid, _ = model.template_grid(model.cfg.n_points)
+    return torch.as_tensor(grid, dtype=torch.float32)[None]
+
+
+@torch.no_grad()
+def mean_of_points(models, cfg, test) -> float:
+    """Chamfer x10^3 of the decoded points averaged over the encoders, template sample by template sample (one
+    frozen decoder: the samples correspond)."""
+    decoder_net = models[0]
+    out = []
+    for i in range(len(test)):
+        item = test[i]
+        x = model_inputs({"image": item["image"][None]}, cfg, "cpu")
+        pts = torch.stack([decoder_net.decode(m.encoder(x), _grid(decoder_net)) for m in models]).mean(0)
+        out.append(chamfer_distance(pts.reshape(1, -1, 3).float(), item["points"][None]).loss.item() * 1e3)
+    return float(np.mean(out))
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    present = {k: v for k, v in RUNS.items() if v[0].exists()}
+    missing = sorted(set(RUNS) - set(present))
+    if len(present) < 2:
+        sys.exit(f"error: fewer than two of the runs exist (missing: {missing})")
+    loaded = {k: load_model(p) for k, (p, _) in present.items()}
+    cfg = next(iter(loaded.values()))[1]
+    test = open_dataset("objects", "test", cfg)
+    names = [r.name.split("/")[-1] for r in test.records]
+    errors = {k: per_shape(m, c, test) for k, (m, c) in loaded.items()}
+    for k, e in errors.items():  # the per-shape sum is training.evaluate's figure
+        check = evaluate(loaded[k][0], test, loaded[k][1])["chamfer"] * 1e3
+        assert abs(e.mean() - check) < 1e-3 * check, (k, e.mean(), check)
+        print(f"{k:34s} test {e.mean():6.2f}  median {np.median(e):5.2f}", flush=True)
+    table = np.stack(list(errors.values()))  # [runs, shapes]
+    hard = np.argsort(-table.mean(0))[:HARD]
+    summary = {
+        "runs": {k: round(float(e.mean()), 3) for k, e in errors.items()},
+        "missing": missing,
+        "hard_shapes": [names[i] for i in hard],
+        "hard_share_of_mean": round(float(table[:, hard].sum() / table.sum()), 3),
+        "mean_without_hard": {k: round(float(np.delete(e, hard).mean()), 3) for k, e in errors.items()},
+        "ensembles": {}, "test_time_augmentation": {},
+    }
+    for label, keys in ENSEMBLES.items():
+        keys = [k for k in keys if k in present]
+        if len(keys) < 2:
+            continue
+        models = [loaded[k][0] for k in keys]
+        ens = copy.deepcopy(models[0])
+        ens.encoder = _Averaged([m.encoder for m in models])
+        summary["ensembles"][label] = {"members": {k: summary["runs"][k] for k in keys},
+                                       "codes_averaged": round(float(per_shape(ens, cfg, test).mean()), 3),
+                                       "points_averaged": round(mean_of_points(models, cfg, test), 3)}
+        print(label, summary["ensembles"][label], flush=True)
+    for k in list(present)[:4]:
+        model, c = loaded[k]
+        row = {}
+        for kind in ("colour permutations", "augmentation draws"):
+            tta = copy.deepcopy(model)
+            tta.encoder = _TestTimeAugmented(model.encoder, kind)
+            row[kind] = round(float(per_shape(tta, c, test).mean()), 3)
+        summary["test_time_augmentation"][k] = {"plain": summary["runs"][k], **row}
+        print(k, row, flush=True)
+    plot(errors, names, hard, summary["ensembles"], HERE / "svr_spread.png")
+    (HERE / "svr_spread.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary))
+
+
+def plot(errors: dict, names: list[str], hard, ensembles: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = np.stack(list(errors.values()))
+    order = np.argsort(table.mean(0))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(15, 6.2), gridspec_kw={"width_ratios": [1.5, 1]})
+    for k, (label, e) in enumerate(errors.items()):
+        left.plot(range(len(order)), e[order], ls="none", ms=4, alpha=0.75, color=f"C{k % 10}",
+                  marker="osD^v<>P*Xh"[k % 11], label=label)
+    left.set_xticks(range(len(order)), [names[i][:26] for i in order], rotation=75, fontsize=7)
+    left.set(ylabel="test Chamfer x10^3 (one render per shape)",
+             title=f"single view per test shape, {len(errors)} runs of one recipe\n"
+                   f"(the {len(hard)} hardest shapes, right, carry "
+                   f"{table[:, hard].sum() / table.sum():.0%} of the mean)")
+    left.grid(True, alpha=0.3)
+    left.legend(fontsize=7, ncol=2, loc="upper left")
+    labels = list(errors) + [f"{k}: points averaged" for k in ensembles]
+    means = [e.mean() for e in errors.values()] + [v["points_averaged"] for v in ensembles.values()]
+    y = range(len(labels))
+    right.barh(y, means, color=["C0"] * len(errors) + ["0.55"] * len(ensembles))
+    for k, m in enumerate(means):
+        right.text(m + 0.05, k, f"{m:.2f}", va="center", fontsize=8)
+    right.set_yticks(list(y), labels, fontsize=8)
+    right.axvline(8.0, color="k", ls=":", label="bar: test 8")
+    right.set(xlabel="test Chamfer x10^3 (mean over the 26 shapes)",
+              title="each run's figure, and encoders averaged into their one decoder (grey)")
+    right.set_xlim(0, max(means) * 1.12)
+    right.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+
+
+if __name__ == "__main__":
+    main()
