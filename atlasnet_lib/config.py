@@ -33,6 +33,10 @@
     warped and 16 mixed variants of each training shape with their own renders (``warped_renders=16``,
     ``mixed_renders=16``): through the frozen decoder of ae_25patches_bn, test 8.10 with both kinds,
     9.44 with the warped ones alone (seed 1 of the same command: 9.18 -- on 26 test shapes two seeds land ~1 apart).
+    Ten runs of that command over seeds, CPUs and decoders measured 7.97 to 10.43 (benchmarks/svr_spread.py): six
+    test shapes whose single view misleads the encoder carry 47 % of the mean. A decoder trained with noise on its
+    codes (3 seeds: mean 9.04 against 9.40), noise on the image encoder's code (8.81), the codes of three encoders
+    averaged (8.2-8.8) and test-time augmentation (+-0.2) all stay inside that spread.
   * the preset keeps the official batch-norm in the PointNet's two FC layers (``encoder_fc_norm="batch"``), and
     the Points baseline keeps it (layer norm there: test 5.82 against 4.99 at 18,000 steps). The AtlasNet object
     auto-encoders' checkpoint commands override three fields: those FC layers see one vector per shape, so their

@@ -78,7 +78,10 @@ POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--s
 # a plane and joined to another same-category shape's other side). Through the frozen decoder of the 18,000-step
 # ae_25patches_bn: test 8.10 x10^3 with both kinds (runs/exp_svr_mixed16), 9.44 with the warped ones alone (recipe
 # study; through the earlier 12,000-step decoder, 9.22 with them and 9.85 without; 16,000 steps with 32 warped
-# variants measured 9.46). The runs stay at 8,000 steps.
+# variants measured 9.46). The runs stay at 8,000 steps. On the AMD host the command's seeds 0-2 measured 9.78,
+# 10.43 and 7.97: ten runs over seeds, CPUs and decoders span 7.97-10.43, and no lever tried (a decoder trained
+# with noise on its codes, code noise, three encoders averaged, test-time augmentation) moved the mean beyond that
+# spread (benchmarks/svr_spread.py). svr_25patches is seed 0, the seed every checkpoint uses, not the best draw.
 SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16",
        "--set", "mixed_renders=16"]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study (29,000 steps
