@@ -117,12 +117,11 @@ CHECKPOINTS = {
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
-    # Table 2's three networks that never saw a chair: each with its Table 1 network's recipe, so that a method's
-    # leave-one-out row and its "All" row (the Table 1 checkpoint) differ only in the categories trained on
-    "ae_25patches_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, *all_but("chair")]),
+    # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS), one recipe
+    # for the whole leave-one-out row; they were not retrained under the layer-norm one
+    "ae_25patches_no_chair": ("objects", [*AUGMENT, *BN_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
-    "ae_1patch_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=1",
-                                       *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", [*AUGMENT, *BN_STEPS, "--set", "n_patches=1", *all_but("chair")]),
 }
 
 
