@@ -268,6 +268,17 @@ EXPERIMENTS = {
     "exp_svr_noisedec_seed2": f"{_TRAIN} {_SVR_NOISE} --seed 2 --out runs/exp_svr_noisedec_seed2 {_SVR_VARIANTS}",
     # ... and noise of std 0.1 on the image encoder's code while it trains (the batch-norm decoder): 8.81
     "exp_svr_latnoise": f"{_TRAIN} {_SVR_BN} --out runs/exp_svr_latnoise {_SVR_VARIANTS} --set latent_noise=0.1",
+    # Table 2's leave-one-out networks under the Table 1 AtlasNet recipe (scripts/train_checkpoints.py at commit
+    # 29e4a59, run as runs/ae_25patches_no_chair and runs/ae_1patch_no_chair and moved aside; on the 11 categories'
+    # test split): 25 patches 3.15 / train 1.88, 1 patch 4.05 / 2.72; on the 3 test chairs 11.28 and 12.68
+    "exp_ae25_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_25patches_no_chair --eval-every 100 {_AUG} "
+                            "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer "
+                            "--set mixing_until=0.625 --categories "
+                            "airplane,bench,cabinet,car,display,lamp,loudspeaker,rifle,sofa,table,vessel",
+    "exp_ae1_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_1patch_no_chair --eval-every 100 {_AUG} "
+                           "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer "
+                           "--set mixing_until=0.625 --set n_patches=1 --categories "
+                           "airplane,bench,cabinet,car,display,lamp,loudspeaker,rifle,sofa,table,vessel",
     # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
     # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
     # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).

@@ -118,7 +118,11 @@ CHECKPOINTS = {
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
     # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS), one recipe
-    # for the whole leave-one-out row; they were not retrained under the layer-norm one
+    # for the whole leave-one-out row. Under the layer-norm one (ATLASNET_STEPS + ATLASNET_RECIPE, commit 29e4a59,
+    # runs/exp_ae25_ln_no_chair and exp_ae1_ln_no_chair) 25 patches measured test 3.15, train 1.88 on its 11
+    # categories and 11.28 on the chairs (batch-norm: 3.44 / 2.50, 11.78), 1 patch 4.05 / 2.72 and 12.68 (4.52 /
+    # 3.75, 13.92); Table 2's three claims hold with them too. Not adopted: the 25-patch run recorded 31.8
+    # CPU-minutes (1 patch 27.7) while the host lost 15-30 % of its CPU to steal time.
     "ae_25patches_no_chair": ("objects", [*AUGMENT, *BN_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
     "ae_1patch_no_chair": ("objects", [*AUGMENT, *BN_STEPS, "--set", "n_patches=1", *all_but("chair")]),
