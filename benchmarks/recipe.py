@@ -268,6 +268,10 @@ EXPERIMENTS = {
     "exp_svr_noisedec_seed2": f"{_TRAIN} {_SVR_NOISE} --seed 2 --out runs/exp_svr_noisedec_seed2 {_SVR_VARIANTS}",
     # ... and noise of std 0.1 on the image encoder's code while it trains (the batch-norm decoder): 8.81
     "exp_svr_latnoise": f"{_TRAIN} {_SVR_BN} --out runs/exp_svr_latnoise {_SVR_VARIANTS} --set latent_noise=0.1",
+    # seed 1 of ae_25patches' command: test 3.55, train 2.01 (on seed 0's point samples too; seed 0: 3.43 / 1.97),
+    # 29.3 CPU-minutes with the host losing CPU to steal -- the bars (3.5 / 2.0) sit at the recipe's seed spread
+    "exp_ae25_ln_seed1": f"{_TRAIN} --data objects --seed 1 --out runs/exp_ae25_ln_seed1 --eval-every 100 {_AUG} "
+                         "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer --set mixing_until=0.625",
     # Table 2's leave-one-out networks under the Table 1 AtlasNet recipe (scripts/train_checkpoints.py at commit
     # 29e4a59, run as runs/ae_25patches_no_chair and runs/ae_1patch_no_chair and moved aside; on the 11 categories'
     # test split): 25 patches 3.15 / train 1.88, 1 patch 4.05 / 2.72; on the 3 test chairs 11.28 and 12.68
@@ -372,8 +376,8 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def objects(r):
-        return r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3"
+    def objects(r):  # (the leave-one-out rows are measured on another test split: in the JSON, not drawn)
+        return r["row"].startswith(("full_", "run_")) and _scale(r)[1] == "x10^3" and "no_chair" not in r["row"]
 
     def levers(r):  # the 25-patch auto-encoder's levers, and the checkpoints they led to
         return objects(r) and r["row"].startswith(("full_", "run_exp_ae25", "run_ae_25patches"))
