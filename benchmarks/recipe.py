@@ -88,14 +88,14 @@ NOT_CONFIG = ("data", "subset")
 # Runs made with the CLI for levers that rows above cannot express (single view from an auto-encoder, checkpoint-
 # length runs), added with --from-runs; their commands, so that each can be made again (1 thread each, two at a time).
 _TRAIN = "python -m atlasnet_lib train --preset laptop --seed 0 --eval-train --quiet"
-_SVR = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches.pt"
+_SVR_INPUTS = "--data objects --eval-every 50 --set encoder=resnet18"
+_SVR = f"{_SVR_INPUTS} --decoder-from checkpoints/laptop/ae_25patches.pt"
 # the objects checkpoints' four augmentations (scripts/train_checkpoints.py AUGMENT)
 _AUG = "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 --set shape_mixing=0.5"
 # single view as svr_25patches trains it (the --seed given after _TRAIN's overrides it)
 _SVR_VARIANTS = "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16"
-_SVR_BN = "--data objects --eval-every 50 --set encoder=resnet18 --decoder-from checkpoints/laptop/ae_25patches_bn.pt"
-_SVR_NOISE = ("--data objects --eval-every 50 --set encoder=resnet18 "
-              "--decoder-from runs/exp_ae25_noise10/checkpoint.pt")
+_SVR_BN = f"{_SVR_INPUTS} --decoder-from checkpoints/laptop/ae_25patches_bn.pt"
+_SVR_NOISE = f"{_SVR_INPUTS} --decoder-from runs/exp_ae25_noise10/checkpoint.pt"
 EXPERIMENTS = {
     "exp_ref_human_20k": f"{_TRAIN} --data humans --out runs/exp_ref_human_20k --eval-every 4 --set steps=20000 "
                          "--set template=mesh --set template_mesh=human --set n_patches=1 --set template_residual=true",

@@ -29,21 +29,21 @@ from atlasnet_lib.notebook import LAPTOP_DIR, RUNS_DIR
 from atlasnet_lib.training import evaluate, load_model, model_inputs, predict_points
 
 HERE = Path(__file__).resolve().parent
-# {label: (checkpoint, decoder it was trained through)}: svr_25patches' command (16 warped + 16 mixed variants,
+# {label: checkpoint}: svr_25patches' command (16 warped + 16 mixed variants,
 # 8,000 steps) over seeds, hosts and frozen decoders
 RUNS = {
-    "seed 0, Intel (svr_25patches)": (LAPTOP_DIR / "svr_25patches.pt", "batch-norm"),
-    "seed 1, Intel": (RUNS_DIR / "exp_svr_mixed16_seed1/checkpoint.pt", "batch-norm"),
-    "seed 2, Intel": (RUNS_DIR / "exp_svr_mixed16_seed2/checkpoint.pt", "batch-norm"),
-    "seed 0, AMD": (RUNS_DIR / "exp_svr_mixed16_amd/checkpoint.pt", "batch-norm"),
-    "seed 1, AMD": (RUNS_DIR / "exp_svr_mixed16_amd_seed1/checkpoint.pt", "batch-norm"),
-    "seed 2, AMD": (RUNS_DIR / "exp_svr_mixed16_amd_seed2/checkpoint.pt", "batch-norm"),
-    "seed 0, AMD, code noise 0.1": (RUNS_DIR / "exp_svr_latnoise/checkpoint.pt", "batch-norm"),
-    "seed 0, AMD, GroupNorm ResNet": (RUNS_DIR / "exp_svr_gn/checkpoint.pt", "batch-norm"),
-    "seed 0, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec/checkpoint.pt", "noise 0.1"),
-    "seed 1, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec_seed1/checkpoint.pt", "noise 0.1"),
-    "seed 2, AMD, noise decoder": (RUNS_DIR / "exp_svr_noisedec_seed2/checkpoint.pt", "noise 0.1"),
-    "seed 0, AMD, layer-norm decoder": (RUNS_DIR / "exp_svr_until75_decoder/checkpoint.pt", "layer-norm"),
+    "seed 0, Intel (svr_25patches)": LAPTOP_DIR / "svr_25patches.pt",
+    "seed 1, Intel": RUNS_DIR / "exp_svr_mixed16_seed1/checkpoint.pt",
+    "seed 2, Intel": RUNS_DIR / "exp_svr_mixed16_seed2/checkpoint.pt",
+    "seed 0, AMD": RUNS_DIR / "exp_svr_mixed16_amd/checkpoint.pt",
+    "seed 1, AMD": RUNS_DIR / "exp_svr_mixed16_amd_seed1/checkpoint.pt",
+    "seed 2, AMD": RUNS_DIR / "exp_svr_mixed16_amd_seed2/checkpoint.pt",
+    "seed 0, AMD, code noise 0.1": RUNS_DIR / "exp_svr_latnoise/checkpoint.pt",
+    "seed 0, AMD, GroupNorm ResNet": RUNS_DIR / "exp_svr_gn/checkpoint.pt",
+    "seed 0, AMD, noise decoder": RUNS_DIR / "exp_svr_noisedec/checkpoint.pt",
+    "seed 1, AMD, noise decoder": RUNS_DIR / "exp_svr_noisedec_seed1/checkpoint.pt",
+    "seed 2, AMD, noise decoder": RUNS_DIR / "exp_svr_noisedec_seed2/checkpoint.pt",
+    "seed 0, AMD, layer-norm decoder": RUNS_DIR / "exp_svr_until75_decoder/checkpoint.pt",
 }
 # encoders trained through one decoder, averaged
 ENSEMBLES = {"batch-norm decoder, seeds 0-2 on the AMD host": ["seed 0, AMD", "seed 1, AMD", "seed 2, AMD"],
@@ -79,21 +79,22 @@ class _TestTimeAugmented(torch.nn.Module):
         return torch.stack([self.encoder(v) for v in views]).mean(0)
 
 
+def _renders(test, cfg):
+    """(encoder input [1, 3, S, S], true points [1, N, 3]) of each test shape, one at a time."""
+    for i in range(len(test)):
+        item = test[i]
+        yield model_inputs({"image": item["image"][None]}, cfg, "cpu"), item["points"][None]
+
+
+def _cd_x1e3(pred, points) -> float:
+    return chamfer_distance(pred.reshape(1, -1, 3).float(), points).loss.item() * 1e3
+
+
 @torch.no_grad()
 def per_shape(model, cfg, test) -> np.ndarray:
     model.eval()
-    out = []
-    for i in range(len(test)):
-        item = test[i]
-        x = model_inputs({"image": item["image"][None]}, cfg, "cpu")
-        pred = predict_points(model, x, cfg, regular=True)[..., :3]
-        out.append(chamfer_distance(pred.float(), item["points"][None]).loss.item() * 1e3)
-    return np.array(out)
-
-
-def _grid(model):
-    grid, _ = model.template_grid(model.cfg.n_points)
-    return torch.as_tensor(grid, dtype=torch.float32)[None]
+    return np.array([_cd_x1e3(predict_points(model, x, cfg, regular=True)[..., :3], points)
+                     for x, points in _renders(test, cfg)])
 
 
 @torch.no_grad()
@@ -101,22 +102,19 @@ def mean_of_points(models, cfg, test) -> float:
     """Chamfer x10^3 of the decoded points averaged over the encoders, template sample by template sample (one
     frozen decoder: the samples correspond)."""
     decoder_net = models[0]
-    out = []
-    for i in range(len(test)):
-        item = test[i]
-        x = model_inputs({"image": item["image"][None]}, cfg, "cpu")
-        pts = torch.stack([decoder_net.decode(m.encoder(x), _grid(decoder_net)) for m in models]).mean(0)
-        out.append(chamfer_distance(pts.reshape(1, -1, 3).float(), item["points"][None]).loss.item() * 1e3)
-    return float(np.mean(out))
+    grid, _ = decoder_net.template_grid(decoder_net.cfg.n_points)
+    samples = torch.as_tensor(grid, dtype=torch.float32)[None]
+    return float(np.mean([_cd_x1e3(torch.stack([decoder_net.decode(m.encoder(x), samples) for m in models]).mean(0),
+                                   points) for x, points in _renders(test, cfg)]))
 
 
 def main() -> None:
     torch.set_num_threads(1)
-    present = {k: v for k, v in RUNS.items() if v[0].exists()}
+    present = {k: p for k, p in RUNS.items() if p.exists()}
     missing = sorted(set(RUNS) - set(present))
     if len(present) < 2:
         sys.exit(f"error: fewer than two of the runs exist (missing: {missing})")
-    loaded = {k: load_model(p) for k, (p, _) in present.items()}
+    loaded = {k: load_model(p) for k, p in present.items()}
     cfg = next(iter(loaded.values()))[1]
     test = open_dataset("objects", "test", cfg)
     names = [r.name.split("/")[-1] for r in test.records]
