@@ -57,7 +57,21 @@ def _stack_batch(points: np.ndarray, spacing: float) -> np.ndarray:
     return out
 
 
-def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int) -> tuple[torch.Tensor, torch.Tensor]:
+# Below this many query points one thread answers faster than several: scipy starts its worker threads per query.
+_THREADED_QUERY = 4096
+
+
+def _query_workers(workers: int | None, n_queries: int) -> int:
+    """cKDTree's ``workers``: as given, or (None) torch's thread count -- so a process limited to one thread (the
+    notebook kernels of the main job, two single-thread training runs sharing 2 cores) does not start a thread per
+    core for every query: measured on 2 shared cores, a single shape's Chamfer costs ~25 % more CPU with them and
+    no less wall time; a free machine's large batches still get every core."""
+    if workers is not None:
+        return workers
+    return 1 if n_queries < _THREADED_QUERY else torch.get_num_threads()
+
+
+def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int | None) -> tuple[torch.Tensor, torch.Tensor]:
     xn = x.detach().cpu().double().numpy()
     yn = y.detach().cpu().double().numpy()
     if not (np.isfinite(xn).all() and np.isfinite(yn).all()):
@@ -69,8 +83,10 @@ def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int) -> tuple[torch.Te
     spacing = 4.0 * float(np.linalg.norm(hi - lo)) + 1.0
     xs, ys = _stack_batch(xn, spacing), _stack_batch(yn, spacing)
     # balanced_tree=False builds with the sliding midpoint rule: several times faster and queries as well here.
-    _, idx_xy = scipy.spatial.cKDTree(ys, balanced_tree=False, compact_nodes=False).query(xs, k=1, workers=workers)
-    _, idx_yx = scipy.spatial.cKDTree(xs, balanced_tree=False, compact_nodes=False).query(ys, k=1, workers=workers)
+    _, idx_xy = scipy.spatial.cKDTree(ys, balanced_tree=False, compact_nodes=False).query(
+        xs, k=1, workers=_query_workers(workers, len(xs)))
+    _, idx_yx = scipy.spatial.cKDTree(xs, balanced_tree=False, compact_nodes=False).query(
+        ys, k=1, workers=_query_workers(workers, len(ys)))
     # Flat indices -> per-shape indices.
     idx_xy = idx_xy.reshape(b, n) - (np.arange(b) * m)[:, None]
     idx_yx = idx_yx.reshape(b, m) - (np.arange(b) * n)[:, None]
@@ -93,12 +109,12 @@ def _nn_chunked(x: torch.Tensor, y: torch.Tensor, chunk: int) -> torch.Tensor:
 
 
 def nearest_neighbours(x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024,
-                       workers: int = -1) -> tuple[torch.Tensor, torch.Tensor]:
+                       workers: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Exact nearest-neighbour indices both ways: (idx_xy [B, N] into y, idx_yx [B, M] into x).
 
     ``method``: "kdtree" (scipy cKDTree, CPU), "chunked" (brute force in chunks of ``chunk`` rows, for GPUs), or
     "auto" (kdtree for CPU tensors, chunked otherwise). On exact ties either minimiser may be returned; the distance
-    is the same.
+    is the same. ``workers``: the k-d tree's query threads (None: torch's thread count, one for small queries).
     """
     _check_point_sets(x, y)
     if method == "auto":
@@ -117,7 +133,7 @@ def _gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 
 
 def chamfer_distance(x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024,
-                     workers: int = -1) -> ChamferResult:
+                     workers: int | None = None) -> ChamferResult:
     """Exact Chamfer distance between batches of point sets x [B, N, D] and y [B, M, D], any D.
 
     Returns per-shape values (``.loss``, shape [B]; take ``.mean()`` for a training loss), the squared distances

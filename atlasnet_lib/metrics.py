@@ -5,8 +5,8 @@ directions, reported multiplied by 10^3 -- on 2500 points for auto-encoding (Tab
 similarity ICP for single-view reconstruction (Table 2).
 
 Metro is "the average Euclidean distance between the two meshes" (section 5), measured by dense random sampling
-of each surface and the exact point-to-surface distance to the other one (pymeshlab's Hausdorff filter, the METRO
-algorithm of Cignoni et al. 1998). The paper reports it multiplied by 10.
+of each surface and the exact point-to-surface distance to the other one (the METRO algorithm of Cignoni et al.
+1998; the distances from libigl's AABB tree). The paper reports it multiplied by 10.
 
 The oracle rows of Table 1 reconstruct the ground truth itself with PSR from 2500 of its points ("Oracle 2500
 pts") or all of them ("Oracle 125K pts"): :func:`oracle_psr`.
@@ -107,15 +107,13 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     all 2 x n_samples samples). ``max`` is the symmetric Hausdorff distance max(max_12, max_21). Euclidean (not
     squared) distances, in the meshes' units; Tables 1-2 print 10 x ``mean``.
 
-    The samples are drawn here (trimesh, seeded) and only the point-to-surface distances come from pymeshlab, because
-    pymeshlab's own face sampling uses an unseeded global generator (two identical calls give different means).
-    Two measured pitfalls of ``get_hausdorff_distance`` are avoided: by default it samples only the *vertices* of
-    the sampled mesh (an icosahedron's vertices lie on the sphere, its faces do not), and it silently drops samples
-    farther than ``maxdist`` (50% of the sampled mesh's bounding-box diagonal by default: two unit spheres 10 apart
-    give mean NaN, max 0) -- here ``maxdist`` is an absolute 10x the diagonal of both meshes together, and the returned
-    sample count is checked.
+    The samples are drawn here (trimesh, seeded); each one's distance to the other mesh is libigl's exact
+    point-to-triangle distance in float64 (``igl.point_mesh_squared_distance``, an AABB tree). pymeshlab's
+    ``get_hausdorff_distance``, used before, overestimated the distance to the 25-patch grid meshes (shape 0 of the
+    test split: 0.019615 against 0.019589, which libigl and trimesh's independent ``closest_point`` agree on), needed
+    care not to sample only vertices nor drop far samples, and took 2x as long per human body.
     """
-    import pymeshlab
+    import igl
     import trimesh
 
     V1, F1 = checks.mesh(V1, F1, "metro_distance: mesh 1", min_vertices=3)
@@ -123,28 +121,18 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     if n_samples < 1:
         raise ValueError(f"metro_distance: n_samples must be >= 1, got {n_samples}")
     rng = np.random.default_rng(seed)
+    meshes = [(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
+              for V, F in ((V1, F1), (V2, F2))]
     samples = []
-    for i, (V, F) in enumerate(((V1, F1), (V2, F2)), start=1):
+    for i, (V, F) in enumerate(meshes, start=1):
         mesh = trimesh.Trimesh(V, F, process=False)
         if not mesh.area > 0:
             raise ValueError(f"metro_distance: mesh {i} has zero surface area, nothing to sample")
         samples.append(np.asarray(trimesh.sample.sample_surface(mesh, n_samples, seed=rng)[0], dtype=np.float64))
-    both = np.concatenate([V1, V2])
-    maxdist = 10.0 * float(np.linalg.norm(both.max(0) - both.min(0))) + 1.0
-    ms = pymeshlab.MeshSet()
-    for V, F in ((V1, F1), (V2, F2)):
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32)))
-    for s in samples:
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=s))  # layers 2, 3: vertex-only clouds of our samples
     stats = []
-    for sampled, target in ((2, 1), (3, 0)):
-        # samplevert on a point-cloud layer = exactly our samples; samplenum >= vertex count means "all of them".
-        r = ms.get_hausdorff_distance(sampledmesh=sampled, targetmesh=target, savesample=False, samplevert=True,
-                                      sampleedge=False, samplefauxedge=False, sampleface=False,
-                                      samplenum=n_samples, maxdist=pymeshlab.PureValue(maxdist))
-        if int(r["n_samples"]) != n_samples:
-            raise RuntimeError(f"metro_distance: pymeshlab measured {r['n_samples']} of {n_samples} samples")
-        stats.append((float(r["mean"]), float(r["max"])))
+    for points, (V, F) in ((samples[0], meshes[1]), (samples[1], meshes[0])):
+        d = np.sqrt(np.asarray(igl.point_mesh_squared_distance(points, V, F)[0], dtype=np.float64))
+        stats.append((float(d.mean()), float(d.max())))
     (mean_12, max_12), (mean_21, max_21) = stats
     return MetroResult(0.5 * (mean_12 + mean_21), max(max_12, max_21), mean_12, mean_21, max_12, max_21)
 

@@ -80,6 +80,8 @@ HELD_OUT_ROW = "Ours - 25 patches, held-out pts"  # the feed-forward network mea
 @dataclass(frozen=True)
 class Budget:
     n_shapes: int | None  # test shapes evaluated (None: all)
+    # surface samples each way per Metro. 10,000: on the 26 test shapes the 25-patch (1-patch) row measured 0.2556
+    # (0.3362) x10 against 0.2557 (0.3358) with 30,000, each shape within 2.2 %, at 0.11 s a call instead of 0.26
     metro_samples: int
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
@@ -93,7 +95,7 @@ class Budget:
 
     @classmethod
     def of(cls, quick: bool) -> "Budget":
-        return cls(4, 5_000, 2_500, 6, 20) if quick else cls(None, 30_000, 10_000, 8)
+        return cls(4, 5_000, 2_500, 6, 20) if quick else cls(None, 10_000, 10_000, 8)
 
 
 def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
@@ -214,7 +216,59 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
             | {"n_shapes": n} for row, a in acc.items()}
 
 
-def _oracles(dataset, budget: Budget, progress: bool, pmap=map) -> dict:
+def _oracle_key(job: tuple) -> str:
+    """Content address of one oracle job: the bytes of its points, normals and ground-truth mesh, the budget numbers
+    it reads, the versions of the libraries that measure it and the source of the functions that do -- so editing
+    PSR or Metro, or another pymeshlab, never reads back a value the current code would not compute."""
+    import hashlib
+    import importlib.metadata
+    import inspect
+
+    from . import metrics, poisson
+
+    kind, points, normals, (V, F), budget, seed = job
+    h = hashlib.sha256(kind.encode())
+    for fn in (_surface_metro, _metro, metrics.oracle_psr, metrics.metro_distance, poisson.poisson_reconstruct):
+        h.update(inspect.getsource(fn).encode())
+    versions = [importlib.metadata.version(p) for p in ("pymeshlab", "libigl", "trimesh", "numpy")]
+    h.update(repr((versions, budget.psr_depth, budget.metro_samples, int(seed))).encode())
+    for a in (points, normals, V, F):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:40]
+
+
+def oracle_metro(jobs: list[tuple], pmap=map, cache: str | os.PathLike | None = None) -> tuple[list, int]:
+    """(Metro (mean, max) of each oracle job, how many came from ``cache``). The oracle rows depend on the data
+    alone (PSR of the ground truth's own points against its mesh), not on any network, yet cost about half of
+    Table 1's time (PSR on 30,000 points per shape); so each job's result is kept in ``cache`` under
+    :func:`_oracle_key` (one small JSON per job, written atomically) and measured only when its key is new."""
+    import json
+
+    from .data.paths import atomic_write
+
+    if cache is None:
+        return list(pmap(_surface_metro, jobs)), 0
+    cache = Path(cache)
+    keys = [_oracle_key(job) for job in jobs]
+    found = {}
+    for key in keys:
+        path = cache / f"{key}.json"
+        if path.is_file():
+            try:
+                found[key] = tuple(float(v) for v in json.loads(path.read_text())["metro"])
+            except (ValueError, KeyError, TypeError) as err:
+                raise ValueError(f"{path}: not an oracle Metro record ({err}); delete it to measure again") from None
+    todo = [(key, job) for key, job in zip(keys, jobs) if key not in found]
+    for (key, _), result in zip(todo, pmap(_surface_metro, [job for _, job in todo])):
+        text = json.dumps({"metro": list(result)})
+        atomic_write(cache / f"{key}.json", lambda tmp: Path(tmp).write_text(text))
+        found[key] = result
+    return [found[key] for key in keys], len(jobs) - len(todo)
+
+
+def _oracles(dataset, budget: Budget, progress: bool, pmap=map, cache: str | os.PathLike | None = None) -> dict:
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     cd, jobs2500, jobs_all = [], [], []
     for i in tqdm(range(n), desc="oracles", disable=not progress, leave=False):
@@ -229,9 +283,11 @@ def _oracles(dataset, budget: Budget, progress: bool, pmap=map) -> dict:
         points, normals = dataset.raw_cloud(i)
         center, scale = dataset.normalization_of(i)
         jobs_all.append(("oracle", (points - center) / scale, normals, gt, budget, i))
-    return {"Oracle 2500 pts": {"chamfer": float(np.mean(cd)),
-                                "metro_mean": _mean_metro(pmap(_surface_metro, jobs2500))[0]},
-            "Oracle 125K pts": {"chamfer": None, "metro_mean": _mean_metro(pmap(_surface_metro, jobs_all))[0]}}
+    (m2500, cached2500), (m_all, cached_all) = (oracle_metro(jobs, pmap, cache) for jobs in (jobs2500, jobs_all))
+    return {"Oracle 2500 pts": {"chamfer": float(np.mean(cd)), "metro_mean": _mean_metro(m2500)[0],
+                                "n_shapes": n, "metro_cached": cached2500},
+            "Oracle 125K pts": {"chamfer": None, "metro_mean": _mean_metro(m_all)[0], "n_shapes": n,
+                                "metro_cached": cached_all}}
 
 
 def _locate(checkpoints: Checkpoints, name: str) -> Path:
@@ -239,15 +295,19 @@ def _locate(checkpoints: Checkpoints, name: str) -> Path:
 
 
 def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
-           refined: bool = True, device: str | torch.device = "cpu") -> dict:
+           refined: bool = True, device: str | torch.device = "cpu",
+           oracle_cache: str | os.PathLike | None = "default") -> dict:
     """Table 1's rows on the CC0 test split, the networks on ``device``; ``refined``: with the test-time refinement
-    rows (:func:`refined_rows`)."""
+    rows (:func:`refined_rows`). ``oracle_cache``: the folder of the oracle rows' per-shape Metro values
+    (:func:`oracle_metro`; "default": ``$ATLASNET_CACHE/oracles``, None: always recomputed)."""
     from .data import ShapeNetDataset, preprocess_objects
+    from .data.paths import cache_root
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
+    cache = cache_root() / "oracles" if oracle_cache == "default" else oracle_cache
     with surface_workers(budget) as pmap:
-        rows = _oracles(test, budget, progress, pmap)
+        rows = _oracles(test, budget, progress, pmap, cache)
         for row, name in TABLE1_CHECKPOINTS.items():
             rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device,
                                             pmap=pmap)

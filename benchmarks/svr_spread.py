@@ -2,7 +2,9 @@
 single-view runs (the 26 CC0 test shapes, each seen through its first render, ``training.evaluate``'s protocol),
 with the two cheap variance levers measured on them: averaging several image encoders into one frozen decoder
 (their codes averaged, or their decoded points averaged sample by sample), and test-time augmentation (the code
-averaged over the six colour permutations, or over eight draws of the training-time image augmentation).
+averaged over the six colour permutations, or over eight draws of the training-time image augmentation). Beside
+each shape's errors: its nearest training shape's Chamfer (picked with the true points), which says whether the
+98 training shapes hold anything like it.
 
     python benchmarks/svr_spread.py        # the runs of RUNS (runs/<name>/checkpoint.pt) -> svr_spread.{json,png}
 
@@ -108,6 +110,16 @@ def mean_of_points(models, cfg, test) -> float:
                                    points) for x, points in _renders(test, cfg)]))
 
 
+@torch.no_grad()
+def nearest_training_shape(test, train) -> np.ndarray:
+    """Per test shape, Chamfer x10^3 to the closest training shape, picked with the true points: what retrieving
+    the right one of the training shapes would score (the recipe study's "nearest training shape" line is its
+    mean). Where it is as large as a network's error, the training set holds nothing like that shape."""
+    shapes = torch.stack([train[i]["points"] for i in range(len(train))])
+    return np.array([chamfer_distance(test[j]["points"][None].expand(len(train), -1, -1).contiguous(),
+                                      shapes).loss.min().item() * 1e3 for j in range(len(test))])
+
+
 def main() -> None:
     torch.set_num_threads(1)
     present = {k: p for k, p in RUNS.items() if p.exists()}
@@ -125,12 +137,20 @@ def main() -> None:
         print(f"{k:34s} test {e.mean():6.2f}  median {np.median(e):5.2f}", flush=True)
     table = np.stack(list(errors.values()))  # [runs, shapes]
     hard = np.argsort(-table.mean(0))[:HARD]
+    from atlasnet_lib.data import ShapeNetDataset
+
+    retrieval = nearest_training_shape(ShapeNetDataset(split="test"), ShapeNetDataset(split="train"))
     summary = {
         "runs": {k: round(float(e.mean()), 3) for k, e in errors.items()},
         "missing": missing,
         "hard_shapes": [names[i] for i in hard],
         "hard_share_of_mean": round(float(table[:, hard].sum() / table.sum()), 3),
         "mean_without_hard": {k: round(float(np.delete(e, hard).mean()), 3) for k, e in errors.items()},
+        # each hard shape: the runs' mean error beside the nearest training shape's
+        "hard_runs_mean_vs_nearest_training_shape": {names[i]: [round(float(table[:, i].mean()), 2),
+                                                                round(float(retrieval[i]), 2)] for i in hard},
+        "nearest_training_shape": {"mean": round(float(retrieval.mean()), 3),
+                                   "mean_without_hard": round(float(np.delete(retrieval, hard).mean()), 3)},
         "ensembles": {}, "test_time_augmentation": {},
     }
     for label, keys in ENSEMBLES.items():
@@ -153,12 +173,12 @@ def main() -> None:
             row[kind] = round(float(per_shape(tta, c, test).mean()), 3)
         summary["test_time_augmentation"][k] = {"plain": summary["runs"][k], **row}
         print(k, row, flush=True)
-    plot(errors, names, hard, summary["ensembles"], HERE / "svr_spread.png")
+    plot(errors, names, hard, summary["ensembles"], HERE / "svr_spread.png", retrieval)
     (HERE / "svr_spread.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps(summary))
 
 
-def plot(errors: dict, names: list[str], hard, ensembles: dict, path: Path) -> None:
+def plot(errors: dict, names: list[str], hard, ensembles: dict, path: Path, retrieval=None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,6 +190,9 @@ def plot(errors: dict, names: list[str], hard, ensembles: dict, path: Path) -> N
     for k, (label, e) in enumerate(errors.items()):
         left.plot(range(len(order)), e[order], ls="none", ms=4, alpha=0.75, color=f"C{k % 10}",
                   marker="osD^v<>P*Xh"[k % 11], label=label)
+    if retrieval is not None:
+        left.plot(range(len(order)), retrieval[order], ls="none", marker="_", ms=14, mew=2, color="k",
+                  label="nearest training shape (picked with the true points)")
     left.set_xticks(range(len(order)), [names[i][:26] for i in order], rotation=75, fontsize=7)
     left.set(ylabel="test Chamfer x10^3 (one render per shape)",
              title=f"single view per test shape, {len(errors)} runs of one recipe\n"

@@ -121,3 +121,24 @@ def test_fscore_uses_squared_distance_threshold():
     assert fscore(torch.ones(1, 3), torch.ones(1, 3)).item() == 0.0
     with pytest.raises(ValueError, match="threshold"):
         fscore(dist_xy, dist_yx, threshold=0.0)
+
+
+def test_kdtree_query_threads_follow_torch_and_never_change_the_answer():
+    from atlasnet_lib.losses import _THREADED_QUERY, _query_workers
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        assert _query_workers(None, 10 * _THREADED_QUERY) == 1
+        torch.set_num_threads(2)
+        assert _query_workers(None, 10 * _THREADED_QUERY) == 2
+        assert _query_workers(None, _THREADED_QUERY - 1) == 1  # a small query: one thread is faster
+        assert _query_workers(-1, 10) == -1  # an explicit choice is kept
+        g = torch.Generator().manual_seed(0)
+        x, y = torch.rand(4, 3000, 3, generator=g), torch.rand(4, 2000, 3, generator=g)
+        results = [chamfer_distance(x, y, workers=w) for w in (None, 1, -1)]
+        for r in results[1:]:
+            assert torch.equal(r.idx_xy, results[0].idx_xy) and torch.equal(r.idx_yx, results[0].idx_yx)
+            assert torch.equal(r.loss, results[0].loss)
+    finally:
+        torch.set_num_threads(before)

@@ -90,6 +90,26 @@ def test_metro_is_reproducible_for_a_seed():
     assert a == b and a != c
 
 
+def test_metro_distances_are_exact_point_to_triangle_distances():
+    # a crumpled grid, with thin and near-degenerate triangles like a generated patch's, against a sphere: the
+    # directional means must be what an independent exact closest-point search (trimesh) gives for the same samples
+    rng = np.random.default_rng(0)
+    u, v = np.meshgrid(np.linspace(-0.6, 0.6, 30), np.linspace(-0.6, 0.6, 30))
+    Vg = np.stack([u.ravel(), v.ravel(), 0.2 * rng.normal(size=u.size)], 1)
+    idx = np.arange(900).reshape(30, 30)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    Fg = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    Vs, Fs = _sphere(0.8, subdivisions=3)
+    r = metro_distance(Vg, Fg, Vs, Fs, n_samples=3000, seed=3)
+    draw = np.random.default_rng(3)
+    samples = [trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False), 3000, seed=draw)[0]
+               for V, F in ((Vg, Fg), (Vs, Fs))]
+    _, d12, _ = trimesh.proximity.closest_point(trimesh.Trimesh(Vs, Fs, process=False), samples[0])
+    _, d21, _ = trimesh.proximity.closest_point(trimesh.Trimesh(Vg, Fg, process=False), samples[1])
+    assert r.mean_12 == pytest.approx(d12.mean(), rel=1e-6) and r.mean_21 == pytest.approx(d21.mean(), rel=1e-6)
+    assert r.max == pytest.approx(max(d12.max(), d21.max()), rel=1e-6)
+
+
 def test_chamfer_x1e3_is_1000_times_losses_chamfer_distance():
     g = torch.Generator().manual_seed(0)
     x, y = torch.rand(3, 700, 3, generator=g), torch.rand(3, 500, 3, generator=g)

@@ -50,3 +50,48 @@ def test_reproduce_calls_a_checkpoints_function_once_per_name_and_never_divides_
     expected = [*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values()]
     assert asked == expected
 
+
+
+def _oracle_jobs(n=2, seed=0):
+    import numpy as np
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    gt = (np.asarray(s.vertices), np.asarray(s.faces))
+    rng = np.random.default_rng(seed)
+    budget = rp.Budget(None, 2_000, 1_000, 5)
+    jobs = []
+    for i in range(n):
+        g = rng.normal(size=(3_000, 3))
+        points = g / np.linalg.norm(g, axis=1, keepdims=True)
+        jobs.append(("oracle", points, points.copy(), gt, budget, i))
+    return jobs
+
+
+def test_oracle_metro_measures_new_jobs_once_and_reads_the_same_values_back(tmp_path):
+    jobs = _oracle_jobs()
+    fresh, cached = rp.oracle_metro(jobs, cache=tmp_path)
+    assert cached == 0 and len(list(tmp_path.glob("*.json"))) == 2
+    again, cached = rp.oracle_metro(jobs, cache=tmp_path)
+    assert cached == 2 and again == fresh  # bit for bit: the JSON keeps every float's digits
+    assert fresh == list(rp.oracle_metro(jobs, cache=None)[0])
+    assert all(0 < mean < 0.05 for mean, _ in fresh)
+
+
+def test_oracle_metro_keys_on_the_data_and_the_budget_not_the_job_order(tmp_path):
+    jobs = _oracle_jobs()
+    rp.oracle_metro(jobs, cache=tmp_path)
+    assert rp.oracle_metro(jobs[::-1], cache=tmp_path)[1] == 2
+    moved = [(k, p + 1e-9, n, gt, b, s) for k, p, n, gt, b, s in jobs[:1]]  # other points: another key
+    assert rp.oracle_metro(moved, cache=tmp_path)[1] == 0
+    deeper = [(k, p, n, gt, rp.Budget(None, 2_000, 1_000, 6), s) for k, p, n, gt, b, s in jobs[:1]]
+    assert rp.oracle_metro(deeper, cache=tmp_path)[1] == 0
+
+
+def test_oracle_metro_names_a_damaged_cache_file(tmp_path):
+    jobs = _oracle_jobs(n=1)
+    rp.oracle_metro(jobs, cache=tmp_path)
+    (path,) = tmp_path.glob("*.json")
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match=path.name):
+        rp.oracle_metro(jobs, cache=tmp_path)

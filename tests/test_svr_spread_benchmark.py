@@ -66,3 +66,14 @@ def test_colour_permutation_averaging_leaves_a_colour_blind_encoder_unchanged(sv
     tta = svr_spread._TestTimeAugmented(model.encoder, "colour permutations")
     with torch.no_grad():
         assert torch.allclose(tta(grey), model.encoder(grey), atol=1e-5)
+
+
+def test_nearest_training_shape_is_zero_for_a_training_shape_and_picks_the_closest():
+    gen = torch.Generator().manual_seed(1)
+    train = [{"points": torch.rand(200, 3, generator=gen)} for _ in range(3)]
+    test = [train[1], {"points": train[2]["points"] + 0.01}]
+    got = svr_spread.nearest_training_shape(test, train)
+    assert got[0] == 0.0
+    each = [svr_spread.chamfer_distance(test[1]["points"][None], t["points"][None]).loss.item() * 1e3 for t in train]
+    assert got[1] == pytest.approx(min(each)) and min(each) == each[2]  # its own shifted copy, 0.6 at most
+    assert each[2] <= 2 * 3 * 0.01 ** 2 * 1e3 + 1e-9
