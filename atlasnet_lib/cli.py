@@ -423,9 +423,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_notebooks(args) -> dict:
+    from .data import ensure_caches
     from .notebook.sequence import run_sequence
 
     only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
+    # Built here, once, before any kernel starts: the notebooks run two at a time, and on a fresh clone one that
+    # reads a cache would otherwise start while another is still building it (05 beside 01 did, and failed).
+    ensure_caches()
     summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs,
                            threads=args.threads)
     print(f"executed notebooks and figures in {Path(args.out).resolve()}")

@@ -241,8 +241,8 @@ def _oracle_key(job: tuple) -> str:
 
 def oracle_metro(jobs: list[tuple], pmap=map, cache: str | os.PathLike | None = None) -> tuple[list, int]:
     """(Metro (mean, max) of each oracle job, how many came from ``cache``). The oracle rows depend on the data
-    alone (PSR of the ground truth's own points against its mesh), not on any network, yet cost about half of
-    Table 1's time (PSR on 30,000 points per shape); so each job's result is kept in ``cache`` under
+    alone (PSR of the ground truth's own points against its mesh), not on any network, yet cost over a quarter
+    of Table 1's work (PSR on 30,000 points per shape); so each job's result is kept in ``cache`` under
     :func:`_oracle_key` (one small JSON per job, written atomically) and measured only when its key is new."""
     import json
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from atlasnet_lib.cli import open_dataset
+from atlasnet_lib.data import ShapeNetDataset
 from atlasnet_lib.data.transforms import augment_images
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.notebook import LAPTOP_DIR, RUNS_DIR
@@ -137,9 +138,9 @@ def main() -> None:
         print(f"{k:34s} test {e.mean():6.2f}  median {np.median(e):5.2f}", flush=True)
     table = np.stack(list(errors.values()))  # [runs, shapes]
     hard = np.argsort(-table.mean(0))[:HARD]
-    from atlasnet_lib.data import ShapeNetDataset
-
-    retrieval = nearest_training_shape(ShapeNetDataset(split="test"), ShapeNetDataset(split="train"))
+    plain_test = ShapeNetDataset(split="test")
+    assert [r.name for r in plain_test.records] == [r.name for r in test.records]
+    retrieval = nearest_training_shape(plain_test, ShapeNetDataset(split="train"))
     summary = {
         "runs": {k: round(float(e.mean()), 3) for k, e in errors.items()},
         "missing": missing,

@@ -267,3 +267,18 @@ def test_cli_reconstruct_with_poisson_gives_a_closed_mesh(trained, tmp_path):
     mesh = trimesh.load(tmp_path / "psr.ply", force="mesh", process=False)
     assert res["method"] == "psr" and len(mesh.faces) == res["n_faces"] > 0
     assert mesh.is_watertight  # screened Poisson closes the open patches
+
+
+def test_the_notebooks_command_builds_the_data_caches_before_any_kernel_starts(monkeypatch, tmp_path):
+    import argparse
+
+    import atlasnet_lib.data as data
+    import atlasnet_lib.notebook.sequence as sequence
+    from atlasnet_lib.cli import cmd_notebooks
+
+    order = []
+    monkeypatch.setattr(data, "ensure_caches", lambda: order.append("caches"))
+    monkeypatch.setattr(sequence, "run_sequence", lambda *a, **k: order.append("notebooks") or {})
+    args = argparse.Namespace(out=str(tmp_path), only="01,05", quick=False, timeout=60, jobs=2, threads=None)
+    cmd_notebooks(args)
+    assert order == ["caches", "notebooks"]  # two notebooks at once must not race to build a cache

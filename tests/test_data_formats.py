@@ -95,3 +95,25 @@ def test_mesh_folder_loader_reads_any_trimesh_format_with_folder_categories(tmp_
     assert item["points"].shape == (300, 3) and np.isclose(np.linalg.norm(item["points"], axis=1).max(), 1, atol=0.05)
     V, F = test.ground_truth_mesh(0)
     assert F.shape[1] == 3
+
+
+def test_the_default_object_cache_is_built_on_first_use_and_reused(tmp_path, monkeypatch):
+    import atlasnet_lib.data.objects as objects
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("ATLASNET_CACHE", str(cache))
+    calls = []
+
+    def build():  # stands in for the 124-model scan: a two-chair cache in AtlasNet's layout, then its index
+        calls.append(cache)
+        d = cache / "ShapeNetV1PointCloud" / "03001627"
+        d.mkdir(parents=True)
+        for i in range(2):
+            np.save(d / f"id{i}.points.ply.npy", np.random.default_rng(i).normal(size=(500, 3)).astype(np.float32))
+        (cache / objects.INDEX_FILE).write_text("synset,shape_id\n")
+
+    monkeypatch.setattr(objects, "preprocess_objects", build)
+    ds = ShapeNetDataset(split="test", n_points=100)  # no cache yet: built first, not a missing-folder error
+    assert calls == [cache] and len(ds) == 1
+    ShapeNetDataset(split="train", n_points=100)
+    assert len(calls) == 1  # there now: reused

@@ -320,7 +320,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
 
 class ShapeNetDataset(ShapeDataset):
-    """AtlasNet's layout under ``root`` (default: the CC0 object cache, ``$ATLASNET_CACHE``).
+    """AtlasNet's layout under ``root`` (default: the CC0 object cache, ``$ATLASNET_CACHE``, built on first use).
 
     Real ShapeNet: ``root`` = AtlasNet's ``dataset/data`` folder; pass ``mesh_root`` = ShapeNetCore.v1 to get
     ground-truth meshes (``<mesh_root>/<synset>/<id>/model.obj``). The split is ``root/split.json`` when it
@@ -329,9 +329,11 @@ class ShapeNetDataset(ShapeDataset):
 
     def __init__(self, root=None, split="train", categories=None, n_points=DEFAULT_N_POINTS,
                  normalization="UnitBall", seed=0, mesh_root=None, **augmentation):
-        from .objects import read_index
+        from .objects import INDEX_FILE, preprocess_objects, read_index
         from .paths import cache_root, data_root
 
+        if root is None and not (cache_root() / INDEX_FILE).is_file():
+            preprocess_objects()  # the CC0 cache, built on first use (as HumansDataset builds its bodies)
         root = cache_root(root)
         shapes = formats.list_atlasnet(root, categories)
         split_table = formats.read_split(root)
