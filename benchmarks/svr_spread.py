@@ -4,7 +4,8 @@ with the two cheap variance levers measured on them: averaging several image enc
 (their codes averaged, or their decoded points averaged sample by sample), and test-time augmentation (the code
 averaged over the six colour permutations, or over eight draws of the training-time image augmentation). Beside
 each shape's errors: its nearest training shape's Chamfer (picked with the true points), which says whether the
-98 training shapes hold anything like it.
+98 training shapes hold anything like it; and, for the shipped network, what its code is worth against retrieving
+a training shape's code or the training shape whose render it codes nearest.
 
     python benchmarks/svr_spread.py        # the runs of RUNS (runs/<name>/checkpoint.pt) -> svr_spread.{json,png}
 
@@ -121,6 +122,31 @@ def nearest_training_shape(test, train) -> np.ndarray:
                                       shapes).loss.min().item() * 1e3 for j in range(len(test))])
 
 
+@torch.no_grad()
+def code_retrieval(model, cfg, autoencoder, test, train) -> dict:
+    """Does keeping the image encoder's code near the training shapes' codes help? Per-shape Chamfer x10^3 of the
+    network as it is ("plain"), of its code replaced by the nearest of the training shapes' auto-encoder codes
+    ("nearest_training_code", decoded by the same frozen decoder), and of the training shape whose render the
+    encoder codes nearest ("nearest_training_render", that shape's true points returned: image retrieval)."""
+    model.eval()
+    autoencoder.eval()
+    grid, _ = model.template_grid(model.cfg.n_points)
+    samples = torch.as_tensor(grid, dtype=torch.float32)[None]
+    train_points = torch.stack([train[i]["points"] for i in range(len(train))])
+    ae_codes = torch.cat([autoencoder.encoder(p[None]) for p in train_points])
+    render_codes = torch.cat([model.encoder(model_inputs({"image": train[i]["image"][None]}, cfg, "cpu"))
+                              for i in range(len(train))])
+    out = {"plain": [], "nearest_training_code": [], "nearest_training_render": []}
+    for x, points in _renders(test, cfg):
+        z = model.encoder(x)
+        out["plain"].append(_cd_x1e3(model.decode(z, samples), points))
+        nearest = ((ae_codes - z) ** 2).sum(1).argmin()
+        out["nearest_training_code"].append(_cd_x1e3(model.decode(ae_codes[nearest][None], samples), points))
+        shown = ((render_codes - z) ** 2).sum(1).argmin()
+        out["nearest_training_render"].append(_cd_x1e3(train_points[shown], points))
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def main() -> None:
     torch.set_num_threads(1)
     present = {k: p for k, p in RUNS.items() if p.exists()}
@@ -154,6 +180,14 @@ def main() -> None:
                                    "mean_without_hard": round(float(np.delete(retrieval, hard).mean()), 3)},
         "ensembles": {}, "test_time_augmentation": {},
     }
+    shipped = "seed 0, Intel (svr_25patches)"
+    if shipped in loaded:
+        model, c = loaded[shipped]
+        autoencoder, _ = load_model(LAPTOP_DIR / "ae_25patches_bn.pt")  # the frozen decoder's auto-encoder
+        probe = code_retrieval(model, c, autoencoder, test, ShapeNetDataset(split="train"))
+        assert abs(probe["plain"].mean() - summary["runs"][shipped]) < 1e-3 * summary["runs"][shipped]
+        summary["code_retrieval"] = {"run": shipped, **{k: round(float(v.mean()), 3) for k, v in probe.items()}}
+        print("code retrieval", summary["code_retrieval"], flush=True)
     for label, keys in ENSEMBLES.items():
         keys = [k for k in keys if k in present]
         if len(keys) < 2:

@@ -77,3 +77,14 @@ def test_nearest_training_shape_is_zero_for_a_training_shape_and_picks_the_close
     each = [svr_spread.chamfer_distance(test[1]["points"][None], t["points"][None]).loss.item() * 1e3 for t in train]
     assert got[1] == pytest.approx(min(each)) and min(each) == each[2]  # its own shifted copy, 0.6 at most
     assert each[2] <= 2 * 3 * 0.01 ** 2 * 1e3 + 1e-9
+
+
+def test_code_retrieval_of_a_training_render_finds_that_shape(svr):
+    model, cfg, train = svr
+    torch.manual_seed(1)
+    autoencoder = build_model(cfg.replace(encoder="pointnet")).eval()
+    probe = svr_spread.code_retrieval(model, cfg, autoencoder, train, train)
+    # each training render's own code is the nearest render code: its own shape comes back, exactly
+    assert list(probe["nearest_training_render"]) == [0.0] * len(train)
+    assert probe["plain"] == pytest.approx(svr_spread.per_shape(model, cfg, train), rel=1e-5)
+    assert len(probe["nearest_training_code"]) == len(train) and (probe["nearest_training_code"] > 0).all()
