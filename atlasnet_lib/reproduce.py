@@ -14,6 +14,7 @@ propagated to 3D (AtlasNet), screened Poisson on the predicted oriented points w
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 from collections.abc import Callable
@@ -216,21 +217,30 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
             | {"n_shapes": n} for row, a in acc.items()}
 
 
-def _oracle_key(job: tuple) -> str:
-    """Content address of one oracle job: the bytes of its points, normals and ground-truth mesh, the budget numbers
-    it reads, the versions of the libraries that measure it and the source of the functions that do -- so editing
-    PSR or Metro, or another pymeshlab, never reads back a value the current code would not compute."""
-    import hashlib
+@functools.lru_cache(maxsize=1)
+def _oracle_code() -> tuple[bytes, list[str]]:
+    """What measures an oracle job: the source of the functions that do and the versions of the libraries they
+    call (read once per process, not once per job)."""
     import importlib.metadata
     import inspect
 
     from . import metrics, poisson
 
+    source = "".join(inspect.getsource(fn) for fn in (_surface_metro, _metro, metrics.oracle_psr,
+                                                      metrics.metro_distance, poisson.poisson_reconstruct))
+    return source.encode(), [importlib.metadata.version(p) for p in ("pymeshlab", "libigl", "trimesh", "numpy")]
+
+
+def _oracle_key(job: tuple) -> str:
+    """Content address of one oracle job: the bytes of its points, normals and ground-truth mesh, the budget numbers
+    it reads and :func:`_oracle_code` -- so editing PSR or Metro, or another pymeshlab, never reads back a value the
+    current code would not compute."""
+    import hashlib
+
     kind, points, normals, (V, F), budget, seed = job
+    source, versions = _oracle_code()
     h = hashlib.sha256(kind.encode())
-    for fn in (_surface_metro, _metro, metrics.oracle_psr, metrics.metro_distance, poisson.poisson_reconstruct):
-        h.update(inspect.getsource(fn).encode())
-    versions = [importlib.metadata.version(p) for p in ("pymeshlab", "libigl", "trimesh", "numpy")]
+    h.update(source)
     h.update(repr((versions, budget.psr_depth, budget.metro_samples, int(seed))).encode())
     for a in (points, normals, V, F):
         a = np.ascontiguousarray(a)

@@ -96,6 +96,9 @@ _AUG = "--set anisotropic_scaling=true --set random_flips=true --set random_warp
 _SVR_VARIANTS = "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16"
 _SVR_BN = f"{_SVR_INPUTS} --decoder-from checkpoints/laptop/ae_25patches_bn.pt"
 _SVR_NOISE = f"{_SVR_INPUTS} --decoder-from runs/exp_ae25_noise10/checkpoint.pt"
+# ae_25patches' layer-norm recipe after the augmentations (scripts/train_checkpoints.py ATLASNET_STEPS + _RECIPE)
+_LN = "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer --set mixing_until=0.625"
+_NO_CHAIR = "--categories airplane,bench,cabinet,car,display,lamp,loudspeaker,rifle,sofa,table,vessel"
 EXPERIMENTS = {
     "exp_ref_human_20k": f"{_TRAIN} --data humans --out runs/exp_ref_human_20k --eval-every 4 --set steps=20000 "
                          "--set template=mesh --set template_mesh=human --set n_patches=1 --set template_residual=true",
@@ -270,19 +273,14 @@ EXPERIMENTS = {
     "exp_svr_latnoise": f"{_TRAIN} {_SVR_BN} --out runs/exp_svr_latnoise {_SVR_VARIANTS} --set latent_noise=0.1",
     # seed 1 of ae_25patches' command: test 3.55, train 2.01 (on seed 0's point samples too; seed 0: 3.43 / 1.97),
     # 29.3 CPU-minutes with the host losing CPU to steal -- the bars (3.5 / 2.0) sit at the recipe's seed spread
-    "exp_ae25_ln_seed1": f"{_TRAIN} --data objects --seed 1 --out runs/exp_ae25_ln_seed1 --eval-every 100 {_AUG} "
-                         "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer --set mixing_until=0.625",
+    "exp_ae25_ln_seed1": f"{_TRAIN} --data objects --seed 1 --out runs/exp_ae25_ln_seed1 --eval-every 100 {_AUG} {_LN}",
     # Table 2's leave-one-out networks under the Table 1 AtlasNet recipe (scripts/train_checkpoints.py at commit
     # 29e4a59, run as runs/ae_25patches_no_chair and runs/ae_1patch_no_chair and moved aside; on the 11 categories'
     # test split): 25 patches 3.15 / train 1.88, 1 patch 4.05 / 2.72; on the 3 test chairs 11.28 and 12.68
     "exp_ae25_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_25patches_no_chair --eval-every 100 {_AUG} "
-                            "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer "
-                            "--set mixing_until=0.625 --categories "
-                            "airplane,bench,cabinet,car,display,lamp,loudspeaker,rifle,sofa,table,vessel",
+                            f"{_LN} {_NO_CHAIR}",
     "exp_ae1_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_1patch_no_chair --eval-every 100 {_AUG} "
-                           "--set steps=29000 --set train_points=500 --set encoder_fc_norm=layer "
-                           "--set mixing_until=0.625 --set n_patches=1 --categories "
-                           "airplane,bench,cabinet,car,display,lamp,loudspeaker,rifle,sofa,table,vessel",
+                           f"{_LN} --set n_patches=1 {_NO_CHAIR}",
     # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
     # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
     # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).

@@ -90,6 +90,12 @@ def _renders(test, cfg):
         yield model_inputs({"image": item["image"][None]}, cfg, "cpu"), item["points"][None]
 
 
+def _grid(model) -> torch.Tensor:
+    """The model's regular template samples [1, K, P, d], to decode codes with."""
+    grid, _ = model.template_grid(model.cfg.n_points)
+    return torch.as_tensor(grid, dtype=torch.float32)[None]
+
+
 def _cd_x1e3(pred, points) -> float:
     return chamfer_distance(pred.reshape(1, -1, 3).float(), points).loss.item() * 1e3
 
@@ -106,8 +112,7 @@ def mean_of_points(models, cfg, test) -> float:
     """Chamfer x10^3 of the decoded points averaged over the encoders, template sample by template sample (one
     frozen decoder: the samples correspond)."""
     decoder_net = models[0]
-    grid, _ = decoder_net.template_grid(decoder_net.cfg.n_points)
-    samples = torch.as_tensor(grid, dtype=torch.float32)[None]
+    samples = _grid(decoder_net)
     return float(np.mean([_cd_x1e3(torch.stack([decoder_net.decode(m.encoder(x), samples) for m in models]).mean(0),
                                    points) for x, points in _renders(test, cfg)]))
 
@@ -130,8 +135,7 @@ def code_retrieval(model, cfg, autoencoder, test, train) -> dict:
     encoder codes nearest ("nearest_training_render", that shape's true points returned: image retrieval)."""
     model.eval()
     autoencoder.eval()
-    grid, _ = model.template_grid(model.cfg.n_points)
-    samples = torch.as_tensor(grid, dtype=torch.float32)[None]
+    samples = _grid(model)
     train_points = torch.stack([train[i]["points"] for i in range(len(train))])
     ae_codes = torch.cat([autoencoder.encoder(p[None]) for p in train_points])
     render_codes = torch.cat([model.encoder(model_inputs({"image": train[i]["image"][None]}, cfg, "cpu"))
@@ -164,9 +168,9 @@ def main() -> None:
         print(f"{k:34s} test {e.mean():6.2f}  median {np.median(e):5.2f}", flush=True)
     table = np.stack(list(errors.values()))  # [runs, shapes]
     hard = np.argsort(-table.mean(0))[:HARD]
-    plain_test = ShapeNetDataset(split="test")
+    plain_test, train = ShapeNetDataset(split="test"), ShapeNetDataset(split="train")
     assert [r.name for r in plain_test.records] == [r.name for r in test.records]
-    retrieval = nearest_training_shape(plain_test, ShapeNetDataset(split="train"))
+    retrieval = nearest_training_shape(plain_test, train)
     summary = {
         "runs": {k: round(float(e.mean()), 3) for k, e in errors.items()},
         "missing": missing,
@@ -184,7 +188,7 @@ def main() -> None:
     if shipped in loaded:
         model, c = loaded[shipped]
         autoencoder, _ = load_model(LAPTOP_DIR / "ae_25patches_bn.pt")  # the frozen decoder's auto-encoder
-        probe = code_retrieval(model, c, autoencoder, test, ShapeNetDataset(split="train"))
+        probe = code_retrieval(model, c, autoencoder, test, train)
         assert abs(probe["plain"].mean() - summary["runs"][shipped]) < 1e-3 * summary["runs"][shipped]
         summary["code_retrieval"] = {"run": shipped, **{k: round(float(v.mean()), 3) for k, v in probe.items()}}
         print("code retrieval", summary["code_retrieval"], flush=True)
