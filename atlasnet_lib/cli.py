@@ -127,7 +127,7 @@ def cmd_train(args) -> dict:
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
                     decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
                     progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
-                    eval_train_set=eval_train)
+                    eval_train_set=eval_train, metadata={"data_spec": args.data, "categories": categories})
         rank = torch.distributed.get_rank() if distributed else 0
         if distributed:
             import gc
@@ -150,14 +150,53 @@ def cmd_train(args) -> dict:
 
 
 def cmd_evaluate(args) -> dict:
+    """``--data`` and ``--categories`` default to what the checkpoint was trained on (its record), so a humans
+    network is measured on the bodies and a leave-one-out one on its own categories, not on whatever the CLI's
+    default happens to be; given explicitly, they are used as they are (with a note when they differ)."""
+    from .checkpoints import load_checkpoint
     from .training import evaluate, load_model
 
-    model, cfg = load_model(_checkpoint_file(args.checkpoint), args.device)
-    categories = args.categories.split(",") if args.categories else None
-    dataset = open_dataset(args.data, args.split, cfg, categories)
+    path = _checkpoint_file(args.checkpoint)
+    model, cfg = load_model(path, args.device)
+    spec, recorded = recorded_data(load_checkpoint(path))
+    data_spec = args.data or spec or "objects"
+    if args.categories:
+        categories = args.categories.split(",")
+    else:
+        categories = recorded if data_spec == spec else None
+    if args.data and spec and args.data != spec:
+        print(f"note: {path} was trained on --data {spec}; evaluating on --data {args.data} as asked",
+              file=sys.stderr)
+    try:
+        dataset = open_dataset(data_spec, args.split, cfg, categories)
+    except InputError as exc:
+        if args.data:
+            raise
+        raise UsageError(f"{exc} (the data {path} records it was trained on; pass --data to evaluate on other "
+                         "data)") from None
     metrics = evaluate(model, dataset, cfg, args.device)
-    return {"checkpoint": args.checkpoint, "split": args.split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
-            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+    return {"checkpoint": args.checkpoint, "data": data_spec, "categories": categories, "split": args.split,
+            "chamfer_x1e3": metrics["chamfer"] * 1e3, "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+
+
+def recorded_data(state: dict) -> tuple[str | None, list[str] | None]:
+    """(data spec, categories) a checkpoint was trained on, as far as its ``metadata`` says: ``data_spec`` and
+    ``categories`` (run folders of ``train``; the project's checkpoints record the spec), else the ``--data`` and
+    ``--categories`` of its recorded training ``command``. (None, None) when nothing is recorded."""
+    import shlex
+
+    meta = state.get("metadata") or {}
+    spec, categories = meta.get("data_spec"), meta.get("categories")
+    command = meta.get("command")
+    if isinstance(command, str) and (spec is None or categories is None):
+        options = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+        options.add_argument("--data")
+        options.add_argument("--categories")
+        ran, _ = options.parse_known_args(shlex.split(command))
+        spec = spec or ran.data
+        if categories is None and ran.categories:
+            categories = ran.categories.split(",")
+    return (str(spec) if spec else None), (list(categories) if categories else None)
 
 
 def _checkpoint_file(path: str) -> Path:
@@ -186,10 +225,10 @@ def _output_file(args) -> Path:
 
 def _trained_on(path: Path, cfg) -> str:
     """The training data's frame: "humans" (facing +Z) for networks trained on anny or FAUST bodies -- known from
-    the data source recorded with the project's checkpoints, or a human template -- else "objects"."""
+    the data source recorded with the checkpoint (:func:`recorded_data`), or a human template -- else "objects"."""
     from .checkpoints import load_checkpoint
 
-    spec = str(load_checkpoint(path).get("metadata", {}).get("data_spec", ""))
+    spec = recorded_data(load_checkpoint(path))[0] or ""
     return "humans" if spec.split(":")[0] in ("humans", "faust") or cfg.template_mesh == "human" else "objects"
 
 
@@ -364,8 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")
     e.add_argument("--checkpoint", required=True)
-    e.add_argument("--data", default="objects")
-    e.add_argument("--categories", default=None)
+    e.add_argument("--data", default=None, help="default: the data the checkpoint was trained on (its record), "
+                                                "else objects")
+    e.add_argument("--categories", default=None, help="comma-separated category names (default: the ones the "
+                                                      "checkpoint was trained on, with its --data)")
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--device", default="cpu")
 

@@ -263,7 +263,7 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
           device: str | torch.device = "cpu", resume: bool = True, decoder_from: str | os.PathLike | None = None,
           freeze_decoder: bool = True, init_from: str | os.PathLike | None = None, progress: bool = True,
           eval_every: int = 1, stop_after_epochs: int | None = None, checkpoint_seconds: float = 60.0,
-          eval_train_set=None) -> TrainResult:
+          eval_train_set=None, metadata: dict | None = None) -> TrainResult:
     """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
 
     ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``.
@@ -273,12 +273,14 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
     ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
     ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
     augmentation) is evaluated beside ``test_set``, so history shows the train/test gap measured the same way.
+    ``metadata`` (plain values) is stored in every checkpoint as its ``metadata`` entry -- the CLI records the data
+    it trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
 
     ``out_dir`` must be new, empty or a run folder of this project, and is locked while training
     (:mod:`atlasnet_lib.runfolder`): a user's files are never written over, nor one run by two processes.
     """
     args = (cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
-            eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set)
+            eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set, metadata)
     if out_dir is None or _distributed()[0] != 0:  # only rank 0 writes, so only rank 0 holds the folder
         return _train(*args)
     with run_folder(out_dir):
@@ -286,13 +288,13 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
 
 
 def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
-           eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set) -> TrainResult:
+           eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set, metadata) -> TrainResult:
     device = torch.device(device)
     rank, world = _distributed()
     torch.manual_seed(cfg.seed)
     model = build_model(cfg).to(device)
     frozen = False
-    extra = {}
+    extra = {} if metadata is None else {"metadata": dict(metadata)}
     teacher = None
     if decoder_from is not None:
         if cfg.model != "atlasnet":

@@ -60,6 +60,54 @@ def test_cli_train_writes_checkpoint_and_evaluate_reproduces_its_test_chamfer(tr
     assert ev["chamfer_x1e3"] == pytest.approx(result["test_chamfer"] * 1e3, rel=1e-6)
 
 
+def test_evaluate_defaults_to_the_data_and_categories_the_run_was_trained_on(mesh_folder, tmp_path):
+    out = tmp_path / "run"
+    result = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--categories", "boxes,cans", "--out", out,
+                               "--quiet", *TINY))
+    ev = last_json(run_cli("evaluate", "--checkpoint", out / "checkpoint.pt"))
+    assert (ev["data"], ev["categories"], ev["n_shapes"]) == (f"folder:{mesh_folder}", ["boxes", "cans"], 2)
+    assert ev["chamfer_x1e3"] == pytest.approx(result["test_chamfer"] * 1e3, rel=1e-6)
+    # explicit options win: all three categories of the folder, and no note since the data is the recorded one
+    proc = run_cli("evaluate", "--checkpoint", out / "checkpoint.pt", "--data", f"folder:{mesh_folder}",
+                   "--categories", "boxes,balls,cans")
+    assert last_json(proc)["n_shapes"] == 3 and "note:" not in proc.stderr
+
+
+def test_evaluate_on_other_data_than_recorded_says_so(trained, tmp_path):
+    out, _ = trained
+    other = tmp_path / "other" / "boxes"
+    other.mkdir(parents=True)
+    for i in range(5):
+        trimesh.creation.box(extents=[1, 1 + 0.1 * i, 0.5]).export(other / f"b{i}.obj")
+    proc = run_cli("evaluate", "--checkpoint", out / "checkpoint.pt", "--data", f"folder:{other.parent}")
+    assert last_json(proc)["data"] == f"folder:{other.parent}"
+    assert f"was trained on --data folder:" in proc.stderr and f"evaluating on --data folder:{other.parent}" in proc.stderr
+
+
+def test_evaluate_names_the_recorded_data_when_it_is_gone(mesh_folder, tmp_path):
+    import shutil
+
+    data = tmp_path / "meshes"
+    shutil.copytree(mesh_folder, data)
+    out = tmp_path / "run"
+    last_json(run_cli("train", "--data", f"folder:{data}", "--out", out, "--quiet", *TINY))
+    shutil.rmtree(data)
+    proc = run_cli("evaluate", "--checkpoint", out / "checkpoint.pt")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert f"{data} is not a folder" in proc.stderr and "records it was trained on; pass --data" in proc.stderr
+
+
+def test_recorded_data_reads_the_spec_or_the_recorded_command():
+    from atlasnet_lib.cli import recorded_data
+
+    command = ("python -m atlasnet_lib train --preset laptop --data objects --seed 0 --out runs/x "
+               "--decoder-from ckpt.pt --categories airplane,car")
+    assert recorded_data({"metadata": {"command": command}}) == ("objects", ["airplane", "car"])
+    assert recorded_data({"metadata": {"data_spec": "humans", "command": command}}) == ("humans", ["airplane", "car"])
+    assert recorded_data({"metadata": {"data_spec": "humans", "categories": None}}) == ("humans", None)
+    assert recorded_data({"model": {}}) == (None, None)  # a checkpoint written by train() without metadata
+
+
 def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
     out, _ = trained
     again = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--out", out, "--quiet", *TINY))

@@ -36,16 +36,17 @@ def test_checkpoints_are_small_and_documented():
 
 
 @pytest.mark.parametrize("name", PRESENT)
-def test_checkpoint_reevaluates_to_its_recorded_test_chamfer(name, data_caches):
+def test_checkpoint_reevaluates_to_its_recorded_test_chamfer_on_the_data_it_records(name, data_caches):
     record = json.loads((LAPTOP_DIR / f"{name}.json").read_text())
     trained = shlex.split(record["command"])
-    # leave-one-category-out checkpoints recorded their test Chamfer on the categories they were trained on
-    categories = trained[trained.index("--categories"):][:2] if "--categories" in trained else []
+    # no --data / --categories: evaluate takes them from the checkpoint's record (leave-one-category-out ones
+    # recorded their test Chamfer on the categories they were trained on)
+    categories = trained[trained.index("--categories") + 1].split(",") if "--categories" in trained else None
     proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "evaluate", "--checkpoint",
-                           str(LAPTOP_DIR / f"{name}.pt"), "--data", record["data_spec"], *categories],
-                          capture_output=True, text=True, cwd=REPO, timeout=900)
+                           str(LAPTOP_DIR / f"{name}.pt")], capture_output=True, text=True, cwd=REPO, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (result["data"], result["categories"]) == (record["data_spec"], categories)
     assert result["chamfer_x1e3"] == pytest.approx(record["final_test_chamfer"] * 1e3, rel=1e-4)
 
 
