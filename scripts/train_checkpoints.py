@@ -117,15 +117,17 @@ CHECKPOINTS = {
     # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
-    # Table 2's three networks that never saw a chair: each with its Table 1 network's recipe, so that a method's
-    # leave-one-out row and its "All" row (the Table 1 checkpoint) differ only in the categories trained on. The
-    # two AtlasNet ones first ran as the recipe study's exp_ae25_ln_no_chair and exp_ae1_ln_no_chair (test 3.15 and
-    # 4.05 on their 11 categories, 11.28 and 12.68 on the chairs) while the host lost 15-30 % of its CPU to steal
-    # time (31.8 and 27.7 CPU-minutes); their checkpoints are the same commands re-run on a quiet host.
-    "ae_25patches_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, *all_but("chair")]),
+    # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS), one recipe
+    # for the whole leave-one-out row. Under the layer-norm one (ATLASNET_STEPS + ATLASNET_RECIPE, commit 29e4a59,
+    # runs/exp_ae25_ln_no_chair and exp_ae1_ln_no_chair) 25 patches measured test 3.15, train 1.88 on its 11
+    # categories and 11.28 on the chairs (batch-norm: 3.44 / 2.50, 11.78), 1 patch 4.05 / 2.72 and 12.68 (4.52 /
+    # 3.75, 13.92); Table 2's three claims hold with them too. Not adopted: the 25-patch run costs more than 30
+    # CPU-minutes on the AMD host. It recorded 31.8 while the host lost 15-30 % of its CPU to steal time, and the
+    # same command re-run with the host quiet (steal ~0.3 %, session 27) spent 2.42 CPU-minutes on its first 200
+    # epochs against the study run's 2.44 (the same losses, bit for bit): ~31.7 for the 2,900 (1 patch: ~26.7).
+    "ae_25patches_no_chair": ("objects", [*AUGMENT, *BN_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
-    "ae_1patch_no_chair": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=1",
-                                       *all_but("chair")]),
+    "ae_1patch_no_chair": ("objects", [*AUGMENT, *BN_STEPS, "--set", "n_patches=1", *all_but("chair")]),
 }
 
 
