@@ -16,6 +16,14 @@ only the networks run under the model's precision (bf16 autocast for ``precision
     refined = refine(model, points)                      # points: [N, 3] in the network's normalised frame
     refined.losses                                       # Chamfer to the input per step
     mesh = refined.mesh(10_000)                          # the refined surface, meshed on the template grid
+
+Single view has no points to fit, but a render carries two more things: the object's silhouette (its alpha
+channel) and the camera it was taken with (``rendering_metadata.txt``). :func:`refine_to_silhouette` moves the
+single-view network's code until the decoded surface, seen through that camera, covers the silhouette and stays
+inside it (a 2-D Chamfer distance between the projected points and the silhouette's pixels). Only the code moves:
+one view says nothing about depth, and the decoder's latent space is what keeps the surface a plausible shape.
+
+    refined = refine_to_silhouette(model, rgba, view)    # rgba: uint8 [H, W, 4]; view: (azimuth, elevation, ...)
 """
 
 from __future__ import annotations
@@ -33,8 +41,10 @@ from . import checks
 from .losses import chamfer_distance
 from .models import AtlasMesh, AtlasNet, PointsBaseline
 from .training import autocast
+from .viz.camera import DISTANCE, FOV_DEGREES, camera_frame
 
-__all__ = ["RefineConfig", "Refined", "refine", "refine_many"]
+__all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "project", "silhouette",
+           "image_code", "refine_to_silhouette"]
 
 WHAT = ("latent", "latent+decoder")
 
@@ -314,6 +324,139 @@ def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineCo
                     p.copy_(params[name][s])
         out.append(Refined(net, code.detach()[s:s + 1].clone(), config, losses[s], seconds))
     return out
+
+
+# --- single view: the code refined to the input's silhouette ---------------------------------------------------------
+
+def render_frame(points: torch.Tensor) -> torch.Tensor:
+    """``points`` [..., N, 3] placed as the renders place a shape (:func:`atlasnet_lib.viz.raycast.unit_ball`:
+    bounding-box centre at the origin, farthest point at distance 1), computed from the points themselves -- the
+    network's frame (centroid, unit ball) differs from the render's by a shape-dependent shift and scale, and no
+    ground truth is there at test time to say which."""
+    hi, lo = points.max(-2, keepdim=True).values, points.min(-2, keepdim=True).values
+    centered = points - (hi + lo) / 2
+    return centered / centered.norm(dim=-1, keepdim=True).amax(-2, keepdim=True).clamp_min(1e-12)
+
+
+def project(points: torch.Tensor, azimuth: float, elevation: float, distance: float = DISTANCE,
+            fov_deg: float = FOV_DEGREES) -> torch.Tensor:
+    """Render-frame points [..., N, 3] -> image coordinates [..., N, 2] of the renders' pinhole camera
+    (:func:`atlasnet_lib.viz.raycast.camera_rays`): u to the right, v up, the image spanning [-1, 1] in both."""
+    eye, forward, right, up = (torch.as_tensor(np.asarray(a), dtype=points.dtype, device=points.device)
+                               for a in camera_frame(azimuth, elevation, distance))
+    d = points - eye
+    scale = (d @ forward).clamp_min(1e-6) * float(np.tan(np.deg2rad(fov_deg) / 2))
+    return torch.stack([(d @ right) / scale, (d @ up) / scale], -1)
+
+
+def silhouette(rgba, threshold: float = 0.5) -> np.ndarray:
+    """The object's pixels of an RGBA render [H, W, 4] (uint8, or floats in [0, 1]): the centres of the pixels whose
+    alpha exceeds ``threshold``, as [M, 2] image coordinates of :func:`project`. An image without an alpha channel,
+    or one whose alpha marks nothing or everything, has no silhouette to fit: ``InputError``."""
+    rgba = np.asarray(rgba)
+    if rgba.ndim != 3 or rgba.shape[2] != 4 or rgba.shape[0] != rgba.shape[1]:
+        raise checks.InputError(f"silhouette: expected a square RGBA image [H, H, 4] (the alpha channel marks the "
+                                f"object), got shape {list(rgba.shape)}")
+    alpha = rgba[..., 3] / 255.0 if np.issubdtype(rgba.dtype, np.integer) else rgba[..., 3].astype(np.float64)
+    rows, cols = np.nonzero(alpha > threshold)
+    if len(rows) == 0 or len(rows) == alpha.size:
+        raise checks.InputError(f"silhouette: the alpha channel marks {'no' if len(rows) == 0 else 'every'} pixel "
+                                "as the object: there is no silhouette to fit (a render with a transparent "
+                                "background is needed)")
+    size = alpha.shape[0]
+    return np.stack([(cols + 0.5) / size * 2 - 1, 1 - (rows + 0.5) / size * 2], 1).astype(np.float32)
+
+
+def _check_single_view(model, who: str) -> None:
+    if not isinstance(model, (AtlasNet, PointsBaseline)) or model.cfg.encoder != "resnet18":
+        raise TypeError(f"{who} expects a single-view network (an AtlasNet or Points baseline with "
+                        f"encoder='resnet18'), got {type(model).__name__} with encoder "
+                        f"{getattr(getattr(model, 'cfg', None), 'encoder', None)!r}")
+
+
+def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
+    """A single-view network's code [1, L] of the render ``rgba`` (uint8 [H, W, 4]), composited on white and resized
+    as the training images were (:func:`atlasnet_lib.training.model_inputs`)."""
+    from .data.formats import composite_on_white
+    from .training import model_inputs
+
+    _check_single_view(model, "image_code")
+    device = next(model.parameters()).device
+    image = torch.from_numpy(composite_on_white(np.asarray(rgba, np.uint8)))[None]
+    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
+        return model.encoder(model_inputs({"image": image}, model.cfg, device)).float()
+
+
+def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfig = RefineConfig(steps=100),
+                         latent: torch.Tensor | None = None, progress: bool | None = None) -> Refined:
+    """Refine a single-view network's code for the render ``rgba`` (uint8 [H, H, 4], transparent background) taken
+    from ``view`` -- (azimuth, elevation) in degrees, or a whole ``rendering_metadata.txt`` row (azimuth,
+    elevation, in-plane rotation, distance, field of view) -- by Adam on the 2-D Chamfer distance between the
+    decoded surface's points, projected through that camera (:func:`render_frame`, :func:`project`), and the
+    silhouette's pixels (:func:`silhouette`). ``losses`` records that distance before each step.
+
+    ``latent``: the starting code [1, L], by default the network's own code of the image. Only ``what="latent"``:
+    a decoder copy free to bend would fit the outline with any depth. Works for the Points baseline too (its
+    decoder reads the code the same way), so the two single-view networks can be compared with it.
+    """
+    _check_single_view(model, "refine_to_silhouette")
+    if config.what != "latent":
+        raise ValueError("refine_to_silhouette moves only the code (what='latent'): one view does not constrain "
+                         "the depth that a decoder copy could bend")
+    view = [float(v) for v in np.ravel(view)]
+    if len(view) not in (2, 5) or not np.isfinite(view).all():
+        raise checks.InputError(f"refine_to_silhouette: view must be (azimuth, elevation) or a rendering_metadata "
+                                f"row of 5 numbers, got {view}")
+    azimuth, elevation = view[:2]
+    distance, fov = (view[3], view[4]) if len(view) == 5 else (DISTANCE, FOV_DEGREES)
+    if len(view) == 5 and view[2] != 0:
+        raise checks.InputError(f"refine_to_silhouette: in-plane rotation {view[2]} is not supported (only 0)")
+    device = next(model.parameters()).device
+    target = torch.from_numpy(silhouette(rgba)).to(device)[None]
+    if latent is None:
+        latent = image_code(model, rgba)
+    start = latent.detach().float().clone().to(device)
+    if start.shape != (1, model.cfg.latent_dim):
+        raise ValueError(f"refine_to_silhouette: latent must be [1, {model.cfg.latent_dim}], got "
+                         f"{tuple(start.shape)}")
+    code = torch.nn.Parameter(start)
+    opt = torch.optim.Adam([code], lr=config.lr)
+    gen = torch.Generator().manual_seed(config.seed)
+    result = Refined(model, code.data, config)
+    if progress is None:
+        progress = _interactive()
+    decoder = model.decoder if isinstance(model, AtlasNet) else torch.nn.ModuleList([*model.fcs, *model.bns,
+                                                                                      model.out])
+    flags = [p.requires_grad for p in decoder.parameters()]
+    started = time.perf_counter()
+    with _evaluating(model):
+        try:
+            for p in decoder.parameters():
+                p.requires_grad_(False)  # the shipped decoder accumulates no gradient
+            bar = tqdm(range(config.steps + 1), desc="refining to the silhouette", disable=not progress,
+                       leave=False)
+            for step in bar:
+                with autocast(model.cfg, device):
+                    if isinstance(model, AtlasNet):
+                        pred = model.decode(code, model.sample_template(1, config.n_points, gen))
+                    else:
+                        pred = model.decode(code)
+                seen = project(render_frame(pred.float().reshape(1, -1, 3)[..., :3]), azimuth, elevation,
+                               distance, fov)
+                loss = chamfer_distance(seen, target).loss.mean()
+                result.losses.append(loss.item())
+                if step == config.steps:
+                    break
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                bar.set_postfix(silhouette=f"{result.losses[-1]:.2e}", refresh=False)
+        finally:
+            for p, flag in zip(decoder.parameters(), flags):
+                p.requires_grad_(flag)
+    result.latent = code.detach()
+    result.seconds = time.perf_counter() - started
+    return result
 
 
 def _interactive() -> bool:

@@ -81,7 +81,8 @@ def test_evaluate_on_other_data_than_recorded_says_so(trained, tmp_path):
         trimesh.creation.box(extents=[1, 1 + 0.1 * i, 0.5]).export(other / f"b{i}.obj")
     proc = run_cli("evaluate", "--checkpoint", out / "checkpoint.pt", "--data", f"folder:{other.parent}")
     assert last_json(proc)["data"] == f"folder:{other.parent}"
-    assert f"was trained on --data folder:" in proc.stderr and f"evaluating on --data folder:{other.parent}" in proc.stderr
+    assert "was trained on --data folder:" in proc.stderr
+    assert f"evaluating on --data folder:{other.parent}" in proc.stderr
 
 
 def test_evaluate_names_the_recorded_data_when_it_is_gone(mesh_folder, tmp_path):

@@ -77,6 +77,25 @@ def read_render(directory, index) -> np.ndarray:
     return np.asarray(Image.open(Path(directory) / f"{index:02d}.png").convert("RGBA"))
 
 
+def read_render_view(directory, index) -> tuple[float, ...]:
+    """Row ``index`` of ``rendering_metadata.txt``: (azimuth, elevation, in-plane rotation, distance, field of
+    view) of rendering ``index``, as 3D-R2N2 and :func:`atlasnet_lib.viz.raycast.metadata_lines` write it."""
+    path = Path(directory) / "rendering_metadata.txt"
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (the renders' camera parameters)")
+    rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
+    if not 0 <= index < len(rows):
+        raise InputError(f"{path}: no row {index} (it has {len(rows)} views)")
+    try:
+        values = tuple(float(v) for v in rows[index])
+    except ValueError:
+        raise InputError(f"{path}: row {index} is not numbers: {' '.join(rows[index])!r}") from None
+    if len(values) != 5:
+        raise InputError(f"{path}: row {index} has {len(values)} values, expected 5 (azimuth elevation in-plane "
+                         "distance field-of-view)")
+    return values
+
+
 def composite_on_white(rgba: np.ndarray) -> np.ndarray:
     """uint8 RGBA [H,W,4] -> float32 RGB [3,H,W] in [0,1], transparent background made white."""
     x = rgba.astype(np.float32) / 255.0
