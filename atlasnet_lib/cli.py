@@ -265,9 +265,8 @@ def _refine(model, cfg, inp, args):
     from .losses import chamfer_distance
     from .refine import RefineConfig, refine
 
-    if inp.kind != "points":
-        raise UsageError("--refine fits the surface to the input's points: a single-view network's input is an "
-                         "image, which has none")
+    if inp.kind == "image":
+        return _refine_to_image(model, args)
     if cfg.model == "points" and cfg.predict_normals:
         raise UsageError("--refine: the Points baseline + normals is not supported (its output is 6-D)")
     config = RefineConfig(steps=args.refine, what="latent+decoder" if args.refine_decoder else "latent",
@@ -282,6 +281,55 @@ def _refine(model, cfg, inp, args):
           f"{before * 1e3:.3f} -> {after * 1e3:.3f}", file=sys.stderr)
     return result, {"what": config.what, "steps": config.steps, "seconds": round(result.seconds, 2),
                     "chamfer_before": before, "chamfer_after": after, "measured_on": on}
+
+
+def _refine_to_image(model, args):
+    """--refine on an image: the single-view code refined to the image's silhouette (its alpha channel), seen
+    through the camera of --view or of the rendering_metadata.txt row beside an NN.png render
+    (:func:`atlasnet_lib.refine.refine_to_silhouette`); the 2-D Chamfer to the silhouette before and after goes to
+    stderr and into the report (an image has no 3-D points to measure against)."""
+    import re
+
+    import numpy as np
+    from PIL import Image
+
+    from .data.formats import read_render_view
+    from .refine import RefineConfig, refine_to_silhouette
+
+    if args.refine_decoder:
+        raise UsageError("--refine-decoder: refining to an image moves only the code (one view does not constrain "
+                         "the depth that a decoder copy could bend)")
+    path = Path(args.input)
+    metadata = path.parent / "rendering_metadata.txt"
+    if args.view is not None:
+        try:
+            view = tuple(float(v) for v in args.view.split(","))
+        except ValueError:
+            view = ()
+        if len(view) != 2 or not np.isfinite(view).all():
+            raise UsageError(f"--view {args.view!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25")
+        camera_from = "--view"
+    elif re.fullmatch(r"\d+", path.stem) and metadata.is_file():
+        view = read_render_view(path.parent, int(path.stem))
+        camera_from = f"{metadata} row {int(path.stem)}"
+    else:
+        raise UsageError(f"--refine on an image fits its silhouette seen through its camera: pass --view "
+                         f"AZIMUTH,ELEVATION (degrees, the renders' camera), or keep rendering_metadata.txt beside a "
+                         f"render named like 00.png ({path} has neither)")
+    with Image.open(path) as im:
+        rgba = np.asarray(im.convert("RGBA"))
+    config = RefineConfig(steps=args.refine, seed=args.seed)
+    try:
+        result = refine_to_silhouette(model, rgba, view, config, progress=sys.stderr.isatty())
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    before, after = result.losses[0], result.losses[-1]
+    print(f"refinement (latent, to the silhouette, {config.steps} steps, {result.seconds:.1f} s; camera from "
+          f"{camera_from}): 2-D Chamfer x1e3 to the silhouette {before * 1e3:.3f} -> {after * 1e3:.3f}",
+          file=sys.stderr)
+    return result, {"what": "latent", "fitted": "the image's silhouette", "steps": config.steps,
+                    "seconds": round(result.seconds, 2), "silhouette_before": before, "silhouette_after": after,
+                    "camera": list(view), "camera_from": camera_from}
 
 
 def cmd_reconstruct(args) -> dict:
@@ -428,7 +476,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
     r.add_argument("--refine", type=_positive(int), default=None, metavar="N",
                    help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
-                        "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points")
+                        "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points. "
+                        "For an image (single-view network): fitting the surface's outline to the image's silhouette "
+                        "(transparent background) seen through its camera (--view)")
+    r.add_argument("--view", default=None, metavar="AZ,EL",
+                   help="with --refine on an image: the camera's azimuth and elevation in degrees, as the renders' "
+                        "camera (default: the rendering_metadata.txt row beside a render named like 00.png)")
     r.add_argument("--refine-decoder", action="store_true",
                    help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)")
     r.add_argument("--device", default="cpu")

@@ -193,6 +193,48 @@ def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
         assert not (tmp_path / "bad.obj").exists()
 
 
+def test_cli_reconstruct_refines_an_image_to_its_silhouette_with_the_renders_camera(tmp_path):
+    from atlasnet_lib.viz import raycast
+
+    cfg = preset("laptop", encoder="resnet18", image_size=32, n_patches=2, n_points=100, latent_dim=32,
+                 decoder_widths=(32, 16), batch_size=2, epochs=1)
+
+    class Items(torch.utils.data.Dataset):
+        def __len__(self):
+            return 4
+
+        def __getitem__(self, i):
+            return {"points": torch.rand(100, 3), "image": torch.rand(3, 32, 32)}
+
+    train(cfg, Items(), None, tmp_path, progress=False)
+    ckpt = tmp_path / "checkpoint.pt"
+    box = trimesh.creation.box(extents=[1.5, 0.6, 0.8])
+    views = [(30.0, 25.0), (120.0, 28.0)]
+    images, _ = raycast.render_views(box.vertices, box.faces, views=views, size=48)
+    renders = tmp_path / "rendering"
+    from atlasnet_lib.data import formats
+
+    formats.write_renders(renders, images, views, raycast.metadata_lines(views))
+    proc = run_cli("reconstruct", "--checkpoint", ckpt, "--input", renders / "01.png", "--out", tmp_path / "a.obj",
+                   "--refine", 15)
+    report = last_json(proc)["refinement"]
+    assert report["camera"][:2] == [120.0, 28.0] and report["camera_from"].endswith("rendering_metadata.txt row 1")
+    assert report["silhouette_after"] < report["silhouette_before"] and report["steps"] == 15
+    assert "to the silhouette" in proc.stderr and (tmp_path / "a.obj").is_file()
+    Image.fromarray(images[1]).save(tmp_path / "box.png")  # no metadata beside it: the camera comes from --view
+    assert last_json(run_cli("reconstruct", "--checkpoint", ckpt, "--input", tmp_path / "box.png", "--out",
+                             tmp_path / "b.obj", "--refine", 3, "--view", "120,28"))["refinement"]["camera"] == [
+        120.0, 28.0]
+    Image.fromarray(images[1][..., :3]).save(tmp_path / "opaque.png")
+    for extra, message in [(["--input", tmp_path / "box.png"], "pass --view AZIMUTH,ELEVATION"),
+                           (["--input", tmp_path / "box.png", "--view", "north"], "expected AZIMUTH,ELEVATION"),
+                           (["--input", tmp_path / "opaque.png", "--view", "0,25"], "marks every pixel"),
+                           (["--input", renders / "00.png", "--refine-decoder"], "moves only the code")]:
+        proc = run_cli("reconstruct", "--checkpoint", ckpt, "--out", tmp_path / "bad.obj", "--refine", 3, *extra)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+        assert not (tmp_path / "bad.obj").exists()
+
+
 BAD_INPUTS = {
     "empty.ply": (b"", "empty"),
     "random.obj": (os.urandom(3000), ""),
