@@ -341,6 +341,8 @@ def cmd_reconstruct(args) -> dict:
 
     if args.refine_decoder and not args.refine:
         raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
+    if args.view is not None and not args.refine:
+        raise UsageError("--view is the camera of an image refined with --refine N: without --refine it is unused")
     out = _output_file(args)
     checkpoint = _checkpoint_file(args.checkpoint)
     model, cfg = load_model(checkpoint, args.device)

@@ -411,6 +411,13 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     distance, fov = (view[3], view[4]) if len(view) == 5 else (DISTANCE, FOV_DEGREES)
     if len(view) == 5 and view[2] != 0:
         raise checks.InputError(f"refine_to_silhouette: in-plane rotation {view[2]} is not supported (only 0)")
+    if not 0 < fov < 180 or distance * np.sin(np.deg2rad(fov / 2)) < 1:
+        # 3D-R2N2's own ShapeNet renders write a distance *ratio* (~0.6-0.9) there, for models in ShapeNet's frame:
+        # read as this camera, it would sit inside the shape
+        raise checks.InputError(f"refine_to_silhouette: a camera at distance {distance:g} with a {fov:g} degree "
+                                "field of view does not frame the shape the way this project's renders do (the "
+                                "shape scaled into the unit ball, the whole ball in view): other renderers' "
+                                "metadata (e.g. 3D-R2N2's distance ratios) describe another camera")
     device = next(model.parameters()).device
     target = torch.from_numpy(silhouette(rgba)).to(device)[None]
     if latent is None:

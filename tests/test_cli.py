@@ -233,6 +233,9 @@ def test_cli_reconstruct_refines_an_image_to_its_silhouette_with_the_renders_cam
         proc = run_cli("reconstruct", "--checkpoint", ckpt, "--out", tmp_path / "bad.obj", "--refine", 3, *extra)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
         assert not (tmp_path / "bad.obj").exists()
+    proc = run_cli("reconstruct", "--checkpoint", ckpt, "--input", renders / "00.png", "--out", tmp_path / "c.obj",
+                   "--view", "0,25")
+    assert proc.returncode == 2 and "without --refine it is unused" in proc.stderr
 
 
 BAD_INPUTS = {
