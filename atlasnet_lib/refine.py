@@ -117,6 +117,34 @@ def _evaluating(model: torch.nn.Module):
         model.train(was_training)
 
 
+@contextlib.contextmanager
+def _trainable(module: torch.nn.Module, flag: bool):
+    """The block with every parameter of ``module`` set to require gradients or not (``flag``), then each as it
+    was -- so a refinement never leaves the shipped decoder accumulating gradients, nor unfreezes it."""
+    params = list(module.parameters())
+    flags = [p.requires_grad for p in params]
+    try:
+        for p in params:
+            p.requires_grad_(flag)
+        yield module
+    finally:
+        for p, was in zip(params, flags):
+            p.requires_grad_(was)
+
+
+def _code_reader(net: torch.nn.Module) -> torch.nn.Module:
+    """The layers that read the code: AtlasNet's decoder, or the Points baseline's FC head."""
+    return net.decoder if isinstance(net, AtlasNet) else torch.nn.ModuleList([*net.fcs, *net.bns, net.out])
+
+
+def _decode_sample(net: torch.nn.Module, code: torch.Tensor, n_points: int, gen: torch.Generator) -> torch.Tensor:
+    """Points [1, N, 3] (the Points baseline: [1, N, 3 or 6]) decoded from ``code`` [1, L]: AtlasNet at ``n_points``
+    fresh template samples drawn from ``gen``, as every refinement step draws them."""
+    if isinstance(net, AtlasNet):
+        return net.decode(code, net.sample_template(1, n_points, gen)).reshape(1, -1, 3)
+    return net.decode(code)
+
+
 def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
     device = next(model.parameters()).device
     if getattr(points, "ndim", None) == 3 and len(points) == 1:  # a batch of one shape, as the encoder takes
@@ -165,7 +193,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
 
     refine_decoder = config.what == "latent+decoder"
     net = copy.deepcopy(model) if refine_decoder else model
-    decoder = net.decoder if isinstance(net, AtlasNet) else torch.nn.ModuleList([*net.fcs, *net.bns, net.out])
+    decoder = _code_reader(net)
     code = torch.nn.Parameter(start)
     groups = [{"params": [code], "lr": config.lr}]
     if refine_decoder:
@@ -176,7 +204,6 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     result = Refined(net, code.data, config)
     if progress is None:
         progress = _interactive()
-    flags = [p.requires_grad for p in decoder.parameters()]
     started, measuring = time.perf_counter(), 0.0
 
     def measure(step: int) -> None:
@@ -188,30 +215,22 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
         measuring += time.perf_counter() - t
 
     # eval: batch-norm (if any) keeps its running statistics -- one shape is no batch
-    with _evaluating(net):
-        try:
-            for p in decoder.parameters():
-                p.requires_grad_(refine_decoder)  # the shipped decoder accumulates no gradient
-            bar = tqdm(range(config.steps + 1), desc=f"refining ({config.what})", disable=not progress, leave=False)
-            for step in bar:
-                with autocast(net.cfg, device):
-                    if isinstance(net, AtlasNet):
-                        pred = net.decode(code, net.sample_template(1, config.n_points, gen)).reshape(1, -1, 3)
-                    else:
-                        pred = net.decode(code)
-                loss = chamfer_distance(pred.float(), target[None]).loss.mean()
-                result.losses.append(loss.item())
-                if check is not None and (step % held_out_every == 0 or step == config.steps):
-                    measure(step)
-                if step == config.steps:  # the last entry is the loss of the final code: no step after it
-                    break
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                bar.set_postfix(chamfer=f"{result.losses[-1]:.2e}", refresh=False)
-        finally:
-            for p, flag in zip(decoder.parameters(), flags):
-                p.requires_grad_(flag)
+    # the shipped decoder accumulates no gradient (a refined copy does)
+    with _evaluating(net), _trainable(decoder, refine_decoder):
+        bar = tqdm(range(config.steps + 1), desc=f"refining ({config.what})", disable=not progress, leave=False)
+        for step in bar:
+            with autocast(net.cfg, device):
+                pred = _decode_sample(net, code, config.n_points, gen)
+            loss = chamfer_distance(pred.float(), target[None]).loss.mean()
+            result.losses.append(loss.item())
+            if check is not None and (step % held_out_every == 0 or step == config.steps):
+                measure(step)
+            if step == config.steps:  # the last entry is the loss of the final code: no step after it
+                break
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            bar.set_postfix(chamfer=f"{result.losses[-1]:.2e}", refresh=False)
     result.latent = code.detach()
     result.seconds = time.perf_counter() - started - measuring
     return result
@@ -292,27 +311,21 @@ def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineCo
     opt = torch.optim.Adam(groups)
     gens = [torch.Generator().manual_seed(config.seed) for _ in range(S)]  # refine()'s draws, per shape
     losses: list[list[float]] = [[] for _ in range(S)]
-    flags = [p.requires_grad for p in decoder.parameters()]
     started = time.perf_counter()
-    with _evaluating(model):
-        try:
-            for p in decoder.parameters():
-                p.requires_grad_(False)  # gradients go to the copies (or the codes), never to the shipped decoder
-            for step in range(config.steps + 1):
-                samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
-                with autocast(model.cfg, device):
-                    pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
-                loss = chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss  # [S]
-                for s, value in enumerate(loss.tolist()):
-                    losses[s].append(value)
-                if step == config.steps:
-                    break
-                opt.zero_grad(set_to_none=True)
-                loss.sum().backward()
-                opt.step()
-        finally:
-            for p, flag in zip(decoder.parameters(), flags):
-                p.requires_grad_(flag)
+    # gradients go to the copies (or the codes), never to the shipped decoder
+    with _evaluating(model), _trainable(decoder, False):
+        for step in range(config.steps + 1):
+            samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
+            with autocast(model.cfg, device):
+                pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
+            loss = chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss  # [S]
+            for s, value in enumerate(loss.tolist()):
+                losses[s].append(value)
+            if step == config.steps:
+                break
+            opt.zero_grad(set_to_none=True)
+            loss.sum().backward()
+            opt.step()
     seconds = (time.perf_counter() - started) / S
     out = []
     for s in range(S):
@@ -432,35 +445,23 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     result = Refined(model, code.data, config)
     if progress is None:
         progress = _interactive()
-    decoder = model.decoder if isinstance(model, AtlasNet) else torch.nn.ModuleList([*model.fcs, *model.bns,
-                                                                                      model.out])
-    flags = [p.requires_grad for p in decoder.parameters()]
     started = time.perf_counter()
-    with _evaluating(model):
-        try:
-            for p in decoder.parameters():
-                p.requires_grad_(False)  # the shipped decoder accumulates no gradient
-            bar = tqdm(range(config.steps + 1), desc="refining to the silhouette", disable=not progress,
-                       leave=False)
-            for step in bar:
-                with autocast(model.cfg, device):
-                    if isinstance(model, AtlasNet):
-                        pred = model.decode(code, model.sample_template(1, config.n_points, gen))
-                    else:
-                        pred = model.decode(code)
-                seen = project(render_frame(pred.float().reshape(1, -1, 3)[..., :3]), azimuth, elevation,
-                               distance, fov)
-                loss = chamfer_distance(seen, target).loss.mean()
-                result.losses.append(loss.item())
-                if step == config.steps:
-                    break
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                bar.set_postfix(silhouette=f"{result.losses[-1]:.2e}", refresh=False)
-        finally:
-            for p, flag in zip(decoder.parameters(), flags):
-                p.requires_grad_(flag)
+    # the shipped decoder accumulates no gradient
+    with _evaluating(model), _trainable(_code_reader(model), False):
+        bar = tqdm(range(config.steps + 1), desc="refining to the silhouette", disable=not progress, leave=False)
+        for step in bar:
+            with autocast(model.cfg, device):
+                pred = _decode_sample(model, code, config.n_points, gen)
+            # positions only: the Points baseline + normals decodes [1, N, 6]
+            seen = project(render_frame(pred.float()[..., :3]), azimuth, elevation, distance, fov)
+            loss = chamfer_distance(seen, target).loss.mean()
+            result.losses.append(loss.item())
+            if step == config.steps:
+                break
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            bar.set_postfix(silhouette=f"{result.losses[-1]:.2e}", refresh=False)
     result.latent = code.detach()
     result.seconds = time.perf_counter() - started
     return result

@@ -51,8 +51,8 @@ def measure(name: str, config: RefineConfig, limit: int | None = None) -> dict:
     for i in range(len(data) if limit is None else limit):
         record, gt = data.records[i], data[i]["points"][None]
         rgba, view = formats.read_render(record.image_dir, 0), formats.read_render_view(record.image_dir, 0)
-        refined = refine_to_silhouette(model, rgba, view, config, progress=False)
-        before = Refined(model, image_code(model, rgba), config)
+        before = Refined(model, image_code(model, rgba), config)  # the network's own code: the fit's start
+        refined = refine_to_silhouette(model, rgba, view, config, latent=before.latent, progress=False)
         cds = [chamfer_distance(r.points()[None, :, :3], gt).loss.item() * 1e3 for r in (before, refined)]
         rows.append({"shape": record.name, "chamfer_before": cds[0], "chamfer_after": cds[1],
                      "silhouette_before": refined.losses[0] * 1e3, "silhouette_after": refined.losses[-1] * 1e3})

@@ -162,7 +162,8 @@ def test_cli_reconstruct_from_mesh_and_point_cloud_files(trained, tmp_path, make
     assert np.linalg.norm(mesh.vertices.mean(0) - [10, 0, 0]) < 2.0
 
 
-def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
+def _tiny_single_view_run(folder):
+    """A single-view network trained for one epoch on random images; returns its checkpoint in ``folder``."""
     cfg = preset("laptop", encoder="resnet18", image_size=32, n_patches=2, n_points=100, latent_dim=32,
                  decoder_widths=(32, 16), batch_size=2, epochs=1)
 
@@ -173,7 +174,12 @@ def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
         def __getitem__(self, i):
             return {"points": torch.rand(100, 3), "image": torch.rand(3, 32, 32)}
 
-    train(cfg, Items(), None, tmp_path, progress=False)
+    train(cfg, Items(), None, folder, progress=False)
+    return folder / "checkpoint.pt"
+
+
+def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
+    _tiny_single_view_run(tmp_path)
     Image.fromarray((np.random.default_rng(0).random((137, 137, 4)) * 255).astype(np.uint8)).save(tmp_path / "v.png")
     res = last_json(run_cli("reconstruct", "--checkpoint", tmp_path / "checkpoint.pt", "--input", tmp_path / "v.png",
                             "--out", tmp_path / "rec.obj", "--points", 500))
@@ -196,18 +202,7 @@ def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
 def test_cli_reconstruct_refines_an_image_to_its_silhouette_with_the_renders_camera(tmp_path):
     from atlasnet_lib.viz import raycast
 
-    cfg = preset("laptop", encoder="resnet18", image_size=32, n_patches=2, n_points=100, latent_dim=32,
-                 decoder_widths=(32, 16), batch_size=2, epochs=1)
-
-    class Items(torch.utils.data.Dataset):
-        def __len__(self):
-            return 4
-
-        def __getitem__(self, i):
-            return {"points": torch.rand(100, 3), "image": torch.rand(3, 32, 32)}
-
-    train(cfg, Items(), None, tmp_path, progress=False)
-    ckpt = tmp_path / "checkpoint.pt"
+    ckpt = _tiny_single_view_run(tmp_path)
     box = trimesh.creation.box(extents=[1.5, 0.6, 0.8])
     views = [(30.0, 25.0), (120.0, 28.0)]
     images, _ = raycast.render_views(box.vertices, box.faces, views=views, size=48)
