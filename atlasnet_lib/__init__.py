@@ -1,6 +1,24 @@
-"""AtlasNet (Groueix et al., CVPR 2018) for notebooks: templates, models, exact Chamfer, meshing, metrics."""
+"""AtlasNet (Groueix et al., CVPR 2018) for notebooks: a trained network, your own shape, a mesh in your file's frame.
+
+    import atlasnet_lib as an
+
+    model = an.pretrained("ae_25patches")                     # a shipped network (checkpoints/laptop of a clone)
+    result = an.reconstruct(model, "chair.obj", refine=100, up="auto")
+    result.save("chair_atlas.ply")                             # in chair.obj's own frame and units
+    an.texture(result).save("chair_atlas.glb")                 # a textured GLB (SLIM per patch)
+    an.correspond(model, "chair.obj", "other_chair.obj").save("chair_to_chair")
+
+The parts: :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :mod:`.poisson`, :mod:`.metrics`,
+:mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`, :mod:`.parameterization`, :mod:`.data`,
+:mod:`.training`, :mod:`.reproduce`; the notebooks' tooling (a clone's folders, quick and retrain modes) is
+:mod:`.notebook`.
+"""
+
+from .api import (Correspondence, Reconstruction, Textured, available, correspond, load, pretrained, reconstruct,
+                  texture)
+from .config import AtlasNetConfig, preset
 
 __version__ = "0.1.0"
 
-# The notebooks' tooling (quick/retrain modes, the repository's folders, the laptop checkpoints, the notebook
-# runner) is in atlasnet_lib.notebook; nothing here depends on a clone of the project.
+__all__ = ["pretrained", "load", "available", "reconstruct", "correspond", "texture", "Reconstruction",
+           "Correspondence", "Textured", "AtlasNetConfig", "preset", "__version__"]

@@ -24,7 +24,8 @@ import torch
 from . import checks
 from .checks import InputError
 
-__all__ = ["ModelInput", "read_input", "read_point_cloud", "read_image", "frame_rotation", "up_shares",
+__all__ = ["ModelInput", "read_input", "points_input", "image_tensor", "read_point_cloud", "read_image",
+           "frame_rotation", "up_shares",
            "AXES", "NETWORK_FRONT", "UP_SHARE", "MAX_POINTS"]
 
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
@@ -60,6 +61,17 @@ class ModelInput:
     # up to 2,500 other points of the input, normalised as ``tensor`` and disjoint from it (None: too few, or an
     # image): what a reconstruction fitted to ``tensor`` (test-time refinement) is measured against
     held_out: torch.Tensor | None = None
+
+    def rotated(self, rotation: np.ndarray) -> "ModelInput":
+        """The same input turned by ``rotation`` (3 x 3, about the centroid, which keeps the unit-ball normalisation
+        exactly): the encoder then sees ``rotation @`` each point, and :meth:`to_file_frame` still returns the
+        file's frame. Used once the input's orientation is known (``up="auto"``)."""
+        R = np.asarray(rotation, np.float64)
+        Rt = torch.from_numpy(R.T.astype(np.float32))
+        total = R if self.rotation is None else R @ self.rotation
+        return ModelInput(self.tensor @ Rt, self.kind, R @ self.center, self.scale, list(self.notices),
+                          None if np.array_equal(total, np.eye(3)) else total,
+                          None if self.held_out is None else self.held_out @ Rt)
 
     def to_file_frame(self, points: np.ndarray) -> np.ndarray:
         """Points [N, 3] in the networks' normalised frame (e.g. a reconstruction) -> the file's frame and units."""
@@ -203,42 +215,88 @@ def up_shares(dataset) -> np.ndarray:
     return np.array(shares)
 
 
-def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_size: int = 224,
+def read_input(source, kind: str, n_points: int = 2500, image_size: int = 224,
                seed: int = 0, up: str | None = None, front: str | None = None,
                trained_on: str = "objects") -> ModelInput:
-    """The file as the encoder's input. ``kind`` "points": a mesh (surface-sampled) or a point cloud
-    (subsampled to ``n_points``); "image": a picture. ``up`` / ``front``: the file's axes (see the module
-    docstring) for networks ``trained_on`` "objects" or "humans"; an image's output is rotated into that frame."""
-    path = Path(path)
+    """``source`` as the encoder's input. ``source``: a file (mesh, point cloud or image), or arrays -- points
+    [N, 3], a mesh as ``(V, F)`` or a ``trimesh.Trimesh``, an image [H, W, 3 or 4] (uint8 or floats in [0, 1]).
+    ``kind`` "points": a mesh is surface-sampled, a point cloud subsampled to ``n_points``; "image": a picture.
+    ``up`` / ``front``: the input's axes (see the module docstring) for networks ``trained_on`` "objects" or
+    "humans"; an image's output is rotated into that frame."""
+    if kind not in ("points", "image"):
+        raise ValueError(f"read_input: kind must be 'points' or 'image', got {kind!r}")
+    rotation = frame_rotation(up, front, trained_on)
+    if not isinstance(source, (str, os.PathLike)):
+        return _array_input(source, kind, n_points, image_size, seed, rotation, trained_on)
+    path = Path(source)
     suffix = path.suffix.lower()
     _check_file(path)
-    rotation = frame_rotation(up, front, trained_on)
     if kind == "image":
         if suffix not in IMAGE_SUFFIXES:
             raise InputError(f"{path}: this model reads images ({sorted(IMAGE_SUFFIXES)}), got a {suffix or 'no'} file")
         return ModelInput(read_image(path, image_size), "image", np.zeros(3), 1.0, rotation=rotation)
-    if kind != "points":
-        raise ValueError(f"read_input: kind must be 'points' or 'image', got {kind!r}")
     if suffix in IMAGE_SUFFIXES:
         raise InputError(f"{path}: this model auto-encodes 3D shapes: give a mesh or point cloud, not an image")
     if suffix not in MESH_SUFFIXES | CLOUD_SUFFIXES:
         raise InputError(f"{path}: unknown file type {suffix or '(none)'}: expected a mesh "
                                f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}")
-    rng = np.random.default_rng(seed)
-    notices = []
-    faces = None
     if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and _ply_has_faces(path)):
-        from .data.dataset import sample_surface
         from .data.meshes import load_mesh
 
         mesh = load_mesh(path)
-        points, _ = sample_surface(mesh.V, mesh.F, max(n_points, 30_000), rng)
+        return points_input((mesh.V, mesh.F), n_points, seed, rotation, trained_on, str(path))
+    return points_input(read_point_cloud(path), n_points, seed, rotation, trained_on, str(path))
+
+
+def _array_input(source, kind: str, n_points: int, image_size: int, seed: int, rotation, trained_on: str):
+    if kind == "image":
+        image = checks._numpy(source, "image")
+        if image.ndim != 3 or image.shape[2] not in (3, 4) or min(image.shape[:2]) < 16:
+            raise InputError(f"image must be [H, W, 3] or [H, W, 4] with H, W >= 16, got {list(image.shape)}")
+        return ModelInput(image_tensor(image, image_size), "image", np.zeros(3), 1.0, rotation=rotation)
+    if hasattr(source, "vertices") and hasattr(source, "faces"):  # a trimesh.Trimesh
+        source = (np.asarray(source.vertices), np.asarray(source.faces))
+    if isinstance(source, tuple) and len(source) == 2:
+        V = checks.points(source[0], "mesh: V", min_count=3)
+        return points_input((V, checks.faces(source[1], len(V), "mesh: F")), n_points, seed, rotation, trained_on,
+                            "mesh")
+    return points_input(_check_cloud(checks._numpy(source, "points"), "points"), n_points, seed, rotation,
+                        trained_on, "points")
+
+
+def image_tensor(image: np.ndarray, size: int) -> torch.Tensor:
+    """An image array [H, W, 3 or 4] (uint8, or floats in [0, 1]) as RGB [1, 3, size, size] in [0, 1], composited on
+    white as the renders are."""
+    from PIL import Image
+
+    if not np.issubdtype(image.dtype, np.integer):
+        image = np.clip(np.asarray(image, np.float64) * 255 + 0.5, 0, 255)
+    im = Image.fromarray(np.asarray(image, np.uint8))
+    if im.mode == "RGBA":
+        im = Image.alpha_composite(Image.new("RGBA", im.size, (255, 255, 255, 255)), im)
+    im = im.convert("RGB").resize((size, size), Image.BILINEAR)
+    return torch.from_numpy((np.asarray(im, np.float32) / 255.0).transpose(2, 0, 1).copy())[None]
+
+
+def points_input(source, n_points: int = 2500, seed: int = 0, rotation: np.ndarray | None = None,
+                 trained_on: str = "objects", name: str = "points") -> ModelInput:
+    """A point cloud [N, 3] or a mesh ``(V, F)`` (surface-sampled) as the encoder's input: rotated by ``rotation``
+    (canonical = R @ point), normalised to the unit ball, ``n_points`` of it for the encoder and up to 2,500 others
+    held out; ``name`` names the input in notices."""
+    rng = np.random.default_rng(seed)
+    notices = []
+    faces = None
+    if isinstance(source, tuple):
+        from .data.dataset import sample_surface
+
+        V, F = source
+        points, _ = sample_surface(np.asarray(V), np.asarray(F), max(n_points, 30_000), rng)
         points = points.astype(np.float64)
-        faces = len(mesh.F)
+        faces = len(F)
     else:
-        points = read_point_cloud(path)
+        points = np.asarray(source, np.float64)
         if len(points) > MAX_POINTS:
-            notices.append(f"{path}: {len(points):,} points, subsampled to {MAX_POINTS:,} before normalising")
+            notices.append(f"{name}: {len(points):,} points, subsampled to {MAX_POINTS:,} before normalising")
             points = points[rng.choice(len(points), MAX_POINTS, replace=False)]
     if rotation is not None:
         points = points @ rotation.T
@@ -251,8 +309,8 @@ def read_input(path: str | os.PathLike, kind: str, n_points: int = 2500, image_s
         held_out = torch.from_numpy(normalised[rng.choice(rest, min(len(rest), 2500), replace=False)]
                                     .astype(np.float32))
     if faces is None and len(points) < n_points:
-        notices.append(f"{path}: {len(points)} points, resampled with repetition to the {n_points} the model takes")
-    frame = _frame_notice(normalised, path, trained_on, rotation)
+        notices.append(f"{name}: {len(points)} points, resampled with repetition to the {n_points} the model takes")
+    frame = _frame_notice(normalised, name, trained_on, rotation)
     if frame:
         notices.append(frame)
     return ModelInput(tensor, "points", center, scale, notices, rotation, held_out)

@@ -22,8 +22,9 @@ from .config import AtlasNetConfig
 from .meshing import decode_grid
 from .templates import template_grid, template_samples
 
-__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "AtlasNet", "AtlasMesh", "PointsBaseline",
-           "build_encoder", "build_model", "count_parameters"]
+__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "ShapeNetwork", "AtlasNet", "AtlasMesh",
+           "PointsBaseline", "build_encoder", "build_model", "count_parameters", "predict_points", "unwrap", "autocast",
+           "check_network"]
 
 # In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
 # backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
@@ -221,6 +222,159 @@ class PatchDecoder(nn.Module):
         return out + samples if self.residual else out
 
 
+class ShapeNetwork(nn.Module):
+    """What every network of the project answers, whatever its kind (AtlasNet or the Points baseline, a point or an
+    image encoder). Callers ask the network, never its class:
+
+    Capabilities
+        ``has_surface``  True when the decoder maps a template to a surface (AtlasNet): ``generate_mesh`` works and
+                         the output has patches, faces and template coordinates; False for a point cloud.
+        ``reads_images`` True for a single-view network (ResNet-18 on [B, 3, S, S] images); False for PointNet on
+                         point clouds [B, N, 3].
+        ``has_normals``  True when the output carries a normal per point ([B, N, 6]: xyz, 0.1 * unit normal).
+
+    Calls (frames: the network's own, the unit ball, +Y up)
+        ``batch_inputs(batch)``   a dataset batch -> the encoder's input on the model's device
+        ``batch_targets(batch)``  a dataset batch -> the points the output is compared with [B, N, 3 or 6]
+        ``encode(inputs)``        inputs -> latent codes [B, L] (eval mode, no gradient)
+        ``sample(latent, n)``     codes -> points drawn anew from the decoded shapes [B, N, 3 or 6] (differentiable)
+        ``grid_points(latent)``   codes -> points on the template's regular grid [B, N, 3 or 6] (differentiable)
+        ``predict(inputs)``       inputs -> points [B, N, 3 or 6] (regular grid by default), no gradient
+        ``code_reader()``         the layers that read the code (what test-time refinement may copy and tune)
+    """
+
+    cfg: AtlasNetConfig
+
+    @property
+    def has_surface(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def reads_images(self) -> bool:
+        return self.cfg.encoder == "resnet18"
+
+    @property
+    def has_normals(self) -> bool:
+        return False
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
+    def batch_inputs(self, batch: dict, device: torch.device | str | None = None) -> torch.Tensor:
+        """The encoder's input from a dataset batch: the point cloud [B, N, 3], or the render resized to
+        ``cfg.image_size`` [B, 3, S, S]; on ``device`` (default: the model's)."""
+        device = self.device if device is None else device
+        if not self.reads_images:
+            return batch["points"].to(device)
+        if "image" not in batch:
+            raise InputError("a single-view network reads renders: this dataset's items have no 'image'")
+        image = batch["image"].to(device)
+        if image.shape[-1] != self.cfg.image_size or image.shape[-2] != self.cfg.image_size:
+            image = F.interpolate(image, size=(self.cfg.image_size, self.cfg.image_size), mode="bilinear",
+                                  align_corners=False)
+        return image
+
+    def batch_targets(self, batch: dict, device: torch.device | str | None = None) -> torch.Tensor:
+        """The Chamfer target of a dataset batch: points [B, N, 3], or [B, N, 6] with normals scaled to 0.1 when
+        the output has normals."""
+        device = self.device if device is None else device
+        points = batch["points"].to(device)
+        if self.has_normals:
+            if "normals" not in batch:
+                raise InputError("this network predicts normals: the dataset's items have no 'normals'")
+            return torch.cat([points, 0.1 * batch["normals"].to(device)], dim=-1)
+        return points
+
+    @torch.no_grad()
+    def encode(self, inputs) -> torch.Tensor:
+        """Latent codes [B, L] of inputs, on the model's device: point clouds [B, N, 3] (PointNet) or images
+        [B, 3, S, S] (ResNet-18, at ``cfg.image_size`` as :meth:`batch_inputs` makes them); one input without the
+        batch axis ([N, 3] or [3, S, S]) gives [1, L]."""
+        if self.training:
+            # Batch-norm in training mode would normalise by this batch's statistics and update the running ones.
+            raise InputError("encode: the model is in training mode; call model.eval() first")
+        x = torch.as_tensor(inputs)
+        if x.dim() == (3 if self.reads_images else 2):
+            x = x[None]
+        return self.encoder(x.to(self.device, torch.float32))
+
+    def template_samples(self, batch: int, n_points: int | None = None, regular: bool = False,
+                         generator: torch.Generator | None = None) -> torch.Tensor | None:
+        """What the decoder reads besides the code: template samples [B, K, P, d] (random, or the regular grid);
+        None for a network without a template."""
+        return None
+
+    def sample(self, latent: torch.Tensor, n_points: int | None = None,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """Points [B, N, 3 or 6] of the shapes decoded from ``latent`` [B, L], drawn anew from ``generator``
+        (a surface: ``n_points`` fresh template samples; a point cloud: its points)."""
+        samples = self.template_samples(latent.shape[0], n_points, False, generator)
+        return self._decoded(latent, samples)
+
+    def grid_points(self, latent: torch.Tensor, n_points: int | None = None) -> torch.Tensor:
+        """Points [B, N, 3 or 6] of the decoded shapes on the template's regular grid (a point cloud: its points)."""
+        return self._decoded(latent, self.template_samples(latent.shape[0], n_points, True))
+
+    def _decoded(self, latent: torch.Tensor, samples: torch.Tensor | None) -> torch.Tensor:
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def predict(self, inputs, n_points: int | None = None, regular: bool = True) -> torch.Tensor:
+        """Points [B, N, 3 or 6] reconstructed from ``inputs`` (eval mode): the regular grid by default."""
+        z = self.encode(inputs)
+        return self.grid_points(z, n_points) if regular else self.sample(z, n_points)
+
+    def code_reader(self) -> nn.Module:
+        """The layers that read the latent code: test-time refinement tunes a copy of them."""
+        raise NotImplementedError
+
+    def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> "AtlasMesh":
+        raise InputError(f"{self.kind} decodes a point cloud, not a surface: it has no mesh (use grid_points or "
+                         "predict for its points)")
+
+    @property
+    def kind(self) -> str:
+        """What the network is, in words: e.g. "AtlasNet, 25 square patches, point encoder"."""
+        reads = "image encoder" if self.reads_images else "point encoder"
+        if not self.has_surface:
+            return f"Points baseline{' + normals' if self.has_normals else ''}, {reads}"
+        shape = {"square": f"{self.cfg.n_patches} square patch{'es' if self.cfg.n_patches > 1 else ''}",
+                 "sphere": "a sphere", "mesh": f"a template mesh ({self.cfg.template_mesh})"}[self.cfg.template]
+        return f"AtlasNet, {shape}, {reads}"
+
+
+def autocast(cfg: AtlasNetConfig, device: torch.device | str):
+    """The networks' precision: bfloat16 autocast for ``precision="bf16"``, else a no-op context."""
+    device = torch.device(device)
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+
+
+def unwrap(model: nn.Module) -> "ShapeNetwork":
+    """The network inside a ``DistributedDataParallel`` (or ``DataParallel``) wrapper, or the model itself."""
+    return model.module if isinstance(model, (nn.parallel.DistributedDataParallel, nn.DataParallel)) else model
+
+
+def check_network(model, who: str) -> "ShapeNetwork":
+    """``model`` when it is one of the project's networks, else a ``TypeError`` naming ``who`` asked."""
+    if not isinstance(model, ShapeNetwork):
+        raise TypeError(f"{who} expects one of atlasnet_lib's networks (AtlasNet or the Points baseline, e.g. from "
+                        f"atlasnet_lib.pretrained or atlasnet_lib.load), got {type(model).__name__}")
+    return model
+
+
+def predict_points(model: nn.Module, inputs: torch.Tensor, regular: bool = False, n_points: int | None = None,
+                   generator: torch.Generator | None = None, with_latent: bool = False):
+    """Generated points [B, N, 3 or 6] through ``model``'s forward -- so a DDP wrapper synchronises the gradients
+    (training); ``regular`` samples the template on its regular grid. ``with_latent``: (points, codes [B, L]).
+    Without a wrapper and gradients, :meth:`ShapeNetwork.predict` is the same."""
+    samples = unwrap(model).template_samples(inputs.shape[0], n_points, regular, generator)
+    # the generator draws the template samples only: the code noise of training draws from the global generator
+    out, latent = model(inputs, samples=samples, with_latent=True)
+    out = out.reshape(inputs.shape[0], -1, out.shape[-1])
+    return (out, latent) if with_latent else out
+
+
 @dataclass
 class AtlasMesh:
     """One shape's generated surface (:meth:`AtlasNet.generate_mesh`) that remembers where each vertex comes from
@@ -243,7 +397,7 @@ def _noisy(latent: torch.Tensor, std: float, training: bool, generator: torch.Ge
     return latent + std * noise.to(latent.dtype)
 
 
-class AtlasNet(nn.Module):
+class AtlasNet(ShapeNetwork):
     """Encoder (PointNet or ResNet-18) + K-patch (or sphere) decoder.
 
     ``forward(inputs)`` draws fresh random template samples per shape (training); pass ``samples`` (e.g. a regular
@@ -285,18 +439,20 @@ class AtlasNet(nn.Module):
     def decode(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
         return self.decoder(samples, latent)
 
-    @torch.no_grad()
-    def encode(self, inputs: torch.Tensor) -> torch.Tensor:
-        """Latent codes [B, L] of inputs, on the model's device: point clouds [B, N, 3] (PointNet) or images
-        [B, 3, S, S] (ResNet-18, at ``cfg.image_size`` as ``training.model_inputs`` makes them); one input without
-        the batch axis ([N, 3] or [3, S, S]) gives [1, L]."""
-        if self.training:
-            # Batch-norm in training mode would normalise by this batch's statistics and update the running ones.
-            raise InputError("encode: the model is in training mode; call model.eval() first")
-        x = torch.as_tensor(inputs)
-        if x.dim() == (2 if self.cfg.encoder == "pointnet" else 3):
-            x = x[None]
-        return self.encoder(x.to(next(self.parameters()).device, torch.float32))
+    has_surface = True
+
+    def template_samples(self, batch: int, n_points: int | None = None, regular: bool = False,
+                         generator: torch.Generator | None = None) -> torch.Tensor:
+        if regular:
+            grid, _ = self.template_grid(n_points)
+            return torch.from_numpy(grid).to(self.device).expand(batch, -1, -1, -1)
+        return self.sample_template(batch, n_points, generator)
+
+    def _decoded(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
+        return self.decode(latent, samples).reshape(latent.shape[0], -1, 3)
+
+    def code_reader(self) -> nn.Module:
+        return self.decoder
 
     @torch.no_grad()
     def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
@@ -339,7 +495,7 @@ class AtlasNet(nn.Module):
         return (out, latent) if with_latent else out
 
 
-class PointsBaseline(nn.Module):
+class PointsBaseline(ShapeNetwork):
     """The paper's "Points baseline" (Figure 2): encoder, then FC 1024-512-256 (BN + ReLU) and FC to N x 3 with
     tanh. With ``predict_normals`` the output is N x 6: tanh positions and normals scaled to length 0.1, the
     trade-off the paper found best for Chamfer in 6-D."""
@@ -354,9 +510,28 @@ class PointsBaseline(nn.Module):
         self.out_dim = 6 if cfg.predict_normals else 3
         self.out = nn.Linear(dims[-1], cfg.n_points * self.out_dim)
 
-    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals."""
-        return self.decode(_noisy(self.encoder(inputs), self.cfg.latent_noise, self.training))
+    has_surface = False
+
+    @property
+    def has_normals(self) -> bool:
+        return self.cfg.predict_normals
+
+    def forward(self, inputs: torch.Tensor, samples: None = None, generator: torch.Generator | None = None,
+                with_latent: bool = False):
+        """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals; with ``with_latent``,
+        (points, latent codes [B, L]). ``samples`` must be None (there is no template); the training noise on the
+        code (``latent_noise``) draws from the global generator, not from ``generator``."""
+        if samples is not None:
+            raise ValueError("the Points baseline has no template: samples must be None")
+        latent = self.encoder(inputs)
+        out = self.decode(_noisy(latent, self.cfg.latent_noise, self.training))
+        return (out, latent) if with_latent else out
+
+    def _decoded(self, latent: torch.Tensor, samples: None) -> torch.Tensor:
+        return self.decode(latent)
+
+    def code_reader(self) -> nn.Module:
+        return nn.ModuleList([*self.fcs, *self.bns, self.out])
 
     def decode(self, latent: torch.Tensor) -> torch.Tensor:
         """The FC head: latent [B, L] -> [B, N, 3] (or [B, N, 6])."""

@@ -588,15 +588,16 @@ def textured_mesh(V, F, UV, image):
     return trimesh.Trimesh(V, F, visual=visual, process=False)
 
 
-def save_textured_glb(path: str | os.PathLike, V, F, UV, image) -> Path:
-    """Write a binary glTF with the texture embedded, atomically (temp file + rename)."""
+def save_textured_glb(path: str | os.PathLike, V, F, UV, image, overwrite: bool = True) -> Path:
+    """Write a binary glTF with the texture embedded, atomically (temp file + rename); ``overwrite=False`` refuses
+    an existing file."""
     from .data.paths import atomic_write
 
     path = Path(path)
     if path.suffix.lower() != ".glb":
         raise ValueError(f"{path}: expected a .glb file name")
     mesh = textured_mesh(V, F, UV, image)
-    return atomic_write(path, lambda tmp: mesh.export(tmp, file_type="glb"))
+    return atomic_write(path, lambda tmp: mesh.export(tmp, file_type="glb"), overwrite=overwrite)
 
 
 def load_textured_glb(path: str | os.PathLike):

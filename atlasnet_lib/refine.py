@@ -39,8 +39,7 @@ from tqdm.auto import tqdm
 
 from . import checks
 from .losses import chamfer_distance
-from .models import AtlasMesh, AtlasNet, PointsBaseline
-from .training import autocast
+from .models import AtlasMesh, autocast, check_network
 from .viz.camera import DISTANCE, FOV_DEGREES, camera_frame
 
 __all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "project", "silhouette",
@@ -83,25 +82,22 @@ class Refined:
 
     @torch.no_grad()
     def decode(self, samples: torch.Tensor | None = None) -> torch.Tensor:
-        """Template samples [1, K, P, d] -> points [1, K, P, 3] (AtlasNet); the Points baseline's [1, N, 3|6]."""
+        """The refined shape's points [1, N, 3 or 6]: at template ``samples`` [1, K, P, d] for a surface (default:
+        the regular grid), a point cloud's own points."""
         device = self.latent.device
         with _evaluating(self.model), autocast(self.model.cfg, device):
-            if isinstance(self.model, PointsBaseline):
-                return self.model.decode(self.latent).float()
-            return self.model.decode(self.latent, samples.to(device)).float()
+            if samples is None:
+                return self.model.grid_points(self.latent).float()
+            return self.model._decoded(self.latent, samples.to(device)).float()
 
     @torch.no_grad()
     def points(self, n_points: int | None = None) -> torch.Tensor:
-        """The refined surface sampled on the template's regular grid: [N, 3] (the Points baseline: its output)."""
-        if isinstance(self.model, PointsBaseline):
-            return self.decode()[0]
-        grid, _ = self.model.template_grid(n_points)
-        return self.decode(torch.from_numpy(grid)[None]).reshape(-1, 3)
+        """The refined shape on the template's regular grid: [N, 3 or 6] (a point cloud: its points)."""
+        with _evaluating(self.model), autocast(self.model.cfg, self.latent.device):
+            return self.model.grid_points(self.latent, n_points)[0].float()
 
     def mesh(self, n_points: int) -> AtlasMesh:
         """The refined surface meshed on the template grid (:meth:`AtlasNet.generate_mesh`, so in float32)."""
-        if isinstance(self.model, PointsBaseline):
-            raise ValueError("the Points baseline generates a point cloud, not a surface: use points()")
         with _evaluating(self.model):
             return self.model.generate_mesh(self.latent, n_points)
 
@@ -132,19 +128,6 @@ def _trainable(module: torch.nn.Module, flag: bool):
             p.requires_grad_(was)
 
 
-def _code_reader(net: torch.nn.Module) -> torch.nn.Module:
-    """The layers that read the code: AtlasNet's decoder, or the Points baseline's FC head."""
-    return net.decoder if isinstance(net, AtlasNet) else torch.nn.ModuleList([*net.fcs, *net.bns, net.out])
-
-
-def _decode_sample(net: torch.nn.Module, code: torch.Tensor, n_points: int, gen: torch.Generator) -> torch.Tensor:
-    """Points [1, N, 3] (the Points baseline: [1, N, 3 or 6]) decoded from ``code`` [1, L]: AtlasNet at ``n_points``
-    fresh template samples drawn from ``gen``, as every refinement step draws them."""
-    if isinstance(net, AtlasNet):
-        return net.decode(code, net.sample_template(1, n_points, gen)).reshape(1, -1, 3)
-    return net.decode(code)
-
-
 def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
     device = next(model.parameters()).device
     if getattr(points, "ndim", None) == 3 and len(points) == 1:  # a batch of one shape, as the encoder takes
@@ -156,7 +139,7 @@ def _check_points(points, model: torch.nn.Module) -> torch.Tensor:
 def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineConfig, hint: str) -> torch.Tensor:
     """The starting code [1, L]: the encoder's code of ``n_input_points`` of ``target`` drawn with ``config.seed``
     (the same draw for :func:`refine` and :func:`refine_many`, so both start from the same code)."""
-    if model.cfg.encoder != "pointnet":
+    if model.reads_images:
         raise ValueError(f"a single-view network encodes images: pass {hint}")
     idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
     with torch.no_grad(), _evaluating(model), autocast(model.cfg, target.device):
@@ -176,10 +159,9 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     of the regular-grid surface (:meth:`Refined.points`) to them is recorded in ``held_out`` -- the honest curve,
     since the loss itself is measured on the points being fitted.
     """
-    if not isinstance(model, (AtlasNet, PointsBaseline)):
-        raise TypeError(f"refine expects an AtlasNet or PointsBaseline model, got {type(model).__name__}")
-    if isinstance(model, PointsBaseline) and model.cfg.predict_normals:
-        raise ValueError("refine fits positions by Chamfer; the Points baseline + normals would need its 6-D target")
+    check_network(model, "refine")
+    if model.has_normals:
+        raise ValueError("refine fits positions by Chamfer; a network that predicts normals would need a 6-D target")
     target = _check_points(points, model)
     device = target.device
     check = None if held_out is None else _check_points(held_out, model)[None]
@@ -193,7 +175,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
 
     refine_decoder = config.what == "latent+decoder"
     net = copy.deepcopy(model) if refine_decoder else model
-    decoder = _code_reader(net)
+    decoder = net.code_reader()
     code = torch.nn.Parameter(start)
     groups = [{"params": [code], "lr": config.lr}]
     if refine_decoder:
@@ -220,7 +202,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
         bar = tqdm(range(config.steps + 1), desc=f"refining ({config.what})", disable=not progress, leave=False)
         for step in bar:
             with autocast(net.cfg, device):
-                pred = _decode_sample(net, code, config.n_points, gen)
+                pred = net.sample(code, config.n_points, gen)
             loss = chamfer_distance(pred.float(), target[None]).loss.mean()
             result.losses.append(loss.item())
             if check is not None and (step % held_out_every == 0 or step == config.steps):
@@ -254,8 +236,7 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     counts are batched by count.
     The Points baseline has no template to vmap over: its shapes are refined one by one (same results).
     """
-    if not isinstance(model, (AtlasNet, PointsBaseline)):
-        raise TypeError(f"refine_many expects an AtlasNet or PointsBaseline model, got {type(model).__name__}")
+    check_network(model, "refine_many")
     if chunk < 1:
         raise ValueError(f"refine_many: chunk must be >= 1, got {chunk}")
     targets = [_check_points(s, model) for s in (shapes if not isinstance(shapes, (np.ndarray, torch.Tensor))
@@ -268,7 +249,7 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     if progress is None:
         progress = _interactive()
     starts = [None if latents is None else latents[i:i + 1] for i in range(len(targets))]
-    if isinstance(model, PointsBaseline):
+    if not model.has_surface:
         return [refine(model, t, config, latent=z, progress=progress) for t, z in zip(targets, starts)]
     results: list[Refined | None] = [None] * len(targets)
     by_count: dict[int, list[int]] = {}
@@ -285,7 +266,7 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     return results
 
 
-def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineConfig,
+def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: RefineConfig,
                   starts: list[torch.Tensor | None]) -> list[Refined]:
     """One vmapped refinement of len(targets) shapes with equal point counts (see :func:`refine_many`)."""
     from torch.func import functional_call, stack_module_state, vmap
@@ -297,7 +278,7 @@ def _refine_batch(model: AtlasNet, targets: list[torch.Tensor], config: RefineCo
              for t, z in zip(targets, starts)]
     code = torch.nn.Parameter(torch.cat(codes).float().clone())
     refine_decoder = config.what == "latent+decoder"
-    decoder = model.decoder
+    decoder = model.code_reader()
     groups = [{"params": [code], "lr": config.lr}]
     if refine_decoder:
         params, buffers = stack_module_state([decoder] * S)  # [S, ...] copies of every weight
@@ -381,23 +362,20 @@ def silhouette(rgba, threshold: float = 0.5) -> np.ndarray:
 
 
 def _check_single_view(model, who: str) -> None:
-    if not isinstance(model, (AtlasNet, PointsBaseline)) or model.cfg.encoder != "resnet18":
-        raise TypeError(f"{who} expects a single-view network (an AtlasNet or Points baseline with "
-                        f"encoder='resnet18'), got {type(model).__name__} with encoder "
-                        f"{getattr(getattr(model, 'cfg', None), 'encoder', None)!r}")
+    if not check_network(model, who).reads_images:
+        raise TypeError(f"{who} expects a single-view network (one that reads images), got {model.kind}")
 
 
 def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
     """A single-view network's code [1, L] of the render ``rgba`` (uint8 [H, W, 4]), composited on white and resized
-    as the training images were (:func:`atlasnet_lib.training.model_inputs`)."""
+    as the training images were (:meth:`ShapeNetwork.batch_inputs`)."""
     from .data.formats import composite_on_white
-    from .training import model_inputs
 
     _check_single_view(model, "image_code")
     device = next(model.parameters()).device
     image = torch.from_numpy(composite_on_white(np.asarray(rgba, np.uint8)))[None]
     with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
-        return model.encoder(model_inputs({"image": image}, model.cfg, device)).float()
+        return model.encoder(model.batch_inputs({"image": image}, device)).float()
 
 
 def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfig = RefineConfig(steps=100),
@@ -447,11 +425,11 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
         progress = _interactive()
     started = time.perf_counter()
     # the shipped decoder accumulates no gradient
-    with _evaluating(model), _trainable(_code_reader(model), False):
+    with _evaluating(model), _trainable(model.code_reader(), False):
         bar = tqdm(range(config.steps + 1), desc="refining to the silhouette", disable=not progress, leave=False)
         for step in bar:
             with autocast(model.cfg, device):
-                pred = _decode_sample(model, code, config.n_points, gen)
+                pred = model.sample(code, config.n_points, gen)
             # positions only: the Points baseline + normals decodes [1, N, 6]
             seen = project(render_frame(pred.float()[..., :3]), azimuth, elevation, distance, fov)
             loss = chamfer_distance(seen, target).loss.mean()

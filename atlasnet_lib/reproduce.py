@@ -26,7 +26,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .losses import chamfer_distance, fscore
-from .training import load_model, model_inputs, predict_points
+from .training import load_model
 
 __all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
            "PAPER_FAUST", "PAPER_PARAMETERIZATION", "table1", "table2", "table3", "faust_table", "claims",
@@ -109,13 +109,13 @@ def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
 def _surface_job(model, cfg, x: torch.Tensor, i: int, dataset, budget: Budget) -> tuple | None:
     """What Metro measures for this model and shape, as a job for :func:`_surface_metro`: the generated mesh, or
     the Points baseline + normals' predicted oriented points for PSR; None for the Points baseline without normals."""
-    if cfg.model == "points":
-        if not cfg.predict_normals:
+    if not model.has_surface:
+        if not model.has_normals:
             return None
         out = model(x)[0].cpu().numpy()
         normals = out[:, 3:] / np.linalg.norm(out[:, 3:], axis=1, keepdims=True).clip(1e-12)
         return "psr", out[:, :3], normals, dataset.ground_truth_mesh(i), budget, i
-    mesh = model.generate_mesh(model.encoder(x), budget.mesh_points)
+    mesh = model.generate_mesh(model.encode(x), budget.mesh_points)
     return "mesh", mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, i
 
 
@@ -168,8 +168,8 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
     for i in tqdm(range(n), desc=path.stem, disable=not progress, leave=False):
         item = dataset[i]
         batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
-        x = model_inputs(batch, cfg, device)
-        pred = predict_points(model, x, cfg, regular=True)[..., :3]
+        x = model.batch_inputs(batch, device)
+        pred = model.predict(x)[..., :3]
         res = chamfer_distance(pred, batch["points"].to(device))
         cds.append(res.loss.item())
         fs.append(fscore(res.dist_xy, res.dist_yx).item())
@@ -381,7 +381,7 @@ def table3(checkpoints: Checkpoints, n_points: int = 1024, n_shapes: int | None 
         for i in tqdm(range(n), desc=name, disable=not progress, leave=False):
             item = test[i]
             batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
-            pred = predict_points(model, model_inputs(batch, cfg, device), cfg, regular=True)
+            pred = model.predict(model.batch_inputs(batch, device))
             pred = subsample(pred[0, :, :3].cpu().numpy(), n_points, seed=i)
             gt = subsample(item["points"].cpu().numpy(), n_points, seed=i + 1)
             aligned, _ = icp_similarity(pred, gt)

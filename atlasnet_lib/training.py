@@ -40,11 +40,10 @@ from .config import AtlasNetConfig
 from .data.paths import atomic_write
 from .data.transforms import augment_images
 from .losses import chamfer_distance, fscore
-from .models import build_model
+from .models import autocast, build_model, predict_points, unwrap
 from .runfolder import run_folder
 
-__all__ = ["TrainResult", "train", "evaluate", "predict_points", "model_inputs", "target_points",
-           "load_model", "plot_history", "lr_factor", "autocast"]
+__all__ = ["TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
 
 
 @dataclass
@@ -52,54 +51,6 @@ class TrainResult:
     model: torch.nn.Module
     history: list[dict]
     checkpoint: Path | None
-
-
-# --- what goes in and what comes out -------------------------------------------------------------------------
-
-def model_inputs(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> torch.Tensor:
-    """Encoder input: the point cloud [B, N, 3], or the render resized to image_size x image_size."""
-    if cfg.encoder == "pointnet":
-        return batch["points"].to(device)
-    if "image" not in batch:
-        raise InputError("single-view training needs renders: this dataset's items have no 'image'")
-    image = batch["image"].to(device)
-    if image.shape[-1] != cfg.image_size or image.shape[-2] != cfg.image_size:
-        image = F.interpolate(image, size=(cfg.image_size, cfg.image_size), mode="bilinear", align_corners=False)
-    return image
-
-
-def target_points(batch: dict, cfg: AtlasNetConfig, device: torch.device) -> torch.Tensor:
-    """Chamfer target: points [B, N, 3], or [B, N, 6] with normals scaled to 0.1 (Points baseline + normals)."""
-    points = batch["points"].to(device)
-    if cfg.model == "points" and cfg.predict_normals:
-        if "normals" not in batch:
-            raise InputError("predict_normals needs a dataset with normals: its items have no 'normals'")
-        return torch.cat([points, 0.1 * batch["normals"].to(device)], dim=-1)
-    return points
-
-
-def predict_points(model: torch.nn.Module, inputs: torch.Tensor, cfg: AtlasNetConfig, regular: bool = False,
-                   n_points: int | None = None, generator: torch.Generator | None = None,
-                   with_latent: bool = False):
-    """Generated points [B, N, 3] (or [B, N, 6]); ``regular`` samples the template on its regular grid.
-    ``with_latent`` (AtlasNet): (points, latent codes [B, L]), from the same forward pass."""
-    net = model.module if hasattr(model, "module") else model
-    if cfg.model == "points":
-        return model(inputs)
-    if regular:
-        grid, _ = net.template_grid(n_points)
-        samples = torch.from_numpy(grid).to(inputs.device).expand(inputs.shape[0], -1, -1, -1)
-    else:
-        samples = net.sample_template(inputs.shape[0], n_points, generator)
-    out = model(inputs, samples=samples, with_latent=with_latent)
-    if with_latent:
-        return out[0].reshape(inputs.shape[0], -1, 3), out[1]
-    return out.reshape(inputs.shape[0], -1, 3)
-
-
-def autocast(cfg: AtlasNetConfig, device: torch.device):
-    """The networks' precision: bfloat16 autocast for ``precision="bf16"``, else a no-op context."""
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
 
 
 def _train_slice(batch: dict, cfg: AtlasNetConfig) -> dict:
@@ -198,8 +149,8 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
     seen at slightly older weights, and the noise shows as test-error jitter between evaluations.
     """
     device = torch.device(device)
-    net = model.module if hasattr(model, "module") else model
-    skip = set(net.decoder.modules()) if frozen_decoder and hasattr(net, "decoder") else set()
+    net = unwrap(model)
+    skip = set(net.code_reader().modules()) if frozen_decoder and net.has_surface else set()
     norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) and m not in skip]
     if not norms or batches <= 0:
         return 0
@@ -216,7 +167,7 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
             for batch in _loader(dataset, cfg, 10_000 + epoch, True, 0, 1):
                 batch = _train_slice(batch, cfg)
                 with autocast(cfg, device):
-                    predict_points(net, model_inputs(batch, cfg, device), cfg, generator=gen,
+                    predict_points(net, net.batch_inputs(batch, device), generator=gen,
                                    n_points=cfg.train_generated_points)
                 used += 1
                 if used >= batches:
@@ -243,7 +194,7 @@ def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str |
     model.eval()
     total_cd, total_f, count = 0.0, 0.0, 0
     for batch in _loader(dataset, cfg.replace(batch_size=min(cfg.batch_size, 32)), 0, False, 0, 1):
-        pred = predict_points(model, model_inputs(batch, cfg, device), cfg, regular=True, n_points=n_points)
+        pred = predict_points(model, unwrap(model).batch_inputs(batch, device), regular=True, n_points=n_points)
         res = chamfer_distance(pred[..., :3], batch["points"].to(device))
         total_cd += res.loss.sum().item()
         total_f += fscore(res.dist_xy, res.dist_yx, threshold).sum().item()
@@ -254,7 +205,7 @@ def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str |
 
 
 def _state(model, opt, epoch, step, cfg, history, extra) -> dict:
-    net = model.module if hasattr(model, "module") else model
+    net = unwrap(model)
     return {"model": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "step": step,
             "config": cfg.to_dict(), "history": history, "torch_rng": torch.get_rng_state(), **extra}
 
@@ -297,7 +248,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     extra = {} if metadata is None else {"metadata": dict(metadata)}
     teacher = None
     if decoder_from is not None:
-        if cfg.model != "atlasnet":
+        if not model.has_surface:
             raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
         ae = load_checkpoint(decoder_from)
         ae_cfg = AtlasNetConfig.from_dict(ae["config"])
@@ -336,12 +287,13 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
         # bn_recalibration acts only after the last step, so a run may resume with another value of it
         state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f != "bn_recalibration"))
         saved_recalibration = int(state["config"].get("bn_recalibration", 0))
-        (model.module if hasattr(model, "module") else model).load_state_dict(state["model"])
+        unwrap(model).load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         history, start_epoch, step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
         torch.set_rng_state(state["torch_rng"])
         if frozen:
             _frozen_decoder(model)
+    net = model  # the network itself; ``model`` is what the steps call (a DDP wrapper under torchrun)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
     steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
@@ -352,7 +304,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
     n_epochs = math.ceil(total_steps / steps_per_epoch)
     end_epoch = n_epochs if stop_after_epochs is None else min(n_epochs, start_epoch + stop_after_epochs)
     if start_epoch >= n_epochs and saved_recalibration not in (None, cfg.bn_recalibration):
-        _refinish(model.module if world > 1 else model, cfg, saved_recalibration, train_set, test_set,
+        _refinish(net, cfg, saved_recalibration, train_set, test_set,
                   eval_train_set, device, frozen, n_epochs, history, ckpt_path, opt, step, extra, rank)
     last_save = time.monotonic()
     for epoch in range(start_epoch, end_epoch):
@@ -361,7 +313,7 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             train_set.set_epoch(epoch)
         _end_mixing(train_set, cfg, step, total_steps)
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * world + rank)
-        _set_train(model.module if world > 1 else model, frozen)
+        _set_train(net, frozen)
         loss_sum, mse_sum, n_batches = 0.0, 0.0, 0
         loader = _loader(train_set, cfg, epoch, True, rank, world)
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{n_epochs}", disable=not progress or rank != 0, leave=False)
@@ -374,15 +326,15 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             if cfg.image_augmentation:
                 batch["image"] = augment_images(batch["image"], gen)
             with autocast(cfg, device):
-                pred = predict_points(model, model_inputs(batch, cfg, device), cfg, generator=gen,
+                pred = predict_points(model, net.batch_inputs(batch, device), generator=gen,
                                       n_points=cfg.train_generated_points, with_latent=teacher is not None)
             if teacher is None:
-                loss = chamfer = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
+                loss = chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, device)).loss.mean()
             else:  # the codes are regressed; the Chamfer through the frozen decoder is only logged
                 pred, latent = pred
                 with torch.no_grad():
                     code = teacher(batch["points"].to(device))
-                    chamfer = chamfer_distance(pred.float(), target_points(batch, cfg, device)).loss.mean()
+                    chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, device)).loss.mean()
                 loss = F.mse_loss(latent.float(), code)
                 mse_sum += loss.item()
             opt.zero_grad(set_to_none=True)
@@ -405,14 +357,14 @@ def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, free
             row["train_latent_mse"] = mse_sum / max(1, n_batches)
         evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
         if evaluated:
-            row.update(_evaluation_row(model.module if world > 1 else model, test_set, eval_train_set, cfg, device))
+            row.update(_evaluation_row(net, test_set, eval_train_set, cfg, device))
         history.append(row)
         if rank == 0 and out is not None and (evaluated or last_epoch or epoch + 1 == end_epoch
                                               or time.monotonic() - last_save >= checkpoint_seconds):
             save_checkpoint(ckpt_path, _state(model, opt, epoch, step, cfg, history, extra))
             _write_history(out, history)
             last_save = time.monotonic()
-    return TrainResult(model.module if world > 1 else model, history, ckpt_path)
+    return TrainResult(net, history, ckpt_path)
 
 
 def _evaluation_row(model, test_set, eval_train_set, cfg, device) -> dict:

@@ -1,0 +1,587 @@
+"""The library in a few calls: a trained network, your own shape, a mesh in your file's frame.
+
+    import atlasnet_lib as an
+
+    model = an.pretrained("ae_25patches")                  # a shipped network, in eval mode
+    result = an.reconstruct(model, "chair.obj", refine=100, up="auto")
+    result.save("chair_atlas.ply")                          # in chair.obj's own frame and units
+    result.show()                                           # 3-D view in JupyterLab, a picture elsewhere
+
+Every call takes a file (mesh, point cloud, image) or arrays and gives its answer back **in the input's frame and
+units**: the input is rotated into the network's frame (+Y up; its front towards -Z for objects, +Z for humans),
+normalised to the unit ball, encoded, optionally refined, decoded, and put back. Figures in a ``report`` are
+measured in the network's normalised frame (Chamfer x1e3, the paper's convention), so they compare across inputs.
+
+- :func:`pretrained` / :func:`load`: a network as one object (``model.cfg``, ``model.trained_on``, ``model.kind``).
+- :func:`reconstruct`: one shape -> :class:`Reconstruction` (``vertices``, ``faces``, ``patch_ids``, ``uv``,
+  ``report``; ``save``, ``show``).
+- :func:`correspond`: points of shape ``a`` carried onto shape ``b`` through the atlas -> :class:`Correspondence`.
+- :func:`texture`: a textured GLB of any reconstruction with a surface (SLIM per patch, or xatlas).
+
+The networks answer the same calls whatever their kind (:class:`atlasnet_lib.models.ShapeNetwork`); what a kind
+lacks (faces for the Points baseline, patches for a Poisson mesh) is ``None`` and the report's ``missing`` says why.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checks import InputError
+from .checkpoints import CheckpointError
+from .models import ShapeNetwork, check_network
+
+__all__ = ["pretrained", "load", "available", "reconstruct", "Reconstruction", "correspond", "Correspondence",
+           "texture", "Textured", "checkpoint_folder", "CHECKPOINTS_ENV"]
+
+CHECKPOINTS_ENV = "ATLASNET_CHECKPOINTS"
+METHODS = ("grid", "psr")
+
+
+# --- networks ------------------------------------------------------------------------------------------------------
+
+def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
+    """Where :func:`pretrained` looks: ``root``, else ``$ATLASNET_CHECKPOINTS``, else the clone's
+    ``checkpoints/laptop`` (when the library is imported from a clone of the project). A folder that does not exist
+    is an error that says where it looked and how to get the files."""
+    from .notebook.repo import LAPTOP_DIR, in_checkout
+
+    if root is not None:
+        folder, how = Path(root), "root="
+    elif os.environ.get(CHECKPOINTS_ENV):
+        folder, how = Path(os.environ[CHECKPOINTS_ENV]), f"${CHECKPOINTS_ENV}"
+    elif in_checkout():
+        folder, how = LAPTOP_DIR, "the clone's checkpoints/laptop"
+    else:
+        raise FileNotFoundError(f"no checkpoint folder: pass root=DIR or set ${CHECKPOINTS_ENV} to the folder of the "
+                                "<name>.pt files (the project's clone has them under checkpoints/laptop)")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder} ({how}): no such folder; the shipped networks are committed under "
+                                "checkpoints/laptop of the project's clone: pass that folder as root=")
+    return folder
+
+
+def available(root: str | os.PathLike | None = None) -> list[str]:
+    """Names of the networks in the checkpoint folder (see :func:`checkpoint_folder`)."""
+    return sorted(p.stem for p in checkpoint_folder(root).glob("*.pt"))
+
+
+def pretrained(name: str, root: str | os.PathLike | None = None,
+               device: str | torch.device | None = None) -> ShapeNetwork:
+    """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
+    object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`), ``model.trained_on`` (data, categories,
+    frame), ``model.record`` (how it was made: command, steps, CPU minutes, train/test Chamfer), ``model.name``.
+    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`)."""
+    folder = checkpoint_folder(root)
+    path = folder / f"{name}.pt"
+    if not path.is_file():
+        names = sorted(p.stem for p in folder.glob("*.pt"))
+        raise FileNotFoundError(f"no network {name!r} in {folder}; available: {', '.join(names) or 'none'}")
+    model = load(path, device)
+    record = folder / f"{name}.json"
+    model.record = json.loads(record.read_text()) if record.is_file() else {}
+    model.name = name
+    return model
+
+
+def load(path: str | os.PathLike, device: str | torch.device | None = None) -> ShapeNetwork:
+    """Any checkpoint the project writes (a shipped ``<name>.pt``, a run's ``checkpoint.pt``), or a network trained by
+    the official AtlasNet code (its ``network.pth`` with ``options.json`` beside it, or their folder), in eval mode on
+    ``device``. The checkpoint is read with ``weights_only=True``."""
+    from .checkpoints import load_checkpoint
+    from .training import load_model
+
+    path = Path(path)
+    device = torch.device(device or "cpu")
+    if (path / "network.pth").is_file() or (path.suffix == ".pth" and (path.parent / "options.json").is_file()):
+        from .official import load_official
+
+        model = load_official(path, device)
+    else:
+        if path.is_dir():
+            hint = f" (the run's checkpoint is {path / 'checkpoint.pt'})" if (path / "checkpoint.pt").is_file() else ""
+            raise CheckpointError(f"{path} is a folder, not a checkpoint file{hint}")
+        model, _ = load_model(path, device)
+        spec, categories = recorded_data(load_checkpoint(path))
+        frame = "humans" if (spec or "").split(":")[0] in ("humans", "faust") or model.cfg.template_mesh == "human" \
+            else "objects"
+        model.trained_on = {"data": spec, "categories": categories, "frame": frame}
+    model.checkpoint = path
+    model.name = getattr(model, "name", path.stem)
+    model.record = getattr(model, "record", {})
+    return model.eval()
+
+
+def recorded_data(state: dict) -> tuple[str | None, list[str] | None]:
+    """(data spec, categories) a checkpoint was trained on, as far as its ``metadata`` says: ``data_spec`` and
+    ``categories`` (run folders of ``train``; the project's checkpoints record the spec), else the ``--data`` and
+    ``--categories`` of its recorded training ``command``. (None, None) when nothing is recorded."""
+    import argparse
+    import shlex
+
+    meta = state.get("metadata") or {}
+    spec, categories = meta.get("data_spec"), meta.get("categories")
+    command = meta.get("command")
+    if isinstance(command, str) and (spec is None or categories is None):
+        options = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+        options.add_argument("--data")
+        options.add_argument("--categories")
+        ran, _ = options.parse_known_args(shlex.split(command))
+        spec = spec or ran.data
+        if categories is None and ran.categories:
+            categories = ran.categories.split(",")
+    return (str(spec) if spec else None), (list(categories) if categories else None)
+
+
+def _frame_of(model) -> str:
+    return getattr(model, "trained_on", {}).get("frame", "objects")
+
+
+# --- one shape -----------------------------------------------------------------------------------------------------
+
+@dataclass
+class Reconstruction:
+    """One shape reconstructed by a network, in the input's own frame and units.
+
+    ``vertices`` [n, 3] float32; ``faces`` [m, 3] int64 (None: a point cloud); ``patch_ids`` [n] (None: no patches,
+    e.g. a Poisson mesh or the Points baseline); ``uv`` [n, d] the template coordinate of each vertex (d = 2 for
+    square patches, 3 for a sphere or a template mesh; None where there are no patches); ``report``: what was done
+    and measured (``missing`` says why a field is None)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray | None
+    patch_ids: np.ndarray | None
+    uv: np.ndarray | None
+    report: dict
+    template: str | None = None
+    protected: tuple[Path, ...] = field(default=(), repr=False)  # files save() never writes over (input, checkpoint)
+
+    @property
+    def colors(self) -> np.ndarray | None:
+        """RGBA uint8 per vertex, one colour per patch (None without patches)."""
+        from .meshing import patch_colors
+
+        return None if self.patch_ids is None else patch_colors(self.patch_ids)
+
+    def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Write the mesh (``.ply .obj .glb .off .stl``) or its points (``.xyz .npy``), coloured by patch, atomically
+        (temp file + rename). Never over the input or the checkpoint; an existing file only with ``overwrite``."""
+        from .meshing import save_mesh
+
+        path = check_destination(path, self.protected, overwrite, mesh=self.faces is not None)
+        return save_mesh(path, self.vertices, self.faces, self.colors, overwrite=overwrite)
+
+    def shape(self, name: str = ""):
+        """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` (coloured by patch)."""
+        from .viewer import Shape
+
+        return Shape(self.vertices, self.faces, self.colors, name=name)
+
+    def show(self, title: str | None = None):
+        """The k3d view in a live Jupyter kernel (with its static picture), the static picture otherwise (returned
+        as PNG bytes when IPython cannot display it)."""
+        return _show([self.shape()], title if title is not None else self.report.get("network", ""))
+
+
+def _show(shapes, title: str):
+    import sys
+
+    if "ipykernel" in sys.modules:
+        from .viewer import AtlasViewer
+
+        AtlasViewer(shapes).show(title)
+        return None
+    from .viewer import render_png
+
+    return render_png(shapes, title)
+
+
+def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = False,
+                      mesh: bool | None = True) -> Path:
+    """``path`` as an output may be written: a file name of a format that holds what is written (a mesh, or points
+    when ``mesh`` is False; any format when None), never a folder, never one of the ``protected`` files (also through
+    a link or under another name), not an existing file unless ``overwrite``."""
+    from .meshing import check_output_format
+
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path} is a folder: give a file name, e.g. {path / 'reconstruction.ply'}")
+    for other in protected:
+        if path.exists() and Path(other).exists() and os.path.samefile(path, other):
+            raise InputError(f"{path} is the input or checkpoint file {other}: refusing to write over it "
+                             "(choose another output name)")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} already exists: pass overwrite=True (--overwrite) to replace it, or choose "
+                              "another name")
+    if mesh is not None:
+        check_output_format(path, mesh=mesh)
+    return path
+
+
+def _check_options(model, method: str, refine: int, refine_decoder: bool, view, up, n_points: int) -> None:
+    if method not in METHODS:
+        raise InputError(f"method must be one of {METHODS}, got {method!r}")
+    if not isinstance(refine, (int, np.integer)) or refine < 0:
+        raise InputError(f"refine is a number of steps >= 0, got {refine!r}")
+    if refine_decoder and not refine:
+        raise InputError("refine_decoder goes with refine=N (the number of refinement steps)")
+    if view is not None and not refine:
+        raise InputError("view is the camera of an image refined with refine=N: without refine it is unused")
+    if not isinstance(n_points, (int, np.integer)) or n_points < 1:
+        raise InputError(f"n_points must be a positive number of vertices, got {n_points!r}")
+    if method == "psr" and not model.has_surface and not model.has_normals:
+        raise InputError("method='psr' needs normals: this Points baseline predicts positions only")
+    if model.reads_images:
+        if up == "auto":
+            raise InputError("up='auto' finds the orientation by fitting 3-D points: an image has none (give the "
+                             "image's frame with up/front, or none)")
+        if refine_decoder:
+            raise InputError("refine_decoder: refining to an image moves only the code (one view does not constrain "
+                             "the depth that a decoder copy could bend)")
+    elif view is not None:
+        raise InputError("view is the camera of an image: this network reads 3-D points")
+
+
+def _source_name(source) -> str:
+    return str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
+
+
+def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder: bool = False,
+                up: str | None = None, front: str | None = None, n_points: int = 22_500, method: str = "grid",
+                view=None, seed: int = 0, device: str | torch.device | None = None) -> Reconstruction:
+    """Reconstruct one shape with ``model``, in the input's own frame and units.
+
+    ``source``: a file (mesh ``.obj .off .stl .glb .gltf .ply``, point cloud ``.ply .npy .xyz .txt .pts``, image
+    ``.png .jpg ...`` for a single-view network) or arrays: points [N, 3], a mesh ``(V, F)`` or ``trimesh.Trimesh``,
+    an image [H, W, 3 or 4].
+
+    ``up`` / ``front``: the input's axes that point up and that it faces (``"x" "y" "z" "-x" "-y" "-z"``); ``up="auto"``
+    tries the 24 axis-aligned rotations and keeps the one whose surface fits the input best
+    (:func:`atlasnet_lib.orientation.search_orientation`); the report says which. ``refine``: Adam steps of
+    test-time refinement (3D-CODED) on the code -- to the input's points, or for an image to its silhouette through
+    its camera (``view=(azimuth, elevation)``, or the ``rendering_metadata.txt`` row beside a render named like
+    ``00.png``); ``refine_decoder``: tune a copy of the decoder too. ``n_points``: vertices of the output (the
+    template grid rounds up to whole rows). ``method``: ``"grid"`` (the template's triangulation carried to 3-D) or
+    ``"psr"`` (Poisson reconstruction from dense oriented points). ``seed`` fixes every random draw.
+    """
+    return _reconstruct(model, source, refine, refine_decoder, up, front, n_points, method, view, seed, device)[0]
+
+
+def _reconstruct(model, source, refine, refine_decoder, up, front, n_points, method, view, seed, device):
+    """:func:`reconstruct`, and what it went through: (result, input, decoding network, code, atlas mesh or None)."""
+    from .inputs import read_input
+
+    started = time.perf_counter()
+    model = check_network(model, "reconstruct")
+    _check_options(model, method, refine, refine_decoder, view, up, n_points)
+    if up == "auto" and front is not None:
+        raise InputError("up='auto' finds the front too: give front only with an explicit up")
+    if device is not None:
+        model = model.to(device)
+    frame = _frame_of(model)
+    auto = up == "auto"
+    inp = read_input(source, "image" if model.reads_images else "points", model.cfg.n_input_points,
+                     model.cfg.image_size, seed, up=None if auto else up, front=front, trained_on=frame)
+    report: dict = {"input": _source_name(source), "network": getattr(model, "name", ""), "kind": model.kind,
+                    "notices": list(inp.notices)}
+    if auto:
+        inp, report["frame"] = _orient(model, inp, seed, frame)
+    else:
+        report["frame"] = {"up": up or "y", "front": front, "how": "given" if up or front else "as is"}
+    feed_forward = model.encode(inp.tensor.to(model.device))
+    net, latent, refinement = _code(model, inp, source, feed_forward, refine, refine_decoder, view, seed)
+    vertices, faces, patch_ids, uv, mesh, missing = _decode(net, latent, n_points, method, seed)
+    if not model.reads_images and inp.held_out is not None:
+        report["chamfer_x1e3"] = _held_out_chamfer(net, latent, inp.held_out)
+        report["measured_on"] = f"{len(inp.held_out)} held-out input points (network frame, unit ball)"
+        if refinement is not None:
+            refinement["chamfer_x1e3_before"] = _held_out_chamfer(model, feed_forward, inp.held_out)
+            refinement["chamfer_x1e3_after"] = report["chamfer_x1e3"]
+    if refinement is not None:
+        report["refinement"] = refinement
+    report.update(method=method, n_vertices=len(vertices), n_faces=0 if faces is None else len(faces))
+    if missing:
+        report["missing"] = missing
+    report["seconds"] = round(time.perf_counter() - started, 2)
+    protected = tuple(Path(p) for p in (source if isinstance(source, (str, os.PathLike)) else None,
+                                        getattr(model, "checkpoint", None)) if p is not None)
+    result = Reconstruction(inp.to_file_frame(vertices).astype(np.float32), faces, patch_ids, uv, report,
+                            None if mesh is None else mesh.template, protected)
+    return result, inp, net, latent, mesh
+
+
+def _orient(model, inp, seed: int, frame: str):
+    from .orientation import search_orientation
+
+    found = search_orientation(model, inp.tensor[0].numpy(), seed=seed, trained_on=frame)
+    return inp.rotated(found.rotation), {"up": found.up, "front": found.front, "how": "auto",
+                                         "seconds": round(found.seconds, 2)}
+
+
+def _code(model, inp, source, feed_forward, steps: int, refine_decoder: bool, view, seed: int):
+    """(the network that decodes the code, the code [1, L], the refinement report or None)."""
+    from .refine import RefineConfig, refine
+
+    if not steps:
+        return model, feed_forward, None
+    if inp.kind == "image":
+        return _code_from_silhouette(model, source, steps, view, seed)
+    if model.has_normals:
+        raise InputError("refine: a network that predicts normals is not supported (its output is 6-D)")
+    config = RefineConfig(steps=steps, what="latent+decoder" if refine_decoder else "latent", seed=seed)
+    result = refine(model, inp.tensor[0], config)
+    return result.model, result.latent, {"what": config.what, "steps": steps, "seconds": round(result.seconds, 2),
+                                         "loss_before": result.losses[0], "loss_after": result.losses[-1]}
+
+
+def _code_from_silhouette(model, source, steps: int, view, seed: int):
+    from .data.formats import read_render_view
+    from .refine import RefineConfig, refine_to_silhouette
+
+    if isinstance(source, (str, os.PathLike)):
+        from PIL import Image
+
+        path = Path(source)
+        with Image.open(path) as im:
+            rgba = np.asarray(im.convert("RGBA"))
+    else:
+        path, rgba = None, np.asarray(source)
+    if view is not None:
+        view = _check_view(view)
+        camera_from = "view"
+    elif path is not None and path.stem.isdigit() and (path.parent / "rendering_metadata.txt").is_file():
+        view = read_render_view(path.parent, int(path.stem))
+        camera_from = f"{path.parent / 'rendering_metadata.txt'} row {int(path.stem)}"
+    else:
+        raise InputError(f"refine on an image fits its silhouette seen through its camera: give view=(AZIMUTH, "
+                         f"ELEVATION) in degrees (the renders' camera), or keep rendering_metadata.txt beside a "
+                         f"render named like 00.png ({_source_name(source)} has neither)")
+    try:
+        result = refine_to_silhouette(model, rgba, view, RefineConfig(steps=steps, seed=seed))
+    except InputError as exc:
+        raise InputError(f"{_source_name(source)}: {exc}") from None
+    return result.model, result.latent, {
+        "what": "latent", "fitted": "the image's silhouette", "steps": steps, "seconds": round(result.seconds, 2),
+        "silhouette_before": result.losses[0], "silhouette_after": result.losses[-1],
+        "camera": [float(v) for v in np.ravel(view)], "camera_from": camera_from}
+
+
+def _check_view(view) -> tuple[float, ...]:
+    if isinstance(view, str):
+        try:
+            view = [float(v) for v in view.split(",")]
+        except ValueError:
+            view = []
+    values = np.ravel(np.asarray(view, dtype=object))
+    try:
+        values = np.asarray(values, np.float64)
+    except (TypeError, ValueError):
+        values = np.zeros(0)
+    if len(values) not in (2, 5) or not np.isfinite(values).all():
+        raise InputError(f"view {view!r}: expected (AZIMUTH, ELEVATION) in degrees, e.g. (30, 25), or a "
+                         "rendering_metadata.txt row of 5 numbers")
+    return tuple(float(v) for v in values)
+
+
+def _decode(model, latent, n_points: int, method: str, seed: int):
+    """(vertices, faces, patch_ids, uv, atlas mesh or None, missing) in the network's frame."""
+    if not model.has_surface:
+        with torch.no_grad():
+            points = model.grid_points(latent)[0].float().cpu().numpy()
+        missing = {"patch_ids": "the Points baseline decodes a point cloud: no patches",
+                   "uv": "the Points baseline has no template"}
+        if method == "psr":
+            from .poisson import psr_mesh_from_points
+
+            normals = points[:, 3:] / np.linalg.norm(points[:, 3:], axis=1, keepdims=True).clip(1e-12)
+            V, F = psr_mesh_from_points(points[:, :3], normals, augment=True, seed=seed)
+            return V, F, None, None, None, missing
+        missing["faces"] = "the Points baseline decodes a point cloud (method='psr' meshes it when it has normals)"
+        return points[:, :3], None, None, None, None, missing
+    mesh = model.generate_mesh(latent, n_points)
+    if method == "psr":
+        from .poisson import psr_mesh_from_generated
+
+        V, F = psr_mesh_from_generated(mesh.vertices, mesh.faces, seed=seed)
+        reason = "Poisson reconstruction makes a new mesh: its vertices come from no patch"
+        return V, F, None, None, mesh, {"patch_ids": reason, "uv": reason}
+    return mesh.vertices, mesh.faces, mesh.patch_ids, mesh.uv, mesh, {}
+
+
+def _held_out_chamfer(net, latent, held_out: torch.Tensor) -> float:
+    """Chamfer x1e3 (network frame) of the decoded shape's regular grid to held-out points of the input."""
+    from .losses import chamfer_distance
+
+    with torch.no_grad():
+        points = net.grid_points(latent.to(net.device))[..., :3].float().cpu()
+    return chamfer_distance(points, held_out[None]).loss.item() * 1e3
+
+
+# --- two shapes ----------------------------------------------------------------------------------------------------
+
+@dataclass
+class Correspondence:
+    """Points of shape A and where they land on shape B through the atlas (paper section 4.4).
+
+    ``points_a`` [N, 3] in A's frame (A's vertices for a mesh, its points for a cloud); ``points_b`` [N, 3] in B's
+    frame: point i of A goes to ``points_b[i]``. ``colors`` [N, 3] RGB in [0, 1]: A's points coloured by position,
+    the colour each carries to B. ``a`` and ``b``: the two reconstructions, coloured alike through the template
+    (vertex j of both is the same template point)."""
+
+    points_a: np.ndarray
+    points_b: np.ndarray
+    colors: np.ndarray
+    a: Reconstruction
+    b: Reconstruction
+    template_colors: np.ndarray
+    report: dict
+
+    def save(self, folder: str | os.PathLike, overwrite: bool = False) -> dict[str, Path]:
+        """``folder/map.npz`` (points_a, points_b, colors) and the two coloured meshes ``a.ply``, ``b.ply``; each
+        written atomically, none over an existing file unless ``overwrite``."""
+        from .data.paths import atomic_write
+        from .meshing import save_mesh
+
+        folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise InputError(f"{folder} is a file: correspond writes a folder (map.npz, a.ply, b.ply)")
+        names = {"map": folder / "map.npz", "a": folder / "a.ply", "b": folder / "b.ply"}
+        protected = tuple(self.a.protected) + tuple(self.b.protected)
+        for path in names.values():
+            check_destination(path, protected, overwrite, mesh=True if path.suffix == ".ply" else None)
+        folder.mkdir(parents=True, exist_ok=True)
+        rgba = (np.c_[self.template_colors, np.ones(len(self.template_colors))] * 255).round().astype(np.uint8)
+        arrays = {"points_a": self.points_a, "points_b": self.points_b, "colors": self.colors}
+        atomic_write(names["map"], lambda tmp: np.savez(open(tmp, "wb"), **arrays), overwrite=overwrite)
+        save_mesh(names["a"], self.a.vertices, self.a.faces, rgba, overwrite=overwrite)
+        save_mesh(names["b"], self.b.vertices, self.b.faces, rgba, overwrite=overwrite)
+        return names
+
+    def show(self, title: str = "A -> B through the atlas"):
+        """Both reconstructions side by side, coloured alike through the template."""
+        from .viewer import Shape, side_by_side
+
+        shapes = side_by_side([Shape(self.a.vertices, self.a.faces, self.template_colors, name="A"),
+                               Shape(self.b.vertices, self.b.faces, self.template_colors, name="B")])
+        return _show(shapes, title)
+
+
+def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bool = False, up: str | None = None,
+               front: str | None = None, n_points: int = 10_000, seed: int = 0,
+               device: str | torch.device | None = None) -> Correspondence:
+    """Map shape ``a`` onto shape ``b`` through the network's atlas: each point of A goes to its nearest point on
+    A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 4.4,
+    3D-CODED's correspondences). ``a`` and ``b``: files or arrays as :func:`reconstruct` takes them, both in the
+    frame given by ``up`` / ``front`` ("auto" finds each one's); ``refine`` steps fit each code (and with
+    ``refine_decoder`` a decoder copy) to its shape first, which makes the map follow the shapes more closely.
+    ``n_points``: vertices of the two reconstructions the map goes through."""
+    from .correspondences import decode_at, nearest_atlas_coordinates, position_colors
+
+    model = check_network(model, "correspond")
+    if not model.has_surface:
+        raise InputError(f"correspond maps points through the atlas: {model.kind} has no surface to map through")
+    if model.reads_images:
+        raise InputError("correspond maps 3-D shapes: a single-view network reads images (use an auto-encoder)")
+    kinds = {_input_kind(s) for s in (a, b)}
+    if "image" in kinds:
+        raise InputError("correspond maps 3-D shapes: give two meshes or point clouds, not an image")
+    options = (refine, refine_decoder, up, front, n_points, "grid", None, seed, device)
+    ra, inp_a, _, _, mesh_a = _reconstruct(model, a, *options)
+    rb, inp_b, net_b, z_b, _ = _reconstruct(model, b, *options)
+    own = _own_points(a)
+    canonical = own @ inp_a.rotation.T if inp_a.rotation is not None else own
+    patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, (canonical - inp_a.center) / inp_a.scale)
+    landed = decode_at(net_b, z_b, patch_ids, coords)
+    report = {"a": ra.report, "b": rb.report, "n_points": len(own), "refine": refine}
+    return Correspondence(own.astype(np.float32), inp_b.to_file_frame(landed).astype(np.float32),
+                          position_colors(own), ra, rb, position_colors(mesh_a.vertices), report)
+
+
+def _input_kind(source) -> str:
+    from .inputs import IMAGE_SUFFIXES
+
+    if isinstance(source, (str, os.PathLike)):
+        return "image" if Path(source).suffix.lower() in IMAGE_SUFFIXES else "shape"
+    arr = source if isinstance(source, tuple) or hasattr(source, "faces") else np.asarray(source)
+    return "image" if getattr(arr, "ndim", 2) == 3 else "shape"
+
+
+def _own_points(source) -> np.ndarray:
+    """A's points to map, in its own frame: a mesh's vertices, a cloud's points."""
+    from . import checks
+    from .inputs import CLOUD_SUFFIXES, MESH_SUFFIXES, _ply_has_faces, read_point_cloud
+
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        suffix = path.suffix.lower()
+        if suffix in MESH_SUFFIXES and (suffix != ".ply" or _ply_has_faces(path)):
+            from .data.meshes import load_mesh
+
+            return np.asarray(load_mesh(path).V, np.float64)
+        if suffix in CLOUD_SUFFIXES:
+            return read_point_cloud(path)
+    if hasattr(source, "vertices"):
+        return np.asarray(source.vertices, np.float64)
+    if isinstance(source, tuple):
+        return checks.points(source[0], "mesh: V")
+    return checks.points(source, "points", extra_columns=True)
+
+
+# --- a texture -----------------------------------------------------------------------------------------------------
+
+@dataclass
+class Textured:
+    """A reconstruction with a texture atlas: ``vertices`` [n, 3] (in the input's frame), ``faces`` [m, 3], ``uv``
+    [n, 2] in [0, 1], ``image`` (a PIL image, by default a checker that shows the distortion), and the layout's
+    ``distortion`` (:class:`atlasnet_lib.parameterization.Distortion`)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    image: object
+    method: str
+    distortion: object
+    protected: tuple[Path, ...] = field(default=(), repr=False)
+
+    def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """A binary glTF (``.glb``) with the texture embedded, written atomically; never over the input or the
+        checkpoint, an existing file only with ``overwrite``."""
+        from .parameterization import save_textured_glb
+
+        path = check_destination(path, self.protected, overwrite)
+        if path.suffix.lower() != ".glb":
+            raise InputError(f"{path}: a textured mesh is written as .glb (the texture inside the file)")
+        return save_textured_glb(path, self.vertices, self.faces, self.uv, self.image, overwrite=overwrite)
+
+
+TEXTURE_METHODS = ("slim", "xatlas")
+
+
+def texture(result: Reconstruction, method: str = "slim", image=None, max_iterations: int = 100) -> Textured:
+    """A texture atlas for ``result`` (paper section 4.4): ``"slim"`` keeps AtlasNet's own charts (one per patch),
+    scales each to its 3-D area, removes their distortion with libigl's SLIM and packs them; ``"xatlas"`` cuts and
+    packs the mesh anew with xatlas (any mesh, a Poisson one too). ``image``: the texture (default: a checker that
+    shows the remaining distortion). Save it with ``.save("shape.glb")``."""
+    from . import parameterization as P
+
+    if method not in TEXTURE_METHODS:
+        raise InputError(f"texture: method must be one of {TEXTURE_METHODS}, got {method!r}")
+    if result.faces is None:
+        raise InputError("texture: this reconstruction is a point cloud (no faces to texture)")
+    image = P.checker_texture(1024, 32) if image is None else image
+    V, F = np.asarray(result.vertices, np.float64), np.asarray(result.faces)
+    if method == "xatlas":
+        vmap, Fx, UVx, _ = P.xatlas_atlas(V, F)
+        return Textured(V[vmap], Fx, UVx, image, method, P.distortion(V[vmap], Fx, UVx), result.protected)
+    if result.uv is None or result.uv.shape[1] != 2:
+        why = (result.report.get("missing") or {}).get("uv") or f"a {result.template} template has no 2-D charts"
+        raise InputError(f"texture(method='slim') starts from the square patches' charts, which this reconstruction "
+                         f"lacks ({why}): use method='xatlas'")
+    layout = P.parameterize_atlas(V, F, result.uv, max_iterations=max_iterations, with_xatlas=False)
+    return Textured(V, F, layout.uv["slim"], image, method, layout.distortion["slim"], result.protected)
