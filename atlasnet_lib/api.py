@@ -13,6 +13,7 @@ normalised to the unit ball, encoded, optionally refined, decoded, and put back.
 measured in the network's normalised frame (Chamfer x1e3, the paper's convention), so they compare across inputs.
 
 - :func:`pretrained` / :func:`load`: a network as one object (``model.cfg``, ``model.trained_on``, ``model.kind``).
+- :func:`evaluate`: its Chamfer and F-score on a split of the data it was trained on (or other data).
 - :func:`reconstruct`: one shape -> :class:`Reconstruction` (``vertices``, ``faces``, ``patch_ids``, ``uv``,
   ``report``; ``save``, ``show``).
 - :func:`correspond`: points of shape ``a`` carried onto shape ``b`` through the atlas -> :class:`Correspondence`.
@@ -37,7 +38,7 @@ from .checks import InputError
 from .checkpoints import CheckpointError
 from .models import ShapeNetwork, check_network
 
-__all__ = ["pretrained", "load", "available", "reconstruct", "Reconstruction", "correspond", "Correspondence",
+__all__ = ["pretrained", "load", "available", "evaluate", "reconstruct", "Reconstruction", "correspond", "Correspondence",
            "texture", "Textured", "checkpoint_folder", "CHECKPOINTS_ENV"]
 
 CHECKPOINTS_ENV = "ATLASNET_CHECKPOINTS"
@@ -139,6 +140,26 @@ def recorded_data(state: dict) -> tuple[str | None, list[str] | None]:
     return (str(spec) if spec else None), (list(categories) if categories else None)
 
 
+def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", categories: list[str] | None = None,
+             device: str | torch.device | None = None) -> dict:
+    """Mean Chamfer x1e3 (the paper's convention: squared, mean both ways, regular template grid) and F-score of
+    ``model`` on a split. ``data``: a ``--data`` spec (``objects``, ``humans``, ``shapenet:DIR``, ``faust:DIR``,
+    ``folder:DIR``); by default the data and categories the network records it was trained on, so a humans network
+    is measured on bodies and a leave-one-out network on its own categories."""
+    from .data import open_dataset
+    from .training import evaluate as evaluate_split
+
+    model = check_network(model, "evaluate")
+    trained = getattr(model, "trained_on", {}) or {}
+    spec = data or trained.get("data") or "objects"
+    if categories is None and spec == trained.get("data"):
+        categories = trained.get("categories")
+    dataset = open_dataset(spec, split, model.cfg, categories)
+    metrics = evaluate_split(model, dataset, model.cfg, device or model.device)
+    return {"data": spec, "categories": categories, "split": split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
+            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+
+
 def _frame_of(model) -> str:
     return getattr(model, "trained_on", {}).get("frame", "objects")
 
@@ -231,6 +252,8 @@ def _check_options(model, method: str, refine: int, refine_decoder: bool, view, 
         raise InputError(f"refine is a number of steps >= 0, got {refine!r}")
     if refine_decoder and not refine:
         raise InputError("refine_decoder goes with refine=N (the number of refinement steps)")
+    if view is not None and not model.reads_images:
+        raise InputError("view is the camera of an image: this network reads 3-D points")
     if view is not None and not refine:
         raise InputError("view is the camera of an image refined with refine=N: without refine it is unused")
     if not isinstance(n_points, (int, np.integer)) or n_points < 1:
@@ -244,8 +267,6 @@ def _check_options(model, method: str, refine: int, refine_decoder: bool, view, 
         if refine_decoder:
             raise InputError("refine_decoder: refining to an image moves only the code (one view does not constrain "
                              "the depth that a decoder copy could bend)")
-    elif view is not None:
-        raise InputError("view is the camera of an image: this network reads 3-D points")
 
 
 def _source_name(source) -> str:
@@ -297,11 +318,13 @@ def _reconstruct(model, source, refine, refine_decoder, up, front, n_points, met
     feed_forward = model.encode(inp.tensor.to(model.device))
     net, latent, refinement = _code(model, inp, source, feed_forward, refine, refine_decoder, view, seed)
     vertices, faces, patch_ids, uv, mesh, missing = _decode(net, latent, n_points, method, seed)
-    if not model.reads_images and inp.held_out is not None:
-        report["chamfer_x1e3"] = _held_out_chamfer(net, latent, inp.held_out)
-        report["measured_on"] = f"{len(inp.held_out)} held-out input points (network frame, unit ball)"
+    if not model.reads_images:
+        check = inp.held_out if inp.held_out is not None else inp.tensor[0]
+        report["chamfer_x1e3"] = _held_out_chamfer(net, latent, check)
+        report["measured_on"] = (f"{len(check)} held-out input points" if inp.held_out is not None else
+                                 "the input points themselves (too few spare points to hold some out)")
         if refinement is not None:
-            refinement["chamfer_x1e3_before"] = _held_out_chamfer(model, feed_forward, inp.held_out)
+            refinement["chamfer_x1e3_before"] = _held_out_chamfer(model, feed_forward, check)
             refinement["chamfer_x1e3_after"] = report["chamfer_x1e3"]
     if refinement is not None:
         report["refinement"] = refinement

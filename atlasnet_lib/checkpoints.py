@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -19,6 +18,8 @@ from .config import AtlasNetConfig
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights"]
 
 FORMAT_VERSION = 1
+# torch.save(..., _use_new_zipfile_serialization=False) starts with pickle protocol 2 and torch's MAGIC_NUMBER
+LEGACY_MAGIC = b"\x80\x02\x8a\x0a\x6c\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19"
 
 
 class CheckpointError(ValueError):
@@ -26,21 +27,18 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict) -> Path:
-    """Write ``state`` to ``path`` via a temp file in the same folder + rename: a crash mid-write leaves the
-    previous checkpoint intact, never a half-written one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
+    """Write ``state`` to ``path`` via a temp file in the same folder (``.{name}.XXXX.tmp``, flushed and fsynced)
+    + rename: a crash mid-write leaves the previous checkpoint intact, never a half-written one. A folder that cannot
+    take it (full disk, read-only, no permission, quota) raises ``checks.OutputError`` naming ``path``."""
+    from .data.paths import atomic_write
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             torch.save({"format_version": FORMAT_VERSION, **state}, f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write, temp_suffix=".tmp")
 
 
 def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple]:
@@ -72,16 +70,24 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
         raise CheckpointError(f"{path}: no such checkpoint file")
     if path.stat().st_size == 0:
         raise CheckpointError(f"{path}: checkpoint file is empty")
+    foreign = _not_torch(path)
+    if foreign:
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint file ({foreign})")
     try:
         state = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
         # weights_only refuses anything but tensors and plain containers: a file that needs more is not ours.
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{path}: refused to load (not a plain weights file; weights_only=True): "
-                              f"{first}") from None
+                              f"{_unpickler_reason(exc)}") from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"{path}: truncated or corrupted checkpoint ({first})") from None
+        raise CheckpointError(f"{path}: truncated or corrupted checkpoint ({_first_line(exc)})") from None
+    except MemoryError:
+        raise
+    except Exception as exc:  # a pickle's garbage raises nearly anything in the unpickler (KeyError, struct.error...)
+        kind = type(exc).__name__ if type(exc).__module__ == "builtins" else \
+            f"{type(exc).__module__}.{type(exc).__qualname__}"
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint file (torch.load: {kind}: {_first_line(exc)})") \
+            from None
     if not isinstance(state, dict) or "config" not in state or "model" not in state:
         raise CheckpointError(f"{path}: not an atlasnet_lib checkpoint (no 'config' and 'model' entries)")
     if expected is not None:
@@ -90,6 +96,59 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
             listing = ", ".join(f"{k}: checkpoint {a!r} vs expected {b!r}" for k, (a, b) in diffs.items())
             raise CheckpointError(f"{path}: checkpoint is from another config ({listing})")
     return state
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _unpickler_reason(exc: Exception) -> str:
+    """What the weights-only unpickler refused ("Unsupported global: GLOBAL ...", "Unsupported operand 103"): torch
+    puts it after ``WeightsUnpickler error:``, below a paragraph of advice the same for every file."""
+    text = str(exc)
+    _, found, rest = text.partition("WeightsUnpickler error:")
+    reason = rest.strip().splitlines()[:1] if found else []
+    return reason[0].strip() if reason else _first_line(exc)
+
+
+def _not_torch(path: Path) -> str | None:
+    """What ``path`` holds when its first bytes show it cannot be a ``torch.save`` file, else None. torch.save
+    writes a zip archive with ``<name>/data.pkl`` (since PyTorch 1.6) or, in the legacy format, a pickle (first
+    byte 0x80, the protocol opcode); anything else would reach the unpickler, which answers text with
+    ``KeyError: 101`` and the like."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read: {(exc.strerror or str(exc)).lower()}") from None
+    if head.startswith(b"PK"):
+        try:
+            with zipfile.ZipFile(path) as archive:
+                names = archive.namelist()
+        except (zipfile.BadZipFile, OSError, ValueError):
+            return None  # torch.load reports the damage
+        if any(name.endswith("/data.pkl") for name in names):
+            return None
+        if not names:
+            return "an empty zip archive"
+        return f"a zip archive without PyTorch's data.pkl: {len(names)} entr{'y' if len(names) == 1 else 'ies'}, " \
+               f"the first {names[0]!r}"
+    if head.startswith(b"\x80"):  # pickle's PROTO opcode: torch.save's legacy format starts with its magic number
+        return None if head.startswith(LEGACY_MAGIC) else "pickle data without torch.save's magic number"
+    if head.startswith(b"\x93NUMPY"):
+        return "a NumPy .npy array"
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as exc:  # 64 bytes may end inside a character
+        text = head[:exc.start].decode("utf-8") if exc.start >= len(head) - 3 else None
+    if text is not None:
+        text = text.lstrip("\ufeff")
+    if text is not None and all(c.isprintable() or c.isspace() for c in text):
+        kind = "a JSON file" if text.lstrip()[:1] in ("{", "[") else "a text file"
+        first = text.strip().splitlines()[:1]
+        return f"{kind}, starting {first[0][:40]!r}" if first else f"{kind} of blanks"
+    return f"binary data starting {head[:8].hex(' ')}"
 
 
 def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -> Path:

@@ -7,20 +7,30 @@ and says what is wrong: the shape it got, how many rows are NaN or Inf and the f
 of range.
 
 ``InputError`` is a ``ValueError``, so ``except ValueError`` keeps catching it. The command line reports it as a
-usage error (one line, exit code 2); any other exception there is a bug and keeps its traceback.
+usage error (one line, exit code 2); any other exception there is a bug and keeps its traceback. Two of its kinds
+come from the machine rather than the data: ``OutputError`` (an output that cannot be written: full disk, read-only
+file system, no permission) and :func:`affordable`'s refusal of a request larger than the memory.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
-__all__ = ["InputError", "points", "normals", "faces", "mesh"]
+__all__ = ["InputError", "OutputError", "points", "normals", "faces", "mesh", "affordable"]
 
 
 class InputError(ValueError):
     """Input that cannot be used -- a user's file, an array given to a library function, a command-line option.
 
     The message names the input (a file, or the function and argument) and the problem."""
+
+
+class OutputError(InputError):
+    """An output file that cannot be written where it was asked for -- no space left, a read-only file system, no
+    permission, a quota -- e.g. ``"out/x.ply: cannot write: no space left on device"``. The user fixes it by
+    choosing another place (or freeing space), so it is reported like bad input; the ``OSError`` is its cause."""
 
 
 def _numpy(x, name: str) -> np.ndarray:
@@ -108,3 +118,27 @@ def mesh(V, F, name: str = "", min_vertices: int = 1) -> tuple[np.ndarray, np.nd
     prefix = f"{name}: " if name else ""
     V = points(V, f"{prefix}V", min_count=min_vertices)
     return V, faces(F, len(V), f"{prefix}F")
+
+
+MEMORY_SHARE = 0.5  # refuse single requests above this share of the physical memory: the rest is the system's
+
+
+def _physical_memory() -> int | None:
+    """Bytes of physical memory, or None where ``os.sysconf`` cannot tell (then nothing is refused)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows) or no such name
+        return None
+
+
+def affordable(n_bytes: int, what: str) -> None:
+    """``InputError`` when ``n_bytes`` (an estimate of what ``what`` will allocate) exceeds half of the physical
+    memory -- asked *before* allocating, so the answer is one line naming the request, not numpy's
+    ``ArrayMemoryError`` or the kernel's OOM killer. ``what`` names the request as the user made it, e.g.
+    ``"a mesh of n_points=2000000000 vertices"``."""
+    total = _physical_memory()
+    if total is None or n_bytes <= MEMORY_SHARE * total:
+        return
+    gib = 2.0 ** 30
+    raise InputError(f"{what} needs about {n_bytes / gib:.1f} GiB of memory, more than this machine can hold: the "
+                     f"limit is {MEMORY_SHARE * total / gib:.1f} GiB (half of its {total / gib:.1f} GiB); ask for less")

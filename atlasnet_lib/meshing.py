@@ -74,7 +74,8 @@ def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray | None,
     """Write a mesh (format from the suffix: .ply, .obj, .glb, .off, .stl), or a point cloud when ``F`` is None or
     the suffix is a point format (.xyz: text columns, .npy: float32 [N, 3]), atomically: temp file in the same
     folder, then rename, so an interrupted export never leaves a half-written file. ``overwrite=False``: raise
-    ``FileExistsError`` rather than replace an existing file."""
+    ``FileExistsError`` rather than replace an existing file; a folder that cannot take it (full disk, read-only,
+    no permission) raises ``checks.OutputError`` naming the path and the cause, leaving nothing behind."""
     import trimesh
 
     from .data.paths import atomic_write

@@ -237,6 +237,8 @@ class ShapeNetwork(nn.Module):
         ``batch_inputs(batch)``   a dataset batch -> the encoder's input on the model's device
         ``batch_targets(batch)``  a dataset batch -> the points the output is compared with [B, N, 3 or 6]
         ``encode(inputs)``        inputs -> latent codes [B, L] (eval mode, no gradient)
+        ``decode(latent)``        codes -> the decoder's output: [B, K, P, 3] per patch at template samples (default:
+                                  the regular grid) for a surface, [B, N, 3 or 6] for a point cloud
         ``sample(latent, n)``     codes -> points drawn anew from the decoded shapes [B, N, 3 or 6] (differentiable)
         ``grid_points(latent)``   codes -> points on the template's regular grid [B, N, 3 or 6] (differentiable)
         ``predict(inputs)``       inputs -> points [B, N, 3 or 6] (regular grid by default), no gradient
@@ -436,7 +438,11 @@ class AtlasNet(ShapeNetwork):
         return template_samples(self.cfg.template, batch, self.cfg.n_patches, n_points or self.cfg.n_points,
                                 generator, device, self.template_mesh)
 
-    def decode(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
+    def decode(self, latent: torch.Tensor, samples: torch.Tensor | None = None) -> torch.Tensor:
+        """Codes [B, L] at template ``samples`` [B, K, P, d] (default: the regular grid of ``cfg.n_points``) ->
+        points [B, K, P, 3], patch by patch."""
+        if samples is None:
+            samples = self.template_samples(latent.shape[0], regular=True)
         return self.decoder(samples, latent)
 
     has_surface = True
@@ -533,8 +539,10 @@ class PointsBaseline(ShapeNetwork):
     def code_reader(self) -> nn.Module:
         return nn.ModuleList([*self.fcs, *self.bns, self.out])
 
-    def decode(self, latent: torch.Tensor) -> torch.Tensor:
-        """The FC head: latent [B, L] -> [B, N, 3] (or [B, N, 6])."""
+    def decode(self, latent: torch.Tensor, samples: None = None) -> torch.Tensor:
+        """The FC head: latent [B, L] -> [B, N, 3] (or [B, N, 6]); ``samples`` must be None (no template)."""
+        if samples is not None:
+            raise ValueError("the Points baseline has no template: samples must be None")
         x = latent
         for fc, bn in zip(self.fcs, self.bns):
             x = F.relu(bn(fc(x)))

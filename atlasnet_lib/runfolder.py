@@ -119,6 +119,17 @@ def check_run_folder(folder: str | os.PathLike) -> None:
                              f"(or an earlier run folder, marked by {MARKER})")
 
 
+def _unwritable(folder: Path, exc: OSError):
+    """A run folder the file system will not let us create or lock (read-only, full, no permission): one error line
+    naming it (``checks.OutputError``); any other OSError as it is."""
+    from .checks import OutputError
+    from .data.paths import UNWRITABLE
+
+    if exc.errno in UNWRITABLE:
+        raise OutputError(f"{folder}: cannot write: {os.strerror(exc.errno).lower()}") from None
+    raise exc
+
+
 def _take_lock(folder: Path) -> int:
     fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
     try:
@@ -157,8 +168,11 @@ def run_folder(folder: str | os.PathLike):
     folder = Path(folder)
     check_run_folder(folder)
     legacy = folder.is_dir() and not (folder / MARKER).exists() and (folder / "checkpoint.pt").exists()
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = _take_lock(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = _take_lock(folder)
+    except OSError as exc:
+        _unwritable(folder, exc)
     try:
         if not (folder / MARKER).exists():
             if legacy:

@@ -14,9 +14,12 @@ import math
 import numpy as np
 import torch
 
+from . import checks
+
 __all__ = [
     "square_samples", "square_grid", "patch_grid", "grid_shape_for",
     "sphere_samples", "sphere_mesh", "mesh_samples", "mesh_grid", "template_samples", "template_grid",
+    "grid_bytes",
 ]
 
 
@@ -177,17 +180,45 @@ def template_samples(template: str, batch: int, n_patches: int, n_points: int,
 
 def template_grid(template: str, n_patches: int, n_points: int,
                   mesh: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n."""
+    """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n.
+
+    ``checks.InputError`` naming ``n_points``, before anything is allocated, when the mesh laid out here could not
+    fit in memory (:func:`grid_bytes`)."""
+    if template in ("sphere", "mesh") and n_patches != 1:
+        raise ValueError(f"the {template} template has one patch, got n_patches={n_patches}")
+    if template == "mesh" and mesh is None:
+        raise ValueError("the mesh template needs the template mesh (V, F)")
+    if template not in ("square", "sphere", "mesh"):
+        raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")
+    checks.affordable(grid_bytes(template, n_patches, n_points, mesh),
+                      f"a mesh of n_points={n_points} vertices ({template} template"
+                      f"{f', {n_patches} patches' if template == 'square' else ''})")
     if template == "square":
         rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))
         return patch_grid(n_patches, rows, cols)
-    if template in ("sphere", "mesh") and n_patches != 1:
-        raise ValueError(f"the {template} template has one patch, got n_patches={n_patches}")
     if template == "sphere":
         V, F = sphere_mesh(n_vertices=max(12, n_points))
         return V[None], F
-    if template == "mesh":
-        if mesh is None:
-            raise ValueError("the mesh template needs the template mesh (V, F)")
-        return mesh_grid(np.asarray(mesh[0]), np.asarray(mesh[1]), n_points)
-    raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")
+    return mesh_grid(np.asarray(mesh[0]), np.asarray(mesh[1]), n_points)
+
+
+def grid_bytes(template: str, n_patches: int, n_points: int,
+               mesh: tuple[np.ndarray, np.ndarray] | None = None) -> int:
+    """Bytes a mesh of at least ``n_points`` vertices takes, counted without building it: the template grid
+    (float32 [n, d]), the decoded vertices (float32 [n, 3]) and the faces (int64 [m, 3]). A lower bound -- copies
+    on the way (patch ids, colours, float64 in the input's frame) and the decoder's activations (in chunks) are not
+    counted -- so :func:`checks.affordable` refuses only what surely cannot fit."""
+    d = 2 if template == "square" else 3
+    if template == "square":
+        rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))
+        n_vertices, n_faces = n_patches * rows * cols, 2 * n_patches * (rows - 1) * (cols - 1)
+    elif template == "sphere":
+        f = max(1, math.ceil(math.sqrt((max(12, n_points) - 2) / 10.0)))  # as sphere_mesh picks its frequency
+        n_vertices, n_faces = 10 * f * f + 2, 20 * f * f
+    else:  # midpoint subdivision (mesh_grid): each edge adds a vertex and splits in 2, each face adds 3 edges
+        F = np.asarray(mesh[1], np.int64).reshape(-1, 3)
+        n_vertices, n_faces = len(mesh[0]), len(F)
+        n_edges = len(np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0))
+        while n_vertices < n_points:
+            n_vertices, n_edges, n_faces = n_vertices + n_edges, 2 * n_edges + 3 * n_faces, 4 * n_faces
+    return n_vertices * 4 * (d + 3) + n_faces * 8 * 3

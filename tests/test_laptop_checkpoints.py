@@ -1,7 +1,6 @@
 """The committed laptop checkpoints: small, documented, and re-evaluating to the numbers recorded beside them."""
 
 import json
-import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -35,19 +34,8 @@ def test_checkpoints_are_small_and_documented():
     assert total <= 60.0
 
 
-@pytest.mark.parametrize("name", PRESENT)
-def test_checkpoint_reevaluates_to_its_recorded_test_chamfer_on_the_data_it_records(name, data_caches):
-    record = json.loads((LAPTOP_DIR / f"{name}.json").read_text())
-    trained = shlex.split(record["command"])
-    # no --data / --categories: evaluate takes them from the checkpoint's record (leave-one-category-out ones
-    # recorded their test Chamfer on the categories they were trained on)
-    categories = trained[trained.index("--categories") + 1].split(",") if "--categories" in trained else None
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "evaluate", "--checkpoint",
-                           str(LAPTOP_DIR / f"{name}.pt")], capture_output=True, text=True, cwd=REPO, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert (result["data"], result["categories"]) == (record["data_spec"], categories)
-    assert result["chamfer_x1e3"] == pytest.approx(record["final_test_chamfer"] * 1e3, rel=1e-4)
+# Each checkpoint re-evaluating to its recorded test Chamfer, on the data and categories it records, goes through the
+# public API: tests/test_api.py (test_every_shipped_network_...).
 
 
 @pytest.mark.skipif(set(EXPECTED) - set(PRESENT), reason=f"laptop checkpoints not all trained yet: "

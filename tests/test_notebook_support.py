@@ -235,14 +235,29 @@ def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_
 
 
 @pytest.mark.checkout
-def test_load_laptop_model_names_the_network_and_its_recorded_command(capsys):
-    from atlasnet_lib.notebook import laptop_record, load_laptop_model
+def test_checkpoint_root_is_the_committed_folder_unless_retraining():
+    import atlasnet_lib as an
+    from atlasnet_lib.notebook import LAPTOP_DIR, checkpoint_root, laptop_record
 
-    model, cfg = load_laptop_model("ae_sphere", retrain=False)
-    assert cfg.template == "sphere" and not model.training
-    line = capsys.readouterr().out.strip()
-    assert line.startswith("ae_sphere (sphere x1, latent 256) <- python -m atlasnet_lib train")
-    assert line.endswith(laptop_record("ae_sphere")["command"])
+    assert checkpoint_root("ae_sphere", retrain=False) == LAPTOP_DIR
+    model = an.pretrained("ae_sphere", root=checkpoint_root("ae_sphere", retrain=False))
+    assert model.cfg.template == "sphere" and not model.training
+    assert model.record == laptop_record("ae_sphere")
+    with pytest.raises(FileNotFoundError, match="no such laptop checkpoint record"):
+        checkpoint_root("no_such_network", retrain=False)
+
+
+def test_checkpoint_root_in_retrain_mode_fills_a_folder_pretrained_reads(tmp_path, monkeypatch):
+    import atlasnet_lib as an
+    from atlasnet_lib.notebook import laptop
+
+    src = laptop.LAPTOP_DIR / "ae_sphere.pt"
+    monkeypatch.setattr(laptop, "repo_root", lambda: tmp_path)
+    monkeypatch.setattr(laptop, "retrain_checkpoint", lambda name: src)  # the run itself is tested above
+    root = laptop.checkpoint_root("ae_sphere", retrain=True)
+    assert root == tmp_path / "runs" / "retrained"
+    assert (root / "ae_sphere.pt").read_bytes() == src.read_bytes()
+    assert an.pretrained("ae_sphere", root=root).record["command"].startswith("python -m atlasnet_lib train")
 
 
 def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):

@@ -28,6 +28,20 @@ def _check_not_degenerate(V, F, path) -> None:
         raise InputError(f"{path}: degenerate mesh: every triangle has zero area")
 
 
+def _what_without_faces(path) -> str:
+    """"3 vertices and no faces" (or "no vertices and no faces"): ``force="mesh"`` drops the vertices of a face-less
+    OBJ, so the file is read again as trimesh sees it (a point cloud, a scene, a path) to count them."""
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception:  # noqa: BLE001 -- the count only words the message
+        return "no faces"
+    parts = loaded.geometry.values() if isinstance(loaded, trimesh.Scene) else [loaded]
+    n = sum(len(getattr(part, "vertices", ())) for part in parts)
+    return f"{n} vert{'ex' if n == 1 else 'ices'} and no faces" if n else "no vertices and no faces (an empty mesh)"
+
+
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Load any file trimesh reads as one mesh (scenes are flattened with their node transforms); ``InputError``
     naming the file for an unreadable, empty, non-finite or degenerate (flat, zero-area) mesh."""
@@ -39,8 +53,9 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for a broken file; report them all the same way
         raise InputError(f"{path}: unreadable: {type(exc).__name__}: {exc}") from exc
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise InputError(f"{path}: empty mesh: file holds no triangles ({type(mesh).__name__})")
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path}: {_what_without_faces(path)}: a mesh needs faces to sample a surface; give a mesh "
+                         "or a point cloud (.xyz/.npy/.ply)")
     V, F = checks.mesh(mesh.vertices, np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3), str(path))
     _check_not_degenerate(V, F, path)
     colors = None

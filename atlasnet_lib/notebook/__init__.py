@@ -11,11 +11,11 @@ Everything else in atlasnet_lib works from an installed wheel and takes its fold
 (``use_checkout_defaults``) unless they are set, so a notebook opened in JupyterLab finds the data with no set-up.
 """
 
-from .laptop import laptop_checkpoint, laptop_record, load_laptop_model, retrain_checkpoint
+from .laptop import checkpoint_root, laptop_checkpoint, laptop_record, retrain_checkpoint
 from .modes import quick_mode, retrain_mode
 from .repo import LAPTOP_DIR, NOTEBOOK_DIR, OUT_DIR, REPO, RUNS_DIR, notebook_out, repo_root, use_checkout_defaults
 
-__all__ = ["quick_mode", "retrain_mode", "laptop_checkpoint", "laptop_record", "load_laptop_model",
+__all__ = ["quick_mode", "retrain_mode", "laptop_checkpoint", "laptop_record", "checkpoint_root",
            "retrain_checkpoint", "REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "notebook_out", "repo_root",
            "use_checkout_defaults"]
 

@@ -21,7 +21,7 @@ from ..checkpoints import CheckpointError
 from .modes import retrain_mode
 from .repo import LAPTOP_DIR, repo_root
 
-__all__ = ["laptop_record", "laptop_checkpoint", "retrain_checkpoint", "load_laptop_model"]
+__all__ = ["laptop_record", "laptop_checkpoint", "retrain_checkpoint", "checkpoint_root"]
 
 
 def laptop_record(name: str) -> dict:
@@ -80,12 +80,23 @@ def laptop_checkpoint(name: str, retrain: bool | None = None) -> Path:
     return path
 
 
-def load_laptop_model(name: str, retrain: bool | None = None, device: str = "cpu"):
-    """``(model, config)`` of laptop checkpoint ``name`` (committed, or retrained as :func:`laptop_checkpoint`
-    says), in eval mode on ``device``; prints one line: the network and the command that made it."""
-    from ..training import load_model
+def checkpoint_root(*names: str, retrain: bool | None = None) -> Path:
+    """The folder to hand :func:`atlasnet_lib.pretrained` as ``root`` for the networks ``names``: the committed
+    ``checkpoints/laptop``, or -- with ``retrain=True`` (default: ``ATLASNET_RETRAIN=1``) -- ``runs/retrained``,
+    filled with a fresh run of each one's recorded command (:func:`retrain_checkpoint`; an already finished run
+    returns at once) and its record, under the same names."""
+    import shutil
 
-    model, cfg = load_model(laptop_checkpoint(name, retrain), device)
-    network = "Points baseline" if cfg.model == "points" else f"{cfg.template} x{cfg.n_patches}"
-    print(f"{name} ({network}, latent {cfg.latent_dim}) <- {laptop_record(name)['command']}", flush=True)
-    return model, cfg
+    for name in names:
+        laptop_record(name)  # an unknown name fails here, listing the known ones
+    if not (retrain_mode() if retrain is None else retrain):
+        return LAPTOP_DIR
+    folder = repo_root() / "runs" / "retrained"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        run = retrain_checkpoint(name)
+        for src, dst in ((run, folder / f"{name}.pt"), (LAPTOP_DIR / f"{name}.json", folder / f"{name}.json")):
+            tmp = dst.with_name(f".{dst.name}.tmp")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)
+    return folder
