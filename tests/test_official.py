@@ -10,6 +10,7 @@ names. Template sampling is left out: both networks decode the template points t
 import json
 import types
 
+import numpy as np
 import pytest
 import torch
 import torch.nn as nn
@@ -360,3 +361,15 @@ def test_official_option_without_counterpart_is_one_error_naming_it(tmp_path, ov
     with pytest.raises(CheckpointError) as excinfo:
         load_official(tmp_path)
     assert_one_error(excinfo, "options.json", fragment)
+
+
+def test_an_load_reads_an_official_run_and_reconstructs_with_it(tmp_path):
+    import atlasnet_lib as an
+
+    official_run(tmp_path / "run", template_type="SQUARE", nb_primitives=4, number_points=400, **SMALL)
+    for path in (tmp_path / "run", tmp_path / "run" / "network.pth"):
+        model = an.load(path)
+        assert model.trained_on["source"] == "official" and model.has_surface and not model.reads_images
+    cloud = np.random.default_rng(0).normal(size=(3000, 3))
+    result = an.reconstruct(model, cloud, n_points=400, refine=2)
+    assert result.faces is not None and np.isfinite(result.vertices).all()
