@@ -40,9 +40,9 @@ from tqdm.auto import tqdm
 from . import checks
 from .losses import chamfer_distance
 from .models import AtlasMesh, autocast, check_network
-from .viz.camera import DISTANCE, FOV_DEGREES, camera_frame
+from .viz.camera import DISTANCE, FOV_DEGREES, project
 
-__all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "project", "silhouette",
+__all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "silhouette",
            "image_code", "refine_to_silhouette"]
 
 WHAT = ("latent", "latent+decoder")
@@ -146,6 +146,28 @@ def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineCo
         return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
 
 
+def _descend(opt: torch.optim.Optimizer, loss_of, steps: int, desc: str, progress: bool, after=None
+             ) -> list[list[float]]:
+    """The Adam loop every refinement shares. ``loss_of(step)`` gives the per-shape losses [S] of the current
+    parameters; they are recorded (one list per step), ``after(step)`` runs (e.g. a held-out measurement), and
+    unless this was the last of the ``steps + 1`` evaluations one step is taken on their sum -- whose gradient with
+    respect to one shape's parameters is that shape's own. The last record is the loss of the final parameters."""
+    history = []
+    bar = tqdm(range(steps + 1), desc=desc, disable=not progress, leave=False)
+    for step in bar:
+        loss = loss_of(step)
+        history.append(loss.tolist())
+        if after is not None:
+            after(step)
+        if step == steps:
+            break
+        opt.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        opt.step()
+        bar.set_postfix(loss=f"{history[-1][0]:.2e}", refresh=False)
+    return history
+
+
 def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
            progress: bool | None = None, held_out=None, held_out_every: int = 25) -> Refined:
     """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
@@ -196,23 +218,20 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
                                 .loss.item()))
         measuring += time.perf_counter() - t
 
+    def loss_of(step: int) -> torch.Tensor:
+        with autocast(net.cfg, device):
+            pred = net.sample(code, config.n_points, gen)
+        return chamfer_distance(pred.float(), target[None]).loss
+
+    def after(step: int) -> None:
+        if check is not None and (step % held_out_every == 0 or step == config.steps):
+            measure(step)
+
     # eval: batch-norm (if any) keeps its running statistics -- one shape is no batch
     # the shipped decoder accumulates no gradient (a refined copy does)
     with _evaluating(net), _trainable(decoder, refine_decoder):
-        bar = tqdm(range(config.steps + 1), desc=f"refining ({config.what})", disable=not progress, leave=False)
-        for step in bar:
-            with autocast(net.cfg, device):
-                pred = net.sample(code, config.n_points, gen)
-            loss = chamfer_distance(pred.float(), target[None]).loss.mean()
-            result.losses.append(loss.item())
-            if check is not None and (step % held_out_every == 0 or step == config.steps):
-                measure(step)
-            if step == config.steps:  # the last entry is the loss of the final code: no step after it
-                break
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            bar.set_postfix(chamfer=f"{result.losses[-1]:.2e}", refresh=False)
+        history = _descend(opt, loss_of, config.steps, f"refining ({config.what})", progress, after)
+    result.losses = [h[0] for h in history]
     result.latent = code.detach()
     result.seconds = time.perf_counter() - started - measuring
     return result
@@ -291,22 +310,18 @@ def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: R
         decode = vmap(one)
     opt = torch.optim.Adam(groups)
     gens = [torch.Generator().manual_seed(config.seed) for _ in range(S)]  # refine()'s draws, per shape
-    losses: list[list[float]] = [[] for _ in range(S)]
     started = time.perf_counter()
+
+    def loss_of(step: int) -> torch.Tensor:  # [S]
+        samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
+        with autocast(model.cfg, device):
+            pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
+        return chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss
+
     # gradients go to the copies (or the codes), never to the shipped decoder
     with _evaluating(model), _trainable(decoder, False):
-        for step in range(config.steps + 1):
-            samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
-            with autocast(model.cfg, device):
-                pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
-            loss = chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss  # [S]
-            for s, value in enumerate(loss.tolist()):
-                losses[s].append(value)
-            if step == config.steps:
-                break
-            opt.zero_grad(set_to_none=True)
-            loss.sum().backward()
-            opt.step()
+        history = _descend(opt, loss_of, config.steps, "", False)
+    losses = [list(shape) for shape in zip(*history)]
     seconds = (time.perf_counter() - started) / S
     out = []
     for s in range(S):
@@ -330,17 +345,6 @@ def render_frame(points: torch.Tensor) -> torch.Tensor:
     hi, lo = points.max(-2, keepdim=True).values, points.min(-2, keepdim=True).values
     centered = points - (hi + lo) / 2
     return centered / centered.norm(dim=-1, keepdim=True).amax(-2, keepdim=True).clamp_min(1e-12)
-
-
-def project(points: torch.Tensor, azimuth: float, elevation: float, distance: float = DISTANCE,
-            fov_deg: float = FOV_DEGREES) -> torch.Tensor:
-    """Render-frame points [..., N, 3] -> image coordinates [..., N, 2] of the renders' pinhole camera
-    (:func:`atlasnet_lib.viz.raycast.camera_rays`): u to the right, v up, the image spanning [-1, 1] in both."""
-    eye, forward, right, up = (torch.as_tensor(np.asarray(a), dtype=points.dtype, device=points.device)
-                               for a in camera_frame(azimuth, elevation, distance))
-    d = points - eye
-    scale = (d @ forward).clamp_min(1e-6) * float(np.tan(np.deg2rad(fov_deg) / 2))
-    return torch.stack([(d @ right) / scale, (d @ up) / scale], -1)
 
 
 def silhouette(rgba, threshold: float = 0.5) -> np.ndarray:
@@ -424,22 +428,17 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     if progress is None:
         progress = _interactive()
     started = time.perf_counter()
+    def loss_of(step: int) -> torch.Tensor:
+        with autocast(model.cfg, device):
+            pred = model.sample(code, config.n_points, gen)
+        # positions only: the Points baseline + normals decodes [1, N, 6]
+        seen = project(render_frame(pred.float()[..., :3]), azimuth, elevation, distance, fov)
+        return chamfer_distance(seen, target).loss
+
     # the shipped decoder accumulates no gradient
     with _evaluating(model), _trainable(model.code_reader(), False):
-        bar = tqdm(range(config.steps + 1), desc="refining to the silhouette", disable=not progress, leave=False)
-        for step in bar:
-            with autocast(model.cfg, device):
-                pred = model.sample(code, config.n_points, gen)
-            # positions only: the Points baseline + normals decodes [1, N, 6]
-            seen = project(render_frame(pred.float()[..., :3]), azimuth, elevation, distance, fov)
-            loss = chamfer_distance(seen, target).loss.mean()
-            result.losses.append(loss.item())
-            if step == config.steps:
-                break
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            bar.set_postfix(silhouette=f"{result.losses[-1]:.2e}", refresh=False)
+        history = _descend(opt, loss_of, config.steps, "refining to the silhouette", progress)
+    result.losses = [h[0] for h in history]
     result.latent = code.detach()
     result.seconds = time.perf_counter() - started
     return result

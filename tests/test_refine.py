@@ -158,10 +158,11 @@ def test_reconstruct_refine_prints_the_held_out_chamfer_before_and_after_and_lea
                            "--points", "2500", "--refine", "40", "--refine-decoder"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    report = json.loads(proc.stdout)["refinement"]
+    printed = json.loads(proc.stdout)
+    report = printed["refinement"]
     assert report["what"] == "latent+decoder" and report["steps"] == 40
-    assert report["measured_on"] == "2500 held-out input points"
-    assert report["chamfer_after"] < report["chamfer_before"]
+    assert printed["measured_on"] == "2500 held-out input points"
+    assert report["chamfer_x1e3_after"] < report["chamfer_x1e3_before"]
     assert "refinement (latent+decoder, 40 steps" in proc.stderr and " -> " in proc.stderr
     assert (tmp_path / "box.ply").is_file()
     assert hashlib.sha256(open(CHECKPOINT, "rb").read()).hexdigest() == digest

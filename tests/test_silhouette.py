@@ -11,7 +11,8 @@ from atlasnet_lib.config import preset
 from atlasnet_lib.data import formats
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.models import build_model
-from atlasnet_lib.refine import RefineConfig, image_code, project, refine_to_silhouette, render_frame, silhouette
+from atlasnet_lib.refine import RefineConfig, image_code, refine_to_silhouette, render_frame, silhouette
+from atlasnet_lib.viz.camera import project
 from atlasnet_lib.viz import raycast
 
 
