@@ -1,4 +1,6 @@
-"""``python -m atlasnet_lib train | evaluate | reconstruct | reproduce | notebooks | demo``: presets plus ``--set field=value`` overrides.
+"""``python -m atlasnet_lib train | evaluate | reconstruct | correspond | reproduce | notebooks | demo``: presets plus
+``--set field=value`` overrides. A thin layer over the library: ``reconstruct`` and ``correspond`` are
+``atlasnet_lib.reconstruct`` / ``.correspond`` / ``.texture`` with their options, and print the API's reports.
 
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
 ``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
@@ -6,10 +8,11 @@ Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layo
 Errors in files or options (``checks.InputError``, a bad checkpoint or run folder, a missing or existing file) are
 printed as one line ``error: ...`` and exit code 2; any other exception is a bug and shows its traceback (exit code
 1). Nothing is written over a user's file: ``train --out`` takes a new or empty folder or an earlier run folder
-(locked while training), ``reconstruct --out`` a new file unless ``--overwrite``, never the input or the checkpoint.
+(locked while training), ``reconstruct --out`` a new file unless ``--overwrite``, never the input or the checkpoint
+(with ``--input DIR``: a folder other than the input's, one new file per input), ``correspond --out`` a folder.
 
 The networks expect +Y up, the front towards -Z (objects) or +Z (humans); ``reconstruct --up/--front`` describe
-an input in another frame.
+an input in another frame, ``--up auto`` searches it.
 """
 
 from __future__ import annotations
@@ -58,38 +61,6 @@ def parse_overrides(pairs: list[str]) -> dict:
     return out
 
 
-def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None,
-                 augment: bool = False):
-    """A dataset from a ``--data`` spec (see the module docstring); ``augment``: the config's training-time
-    augmentation (anisotropic scaling, flips, warps, mixing; warped renders for single view)."""
-    from . import data
-
-    kind, _, root = spec.partition(":")
-    common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
-    if augment:  # a training set: its items carry only what the network reads
-        common.update(with_normals=cfg.model == "points" and cfg.predict_normals,
-                      with_images=cfg.encoder == "resnet18")
-        if cfg.warped_renders or cfg.mixed_renders:
-            common.update(warped_renders=cfg.warped_renders, warped_amplitude=cfg.warped_amplitude,
-                          mixed_renders=cfg.mixed_renders, variant_share=cfg.variant_share)
-    if kind == "objects":
-        data.preprocess_objects()  # builds the cache once, then reuses it
-        return data.ShapeNetDataset(categories=categories, **common)
-    if kind == "humans":
-        return data.HumansDataset(**common)
-    if kind not in ("shapenet", "faust", "folder"):
-        raise UsageError(f"--data: unknown source {kind!r} (objects, humans, shapenet:DIR, faust:DIR, folder:DIR)")
-    if not root:
-        raise UsageError(f"--data {kind}: give the folder as {kind}:DIR")
-    if not Path(root).is_dir():
-        raise UsageError(f"--data {spec}: {root} is not a folder")
-    if kind == "shapenet":
-        return data.ShapeNetDataset(root=root, categories=categories, **common)
-    if kind == "faust":
-        return data.FaustDataset(root, **common)
-    return data.MeshFolderDataset(root, categories=categories, **common)
-
-
 def _config_from_args(args) -> AtlasNetConfig:
     overrides = parse_overrides(args.set or [])
     if getattr(args, "seed", None) is not None:
@@ -103,6 +74,7 @@ def _config_from_args(args) -> AtlasNetConfig:
 def cmd_train(args) -> dict:
     import torch
 
+    from .data import open_dataset
     from .runfolder import check_run_folder
     from .training import train
 
@@ -153,225 +125,280 @@ def cmd_evaluate(args) -> dict:
     """``--data`` and ``--categories`` default to what the checkpoint was trained on (its record), so a humans
     network is measured on the bodies and a leave-one-out one on its own categories, not on whatever the CLI's
     default happens to be; given explicitly, they are used as they are (with a note when they differ)."""
-    from .checkpoints import load_checkpoint
-    from .training import evaluate, load_model
+    from . import api
 
-    path = _checkpoint_file(args.checkpoint)
-    model, cfg = load_model(path, args.device)
-    spec, recorded = recorded_data(load_checkpoint(path))
-    data_spec = args.data or spec or "objects"
-    if args.categories:
-        categories = args.categories.split(",")
-    else:
-        categories = recorded if data_spec == spec else None
+    model = api.load(args.checkpoint, args.device)
+    spec = (getattr(model, "trained_on", None) or {}).get("data")
     if args.data and spec and args.data != spec:
-        print(f"note: {path} was trained on --data {spec}; evaluating on --data {args.data} as asked",
+        print(f"note: {args.checkpoint} was trained on --data {spec}; evaluating on --data {args.data} as asked",
               file=sys.stderr)
+    categories = args.categories.split(",") if args.categories else None
     try:
-        dataset = open_dataset(data_spec, args.split, cfg, categories)
+        metrics = api.evaluate(model, data=args.data, split=args.split, categories=categories, device=args.device)
     except InputError as exc:
-        if args.data:
+        if args.data or not spec:
             raise
-        raise UsageError(f"{exc} (the data {path} records it was trained on; pass --data to evaluate on other "
-                         "data)") from None
-    metrics = evaluate(model, dataset, cfg, args.device)
-    return {"checkpoint": args.checkpoint, "data": data_spec, "categories": categories, "split": args.split,
-            "chamfer_x1e3": metrics["chamfer"] * 1e3, "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+        raise UsageError(f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on "
+                         "other data)") from None
+    return {"checkpoint": args.checkpoint, **metrics}
 
 
-def recorded_data(state: dict) -> tuple[str | None, list[str] | None]:
-    """(data spec, categories) a checkpoint was trained on, as far as its ``metadata`` says: ``data_spec`` and
-    ``categories`` (run folders of ``train``; the project's checkpoints record the spec), else the ``--data`` and
-    ``--categories`` of its recorded training ``command``. (None, None) when nothing is recorded."""
-    import shlex
+# --- reconstruct and correspond: the options as the API's arguments, its reports printed -------------------------
 
-    meta = state.get("metadata") or {}
-    spec, categories = meta.get("data_spec"), meta.get("categories")
-    command = meta.get("command")
-    if isinstance(command, str) and (spec is None or categories is None):
-        options = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-        options.add_argument("--data")
-        options.add_argument("--categories")
-        ran, _ = options.parse_known_args(shlex.split(command))
-        spec = spec or ran.data
-        if categories is None and ran.categories:
-            categories = ran.categories.split(",")
-    return (str(spec) if spec else None), (list(categories) if categories else None)
+@dataclasses.dataclass
+class Outcome:
+    """A command's report with an exit code of its own: some files of a folder could not be done."""
+
+    report: dict
+    exit_code: int
 
 
-def _checkpoint_file(path: str) -> Path:
-    path = Path(path)
-    if path.is_dir():
-        hint = f" (the run's checkpoint is {path / 'checkpoint.pt'})" if (path / "checkpoint.pt").is_file() else ""
-        raise UsageError(f"--checkpoint {path} is a folder, not a checkpoint file{hint}")
-    return path
+REPORT_FILE = "report.json"  # reconstruct --input DIR: what became of each file, in the output folder
+CORRESPOND_FILES = ("map.npz", "a.ply", "b.ply")  # what Correspondence.save writes
 
 
-def _output_file(args) -> Path:
-    """``--out`` as reconstruct may write it: never a folder, the input or the checkpoint (also through a link or
-    under another name), and not an existing file unless ``--overwrite``."""
-    out = Path(args.out)
-    if out.is_dir():
-        raise UsageError(f"--out {out} is a folder: give a file name, e.g. {out / 'reconstruction.ply'}")
-    for option in ("input", "checkpoint"):
-        other = Path(getattr(args, option))
-        if out.exists() and other.exists() and os.path.samefile(out, other):
-            raise UsageError(f"--out {out} is the --{option} file {other}: refusing to write over it "
-                             "(choose another output name)")
-    if out.exists() and not args.overwrite:
-        raise UsageError(f"--out {out} already exists: pass --overwrite to replace it, or choose another name")
-    return out
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """What the user can fix (one line ``error: ...``); anything else is a bug and keeps its traceback. Every input
+    check raises InputError (UsageError among them); the library's missing- and existing-file errors name the path."""
+    from .checkpoints import CheckpointError
+    from .runfolder import RunFolderError
+
+    return InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError
 
 
-def _trained_on(path: Path, cfg) -> str:
-    """The training data's frame: "humans" (facing +Z) for networks trained on anny or FAUST bodies -- known from
-    the data source recorded with the checkpoint (:func:`recorded_data`), or a human template -- else "objects"."""
-    from .checkpoints import load_checkpoint
+def _view(text: str | None) -> tuple[float, float] | None:
+    import math
 
-    spec = recorded_data(load_checkpoint(path))[0] or ""
-    return "humans" if spec.split(":")[0] in ("humans", "faust") or cfg.template_mesh == "human" else "objects"
-
-
-def _points_baseline_output(pred, cfg, args):
-    """(V, F or None, colours, report) from the Points baseline's prediction [N, 3 or 6]."""
-    import numpy as np
-
-    if args.method == "psr":
-        from .poisson import psr_mesh_from_points
-
-        normals = pred[:, 3:] / np.linalg.norm(pred[:, 3:], axis=1, keepdims=True).clip(1e-12)
-        V, F = psr_mesh_from_points(pred[:, :3], normals, augment=True, seed=args.seed)
-        return V, F, None, {"n_vertices": len(V), "n_faces": len(F), "method": "psr"}
-    return pred[:, :3], None, None, {"n_points": len(pred), "note": "Points baseline: a point cloud"}
-
-
-def _atlas_output(model, latent, cfg, args):
-    """(V, F, colours, report): the template's grid carried through the decoder at ``latent``, or its PSR mesh."""
-    from .meshing import patch_colors
-
-    mesh = model.generate_mesh(latent, args.points)
-    V, F, ids = mesh.vertices, mesh.faces, mesh.patch_ids
-    if args.method == "psr":
-        from .poisson import psr_mesh_from_generated
-
-        V, F = psr_mesh_from_generated(V, F, seed=args.seed)
-        return V, F, None, {"n_vertices": len(V), "n_faces": len(F), "method": "psr"}
-    return V, F, patch_colors(ids), {"n_vertices": len(V), "n_faces": len(F), "method": "grid"}
-
-
-def _refine(model, cfg, inp, args):
-    """Test-time refinement of the input's code (and, with --refine-decoder, of a decoder copy) to its points;
-    the Chamfer before and after, to held-out points of the input, goes to stderr and into the report."""
-    from .losses import chamfer_distance
-    from .refine import RefineConfig, refine
-
-    if inp.kind == "image":
-        return _refine_to_image(model, args)
-    if cfg.model == "points" and cfg.predict_normals:
-        raise UsageError("--refine: the Points baseline + normals is not supported (its output is 6-D)")
-    config = RefineConfig(steps=args.refine, what="latent+decoder" if args.refine_decoder else "latent",
-                          seed=args.seed)
-    target = inp.tensor[0]
-    check, on = (inp.held_out, f"{len(inp.held_out)} held-out input points") if inp.held_out is not None else (
-        target, "the input points themselves (too few spare points to hold some out)")
-    result = refine(model, target, config, progress=sys.stderr.isatty())
-    start = refine(model, target, RefineConfig(steps=0, seed=args.seed), progress=False)
-    before, after = (chamfer_distance(r.points()[None].cpu(), check[None]).loss.item() for r in (start, result))
-    print(f"refinement ({config.what}, {config.steps} steps, {result.seconds:.1f} s): Chamfer x1e3 to {on} "
-          f"{before * 1e3:.3f} -> {after * 1e3:.3f}", file=sys.stderr)
-    return result, {"what": config.what, "steps": config.steps, "seconds": round(result.seconds, 2),
-                    "chamfer_before": before, "chamfer_after": after, "measured_on": on}
-
-
-def _refine_to_image(model, args):
-    """--refine on an image: the single-view code refined to the image's silhouette (its alpha channel), seen
-    through the camera of --view or of the rendering_metadata.txt row beside an NN.png render
-    (:func:`atlasnet_lib.refine.refine_to_silhouette`); the 2-D Chamfer to the silhouette before and after goes to
-    stderr and into the report (an image has no 3-D points to measure against)."""
-    import re
-
-    import numpy as np
-    from PIL import Image
-
-    from .data.formats import read_render_view
-    from .refine import RefineConfig, refine_to_silhouette
-
-    if args.refine_decoder:
-        raise UsageError("--refine-decoder: refining to an image moves only the code (one view does not constrain "
-                         "the depth that a decoder copy could bend)")
-    path = Path(args.input)
-    metadata = path.parent / "rendering_metadata.txt"
-    if args.view is not None:
-        try:
-            view = tuple(float(v) for v in args.view.split(","))
-        except ValueError:
-            view = ()
-        if len(view) != 2 or not np.isfinite(view).all():
-            raise UsageError(f"--view {args.view!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25")
-        camera_from = "--view"
-    elif re.fullmatch(r"\d+", path.stem) and metadata.is_file():
-        view = read_render_view(path.parent, int(path.stem))
-        camera_from = f"{metadata} row {int(path.stem)}"
-    else:
-        raise UsageError(f"--refine on an image fits its silhouette seen through its camera: pass --view "
-                         f"AZIMUTH,ELEVATION (degrees, the renders' camera), or keep rendering_metadata.txt beside a "
-                         f"render named like 00.png ({path} has neither)")
-    with Image.open(path) as im:
-        rgba = np.asarray(im.convert("RGBA"))
-    config = RefineConfig(steps=args.refine, seed=args.seed)
+    if text is None:
+        return None
     try:
-        result = refine_to_silhouette(model, rgba, view, config, progress=sys.stderr.isatty())
-    except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    before, after = result.losses[0], result.losses[-1]
-    print(f"refinement (latent, to the silhouette, {config.steps} steps, {result.seconds:.1f} s; camera from "
-          f"{camera_from}): 2-D Chamfer x1e3 to the silhouette {before * 1e3:.3f} -> {after * 1e3:.3f}",
-          file=sys.stderr)
-    return result, {"what": "latent", "fitted": "the image's silhouette", "steps": config.steps,
-                    "seconds": round(result.seconds, 2), "silhouette_before": before, "silhouette_after": after,
-                    "camera": list(view), "camera_from": camera_from}
+        view = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        view = ()
+    if len(view) != 2 or not all(math.isfinite(v) for v in view):
+        raise UsageError(f"--view {text!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25")
+    return view
 
 
-def cmd_reconstruct(args) -> dict:
-    import torch
-
-    from .inputs import read_input
-    from .meshing import check_output_format, save_mesh
-    from .training import load_model
-
+def _reconstruct_options(args) -> dict:
+    """The keyword arguments of ``api.reconstruct`` from the command line."""
     if args.refine_decoder and not args.refine:
         raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
     if args.view is not None and not args.refine:
         raise UsageError("--view is the camera of an image refined with --refine N: without --refine it is unused")
-    out = _output_file(args)
-    checkpoint = _checkpoint_file(args.checkpoint)
-    model, cfg = load_model(checkpoint, args.device)
-    if cfg.model == "points" and args.method == "psr" and not cfg.predict_normals:
-        raise UsageError("--method psr needs normals: this Points baseline predicts positions only")
-    check_output_format(out, mesh=not (cfg.model == "points" and args.method == "grid"))
-    inp = read_input(args.input, "image" if cfg.encoder == "resnet18" else "points", cfg.n_input_points,
-                     cfg.image_size, args.seed, up=args.up, front=args.front, trained_on=_trained_on(checkpoint, cfg))
-    for notice in inp.notices:
-        print(f"notice: {notice}", file=sys.stderr)
-    refined, refinement = _refine(model, cfg, inp, args) if args.refine else (None, None)
-    with torch.no_grad():
-        x = inp.tensor.to(args.device)
-        if cfg.model == "points":
-            pred = model(x)[0] if refined is None else refined.decode()[0]
-            V, F, colors, report = _points_baseline_output(pred.cpu().numpy(), cfg, args)
-        elif refined is None:
-            V, F, colors, report = _atlas_output(model, model.encoder(x), cfg, args)
+    return dict(refine=args.refine or 0, refine_decoder=args.refine_decoder, up=args.up, front=args.front,
+                n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device)
+
+
+def _writes_mesh(model, args) -> bool:
+    """Whether the output has faces: a surface network's does; the Points baseline's only through Poisson (psr)."""
+    return model.has_surface or args.method == "psr"
+
+
+def _destination(path, protected, overwrite: bool, mesh: bool | None) -> Path:
+    """``api.check_destination`` for an ``--out`` option: its refusal names the option."""
+    from .api import check_destination
+
+    try:
+        return check_destination(path, protected, overwrite, mesh)
+    except (InputError, FileExistsError) as exc:
+        raise UsageError(f"--out: {exc}") from None
+
+
+def _check_texture(model, args, suffix: str, instead: str) -> None:
+    """--texture writes a .glb of a mesh: refused at once for another suffix (``instead`` says what to give) or a
+    network that decodes a point cloud."""
+    if not args.texture:
+        return
+    if suffix.lower() != ".glb":
+        raise UsageError(f"--texture writes a textured binary glTF (the texture inside the file): give {instead}, "
+                         f"not {suffix or 'a name without extension'}")
+    if not _writes_mesh(model, args):
+        raise UsageError(f"--texture: this network ({model.kind}) decodes a point cloud, with no faces to texture")
+
+
+def _tell(report: dict, name: str = "") -> None:
+    """What happened to one input, on stderr: the notices, the orientation found, the refinement before -> after."""
+    prefix = f"{name}: " if name else ""
+    for notice in report.get("notices", []):
+        print(f"notice: {prefix}{notice}", file=sys.stderr)
+    frame = report.get("frame") or {}
+    if frame.get("how") == "auto":
+        print(f"{prefix}orientation (--up auto, {frame.get('seconds', 0):.1f} s): up {frame['up']}, front "
+              f"{frame['front']}", file=sys.stderr)
+    if "refinement" in report:
+        print(f"{prefix}{_refinement_line(report)}", file=sys.stderr)
+
+
+def _refinement_line(report: dict) -> str:
+    r = report["refinement"]
+    if "silhouette_before" in r:
+        return (f"refinement ({r['what']}, to the silhouette, {r['steps']} steps, {r['seconds']:.1f} s; camera from "
+                f"{r['camera_from']}): 2-D Chamfer x1e3 to the silhouette {r['silhouette_before'] * 1e3:.3f} -> "
+                f"{r['silhouette_after'] * 1e3:.3f}")
+    if "chamfer_x1e3_before" in r:
+        return (f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to "
+                f"{report['measured_on']} {r['chamfer_x1e3_before']:.3f} -> {r['chamfer_x1e3_after']:.3f}")
+    return (f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to the input points "
+            f"{r['loss_before'] * 1e3:.3f} -> {r['loss_after'] * 1e3:.3f}")
+
+
+def _write(result, out: Path, args) -> dict:
+    """Save ``result`` (textured with ``--texture``) at ``out``; the report of what was written."""
+    from . import api
+
+    report = {"output": None, **result.report}
+    if args.texture:
+        textured = api.texture(result, args.texture)
+        d = textured.distortion
+        report["texture"] = {"method": args.texture, "distortion": {"E_a": d.E_a, "E_s": d.E_s, "E_d": d.E_d}}
+        path = textured.save(out, overwrite=args.overwrite)
+    else:
+        path = result.save(out, overwrite=args.overwrite)
+        if result.faces is not None and out.suffix.lower() in (".xyz", ".npy"):
+            report["note"] = f"{out.suffix} holds points: the mesh's {len(result.vertices)} vertices, without faces"
+    report["output"] = str(path)
+    return report
+
+
+def cmd_reconstruct(args):
+    from . import api
+
+    options = _reconstruct_options(args)
+    if Path(args.input).is_dir():
+        return _reconstruct_folder(args, options)
+    if args.format is not None:
+        raise UsageError("--format names the outputs' suffix with --input DIR; for one file, --out's suffix says it")
+    model = api.load(args.checkpoint, args.device)
+    _check_texture(model, args, Path(args.out).suffix, f"--out {Path(args.out).with_suffix('.glb')}")
+    out = _destination(args.out, (args.input, args.checkpoint), args.overwrite, _writes_mesh(model, args))
+    result = api.reconstruct(model, args.input, **options)
+    _tell(result.report)
+    return _write(result, out, args)
+
+
+def _readable_suffixes(model) -> set[str]:
+    from .inputs import CLOUD_SUFFIXES, IMAGE_SUFFIXES, MESH_SUFFIXES
+
+    return set(IMAGE_SUFFIXES) if model.reads_images else set(MESH_SUFFIXES) | set(CLOUD_SUFFIXES)
+
+
+def _output_folder(args, folder: Path) -> Path:
+    from .meshing import MESH_FORMATS, POINT_FORMATS
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file: with --input DIR (a folder), --out is the folder of the outputs")
+    if not out.exists() and out.suffix.lower() in set(MESH_FORMATS) | set(POINT_FORMATS):
+        raise UsageError(f"--input {folder} is a folder: --out names the folder of the outputs (one per input), not "
+                         f"a file like {out.name}")
+    if out.exists() and os.path.samefile(out, folder):
+        raise UsageError(f"--out {out} is the --input folder: give another folder, so no output lands among the "
+                         "inputs")
+    return out
+
+
+def _output_suffix(model, args) -> str:
+    from .meshing import check_output_format
+
+    suffix = "." + (args.format or ("glb" if args.texture else "ply")).lstrip(".").lower()
+    _check_texture(model, args, suffix, "--format glb")
+    try:
+        check_output_format(f"x{suffix}", mesh=_writes_mesh(model, args))
+    except InputError as exc:
+        raise UsageError(f"--format {args.format}: {str(exc).split('; ', 1)[-1]}") from None
+    return suffix
+
+
+def _reconstruct_folder(args, options: dict) -> Outcome:
+    """``reconstruct --input DIR --out DIR``: one output per file the network reads (same stem), one line each; a
+    file that cannot be done is reported and skipped, the others go on; the exit code says whether any failed."""
+    from . import api
+    from .data.paths import atomic_write
+
+    folder = Path(args.input)
+    out = _output_folder(args, folder)
+    model = api.load(args.checkpoint, args.device)
+    suffix = _output_suffix(model, args)
+    readable = _readable_suffixes(model)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    inputs = [p for p in files if p.suffix.lower() in readable]
+    if not inputs:
+        raise UsageError(f"--input {folder}: no file that {model.kind} reads (accepted: "
+                         f"{', '.join(sorted(readable))})")
+    report_path = _destination(out / REPORT_FILE, (), args.overwrite, None)
+    protected = (*inputs, Path(args.checkpoint))
+    user_errors = _user_errors()
+    entries, first_of = [], {}
+    for src in inputs:
+        target = out / (src.stem + suffix)
+        entry = {"input": str(src), "output": str(target)}
+        try:
+            if target.name in first_of:
+                raise UsageError(f"{target} is also the output of {first_of[target.name]}: rename one of the two")
+            first_of[target.name] = src.name
+            api.check_destination(target, protected, args.overwrite, mesh=None)
+            result = api.reconstruct(model, src, **options)
+            entry = {"input": str(src), **_write(result, target, args)}
+        except user_errors as exc:
+            message = str(exc) if str(src) in str(exc) else f"{src}: {exc}"
+            entry["error"] = message
+            print(f"error: {message}", file=sys.stderr)
         else:
-            V, F, colors, report = _atlas_output(refined.model, refined.latent, cfg, args)
-    if refinement is not None:
-        report["refinement"] = refinement
-    # the output goes back to the input's frame (and units), so it overlays the input
-    save_mesh(out, inp.to_file_frame(V), F, colors, overwrite=args.overwrite)
-    if F is not None and out.suffix.lower() in (".xyz", ".npy"):
-        report["note"] = f"{out.suffix} holds points: the mesh's {len(V)} vertices, without its faces"
-    if args.up or args.front:
-        report["input_frame"] = {"up": args.up or "y", "front": args.front}
-    return {"output": str(out), **report}
+            print(_file_line(src, entry), flush=True)
+        entries.append(entry)
+    failed = sum("error" in e for e in entries)
+    summary = {"input": str(folder), "output": str(out), "checkpoint": args.checkpoint, "network": model.kind,
+               "options": {k: v for k, v in options.items() if k != "device"}, "texture": args.texture,
+               "written": len(entries) - failed, "failed": failed,
+               "not_read": [p.name for p in files if p.suffix.lower() not in readable], "files": entries}
+    text = json.dumps(summary, indent=1, default=str)
+    atomic_write(report_path, lambda tmp: Path(tmp).write_text(text + "\n"), overwrite=args.overwrite)
+    brief = {k: summary[k] for k in ("input", "output", "written", "failed", "not_read")}
+    return Outcome({**brief, "report": str(report_path)}, EXIT_USAGE if failed else 0)
+
+
+def _file_line(src: Path, entry: dict) -> str:
+    """One file of a folder, done: where it went and what it measured."""
+    parts = [f"{entry['n_vertices']:,} vertices"]
+    if entry.get("n_faces"):
+        parts.append(f"{entry['n_faces']:,} faces")
+    if "chamfer_x1e3" in entry:
+        parts.append(f"Chamfer x1e3 {entry['chamfer_x1e3']:.3f}")
+    if "refinement" in entry:
+        r = entry["refinement"]
+        before, after = (("chamfer_x1e3_before", "chamfer_x1e3_after") if "chamfer_x1e3_before" in r
+                         else ("silhouette_before", "silhouette_after") if "silhouette_before" in r
+                         else ("loss_before", "loss_after"))
+        scale = 1 if before.startswith("chamfer_x1e3") else 1e3
+        parts.append(f"refined {r[before] * scale:.3f} -> {r[after] * scale:.3f}")
+    if entry.get("frame", {}).get("how") == "auto":
+        parts.append(f"up {entry['frame']['up']}, front {entry['frame']['front']}")
+    if entry.get("notices"):
+        parts.append(f"{len(entry['notices'])} notice{'s' * (len(entry['notices']) > 1)} in {REPORT_FILE}")
+    parts.append(f"{entry['seconds']:.1f} s")
+    return f"{src.name} -> {entry['output']}: {', '.join(parts)}"
+
+
+def cmd_correspond(args) -> dict:
+    """Points of A carried onto B through the atlas, written as OUT/map.npz, OUT/a.ply, OUT/b.ply."""
+    from . import api
+
+    if args.refine_decoder and not args.refine:
+        raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file: correspond writes a folder ({', '.join(CORRESPOND_FILES)})")
+    protected = (args.a, args.b, args.checkpoint)
+    for name in CORRESPOND_FILES:
+        _destination(out / name, protected, args.overwrite, True if name.endswith(".ply") else None)
+    model = api.load(args.checkpoint, args.device)
+    found = api.correspond(model, args.a, args.b, refine=args.refine or 0, refine_decoder=args.refine_decoder,
+                           up=args.up, front=args.front, n_points=args.points, seed=args.seed, device=args.device)
+    for name, shape in (("A", found.a), ("B", found.b)):
+        _tell(shape.report, name)
+    files = found.save(out, overwrite=args.overwrite)
+    return {"output": str(out), "files": {k: str(v) for k, v in files.items()}, **found.report}
 
 
 def cmd_reproduce(args) -> dict:
@@ -409,7 +436,10 @@ def _positive(kind):
 
 AXIS_CHOICES = ["x", "y", "z", "-x", "-y", "-z"]
 RECONSTRUCT_DESCRIPTION = """\
-Encode one file with a trained network and write its reconstruction, in the input's own frame and units.
+Encode one file with a trained network and write its reconstruction, in the input's own frame and units
+(atlasnet_lib.reconstruct; its report is printed as JSON). With --input DIR --out DIR: every file of the folder
+the network reads, one output each (same name, --format's suffix), one line each, and DIR/report.json; a file
+that fails is reported and skipped, and the exit code is 2 if any failed.
 
 Input frame: the networks were trained with +Y up and the front towards -Z (the objects, ShapeNet's convention)
 or +Z (the human bodies, FAUST's). For an input in another frame, say which of its axes points up (--up) and
@@ -417,6 +447,7 @@ which way it faces (--front), e.g. --up z --front -y for a Z-up file facing -Y (
 it): the input is rotated into the networks' frame before encoding and the output rotated back, so it overlays
 the input. --up alone turns the given axis to +Y by the smallest rotation. Without them nothing is rotated; when
 the input looks clearly not Y-up (its vertical spread below any training shape's) a notice: line suggests --up.
+--up auto finds the frame itself: of the 24 axis-aligned rotations, the one whose reconstruction fits best.
 """
 
 
@@ -460,22 +491,31 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--device", default="cpu")
 
-    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file",
+    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file, or from "
+                                           "every such file of a folder",
                        description=RECONSTRUCT_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("--checkpoint", required=True)
-    r.add_argument("--input", required=True)
+    r.add_argument("--input", required=True, help="a file, or a folder: each file the network reads (meshes and "
+                                                  "point clouds, or images for a single-view network)")
     r.add_argument("--out", required=True, help="output file, new unless --overwrite: a mesh (.ply, .obj, .glb, "
-                                                ".off, .stl) or points (.xyz, .npy: the vertices)")
-    r.add_argument("--overwrite", action="store_true", help="replace --out if it exists (never the input or the "
-                                                            "checkpoint); the file is replaced whole, atomically")
-    r.add_argument("--up", choices=AXIS_CHOICES, default=None,
-                   help="the input's up axis (default y: the networks expect +Y up)")
+                                                ".off, .stl) or points (.xyz, .npy: the vertices); with --input DIR "
+                                                f"a folder (not the input's): one file per input and {REPORT_FILE}")
+    r.add_argument("--format", default=None, metavar="SUFFIX",
+                   help="with --input DIR: the outputs' suffix, e.g. obj (default: ply, glb with --texture)")
+    r.add_argument("--overwrite", action="store_true", help="replace existing outputs (never the input or the "
+                                                            "checkpoint); each file is replaced whole, atomically")
+    r.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None,
+                   help="the input's up axis (default y: the networks expect +Y up); auto: search the 24 "
+                        "axis-aligned rotations for the one the network fits best")
     r.add_argument("--front", choices=AXIS_CHOICES, default=None,
                    help="the way the input faces (default: the networks' front, -z for objects, z for humans)")
     r.add_argument("--points", type=_positive(int), default=22_500, help="vertices of the output mesh")
     r.add_argument("--method", default="grid", choices=["grid", "psr"],
                    help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
                         "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
+    r.add_argument("--texture", default=None, choices=["slim", "xatlas"],
+                   help="write a textured .glb: slim keeps the patches as charts (SLIM, one per patch), xatlas cuts "
+                        "the mesh anew")
     r.add_argument("--refine", type=_positive(int), default=None, metavar="N",
                    help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
                         "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points. "
@@ -488,6 +528,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)")
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
+
+    c = sub.add_parser("correspond", help="points of shape A carried onto shape B through the atlas: OUT/map.npz, "
+                                          "OUT/a.ply, OUT/b.ply (coloured alike)")
+    c.add_argument("a", help="mesh or point cloud file")
+    c.add_argument("b", help="mesh or point cloud file")
+    c.add_argument("--checkpoint", required=True, help="an auto-encoder with a surface (AtlasNet)")
+    c.add_argument("--out", required=True, help="output folder (its three files new unless --overwrite)")
+    c.add_argument("--overwrite", action="store_true")
+    c.add_argument("--refine", type=_positive(int), default=None, metavar="N",
+                   help="fit each shape's code in N steps first: the map follows the shapes more closely")
+    c.add_argument("--refine-decoder", action="store_true", help="with --refine: a decoder copy too")
+    c.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None, help="both inputs' up axis, or auto")
+    c.add_argument("--front", choices=AXIS_CHOICES, default=None)
+    c.add_argument("--points", type=_positive(int), default=10_000,
+                   help="vertices of the two reconstructions the map goes through")
+    c.add_argument("--device", default="cpu")
+    c.add_argument("--seed", type=int, default=0)
 
     rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
     rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
@@ -532,8 +589,8 @@ def cmd_notebooks(args) -> dict:
     return summary
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "demo": cmd_demo,
-            "reproduce": cmd_reproduce, "notebooks": cmd_notebooks}
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct,
+            "correspond": cmd_correspond, "demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks}
 
 
 def _attach_axis_values(argv: list[str]) -> list[str]:
@@ -550,20 +607,20 @@ def _attach_axis_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .checkpoints import CheckpointError
     from .notebook.repo import use_checkout_defaults
-    from .runfolder import RunFolderError
 
     use_checkout_defaults()  # run from a clone: its data and cache folders unless $ATLASNET_DATA/CACHE say otherwise
     args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         result = COMMANDS[args.command](args)
-    # Only what the user can fix is a usage error: every input check raises InputError (UsageError among them), and
-    # the library's missing-file / existing-file errors name the path. Anything else -- a plain ValueError included,
+    # Only what the user can fix is a usage error (see _user_errors). Anything else -- a plain ValueError included,
     # or a notebook of the sequence failing -- propagates with its traceback (exit code 1).
-    except (InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError) as exc:
+    except _user_errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    code = 0
+    if isinstance(result, Outcome):
+        result, code = result.report, result.exit_code
     if result is not None:
         print(json.dumps(result, default=str))
-    return 0
+    return code

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atlasnet_lib.cli import open_dataset
+from atlasnet_lib.data import open_dataset
 from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
 from atlasnet_lib.notebook.repo import use_checkout_defaults
 from atlasnet_lib.training import evaluate, load_model, recalibrate_batch_norm

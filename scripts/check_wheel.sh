@@ -6,7 +6,10 @@
 # 2. makes a fresh venv in a temporary folder that sees .venv's installed dependencies (a .pth line naming .venv's
 #    site-packages: its packages, not its .pth files, so the clone's editable install stays invisible) and installs
 #    the wheel there without dependencies;
-# 3. runs a copy of tests/ from a folder outside the clone, so only the wheel can be imported. The tests that need
+# 3. runs the public API end to end there, outside the clone: an.pretrained("ae_25patches", root=<clone>/
+#    checkpoints/laptop), an.reconstruct of a Z-up file with refine= and with up="auto", save, and checks that each
+#    saved mesh is in the file's own frame (its bounding box overlaps the input's) and that save refuses to overwrite;
+# 4. runs a copy of tests/ from a folder outside the clone, so only the wheel can be imported. The tests that need
 #    the clone (marker "checkout": notebooks, checkpoints/laptop, benchmarks, scripts) are skipped with that reason;
 #    the data come from $ATLASNET_DATA / $ATLASNET_CACHE (default: the clone's, as a user points at their own).
 set -euo pipefail
@@ -53,6 +56,45 @@ from atlasnet_lib.notebook.repo import in_checkout
 assert atlasnet_lib.__file__.startswith(sys.argv[1] + "/venv/"), atlasnet_lib.__file__
 assert not in_checkout()
 print(f"atlasnet_lib imported from {atlasnet_lib.__file__}")
+EOF
+# 3. the public API from the wheel (see the top)
+OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" "$PY" - "$CLONE/checkpoints/laptop" "$WORK/api" <<'EOF'
+import sys
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import atlasnet_lib as an
+
+checkpoints, folder = Path(sys.argv[1]), Path(sys.argv[2])
+folder.mkdir()
+model = an.pretrained("ae_25patches", root=checkpoints)  # as a user points at their copy of the networks
+z_up = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])  # a box lying as a Z-up exporter writes it
+src = folder / "box.obj"
+trimesh.creation.box(extents=[2.0, 1.0, 0.6]).apply_transform(z_up).apply_translation([10, 0, 5]).export(src)
+lo, hi = trimesh.load(src, force="mesh").bounds
+
+
+def check_in_file_frame(path):
+    a, b = trimesh.load(path, force="mesh", process=False).bounds
+    assert np.all(a < hi) and np.all(lo < b), f"{path}: {a}..{b} does not overlap the input's {lo}..{hi}"
+
+
+refined = an.reconstruct(model, src, refine=10, n_points=2500)
+check_in_file_frame(refined.save(folder / "refined.ply"))
+r = refined.report["refinement"]
+assert r["chamfer_x1e3_after"] < r["chamfer_x1e3_before"], r
+try:
+    refined.save(folder / "refined.ply")
+    raise AssertionError("save wrote over an existing file")
+except FileExistsError:
+    pass
+found = an.reconstruct(model, src, up="auto", n_points=2500)
+check_in_file_frame(found.save(folder / "auto.ply"))
+assert found.report["frame"]["how"] == "auto" and found.report["frame"]["up"] in ("z", "-z"), found.report["frame"]
+print(f"API from the wheel: {model.name}, refined Chamfer x1e3 {r['chamfer_x1e3_before']:.2f} -> "
+      f"{r['chamfer_x1e3_after']:.2f}; up='auto' found up {found.report['frame']['up']}; outputs in the file's frame")
 EOF
 OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" "$PY" -m pytest -q -ra -p no:cacheprovider "${@:-tests}"
 echo "wheel check passed in $(( (SECONDS - started) / 60 )) min $(( (SECONDS - started) % 60 )) s"

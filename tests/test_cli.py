@@ -99,7 +99,7 @@ def test_evaluate_names_the_recorded_data_when_it_is_gone(mesh_folder, tmp_path)
 
 
 def test_recorded_data_reads_the_spec_or_the_recorded_command():
-    from atlasnet_lib.cli import recorded_data
+    from atlasnet_lib.api import recorded_data
 
     command = ("python -m atlasnet_lib train --preset laptop --data objects --seed 0 --out runs/x "
                "--decoder-from ckpt.pt --categories airplane,car")
@@ -221,7 +221,7 @@ def test_cli_reconstruct_refines_an_image_to_its_silhouette_with_the_renders_cam
                              tmp_path / "b.obj", "--refine", 3, "--view", "120,28"))["refinement"]["camera"] == [
         120.0, 28.0]
     Image.fromarray(images[1][..., :3]).save(tmp_path / "opaque.png")
-    for extra, message in [(["--input", tmp_path / "box.png"], "pass --view AZIMUTH,ELEVATION"),
+    for extra, message in [(["--input", tmp_path / "box.png"], "give view=(AZIMUTH, ELEVATION)"),
                            (["--input", tmp_path / "box.png", "--view", "north"], "expected AZIMUTH,ELEVATION"),
                            (["--input", tmp_path / "opaque.png", "--view", "0,25"], "marks every pixel"),
                            (["--input", renders / "00.png", "--refine-decoder"], "moves only the code")]:

@@ -126,7 +126,7 @@ def test_augmentation_is_off_by_default_and_changes_points_when_on(data_caches):
 
 
 def test_training_items_leave_out_what_the_network_does_not_read_with_the_same_points(data_caches):
-    from atlasnet_lib.cli import open_dataset
+    from atlasnet_lib.data import open_dataset
     from atlasnet_lib.config import preset
 
     aug = dict(anisotropic_scaling=True, random_flips=True, random_warp=0.05, shape_mixing=0.5)

@@ -90,14 +90,14 @@ def test_reconstruct_refuses_out_that_is_the_input_even_with_overwrite(capsys, a
     link.symlink_to(cow)
     for out in (cow, link, cow.parent / ".." / cow.parent.name / cow.name):
         code, _, err = reconstruct(capsys, atlas_ckpt, cow, out, "--overwrite")
-        assert code == 2 and "is the --input file" in err and len(err.strip().splitlines()) == 1
+        assert code == 2 and "is the input or checkpoint file" in err and len(err.strip().splitlines()) == 1
     assert cow.read_bytes() == before and temp_files(cow.parent) == []
 
 
 def test_reconstruct_refuses_out_that_is_the_checkpoint(capsys, atlas_ckpt, cow):
     before = atlas_ckpt.read_bytes()
     code, _, err = reconstruct(capsys, atlas_ckpt, cow, atlas_ckpt, "--overwrite")
-    assert code == 2 and "is the --checkpoint file" in err
+    assert code == 2 and f"--out: {atlas_ckpt} is the input or checkpoint file" in err
     assert atlas_ckpt.read_bytes() == before
 
 
@@ -134,10 +134,12 @@ def test_reconstruct_crash_while_writing_leaves_the_old_file_whole_and_no_temp(c
 def test_reconstruct_names_a_folder_given_as_input_out_or_checkpoint(capsys, atlas_ckpt, cow, tmp_path):
     folder = tmp_path / "shapes"
     folder.mkdir()
-    code, _, err = reconstruct(capsys, atlas_ckpt, folder, tmp_path / "o.ply")
-    assert code == 2 and f"{folder}: is a folder, not a file" in err and "does not exist" not in err
+    code, _, err = reconstruct(capsys, atlas_ckpt, folder, tmp_path / "o.ply")  # a folder's outputs go to a folder
+    assert code == 2 and f"--input {folder} is a folder: --out names the folder of the outputs" in err
+    code, _, err = reconstruct(capsys, atlas_ckpt, folder, tmp_path / "outputs")
+    assert code == 2 and f"--input {folder}: no file that" in err and not (tmp_path / "outputs").exists()
     code, _, err = reconstruct(capsys, atlas_ckpt, cow, folder)
-    assert code == 2 and f"--out {folder} is a folder" in err
+    assert code == 2 and f"--out: {folder} is a folder" in err
     code, _, err = reconstruct(capsys, atlas_ckpt.parent, cow, tmp_path / "o.ply")
     assert code == 2 and "is a folder, not a checkpoint file" in err and str(atlas_ckpt) in err
     assert not (tmp_path / "o.ply").exists()
@@ -183,7 +185,7 @@ def test_up_and_front_rotate_the_input_in_and_the_output_back_onto_it(capsys, at
     code, out, err = reconstruct(capsys, atlas_ckpt, tmp_path / "blender.npy", tmp_path / "b.ply",
                                  "--up", "z", "--front", "-y")
     assert code == 0, err
-    assert json.loads(out)["input_frame"] == {"up": "z", "front": "-y"}
+    assert json.loads(out)["frame"] == {"up": "z", "front": "-y", "how": "given"}
     a = trimesh.load(tmp_path / "a.ply", process=False).vertices
     b = trimesh.load(tmp_path / "b.ply", process=False).vertices
     np.testing.assert_allclose(b @ R.T, a, atol=1e-4)  # the same reconstruction, in the file's own frame
