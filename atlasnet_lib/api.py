@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import checkout
 from .checks import InputError
 from .checkpoints import CheckpointError
 from .models import ShapeNetwork, check_network
@@ -51,14 +52,13 @@ def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
     """Where :func:`pretrained` looks: ``root``, else ``$ATLASNET_CHECKPOINTS``, else the clone's
     ``checkpoints/laptop`` (when the library is imported from a clone of the project). A folder that does not exist
     is an error that says where it looked and how to get the files."""
-    from .notebook.repo import LAPTOP_DIR, in_checkout
 
     if root is not None:
         folder, how = Path(root), "root="
     elif os.environ.get(CHECKPOINTS_ENV):
         folder, how = Path(os.environ[CHECKPOINTS_ENV]), f"${CHECKPOINTS_ENV}"
-    elif in_checkout():
-        folder, how = LAPTOP_DIR, "the clone's checkpoints/laptop"
+    elif checkout.in_checkout():
+        folder, how = checkout.LAPTOP_DIR, "the clone's checkpoints/laptop"
     else:
         raise FileNotFoundError(f"no checkpoint folder: pass root=DIR or set ${CHECKPOINTS_ENV} to the folder of the "
                                 "<name>.pt files (the project's clone has them under checkpoints/laptop)")

@@ -405,7 +405,7 @@ def cmd_reproduce(args) -> dict:
     from .reproduce import reproduce
 
     if args.checkpoints is None:
-        from .notebook.repo import LAPTOP_DIR, in_checkout
+        from .checkout import LAPTOP_DIR, in_checkout
 
         if not in_checkout():
             raise UsageError("reproduce: give --checkpoints DIR (the default, checkpoints/laptop, is a folder of a "
@@ -607,9 +607,6 @@ def _attach_axis_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .notebook.repo import use_checkout_defaults
-
-    use_checkout_defaults()  # run from a clone: its data and cache folders unless $ATLASNET_DATA/CACHE say otherwise
     args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         result = COMMANDS[args.command](args)

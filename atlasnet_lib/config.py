@@ -4,49 +4,27 @@
                 tanh output, 2500 training points, Adam lr 1e-3 for 150 epochs (steps at 120, 140, 145).
 ``official`` -- the official code's current master: the latent is added after the first layer, 1024-512-512-512-3,
                 no output tanh (same sizes of input, output and latent as the paper).
-``laptop``   -- what trains well on 2 CPU cores, chosen by the recipe study (``benchmarks/recipe.py``, its rows and
-                curves in ``benchmarks/recipe.json`` / ``recipe.png``; Chamfer x 10^3, 2,500 regular-grid points):
+``laptop``   -- what trains well on 2 CPU cores, chosen by the recipe study (``benchmarks/recipe.py``; the study and
+                every figure behind each choice: ``docs/recipe.md``):
 
-  * the network: latent 256 added after layer 1 of 256-128-128-3 patch MLPs (1.5 M parameters for 25 patches,
-    5.7 MB), a quarter-width ResNet-18 on 128-pixel renders for single view;
-  * **no batch-norm in the decoder**: over-fitting 8 shapes for 1,500 steps reaches 1.79 without it against 3.30
-    with it (the paper's decoder); the batch statistics of 8 shapes x 40 points per patch are noise;
-  * **batch-norm in the encoder**: on the whole 98-shape training split it is the regulariser that matters
-    (3,000 steps: test 5.17 with it, 6.00 without; without it the 8 shapes over-fit further, 0.79);
-  * **bf16 autocast** for the MLPs (AMX: the step takes ~55 % of the float32 time), with the output layer, the
-    Chamfer loss and every metric in float32 -- same fit as float32 (8 shapes: 3.28 vs 3.30);
-  * **batch 8 x 1,000 points** per step: per CPU-minute this beats batch 16 (3,000 steps: test 5.93 at 6.6 CPU-min
-    for batch 16, 6.00 at 3.5 for batch 8), and a run is **8,000 optimiser steps** (about 650 passes over the CC0
-    training split -- schedule by steps, not epochs, so a small dataset gets many passes), Adam 1e-3 with 100
-    warm-up steps and a cosine decay to 1e-5;
-  * weight decay hurts (1e-5: test 6.50 vs 6.00); the official augmentations (``anisotropic_scaling``,
-    ``random_flips``) help the 98 objects (5.40 and 5.47 vs 6.00) and are switched on for them by the checkpoint
-    commands (scripts/train_checkpoints.py), not here: the 2,250 anny bodies need none, single view cannot use them.
-    Two augmentations of ours do the same for the objects at 8,000 steps (test 4.54 with the official ones alone):
-    a smooth random warp (``random_warp=0.05``: 4.29) and same-category shape mixing (``shape_mixing=0.5``: 4.36).
-    The gap they attack is the encoder's: refining a test shape's latent code alone, through the same decoder,
-    brings 4.6 down to 2.0 (benchmarks/refine.py), so the decoder can draw the test shapes; the encoder, trained on
-    98 shapes, does not find their codes. More training shapes -- even synthetic ones -- are the lever. With them
-    the test curve falls for longer: the batch-norm recipe's 25 patches measured test 4.08 at 12,000 steps and
-    3.87 at 18,000 (~24 CPU-minutes; ae_25patches_bn).
-  * single view (scripts/train_checkpoints.py) adds, to the renders' augmentation (``image_augmentation``), 16
-    warped and 16 mixed variants of each training shape with their own renders (``warped_renders=16``,
-    ``mixed_renders=16``): through the frozen decoder of ae_25patches_bn, test 8.10 with both kinds,
-    9.44 with the warped ones alone (seed 1 of the same command: 9.18 -- on 26 test shapes two seeds land ~1 apart).
-    Ten runs of that command over seeds, CPUs and decoders measured 7.97 to 10.43 (benchmarks/svr_spread.py): six
-    test shapes whose single view misleads the encoder carry 47 % of the mean. A decoder trained with noise on its
-    codes (3 seeds: mean 9.04 against 9.40), noise on the image encoder's code (8.81), the codes of three encoders
-    averaged (8.2-8.8) and test-time augmentation (+-0.2) all stay inside that spread.
-  * the preset keeps the official batch-norm in the PointNet's two FC layers (``encoder_fc_norm="batch"``), and
-    the Points baseline keeps it (layer norm there: test 5.82 against 4.99 at 18,000 steps). The AtlasNet object
-    auto-encoders' checkpoint commands override three fields: those FC layers see one vector per shape, so their
-    batch statistics come from 8 shapes, and layer norm there helps (``encoder_fc_norm="layer"``; 18,000 steps:
-    test 3.70, train 2.37 against 3.87 / 2.71); 500 points a step (``train_points=500``) cost ~55 % of 1,000, so
-    29,000 steps fit in 30 CPU-minutes; and shape mixing only for the first 62.5 % of the steps
-    (``mixing_until=0.625``) lets the last epochs fit the real shapes. 25 patches: test 3.43, train 1.97 in 27
-    CPU-minutes (mixing throughout: 3.52 / 2.10; never: 3.93 / 1.80). Single view through that decoder measured
-    9.74 on the AMD host, where the batch-norm decoder's shipped command measured 9.78 (8.10 on the Intel host it
-    was trained on): the seed and the CPU move single view's figure more than the decoder does.
+  * the official layout at a quarter of its width -- latent 256 added after layer 1 of 256-128-128-3 patch MLPs
+    (1.4 M parameters for 25 patches), a quarter-width ResNet-18 on 128-pixel renders, the Points baseline's FC
+    layers 256-256-96 -- small enough to train on 2 CPU cores;
+  * no batch-norm in the decoder (``batch_norm=False``): the statistics of 8 shapes x 40 points per patch are noise,
+    and without them the network fits its training shapes much further;
+  * batch-norm in the PointNet encoder (``encoder_batch_norm=True``): on the whole training split it is the
+    regulariser that narrows the train/test gap;
+  * bf16 autocast (``precision="bf16"``) for the networks, with the output layer, the Chamfer loss and every metric
+    in float32: the same fit as float32 at a cheaper step on CPUs with bf16 matrix units;
+  * batch 8 x 1,000 points (``batch_size=8``, ``train_points=1000``): more steps per CPU-minute, which pays more than
+    a larger batch;
+  * 8,000 optimiser steps (``steps``) with 100 warm-up steps and a cosine decay to 1e-5: scheduled by steps, not
+    epochs, so a small dataset gets many passes (``epochs`` / ``lr_steps`` apply only to a run that asks for epochs).
+
+Augmentation is off in the preset: the object checkpoints switch on the official augmentations and two of ours
+(``random_warp``, ``shape_mixing``), the single-view ones augment renders and add warped and mixed variants
+(``image_augmentation``, ``warped_renders``, ``mixed_renders``), and the 2,250 anny bodies need none -- each command,
+with the reason for each of its settings, is in ``scripts/train_checkpoints.py``.
 """
 
 from __future__ import annotations
@@ -117,14 +95,13 @@ class AtlasNetConfig:
     variant_share: float = 0.5  # the fraction of training items that are one of those variants (the rest: real)
     # After the last step, re-estimate every trained batch-norm's statistics as plain means over this many training
     # batches at the final weights ("precise BN"); 0 keeps the running averages. With batch 8 the running averages
-    # (momentum 0.1) remember ~10 batches, noise that shows at test time (a 20,000-step reference human: test CD
-    # 8.57 x10^4 with the running averages, 7.98 re-estimated over 300 batches).
+    # (momentum 0.1) remember ~10 batches, noise that shows at test time (the one-patch humans use 300: docs/recipe.md).
     bn_recalibration: int = 0
     # Single view from an auto-encoder (decoder_from): "chamfer" trains the image encoder through the frozen decoder
     # (the paper's "Implementation details"); "latent" regresses the auto-encoder's own code of each
     # training shape (its PointNet, frozen) by mean squared error, so the image codes aim at the auto-encoder's
-    # latent manifold. Measured on the CC0 objects (8,000 steps): test CD 13.39 x10^3 against 13.51 for "chamfer",
-    # no real difference -- the 98 training shapes, not the loss, limit single view here (benchmarks/recipe.py).
+    # latent manifold. On the CC0 objects it does no better than "chamfer": the 98 training shapes, not the loss,
+    # limit single view here (docs/recipe.md).
     svr_loss: str = "chamfer"
     seed: int = 0
 
@@ -260,7 +237,7 @@ PRESETS: dict[str, AtlasNetConfig] = {
     "paper": AtlasNetConfig(),
     "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512),
                                output_activation="none"),
-    # Chosen by the recipe study (benchmarks/recipe.py, recipe.png): see the module docstring.
+    # Chosen by the recipe study (docs/recipe.md): see the module docstring.
     "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
                              output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
                              image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=True,

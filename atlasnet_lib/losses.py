@@ -64,8 +64,8 @@ _THREADED_QUERY = 4096
 def _query_workers(workers: int | None, n_queries: int) -> int:
     """cKDTree's ``workers``: as given, or (None) torch's thread count -- so a process limited to one thread (the
     notebook kernels of the main job, two single-thread training runs sharing 2 cores) does not start a thread per
-    core for every query: measured on 2 shared cores, a single shape's Chamfer costs ~25 % more CPU with them and
-    no less wall time; a free machine's large batches still get every core."""
+    core for every query: on 2 shared cores, a single shape's Chamfer costs ~25 % more CPU with them and no less
+    wall time; a free machine's large batches still get every core."""
     if workers is not None:
         return workers
     return 1 if n_queries < _THREADED_QUERY else torch.get_num_threads()

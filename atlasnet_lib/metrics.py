@@ -108,10 +108,10 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     squared) distances, in the meshes' units; Tables 1-2 print 10 x ``mean``.
 
     The samples are drawn here (trimesh, seeded); each one's distance to the other mesh is libigl's exact
-    point-to-triangle distance in float64 (``igl.point_mesh_squared_distance``, an AABB tree). pymeshlab's
-    ``get_hausdorff_distance``, used before, overestimated the distance to the 25-patch grid meshes (shape 0 of the
-    test split: 0.019615 against 0.019589, which libigl and trimesh's independent ``closest_point`` agree on), needed
-    care not to sample only vertices nor drop far samples, and took 2x as long per human body.
+    point-to-triangle distance in float64 (``igl.point_mesh_squared_distance``, an AABB tree). Not pymeshlab's
+    ``get_hausdorff_distance``: it overestimates the distance to the 25-patch grid meshes (shape 0 of the test
+    split: 0.019615 against 0.019589, which libigl and trimesh's independent ``closest_point`` agree on), needs
+    care not to sample only vertices nor drop far samples, and takes 2x as long per human body.
     """
     import igl
     import trimesh
@@ -175,8 +175,8 @@ def icp_similarity(source_points, target_points, initial: np.ndarray | None = No
     ``symmetric=True`` (default) pairs every source point with its nearest target point *and* every target point
     with its nearest source point, so each step decreases the symmetric Chamfer distance that is measured next.
     Classic one-way pairing (``symmetric=False``, as trimesh.registration.icp) lets the scale collapse: shrinking the
-    source onto part of the target lowers the one-way cost (measured on tests' skewed cloud: a known scale
-    1/1.3 = 0.77 came out 0.53).
+    source onto part of the target lowers the one-way cost (on the tests' skewed cloud a known scale of
+    1/1.3 = 0.77 comes out 0.53).
     Like any ICP it is local; ``initial`` (4x4) can supply a rough pose. Stops when the mean squared pair distance
     improves by less than ``tolerance``. Deterministic.
 

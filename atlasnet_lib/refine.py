@@ -174,8 +174,8 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     Chamfer distance to ``points``.
 
     ``latent``: the starting code [1, L]; by default the encoder's code of ``points`` (a single-view network has
-    no point encoder: pass ``model.encoder(image)``). ``progress``: a tqdm bar (default: only in an interactive
-    session). Deterministic on CPU for a given ``config.seed``; runs on the model's device.
+    no point encoder: pass ``model.encoder(image)``). ``progress``: a tqdm bar (default: only when run
+    interactively). Deterministic on CPU for a given ``config.seed``; runs on the model's device.
 
     ``held_out``: other points of the same shape [M, 3]; every ``held_out_every`` steps (and at the end) the Chamfer
     of the regular-grid surface (:meth:`Refined.points`) to them is recorded in ``held_out`` -- the honest curve,
@@ -248,9 +248,9 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     ``torch.func.vmap``, and the loss is the sum of the per-shape Chamfer distances, whose gradient with respect to
     one shape's code or decoder copy is that shape's own. Adam acts element-wise, so the result equals the
     one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it; under bf16 autocast
-    the rounding differs more, the fits are equally good). Measured on 2 CPU cores with the 25-patch network, 8
-    shapes x 200 steps (``benchmarks/refine.py batched``): 1.33x faster than one by one for ``"latent"`` (1.89 vs
-    2.51 s per shape), 1.04x for ``"latent+decoder"`` (3.27 vs 3.40 s: there the per-point work dominates).
+    the rounding differs more, the fits are equally good). On CPU, batching 8 shapes of the 25-patch network is
+    ~1.3x faster than refining them one by one for ``"latent"`` and about as fast for ``"latent+decoder"``, where the
+    per-point work dominates (``benchmarks/refine.py batched``).
     ``seconds`` of each result is the chunk's wall time divided among its shapes. Shapes with different point
     counts are batched by count.
     The Points baseline has no template to vmap over: its shapes are refined one by one (same results).

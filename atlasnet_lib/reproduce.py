@@ -81,14 +81,14 @@ HELD_OUT_ROW = "Ours - 25 patches, held-out pts"  # the feed-forward network mea
 @dataclass(frozen=True)
 class Budget:
     n_shapes: int | None  # test shapes evaluated (None: all)
-    # surface samples each way per Metro. 10,000: on the 26 test shapes the 25-patch (1-patch) row measured 0.2556
-    # (0.3362) x10 against 0.2557 (0.3358) with 30,000, each shape within 2.2 %, at 0.11 s a call instead of 0.26
+    # surface samples each way per Metro. 10,000: on the 26 test shapes the 25- and 1-patch rows' means come within
+    # ~0.1 % of 30,000 samples' (each shape within 2.2 %) at less than half the time a call
     metro_samples: int
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
-    # test-time refinement steps per shape (RefineConfig.steps). 100: on the 26 CC0 test shapes most of the gain is
-    # in by then (benchmarks/refine.png: held-out CD 2.20 / 1.40 x1e3 for latent / + decoder, 1.99 / 1.32 at 200)
-    # at half the time -- the notebooks' main job has to fit in 10 minutes on 2 cores.
+    # test-time refinement steps per shape (RefineConfig.steps). 100: on the 26 CC0 test shapes most of the gain of
+    # 200 steps is in by then (benchmarks/refine.png), at half the time -- the notebooks' main job has to fit in 10
+    # minutes on 2 cores.
     refine_steps: int = 100
     # processes for the surface measurements (PSR, Metro: single-threaded C++, so one process per core pays);
     # None: one per CPU core, at most 8. The figures do not depend on it (every measurement is seeded per shape).

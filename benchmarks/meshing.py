@@ -2,9 +2,9 @@
 
     python benchmarks/meshing.py
 
-Model: the ``laptop`` preset with 25 patches, *randomly initialised* -- no trained checkpoint exists yet, and
-neither the time nor the memory of a forward pass depends on the weights' values (PSR time does depend a little on
-the shape). The input is one random 2500-point cloud on a sphere.
+Model: the ``laptop`` preset with 25 patches, *randomly initialised*: neither the time nor the memory of a forward
+pass depends on the weights' values (PSR time does depend a little on the shape), so the benchmark needs no trained
+checkpoint. The input is one random 2500-point cloud on a sphere.
 
 Last line: JSON with seconds_122500 (goal <= 2 s), extra_mb_122500 (goal <= 500 MB, peak in a fresh process) and
 the seconds of ray shooting 100k points and of screened PSR (depth 8) on that mesh.
@@ -31,7 +31,7 @@ N_PATCHES = 25
 
 
 def encoded_model(seed: int = 0):
-    """(model in eval mode, latent [1, L]) for one random sphere cloud; random weights (no checkpoint yet)."""
+    """(model in eval mode, latent [1, L]) for one random sphere cloud; random weights (see the module docstring)."""
     torch.manual_seed(seed)
     cfg = preset("laptop", n_patches=N_PATCHES)
     model = AtlasNet(cfg).eval()

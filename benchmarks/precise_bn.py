@@ -19,7 +19,6 @@ import torch
 
 from atlasnet_lib.data import open_dataset
 from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
-from atlasnet_lib.notebook.repo import use_checkout_defaults
 from atlasnet_lib.training import evaluate, load_model, recalibrate_batch_norm
 
 EPOCHS = (0, 300, 700, 1100, 1499)  # whose (augmented) training batches re-estimate the statistics
@@ -45,7 +44,6 @@ def measure(name: str) -> dict:
 
 def main() -> None:
     torch.set_num_threads(1)
-    use_checkout_defaults()
     names = sys.argv[1:] or ["ae_25patches", "ae_5patches"]
     out = {"unit": "test CD x10^3", "batches": BATCHES, "epochs": list(EPOCHS), **{n: measure(n) for n in names}}
     dst = Path(__file__).with_suffix(".json")

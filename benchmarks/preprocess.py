@@ -27,9 +27,6 @@ def main():
     from atlasnet_lib.data import configure_anny_cache, formats
     from atlasnet_lib.data.humans import build_humans, read_humans
     from atlasnet_lib.data.objects import preprocess_objects
-    from atlasnet_lib.notebook import use_checkout_defaults
-
-    use_checkout_defaults()  # the clone's object set and anny cache, unless $ATLASNET_DATA / $ATLASNET_CACHE are set
     anny_cache = configure_anny_cache()    # shared, so anny's one-off construction is not what we time
     cache = Path(args.keep or tempfile.mkdtemp(prefix="atlasnet_bench_"))
     result = {"workers": args.workers, "cpu_count": os.cpu_count()}

@@ -18,6 +18,7 @@ are judged by (``evaluate``: regular grid, 2,500 points, Chamfer x 10^3 for obje
 
 Each row's result goes to ``benchmarks/recipe/<row>.json`` (command-free: the row's overrides are in it); the
 plot step reads them all. The last printed line is a JSON summary (final train/test Chamfer and CPU-minutes per row).
+What the rows showed, and why the preset and the checkpoint commands are what they are: docs/recipe.md.
 """
 
 from __future__ import annotations
@@ -28,14 +29,14 @@ import sys
 import time
 from pathlib import Path
 
-from atlasnet_lib.notebook import RUNS_DIR  # importing it also sets the clone's data and cache folders
+from atlasnet_lib.checkout import RUNS_DIR
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "recipe"
 
-# The levers as overrides of the laptop preset. OLD: the recipe before the study (batch-norm everywhere, float32,
-# multistep lr). EARLY: the first candidate (no batch-norm at all, bf16, cosine) -- the preset minus encoder
-# batch-norm, which the full-split rows then showed to matter (full_square_3k_encbn).
+# The levers as overrides of the laptop preset. OLD: the paper's training choices (batch-norm everywhere, float32,
+# multistep lr). EARLY: no batch-norm at all (bf16, cosine) -- the preset without its encoder batch-norm, which the
+# full-split rows compare it with (full_square_3k_encbn).
 OLD = dict(batch_norm=True, encoder_batch_norm=True, precision="fp32", lr_schedule="multistep")
 EARLY = dict(encoder_batch_norm=False)
 O8 = dict(batch_size=8, steps=1500)
@@ -75,11 +76,10 @@ ROWS: dict[str, dict] = {
     "full_square_3k_b16": {"data": "objects", **EARLY, "steps": 3000, "batch_size": 16},
     "full_square_3k_wd": {"data": "objects", **EARLY, "steps": 3000, "weight_decay": 1e-5},
     "full_square_3k_encbn": {"data": "objects", "steps": 3000},
-    # the earlier checkpoints' recipe (preset + the official augmentations) and the levers tried on top of it
+    # the preset with the official augmentations, and the levers tried on top of it
     "full_square_3k_aug": {"data": "objects", "steps": 3000, **AUG},
     "full_square_3k_aug_warp05": {"data": "objects", "steps": 3000, **AUG, "random_warp": 0.05},
-    # 8,000 steps (the earlier checkpoints' length): regularisers pay later than 3,000 steps show; the two together
-    # became the checkpoints' recipe (12,000 steps: run_ae_25patches_s19; 18,000: run_ae_25patches_bn)
+    # 8,000 steps: regularisers pay later than 3,000 steps show
     "full_square_8k_aug_warp05": {"data": "objects", "steps": 8000, **AUG, "random_warp": 0.05},
     "full_square_8k_aug_mix50": {"data": "objects", "steps": 8000, **AUG, "shape_mixing": 0.5},
 }
@@ -89,6 +89,8 @@ NOT_CONFIG = ("data", "subset")
 # length runs), added with --from-runs; their commands, so that each can be made again (1 thread each, two at a time).
 _TRAIN = "python -m atlasnet_lib train --preset laptop --seed 0 --eval-train --quiet"
 _SVR_INPUTS = "--data objects --eval-every 50 --set encoder=resnet18"
+# through checkpoints/laptop/ae_25patches.pt as it was when the run was made: the 8,000-, 12,000- or 18,000-step
+# batch-norm auto-encoder, as the comments below say (docs/recipe.md names the commit of each)
 _SVR = f"{_SVR_INPUTS} --decoder-from checkpoints/laptop/ae_25patches.pt"
 # the objects checkpoints' four augmentations (scripts/train_checkpoints.py AUGMENT)
 _AUG = "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 --set shape_mixing=0.5"
@@ -107,9 +109,9 @@ EXPERIMENTS = {
     "exp_svr_wd_w32": f"{_TRAIN} {_SVR} --out runs/exp_svr_wd_w32 --set weight_decay=1e-4 --set resnet_width=32",
     "exp_svr_latent": f"{_TRAIN} {_SVR} --out runs/exp_svr_latent --set svr_loss=latent",
     "exp_svr_joint": f"{_TRAIN} {_SVR} --out runs/exp_svr_joint --finetune-decoder",
-    # through the decoder of the earlier ae_25patches (8,000 steps, official augmentations only; commit 2e0d098)
+    # through the decoder of the 8,000-step ae_25patches (official augmentations only), as the three above
     "exp_svr_imgaug": f"{_TRAIN} {_SVR} --out runs/exp_svr_imgaug --set image_augmentation=true",
-    # through the decoder of ae_25patches at commit 0f478cb (12,000 steps, all four augmentations)
+    # through the decoder of the 12,000-step ae_25patches (all four augmentations), as the two after it
     "exp_svr_warped16": f"{_TRAIN} {_SVR} --out runs/exp_svr_warped16 --set image_augmentation=true "
                         "--set warped_renders=16",
     "exp_svr_warped32_a0.05_16k": f"{_TRAIN} {_SVR} --out runs/exp_svr_warped32_a0.05_16k --eval-every 100 "
@@ -118,19 +120,18 @@ EXPERIMENTS = {
     "exp_svr_warped32_a0.1_16k": f"{_TRAIN} {_SVR} --out runs/exp_svr_warped32_a0.1_16k --eval-every 100 "
                                  "--set image_augmentation=true --set warped_renders=32 --set warped_amplitude=0.1 "
                                  "--set steps=16000",
-    # the checkpoint's command with a warp of twice the amplitude: test 4.27 against 4.08 x10^3, train 3.46 vs 2.89
+    # the four augmentations at 12,000 steps with a warp of twice the amplitude (random_warp=0.1)
     "exp_ae25_warp10": f"{_TRAIN} --data objects --out runs/exp_ae25_warp10 --eval-every 50 "
                        "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.1 "
                        "--set shape_mixing=0.5 --set steps=12000",
-    # more mixing (test 4.24, train 3.16: worse), and the checkpoint's command at 19,000 steps (test 3.75, train 2.55,
-    # 30.9 CPU-minutes measured with up to three processes on the 2 cores: about the 30 CPU-minute budget)
+    # more mixing (shape_mixing=0.8), and the four augmentations at 19,000 steps: about the 30 CPU-minute budget
     "exp_ae25_mix80": f"{_TRAIN} --data objects --out runs/exp_ae25_mix80 --eval-every 50 "
                       "--set anisotropic_scaling=true --set random_flips=true --set random_warp=0.05 "
                       "--set shape_mixing=0.8 --set steps=12000",
     "exp_ae25_19k": f"{_TRAIN} --data objects --out runs/exp_ae25_19k --eval-every 80 "
                     f"{_AUG} --set steps=19000",
-    # single view through the 18,000-step ae_25patches with the previous checkpoint command (16 warped variants); it
-    # ran as runs/svr_25patches and was moved aside when the mixed variants below measured better
+    # single view through the 18,000-step ae_25patches (now ae_25patches_bn) with 16 warped variants only (--out: it
+    # ran as the checkpoint's run, then was renamed)
     "svr_25patches_warped_only": f"{_TRAIN} {_SVR} --out runs/svr_25patches --set image_augmentation=true "
                                  "--set warped_renders=16",
     # single view through the 18,000-step ae_25patches: the checkpoint's 16 warped variants plus 16 mixed ones
@@ -139,87 +140,70 @@ EXPERIMENTS = {
     # the same with 32 mixed variants
     "exp_svr_mixed32": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed32 --set image_augmentation=true "
                        "--set warped_renders=16 --set mixed_renders=32",
-    # single view, the checkpoint's command with three quarters of the items drawn from the variants (half before):
-    # test 8.88, worse than 8.10
+    # svr_25patches' command with three quarters of the items drawn from the variants instead of half
     "exp_svr_share75": f"{_TRAIN} {_SVR} --out runs/exp_svr_share75 --set image_augmentation=true "
                        "--set warped_renders=16 --set mixed_renders=16 --set variant_share=0.75",
-    # the checkpoint's command with seed 1 (its own variants, initialisation and batches): how far two seeds of one
-    # recipe land apart on the 26 test shapes -- 9.18 against seed 0's 8.10 (9.18 also on seed 0's test sample)
+    # svr_25patches' command with seed 1 (its own variants, initialisation and batches): how far two seeds of one
+    # recipe land apart on the 26 test shapes
     "exp_svr_mixed16_seed1": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed1 --seed 1 "
                              "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
-    # the auto-encoder checkpoint's command with the encoder's two FC layers normalised per shape (LayerNorm) or not
-    # at all, instead of by the statistics of the batch's 8 shapes: layer norm test 3.70, train 2.37 (against 3.87 /
-    # 2.71); not adopted, see exp_points_fclayer
+    # ae_25patches_bn's command with the encoder's two FC layers normalised per shape (LayerNorm) or not at all,
+    # instead of by the statistics of the batch's 8 shapes
     "exp_ae25_fclayer": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer --eval-every 50 "
                         f"{_AUG} --set steps=18000 --set encoder_fc_norm=layer",
-    # (none was stopped at 10,800 steps to free a core: 4.44 there, the checkpoint run 4.34)
+    # (stopped at 10,800 of its 18,000 steps)
     "exp_ae25_fcnone": f"{_TRAIN} --data objects --out runs/exp_ae25_fcnone --eval-every 50 "
                        f"{_AUG} --set steps=18000 --set encoder_fc_norm=none",
-    # seed 2 of the single-view checkpoint's command
+    # seed 2 of svr_25patches' command
     "exp_svr_mixed16_seed2": f"{_TRAIN} {_SVR} --out runs/exp_svr_mixed16_seed2 --seed 2 "
                              "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
-    # the layer norm for the Points baseline (ae_points' command; stopped at 18,000 of its 21,000 steps: test 5.82,
-    # train 3.81 against ae_points' 4.99 / 3.32 at 18,000) and single view through the layer-norm decoder
-    # (exp_ae25_fclayer's weights): test 9.06. Not adopted. Both ran as runs/ae_points and runs/svr_25patches from
-    # scripts/train_checkpoints.py and were moved aside.
+    # the layer norm for the Points baseline (ae_points' command; stopped at 18,000 of its 21,000 steps) and single
+    # view through the layer-norm decoder (exp_ae25_fclayer's weights)
     "exp_points_fclayer": f"{_TRAIN} --data objects --out runs/exp_points_fclayer --eval-every 50 "
                           f"{_AUG} --set encoder_fc_norm=layer --set model=points --set steps=21000",
     "exp_svr_fclayer_decoder": f"{_TRAIN} --data objects --eval-every 50 --set encoder=resnet18 "
                                "--decoder-from runs/exp_ae25_fclayer/checkpoint.pt --out runs/exp_svr_fclayer_decoder "
                                "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16",
-    # seed 1 of ae_25patches' and ae_points' commands (Table 1's ordering across seeds): 25 patches test 3.98 (3.99 on
-    # seed 0's test sample; seed 0: 3.87), train 2.61; Points 5.02 (4.99; seed 0: 4.86), train 3.33
+    # seed 1 of ae_25patches_bn's and ae_points' commands: does Table 1's ordering hold across seeds?
     "exp_ae25_seed1": f"{_TRAIN} --data objects --out runs/exp_ae25_seed1 --seed 1 --eval-every 50 "
                       f"{_AUG} --set steps=18000",
     "exp_points_seed1": f"{_TRAIN} --data objects --out runs/exp_points_seed1 --seed 1 --eval-every 50 "
                         f"{_AUG} --set model=points --set steps=21000",
-    # the auto-encoder checkpoint's command with a budget beyond the 30 CPU-minutes (where its curve flattens);
-    # stopped after 9,600 steps to free a core (test 5.25 there, its learning rate still high on the longer schedule)
+    # ae_25patches_bn's command on a longer schedule, past the 30 CPU-minute budget (stopped after 9,600 steps)
     "exp_ae25_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_30k --eval-every 100 "
                     f"{_AUG} --set steps=30000",
-    # single view, the checkpoint's command with GroupNorm in place of the ResNet's batch-norm (per image: no batch
-    # statistics of 8 renders to mis-estimate; resnet_norm=group): test 9.73, train 4.03 -- worse than 8.10 / 3.55
+    # svr_25patches' command with GroupNorm in place of the ResNet's batch-norm (resnet_norm=group: per image, no
+    # batch statistics of 8 renders to mis-estimate)
     "exp_svr_gn": f"{_TRAIN} {_SVR} --out runs/exp_svr_gn --set image_augmentation=true --set warped_renders=16 "
                   "--set mixed_renders=16 --set resnet_norm=group",
-    # the auto-encoder checkpoint's command with a 128-dimensional code (the decoder's first layer follows it, as the
-    # "add" injection needs; the encoder still pools 256 features): test 4.04, train 2.81 -- a smaller code does not
-    # generalise better here (ae_25patches: 3.87 / 2.71)
+    # ae_25patches_bn's command with a 128-dimensional code (the decoder's first layer follows it, as the "add"
+    # injection needs; the encoder still pools 256 features): does a smaller code generalise better?
     "exp_ae25_latent128": f"{_TRAIN} --data objects --out runs/exp_ae25_latent128 --eval-every 50 "
                           f"{_AUG} --set steps=18000 --set latent_dim=128 "
                           "--set decoder_widths=128,128,128 --set encoder_pool_dim=256",
-    # the same with Gaussian noise of std 0.1 on the code the decoder reads at training (latent_noise=0.1; the codes'
-    # per-dimension spread over the training shapes is ~0.4): a decoder that draws a shape from a neighbourhood of
-    # its code should forgive the encoder's errors on unseen shapes. Test 4.00, train 2.68 (ae_25patches: 3.87 / 2.71)
-    # -- no gain. 35 CPU-minutes: measured on 2026-12-20 with ~25 % of the CPU taken by the host, where the same step
-    # count took 24.5 before.
+    # ae_25patches_bn's command with Gaussian noise of std 0.1 on the code the decoder reads at training
+    # (latent_noise=0.1; the codes' per-dimension spread over the training shapes is ~0.4): a decoder that draws a
+    # shape from a neighbourhood of its code should forgive the encoder's errors on unseen shapes
     "exp_ae25_noise10": f"{_TRAIN} --data objects --out runs/exp_ae25_noise10 --eval-every 50 "
                         f"{_AUG} --set steps=18000 --set latent_noise=0.1",
-    # the auto-encoder checkpoint's command at twice its steps: where its curve goes past the 30-minute budget. Test
-    # 3.49, train 2.20: the test bar is met at 36,000 steps, the train bar not yet -- the curve has not flattened, the
-    # budget is what binds. 64 CPU-minutes on 2026-12-20, with ~25 % of the CPU taken by the host (the 18,000-step
-    # run of the same command took 24.5 on 2026-12-15; at that rate this one is ~50).
+    # ae_25patches_bn's command at twice its steps: where its curve goes past the 30 CPU-minute budget
     "exp_ae25_36k": f"{_TRAIN} --data objects --out runs/exp_ae25_36k --eval-every 100 "
                     f"{_AUG} --set steps=36000",
     # the same 36,000 steps with 500 points a step (train_points=500: the encoder's input, the generated points and
-    # the Chamfer target): ~55 % of a 1,000-point step's CPU time (61 against 111 ms, measured side by side). Test 3.59,
-    # train 2.28 (1,000 points: 3.49 / 2.20) in 35.4 CPU-minutes measured with the host's steal (~25 at the earlier
-    # rate): per step nearly as good at about half the cost -- the lever for a longer run inside the budget
+    # the Chamfer target), a step that costs ~55 % of a 1,000-point one
     "exp_ae25_36k_p500": f"{_TRAIN} --data objects --out runs/exp_ae25_36k_p500 --eval-every 100 "
                          f"{_AUG} --set steps=36000 --set train_points=500",
-    # The layer norm of the PointNet's FC layers with 500 points a step, inside the budget on the AMD EPYC host of
-    # 2026-12-20 (~55 ms a step, no AMX): 30,000 steps. Test 3.51, train 2.10 (28.9 CPU-minutes of training epochs,
-    # 30.2 with the evaluations): ahead of the batch-norm 500-point run at every evaluation. Without shape mixing
-    # the training shapes fit better and the test shapes worse: test 3.92, train 1.80 (26.2 CPU-minutes).
+    # The layer norm of the PointNet's FC layers with 500 points a step, 30,000 steps (about the 30 CPU-minute
+    # budget), with and without shape mixing
     "exp_ae25_fclayer_p500_30k": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer_p500_30k --eval-every 100 "
                                  f"{_AUG} --set train_points=500 --set encoder_fc_norm=layer --set steps=30000",
     "exp_ae25_fclayer_p500_30k_nomix": f"{_TRAIN} --data objects --out runs/exp_ae25_fclayer_p500_30k_nomix "
                                        "--eval-every 100 --set anisotropic_scaling=true --set random_flips=true "
                                        "--set random_warp=0.05 --set train_points=500 --set encoder_fc_norm=layer "
                                        "--set steps=30000",
-    # The same at 29,000 steps (inside 30 CPU-minutes with the evaluations on that host) with shape mixing only for
-    # the first 75 / 62.5 / 50 % of the steps (mixing_until): the last steps, at a small learning rate, fit the real
-    # shapes. 75 %: test 3.39, train 2.03 (28.5 CPU-minutes in all); 62.5 %: test 3.43, train 1.97 (27.0) -- both of
-    # issue 11's bars; 50 %: test 3.52, train 1.91 (27.7).
+    # The same at 29,000 steps (inside 30 CPU-minutes with the evaluations) with shape mixing only for the first 75 /
+    # 62.5 / 50 % of the steps (mixing_until): the last steps, at a small learning rate, fit the real shapes. The
+    # 62.5 % run is the shipped ae_25patches.
     "exp_ae25_fclayer_p500_29k_until75": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                          "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.75 "
                                          "--out runs/exp_ae25_fclayer_p500_29k_until75",
@@ -229,73 +213,53 @@ EXPERIMENTS = {
     "exp_ae25_fclayer_p500_29k_until50": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                          "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.5 "
                                          "--out runs/exp_ae25_fclayer_p500_29k_until50",
-    # Table 1's ordering under that recipe: 5 patches, test 4.05, train 2.34 (25.5 CPU-minutes in all; 25 patches
-    # 3.43 / 1.97; the 18,000-step ae_5patches 4.27 / 3.01)
+    # Table 1's ordering under that recipe: 5 patches (the shipped ae_5patches) ...
     "exp_ae5_fclayer_p500_29k_until62": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.625 "
                                         "--set n_patches=5 --out runs/exp_ae5_fclayer_p500_29k_until62",
-    # and 1 patch: test 4.51, train 3.08 (28.3 CPU-minutes in all, run niced beside CI; the 18,000-step ae_1patch
-    # 5.31 / 4.28): 25 < 5 < 1 holds under the recipe
+    # ... and 1 patch
     "exp_ae1_fclayer_p500_29k_until62": f"{_TRAIN} --data objects --eval-every 100 {_AUG} --set train_points=500 "
                                         "--set encoder_fc_norm=layer --set steps=29000 --set mixing_until=0.625 "
                                         "--set n_patches=1 --out runs/exp_ae1_fclayer_p500_29k_until62",
-    # single view, svr_25patches' command through exp_ae25_fclayer_p500_29k_until75's decoder: test 9.74, train 3.55
-    # (through the batch-norm encoder's 18,000-step decoder: 8.10 / 3.55; through the 18,000-step layer-norm one:
-    # 9.06). The layer-norm auto-encoder's codes are harder to reach from a render: single view keeps a batch-norm
-    # encoder's decoder.
+    # single view, svr_25patches' command through exp_ae25_fclayer_p500_29k_until75's decoder
     "exp_svr_until75_decoder": "python -m atlasnet_lib train --preset laptop --data objects --seed 0 "
                                "--out runs/exp_svr_until75_decoder --eval-every 50 --eval-train --quiet "
                                "--set encoder=resnet18 --set image_augmentation=true --set warped_renders=16 "
                                "--set mixed_renders=16 --decoder-from runs/exp_ae25_fclayer_p500_29k_until75/checkpoint.pt",
-    # svr_25patches' command (through the same batch-norm decoder, now named ae_25patches_bn) on this AMD EPYC host
-    # (AVX-512 BF16, no AMX): test 9.78, train 3.56 against the checkpoint's 8.10 / 3.55, which was trained on the
-    # Intel Xeon host with AMX. The library is not the cause: commit 0c4b3c2's library, run here, gives this run's
-    # first-epoch loss to the last digit (0.065955), not the checkpoint's (0.065925) -- bf16 matmuls round
-    # differently on the two CPUs, and the runs diverge from the first step. It also means exp_svr_until75_decoder's
-    # 9.74 (layer-norm decoder, this host) is no worse than the batch-norm decoder here. Ran as runs/svr_25patches
-    # from scripts/train_checkpoints.py and was moved aside (the Intel checkpoint stays).
+    # svr_25patches' command, unchanged, trained on another CPU model than the checkpoint: bf16 matmuls round
+    # differently from one CPU model to another, so the two runs part from the first step (--out: it ran as the
+    # checkpoint's run, then was renamed). exp_svr_until75_decoder ran on that CPU model too.
     "exp_svr_mixed16_amd": "python -m atlasnet_lib train --preset laptop --data objects --seed 0 "
                            "--out runs/svr_25patches --eval-every 100 --eval-train --quiet --set encoder=resnet18 "
                            "--set image_augmentation=true --set warped_renders=16 --set mixed_renders=16 "
                            "--decoder-from checkpoints/laptop/ae_25patches_bn.pt",
-    # Single view's spread over seeds on this (AMD) host, and two levers against the crumpled surfaces the frozen
-    # decoder draws from an unseen shape's code (benchmarks/svr_spread.py measures them per shape, on seed 0's test
-    # sample): svr_25patches' command with seeds 1 and 2 (seed 0: exp_svr_mixed16_amd, 9.78): 10.43 / 7.97 ...
+    # Single view's spread over seeds on that CPU model, and two levers against the crumpled surfaces the frozen
+    # decoder draws from an unseen shape's code (per shape: docs/svr_spread.json): svr_25patches' command with
+    # seeds 1 and 2 (seed 0: exp_svr_mixed16_amd) ...
     "exp_svr_mixed16_amd_seed1": f"{_TRAIN} {_SVR_BN} --seed 1 --out runs/exp_svr_mixed16_amd_seed1 {_SVR_VARIANTS}",
     "exp_svr_mixed16_amd_seed2": f"{_TRAIN} {_SVR_BN} --seed 2 --out runs/exp_svr_mixed16_amd_seed2 {_SVR_VARIANTS}",
-    # ... through a decoder trained with noise on its codes (exp_ae25_noise10; its command, re-run from
-    # scripts/train_checkpoints.py at commit 49c3c14, ended with the same weights bit for bit in 21.4 CPU-minutes),
-    # seeds 0-2: 8.63 / 10.32 / 8.17, mean 9.04 against 9.40 -- inside the seeds' spread, not adopted ...
+    # ... through a decoder trained with noise on its codes (exp_ae25_noise10's), seeds 0-2 ...
     "exp_svr_noisedec": f"{_TRAIN} {_SVR_NOISE} --out runs/exp_svr_noisedec {_SVR_VARIANTS}",
     "exp_svr_noisedec_seed1": f"{_TRAIN} {_SVR_NOISE} --seed 1 --out runs/exp_svr_noisedec_seed1 {_SVR_VARIANTS}",
     "exp_svr_noisedec_seed2": f"{_TRAIN} {_SVR_NOISE} --seed 2 --out runs/exp_svr_noisedec_seed2 {_SVR_VARIANTS}",
-    # ... and noise of std 0.1 on the image encoder's code while it trains (the batch-norm decoder): 8.81
+    # ... and noise of std 0.1 on the image encoder's code while it trains (the batch-norm decoder)
     "exp_svr_latnoise": f"{_TRAIN} {_SVR_BN} --out runs/exp_svr_latnoise {_SVR_VARIANTS} --set latent_noise=0.1",
-    # seed 1 of ae_25patches' command: test 3.55, train 2.01 (on seed 0's point samples too; seed 0: 3.43 / 1.97),
-    # 29.3 CPU-minutes with the host losing CPU to steal -- the bars (3.5 / 2.0) sit at the recipe's seed spread
+    # seed 1 of ae_25patches' command: how far the recipe's figures move with the seed
     "exp_ae25_ln_seed1": f"{_TRAIN} --data objects --seed 1 --out runs/exp_ae25_ln_seed1 --eval-every 100 {_AUG} {_LN}",
-    # Table 2's leave-one-out networks under the Table 1 AtlasNet recipe (scripts/train_checkpoints.py at commit
-    # 29e4a59, run as runs/ae_25patches_no_chair and runs/ae_1patch_no_chair and moved aside; on the 11 categories'
-    # test split): 25 patches 3.15 / train 1.88, 1 patch 4.05 / 2.72; on the 3 test chairs 11.28 and 12.68
+    # Table 2's leave-one-out networks under the Table 1 AtlasNet recipe (_LN; --out: they ran as the checkpoints'
+    # runs, then were renamed)
     "exp_ae25_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_25patches_no_chair --eval-every 100 {_AUG} "
                             f"{_LN} {_NO_CHAIR}",
     "exp_ae1_ln_no_chair": f"{_TRAIN} --data objects --out runs/ae_1patch_no_chair --eval-every 100 {_AUG} "
                            f"{_LN} --set n_patches=1 {_NO_CHAIR}",
-    # Not rows: the same layer norm + 500 points at 40,000 steps, and 500 points at 40,000 steps with lr 2e-3, were
-    # stopped at 2,400 steps once the host's step rate showed 40,000 steps would cost ~37 CPU-minutes (test / train
-    # there: 7.44 / 5.94 and 7.47 / 6.91; the batch-norm 500-point run at 36,000 steps: 7.44 / 7.04).
-    # Not a row: lr=2e-3 on the 18,000-step recipe was stopped at 1,600 steps to free the cores for the checkpoints
-    # (test 9.61 x10^3 at 1,200 steps; no comparison yet).
-    # Not a row: a 1,024-feature max-pool before the 256 latent (--set encoder_pool_dim=1024 on ae_25patches' command)
-    # followed the 256-feature encoder's test curve (5.85 vs 5.80 x10^3 at 5,400 of 12,000 steps) at 1.7x its step
-    # cost (159 vs 93 ms), and was stopped there: the encoder's width is not what limits the objects.
+    # Runs stopped early and kept as no row (40,000 steps, lr 2e-3, a 1,024-feature max-pool): docs/recipe.md.
 }
 
 
 def run_row(name: str, progress: bool) -> dict:
     import torch
 
-    from atlasnet_lib.cli import open_dataset
+    from atlasnet_lib.data import open_dataset
     from atlasnet_lib.config import preset
     from atlasnet_lib.data import FirstItems
     from atlasnet_lib.training import train
@@ -413,7 +377,7 @@ def plot(records: list[dict], path: Path, retrieval: float | None = None) -> Non
 
 
 # The budget figure: the 25-patch auto-encoder's checkpoint command (all four augmentations) at several step
-# budgets, and the single-view recipes through the 18,000-step decoder -- against issue 11's bars.
+# budgets, and the single-view recipes through the 18,000-step decoder -- against the study's bars (BARS).
 BUDGET_AE = {"FC batch-norm": ["run_ae_25patches_s19", "run_ae_25patches_bn", "run_exp_ae25_19k", "run_exp_ae25_36k"],
              "FC layer norm": ["run_exp_ae25_fclayer"],
              "code of 128": ["run_exp_ae25_latent128"],

@@ -2,8 +2,9 @@
 
     python benchmarks/svr_silhouette.py [--steps 100] [--lr 0.01] [--networks NAME_OR_FILE,...] [--out FILE]
 
-The committed JSON also holds the recipe study's three AMD-host runs of svr_25patches' command (seeds 0-2,
-``benchmarks/recipe.py``'s exp_svr_mixed16_amd*, the runs of ``benchmarks/svr_spread.py``):
+The committed JSON also holds three runs of svr_25patches' command from the recipe study, seeds 0-2 on another CPU
+model (``benchmarks/recipe.py``'s exp_svr_mixed16_amd*; their checkpoints are not committed, EXPERIMENTS has their
+commands):
 
     python benchmarks/svr_silhouette.py --networks svr_25patches,svr_points,runs/exp_svr_mixed16_amd/checkpoint.pt,\
         runs/exp_svr_mixed16_amd_seed1/checkpoint.pt,runs/exp_svr_mixed16_amd_seed2/checkpoint.pt \
@@ -42,8 +43,8 @@ NETWORKS = ("svr_25patches", "svr_points")
 def measure(name: str, config: RefineConfig, limit: int | None = None) -> dict:
     """Per test shape: Chamfer x10^3 before and after, silhouette loss before and after, for checkpoint ``name``
     (a laptop checkpoint's name, or a checkpoint file). "Before" is the network's output for the render encoded on
-    its own; ``evaluate`` encodes 8 renders at a time, and under bf16 that moves the Points baseline's figure by
-    0.01 (9.83 there, 9.82 here; svr_25patches: 8.10 both)."""
+    its own; ``evaluate`` encodes 8 renders at a time, and under bf16 that can move the mean in its second
+    decimal."""
     path = LAPTOP_DIR / f"{name}.pt" if name in NETWORKS else Path(name)
     model, cfg = load_model(path)
     data = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed, with_normals=False)

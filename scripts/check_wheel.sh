@@ -52,7 +52,7 @@ unset PYTHONPATH
 "$PY" - "$WORK" <<'EOF'
 import sys
 import atlasnet_lib
-from atlasnet_lib.notebook.repo import in_checkout
+from atlasnet_lib.checkout import in_checkout
 assert atlasnet_lib.__file__.startswith(sys.argv[1] + "/venv/"), atlasnet_lib.__file__
 assert not in_checkout()
 print(f"atlasnet_lib imported from {atlasnet_lib.__file__}")

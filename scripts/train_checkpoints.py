@@ -6,7 +6,8 @@
 
 Each run trains in runs/<name>/ (resumable: run the script again after an interruption), then exports the
 weights (no optimizer state) to checkpoints/laptop/<name>.pt with <name>.json beside it: the exact command, the
-commit, the data, the seed, the CPU minutes and the final train and test metrics.
+commit, the data, the seed, the CPU minutes and the final train and test metrics. Why each command is what it is, and
+how each shipped checkpoint was made: docs/checkpoints.md.
 """
 
 from __future__ import annotations
@@ -22,71 +23,49 @@ import sys
 import time
 from pathlib import Path
 
-from atlasnet_lib.notebook.repo import LAPTOP_DIR as OUT, RUNS_DIR as RUNS, repo_root
+from atlasnet_lib.checkout import LAPTOP_DIR as OUT, RUNS_DIR as RUNS, repo_root
 
 REPO = repo_root()
-# The humans: the preset on the 2,250 training bodies (no augmentation: they are many), for 16,000 steps -- at
-# 8,000 the test curves of all three templates were still falling (reference human 10.1 x10^4, recipe study).
+# The humans: the preset on the 2,250 training bodies, no augmentation (they are many), 16,000 steps: at 8,000 the
+# test curves of all three templates were still falling.
 HUMANS: list[str] = ["--set", "steps=16000"]
-# The two one-patch templates that the paper compares (reference human vs sphere): 20,000 steps (~28 CPU-minutes,
-# inside the 30-minute budget) and precise batch-norm statistics at the end. The reference human's last evaluations
-# of a 20,000-step run jittered 8.17 / 8.28 / 8.57 x10^4 with the running statistics; re-estimated over 300
-# training batches the same weights measured 7.97 (runs/exp_ref_human_20k). 25 patches stay at 16,000 steps:
-# 20,000 of its steps would cost ~31 CPU-minutes.
+# The two one-patch templates that the paper compares (reference human, sphere): 20,000 steps, inside the 30
+# CPU-minute budget, and precise batch-norm statistics at the end: with batch 8 the running averages leave the test
+# figure jittering from one evaluation to the next. 25 patches cost more per step and stay at 16,000.
 HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibration=300"]
-# The CC0 objects are few (98 training shapes): the official augmentations narrow the train/test gap, and so do
-# two of ours, a smooth random warp and same-category shape mixing (recipe study, 8,000 steps of 25 patches: test
-# 4.54 with the official ones alone, 4.29 with the warp, 4.36 with mixing). Precise batch-norm is not used for the
-# objects: on the 18,000-step batch-norm ae_25patches, five re-estimates of the encoder's statistics measured 3.77,
-# 3.94, 3.96, 3.91 and 3.77 x10^3 against 3.87 with the running averages (logs of session 21; the humans, 2,250
-# bodies, do gain from it: HUMANS_ONE_PATCH).
+# The CC0 objects are few (98 training shapes): the official augmentations (per-axis scaling, flips) and two of ours
+# (a smooth random warp, same-category shape mixing) narrow the train/test gap. No precise batch-norm for them: its
+# re-estimates move their test figure only within their own spread (benchmarks/precise_bn.py).
 AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
            "--set", "shape_mixing=0.5"]
-# The AtlasNet auto-encoders (recipe study, 25 patches, each row inside 30 CPU-minutes on 2 cores):
-# - the PointNet's two FC layers layer-normalised instead of batch-normalised (their batch statistics come from only
-#   8 shapes a step): 18,000 steps test 3.70, train 2.37 x10^3 against 3.87 / 2.71 (runs/exp_ae25_fclayer);
-# - 500 points a step instead of 1,000, which buys ~1.6x the steps in the same CPU time: 30,000 steps 3.52 / 2.10;
-# - shape mixing only for the first 62.5 % of the steps, so that the last epochs fit the real shapes: 29,000 steps
-#   3.43 / 1.97 in 27.0 CPU-minutes (75 %: 3.39 / 2.04; 50 %: 3.52 / 1.91; never stopped: 3.52 / 2.10; no mixing at
-#   all: 3.93 / 1.80 -- mixing is what the test shapes need and what costs the training shapes' fit).
-# 5 and 1 patches under the same command: 4.05 / 2.34 and 4.51 / 3.08 (the 18,000-step batch-norm recipe gave
-# 4.27 / 3.01 and 5.31 / 4.28).
+# The AtlasNet auto-encoders of Table 1 (25, 5 and 1 patches, sphere) change three fields of the preset:
+# - the PointNet's two FC layers layer-normalised: batch-normalised, their statistics come from only 8 shapes a step;
+# - 500 points a step instead of 1,000: a step then costs ~55 %, so the same CPU time buys more steps;
+# - shape mixing only for the first 62.5 % of the steps, so that the last steps, at a small learning rate, fit the
+#   real shapes (mixing is what the test shapes need and what costs the training shapes' fit).
 ATLASNET_RECIPE = ["--set", "train_points=500", "--set", "encoder_fc_norm=layer", "--set", "mixing_until=0.625"]
+# 29,000 of those steps fit in 30 CPU-minutes, evaluations included.
 ATLASNET_STEPS = ["--set", "steps=29000"]
-# The sphere was trained a day later, when the same host ran ~30 % slower (ae_25patches' command, re-run then,
-# gave identical weights in 30.9 CPU-minutes against 25.7), so it was given the 22,000 steps that 30 CPU-minutes
-# bought at that rate; the host sped up again during the run, which took 20.9. Fewer steps than the other three:
-# a handicap in Table 1, not an advantage (it still beats 1 patch: 4.14 against 4.51).
+# The sphere has fewer steps: what fit in 30 CPU-minutes at the rate the machine ran when it was trained
+# (docs/checkpoints.md). Fewer steps than the other three are a handicap in Table 1, not an advantage.
 SPHERE_STEPS = ["--set", "steps=22000"]
-# The earlier recipe (batch-norm FC layers, 1,000 points, mixing throughout, 18,000 steps): test 3.87, train 2.71.
-# It stays as ae_25patches_bn, the frozen decoder that svr_25patches was trained through (test 8.10, on the Intel
-# host with AMX). Single view's figure moves more with the seed and the CPU than with the decoder: svr_25patches'
-# command gave 8.10, 9.18 and 8.80 for seeds 0-2 on the Intel host, and 9.78 for seed 0 on the AMD EPYC host
-# (bf16 rounds differently there, the runs part from the first step), where the layer-norm 29,000-step decoder gave
-# 9.74 (runs/exp_svr_mixed16_amd, runs/exp_svr_until75_decoder). The Points baseline keeps the batch-norm encoder:
-# layer norm hurt it (its command at 18,000 of 21,000 steps: test 5.82, train 3.81 against 4.99 / 3.32;
-# runs/exp_points_fclayer).
+# The earlier recipe (batch-norm FC layers, 1,000 points a step, mixing throughout), 18,000 steps inside the budget.
+# It makes ae_25patches_bn, the frozen decoder that svr_25patches is trained through (single view through the
+# layer-norm decoders did no better), and Table 2's leave-one-out networks.
 BN_STEPS = ["--set", "steps=18000"]
-# Table 1 at one CPU budget (what 18,000 batch-norm AtlasNet steps cost, ~24 CPU-minutes; the layer-norm ones above
-# cost 25-28): measured side by side (two runs sharing the 2 cores, 600 steps each), the Points baseline's step
-# takes ~66 ms against AtlasNet's ~77-86, and with normals ~107 (its items carry normals, which the warp moves by a
-# per-point Jacobian solve). So the baseline gets 21,000 steps and the baseline with normals 14,500.
+# Table 1 at one CPU budget: a Points baseline step costs ~85 % of a batch-norm AtlasNet step, one with normals ~130 %
+# (its items carry normals, which the warp moves by a per-point Jacobian solve), so 21,000 and 14,500 steps cost
+# what 18,000 AtlasNet steps do. The baseline keeps batch-norm in the encoder's FC layers: layer norm hurt it.
 POINTS = ["--set", "model=points", "--set", "steps=21000"]
 POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--set", "steps=14500"]
-# Single view: the renders augmented (zoom, shift, colour permutation) and, for half of the items, one of 16 warped
-# or 16 mixed variants of the shape with its own render (data/warped_renders.py: a smooth warp, or the shape cut by
-# a plane and joined to another same-category shape's other side). Through the frozen decoder of the 18,000-step
-# ae_25patches_bn: test 8.10 x10^3 with both kinds (runs/exp_svr_mixed16), 9.44 with the warped ones alone (recipe
-# study; through the earlier 12,000-step decoder, 9.22 with them and 9.85 without; 16,000 steps with 32 warped
-# variants measured 9.46). The runs stay at 8,000 steps. On the AMD host the command's seeds 0-2 measured 9.78,
-# 10.43 and 7.97: ten runs over seeds, CPUs and decoders span 7.97-10.43, and no lever tried (a decoder trained
-# with noise on its codes, code noise, three encoders averaged, test-time augmentation) moved the mean beyond that
-# spread (benchmarks/svr_spread.py). svr_25patches is seed 0, the seed every checkpoint uses, not the best draw.
+# Single view, the preset's 8,000 steps: the renders augmented (zoom, shift, colour permutation: a shape's colours no
+# longer identify it) and, for half of the items, one of 16 warped or 16 mixed variants of the shape with its own
+# render (data/warped_renders.py: a smooth warp, or the shape cut by a plane and joined to another same-category
+# shape's other side) -- without them the image encoder memorises the ~100 training shapes.
 SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16",
        "--set", "mixed_renders=16"]
-# Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study (29,000 steps
-# are ~2,400 epochs of the 98 objects; at 50, the evaluations would add ~1.2 CPU-minutes). Checkpoints trained
-# when the objects' figure was 50 (ae_points*, svr_points, ae_25patches_bn) say so in their recorded command.
+# Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study (29,000 steps are
+# ~2,400 epochs of the 98 objects). Some checkpoints were trained with 50 for the objects and their records say so.
 EVAL_EVERY = {"objects": 100, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
 CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
@@ -107,24 +86,19 @@ CHECKPOINTS = {
     "ae_25patches_bn": ("objects", [*AUGMENT, *BN_STEPS]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
     "ae_points_normals": ("objects", [*AUGMENT, *POINTS_NORMALS]),
-    # single view: the shape is not augmented on its own (the render would not match it), only with its render (the
-    # warped variants); the render is (zoom, shift, colour permutation): through the earlier 8,000-step
-    # auto-encoder's decoder, test 11.50 against 13.51 x10^3 without it (runs/exp_svr_imgaug, recipe study)
+    # single view: no shape augmentation on its own (the render would no longer show the target), only the variants
+    # that come with their own render (SVR)
     "svr_25patches": ("objects", [*SVR, "--decoder-from", "checkpoints/laptop/ae_25patches_bn.pt"]),
     "svr_points": ("objects", [*SVR, "--set", "model=points"]),  # its step costs as svr's
     "humans_25patches": ("humans", HUMANS),
     "humans_sphere": ("humans", HUMANS_ONE_PATCH + ["--set", "template=sphere", "--set", "n_patches=1"]),
-    # the reference human deforms the template by displacements (o8_humans_ref_human_residual in the study)
+    # the reference human deforms the template by displacements, which fit the bodies far better than absolute
+    # positions (the recipe study's o8_humans_ref_human_residual row)
     "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
                                              "--set", "n_patches=1", "--set", "template_residual=true"]),
-    # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS), one recipe
-    # for the whole leave-one-out row. Under the layer-norm one (ATLASNET_STEPS + ATLASNET_RECIPE, commit 29e4a59,
-    # runs/exp_ae25_ln_no_chair and exp_ae1_ln_no_chair) 25 patches measured test 3.15, train 1.88 on its 11
-    # categories and 11.28 on the chairs (batch-norm: 3.44 / 2.50, 11.78), 1 patch 4.05 / 2.72 and 12.68 (4.52 /
-    # 3.75, 13.92); Table 2's three claims hold with them too. Not adopted: the 25-patch run costs more than 30
-    # CPU-minutes on the AMD host. It recorded 31.8 while the host lost 15-30 % of its CPU to steal time, and the
-    # same command re-run with the host quiet (steal ~0.3 %, session 27) spent 2.42 CPU-minutes on its first 200
-    # epochs against the study run's 2.44 (the same losses, bit for bit): ~31.7 for the 2,900 (1 patch: ~26.7).
+    # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS): one recipe
+    # for the whole leave-one-out row, since the layer-norm one's 25-patch run costs more than 30 CPU-minutes on 11
+    # categories (docs/checkpoints.md).
     "ae_25patches_no_chair": ("objects", [*AUGMENT, *BN_STEPS, *all_but("chair")]),
     "ae_points_no_chair": ("objects", [*AUGMENT, *POINTS, *all_but("chair")]),
     "ae_1patch_no_chair": ("objects", [*AUGMENT, *BN_STEPS, "--set", "n_patches=1", *all_but("chair")]),
@@ -132,8 +106,8 @@ CHECKPOINTS = {
 
 
 def cpu_model() -> str:
-    """The CPU's model name: CPU-minutes are only comparable on one kind of CPU (the project's machines have been
-    an Intel Xeon with AMX-BF16 and an AMD EPYC without AMX, where the same bf16 step costs more)."""
+    """The CPU's model name: CPU-minutes and bf16 results compare only on one kind of CPU (bf16 matrix instructions,
+    or their absence, change both what a step costs and how it rounds)."""
     try:
         for line in open("/proc/cpuinfo"):
             if line.startswith("model name"):

@@ -4,11 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from atlasnet_lib.notebook.repo import in_checkout, use_checkout_defaults
+from atlasnet_lib.checkout import in_checkout
 
-# In a clone: its data and cache folders, unless $ATLASNET_DATA / $ATLASNET_CACHE are set. A copy of these tests run
-# against an installed wheel (scripts/check_wheel.sh) gets both from the environment instead.
-use_checkout_defaults()
+# In a clone the library reads its data and cache folders unless $ATLASNET_DATA / $ATLASNET_CACHE say otherwise. A
+# copy of these tests run against an installed wheel (scripts/check_wheel.sh) gets both from the environment instead.
 CHECKOUT = in_checkout() and (Path(__file__).resolve().parents[1] / "notebooks").is_dir()
 
 

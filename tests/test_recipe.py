@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from atlasnet_lib.config import AtlasNetConfig, preset
-from atlasnet_lib.models import PointNetEncoder, build_model
-from atlasnet_lib.training import autocast, lr_factor, predict_points, train
+from atlasnet_lib.models import PointNetEncoder, autocast, build_model, predict_points
+from atlasnet_lib.training import lr_factor, train
 
 from test_training import Blobs, tiny
 
@@ -126,8 +126,8 @@ def test_predict_points_under_autocast_is_deterministic():
     model = build_model(cfg).eval()
     x = torch.rand(2, 100, 3)
     with autocast(cfg, torch.device("cpu")):
-        a = predict_points(model, x, cfg, regular=True)
-        b = predict_points(model, x, cfg, regular=True)
+        a = predict_points(model, x, regular=True)
+        b = predict_points(model, x, regular=True)
     assert torch.equal(a, b)
 
 

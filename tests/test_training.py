@@ -215,7 +215,7 @@ def test_single_view_fine_tuning_starts_from_the_frozen_stage_and_trains_the_dec
 
 
 def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batches():
-    from atlasnet_lib.training import _loader, _train_slice, model_inputs, recalibrate_batch_norm
+    from atlasnet_lib.training import _loader, _train_slice, recalibrate_batch_norm
     from atlasnet_lib.models import build_model
 
     cfg = tiny(precision="fp32")
@@ -230,7 +230,7 @@ def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batc
     means = []
     for epoch in (10_000, 10_001):
         for batch in _loader(data, cfg, epoch, True, 0, 1):
-            x = model_inputs(_train_slice(batch, cfg), cfg, torch.device("cpu")).reshape(-1, 3)
+            x = model.batch_inputs(_train_slice(batch, cfg)).reshape(-1, 3)
             means.append(model.encoder.point_layers[0](x).mean(0))
     expected = torch.stack(means[:5]).mean(0)
     torch.testing.assert_close(bn.running_mean, expected.detach(), rtol=1e-4, atol=1e-5)

@@ -17,13 +17,12 @@ every set), i.e. at most ``MAX_QUANTIZATION_ERROR`` = 2^-15 m = 0.0305 mm from a
 checks it and stores the measured maximum, 0.0305 mm; decoding is exact in float32). They are stored as residuals
 from the mean body with low and high bytes apart: the high bytes compress 6x, the low bytes not at all, 104 MB for the
 2,250 training bodies instead of 180 MB of raw int16. The whole file is 112 MB for 2,300 bodies (float32: 368 MB);
-building it took 48 s (5 s posing, 27 s normalisation, the rest quantising and compressing; 1 thread, both cores
-busy) plus anny's construction (``benchmarks/preprocess.py --only humans``). The file also holds each body's UnitBall
-and BoundingBox normalisation, computed at build time exactly as ``ShapeDataset.normalization_of`` would (~12 ms a
-body from a 30k-point surface sample), so the 2,250-body training set does not spend its first epoch on it: an epoch
-of items takes ~11 s, 40 s without. In memory a dataset keeps the int16 training vertices (180 MB, shared by every
-dataset of the same file) and decodes one body per item. ``n_bodies=300`` builds the original 250 / 50 set in this
-format.
+building it takes about a minute, most of it normalisation, plus anny's construction (``benchmarks/preprocess.py
+--only humans`` times it). The file also holds each body's UnitBall and BoundingBox normalisation, computed at build
+time exactly as ``ShapeDataset.normalization_of`` would (~12 ms a body from a 30k-point surface sample), so the
+2,250-body training set does not spend its first epoch on it (that epoch would take ~3.5x as long). In memory a
+dataset keeps the int16 training vertices (180 MB, shared by every dataset of the same file) and decodes one body per
+item. ``n_bodies=300`` builds the original 250 / 50 set in this format.
 
 anny (NAVER, Apache-2.0 code, CC0 MakeHuman assets) runs offline on CPU. Its first construction builds a
 ~790 MB cache (put under ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set); later ones take 0.2 s.
@@ -47,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset, normalization_cloud
+from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset
 from .paths import atomic_write, cache_root, configure_anny_cache
+from .sampling import normalization_cloud
 from .transforms import normalization_params
 
 TOPOLOGY = "anny-noeyes-notongue"

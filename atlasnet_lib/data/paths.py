@@ -5,9 +5,9 @@ Two environment variables, each overridable by a function argument:
 - ``ATLASNET_DATA``  root of the CC0 object set (``manifest.csv`` + ``<category>/*.glb``).
 - ``ATLASNET_CACHE`` root of everything this package computes (point clouds, renders, bodies).
 
-Neither has a default here: the library knows no repository, so it runs the same from an installed wheel. In a
-clone of the project, ``atlasnet_lib.notebook`` (imported by the notebooks, the command line and the tests) sets
-them to ``<repo>/../shared/data/objects`` and ``<repo>/cache`` unless they are set.
+Outside a clone neither has a default: an installed wheel asks for them by name. In a clone of the project, where
+neither an argument nor the variable says, they are the clone's ``../shared/data/objects`` and ``cache/``
+(:func:`atlasnet_lib.checkout.default_folder`); nothing sets the variables.
 
 anny keeps its own ~790 MB model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
 """
@@ -18,28 +18,29 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..checkout import default_folder
 from ..checks import OutputError
 
 FETCH_HINT = "python -m atlasnet_lib.data.fetch --dest <dir>   (then export ATLASNET_DATA=<dir>)"
 
 
 def data_root(root: str | os.PathLike | None = None) -> Path:
-    """The CC0 object set: the argument, else $ATLASNET_DATA."""
-    candidate = root or os.environ.get("ATLASNET_DATA")
+    """The CC0 object set: the argument, else $ATLASNET_DATA, else (in a clone) ``../shared/data/objects``."""
+    candidate = root or os.environ.get("ATLASNET_DATA") or default_folder("ATLASNET_DATA")
     if not candidate:
         raise FileNotFoundError(f"no object set given: pass its folder as an argument or set $ATLASNET_DATA to it. "
                                 f"Download it with: {FETCH_HINT}")
     path = Path(candidate)
     if not (path / "manifest.csv").is_file():
-        how = "argument" if root else "$ATLASNET_DATA"
+        how = "argument" if root else "$ATLASNET_DATA" if os.environ.get("ATLASNET_DATA") else "the clone's default"
         raise FileNotFoundError(f"no object set at {path} ({how}): manifest.csv is missing. "
                                 f"Download it with: {FETCH_HINT}")
     return path
 
 
 def cache_root(root: str | os.PathLike | None = None) -> Path:
-    """Cache of preprocessed data: the argument, else $ATLASNET_CACHE (created)."""
-    candidate = root or os.environ.get("ATLASNET_CACHE")
+    """Cache of preprocessed data: the argument, else $ATLASNET_CACHE, else (in a clone) ``cache/``; created."""
+    candidate = root or os.environ.get("ATLASNET_CACHE") or default_folder("ATLASNET_CACHE")
     if not candidate:
         raise FileNotFoundError("no cache folder given: pass it as an argument or set $ATLASNET_CACHE to a folder "
                                 "where atlasnet_lib may keep the data it computes (point clouds, renders, bodies)")

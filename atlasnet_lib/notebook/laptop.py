@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..checkpoints import CheckpointError
 from .modes import retrain_mode
-from .repo import LAPTOP_DIR, repo_root
+from ..checkout import LAPTOP_DIR, repo_root
 
 __all__ = ["laptop_record", "laptop_checkpoint", "retrain_checkpoint", "checkpoint_root"]
 

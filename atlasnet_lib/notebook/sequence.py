@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from ..data.paths import atomic_write
-from .repo import NOTEBOOK_DIR
+from ..checkout import NOTEBOOK_DIR
 
 __all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "SequenceError"]
 

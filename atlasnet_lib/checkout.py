@@ -1,7 +1,8 @@
 """The project's checkout: the one place that knows where the repository is and how it is laid out.
 
 The rest of atlasnet_lib takes its folders as arguments or from environment variables, so it runs from an installed
-wheel with no repository around it. Here, and only here, are the folders a clone of the project has:
+wheel with no repository around it; only where it looks by default differs in a clone (:func:`default_folder`).
+Nothing here changes the environment. Here, and only here, are the folders a clone of the project has:
 
 - ``notebooks/``         the executed notebook sequence
 - ``checkpoints/laptop`` the committed laptop checkpoints and their JSON records
@@ -17,10 +18,10 @@ import os
 from pathlib import Path
 
 __all__ = ["REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "CACHE_DIR", "SHARED_OBJECTS", "in_checkout",
-           "repo_root", "notebook_out", "use_checkout_defaults"]
+           "repo_root", "notebook_out", "default_folder"]
 
-# atlasnet_lib/notebook/repo.py -> the folder holding atlasnet_lib/: the clone's root, when this is a clone.
-REPO = Path(__file__).resolve().parents[2]
+# atlasnet_lib/checkout.py -> the folder holding atlasnet_lib/: the clone's root, when this is a clone.
+REPO = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = REPO / "notebooks"
 LAPTOP_DIR = REPO / "checkpoints" / "laptop"
 RUNS_DIR = REPO / "runs"
@@ -51,18 +52,14 @@ def notebook_out(name: str) -> Path:
     return path
 
 
-def use_checkout_defaults() -> dict[str, str]:
-    """In a clone, point ``$ATLASNET_CACHE`` at ``<repo>/cache`` and ``$ATLASNET_DATA`` at
-    ``<repo>/../shared/data/objects`` (when that folder holds an object set), unless they are set already;
-    returns the variables it set. Outside a clone it does nothing: the core then asks for the variables by name.
-
-    Set in ``os.environ``, so the processes the project starts (trainings, notebook kernels) inherit them.
-    """
+def default_folder(variable: str) -> Path | None:
+    """The clone's default for ``$ATLASNET_CACHE`` (``<repo>/cache``) or ``$ATLASNET_DATA``
+    (``<repo>/../shared/data/objects``, when that folder holds an object set); None outside a clone. Read by
+    :func:`atlasnet_lib.data.paths.data_root` / ``cache_root`` when neither an argument nor the variable says."""
     if not in_checkout():
-        return {}
-    defaults = {"ATLASNET_CACHE": str(CACHE_DIR)}
-    if (SHARED_OBJECTS / "manifest.csv").is_file():
-        defaults["ATLASNET_DATA"] = str(SHARED_OBJECTS)
-    chosen = {k: v for k, v in defaults.items() if not os.environ.get(k)}
-    os.environ.update(chosen)
-    return chosen
+        return None
+    if variable == "ATLASNET_CACHE":
+        return CACHE_DIR
+    if variable == "ATLASNET_DATA":
+        return SHARED_OBJECTS if (SHARED_OBJECTS / "manifest.csv").is_file() else None
+    raise ValueError(f"default_folder: no default for {variable!r}")
