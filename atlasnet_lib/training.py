@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -43,7 +44,7 @@ from .losses import chamfer_distance, fscore
 from .models import autocast, build_model, predict_points, unwrap
 from .runfolder import run_folder
 
-__all__ = ["TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
+__all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
 
 
 @dataclass
@@ -204,167 +205,234 @@ def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str |
     return {"chamfer": total_cd / count, "fscore": total_f / count, "n_shapes": count}
 
 
-def _state(model, opt, epoch, step, cfg, history, extra) -> dict:
-    net = unwrap(model)
-    return {"model": net.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "step": step,
-            "config": cfg.to_dict(), "history": history, "torch_rng": torch.get_rng_state(), **extra}
+@dataclass(frozen=True)
+class TrainOptions:
+    """How a run is carried out (what is trained is the :class:`AtlasNetConfig`).
+
+    ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen) for
+    single-view training. ``init_from``: a checkpoint of the same network whose weights start this run -- e.g.
+    fine-tuning a frozen-decoder single-view model end to end (paper 4.2's optional second stage).
+    ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
+    ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
+    augmentation) is evaluated beside the test set, so history shows the train/test gap measured the same way.
+    ``metadata`` (plain values) is stored in every checkpoint as its ``metadata`` entry -- the CLI records the data
+    it trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
+    """
+
+    device: str | torch.device = "cpu"
+    resume: bool = True
+    decoder_from: str | os.PathLike | None = None
+    freeze_decoder: bool = True
+    init_from: str | os.PathLike | None = None
+    progress: bool = True
+    eval_every: int = 1
+    stop_after_epochs: int | None = None
+    checkpoint_seconds: float = 60.0
+    eval_train_set: object = None
+    metadata: dict | None = None
+
+
+@dataclass
+class _Run:
+    """What the set-up builds and every epoch reads and advances."""
+
+    cfg: AtlasNetConfig
+    net: torch.nn.Module  # the network
+    model: torch.nn.Module  # what the steps call: the network, or its DDP wrapper under torchrun
+    opt: torch.optim.Optimizer
+    device: torch.device
+    rank: int
+    world: int
+    frozen: bool
+    teacher: torch.nn.Module | None
+    extra: dict  # stored in every checkpoint beside the weights
+    ckpt_path: Path | None
+    history: list[dict]
+    start_epoch: int
+    step: int
+    saved_recalibration: int | None
+    steps_per_epoch: int = 0
+    total_steps: int = 0
+    n_epochs: int = 0
+
+    def state(self, epoch: int) -> dict:
+        return {"model": self.net.state_dict(), "optimizer": self.opt.state_dict(), "epoch": epoch,
+                "step": self.step, "config": self.cfg.to_dict(), "history": self.history,
+                "torch_rng": torch.get_rng_state(), **self.extra}
+
+    def save(self, epoch: int) -> None:
+        save_checkpoint(self.ckpt_path, self.state(epoch))
+        _write_history(self.ckpt_path.parent, self.history)
 
 
 def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathLike | None = None,
-          device: str | torch.device = "cpu", resume: bool = True, decoder_from: str | os.PathLike | None = None,
-          freeze_decoder: bool = True, init_from: str | os.PathLike | None = None, progress: bool = True,
-          eval_every: int = 1, stop_after_epochs: int | None = None, checkpoint_seconds: float = 60.0,
-          eval_train_set=None, metadata: dict | None = None) -> TrainResult:
+          options: TrainOptions | None = None, **fields) -> TrainResult:
     """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
 
-    ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``.
-    ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen)
-    for single-view training. ``init_from``: a checkpoint of the same network whose weights start this run --
-    e.g. fine-tuning a frozen-decoder single-view model end to end (paper 4.2's optional second stage).
-    ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
-    ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
-    augmentation) is evaluated beside ``test_set``, so history shows the train/test gap measured the same way.
-    ``metadata`` (plain values) is stored in every checkpoint as its ``metadata`` entry -- the CLI records the data
-    it trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
-
-    ``out_dir`` must be new, empty or a run folder of this project, and is locked while training
-    (:mod:`atlasnet_lib.runfolder`): a user's files are never written over, nor one run by two processes.
+    ``options``: a :class:`TrainOptions`, or its fields as keywords (``device="cuda", progress=False``).
+    ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``; it must be
+    new, empty or a run folder of this project, and is locked while training (:mod:`atlasnet_lib.runfolder`): a
+    user's files are never written over, nor one run by two processes.
     """
-    args = (cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
-            eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set, metadata)
+    options = TrainOptions(**fields) if options is None else dataclasses.replace(options, **fields)
     if out_dir is None or _distributed()[0] != 0:  # only rank 0 writes, so only rank 0 holds the folder
-        return _train(*args)
+        return _train(cfg, train_set, test_set, out_dir, options)
     with run_folder(out_dir):
-        return _train(*args)
+        return _train(cfg, train_set, test_set, out_dir, options)
 
 
-def _train(cfg, train_set, test_set, out_dir, device, resume, decoder_from, freeze_decoder, init_from, progress,
-           eval_every, stop_after_epochs, checkpoint_seconds, eval_train_set, metadata) -> TrainResult:
-    device = torch.device(device)
+def _train(cfg, train_set, test_set, out_dir, options: TrainOptions) -> TrainResult:
+    run = _set_up(cfg, train_set, out_dir, options)
+    end_epoch = run.n_epochs if options.stop_after_epochs is None else min(
+        run.n_epochs, run.start_epoch + options.stop_after_epochs)
+    if run.start_epoch >= run.n_epochs and run.saved_recalibration not in (None, cfg.bn_recalibration):
+        _refinish(run, train_set, test_set, options)
+    last_save = time.monotonic()
+    for epoch in range(run.start_epoch, end_epoch):
+        started = time.process_time()
+        row = _epoch(run, epoch, train_set, options.progress)
+        last_epoch = epoch + 1 == run.n_epochs
+        if last_epoch and cfg.bn_recalibration:
+            recalibrate_batch_norm(run.model, train_set, cfg, cfg.bn_recalibration, run.device, run.frozen)
+        row["cpu_seconds"] = time.process_time() - started
+        evaluated = test_set is not None and ((epoch + 1) % options.eval_every == 0 or last_epoch) and run.rank == 0
+        if evaluated:
+            row.update(_evaluation_row(run.net, test_set, options.eval_train_set, cfg, run.device))
+        run.history.append(row)
+        if run.rank == 0 and run.ckpt_path is not None and (
+                evaluated or last_epoch or epoch + 1 == end_epoch
+                or time.monotonic() - last_save >= options.checkpoint_seconds):
+            run.save(epoch)
+            last_save = time.monotonic()
+    return TrainResult(run.net, run.history, run.ckpt_path)
+
+
+def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _Run:
+    """The network (its decoder or its weights from another checkpoint, as asked), the optimizer, and the state a
+    resumed run continues from."""
+    device = torch.device(options.device)
     rank, world = _distributed()
     torch.manual_seed(cfg.seed)
-    model = build_model(cfg).to(device)
-    frozen = False
-    extra = {} if metadata is None else {"metadata": dict(metadata)}
-    teacher = None
-    if decoder_from is not None:
-        if not model.has_surface:
+    net = build_model(cfg).to(device)
+    extra = {} if options.metadata is None else {"metadata": dict(options.metadata)}
+    frozen, teacher = _load_starting_weights(net, cfg, options, extra, device)
+    params = [p for p in net.parameters() if p.requires_grad]
+    # One optimizer for the whole run, its lr set at every step from lr_factor: the frozen decoder never enters it.
+    # fused: one kernel for the whole update (4x faster than the per-tensor loop on CPU, same arithmetic).
+    opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
+    ckpt_path = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
+    if ckpt_path is not None and rank == 0:
+        # A run killed inside save_checkpoint leaves its temp file behind (the checkpoint itself is intact).
+        for stale in ckpt_path.parent.glob(".checkpoint.pt.*.tmp"):
+            stale.unlink(missing_ok=True)
+    run = _Run(cfg, net, net, opt, device, rank, world, frozen, teacher, extra, ckpt_path, [], 0, 0, None)
+    if options.resume and ckpt_path is not None and ckpt_path.exists():
+        # bn_recalibration acts only after the last step, so a run may resume with another value of it
+        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f != "bn_recalibration"))
+        run.saved_recalibration = int(state["config"].get("bn_recalibration", 0))
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        run.history, run.start_epoch, run.step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
+        torch.set_rng_state(state["torch_rng"])
+        if frozen:
+            _frozen_decoder(net)
+    if world > 1:
+        run.model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=False)
+    run.steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
+    if run.steps_per_epoch == 0:
+        raise InputError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
+                         f"{cfg.batch_size})")
+    run.total_steps = cfg.steps or cfg.epochs * run.steps_per_epoch
+    run.n_epochs = math.ceil(run.total_steps / run.steps_per_epoch)
+    return run
+
+
+def _load_starting_weights(net, cfg: AtlasNetConfig, options: TrainOptions, extra: dict, device):
+    """``decoder_from`` / ``init_from`` into ``net``; (decoder frozen, the teacher encoder of svr_loss="latent")."""
+    frozen, teacher = False, None
+    if options.decoder_from is not None:
+        if not net.has_surface:
             raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
-        ae = load_checkpoint(decoder_from)
+        ae = load_checkpoint(options.decoder_from)
         ae_cfg = AtlasNetConfig.from_dict(ae["config"])
         clash = {k: (getattr(ae_cfg, k), getattr(cfg, k)) for k in
                  ("template", "n_patches", "latent_dim", "latent_injection", "decoder_widths", "batch_norm",
                   "activation", "output_activation") if getattr(ae_cfg, k) != getattr(cfg, k)}
         if clash:
-            raise CheckpointError(f"{decoder_from}: its decoder does not fit this config ({clash})")
-        model.decoder.load_state_dict(_submodule_state(ae["model"], "decoder"))
-        extra["decoder_from"] = str(decoder_from)
-        if freeze_decoder:
-            _frozen_decoder(model)
+            raise CheckpointError(f"{options.decoder_from}: its decoder does not fit this config ({clash})")
+        net.decoder.load_state_dict(_submodule_state(ae["model"], "decoder"))
+        extra["decoder_from"] = str(options.decoder_from)
+        if options.freeze_decoder:
+            _frozen_decoder(net)
             frozen = True
         if cfg.svr_loss == "latent":
-            teacher = _teacher_encoder(ae, decoder_from, device)
+            teacher = _teacher_encoder(ae, options.decoder_from, device)
     if cfg.svr_loss == "latent" and teacher is None:
         raise InputError("svr_loss='latent' regresses an auto-encoder's codes: give the auto-encoder as decoder_from")
-    if init_from is not None:
-        init = load_checkpoint(init_from, cfg)  # must be the same network
-        model.load_state_dict(init["model"])
-        extra["init_from"] = str(init_from)
-    params = [p for p in model.parameters() if p.requires_grad]
-    # One optimizer for the whole run, its lr set at every step from lr_factor: the frozen decoder never enters it.
-    # fused: one kernel for the whole update (4x faster than the per-tensor loop on CPU, same arithmetic).
-    opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
-    history: list[dict] = []
-    start_epoch, step = 0, 0
-    out = Path(out_dir) if out_dir is not None else None
-    ckpt_path = out / "checkpoint.pt" if out is not None else None
-    if out is not None and rank == 0:
-        # A run killed inside save_checkpoint leaves its temp file behind (the checkpoint itself is intact).
-        for stale in out.glob(".checkpoint.pt.*.tmp"):
-            stale.unlink(missing_ok=True)
-    saved_recalibration = None
-    if resume and ckpt_path is not None and ckpt_path.exists():
-        # bn_recalibration acts only after the last step, so a run may resume with another value of it
-        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f != "bn_recalibration"))
-        saved_recalibration = int(state["config"].get("bn_recalibration", 0))
-        unwrap(model).load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        history, start_epoch, step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
-        torch.set_rng_state(state["torch_rng"])
-        if frozen:
-            _frozen_decoder(model)
-    net = model  # the network itself; ``model`` is what the steps call (a DDP wrapper under torchrun)
-    if world > 1:
-        model = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
-    steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
-    if steps_per_epoch == 0:
-        raise InputError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
-                         f"{cfg.batch_size})")
-    total_steps = cfg.steps or cfg.epochs * steps_per_epoch
-    n_epochs = math.ceil(total_steps / steps_per_epoch)
-    end_epoch = n_epochs if stop_after_epochs is None else min(n_epochs, start_epoch + stop_after_epochs)
-    if start_epoch >= n_epochs and saved_recalibration not in (None, cfg.bn_recalibration):
-        _refinish(net, cfg, saved_recalibration, train_set, test_set,
-                  eval_train_set, device, frozen, n_epochs, history, ckpt_path, opt, step, extra, rank)
-    last_save = time.monotonic()
-    for epoch in range(start_epoch, end_epoch):
-        started = time.process_time()
-        if hasattr(train_set, "set_epoch"):
-            train_set.set_epoch(epoch)
-        _end_mixing(train_set, cfg, step, total_steps)
-        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * world + rank)
-        _set_train(net, frozen)
-        loss_sum, mse_sum, n_batches = 0.0, 0.0, 0
-        loader = _loader(train_set, cfg, epoch, True, rank, world)
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{n_epochs}", disable=not progress or rank != 0, leave=False)
-        for batch in bar:
-            if step >= total_steps:
-                break
-            for group in opt.param_groups:
-                group["lr"] = cfg.lr * lr_factor(cfg, step, steps_per_epoch, total_steps)
-            batch = _train_slice(batch, cfg)
-            if cfg.image_augmentation:
-                batch["image"] = augment_images(batch["image"], gen)
-            with autocast(cfg, device):
-                pred = predict_points(model, net.batch_inputs(batch, device), generator=gen,
-                                      n_points=cfg.train_generated_points, with_latent=teacher is not None)
-            if teacher is None:
-                loss = chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, device)).loss.mean()
-            else:  # the codes are regressed; the Chamfer through the frozen decoder is only logged
-                pred, latent = pred
-                with torch.no_grad():
-                    code = teacher(batch["points"].to(device))
-                    chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, device)).loss.mean()
-                loss = F.mse_loss(latent.float(), code)
-                mse_sum += loss.item()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step += 1
-            loss_sum += chamfer.item()
-            n_batches += 1
-            bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
-        last_epoch = epoch + 1 == n_epochs
-        if last_epoch and cfg.bn_recalibration:
-            recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
-        if world > 1:  # the logged training loss is the mean over every process's batches
-            totals = torch.tensor([loss_sum, mse_sum, float(n_batches)], dtype=torch.float64)
-            dist.all_reduce(totals)
-            loss_sum, mse_sum, n_batches = totals[0].item(), totals[1].item(), int(totals[2].item())
-        row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"],
-               "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": time.process_time() - started}
-        if teacher is not None:
-            row["train_latent_mse"] = mse_sum / max(1, n_batches)
-        evaluated = test_set is not None and ((epoch + 1) % eval_every == 0 or last_epoch) and rank == 0
-        if evaluated:
-            row.update(_evaluation_row(net, test_set, eval_train_set, cfg, device))
-        history.append(row)
-        if rank == 0 and out is not None and (evaluated or last_epoch or epoch + 1 == end_epoch
-                                              or time.monotonic() - last_save >= checkpoint_seconds):
-            save_checkpoint(ckpt_path, _state(model, opt, epoch, step, cfg, history, extra))
-            _write_history(out, history)
-            last_save = time.monotonic()
-    return TrainResult(net, history, ckpt_path)
+    if options.init_from is not None:
+        init = load_checkpoint(options.init_from, cfg)  # must be the same network
+        net.load_state_dict(init["model"])
+        extra["init_from"] = str(options.init_from)
+    return frozen, teacher
+
+
+def _epoch(run: _Run, epoch: int, train_set, progress: bool) -> dict:
+    """One pass over the training set: the history row of its steps (the mean training Chamfer, over every
+    process's batches under torchrun)."""
+    cfg = run.cfg
+    if hasattr(train_set, "set_epoch"):
+        train_set.set_epoch(epoch)
+    _end_mixing(train_set, cfg, run.step, run.total_steps)
+    gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch * run.world + run.rank)
+    _set_train(run.net, run.frozen)
+    loss_sum, mse_sum, n_batches = 0.0, 0.0, 0
+    loader = _loader(train_set, cfg, epoch, True, run.rank, run.world)
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{run.n_epochs}", disable=not progress or run.rank != 0, leave=False)
+    for batch in bar:
+        if run.step >= run.total_steps:
+            break
+        chamfer, mse = _step(run, batch, gen)
+        loss_sum, mse_sum, n_batches = loss_sum + chamfer, mse_sum + mse, n_batches + 1
+        bar.set_postfix(chamfer=f"{loss_sum / n_batches:.3e}", refresh=False)
+    if run.world > 1:  # the logged training loss is the mean over every process's batches
+        totals = torch.tensor([loss_sum, mse_sum, float(n_batches)], dtype=torch.float64)
+        dist.all_reduce(totals)
+        loss_sum, mse_sum, n_batches = totals[0].item(), totals[1].item(), int(totals[2].item())
+    row = {"epoch": epoch + 1, "step": run.step, "lr": run.opt.param_groups[0]["lr"],
+           "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": 0.0}  # the caller times the whole epoch
+    if run.teacher is not None:
+        row["train_latent_mse"] = mse_sum / max(1, n_batches)
+    return row
+
+
+def _step(run: _Run, batch: dict, gen: torch.Generator) -> tuple[float, float]:
+    """The training step: the learning rate of this step, the batch's points (or renders) through the network, the
+    Chamfer distance to its shapes -- or, for svr_loss="latent", the codes regressed onto the auto-encoder's --
+    and one Adam update. Returns (Chamfer, latent MSE or 0)."""
+    cfg, net = run.cfg, run.net
+    for group in run.opt.param_groups:
+        group["lr"] = cfg.lr * lr_factor(cfg, run.step, run.steps_per_epoch, run.total_steps)
+    batch = _train_slice(batch, cfg)
+    if cfg.image_augmentation:
+        batch["image"] = augment_images(batch["image"], gen)
+    with autocast(cfg, run.device):
+        pred = predict_points(run.model, net.batch_inputs(batch, run.device), generator=gen,
+                              n_points=cfg.train_generated_points, with_latent=run.teacher is not None)
+    mse = 0.0
+    if run.teacher is None:
+        loss = chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, run.device)).loss.mean()
+    else:  # the codes are regressed; the Chamfer through the frozen decoder is only logged
+        pred, latent = pred
+        with torch.no_grad():
+            code = run.teacher(batch["points"].to(run.device))
+            chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, run.device)).loss.mean()
+        loss = F.mse_loss(latent.float(), code)
+        mse = loss.item()
+    run.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    run.opt.step()
+    run.step += 1
+    return chamfer.item(), mse
 
 
 def _evaluation_row(model, test_set, eval_train_set, cfg, device) -> dict:
@@ -377,26 +445,25 @@ def _evaluation_row(model, test_set, eval_train_set, cfg, device) -> dict:
     return row
 
 
-def _refinish(model, cfg, saved_recalibration, train_set, test_set, eval_train_set, device, frozen, n_epochs,
-              history, ckpt_path, opt, step, extra, rank) -> None:
+def _refinish(run: _Run, train_set, test_set, options: TrainOptions) -> None:
     """A finished run asked for another ``bn_recalibration``: redo what follows its last step (the statistics'
     re-estimate, the last evaluation), as a run trained with that value from the start would have done them."""
+    cfg = run.cfg
     if not cfg.bn_recalibration:
-        raise CheckpointError(f"{ckpt_path}: this run finished with bn_recalibration={saved_recalibration}; its "
-                              "running averages are gone, so it cannot be made a bn_recalibration=0 run")
+        raise CheckpointError(f"{run.ckpt_path}: this run finished with bn_recalibration={run.saved_recalibration}; "
+                              "its running averages are gone, so it cannot be made a bn_recalibration=0 run")
     started = time.process_time()
     if hasattr(train_set, "set_epoch"):
-        train_set.set_epoch(n_epochs - 1)  # the dataset as the last epoch left it
-    _end_mixing(train_set, cfg, step, step)
-    recalibrate_batch_norm(model, train_set, cfg, cfg.bn_recalibration, device, frozen)
-    row = dict(history[-1])
+        train_set.set_epoch(run.n_epochs - 1)  # the dataset as the last epoch left it
+    _end_mixing(train_set, cfg, run.step, run.step)
+    recalibrate_batch_norm(run.net, train_set, cfg, cfg.bn_recalibration, run.device, run.frozen)
+    row = dict(run.history[-1])
     row["cpu_seconds"] += time.process_time() - started  # as a run's last epoch counts its re-estimate
-    if test_set is not None and rank == 0:
-        row.update(_evaluation_row(model, test_set, eval_train_set, cfg, device))
-    history[-1] = row
-    if rank == 0 and ckpt_path is not None:
-        save_checkpoint(ckpt_path, _state(model, opt, n_epochs - 1, step, cfg, history, extra))
-        _write_history(ckpt_path.parent, history)
+    if test_set is not None and run.rank == 0:
+        row.update(_evaluation_row(run.net, test_set, options.eval_train_set, cfg, run.device))
+    run.history[-1] = row
+    if run.rank == 0 and run.ckpt_path is not None:
+        run.save(run.n_epochs - 1)
 
 
 def _write_history(out: Path, history: list[dict]) -> None:
