@@ -291,10 +291,11 @@ def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder:
     template grid rounds up to whole rows). ``method``: ``"grid"`` (the template's triangulation carried to 3-D) or
     ``"psr"`` (Poisson reconstruction from dense oriented points). ``seed`` fixes every random draw.
     """
-    return _reconstruct(model, source, refine, refine_decoder, up, front, n_points, method, view, seed, device)[0]
+    return _reconstruct(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
+                        n_points=n_points, method=method, view=view, seed=seed, device=device)[0]
 
 
-def _reconstruct(model, source, refine, refine_decoder, up, front, n_points, method, view, seed, device):
+def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device):
     """:func:`reconstruct`, and what it went through: (result, input, decoding network, code, atlas mesh or None)."""
     from .inputs import read_input
 
@@ -514,9 +515,10 @@ def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bo
     kinds = {_input_kind(s) for s in (a, b)}
     if "image" in kinds:
         raise InputError("correspond maps 3-D shapes: give two meshes or point clouds, not an image")
-    options = (refine, refine_decoder, up, front, n_points, "grid", None, seed, device)
-    ra, inp_a, _, _, mesh_a = _reconstruct(model, a, *options)
-    rb, inp_b, net_b, z_b, _ = _reconstruct(model, b, *options)
+    options = dict(refine=refine, refine_decoder=refine_decoder, up=up, front=front, n_points=n_points,
+                   method="grid", view=None, seed=seed, device=device)
+    ra, inp_a, _, _, mesh_a = _reconstruct(model, a, **options)
+    rb, inp_b, net_b, z_b, _ = _reconstruct(model, b, **options)
     own = _own_points(a)
     canonical = own @ inp_a.rotation.T if inp_a.rotation is not None else own
     patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, (canonical - inp_a.center) / inp_a.scale)

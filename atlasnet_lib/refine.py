@@ -168,6 +168,23 @@ def _descend(opt: torch.optim.Optimizer, loss_of, steps: int, desc: str, progres
     return history
 
 
+def _refine_inputs(model, points, config: RefineConfig, latent, held_out, held_out_every: int):
+    """:func:`refine`'s inputs checked: (target [N, 3], held-out points [1, M, 3] or None, starting code [1, L])."""
+    check_network(model, "refine")
+    if model.has_normals:
+        raise ValueError("refine fits positions by Chamfer; a network that predicts normals would need a 6-D target")
+    target = _check_points(points, model)
+    check = None if held_out is None else _check_points(held_out, model)[None]
+    if held_out_every < 1:
+        raise ValueError(f"refine: held_out_every must be >= 1, got {held_out_every}")
+    if latent is None:
+        latent = _encoder_code(model, target, config, "latent=model.encoder(image)")
+    start = latent.detach().float().clone().to(target.device)
+    if start.shape != (1, model.cfg.latent_dim):
+        raise ValueError(f"refine: latent must be [1, {model.cfg.latent_dim}], got {tuple(start.shape)}")
+    return target, check, start
+
+
 def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
            progress: bool | None = None, held_out=None, held_out_every: int = 25) -> Refined:
     """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
@@ -181,20 +198,8 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     of the regular-grid surface (:meth:`Refined.points`) to them is recorded in ``held_out`` -- the honest curve,
     since the loss itself is measured on the points being fitted.
     """
-    check_network(model, "refine")
-    if model.has_normals:
-        raise ValueError("refine fits positions by Chamfer; a network that predicts normals would need a 6-D target")
-    target = _check_points(points, model)
+    target, check, start = _refine_inputs(model, points, config, latent, held_out, held_out_every)
     device = target.device
-    check = None if held_out is None else _check_points(held_out, model)[None]
-    if held_out_every < 1:
-        raise ValueError(f"refine: held_out_every must be >= 1, got {held_out_every}")
-    if latent is None:
-        latent = _encoder_code(model, target, config, "latent=model.encoder(image)")
-    start = latent.detach().float().clone().to(device)
-    if start.shape != (1, model.cfg.latent_dim):
-        raise ValueError(f"refine: latent must be [1, {model.cfg.latent_dim}], got {tuple(start.shape)}")
-
     refine_decoder = config.what == "latent+decoder"
     net = copy.deepcopy(model) if refine_decoder else model
     decoder = net.code_reader()
