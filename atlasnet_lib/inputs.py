@@ -151,12 +151,6 @@ def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
     return torch.from_numpy(array.transpose(2, 0, 1).copy())[None]
 
 
-def _normalise(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    center = points.mean(0)
-    scale = float(np.linalg.norm(points - center, axis=1).max())
-    return (points - center) / scale, center, scale
-
-
 def frame_rotation(up: str | None = None, front: str | None = None, trained_on: str = "objects") -> np.ndarray | None:
     """The rotation R (canonical = R @ point) taking a file whose ``up`` / ``front`` axes are given into the frame of
     networks trained on ``trained_on`` ("objects" or "humans"); None when that is no rotation.
@@ -283,12 +277,13 @@ def points_input(source, n_points: int = 2500, seed: int = 0, rotation: np.ndarr
     """A point cloud [N, 3] or a mesh ``(V, F)`` (surface-sampled) as the encoder's input: rotated by ``rotation``
     (canonical = R @ point), normalised to the unit ball, ``n_points`` of it for the encoder and up to 2,500 others
     held out; ``name`` names the input in notices."""
+    from .data.sampling import sample_surface
+    from .data.transforms import normalize
+
     rng = np.random.default_rng(seed)
     notices = []
     faces = None
     if isinstance(source, tuple):
-        from .data.dataset import sample_surface
-
         V, F = source
         points, _ = sample_surface(np.asarray(V), np.asarray(F), max(n_points, 30_000), rng)
         points = points.astype(np.float64)
@@ -300,7 +295,7 @@ def points_input(source, n_points: int = 2500, seed: int = 0, rotation: np.ndarr
             points = points[rng.choice(len(points), MAX_POINTS, replace=False)]
     if rotation is not None:
         points = points @ rotation.T
-    normalised, center, scale = _normalise(points)
+    normalised, center, scale = normalize(points)
     pick = rng.choice(len(normalised), n_points, replace=len(normalised) < n_points)
     tensor = torch.from_numpy(normalised[pick].astype(np.float32))[None]
     rest = np.setdiff1d(np.arange(len(normalised)), pick)

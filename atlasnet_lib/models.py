@@ -555,6 +555,8 @@ class PointsBaseline(ShapeNetwork):
 
 def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
     """A template mesh normalised to the unit ball: ``"human"`` (the reference anny body) or a mesh file."""
+    from .data.transforms import normalize
+
     if spec == "human":
         from .data.humans import reference_human
 
@@ -564,8 +566,7 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 
         mesh = load_mesh(spec)
         vertices, faces = mesh.V, mesh.F
-    vertices = vertices - vertices.mean(0)
-    return vertices / np.linalg.norm(vertices, axis=1).max(), faces
+    return normalize(vertices)[0], faces
 
 
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:

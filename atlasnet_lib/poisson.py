@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from . import checks
+from .viz.rays import fibonacci_directions
 
 __all__ = ["ray_shot_points", "poisson_reconstruct", "tangent_plane_augment", "psr_mesh_from_generated",
            "psr_mesh_from_points", "fibonacci_directions"]
@@ -35,18 +36,6 @@ MIN_PSR_POINTS = 16
 # --------------------------------------------------------------------------------------------------------------
 # Ray shooting
 # --------------------------------------------------------------------------------------------------------------
-
-def fibonacci_directions(n: int, rotation: np.ndarray | None = None) -> np.ndarray:
-    """``n`` near-uniform unit vectors (Fibonacci sphere) [n, 3], optionally rotated by a 3x3 matrix."""
-    if n < 1:
-        raise ValueError(f"fibonacci_directions: n must be >= 1, got {n}")
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    r = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
-    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
-    d = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-    return d if rotation is None else d @ rotation.T
-
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
@@ -156,8 +145,8 @@ def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float
     faces are wound so that their normals agree with the input normals (outward normals in, outward faces out).
     Deterministic: PSR draws no random numbers.
 
-    ``threads`` defaults to 1: on 2 shared cores, pymeshlab's OpenMP PSR with 2 threads was measured 4-7x *slower*
-    (4.1 s vs 16-29 s at depth 8 on 20k points) whenever another process held a core -- its threads spin at barriers.
+    ``threads`` defaults to 1: on 2 shared cores, pymeshlab's OpenMP PSR with 2 threads runs 4-7x *slower* than with
+    one (depth 8, 20k points) whenever another process holds a core -- its threads spin at barriers.
     """
     import pymeshlab
 

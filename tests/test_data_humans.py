@@ -6,7 +6,7 @@ import trimesh
 
 from atlasnet_lib.data import HumansDataset, load_humans
 from atlasnet_lib.data import humans
-from atlasnet_lib.data.dataset import sample_surface
+from atlasnet_lib.data.sampling import sample_surface
 from atlasnet_lib.data.paths import cache_root
 from atlasnet_lib.data.transforms import normalization_params
 

@@ -126,8 +126,8 @@ def test_augmentation_is_off_by_default_and_changes_points_when_on(data_caches):
 
 
 def test_training_items_leave_out_what_the_network_does_not_read_with_the_same_points(data_caches):
-    from atlasnet_lib.data import open_dataset
     from atlasnet_lib.config import preset
+    from atlasnet_lib.data import VariantRenders, open_dataset
 
     aug = dict(anisotropic_scaling=True, random_flips=True, random_warp=0.05, shape_mixing=0.5)
     full = ShapeNetDataset(split="train", categories=["chair", "car"], **aug)
@@ -146,7 +146,7 @@ def test_training_items_leave_out_what_the_network_does_not_read_with_the_same_p
             assert torch.equal(item["normals"], pn["normals"])
     assert {"image"} <= set(lean["resnet18"][0]) and "normals" not in lean["resnet18"][0]
     with pytest.raises(ValueError, match="with_images"):
-        ShapeNetDataset(split="train", categories=["car"], warped_renders=2, with_images=False)
+        VariantRenders(ShapeNetDataset(split="train", categories=["car"], with_images=False), warped_renders=2)
 
 
 def test_orientation_table_covers_every_file_with_a_reason():

@@ -5,8 +5,8 @@ import pytest
 import trimesh
 
 from atlasnet_lib.metrics import metro_distance
-from atlasnet_lib.poisson import (poisson_reconstruct, psr_mesh_from_generated, psr_mesh_from_points,
-                                  ray_shot_points, tangent_plane_augment)
+from atlasnet_lib.poisson import (fibonacci_directions, poisson_reconstruct, psr_mesh_from_generated,
+                                  psr_mesh_from_points, ray_shot_points, tangent_plane_augment)
 
 # Depth 6 (a 64^3 grid) keeps each PSR around a second on 2 cores; the sphere tests still measure a metro of
 # ~0.0003-0.0007, well inside their 0.005 bound.
@@ -50,6 +50,24 @@ def _cube_sphere_patches(n=30, gap=0.03):
             _, F = _square([0, 0, 0], [1, 0, 0], [0, 1, 0], n=n, flip=sign < 0)
             parts.append((P / np.linalg.norm(P, axis=1, keepdims=True), F))
     return _soup(parts)
+
+
+def test_fibonacci_directions_are_one_spiral_about_z_or_about_y():
+    z, y = fibonacci_directions(100), fibonacci_directions(100, pole="y")
+    assert np.allclose(np.linalg.norm(z, axis=1), 1) and np.allclose(np.linalg.norm(y, axis=1), 1)
+    assert np.allclose(z[:, 2], 1 - 2 * (np.arange(100) + 0.5) / 100) and np.array_equal(z[:, 2], y[:, 1])
+    turn_to_y = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # x -> x, y -> -z, z -> y
+    assert np.allclose(z @ turn_to_y.T, y, atol=1e-12) and not np.array_equal(z @ turn_to_y.T, y)
+    # near-uniform: the nearest of 100 directions is never far from any direction
+    probe = np.random.default_rng(0).normal(size=(2000, 3))
+    probe /= np.linalg.norm(probe, axis=1, keepdims=True)
+    assert np.degrees(np.arccos((probe @ z.T).max(1))).max() < 15
+    R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    assert np.array_equal(fibonacci_directions(100, R), z @ R.T)
+    with pytest.raises(ValueError, match="pole"):
+        fibonacci_directions(10, pole="x")
+    with pytest.raises(ValueError, match="n must be"):
+        fibonacci_directions(0)
 
 
 def test_ray_shot_points_on_a_sphere_lie_on_it_with_outward_normals_and_even_cover():

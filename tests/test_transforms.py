@@ -1,9 +1,11 @@
-"""Training-time augmentation: the smooth random warp (random_warp) and how normals follow it."""
+"""Normalisation and training-time augmentation: the smooth random warp (random_warp) and how normals follow it,
+shape mixing's cut and join."""
 import numpy as np
 import pytest
 
 from atlasnet_lib.config import preset
-from atlasnet_lib.data.transforms import augment, smooth_warp
+from atlasnet_lib.data.transforms import (augment, join_at_cut, mixing_cut, normalization_params, normalize,
+                                          smooth_warp)
 
 
 def _sphere_points(n=2000, seed=0):
@@ -136,3 +138,38 @@ def test_set_shape_mixing_off_draws_the_items_a_dataset_without_mixing_draws(tmp
     assert np.array_equal(mixed[0]["points"], _two_shapes(tmp_path)[0]["points"])
     with pytest.raises(ValueError, match="shape_mixing"):
         mixed.set_shape_mixing(2.0)
+
+
+def test_normalize_puts_points_in_the_unit_ball_by_their_own_parameters():
+    P = (_sphere_points(300) * [2.0, 1.0, 0.5] + [3.0, -1.0, 7.0]).astype(np.float32)
+    normalised, center, scale = normalize(P)
+    assert normalised.dtype == np.float64
+    assert np.allclose(normalised.mean(0), 0) and np.isclose(np.linalg.norm(normalised, axis=1).max(), 1)
+    params = normalization_params(P)
+    assert np.array_equal(center, params[0]) and scale == params[1]
+    assert np.array_equal(normalised, (P - center) / scale)
+    box, _, _ = normalize(P, "BoundingBox")
+    assert np.isclose(np.abs(box).max(), 1)
+
+
+def test_mixing_cut_lies_within_both_shapes_extent_and_is_seeded():
+    a, b = _sphere_points(200, 1), _sphere_points(200, 2) * 0.5 + 0.3
+    axis, cut = mixing_cut(a, b, np.random.default_rng(4))
+    assert (axis, cut) == mixing_cut(a, b, np.random.default_rng(4))
+    lo, hi = min(a[:, axis].min(), b[:, axis].min()), max(a[:, axis].max(), b[:, axis].max())
+    assert lo + 0.25 * (hi - lo) <= cut <= lo + 0.75 * (hi - lo)
+
+
+def test_join_at_cut_keeps_each_shape_on_its_side_and_says_when_a_side_is_empty():
+    a, b = _sphere_points(200, 1), _sphere_points(200, 2) + [0, 0.5, 0]
+    P, N = join_at_cut((a, -a), (b, -b), 1, 0.2)
+    below = (a[:, 1] < 0.2).sum()
+    assert np.array_equal(P, np.r_[a[a[:, 1] < 0.2], b[b[:, 1] >= 0.2]]) and 0 < below < len(P)
+    assert np.array_equal(N, -P)  # each point keeps its own normal
+    assert join_at_cut((a, a), (b, None), 1, 0.2)[1] is None  # normals only when both have them
+    # nothing of a below -1.5: a training item refuses the join, a rendered variant keeps b's side
+    assert join_at_cut((a, None), (b, None), 1, -1.5) is None
+    P, _ = join_at_cut((a, None), (b, None), 1, -1.5, both_sides=False)
+    assert np.array_equal(P, b[b[:, 1] >= -1.5])
+    assert join_at_cut((a, None), (b, None), 1, 9.0, both_sides=False) is not None  # all of a, none of b
+    assert join_at_cut((a + 9, None), (b, None), 1, 5.0, both_sides=False) is None  # no point on its side

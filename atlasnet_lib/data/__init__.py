@@ -1,19 +1,22 @@
 """Data for AtlasNet: the CC0 object set, anny humans, and loaders for the real ShapeNet / FAUST layouts.
 
-    from atlasnet_lib.data import ShapeNetDataset, HumansDataset, ensure_caches
+    from atlasnet_lib.data import ShapeNetDataset, HumansDataset, ensure_caches, open_dataset
     ensure_caches()                               # builds or reuses $ATLASNET_CACHE (minutes the first time)
     train = ShapeNetDataset(split="train")        # CC0 objects; root=<AtlasNet data dir> for real ShapeNet
+    test = open_dataset("humans", "test", cfg)    # by a --data spec (objects, humans, shapenet:DIR, ...)
 """
-from .dataset import (FaustDataset, FirstItems, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset,
-                      sample_surface)
+from .dataset import FaustDataset, FirstItems, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset
 from .formats import CATEGORY_SYNSETS, composite_on_white, read_points, read_render
 from .humans import HumansDataset, build_humans, load_humans
 from .meshes import Mesh, load_mesh
 from .objects import canonical_mesh, list_objects, preprocess_objects, split_names
 from .paths import cache_root, configure_anny_cache, data_root
 from .plots import contact_sheet
+from .sampling import sample_surface
 from .scanner import virtual_scan
+from .sources import open_dataset
 from .transforms import augment, normalization_params
+from .warped_renders import VariantRenders
 
 
 def ensure_caches(cache=None, root=None, seed=0, workers=2):

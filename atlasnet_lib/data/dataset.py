@@ -15,7 +15,8 @@ Each item is a dict:
 Sampling: the official code draws ``n_points`` of the 30k cached points with replacement; we draw without
 replacement when there are enough. Mesh sources (FAUST, folders, humans) are sampled on the surface
 (area-uniform, face normals). ``set_epoch(e)`` changes the draw; the same (seed, epoch, index) always gives
-the same item, with or without DataLoader workers.
+the same item, with or without DataLoader workers. Single view's warped and mixed variants, each with its own
+render, wrap a training set (``warped_renders.VariantRenders``).
 """
 from __future__ import annotations
 
@@ -25,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import formats
+from . import formats, objects
 from .meshes import load_mesh
-from .transforms import NORMALIZATIONS, augment, normalization_params
-from .warped_renders import (SHARE, build_mixed_renders, build_warped_renders, check_renderable, mix_points, mixed_dir,
-                             read_mix_plans, variants_dir, warp_variant)
+from .paths import cache_root, data_root
+from .sampling import normalization_cloud, sample_surface
+from .transforms import NORMALIZATIONS, augment, join_at_cut, mixing_cut, normalization_params
 
 DEFAULT_N_POINTS = 2500
 
@@ -45,37 +46,6 @@ class Record:
     scale: float = 1.0
 
 
-def sample_surface(V, F, n, rng):
-    """n points uniformly by area on the mesh, with the unit normal of the face each one lies on."""
-    V, F = np.asarray(V, np.float64), np.asarray(F)
-    # Written out by component (and only the chosen faces gathered twice): the same numbers as np.cross and
-    # np.linalg.norm, bit for bit, in ~60 % of the time -- this runs for every training item of a mesh source.
-    a = V[F[:, 0]]
-    e1, e2 = V[F[:, 1]] - a, V[F[:, 2]] - a
-    cross = np.empty_like(e1)
-    cross[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
-    cross[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
-    cross[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    area = np.sqrt(np.einsum("ij,ij->i", cross, cross))
-    face = rng.choice(len(F), n, p=area / area.sum())
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    points = a[face] + u[:, None] * e1[face] + v[:, None] * e2[face]
-    normals = cross[face] / np.maximum(area[face], 1e-30)[:, None]
-    return points.astype(np.float32), normals.astype(np.float32)
-
-
-NORMALIZATION_SAMPLES = 30000
-
-
-def normalization_cloud(V, F):
-    """The fixed surface sample (NORMALIZATION_SAMPLES points, generator seeded 0) that normalises a mesh source
-    without a cached cloud: ``normalization_params(normalization_cloud(V, F), mode)`` is exactly what
-    ``ShapeDataset.normalization_of`` returns for it."""
-    return sample_surface(V, F, NORMALIZATION_SAMPLES, np.random.default_rng(0))[0]
-
-
 class ShapeDataset(torch.utils.data.Dataset):
     """Base class: a list of Records plus the shared sampling / normalisation / augmentation logic."""
 
@@ -83,8 +53,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0, warped_renders=0, warped_amplitude=0.05, warped_cache=None, mixed_renders=0,
-                 variant_share=SHARE, with_normals=True, with_images=True):
+                 shape_mixing=0.0, with_normals=True, with_images=True):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network
         # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
         # time); every random draw stays the same, so the points are identical either way.
@@ -93,53 +62,19 @@ class ShapeDataset(torch.utils.data.Dataset):
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         self._check_shape_mixing(shape_mixing)
-        if not 0 <= variant_share <= 1:
-            raise ValueError(f"variant_share is a fraction in [0, 1], got {variant_share}")
         self.records, self.split, self.n_points = list(records), split, n_points
         self.normalization, self.seed, self.epoch = normalization, seed, 0
         self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
                                  random_flips=random_flips, random_warp=float(random_warp))
         self.shape_mixing = float(shape_mixing)
-        self._by_category: dict[str, list[int]] = {}  # shape mixing's partners, built once (not per item)
+        self._by_category: dict[str, list[int]] = {}  # for partners(): built once, not per item
         for j, q in enumerate(self.records):
             self._by_category.setdefault(q.category, []).append(j)
         self._clouds, self._meshes, self._params = {}, {}, {}
         self.with_normals, self.with_images = bool(with_normals), bool(with_images)
-        self.warped_renders, self.warped_amplitude = int(warped_renders), float(warped_amplitude)
-        self.mixed_renders, self.variant_share = int(mixed_renders), float(variant_share)
-        self._warped_cache, self._mix_plans = None, {}
-        if (self.warped_renders or self.mixed_renders) and not self.with_images:
-            raise ValueError("warped_renders / mixed_renders are renders of new shapes: they need with_images=True")
-        if self.warped_renders or self.mixed_renders:
-            self._prepare_warped_renders(warped_cache)
 
     def __len__(self):
         return len(self.records)
-
-    def _prepare_warped_renders(self, cache):
-        from .paths import cache_root
-
-        for name in ("warped_renders", "mixed_renders"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} is a number of variants per shape, >= 0; got {getattr(self, name)}")
-        on = [k for k, v in {**self.augmentation, "shape_mixing": self.shape_mixing}.items() if v]
-        if on:
-            raise ValueError(f"warped_renders / mixed_renders pair each new shape with its own render; other shape "
-                             f"augmentations ({', '.join(on)}) would change the shape and not the render: switch them "
-                             "off")
-        if self.warped_amplitude <= 0:
-            raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
-        check_renderable(self)
-        self._warped_cache = cache_root(cache)
-        if self.warped_renders:
-            build_warped_renders(self, self.warped_renders, self._warped_cache, self.warped_amplitude)
-        if self.mixed_renders:
-            build_mixed_renders(self, self.mixed_renders, self._warped_cache)
-            by_name = {r.name: j for j, r in enumerate(self.records)}
-            for i, r in enumerate(self.records):
-                if (mixed_dir(self._warped_cache, self.seed, r.image_dir) / "mix.json").is_file():
-                    plans = read_mix_plans(self._warped_cache, self.seed, r.image_dir)[:self.mixed_renders]
-                    self._mix_plans[i] = [dict(p, partner_index=by_name[p["partner"]]) for p in plans]
 
     def set_epoch(self, epoch: int):
         self.epoch = int(epoch)
@@ -160,17 +95,19 @@ class ShapeDataset(torch.utils.data.Dataset):
     def categories(self):
         return sorted({r.category for r in self.records})
 
+    def partners(self, index) -> list[int]:
+        """The other items of item ``index``'s category, in record order: what shape mixing joins it to."""
+        return [j for j in self._by_category[self.records[index].category] if j != index]
+
     # --- raw data, overridable -------------------------------------------------------------------------------
     def raw_mesh(self, index):
         """(V, F) in the frame of the point cloud, before normalisation."""
         if index not in self._meshes:
-            from .objects import yaw_matrix
-
             r = self.records[index]
             if r.mesh is None:
                 raise FileNotFoundError(f"{r.name}: no ground-truth mesh for this item (pass mesh_root=...)")
             m = load_mesh(r.mesh)
-            self._meshes[index] = ((m.V @ yaw_matrix(r.yaw_degrees).T) * r.scale, m.F)
+            self._meshes[index] = ((m.V @ objects.yaw_matrix(r.yaw_degrees).T) * r.scale, m.F)
         return self._meshes[index]
 
     def raw_cloud(self, index):
@@ -222,8 +159,9 @@ class ShapeDataset(torch.utils.data.Dataset):
         return ((points - center) / scale).astype(np.float32)
 
     # --- items -----------------------------------------------------------------------------------------------
-    def _sample(self, index, rng):
-        """(points, normals or None) of item ``index``, normalised, drawn with ``rng``."""
+    def draw_points(self, index, rng):
+        """(points, normals or None) of item ``index``, normalised, drawn with ``rng``: an item's points before any
+        augmentation."""
         cloud = self.raw_cloud(index)
         if cloud is not None:
             P, N = cloud
@@ -236,9 +174,14 @@ class ShapeDataset(torch.utils.data.Dataset):
         return ((points - center) / scale).astype(np.float32), normals if self.with_normals else None
 
     def __getitem__(self, index):
+        return self.item(index)
+
+    def item(self, index, render: bool = True) -> dict:
+        """Item ``index`` (see the module docstring); ``render=False`` leaves its render out, for a wrapper that
+        brings its own (``warped_renders.VariantRenders``); its points are the same either way."""
         r = self.records[index]
         rng = np.random.default_rng([self.seed, self.epoch, index])
-        points, normals = self._sample(index, rng)
+        points, normals = self.draw_points(index, rng)
         item = {"category": r.category, "name": r.name}
         extra = self.correspondence_vertices(index)
         if any(self.augmentation.values()):
@@ -252,31 +195,10 @@ class ShapeDataset(torch.utils.data.Dataset):
             # its own stream, so the unmixed items draw what they drew without mixing
             mix_rng = np.random.default_rng([self.seed, self.epoch, index, 2])
             points, normals = self._mix(index, points, normals, mix_rng)
-        variant = folder = None
-        if self.warped_renders or self.mixed_renders:
-            # its own stream too; the variant's warp or cut is fixed per (seed, shape, variant), as its render
-            warp_rng = np.random.default_rng([self.seed, self.epoch, index, 3])
-            if warp_rng.random() < self.variant_share:
-                variant = int(warp_rng.integers(self.warped_renders + self.mixed_renders))
-            if variant is not None and variant < self.warped_renders:
-                points, normals = warp_variant(points, normals, self.seed, r.name, variant, self.warped_amplitude)
-                points = points.astype(np.float32)
-                folder = variants_dir(self._warped_cache, self.seed, r.image_dir, self.warped_amplitude)
-            elif variant is not None and index in self._mix_plans:  # no partner: no mixed variant, the real render
-                variant -= self.warped_renders
-                plan = self._mix_plans[index][variant]
-                partner = self._sample(plan["partner_index"], warp_rng)
-                points, normals = mix_points((points, normals), partner, plan, self.n_points, warp_rng)
-                folder = mixed_dir(self._warped_cache, self.seed, r.image_dir)
-            else:
-                variant = None
         item["points"] = torch.from_numpy(np.ascontiguousarray(points))
         if normals is not None:
             item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
-        if variant is not None:
-            render = formats.read_render(folder, variant)
-            item["image"] = torch.from_numpy(formats.composite_on_white(render))
-        elif r.image_dir is not None and self.with_images:
+        if r.image_dir is not None and self.with_images and render:
             view = int(rng.integers(1, 24)) if self.split == "train" else 0
             item["image"] = torch.from_numpy(formats.composite_on_white(formats.read_render(r.image_dir, view)))
         if extra is not None:
@@ -290,27 +212,22 @@ class ShapeDataset(torch.utils.data.Dataset):
         over another chair's legs), resampled to ``n_points``. The partner is augmented independently."""
         if rng.random() >= self.shape_mixing:
             return points, normals
-        same = [j for j in self._by_category[self.records[index].category] if j != index]
+        same = self.partners(index)
         if not same:
             return points, normals
         j = int(rng.choice(same))
-        other, other_normals = self._sample(j, rng)
+        other, other_normals = self.draw_points(j, rng)
         if any(self.augmentation.values()):
             other, other_normals = augment(other, other_normals, rng, **self.augmentation)
         if (normals is None) != (other_normals is None):
             return points, normals
-        axis = int(rng.integers(3))
-        q = rng.uniform(0.25, 0.75)  # the cut at this quantile of both shapes' extent along the axis
-        lo = min(points[:, axis].min(), other[:, axis].min())
-        hi = max(points[:, axis].max(), other[:, axis].max())
-        cut = lo + q * (hi - lo)
-        keep_a, keep_b = points[:, axis] < cut, other[:, axis] >= cut
-        if keep_a.sum() == 0 or keep_b.sum() == 0:
+        axis, cut = mixing_cut(points, other, rng)
+        joined = join_at_cut((points, normals), (other, other_normals), axis, cut)
+        if joined is None:
             return points, normals
-        P = np.concatenate([points[keep_a], other[keep_b]])
+        P, N = joined
         pick = rng.choice(len(P), self.n_points, replace=len(P) < self.n_points)
-        N = None if normals is None else np.concatenate([normals[keep_a], other_normals[keep_b]])[pick]
-        return P[pick].astype(np.float32), None if N is None else N.astype(np.float32)
+        return P[pick].astype(np.float32), None if N is None else N[pick].astype(np.float32)
 
     def correspondence_vertices(self, index):
         """Normalised vertices for sources whose meshes share one topology (vertex i ↔ vertex i), else None."""
@@ -329,11 +246,8 @@ class ShapeNetDataset(ShapeDataset):
 
     def __init__(self, root=None, split="train", categories=None, n_points=DEFAULT_N_POINTS,
                  normalization="UnitBall", seed=0, mesh_root=None, **augmentation):
-        from .objects import INDEX_FILE, preprocess_objects, read_index
-        from .paths import cache_root, data_root
-
-        if root is None and not (cache_root() / INDEX_FILE).is_file():
-            preprocess_objects()  # the CC0 cache, built on first use (as HumansDataset builds its bodies)
+        if root is None and not (cache_root() / objects.INDEX_FILE).is_file():
+            objects.preprocess_objects()  # the CC0 cache, built on first use (as HumansDataset builds its bodies)
         root = cache_root(root)
         shapes = formats.list_atlasnet(root, categories)
         split_table = formats.read_split(root)
@@ -348,7 +262,7 @@ class ShapeNetDataset(ShapeDataset):
             for items in by_synset.values():
                 cut = int(len(items) * 0.8)
                 shapes += items[:cut] if split == "train" else items[cut:]
-        index = read_index(root)
+        index = objects.read_index(root)
         records = []
         for category, synset, shape_id in shapes:
             image_dir = formats.rendering_dir(root, synset, shape_id)
@@ -390,8 +304,6 @@ class MeshFolderDataset(ShapeDataset):
 
     def __init__(self, root, split="train", categories=None, n_points=DEFAULT_N_POINTS,
                  normalization="UnitBall", seed=0, split_seed=0, **augmentation):
-        from .objects import split_names
-
         root = Path(root)
         by_cat = {}
         for f in formats.mesh_files(root):
@@ -401,7 +313,7 @@ class MeshFolderDataset(ShapeDataset):
                 by_cat.setdefault(category, []).append(rel.as_posix())
         records = []
         for category, rels in sorted(by_cat.items()):
-            chosen = split_names(rels, seed=split_seed)[0 if split == "train" else 1]
+            chosen = objects.split_names(rels, seed=split_seed)[0 if split == "train" else 1]
             records += [Record(Path(rel).stem, category, mesh=str(root / rel)) for rel in chosen]
         super().__init__(records, split, n_points, normalization, seed, **augmentation)
 

@@ -10,19 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rays import as_trimesh, first_hits
+from ..viz.rays import as_trimesh, fibonacci_directions, first_hits
 
 N_POINTS = 30000
 N_DIRECTIONS = 32
-
-
-def fibonacci_directions(n: int) -> np.ndarray:
-    """n nearly uniform unit vectors (golden-angle spiral), so no direction of view is favoured."""
-    i = np.arange(n) + 0.5
-    y = 1 - 2 * i / n
-    r = np.sqrt(1 - y**2)
-    phi = np.pi * (1 + 5**0.5) * i
-    return np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=1)
 
 
 def _orthographic_rays(direction, resolution, rng):
@@ -53,7 +44,7 @@ def virtual_scan(V, F, n_points=N_POINTS, n_directions=N_DIRECTIONS, resolution=
     resolution = resolution or int(np.ceil(np.sqrt(3 * n_points / n_directions * 2.5)))
     for _ in range(4):
         pts, nrm = [], []
-        for d in fibonacci_directions(n_directions):
+        for d in fibonacci_directions(n_directions, pole="y"):  # pole +Y, the up axis
             origins, dirs = _orthographic_rays(d, resolution, rng)
             hit, tri, p = first_hits(mesh, origins, dirs)
             n = face_normals[tri[hit]]

@@ -4,8 +4,13 @@
 - BoundingBox: subtract the bounding-box centre, divide by the largest half-extent (isotropic).
 - Identity: leave the shape alone.
 
-The parameters come from the full cached cloud (30k points), not the per-item subsample, so one shape is
-normalised the same way every time and its ground-truth mesh can be normalised identically.
+A training shape's parameters come from its full cached cloud (30k points; a mesh source: the fixed 30k-point
+sample of ``sampling.normalization_cloud``), not the per-item subsample, so one shape is normalised the same way every
+time and its ground-truth mesh can be normalised identically. A user's input or a template is normalised by its own
+points (:func:`normalize`).
+
+Shape mixing (not official, ``shape_mixing`` and the single-view ``mixed_renders``): two shapes of one category cut
+by an axis-aligned plane and joined (:func:`mixing_cut`, :func:`join_at_cut`).
 """
 from __future__ import annotations
 
@@ -26,6 +31,15 @@ def normalization_params(points: np.ndarray, mode: str = "UnitBall"):
     if mode == "Identity":
         return np.zeros(3), 1.0
     raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {mode!r}")
+
+
+def normalize(points: np.ndarray, mode: str = "UnitBall"):
+    """(normalised points float64 [n, 3], center [3], scale): ``points`` normalised by their own parameters -- a
+    user's input, a template. A training shape is normalised by the parameters of its fixed cloud instead
+    (``ShapeDataset.normalization_of``), whichever points of it an item draws."""
+    points = np.asarray(points, np.float64)
+    center, scale = normalization_params(points, mode)
+    return (points - center) / scale, center, scale
 
 
 def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False,
@@ -57,6 +71,32 @@ def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False
     if random_warp:
         points, normals = smooth_warp(points, normals, rng, random_warp)
     return points.astype(np.float32), None if normals is None else normals.astype(np.float32)
+
+
+MIX_QUANTILES = (0.25, 0.75)  # shape mixing's cut: at a uniform fraction in this range of both shapes' extent
+
+
+def mixing_cut(a: np.ndarray, b: np.ndarray, rng) -> tuple[int, float]:
+    """(axis, position) of the cut that mixes the shapes of points ``a`` and ``b`` ([n, 3], each in its normalised
+    frame): a random axis, then a position at a uniform fraction in ``MIX_QUANTILES`` of both shapes' extent along
+    it, drawn from ``rng`` in that order."""
+    axis = int(rng.integers(3))
+    lo = min(a[:, axis].min(), b[:, axis].min())
+    hi = max(a[:, axis].max(), b[:, axis].max())
+    return axis, lo + rng.uniform(*MIX_QUANTILES) * (hi - lo)
+
+
+def join_at_cut(a, b, axis: int, cut: float, both_sides: bool = True):
+    """The mixed shape: (points, normals) of ``a`` below the cut and of ``b`` at or above it, ``a`` and ``b`` each
+    (points, normals or None); normals None unless both have them. None when no point is left -- or, with
+    ``both_sides``, when either side is empty (a training item then stays itself; a mixed variant, already rendered,
+    keeps whichever side it has)."""
+    keep_a, keep_b = a[0][:, axis] < cut, b[0][:, axis] >= cut
+    if (both_sides and not (keep_a.any() and keep_b.any())) or not (keep_a.any() or keep_b.any()):
+        return None
+    points = np.concatenate([a[0][keep_a], b[0][keep_b]])
+    normals = None if a[1] is None or b[1] is None else np.concatenate([a[1][keep_a], b[1][keep_b]])
+    return points, normals
 
 
 WARP_WAVES = 4  # sine waves summed by smooth_warp

@@ -1,8 +1,9 @@
 """Warped renders: extra single-view training pairs made from the training shapes themselves (not official).
 
-Single view learns image -> shape from ~100 training shapes here, and it memorises them (train Chamfer 3.2 x10^3,
-test 9.9). The auto-encoders were helped by a smooth random warp of the training shapes (``random_warp``); a
-single-view network cannot use that augmentation as it is, because the render would no longer show the target.
+Single view learns image -> shape from ~100 training shapes here, and it memorises them: it fits its training
+renders far better than the test ones (``docs/recipe.md``). The auto-encoders are helped by a smooth random warp of the
+training shapes (``random_warp``); a single-view network cannot use that augmentation as it is, because the render
+would no longer show the target.
 So each training shape gets ``n_variants`` warped copies, each with its own render:
 
 - variant k of a shape is the smooth warp (:func:`~atlasnet_lib.data.transforms.smooth_warp`, RMS amplitude
@@ -20,8 +21,13 @@ by a generator seeded by (seed, shape name, k). The joined mesh is rendered once
 training time the item's points below the cut and the partner's above it, resampled and normalised as one shape,
 are the target. A shape with no other shape in its category has no mixed variants (its items use the others).
 
-It needs every training item's ground-truth mesh (the CC0 objects have them; real ShapeNet: ``mesh_root``). With
-real ShapeNet the variants are drawn by this project's ray-caster while the other renders are 3D-R2N2's Blender
+:class:`VariantRenders` wraps a training set (a ShapeDataset with renders and every item's ground-truth mesh: the CC0
+objects have them; real ShapeNet: ``mesh_root``), builds the missing variants once, and makes ``variant_share`` of its
+items a variant -- what ``open_dataset`` does for a config with ``warped_renders`` / ``mixed_renders``:
+
+    train = VariantRenders(ShapeNetDataset(split="train", with_normals=False), warped_renders=16, mixed_renders=16)
+
+With real ShapeNet the variants are drawn by this project's ray-caster while the other renders are 3D-R2N2's Blender
 images, so the two kinds of training picture differ in style.
 """
 from __future__ import annotations
@@ -31,15 +37,20 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from ..checks import InputError
+from ..viz import raycast
+from ..viz.rays import as_trimesh
 from . import formats
-from .transforms import smooth_warp
+from .objects import canonical_mesh
+from .paths import atomic_write, cache_root
+from .sampling import normalization_cloud
+from .transforms import join_at_cut, mixing_cut, normalization_params, smooth_warp
 
 AMPLITUDE = 0.05  # default RMS amplitude of the warps: the auto-encoders' random_warp
 MAX_EDGE = 0.1  # meshes are subdivided to edges this long (normalised frame) before they are warped
 SHARE = 0.5  # default fraction of the training items drawn from the variants (warped or mixed)
-MIX_QUANTILES = (0.25, 0.75)  # a mixed variant's cut: at this quantile range of both shapes' extent along its axis
 VERSION = 1  # bump when the rendering of a variant changes, so old caches are not reused
 
 
@@ -66,9 +77,6 @@ def subdivided_mesh(dataset, i: int):
     1.3 units long at least, to ~1e-3) and a cut keeps whole faces (small ones keep it close to the plane)."""
     import trimesh
 
-    from ..viz import raycast
-    from .objects import canonical_mesh
-
     r = dataset.records[i]
     mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)
     center, scale = dataset.normalization_of(i)
@@ -81,9 +89,6 @@ def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMP
     """Render the ``n_variants`` warped variants (RMS ``amplitude``) of every item of ``dataset`` (a ShapeDataset
     with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
     from tqdm.auto import tqdm
-
-    from ..viz import raycast
-    from .rays import as_trimesh
 
     todo = [i for i, r in enumerate(dataset.records)
             if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude)) < n_variants]
@@ -108,16 +113,8 @@ def mixed_dir(cache, seed: int, image_dir) -> Path:
     return Path(cache) / "mixed_renders" / f"v{VERSION}_seed{seed}" / synset / shape_id
 
 
-def _partners(dataset, i: int) -> list[int]:
-    """The other items of item ``i``'s category, in name order (so the pick does not depend on the file order)."""
-    same = [j for j in dataset._by_category[dataset.records[i].category] if j != i]
-    return sorted(same, key=lambda j: dataset.records[j].name)
-
-
 def _normalised_cloud(dataset, i: int) -> np.ndarray:
     """Item ``i``'s full cloud (mesh sources: the fixed normalisation sample) in its normalised frame."""
-    from .dataset import normalization_cloud
-
     cloud = dataset.raw_cloud(i)
     P = cloud[0] if cloud is not None else normalization_cloud(*dataset.raw_mesh(i))
     center, scale = dataset.normalization_of(i)
@@ -127,19 +124,17 @@ def _normalised_cloud(dataset, i: int) -> np.ndarray:
 def mix_plan(dataset, i: int, k: int) -> dict | None:
     """Mixed variant ``k`` of item ``i``: its partner (by name), cut axis and position in the normalised frames, and
     the joined shape's normalisation (center, scale, as the dataset's own); None if ``i`` has no partner."""
-    from .transforms import normalization_params
-
-    partners = _partners(dataset, i)
+    # in name order, so the pick (cached in mix.json) does not depend on the order of the files
+    partners = sorted(dataset.partners(i), key=lambda j: dataset.records[j].name)
     if not partners:
         return None
     r = dataset.records[i]
     rng = np.random.default_rng([int(dataset.seed), zlib.crc32(r.name.encode()), int(k), 5])
     j = partners[int(rng.integers(len(partners)))]
-    axis = int(rng.integers(3))
     A, B = _normalised_cloud(dataset, i), _normalised_cloud(dataset, j)
-    lo, hi = min(A[:, axis].min(), B[:, axis].min()), max(A[:, axis].max(), B[:, axis].max())
-    cut = float(lo + rng.uniform(*MIX_QUANTILES) * (hi - lo))
-    joined = np.concatenate([A[A[:, axis] < cut], B[B[:, axis] >= cut]])
+    axis, cut = mixing_cut(A, B, rng)
+    cut = float(cut)
+    joined, _ = join_at_cut((A, None), (B, None), axis, cut, both_sides=False)
     center, scale = normalization_params(joined, dataset.normalization)
     return {"partner": dataset.records[j].name, "axis": axis, "cut": cut, "center": [float(c) for c in center],
             "scale": float(scale), "view_seed": int(rng.integers(2**32))}
@@ -148,16 +143,13 @@ def mix_plan(dataset, i: int, k: int) -> dict | None:
 def mix_points(a, b, plan: dict, n: int, rng):
     """The target of a mixed variant: ``a`` = (points, normals or None) of the item, normalised, below the cut and
     ``b`` (the partner's) above it; ``n`` of them drawn with ``rng``, in the joined shape's normalised frame."""
-    axis, cut = plan["axis"], plan["cut"]
-    keep_a, keep_b = a[0][:, axis] < cut, b[0][:, axis] >= cut
-    P = np.concatenate([a[0][keep_a], b[0][keep_b]])
-    if len(P) == 0:
+    joined = join_at_cut(a, b, plan["axis"], plan["cut"], both_sides=False)
+    if joined is None:
         raise ValueError(f"mixed variant with partner {plan['partner']}: no point on either side of its cut")
+    P, N = joined
     pick = rng.choice(len(P), n, replace=len(P) < n)
     P = ((P[pick] - np.asarray(plan["center"])) / plan["scale"]).astype(np.float32)
-    if a[1] is None or b[1] is None:
-        return P, None
-    return P, np.concatenate([a[1][keep_a], b[1][keep_b]])[pick].astype(np.float32)
+    return P, None if N is None else N[pick].astype(np.float32)
 
 
 def read_mix_plans(cache, seed: int, image_dir) -> list[dict]:
@@ -169,15 +161,12 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
     them yet (their plans in ``mix.json`` beside the renders); returns how many shapes were rendered."""
     from tqdm.auto import tqdm
 
-    from ..viz import raycast
-    from .rays import as_trimesh
-
     def done(i):
         d = mixed_dir(cache, dataset.seed, dataset.records[i].image_dir)
         return (d / "mix.json").is_file() and formats.count_renders(d) >= n_variants and \
             len(read_mix_plans(cache, dataset.seed, dataset.records[i].image_dir)) >= n_variants
 
-    todo = [i for i in range(len(dataset.records)) if _partners(dataset, i) and not done(i)]
+    todo = [i for i in range(len(dataset.records)) if dataset.partners(i) and not done(i)]
     meshes = {}
 
     def normalised_mesh(i):  # each shape is the partner of several others: subdivided once
@@ -210,9 +199,7 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
             plans.append(plan)
         folder = mixed_dir(cache, dataset.seed, r.image_dir)
         formats.write_renders(folder, images, np.array(views), raycast.metadata_lines(views))
-        tmp = folder / "mix.json.tmp"
-        tmp.write_text(json.dumps(plans, indent=1) + "\n")
-        tmp.replace(folder / "mix.json")
+        atomic_write(folder / "mix.json", lambda tmp: Path(tmp).write_text(json.dumps(plans, indent=1) + "\n"))
     return len(todo)
 
 
@@ -223,3 +210,81 @@ def check_renderable(dataset) -> None:
         raise InputError(f"warped_renders / mixed_renders need every training item's renders and ground-truth mesh; "
                          f"{len(missing)} of {len(dataset.records)} lack one (e.g. {missing[0]}; real ShapeNet: "
                          "pass mesh_root=ShapeNetCore.v1)")
+
+
+class VariantRenders(torch.utils.data.Dataset):
+    """A single-view training set of ``dataset``'s items in which ``variant_share`` of them (drawn per item and
+    epoch) are one of their shape's ``warped_renders`` warped or ``mixed_renders`` mixed variants: its points and
+    its own render. The variants missing from ``cache`` (default ``$ATLASNET_CACHE``) are rendered here, once.
+
+    ``dataset`` is a ShapeDataset with renders (``with_images=True``), every item's ground-truth mesh, and no shape
+    augmentation of its own (it would change the shape and not the render)."""
+
+    def __init__(self, dataset, warped_renders: int = 0, mixed_renders: int = 0, warped_amplitude: float = AMPLITUDE,
+                 variant_share: float = SHARE, cache=None, progress: bool = True):
+        if not 0 <= variant_share <= 1:
+            raise ValueError(f"variant_share is a fraction in [0, 1], got {variant_share}")
+        if not dataset.with_images:
+            raise ValueError("warped_renders / mixed_renders are renders of new shapes: they need with_images=True")
+        for name, n in (("warped_renders", warped_renders), ("mixed_renders", mixed_renders)):
+            if n < 0:
+                raise ValueError(f"{name} is a number of variants per shape, >= 0; got {n}")
+        if not warped_renders + mixed_renders:
+            raise ValueError("VariantRenders: no variants asked for (warped_renders and mixed_renders are both 0)")
+        on = [k for k, v in {**dataset.augmentation, "shape_mixing": dataset.shape_mixing}.items() if v]
+        if on:
+            raise ValueError(f"warped_renders / mixed_renders pair each new shape with its own render; other shape "
+                             f"augmentations ({', '.join(on)}) would change the shape and not the render: switch them "
+                             "off")
+        if warped_amplitude <= 0:
+            raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {warped_amplitude}")
+        check_renderable(dataset)
+        self.dataset, self.cache = dataset, cache_root(cache)
+        self.warped_renders, self.mixed_renders = int(warped_renders), int(mixed_renders)
+        self.warped_amplitude, self.variant_share = float(warped_amplitude), float(variant_share)
+        if self.warped_renders:
+            build_warped_renders(dataset, self.warped_renders, self.cache, self.warped_amplitude, progress)
+        self._mix_plans = {}  # item -> its mixed variants' plans, with the partner's index
+        if self.mixed_renders:
+            build_mixed_renders(dataset, self.mixed_renders, self.cache, progress)
+            by_name = {r.name: j for j, r in enumerate(dataset.records)}
+            for i, r in enumerate(dataset.records):
+                if (mixed_dir(self.cache, dataset.seed, r.image_dir) / "mix.json").is_file():
+                    plans = read_mix_plans(self.cache, dataset.seed, r.image_dir)[:self.mixed_renders]
+                    self._mix_plans[i] = [dict(p, partner_index=by_name[p["partner"]]) for p in plans]
+
+    def __len__(self):
+        return len(self.dataset)
+
+    def set_epoch(self, epoch: int):
+        self.dataset.set_epoch(epoch)
+
+    def __getitem__(self, index):
+        ds, r = self.dataset, self.dataset.records[index]
+        # its own stream, fixed per (seed, epoch, item); the variant's warp or cut is fixed per (seed, shape,
+        # variant), as its render
+        rng = np.random.default_rng([ds.seed, ds.epoch, index, 3])
+        variant = None
+        if rng.random() < self.variant_share:
+            variant = int(rng.integers(self.warped_renders + self.mixed_renders))
+            if variant >= self.warped_renders and index not in self._mix_plans:
+                variant = None  # no partner, no mixed variant: the real render
+        if variant is None:
+            return ds[index]
+        item = ds.item(index, render=False)
+        points, normals = item["points"].numpy(), item["normals"].numpy() if "normals" in item else None
+        if variant < self.warped_renders:
+            points, normals = warp_variant(points, normals, ds.seed, r.name, variant, self.warped_amplitude)
+            points = points.astype(np.float32)
+            folder = variants_dir(self.cache, ds.seed, r.image_dir, self.warped_amplitude)
+        else:
+            variant -= self.warped_renders
+            plan = self._mix_plans[index][variant]
+            partner = ds.draw_points(plan["partner_index"], rng)
+            points, normals = mix_points((points, normals), partner, plan, ds.n_points, rng)
+            folder = mixed_dir(self.cache, ds.seed, r.image_dir)
+        item["points"] = torch.from_numpy(np.ascontiguousarray(points))
+        if normals is not None:
+            item["normals"] = torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32))
+        item["image"] = torch.from_numpy(formats.composite_on_white(formats.read_render(folder, variant)))
+        return item

@@ -1,7 +1,8 @@
 """Every picture of the project: one camera and light (:mod:`.camera`), the ray-caster (:mod:`.raycast`, also the
-single-view training renders), matplotlib 3D panels in the same frame and views (:mod:`.mpl`), flat UV layouts
-(:mod:`.uv`), image grids (:mod:`.grid`). The k3d viewer (:mod:`atlasnet_lib.viewer`) places its camera and draws
-its static pictures with these.
+single-view training renders; its rays, :mod:`.rays`, serve the virtual scanner and the Poisson route too),
+matplotlib 3D panels in the same frame and views (:mod:`.mpl`), flat UV layouts (:mod:`.uv`), image grids
+(:mod:`.grid`). The k3d viewer (:mod:`atlasnet_lib.viewer`) places its camera and draws its static pictures with
+these.
 
     from atlasnet_lib.viz import image_grid, render_mesh, render_points
     fig = image_grid([render_mesh(V, F, patch_colors(ids)), render_points(points)], ["mesh", "points"])

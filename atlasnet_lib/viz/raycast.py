@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import checks
 from .camera import AZIMUTH, DISTANCE, ELEVATION, FOV_DEGREES, camera_frame, shade
+from .rays import as_trimesh, first_hits
 
 __all__ = ["IMAGE_SIZE", "N_VIEWS", "ELEVATION_RANGE", "unit_ball", "rgb01", "vertex_to_face_colors", "camera_rays",
            "render_view", "composite", "render_views", "render_mesh", "render_textured", "render_points",
@@ -79,8 +80,6 @@ def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, dist
 def render_view(mesh, colors_per_face, azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2):
     """One RGBA uint8 image (size, size, 4) of a trimesh already scaled into the unit ball, one colour per face
     (float RGB in [0, 1]), shaded by :func:`~atlasnet_lib.viz.camera.shade`."""
-    from ..data.rays import first_hits  # here, not on top: atlasnet_lib.data imports this module
-
     origins, dirs, eye = camera_rays(azimuth_deg, elevation_deg, size, supersample)
     hit, tri, _ = first_hits(mesh, origins, dirs)
     rgb = np.ones((len(dirs), 3), np.float32)
@@ -111,8 +110,6 @@ def render_views(V, F, vertex_colors=None, n_views=N_VIEWS, size=IMAGE_SIZE, see
     """The training renders: a mesh (``vertex_colors`` float RGB in [0, 1], or None for grey) from random views,
     after :func:`unit_ball`. Returns (images uint8 [n_views, size, size, 4], views float [n_views, 2] of
     azimuth/elevation)."""
-    from ..data.rays import as_trimesh
-
     mesh = as_trimesh(unit_ball(V), F)
     colors = vertex_to_face_colors(F, vertex_colors)
     views = random_views(n_views, seed) if views is None else np.asarray(views, float)
@@ -129,8 +126,6 @@ def render_mesh(V, F, vertex_colors=None, face_colors=None, azimuth: float = AZI
                 size: int = 220, supersample: int = 2) -> np.ndarray:
     """RGBA uint8 image (size, size, 4) of a mesh, coloured by ``vertex_colors`` [n, 3|4] (each face takes the
     colour two of its vertices share) or ``face_colors`` [m, 3|4] (uint8 0..255 or floats in [0, 1]), or grey."""
-    from ..data.rays import as_trimesh
-
     V, F = checks.mesh(V, F, "render_mesh")
     if vertex_colors is not None and face_colors is not None:
         raise checks.InputError("render_mesh: give vertex_colors or face_colors, not both")
@@ -148,8 +143,6 @@ def render_textured(V, F, UV, image, azimuth: float = AZIMUTH, elevation: float 
     barycentrics and looked up in ``image`` (a PIL image; nearest texel, as trimesh does), then shaded as
     :func:`render_view` shades a face colour."""
     import trimesh
-
-    from ..data.rays import as_trimesh, first_hits
 
     V, F = checks.mesh(V, F, "render_textured")
     UV = checks.points(UV, "render_textured: UV", dims=2)
