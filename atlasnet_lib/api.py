@@ -39,7 +39,7 @@ from .checks import InputError
 from .checkpoints import CheckpointError
 from .models import ShapeNetwork, check_network
 
-__all__ = ["pretrained", "load", "available", "evaluate", "reconstruct", "Reconstruction", "correspond", "Correspondence",
+__all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond", "Correspondence",
            "texture", "Textured", "checkpoint_folder", "CHECKPOINTS_ENV"]
 
 CHECKPOINTS_ENV = "ATLASNET_CHECKPOINTS"
@@ -89,6 +89,23 @@ def pretrained(name: str, root: str | os.PathLike | None = None,
     model.record = json.loads(record.read_text()) if record.is_file() else {}
     model.name = name
     return model
+
+
+def describe(*models: ShapeNetwork) -> str:
+    """A small table of where networks come from: name, kind, optimiser steps, CPU-minutes of training, and the
+    train / test Chamfer x1e3 their records hold (``model.record``, the JSON beside a shipped checkpoint)."""
+    rows = [("network", "kind", "steps", "CPU-min", "train CD x1e3", "test CD x1e3")]
+    for m in models:
+        r = getattr(m, "record", {}) or {}
+
+        def figure(key, scale=1e3, fmt=".2f"):
+            return "-" if r.get(key) is None else format(r[key] * scale, fmt)
+
+        rows.append((getattr(m, "name", "?"), m.kind, str(r.get("steps", "-")), figure("cpu_minutes_total", 1, ".1f"),
+                     figure("final_train_chamfer"), figure("final_test_chamfer")))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
+                     for row in rows)
 
 
 def load(path: str | os.PathLike, device: str | torch.device | None = None) -> ShapeNetwork:
@@ -182,6 +199,7 @@ class Reconstruction:
     report: dict
     template: str | None = None
     protected: tuple[Path, ...] = field(default=(), repr=False)  # files save() never writes over (input, checkpoint)
+    rotation: np.ndarray | None = field(default=None, repr=False)  # the network's frame = rotation @ the input's
 
     @property
     def colors(self) -> np.ndarray | None:
@@ -198,15 +216,23 @@ class Reconstruction:
         path = check_destination(path, self.protected, overwrite, mesh=self.faces is not None)
         return save_mesh(path, self.vertices, self.faces, self.colors, overwrite=overwrite)
 
-    def shape(self, name: str = ""):
-        """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` (coloured by patch)."""
+    def upright(self, points: np.ndarray | None = None) -> np.ndarray:
+        """``points`` (default: the vertices) of the input's frame turned into the network's frame, +Y up: how the
+        viewers, whose camera is Y up, show a reconstruction of a Z-up file standing."""
+        points = self.vertices if points is None else np.asarray(points)
+        return points if self.rotation is None else points @ self.rotation.T.astype(points.dtype)
+
+    def shape(self, name: str = "", colors=None, upright: bool = True):
+        """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` (coloured by patch unless ``colors``), turned
+        +Y up (``upright``) or in the input's frame."""
         from .viewer import Shape
 
-        return Shape(self.vertices, self.faces, self.colors, name=name)
+        V = self.upright() if upright else self.vertices
+        return Shape(V, self.faces, self.colors if colors is None else colors, name=name)
 
     def show(self, title: str | None = None):
         """The k3d view in a live Jupyter kernel (with its static picture), the static picture otherwise (returned
-        as PNG bytes when IPython cannot display it)."""
+        as PNG bytes when IPython cannot display it); the shape stands +Y up whatever the input's frame."""
         return _show([self.shape()], title if title is not None else self.report.get("network", ""))
 
 
@@ -336,7 +362,7 @@ def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, 
     protected = tuple(Path(p) for p in (source if isinstance(source, (str, os.PathLike)) else None,
                                         getattr(model, "checkpoint", None)) if p is not None)
     result = Reconstruction(inp.to_file_frame(vertices).astype(np.float32), faces, patch_ids, uv, report,
-                            None if mesh is None else mesh.template, protected)
+                            None if mesh is None else mesh.template, protected, inp.rotation)
     return result, inp, net, latent, mesh
 
 
@@ -487,12 +513,18 @@ class Correspondence:
         save_mesh(names["b"], self.b.vertices, self.b.faces, rgba, overwrite=overwrite)
         return names
 
-    def show(self, title: str = "A -> B through the atlas"):
-        """Both reconstructions side by side, coloured alike through the template."""
-        from .viewer import Shape, side_by_side
+    def colors_on(self, points_b) -> np.ndarray:
+        """Colours [M, 3] for points of B (e.g. its own mesh's vertices, in B's frame): each takes the colour of the
+        A point that landed nearest to it -- pulled, so every point of B is coloured, also where nothing landed."""
+        from .correspondences import pull_colors
 
-        shapes = side_by_side([Shape(self.a.vertices, self.a.faces, self.template_colors, name="A"),
-                               Shape(self.b.vertices, self.b.faces, self.template_colors, name="B")])
+        return pull_colors(self.colors, self.points_b, points_b)
+
+    def show(self, title: str = "A -> B through the atlas"):
+        """Both reconstructions side by side (+Y up), coloured alike through the template."""
+        from .viewer import side_by_side
+
+        shapes = side_by_side([self.a.shape("A", self.template_colors), self.b.shape("B", self.template_colors)])
         return _show(shapes, title)
 
 

@@ -224,3 +224,25 @@ def test_correspondence_carries_points_of_a_onto_b_in_b_s_frame(objects, tmp_pat
         an.correspond(model, a, Path(objects.records[0].image_dir) / "00.png")
     with pytest.raises(InputError, match="no surface"):
         an.correspond(an.pretrained("ae_points", root=ROOT), a, b)
+
+
+def test_show_stands_a_z_up_file_upright_and_describe_tabulates_the_records(objects, tmp_path):
+    model = an.pretrained("ae_5patches", root=ROOT)
+    V, F = objects.raw_mesh(0)
+    turned = frame_rotation("z", "-y").T
+    result = an.reconstruct(model, _user_file(tmp_path, V, F, turned), up="z", front="-y", n_points=2500)
+    upright = result.upright()
+    assert np.ptp(upright[:, 1]) == pytest.approx(np.ptp(result.vertices[:, 2]), rel=1e-5)  # its Z is the view's Y
+    assert result.show()[:8] == b"\x89PNG\r\n\x1a\n"  # no kernel here: the static picture
+    table = an.describe(model, an.pretrained("ae_points", root=ROOT)).splitlines()
+    assert len(table) == 3 and table[1].startswith("ae_5patches") and "Points baseline" in table[2]
+    assert f"{model.record['final_test_chamfer'] * 1e3:.2f}" in table[1]
+
+
+def test_correspondence_colours_any_points_of_b(objects, tmp_path):
+    model = an.pretrained("ae_5patches", root=ROOT)
+    V, F = objects.raw_mesh(0)
+    corr = an.correspond(model, (V, F), (V * 2.0, F), n_points=2500)
+    colors = corr.colors_on(V * 2.0)
+    assert colors.shape == (len(V), 3)
+    assert np.abs(colors - corr.colors).mean() < 0.1  # the same shape, scaled: each vertex keeps about its colour
