@@ -451,18 +451,17 @@ the input looks clearly not Y-up (its vertical spread below any training shape's
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _model_options(p) -> None:
+    """The config options of a command that builds a network: a preset, ``--set`` overrides, the seed."""
+    p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
+    p.add_argument("--seed", type=int, default=None)
 
-    def model_options(p):
-        p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
-        p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
-        p.add_argument("--seed", type=int, default=None)
 
+def _train_parser(sub) -> None:
+    """``train``: the data, the run folder, resuming, a decoder to start from, evaluation."""
     t = sub.add_parser("train", help="train a model (resumes from OUT/checkpoint.pt)")
-    model_options(t)
+    _model_options(t)
     t.add_argument("--data", default="objects")
     t.add_argument("--categories", default=None, help="comma-separated category names")
     t.add_argument("--out", required=True, help="run folder: new, empty, or an earlier run to continue (never "
@@ -482,6 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --eval-train: measure the first N training shapes (default 250)")
     t.add_argument("--quiet", action="store_true")
 
+
+def _evaluate_parser(sub) -> None:
+    """``evaluate``: a checkpoint measured on a split."""
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")
     e.add_argument("--checkpoint", required=True)
     e.add_argument("--data", default=None, help="default: the data the checkpoint was trained on (its record), "
@@ -491,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--device", default="cpu")
 
+
+def _reconstruct_parser(sub) -> None:
+    """``reconstruct``: one file or a folder, the input's frame, the mesh, texture and refinement."""
     r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file, or from "
                                            "every such file of a folder",
                        description=RECONSTRUCT_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -529,6 +534,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
 
+
+def _correspond_parser(sub) -> None:
+    """``correspond``: two shapes, their frame, the refinement of their codes."""
     c = sub.add_parser("correspond", help="points of shape A carried onto shape B through the atlas: OUT/map.npz, "
                                           "OUT/a.ply, OUT/b.ply (coloured alike)")
     c.add_argument("a", help="mesh or point cloud file")
@@ -546,6 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--device", default="cpu")
     c.add_argument("--seed", type=int, default=0)
 
+
+def _reproduce_parser(sub) -> None:
+    """``reproduce``: where the checkpoints are, how much to measure."""
     rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
     rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
     rp.add_argument("--checkpoints", default=None, metavar="DIR",
@@ -553,6 +564,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--device", default="cpu")
     rp.add_argument("--quiet", action="store_true")
 
+
+def _notebooks_parser(sub) -> None:
+    """``notebooks``: which notebooks, where, how many at once."""
     nb = sub.add_parser("notebooks", help="execute the notebook sequence; write executed copies and figures")
     nb.add_argument("--out", default="out/notebooks", help="output folder (default: out/notebooks)")
     nb.add_argument("--only", default=None, help="comma-separated notebook numbers, e.g. 01,03 (default: all)")
@@ -564,6 +578,9 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("--threads", type=_positive(int), default=None,
                     help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
 
+
+def _demo_parser(sub) -> None:
+    """``demo``: the shape, the template and the optimisation of a direct fit."""
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
     d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     d.add_argument("--shape", default=None, help="mesh file to fit (default: an airplane of the CC0 set)")
@@ -572,6 +589,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--steps", type=_positive(int), default=1500, help="optimisation steps")
     d.add_argument("--mesh-points", type=_positive(int), default=22_500, help="vertices of the output mesh")
     d.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add_command in (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser,
+                        _reproduce_parser, _notebooks_parser, _demo_parser):
+        add_command(sub)
     return parser
 
 

@@ -35,6 +35,25 @@ from dataclasses import dataclass
 __all__ = ["AtlasNetConfig", "PRESETS", "preset"]
 
 
+# The values AtlasNetConfig checks (its __post_init__), by kind.
+_CHOICES = {
+    "model": ("atlasnet", "points"),
+    "encoder": ("pointnet", "resnet18"),
+    "template": ("square", "sphere", "mesh"),
+    "latent_injection": ("concat", "add"),
+    "activation": ("relu", "softplus", "tanh"),
+    "output_activation": ("tanh", "none"),
+    "lr_schedule": ("multistep", "cosine"),
+    "precision": ("fp32", "bf16"),
+    "svr_loss": ("chamfer", "latent"),
+    "resnet_norm": ("batch", "group"),
+}
+_AT_LEAST_ONE = ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size",
+                 "resnet_width")
+_NOT_NEGATIVE = ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim", "warped_renders",
+                 "mixed_renders")
+
+
 @dataclass(frozen=True)
 class AtlasNetConfig:
     # model
@@ -106,25 +125,49 @@ class AtlasNetConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        checks = {
-            "model": (self.model, ("atlasnet", "points")),
-            "encoder": (self.encoder, ("pointnet", "resnet18")),
-            "template": (self.template, ("square", "sphere", "mesh")),
-            "latent_injection": (self.latent_injection, ("concat", "add")),
-            "activation": (self.activation, ("relu", "softplus", "tanh")),
-            "output_activation": (self.output_activation, ("tanh", "none")),
-            "lr_schedule": (self.lr_schedule, ("multistep", "cosine")),
-            "precision": (self.precision, ("fp32", "bf16")),
-            "svr_loss": (self.svr_loss, ("chamfer", "latent")),
-            "resnet_norm": (self.resnet_norm, ("batch", "group")),
-        }
-        for name, (value, allowed) in checks.items():
+        # Choices and ranges first: the combinations below read the fields as valid values (decoder_widths[0]).
+        self._check_choices()
+        self._check_ranges()
+        self._check_template()
+        self._check_sizes()
+        self._check_single_view()
+
+    def _check_choices(self) -> None:
+        for name, allowed in _CHOICES.items():
+            value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"AtlasNetConfig.{name}={value!r}: expected one of {allowed}")
-        for name in ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size",
-                     "resnet_width"):
+        if self.encoder_fc_norm not in ("batch", "layer", "none"):
+            raise ValueError(f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got "
+                             f"{self.encoder_fc_norm!r}")
+
+    def _check_ranges(self) -> None:
+        for name in _AT_LEAST_ONE:
             if getattr(self, name) < 1:
                 raise ValueError(f"AtlasNetConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in _NOT_NEGATIVE:
+            if getattr(self, name) < 0:
+                raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.decoder_widths:
+            raise ValueError("AtlasNetConfig.decoder_widths must name at least one hidden layer")
+        if self.lr <= 0:
+            raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
+        if not 0 <= self.lr_final <= 1:
+            raise ValueError(f"AtlasNetConfig.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
+        if self.latent_noise < 0:
+            raise ValueError(f"AtlasNetConfig.latent_noise is a standard deviation, >= 0; got {self.latent_noise}")
+        if self.random_warp < 0:
+            raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
+        if not 0 <= self.variant_share <= 1:
+            raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
+        if not 0 <= self.shape_mixing <= 1:
+            raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+        if not 0 < self.mixing_until <= 1:
+            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}")
+        if self.warped_amplitude <= 0:
+            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
+
+    def _check_template(self) -> None:
         if self.template in ("sphere", "mesh") and self.n_patches != 1:
             raise ValueError(f"AtlasNetConfig: the {self.template} template has one patch, got "
                              f"n_patches={self.n_patches}")
@@ -134,41 +177,22 @@ class AtlasNetConfig:
         if self.template_residual and self.template == "square":
             raise ValueError("AtlasNetConfig: template_residual adds the output to a 3-D template point; the square "
                              "patches are 2-D (use template='sphere' or 'mesh')")
-        if not self.decoder_widths:
-            raise ValueError("AtlasNetConfig.decoder_widths must name at least one hidden layer")
+
+    def _check_sizes(self) -> None:
         if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:
             raise ValueError(f"AtlasNetConfig: latent_injection='add' adds the latent to layer 1, so "
                              f"decoder_widths[0] must equal latent_dim ({self.decoder_widths[0]} != {self.latent_dim})")
         if self.n_points < self.n_patches:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
-        if self.lr <= 0:
-            raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
-        for name in ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim",
-                     "warped_renders", "mixed_renders"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.lr_final <= 1:
-            raise ValueError(f"AtlasNetConfig.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
         if self.train_points and self.train_points < self.n_patches:
             raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}")
+
+    def _check_single_view(self) -> None:
+        """What only an image encoder has (svr_loss, rendered variants, image augmentation), and what it cannot have:
+        shape augmentation, which would change the target without changing the render."""
         if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
             raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it needs "
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
-        if self.latent_noise < 0:
-            raise ValueError(f"AtlasNetConfig.latent_noise is a standard deviation, >= 0; got {self.latent_noise}")
-        if self.random_warp < 0:
-            raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
-        if self.encoder_fc_norm not in ("batch", "layer", "none"):
-            raise ValueError(f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got "
-                             f"{self.encoder_fc_norm!r}")
-        if not 0 <= self.variant_share <= 1:
-            raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
-        if not 0 <= self.shape_mixing <= 1:
-            raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
-        if not 0 < self.mixing_until <= 1:
-            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}")
-        if self.warped_amplitude <= 0:
-            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
         if (self.warped_renders or self.mixed_renders) and self.encoder != "resnet18":
             raise ValueError("AtlasNetConfig: warped_renders / mixed_renders make image/shape pairs, for "
                              f"encoder='resnet18' (got {self.encoder!r}; an auto-encoder has random_warp and "

@@ -20,6 +20,8 @@ of the template surface for a mesh template (the "1 Ref. Human" row). Points are
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -118,9 +120,7 @@ def _single_patch_decoders(model) -> list | None:
     state = decoder.state_dict()
     copies = []
     for k in range(K):
-        one = PatchDecoder(1, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection,
-                           cfg.batch_norm, cfg.activation, cfg.output_activation, decoder.eps, decoder.momentum,
-                           decoder.residual)
+        one = PatchDecoder.from_config(cfg, n_patches=1)
         # Per-patch tensors are [K, ...] (weights, biases) or [K * width] (batch-norm): slice patch k of each.
         one.load_state_dict({name: t if t.dim() == 0 else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
                              if t.shape[0] == K else t.reshape(K, -1)[k] for name, t in state.items()})
@@ -405,6 +405,34 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
     from tqdm.auto import tqdm
 
     pairs = [(int(a), int(b)) for a, b in pairs]
+    truth = _ground_truth(dataset, pairs)
+    clouds = torch.stack([dataset[i]["points"] for i in truth.bodies])
+    steps = tqdm(total=len(models) * (len(truth.bodies) + len(pairs)) + len(pairs), desc="correspondences",
+                 disable=not progress)
+    refinements = refinements or {}
+    unknown = sorted(set(refinements) - set(models))
+    if unknown:
+        raise ValueError(f"refinements for models not given: {unknown} (models: {sorted(models)})")
+    errors, surface_distance = {}, {}
+    for name, model in models.items():
+        atlases = _body_atlases(model, truth.bodies, clouds, refinements.get(name), progress)
+        found, surface_distance[name] = _atlas_errors(name, model, atlases, pairs, truth, n_atlas_points, steps)
+        errors.update(found)
+    errors.update(_baseline_errors(pairs, truth, icp_points, seed, steps))
+    steps.close()
+    return _benchmark_summary(dataset, pairs, truth, errors, surface_distance)
+
+
+@dataclasses.dataclass
+class _GroundTruth:
+    """The bodies of a benchmark's pairs (sorted indices) with their true vertices (float64) and faces."""
+
+    bodies: list[int]
+    vertices: dict[int, np.ndarray]
+    faces: dict[int, np.ndarray]
+
+
+def _ground_truth(dataset, pairs) -> _GroundTruth:
     if not pairs:
         raise ValueError("no pairs to evaluate")
     if dataset.correspondence_vertices(0) is None:
@@ -412,61 +440,72 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
     bodies = sorted({i for p in pairs for i in p})
     if bodies[0] < 0 or bodies[-1] >= len(dataset):
         raise ValueError(f"pair indices must be in [0, {len(dataset)}), got {bodies[0]}..{bodies[-1]}")
-    truth = {i: dataset.correspondence_vertices(i).astype(np.float64) for i in bodies}
+    vertices = {i: dataset.correspondence_vertices(i).astype(np.float64) for i in bodies}
     faces = {i: dataset.ground_truth_mesh(i)[1] for i in bodies}
-    counts = {len(v) for v in truth.values()}
+    counts = {len(v) for v in vertices.values()}
     if len(counts) != 1:
         raise ValueError(f"shapes do not share one vertex count ({sorted(counts)}): no vertex-to-vertex truth")
-    clouds = torch.stack([dataset[i]["points"] for i in bodies])
-    errors: dict[str, list] = {}
-    surface_distance = {}
+    return _GroundTruth(bodies, vertices, faces)
 
-    def record(method, b, pred):
-        errors.setdefault(method, []).append(correspondence_errors(pred, truth[b]))
 
-    steps = tqdm(total=len(models) * (len(bodies) + len(pairs)) + len(pairs), desc="correspondences",
-                 disable=not progress)
-    unknown = sorted(set(refinements or {}) - set(models))
-    if unknown:
-        raise ValueError(f"refinements for models not given: {unknown} (models: {sorted(models)})")
-    for name, model in models.items():
-        config = (refinements or {}).get(name)
-        if config is None:
-            atlases = {i: (model, z) for i, z in zip(bodies, shape_latents(model, clouds))}
-        else:
-            from .refine import refine_many
+def _body_atlases(model, bodies, clouds, refinement, progress: bool) -> dict:
+    """{body: (network, latent)}: each body's atlas, encoded from its cloud, refined to it with a RefineConfig."""
+    if refinement is None:
+        return {i: (model, z) for i, z in zip(bodies, shape_latents(model, clouds))}
+    from .refine import refine_many
 
-            _check_eval(model)
-            # every body at once: each refined as alone, the network calls shared (refine_many)
-            refined = refine_many(model, clouds, config, progress=progress)
-            atlases = {i: (r.model, r.latent) for i, r in zip(bodies, refined)}
-        lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
-        for i in bodies:
-            atlas, z = atlases[i]
-            patch_ids, coords, sq = nearest_atlas_coordinates(atlas.generate_mesh(z, n_atlas_points), truth[i])
-            lookup[i] = patch_ids, coords
-            dist.append(np.sqrt(sq))
-            steps.update()
-        surface_distance[name] = np.stack(dist).astype(np.float32)
-        direct = model.cfg.template == "mesh" and len(model.template_V) == next(iter(counts))
-        for a, b in pairs:
-            pred = decode_at(*atlases[b], *lookup[a])
-            record(name, b, pred)
-            record(f"{name} + snap", b, project_to_surface(pred, truth[b], faces[b]))
-            if direct:
-                record(f"{name}, template vertices", b, template_vertex_predictions(*atlases[b]))
-            steps.update()
+    _check_eval(model)
+    # every body at once: each refined as alone, the network calls shared (refine_many)
+    refined = refine_many(model, clouds, refinement, progress=progress)
+    return {i: (r.model, r.latent) for i, r in zip(bodies, refined)}
+
+
+def _atlas_errors(name, model, atlases, pairs, truth: _GroundTruth, n_atlas_points, steps) -> tuple[dict, np.ndarray]:
+    """One model's methods: {method: [errors of each pair]}, and each body's true vertices' distance to its atlas."""
+    lookup, dist = {}, []  # A's true vertices -> (patch, coordinate) on A's atlas: depends on A only
+    for i in truth.bodies:
+        atlas, z = atlases[i]
+        patch_ids, coords, sq = nearest_atlas_coordinates(atlas.generate_mesh(z, n_atlas_points), truth.vertices[i])
+        lookup[i] = patch_ids, coords
+        dist.append(np.sqrt(sq))
+        steps.update()
+    n_vertices = len(truth.vertices[truth.bodies[0]])
+    direct = model.cfg.template == "mesh" and len(model.template_V) == n_vertices
+    errors = {name: [], f"{name} + snap": []}
+    if direct:
+        errors[f"{name}, template vertices"] = []
+    for a, b in pairs:
+        pred = decode_at(*atlases[b], *lookup[a])
+        V, F = truth.vertices[b], truth.faces[b]
+        errors[name].append(correspondence_errors(pred, V))
+        errors[f"{name} + snap"].append(correspondence_errors(project_to_surface(pred, V, F), V))
+        if direct:
+            errors[f"{name}, template vertices"].append(
+                correspondence_errors(template_vertex_predictions(*atlases[b]), V))
+        steps.update()
+    return errors, np.stack(dist).astype(np.float32)
+
+
+def _baseline_errors(pairs, truth: _GroundTruth, icp_points: int, seed: int, steps) -> dict:
+    """The nearest-neighbour baselines' {method: [errors of each pair]}, without and with ICP alignment."""
+    errors = {"NN, no alignment": [], "NN after ICP": []}
     for k, (a, b) in enumerate(pairs):
         for label, align in (("NN, no alignment", "none"), ("NN after ICP", "similarity")):
-            index, _ = nearest_neighbour_correspondences(truth[a], truth[b], align, icp_points, seed + k)
-            record(label, b, truth[b][index])
+            index, _ = nearest_neighbour_correspondences(truth.vertices[a], truth.vertices[b], align, icp_points,
+                                                         seed + k)
+            errors[label].append(correspondence_errors(truth.vertices[b][index], truth.vertices[b]))
         steps.update()
-    steps.close()
-    scale = np.array([dataset.normalization_of(b)[1] for _, b in pairs])
-    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()}, "scale": scale, "pairs": pairs,
-            "area_weights": np.stack([vertex_areas(truth[b], faces[b]) for _, b in pairs]).astype(np.float32),
-            "surface_distance": surface_distance, "bodies": bodies,
-            "body_scale": np.array([dataset.normalization_of(i)[1] for i in bodies])}
+    return errors
+
+
+def _benchmark_summary(dataset, pairs, truth: _GroundTruth, errors: dict, surface_distance: dict) -> dict:
+    """correspondence_benchmark's result (its docstring lists the fields)."""
+    V, F = truth.vertices, truth.faces
+    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()},
+            "scale": np.array([dataset.normalization_of(b)[1] for _, b in pairs]), "pairs": pairs,
+            "area_weights": np.stack([vertex_areas(V[b], F[b]) for _, b in pairs]).astype(np.float32),
+            "surface_distance": surface_distance, "bodies": truth.bodies,
+            "body_scale": np.array([dataset.normalization_of(i)[1] for i in truth.bodies])}
 
 
 # --------------------------------------------------------------------------------------------------------------

@@ -142,23 +142,25 @@ class PatchDecoder(nn.Module):
     ``latent_injection="concat"``: layer 1 sees [p, z] (the paper). Its weight is split into a d-column part for the
     template point and an L-column part for z, so z's product is computed once per shape instead of once per point
     -- the same function, fewer FLOPs. ``"add"``: layer 1 maps p to L channels and z is added (the official master).
+
+    An AtlasNet's decoder comes from its config (:meth:`from_config`), which also sets ``residual`` for a sphere or
+    mesh template with ``template_residual``: the MLP's output is then a displacement added to the template point.
     """
+
+    # The batch-norm constants: torch's BatchNorm1d defaults, those of the official code's layers.
+    eps, momentum = 1e-5, 0.1
 
     def __init__(self, n_patches: int, template_dim: int, latent_dim: int, widths: tuple[int, ...],
                  latent_injection: str = "concat", batch_norm: bool = True, activation: str = "relu",
-                 output_activation: str = "tanh", eps: float = 1e-5, momentum: float = 0.1, residual: bool = False):
+                 output_activation: str = "tanh"):
         super().__init__()
-        if residual and template_dim != 3:
-            raise ValueError(f"residual decoding adds the output to the template point: needs 3-D templates, "
-                             f"got template_dim={template_dim}")
-        self.residual = residual
+        self.residual = False
         if latent_injection == "add" and widths[0] != latent_dim:
             raise ValueError(f"latent_injection='add' needs widths[0] == latent_dim, got {widths[0]} != {latent_dim}")
         self.n_patches, self.template_dim, self.latent_dim = n_patches, template_dim, latent_dim
         self.widths, self.latent_injection = tuple(widths), latent_injection
         self.batch_norm, self.act = batch_norm, _ACTIVATIONS[activation]
         self.output_tanh = output_activation == "tanh"
-        self.eps, self.momentum = eps, momentum
         K = n_patches
         fan_in_first = template_dim + (latent_dim if latent_injection == "concat" else 0)
         dims = (*widths, 3)
@@ -180,6 +182,15 @@ class PatchDecoder(nn.Module):
                 self.register_buffer(f"running_mean_{i}", torch.zeros(K * w))
                 self.register_buffer(f"running_var_{i}", torch.ones(K * w))
             self.register_buffer("num_batches_tracked", torch.tensor(0, dtype=torch.long))
+
+    @classmethod
+    def from_config(cls, cfg: AtlasNetConfig, n_patches: int | None = None) -> "PatchDecoder":
+        """The decoder of an AtlasNet built from ``cfg``; ``n_patches`` (default ``cfg.n_patches``) gives a copy with
+        fewer patches. The config's own checks cover a residual decoder's 3-D template."""
+        decoder = cls(n_patches or cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
+                      cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
+        decoder.residual = cfg.template_residual
+        return decoder
 
     def _norm_act(self, h: torch.Tensor, i: int) -> torch.Tensor:
         K, C, N = h.shape
@@ -413,9 +424,7 @@ class AtlasNet(ShapeNetwork):
             raise ValueError(f"AtlasNet built from a config with model={cfg.model!r}")
         self.cfg = cfg
         self.encoder = build_encoder(cfg)
-        self.decoder = PatchDecoder(cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
-                                    cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation,
-                                    residual=cfg.template_residual)
+        self.decoder = PatchDecoder.from_config(cfg)
         if cfg.template == "mesh":
             # The template travels with the weights (buffers), so a checkpoint needs no external file.
             vertices, faces = template_mesh if template_mesh is not None else load_template_mesh(cfg.template_mesh)

@@ -446,7 +446,7 @@ def format_layout_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def parameterize_atlas(V, F, UV, chart=None, max_iterations: int = 100, rel_tol: float = 1e-5,
+def parameterize_atlas(V, F, UV, chart=None, *, max_iterations: int = 100, rel_tol: float = 1e-5,
                        with_xatlas: bool = True, padding: float = 0.01, progress=None) -> Parameterization:
     """The notebook's pipeline for one decoded mesh with per-patch square UVs:
 

@@ -129,7 +129,7 @@ def _bounds(shapes: Sequence[Shape]) -> tuple[np.ndarray, float]:
     return (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
 
 
-def render_png(shapes: Shape | Sequence[Shape], title: str | None = None, size: tuple[float, float] = (6.0, 4.0),
+def render_png(shapes: Shape | Sequence[Shape], title: str | None = None, *, size: tuple[float, float] = (6.0, 4.0),
                dpi: int = 140, texture_squares: int | None = None, max_faces: int = 100_000,
                point_size: float = 1.0, azimuth: float = AZIMUTH, elevation: float = ELEVATION) -> bytes:
     """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib through
@@ -345,7 +345,7 @@ class Explorer:
     ``compute`` is written to the echo (class ``atlas-error``) instead of being lost in the log."""
 
     def __init__(self, control, compute: Callable[[object], tuple[Sequence[Shape] | Shape, str]],
-                 title: str | None = None, extra: Sequence = (), height: int = 420, texture: bytes | None = None,
+                 title: str | None = None, *, extra: Sequence = (), height: int = 420, texture: bytes | None = None,
                  texture_squares: int = 8, point_size: float | None = None, azimuth: float = AZIMUTH,
                  elevation: float = ELEVATION, static_size: tuple[float, float] | None = None,
                  static_values: Sequence = ()):
@@ -417,7 +417,7 @@ def _slider_options(values: Sequence[int]) -> list[tuple[str, int]]:
     return [(f"{int(v):,}", int(v)) for v in values]
 
 
-def resolution_explorer(generate: Callable, template: str, n_patches: int,
+def resolution_explorer(generate: Callable, template: str, n_patches: int, *,
                         values: Sequence[int] = (100, 625, 2_500, 10_000, 22_500, 40_000), start: int = 2_500,
                         mesh: tuple[np.ndarray, np.ndarray] | None = None, points: bool = False,
                         edges: bool = True, title: str | None = None, **kwargs) -> Explorer:
