@@ -20,6 +20,7 @@ Arrays: ``V`` vertices (n x 3 float), ``F`` faces (m x 3 int), points / normals 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,6 +50,46 @@ def _orthonormal_frames(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t1 = np.cross(d, helper)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     return t1, np.cross(d, t1)
+
+
+@dataclass
+class _Target:
+    """What every round of :func:`ray_shot_points` shoots at: the mesh, its triangles' planes, its bounding sphere,
+    and the views with their ray-plane frames."""
+
+    mesh: object
+    tri: np.ndarray
+    plane_normals: np.ndarray
+    length: np.ndarray  # twice each triangle's area: zero for a degenerate one
+    center: np.ndarray
+    radius: float
+    views: np.ndarray
+    t1: np.ndarray
+    t2: np.ndarray
+
+
+def _shoot(target: _Target, n_rays: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One round of ``n_rays`` parallel rays from random views: (hit points, normals facing the ray, directions)."""
+    views, t1, t2, radius = target.views, target.t1, target.t2, target.radius
+    view = rng.integers(0, len(views), n_rays)
+    r = radius * np.sqrt(rng.random(n_rays))  # uniform in the disk
+    a = 2.0 * math.pi * rng.random(n_rays)
+    d = -views[view]
+    origins = (target.center + 2.0 * radius * views[view]
+               + (r * np.cos(a))[:, None] * t1[view] + (r * np.sin(a))[:, None] * t2[view])
+    # Triangle ids only (embree, float32 traversal); the hit point is recomputed in float64 on that
+    # triangle's plane, which is more accurate than embree's t and handles degenerate faces explicitly.
+    index_tri = target.mesh.ray.intersects_first(origins, d)
+    ok = index_tri >= 0
+    ray_ids, tri_ids = np.nonzero(ok)[0], index_tri[ok]
+    n_f = target.plane_normals[tri_ids]
+    denom = (d[ray_ids] * n_f).sum(1)
+    # Degenerate (zero-area) faces have no plane; grazing hits have unstable positions and normals.
+    good = (target.length[tri_ids] > 1e-20) & (np.abs(denom) > 1e-6)
+    ray_ids, tri_ids, n_f, denom = ray_ids[good], tri_ids[good], n_f[good], denom[good]
+    t = ((target.tri[tri_ids, 0] - origins[ray_ids]) * n_f).sum(1) / denom
+    points = origins[ray_ids] + t[:, None] * d[ray_ids]
+    return points, np.where((denom > 0)[:, None], -n_f, n_f), d[ray_ids]  # normals face the ray origin: n . d < 0
 
 
 def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162,
@@ -91,36 +132,20 @@ def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int =
     radius = 0.5 * float(np.linalg.norm(hi - lo)) * 1.01 + 1e-9  # bounding sphere, a hair larger
 
     views = fibonacci_directions(n_views, _random_rotation(rng))
-    t1, t2 = _orthonormal_frames(views)
+    target = _Target(mesh, tri, plane_normals, length, center, radius, views, *_orthonormal_frames(views))
     points, normals, directions = [], [], []
     have, shot, hits = 0, 0, 0
     for _ in range(max_rounds):
         # Size the round from the hit rate seen so far (optimistic 50% at first), plus 10% margin.
         rate = hits / shot if shot else 0.5
         n_rays = int(min(4 * n_points + 1000, (n_points - have) / max(rate, 0.05) * 1.1 + 100))
-        view = rng.integers(0, n_views, n_rays)
-        r = radius * np.sqrt(rng.random(n_rays))  # uniform in the disk
-        a = 2.0 * math.pi * rng.random(n_rays)
-        d = -views[view]
-        origins = (center + 2.0 * radius * views[view]
-                   + (r * np.cos(a))[:, None] * t1[view] + (r * np.sin(a))[:, None] * t2[view])
-        # Triangle ids only (embree, float32 traversal); the hit point is recomputed in float64 on that
-        # triangle's plane, which is more accurate than embree's t and handles degenerate faces explicitly.
-        index_tri = mesh.ray.intersects_first(origins, d)
-        ok = index_tri >= 0
+        p, n, d = _shoot(target, n_rays, rng)
+        points.append(p)
+        normals.append(n)
+        directions.append(d)
         shot += n_rays
-        ray_ids, tri_ids = np.nonzero(ok)[0], index_tri[ok]
-        n_f = plane_normals[tri_ids]
-        denom = (d[ray_ids] * n_f).sum(1)
-        # Degenerate (zero-area) faces have no plane; grazing hits have unstable positions and normals.
-        good = (length[tri_ids] > 1e-20) & (np.abs(denom) > 1e-6)
-        ray_ids, tri_ids, n_f, denom = ray_ids[good], tri_ids[good], n_f[good], denom[good]
-        t = ((tri[tri_ids, 0] - origins[ray_ids]) * n_f).sum(1) / denom
-        points.append(origins[ray_ids] + t[:, None] * d[ray_ids])
-        normals.append(np.where((denom > 0)[:, None], -n_f, n_f))  # face the ray origin: n . d < 0
-        directions.append(d[ray_ids])
-        hits += len(ray_ids)
-        have += len(ray_ids)
+        hits += len(p)
+        have += len(p)
         if have >= n_points:
             break
     if have == 0:

@@ -51,7 +51,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     has_correspondences = False
 
-    def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
+    def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0, *,
                  anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
                  shape_mixing=0.0, with_normals=True, with_images=True):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network

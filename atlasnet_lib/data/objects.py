@@ -110,7 +110,7 @@ def preprocess_one(args):
     return entry, time.perf_counter() - t0, None
 
 
-def preprocess_objects(root=None, cache=None, categories=None, n_points=scanner.N_POINTS,
+def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scanner.N_POINTS,
                        n_views=raycast.N_VIEWS, seed=0, workers=2, force=False, entries=None, progress=True):
     """Build (or reuse) the object cache in AtlasNet's layout. Returns a report dict.
 
