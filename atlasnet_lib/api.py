@@ -35,11 +35,12 @@ import numpy as np
 import torch
 
 from . import checkout
-from .checks import InputError
 from .checkpoints import CheckpointError
+from .checks import InputError
 from .models import ShapeNetwork, check_network
 
-__all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond", "Correspondence",
+__all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond",
+           "Correspondence",
            "texture", "Textured", "checkpoint_folder", "CHECKPOINTS_ENV"]
 
 CHECKPOINTS_ENV = "ATLASNET_CHECKPOINTS"

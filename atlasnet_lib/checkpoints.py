@@ -56,7 +56,8 @@ def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple
 
 
 MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "latent_injection", "decoder_widths",
-                "batch_norm", "encoder_batch_norm", "encoder_fc_norm", "activation", "output_activation", "encoder_widths",
+                "batch_norm", "encoder_batch_norm", "encoder_fc_norm", "activation", "output_activation",
+                "encoder_widths",
                 "encoder_pool_dim", "baseline_widths", "predict_normals", "n_points", "resnet_width", "resnet_norm",
                 "template_mesh", "template_residual", "image_size")
 

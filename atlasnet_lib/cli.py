@@ -417,8 +417,8 @@ def cmd_reproduce(args) -> dict:
 
 
 def cmd_demo(args) -> dict:
-    from .notebook.demo import run_demo
     from .fitting import FitConfig
+    from .notebook.demo import run_demo
 
     config = FitConfig(n_patches=1 if args.sphere else args.patches, template="sphere" if args.sphere else "square",
                        steps=args.steps, seed=args.seed)
@@ -574,7 +574,8 @@ def _notebooks_parser(sub) -> None:
     nb.add_argument("--timeout", type=_positive(int), default=1800, help="seconds allowed per cell")
     nb.add_argument("--jobs", type=_positive(int), default=min(2, os.cpu_count() or 1),
                     help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
-                         "machine has 2 cores or more: one notebook alone leaves the second core idle most of the time)")
+                         "machine has 2 cores or more: one notebook alone leaves the second core idle most of the "
+                         "time)")
     nb.add_argument("--threads", type=_positive(int), default=None,
                     help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
 

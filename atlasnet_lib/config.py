@@ -163,9 +163,11 @@ class AtlasNetConfig:
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
         if not 0 < self.mixing_until <= 1:
-            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}")
+            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got "
+                             f"{self.mixing_until}")
         if self.warped_amplitude <= 0:
-            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
+            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got "
+                             f"{self.warped_amplitude}")
 
     def _check_template(self) -> None:
         if self.template in ("sphere", "mesh") and self.n_patches != 1:
@@ -185,13 +187,15 @@ class AtlasNetConfig:
         if self.n_points < self.n_patches:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.train_points and self.train_points < self.n_patches:
-            raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}")
+            raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than "
+                             f"n_patches={self.n_patches}")
 
     def _check_single_view(self) -> None:
         """What only an image encoder has (svr_loss, rendered variants, image augmentation), and what it cannot have:
         shape augmentation, which would change the target without changing the render."""
         if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
-            raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it needs "
+            raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it "
+                             "needs "
                              f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
         if (self.warped_renders or self.mixed_renders) and self.encoder != "resnet18":
             raise ValueError("AtlasNetConfig: warped_renders / mixed_renders make image/shape pairs, for "
@@ -229,7 +233,7 @@ class AtlasNetConfig:
     def train_generated_points(self) -> int:
         return min(self.train_points, self.n_points) if self.train_points else self.n_points
 
-    def replace(self, **overrides) -> "AtlasNetConfig":
+    def replace(self, **overrides) -> AtlasNetConfig:
         """A copy with some fields changed; unknown field names are an error that lists the valid ones.
 
         Asking for ``epochs`` without ``steps`` asks for an epoch-length run (``steps`` becomes 0), and asking for
@@ -253,7 +257,7 @@ class AtlasNetConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "AtlasNetConfig":
+    def from_dict(cls, data: dict) -> AtlasNetConfig:
         return cls().replace(**data)
 
 

@@ -62,7 +62,7 @@ class ModelInput:
     # image): what a reconstruction fitted to ``tensor`` (test-time refinement) is measured against
     held_out: torch.Tensor | None = None
 
-    def rotated(self, rotation: np.ndarray) -> "ModelInput":
+    def rotated(self, rotation: np.ndarray) -> ModelInput:
         """The same input turned by ``rotation`` (3 x 3, about the centroid, which keeps the unit-ball normalisation
         exactly): the encoder then sees ``rotation @`` each point, and :meth:`to_file_frame` still returns the
         file's frame. Used once the input's orientation is known (``up="auto"``)."""

@@ -9,8 +9,8 @@ vertices and more) needs memory for one chunk of activations only.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch

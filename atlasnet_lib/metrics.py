@@ -19,8 +19,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from .losses import chamfer_distance, fscore
 from . import checks
+from .losses import chamfer_distance, fscore
 from .poisson import poisson_reconstruct, tangent_plane_augment
 
 __all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_similarity", "oracle_psr",

@@ -184,7 +184,7 @@ class PatchDecoder(nn.Module):
             self.register_buffer("num_batches_tracked", torch.tensor(0, dtype=torch.long))
 
     @classmethod
-    def from_config(cls, cfg: AtlasNetConfig, n_patches: int | None = None) -> "PatchDecoder":
+    def from_config(cls, cfg: AtlasNetConfig, n_patches: int | None = None) -> PatchDecoder:
         """The decoder of an AtlasNet built from ``cfg``; ``n_patches`` (default ``cfg.n_patches``) gives a copy with
         fewer patches. The config's own checks cover a residual decoder's 3-D template."""
         decoder = cls(n_patches or cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
@@ -342,7 +342,7 @@ class ShapeNetwork(nn.Module):
         """The layers that read the latent code: test-time refinement tunes a copy of them."""
         raise NotImplementedError
 
-    def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> "AtlasMesh":
+    def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
         raise InputError(f"{self.kind} decodes a point cloud, not a surface: it has no mesh (use grid_points or "
                          "predict for its points)")
 
@@ -363,12 +363,12 @@ def autocast(cfg: AtlasNetConfig, device: torch.device | str):
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
 
 
-def unwrap(model: nn.Module) -> "ShapeNetwork":
+def unwrap(model: nn.Module) -> ShapeNetwork:
     """The network inside a ``DistributedDataParallel`` (or ``DataParallel``) wrapper, or the model itself."""
     return model.module if isinstance(model, (nn.parallel.DistributedDataParallel, nn.DataParallel)) else model
 
 
-def check_network(model, who: str) -> "ShapeNetwork":
+def check_network(model, who: str) -> ShapeNetwork:
     """``model`` when it is one of the project's networks, else a ``TypeError`` naming ``who`` asked."""
     if not isinstance(model, ShapeNetwork):
         raise TypeError(f"{who} expects one of atlasnet_lib's networks (AtlasNet or the Points baseline, e.g. from "

@@ -95,7 +95,7 @@ class Budget:
     workers: int | None = None
 
     @classmethod
-    def of(cls, quick: bool) -> "Budget":
+    def of(cls, quick: bool) -> Budget:
         return cls(4, 5_000, 2_500, 6, 20) if quick else cls(None, 10_000, 10_000, 8)
 
 

@@ -91,7 +91,8 @@ def _loader(dataset, cfg: AtlasNetConfig, epoch: int, shuffle: bool, rank: int, 
         return DataLoader(dataset, cfg.batch_size, sampler=sampler, drop_last=shuffle)
     g = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
     # drop_last at training: a last batch of one shape would break batch-norm.
-    return DataLoader(dataset, cfg.batch_size, shuffle=shuffle, generator=g, drop_last=shuffle and len(dataset) > cfg.batch_size)
+    return DataLoader(dataset, cfg.batch_size, shuffle=shuffle, generator=g,
+                      drop_last=shuffle and len(dataset) > cfg.batch_size)
 
 
 def _end_mixing(train_set, cfg: AtlasNetConfig, step: int, total_steps: int) -> None:
@@ -489,7 +490,8 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not fit the config stored with them ({str(exc).splitlines()[0]})") from None
+        raise CheckpointError(f"{path}: weights do not fit the config stored with them "
+                              f"({str(exc).splitlines()[0]})") from None
     return model.eval(), cfg
 
 

@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 # One camera for every picture (atlasnet_lib.viz.camera): the static picture and the k3d view start from the
 # project's default view (AZIMUTH, ELEVATION) unless told otherwise.
-from .viz import (AZIMUTH, ELEVATION, camera_frame, checker_colors, crop, draw_mesh, draw_points, frame,
-                  view_direction)
+from .viz import AZIMUTH, ELEVATION, camera_frame, checker_colors, crop, draw_mesh, draw_points, frame, view_direction
 
 __all__ = [
     "Shape", "AtlasViewer", "Explorer", "render_png", "to_rgb", "side_by_side", "screen_right", "png_bytes",

@@ -225,7 +225,8 @@ EXPERIMENTS = {
     "exp_svr_until75_decoder": "python -m atlasnet_lib train --preset laptop --data objects --seed 0 "
                                "--out runs/exp_svr_until75_decoder --eval-every 50 --eval-train --quiet "
                                "--set encoder=resnet18 --set image_augmentation=true --set warped_renders=16 "
-                               "--set mixed_renders=16 --decoder-from runs/exp_ae25_fclayer_p500_29k_until75/checkpoint.pt",
+                               "--set mixed_renders=16 "
+                               "--decoder-from runs/exp_ae25_fclayer_p500_29k_until75/checkpoint.pt",
     # svr_25patches' command, unchanged, trained on another CPU model than the checkpoint: bf16 matmuls round
     # differently from one CPU model to another, so the two runs part from the first step (--out: it ran as the
     # checkpoint's run, then was renamed). exp_svr_until75_decoder ran on that CPU model too.
@@ -259,9 +260,8 @@ EXPERIMENTS = {
 def run_row(name: str, progress: bool) -> dict:
     import torch
 
-    from atlasnet_lib.data import open_dataset
     from atlasnet_lib.config import preset
-    from atlasnet_lib.data import FirstItems
+    from atlasnet_lib.data import FirstItems, open_dataset
     from atlasnet_lib.training import train
 
     spec = ROWS[name]
@@ -424,7 +424,8 @@ def plot_budget(records: list[dict], path: Path) -> None:
         for key, color, ls in (("test", "C0", "--"), ("train", "C1", "-")):
             left.plot(steps, [r[key] for _, r in ae], marker=marker, ls=ls, color=color)
         left.plot([], [], marker=marker, ls="none", color="0.4", label=variant)  # one legend entry per variant
-        for (x, r) in ae if k == 0 else ():  # the single-point variants sit near 18,000 or 29,000 steps: labels would overlap
+        # the single-point variants sit near 18,000 or 29,000 steps: labels would overlap
+        for (x, r) in ae if k == 0 else ():
             left.annotate(f"{r['cpu_minutes']:.0f} CPU-min", (x, r["test"]), textcoords="offset points",
                           xytext=(0, 7), ha="center", fontsize=7)
     left.plot([], [], color="C0", ls="--", label="test (blue, dashed)")

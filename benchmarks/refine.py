@@ -68,7 +68,8 @@ def objects(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
             seconds[name].append(r.seconds)
             curves[name].append(r.held_out)
     record = {
-        "checkpoint": checkpoint, "n_shapes": n, "split": "test (CC0 objects)", "torch_threads": torch.get_num_threads(),
+        "checkpoint": checkpoint, "n_shapes": n, "split": "test (CC0 objects)",
+        "torch_threads": torch.get_num_threads(),
         "chamfer_x1e3": {k: round(float(np.mean(v)) * 1e3, 3) for k, v in rows.items()},
         "seconds_per_shape": {k: round(float(np.mean(v)), 2) for k, v in seconds.items()},
         "configs": {k: vars(c) for k, c in VARIANTS.items()},

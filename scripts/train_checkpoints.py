@@ -23,7 +23,9 @@ import sys
 import time
 from pathlib import Path
 
-from atlasnet_lib.checkout import LAPTOP_DIR as OUT, RUNS_DIR as RUNS, repo_root
+from atlasnet_lib.checkout import LAPTOP_DIR as OUT
+from atlasnet_lib.checkout import RUNS_DIR as RUNS
+from atlasnet_lib.checkout import repo_root
 
 REPO = repo_root()
 # The humans: the preset on the 2,250 training bodies, no augmentation (they are many), 16,000 steps: at 8,000 the
@@ -264,7 +266,8 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
         # the training shapes measured as the test shapes are (regular grid, 2,500 points, no augmentation)
         "final_train_chamfer": last.get("train_eval_chamfer"),
         "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
-        "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
+        "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
         **extra,
     }
     export_weights(run / "checkpoint.pt", dst, **record)

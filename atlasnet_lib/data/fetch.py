@@ -119,7 +119,7 @@ def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_s
     with open(MANIFEST, newline="") as f:
         header, *lines = f.read().splitlines(keepends=True)
     wanted = {r["file"] for r in rows}
-    kept = [l for l in lines if l.split(",", 1)[0] in wanted]
+    kept = [line for line in lines if line.split(",", 1)[0] in wanted]
     atomic_write(dest / "manifest.csv", lambda tmp: Path(tmp).write_text(header + "".join(kept)))
     if not keep_sources:
         shutil.rmtree(dest / "_sources", ignore_errors=True)

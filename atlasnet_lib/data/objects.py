@@ -142,9 +142,10 @@ def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scann
     _write_index(cache, ok, root_path, seed)
     if skipped:
         print(f"preprocess_objects: skipped {len(skipped)} file(s):")
-        for f, err in skipped:
+        for _, err in skipped:
             print(f"  - {err}")
-    return {"seconds": time.perf_counter() - t0, "processed": len(jobs) - len(skipped), "reused": len(entries) - len(jobs),
+    return {"seconds": time.perf_counter() - t0, "processed": len(jobs) - len(skipped),
+            "reused": len(entries) - len(jobs),
             "skipped": skipped, "cache": str(cache)}
 
 

@@ -27,7 +27,7 @@ class DataSpecError(InputError):
     """A data spec that names no source, or a folder that is not there."""
 
 
-def open_dataset(spec: str, split: str, cfg: "AtlasNetConfig", categories: list[str] | None = None,
+def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None,
                  augment: bool = False, with_normals: bool | None = None, with_images: bool | None = None):
     """The ``split`` of the data named by ``spec`` (see the module docstring), sampled as ``cfg`` says
     (``n_input_points``, ``seed``). ``augment``: a training set, with the config's augmentation (anisotropic scaling,

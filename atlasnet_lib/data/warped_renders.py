@@ -7,7 +7,8 @@ would no longer show the target.
 So each training shape gets ``n_variants`` warped copies, each with its own render:
 
 - variant k of a shape is the smooth warp (:func:`~atlasnet_lib.data.transforms.smooth_warp`, RMS amplitude
-  ``warped_amplitude``, default ``AMPLITUDE``, in the normalised frame) drawn from a generator seeded by (seed, shape name, k);
+  ``warped_amplitude``, default ``AMPLITUDE``, in the normalised frame) drawn from a generator seeded by
+  (seed, shape name, k);
 - its mesh -- the shape's canonical mesh in the same normalised frame, subdivided -- is warped by that map and
   rendered once, from a random 3D-R2N2 view, with the renders' camera and shading; the renders are cached
   (``<cache>/warped_renders/v1_a<amplitude>_seed<seed>/<synset>/<id>/00.png..``) and built once;

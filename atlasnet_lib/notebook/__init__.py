@@ -11,9 +11,10 @@ Everything else in atlasnet_lib works from an installed wheel and takes its fold
 notebook opened in JupyterLab finds the data with no set-up. Importing this package changes nothing.
 """
 
+from ..checkout import LAPTOP_DIR, NOTEBOOK_DIR, OUT_DIR, REPO, RUNS_DIR, notebook_out, repo_root
 from .laptop import checkpoint_root, laptop_checkpoint, laptop_record, retrain_checkpoint
 from .modes import quick_mode, retrain_mode
-from ..checkout import LAPTOP_DIR, NOTEBOOK_DIR, OUT_DIR, REPO, RUNS_DIR, notebook_out, repo_root
 
 __all__ = ["quick_mode", "retrain_mode", "laptop_checkpoint", "laptop_record", "checkpoint_root",
-           "retrain_checkpoint", "REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "notebook_out", "repo_root"]
+           "retrain_checkpoint", "REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "notebook_out",
+           "repo_root"]

@@ -57,11 +57,12 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
         plt.close(fig)
 
 
-def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig = FitConfig(),
+def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig | None = None,
              mesh_points: int = 22_500, n_target: int = 10_000, progress: bool = True) -> dict:
     """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
     from ..data.paths import data_root
 
+    config = FitConfig() if config is None else config
     out = Path(out)
     shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE
     started = time.process_time()

@@ -17,9 +17,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ..checkout import LAPTOP_DIR, repo_root
 from ..checkpoints import CheckpointError
 from .modes import retrain_mode
-from ..checkout import LAPTOP_DIR, repo_root
 
 __all__ = ["laptop_record", "laptop_checkpoint", "retrain_checkpoint", "checkpoint_root"]
 

@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..data.paths import atomic_write
 from ..checkout import NOTEBOOK_DIR
+from ..data.paths import atomic_write
 
 __all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "SequenceError"]
 

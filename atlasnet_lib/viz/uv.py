@@ -6,8 +6,6 @@
 """
 from __future__ import annotations
 
-import numpy as np
-
 from .. import checks
 from .raycast import rgb01
 
