@@ -74,8 +74,7 @@ def available(root: str | os.PathLike | None = None) -> list[str]:
     return sorted(p.stem for p in checkpoint_folder(root).glob("*.pt"))
 
 
-def pretrained(name: str, root: str | os.PathLike | None = None,
-               device: str | torch.device | None = None) -> ShapeNetwork:
+def pretrained(name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu") -> ShapeNetwork:
     """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
     object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`), ``model.trained_on`` (data, categories,
     frame), ``model.record`` (how it was made: command, steps, CPU minutes, train/test Chamfer), ``model.name``.
@@ -109,7 +108,7 @@ def describe(*models: ShapeNetwork) -> str:
                      for row in rows)
 
 
-def load(path: str | os.PathLike, device: str | torch.device | None = None) -> ShapeNetwork:
+def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> ShapeNetwork:
     """Any checkpoint the project writes (a shipped ``<name>.pt``, a run's ``checkpoint.pt``), or a network trained by
     the official AtlasNet code (its ``network.pth`` with ``options.json`` beside it, or their folder), in eval mode on
     ``device``. The checkpoint is read with ``weights_only=True``."""
@@ -117,7 +116,7 @@ def load(path: str | os.PathLike, device: str | torch.device | None = None) -> S
     from .training import load_model
 
     path = Path(path)
-    device = torch.device(device or "cpu")
+    device = torch.device(device)
     if (path / "network.pth").is_file() or (path.suffix == ".pth" and (path.parent / "options.json").is_file()):
         from .official import load_official
 
@@ -370,7 +369,7 @@ def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, 
 def _orient(model, inp, seed: int, frame: str):
     from .orientation import search_orientation
 
-    found = search_orientation(model, inp.tensor[0].numpy(), seed=seed, trained_on=frame)
+    found = search_orientation(model, inp.tensor[0].cpu().numpy(), seed=seed, trained_on=frame)
     return inp.rotated(found.rotation), {"up": found.up, "front": found.front, "how": "auto",
                                          "seconds": round(found.seconds, 2)}
 

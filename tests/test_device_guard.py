@@ -11,7 +11,8 @@ import atlasnet_lib
 LIB = Path(atlasnet_lib.__file__).parent  # the code under test: the checkout, or an installed wheel
 # The modules that receive tensors from a network (or check / convert them).
 MODULES = ["models.py", "meshing.py", "losses.py", "metrics.py", "checks.py", "training.py", "refine.py",
-           "reproduce.py", "correspondences.py", "parameterization.py", "cli.py", "inputs.py", "viewer.py"]
+           "reproduce.py", "correspondences.py", "parameterization.py", "cli.py", "inputs.py", "viewer.py", "api.py",
+           "orientation.py"]
 
 
 def _through_cpu(node: ast.AST) -> bool:
@@ -47,6 +48,9 @@ def device_violations(source: str, filename: str) -> list[str]:
                 allowed.add(id(node.args[1]))
         elif isinstance(node, ast.Compare):
             allowed |= {id(n) for side in (node.left, *node.comparators) for n in _operands(side)}
+        elif isinstance(node, ast.ClassDef):  # a dataclass field's default: device: str = "cpu"
+            allowed |= {id(n) for item in node.body if isinstance(item, ast.AnnAssign) and item.value is not None
+                        for n in ast.walk(item.value)}
     problems = []
     for node in ast.walk(tree):
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "numpy"
