@@ -1,5 +1,6 @@
 """Shared fixtures for the data tests: the real caches are built once per session (or reused from disk); the
-``checkout`` marker for the tests that need the project's clone around them."""
+``checkout`` marker for the tests that need the project's clone around them, and the ``slow`` marker that
+``pytest -m "not slow" tests`` leaves out for a quick loop. The tiny training configs and data are in helpers.py."""
 from pathlib import Path
 
 import pytest
@@ -14,9 +15,15 @@ CHECKOUT = in_checkout() and (Path(__file__).resolve().parents[1] / "notebooks")
 def pytest_configure(config):
     config.addinivalue_line("markers", "checkout: needs the project's clone around the tests and the installed "
                                        "package (notebooks, checkpoints/laptop, benchmarks or scripts)")
+    config.addinivalue_line("markers", "slow: trains for more than a few seconds, runs a training in a subprocess, "
+                                       "executes notebooks, drives the browser, checks the wheel or evaluates every "
+                                       "checkpoint; -m 'not slow' leaves these out for a quick loop")
 
 
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.suffix == ".ipynb":  # a notebook that nbmake executes (bash run.sh test)
+            item.add_marker(pytest.mark.slow)
     if CHECKOUT:
         return
     skip = pytest.mark.skip(reason="needs the project's clone (notebooks, checkpoints/laptop, benchmarks or "

@@ -53,6 +53,7 @@ def _mesh_chamfer(path_a, path_b, n=20_000) -> float:
 
 
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.slow
 def test_every_shipped_network_reconstructs_refines_and_evaluates_through_the_same_calls(name, objects, bodies,
                                                                                         tmp_path):
     model = an.pretrained(name, root=ROOT)
@@ -105,6 +106,7 @@ def test_load_reads_a_run_checkpoint_and_refuses_a_folder(tmp_path):
         an.load(tmp_path)
 
 
+@pytest.mark.slow
 def test_a_rotated_scaled_moved_file_comes_back_in_its_own_frame(objects, tmp_path):
     """The issue's five lines: a test shape turned Z-up and facing -Y, in centimetres, moved; ``up="auto"`` finds
     the frame and the saved mesh fits the file about as well as the same call on the upright shape."""

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.checkout  # the notebooks and JupyterLab of the clone
+pytestmark = [pytest.mark.checkout, pytest.mark.slow]  # the notebooks and JupyterLab of the clone
 
 REPO = Path(__file__).resolve().parents[1]
 BROKEN = sorted((REPO / "tests" / "browser").glob("broken_*.ipynb"))

@@ -15,10 +15,10 @@ from PIL import Image
 from atlasnet_lib.config import preset
 from atlasnet_lib.training import train
 
+from helpers import tiny_args
+
 REPO = Path(__file__).resolve().parents[1]
-TINY = ["--set", "n_patches=4", "--set", "n_points=200", "--set", "n_input_points=300", "--set", "latent_dim=32",
-        "--set", "decoder_widths=32,16", "--set", "encoder_widths=16,32", "--set", "batch_size=4",
-        "--set", "epochs=3", "--set", "lr_steps=2"]
+TINY = tiny_args()
 
 
 def run_cli(*args, cwd=REPO, timeout=600):
@@ -52,6 +52,7 @@ def trained(mesh_folder, tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow
 def test_cli_train_writes_checkpoint_and_evaluate_reproduces_its_test_chamfer(trained, mesh_folder):
     out, result = trained
     assert result["epochs"] == 3 and (out / "checkpoint.pt").is_file() and (out / "history.csv").is_file()
@@ -60,6 +61,7 @@ def test_cli_train_writes_checkpoint_and_evaluate_reproduces_its_test_chamfer(tr
     assert ev["chamfer_x1e3"] == pytest.approx(result["test_chamfer"] * 1e3, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_evaluate_defaults_to_the_data_and_categories_the_run_was_trained_on(mesh_folder, tmp_path):
     out = tmp_path / "run"
     result = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--categories", "boxes,cans", "--out", out,
@@ -73,6 +75,7 @@ def test_evaluate_defaults_to_the_data_and_categories_the_run_was_trained_on(mes
     assert last_json(proc)["n_shapes"] == 3 and "note:" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_evaluate_on_other_data_than_recorded_says_so(trained, tmp_path):
     out, _ = trained
     other = tmp_path / "other" / "boxes"
@@ -85,6 +88,7 @@ def test_evaluate_on_other_data_than_recorded_says_so(trained, tmp_path):
     assert f"evaluating on --data folder:{other.parent}" in proc.stderr
 
 
+@pytest.mark.slow
 def test_evaluate_names_the_recorded_data_when_it_is_gone(mesh_folder, tmp_path):
     import shutil
 
@@ -109,6 +113,7 @@ def test_recorded_data_reads_the_spec_or_the_recorded_command():
     assert recorded_data({"model": {}}) == (None, None)  # a checkpoint written by train() without metadata
 
 
+@pytest.mark.slow
 def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
     out, _ = trained
     again = last_json(run_cli("train", "--data", f"folder:{mesh_folder}", "--out", out, "--quiet", *TINY))
@@ -116,6 +121,7 @@ def test_cli_train_resumes_instead_of_restarting(trained, mesh_folder):
     assert again["epochs"] == 3 and len(history) == 3  # nothing left to train: no epoch repeated
 
 
+@pytest.mark.slow
 def test_torchrun_worker_with_bad_input_fails_the_run_with_its_message(tmp_path):
     torchrun = Path(sys.executable).with_name("torchrun")
     proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "atlasnet_lib", "train",
@@ -125,13 +131,14 @@ def test_torchrun_worker_with_bad_input_fails_the_run_with_its_message(tmp_path)
     assert proc.returncode != 0 and "is not a folder" in proc.stderr
 
 
+@pytest.mark.slow
 def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
     torchrun = Path(sys.executable).with_name("torchrun")
     # faulthandler: a worker that aborts prints every thread's Python stack, so a failure says where it happened
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.run([str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "atlasnet_lib", "train",
-                           "--data", f"folder:{mesh_folder}", "--out", str(tmp_path), "--quiet", *TINY,
-                           "--set", "batch_size=2"], capture_output=True, text=True, cwd=REPO, timeout=600, env=env)
+                           "--data", f"folder:{mesh_folder}", "--out", str(tmp_path), "--quiet",
+                           *tiny_args(batch_size=2)], capture_output=True, text=True, cwd=REPO, timeout=600, env=env)
     assert proc.returncode == 0, f"{proc.stderr[:4000]}\n...\n{proc.stderr[-2000:]}\nstdout: {proc.stdout[-1000:]}"
     lines = [json.loads(l) for l in proc.stdout.splitlines() if l.startswith("{")]
     assert len(lines) == 1  # only rank 0 reports
@@ -148,6 +155,7 @@ def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
     (lambda p, m: np.savetxt(p, m.sample(800)), ".xyz"),
     (lambda p, m: trimesh.PointCloud(m.sample(3000)).export(p), ".ply"),
 ])
+@pytest.mark.slow
 def test_cli_reconstruct_from_mesh_and_point_cloud_files(trained, tmp_path, make_input, suffix):
     out, _ = trained
     src = tmp_path / f"input{suffix}"
@@ -178,6 +186,7 @@ def _tiny_single_view_run(folder):
     return folder / "checkpoint.pt"
 
 
+@pytest.mark.slow
 def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
     _tiny_single_view_run(tmp_path)
     Image.fromarray((np.random.default_rng(0).random((137, 137, 4)) * 255).astype(np.uint8)).save(tmp_path / "v.png")
@@ -199,6 +208,7 @@ def test_cli_reconstruct_from_image_with_single_view_model(tmp_path):
         assert not (tmp_path / "bad.obj").exists()
 
 
+@pytest.mark.slow
 def test_cli_reconstruct_refines_an_image_to_its_silhouette_with_the_renders_camera(tmp_path):
     from atlasnet_lib.viz import raycast
 
@@ -254,6 +264,7 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize("name", sorted(BAD_INPUTS))
+@pytest.mark.slow
 def test_cli_reconstruct_rejects_bad_input_files_with_one_clear_line(trained, tmp_path, name):
     out, _ = trained
     content, message = BAD_INPUTS[name]
@@ -319,12 +330,13 @@ def test_cli_reports_an_internal_value_error_with_its_traceback_and_only_bad_inp
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_cli_training_killed_with_sigkill_resumes_and_matches_an_uninterrupted_run(mesh_folder, tmp_path):
     import signal
     import time
 
-    args = ["-m", "atlasnet_lib", "train", "--data", f"folder:{mesh_folder}", "--quiet", *TINY,
-            "--set", "epochs=12", "--set", "lr_steps=8"]
+    args = ["-m", "atlasnet_lib", "train", "--data", f"folder:{mesh_folder}", "--quiet",
+            *tiny_args(epochs=12, lr_steps=(8,))]
     ref = last_json(run_cli(*args[2:], "--out", tmp_path / "ref"))
     killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, *args, "--out", str(killed)], cwd=REPO,
@@ -347,6 +359,7 @@ def test_cli_training_killed_with_sigkill_resumes_and_matches_an_uninterrupted_r
     assert resumed["test_chamfer"] == ref["test_chamfer"]
 
 
+@pytest.mark.slow
 def test_cli_reconstruct_with_poisson_gives_a_closed_mesh(trained, tmp_path):
     out, _ = trained
     src = tmp_path / "box.obj"

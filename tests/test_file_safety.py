@@ -10,53 +10,38 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
 from atlasnet_lib.cli import main
-from atlasnet_lib.config import preset
 from atlasnet_lib.inputs import UP_SHARE, frame_rotation, read_input, up_shares
 from atlasnet_lib.runfolder import LOCK_FILE, MARKER, RunFolderError, run_folder
 from atlasnet_lib.training import train
 
+from helpers import Blobs, tiny, tiny_args
+
 REPO = Path(__file__).resolve().parents[1]
-TINY = ["--set", "n_patches=2", "--set", "n_points=100", "--set", "n_input_points=200", "--set", "latent_dim=16",
-        "--set", "decoder_widths=16,16", "--set", "encoder_widths=16,16", "--set", "batch_size=4",
-        "--set", "epochs=2", "--set", "lr_steps=1"]
+# A smaller network than helpers.tiny's, for runs that only have to write their files.
+SMALL = dict(n_patches=2, n_points=100, n_input_points=200, latent_dim=16, decoder_widths=(16, 16),
+             encoder_widths=(16, 16))
+TINY = tiny_args(**SMALL, epochs=2, lr_steps=(1,))
 
 
-class Blobs(torch.utils.data.Dataset):
-    """Ellipsoids with random axes: points only."""
-
-    def __init__(self, n, seed):
-        self.axes = np.random.default_rng(seed).uniform(0.3, 1.0, size=(n, 3))
-
-    def __len__(self):
-        return len(self.axes)
-
-    def __getitem__(self, i):
-        g = np.random.default_rng(i).normal(size=(100, 3))
-        return {"points": torch.tensor(g / np.linalg.norm(g, axis=1, keepdims=True) * self.axes[i],
-                                       dtype=torch.float32)}
-
-
-def tiny(**kw):
-    return preset("laptop", **{**dict(n_patches=2, n_points=100, n_input_points=200, latent_dim=16,
-                                      decoder_widths=(16, 16), encoder_widths=(16, 16), baseline_widths=(16, 16),
-                                      batch_size=4, epochs=1, seed=0), **kw})
+def small(**kw):
+    """SMALL for one epoch on the laptop preset's own cosine schedule."""
+    return tiny(**{**SMALL, "baseline_widths": (16, 16), "epochs": 1, "lr_steps": (), "lr_schedule": "cosine", **kw})
 
 
 @pytest.fixture(scope="module")
 def atlas_ckpt(tmp_path_factory):
     out = tmp_path_factory.mktemp("atlas")
-    train(tiny(), Blobs(8, 0), None, out, progress=False)
+    train(small(), Blobs(8, 0, n_points=100), None, out, progress=False)
     return out / "checkpoint.pt"
 
 
 @pytest.fixture(scope="module")
 def points_ckpt(tmp_path_factory):
     out = tmp_path_factory.mktemp("points")
-    train(tiny(model="points"), Blobs(8, 0), None, out, progress=False)
+    train(small(model="points"), Blobs(8, 0, n_points=100), None, out, progress=False)
     return out / "checkpoint.pt"
 
 
@@ -240,7 +225,7 @@ def test_train_refuses_a_folder_of_the_users_files_and_leaves_it_untouched(capsy
     assert sorted(p.name for p in folder.iterdir()) == ["history.csv", "notes.txt"]
     assert (folder / "history.csv").read_text() == "my,own\n1,2\n"
     with pytest.raises(RunFolderError, match="notes.txt"):
-        train(tiny(), Blobs(8, 0), None, folder, progress=False)
+        train(small(), Blobs(8, 0, n_points=100), None, folder, progress=False)
     assert sorted(p.name for p in folder.iterdir()) == ["history.csv", "notes.txt"]
 
 
@@ -253,26 +238,26 @@ def test_train_refuses_a_file_as_out_and_a_foreign_checkpoint(capsys, tmp_path):
     (other / "checkpoint.pt").write_bytes(b"someone else's model")
     (other / "history.json").write_text("[]")
     with pytest.raises(RunFolderError, match="checkpoint.pt, history.json"):
-        train(tiny(), Blobs(8, 0), None, other, progress=False)
+        train(small(), Blobs(8, 0, n_points=100), None, other, progress=False)
     assert (other / "checkpoint.pt").read_bytes() == b"someone else's model"
 
 
 def test_train_marks_its_folder_and_resumes_into_it(tmp_path, capsys):
     out = tmp_path / "new" / "run"
-    first = train(tiny(epochs=2), Blobs(8, 0), None, out, progress=False, stop_after_epochs=1)
+    first = train(small(epochs=2), Blobs(8, 0, n_points=100), None, out, progress=False, stop_after_epochs=1)
     assert sorted(p.name for p in out.iterdir()) == sorted(["checkpoint.pt", "history.csv", "history.json", MARKER,
                                                             LOCK_FILE])
     assert (out / LOCK_FILE).read_text() == ""  # released: nothing for the next run to take over
-    resumed = train(tiny(epochs=2), Blobs(8, 0), None, out, progress=False)
+    resumed = train(small(epochs=2), Blobs(8, 0, n_points=100), None, out, progress=False)
     assert len(first.history) == 1 and [r["epoch"] for r in resumed.history] == [1, 2]
     assert "notice" not in capsys.readouterr().err
 
 
 def test_train_adopts_a_run_folder_of_an_older_version_without_a_marker(tmp_path, capsys):
-    train(tiny(epochs=2), Blobs(8, 0), None, tmp_path, progress=False, stop_after_epochs=1)
+    train(small(epochs=2), Blobs(8, 0, n_points=100), None, tmp_path, progress=False, stop_after_epochs=1)
     (tmp_path / MARKER).unlink()
     (tmp_path / LOCK_FILE).unlink()  # as an older version left it: checkpoint.pt, history.csv, history.json
-    resumed = train(tiny(epochs=2), Blobs(8, 0), None, tmp_path, progress=False)
+    resumed = train(small(epochs=2), Blobs(8, 0, n_points=100), None, tmp_path, progress=False)
     assert [r["epoch"] for r in resumed.history] == [1, 2] and (tmp_path / MARKER).is_file()
     assert "an earlier run of this project" in capsys.readouterr().err
 
@@ -283,15 +268,16 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over_with_a_notice(tmp_path, ca
     with run_folder(tmp_path):
         pass
     (tmp_path / LOCK_FILE).write_text(f"{dead.pid}\n")  # as a killed run leaves it
-    train(tiny(), Blobs(8, 0), None, tmp_path, progress=False)
+    train(small(), Blobs(8, 0, n_points=100), None, tmp_path, progress=False)
     assert f"taking over the stale lock of process {dead.pid} (no longer running)" in capsys.readouterr().err
     assert (tmp_path / LOCK_FILE).read_text() == ""
 
 
+@pytest.mark.slow
 def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_taken_over(boxes_and_cans, tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "atlasnet_lib", "train", "--data", f"folder:{boxes_and_cans}", "--out", str(out),
-            "--quiet", "--no-eval", *TINY, "--set", "epochs=100000"]
+            "--quiet", "--no-eval", *tiny_args(**SMALL, epochs=100000, lr_steps=(1,))]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     first = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

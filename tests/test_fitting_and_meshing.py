@@ -75,6 +75,7 @@ def test_save_mesh_writes_atomically_with_patch_colours(tmp_path, suffix):
         assert np.array_equal(back.visual.vertex_colors, patch_colors(ids))
 
 
+@pytest.mark.slow
 def test_demo_cli_writes_mesh_png_and_summary(tmp_path):
     out = tmp_path / "demo"
     proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "demo", "--out", str(out), "--steps", "40",

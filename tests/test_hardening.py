@@ -14,10 +14,10 @@ import torch
 
 from atlasnet_lib.checkpoints import load_checkpoint
 
+from helpers import tiny_args
+
 REPO = Path(__file__).resolve().parents[1]
-TINY = ["--set", "n_patches=4", "--set", "n_points=200", "--set", "n_input_points=300", "--set", "latent_dim=32",
-        "--set", "decoder_widths=32,16", "--set", "encoder_widths=16,32", "--set", "batch_size=4",
-        "--set", "epochs=8", "--set", "lr_steps=6"]
+TINY = tiny_args(epochs=8, lr_steps=(6,))
 
 # Child: the real CLI, with torch.save slowed down on its 3rd call (epoch 3's checkpoint) *after* writing the
 # temp file and before the rename, and a marker file telling the parent that the write is under way.
@@ -40,6 +40,7 @@ def _train_args(folder, out):
     return ["train", "--data", f"folder:{folder}", "--out", str(out), "--quiet", *TINY]
 
 
+@pytest.mark.slow
 def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes_exactly(boxes_and_cans, tmp_path):
     ref = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, tmp_path / "ref")],
                          capture_output=True, text=True, cwd=REPO, timeout=600)
@@ -69,6 +70,7 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
 
 
 @pytest.mark.checkout
+@pytest.mark.slow
 def test_ten_million_point_cloud_is_subsampled_with_a_notice(boxes_and_cans, tmp_path):
     ckpt = tmp_path / "m"
     subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, ckpt), "--set", "epochs=1"],

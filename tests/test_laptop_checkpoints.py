@@ -40,6 +40,7 @@ def test_checkpoints_are_small_and_documented():
 
 @pytest.mark.skipif(set(EXPECTED) - set(PRESENT), reason=f"laptop checkpoints not all trained yet: "
                     f"{sorted(set(EXPECTED) - set(PRESENT))}")
+@pytest.mark.slow
 def test_reproduce_command_prints_tables_and_claims(data_caches):
     proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reproduce", "--quick", "--quiet"],
                           capture_output=True, text=True, cwd=REPO, timeout=1800)

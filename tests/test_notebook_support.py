@@ -85,6 +85,7 @@ def test_notebook_paths_are_the_numbered_sequence_in_order():
         notebook_paths(["99"])
 
 
+@pytest.mark.slow
 def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()
@@ -99,6 +100,7 @@ def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_plot"]["figures"] >= 1
 
 
+@pytest.mark.slow
 def test_run_sequence_kernels_use_local_sockets_and_print_no_tcp_warning(tmp_path, capfd):
     src = tmp_path / "nbs"
     src.mkdir()
@@ -122,6 +124,7 @@ def _sources(tmp_path, cells: dict):
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.slow
 def test_run_sequence_reports_the_failing_notebook_and_keeps_its_traceback(tmp_path, jobs):
     # one job: the failure stops the sequence; two: the notebook beside it still finishes
     src = _sources(tmp_path, {"00_fails": "raise RuntimeError('broken on purpose')", "01_other": "print('fine')"})
@@ -135,6 +138,7 @@ def test_run_sequence_reports_the_failing_notebook_and_keeps_its_traceback(tmp_p
         assert summary["01_other"]["status"] == "ok"
 
 
+@pytest.mark.slow
 def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_own_env(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()
@@ -154,6 +158,7 @@ def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_ow
         assert text == [str(tmp_path / "out" / name), threads, "None"]
 
 
+@pytest.mark.slow
 def test_executed_copies_record_their_time_and_several_jobs_start_the_longest_first(tmp_path):
     from atlasnet_lib.notebook.sequence import schedule
 
@@ -184,6 +189,7 @@ def _tiny_record(folder, out, data="humans"):
 
 
 @pytest.mark.checkout
+@pytest.mark.slow
 def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypatch, data_caches):
     import atlasnet_lib.notebook.laptop as laptop
     from atlasnet_lib.training import load_model
@@ -202,6 +208,7 @@ def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypa
 
 
 @pytest.mark.checkout
+@pytest.mark.slow
 def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(tmp_path, monkeypatch,
                                                                                       boxes_and_cans, capsys):
     import atlasnet_lib.notebook.laptop as laptop
@@ -216,6 +223,7 @@ def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_
 
 
 @pytest.mark.checkout
+@pytest.mark.slow
 def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_path, monkeypatch, data_caches,
                                                                             capsys):
     import atlasnet_lib.notebook.laptop as laptop

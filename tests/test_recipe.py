@@ -10,7 +10,7 @@ from atlasnet_lib.config import AtlasNetConfig, preset
 from atlasnet_lib.models import PointNetEncoder, autocast, build_model, predict_points
 from atlasnet_lib.training import lr_factor, train
 
-from test_training import Blobs, tiny
+from helpers import Blobs, tiny
 
 
 def step_cfg(**kw):

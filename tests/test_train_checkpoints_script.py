@@ -12,7 +12,7 @@ from atlasnet_lib.training import train
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
-from test_training import Blobs, tiny  # noqa: E402
+from helpers import Blobs, tiny  # noqa: E402
 
 
 def _script():

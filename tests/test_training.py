@@ -4,48 +4,15 @@ import os
 import pickle
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
 from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from atlasnet_lib.config import preset
 from atlasnet_lib.training import evaluate, load_model, train
 
+from helpers import Blobs, tiny
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-class Blobs(torch.utils.data.Dataset):
-    """Ellipsoid surfaces with random axes: a tiny dataset with points, normals and a fake image."""
-
-    def __init__(self, n, seed, n_points=200):
-        rng = np.random.default_rng(seed)
-        self.axes = rng.uniform(0.3, 1.0, size=(n, 3))
-        self.n_points, self.epoch = n_points, 0
-
-    def set_epoch(self, epoch):
-        self.epoch = epoch
-
-    def __len__(self):
-        return len(self.axes)
-
-    def __getitem__(self, i):
-        rng = np.random.default_rng([self.epoch, i])
-        g = rng.normal(size=(self.n_points, 3))
-        u = g / np.linalg.norm(g, axis=1, keepdims=True)
-        p = u * self.axes[i]
-        n = u / self.axes[i]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        image = np.broadcast_to(self.axes[i][:, None, None], (3, 32, 32)).astype(np.float32)
-        return {"points": torch.tensor(p, dtype=torch.float32), "normals": torch.tensor(n, dtype=torch.float32),
-                "image": torch.from_numpy(image.copy()), "category": "blob", "name": f"b{i}"}
-
-
-def tiny(**kw):
-    base = dict(n_patches=2, n_points=100, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                baseline_widths=(32, 32), batch_size=4, epochs=4, lr=1e-3, lr_steps=(3,), seed=0)
-    base.update(kw)
-    return preset("laptop", **base)
 
 
 def test_training_reduces_chamfer_and_writes_history_and_checkpoint(tmp_path):
