@@ -50,7 +50,9 @@ case "${1:-}" in
     setup
     browser
     shift
-    # Notebooks run in quick mode (smaller trainings and samples, every cell executed), each under a timeout.
+    # The linter first (pyproject.toml's [tool.ruff]), then the tests; notebooks run in quick mode (smaller
+    # trainings and samples, every cell executed), each under a timeout.
+    "$PY" -m ruff check .
     ATLASNET_QUICK=1 exec "$PY" -m pytest --nbmake --nbmake-timeout=900 tests notebooks "$@"
     ;;
   *)

@@ -147,7 +147,8 @@ class LabServer:
                 break
             except OSError:
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"JupyterLab did not answer in 120 s:\n{self.log_path.read_text()[-3000:]}")
+                    raise RuntimeError(f"JupyterLab did not answer in 120 s:\n{self.log_path.read_text()[-3000:]}") \
+                        from None
                 time.sleep(0.5)
 
     def api(self, method: str, path: str):

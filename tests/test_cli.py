@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from helpers import tiny_args
 from PIL import Image
 
 from atlasnet_lib.config import preset
 from atlasnet_lib.training import train
-
-from helpers import tiny_args
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = tiny_args()
@@ -140,7 +139,7 @@ def test_torchrun_two_processes_train_with_ddp(mesh_folder, tmp_path):
                            "--data", f"folder:{mesh_folder}", "--out", str(tmp_path), "--quiet",
                            *tiny_args(batch_size=2)], capture_output=True, text=True, cwd=REPO, timeout=600, env=env)
     assert proc.returncode == 0, f"{proc.stderr[:4000]}\n...\n{proc.stderr[-2000:]}\nstdout: {proc.stdout[-1000:]}"
-    lines = [json.loads(l) for l in proc.stdout.splitlines() if l.startswith("{")]
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
     assert len(lines) == 1  # only rank 0 reports
     history = json.loads((tmp_path / "history.json").read_text())
     assert len(history) == 3 and all(np.isfinite(r["train_chamfer"]) for r in history)

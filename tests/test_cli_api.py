@@ -50,7 +50,7 @@ def test_reconstruct_folder_reports_and_skips_an_unreadable_file_writes_the_rest
     code, stdout, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, *FAST)
     assert code == 2
     assert len(stderr) == 1 and stderr[0].startswith("error: ") and "broken.obj" in stderr[0]
-    lines = [l for l in stdout if not l.startswith("{")]
+    lines = [line for line in stdout if not line.startswith("{")]
     assert len(lines) == 2 and lines[0].startswith("box.obj -> ") and lines[1].startswith("can.stl -> ")
     assert sorted(p.name for p in out.iterdir()) == ["box.ply", "can.ply", "report.json"]
     for name, mesh in (("box", "box.obj"), ("can", "can.stl")):  # each in its own file's frame
@@ -106,7 +106,7 @@ def test_correspond_writes_the_map_and_both_meshes_and_keeps_an_existing_output(
     landed = np.load(out / "map.npz")
     assert landed["points_a"].shape == landed["points_b"].shape == (summary["n_points"], 3)
     assert overlaps(bounds(out / "b.ply"), bounds(shapes / "can.stl"))  # B's mesh in B's frame
-    assert sum("refinement (" in l for l in stderr) == 2
+    assert sum("refinement (" in line for line in stderr) == 2
     before = (out / "map.npz").read_bytes()
     code, _, stderr = run(capsys, *args)
     assert code == 2 and len(stderr) == 1 and "already exists" in stderr[0] and "--overwrite" in stderr[0]
@@ -156,7 +156,7 @@ def test_up_auto_finds_a_z_up_files_frame_and_answers_in_it(capsys, tmp_path):
     code, stdout, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", tmp_path / "zup.obj", "--out",
                                tmp_path / "o.ply", "--up", "auto", *FAST)
     assert code == 0, stderr
-    assert json.loads(stdout[-1])["frame"]["how"] == "auto" and any("orientation (--up auto" in l for l in stderr)
+    assert json.loads(stdout[-1])["frame"]["how"] == "auto" and any("orientation (--up auto" in line for line in stderr)
     assert overlaps(bounds(tmp_path / "o.ply"), bounds(tmp_path / "zup.obj"))
     code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", tmp_path / "zup.obj", "--out",
                           tmp_path / "p.ply", "--up", "auto", "--front", "-y")

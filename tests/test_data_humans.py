@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from atlasnet_lib.data import HumansDataset, load_humans
-from atlasnet_lib.data import humans
-from atlasnet_lib.data.sampling import sample_surface
+from atlasnet_lib.data import HumansDataset, humans, load_humans
 from atlasnet_lib.data.paths import cache_root
+from atlasnet_lib.data.sampling import sample_surface
 from atlasnet_lib.data.transforms import normalization_params
 
 
@@ -134,7 +133,8 @@ def test_stored_normalisation_is_what_normalization_of_computes(bodies, old_set)
 
 
 def test_body_parameters_are_deterministic_by_seed():
-    a, b, c = humans.sample_parameters(10, seed=1), humans.sample_parameters(10, seed=1), humans.sample_parameters(10, seed=2)
+    a, b = humans.sample_parameters(10, seed=1), humans.sample_parameters(10, seed=1)
+    c = humans.sample_parameters(10, seed=2)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and not np.array_equal(a[0], c[0])
     # extra bodies: deterministic, a prefix of a longer stream, and not the base set's stream
     e5, e8 = humans.extra_parameters(5, seed=0), humans.extra_parameters(8, seed=0)

@@ -51,7 +51,7 @@ def test_renders_are_24_nonempty_centred_137px_rgba(data_caches):
         d = formats.rendering_dir(data_caches, e.synset, e.shape_id)
         assert formats.count_renders(d) == 24, e.file
         meta = (d / "rendering_metadata.txt").read_text().splitlines()
-        assert len(meta) == 24 and all(len(l.split()) == 5 for l in meta)
+        assert len(meta) == 24 and all(len(row.split()) == 5 for row in meta)
         for k in (0, 13):
             im = formats.read_render(d, k)
             assert im.shape == (137, 137, 4)

@@ -17,7 +17,7 @@ import pytest
 import torch
 import trimesh
 
-from atlasnet_lib import checks
+from atlasnet_lib import checks, templates
 from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from atlasnet_lib.checks import InputError, OutputError
 from atlasnet_lib.cli import main
@@ -27,7 +27,6 @@ from atlasnet_lib.data.paths import atomic_write
 from atlasnet_lib.meshing import save_mesh
 from atlasnet_lib.models import build_model
 from atlasnet_lib.parameterization import save_textured_glb
-from atlasnet_lib import templates
 from atlasnet_lib.templates import grid_bytes, template_grid
 
 REPO = Path(__file__).resolve().parents[1]
@@ -148,7 +147,7 @@ def test_a_full_disk_behind_torch_saves_runtime_error_is_still_named(tmp_path):
         try:
             raise disk_error(errno.ENOSPC)
         except OSError:
-            raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 768 vs 662")
+            raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 768 vs 662")  # noqa: B904 as torch does
 
     with pytest.raises(OutputError, match="checkpoint.pt: cannot write: no space left on device"):
         atomic_write(tmp_path / "checkpoint.pt", torch_like)

@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from helpers import Blobs, tiny, tiny_args
 
 from atlasnet_lib.cli import main
 from atlasnet_lib.inputs import UP_SHARE, frame_rotation, read_input, up_shares
 from atlasnet_lib.runfolder import LOCK_FILE, MARKER, RunFolderError, run_folder
 from atlasnet_lib.training import train
-
-from helpers import Blobs, tiny, tiny_args
 
 REPO = Path(__file__).resolve().parents[1]
 # A smaller network than helpers.tiny's, for runs that only have to write their files.
@@ -187,7 +186,7 @@ def test_a_shape_flatter_along_y_than_any_training_object_gets_a_notice_suggesti
     lying = tmp_path / "screen.obj"
     trimesh.creation.box(extents=[1.0, 0.03, 0.7]).export(lying)
     code, _, err = reconstruct(capsys, atlas_ckpt, lying, tmp_path / "o.ply")
-    notices = [l for l in err.splitlines() if l.startswith("notice:")]
+    notices = [line for line in err.splitlines() if line.startswith("notice:")]
     assert code == 0 and len(notices) == 1 and "--up z" in notices[0] and "nothing was rotated" in notices[0]
     code, _, err = reconstruct(capsys, atlas_ckpt, lying, tmp_path / "p.ply", "--up", "z")
     assert code == 0 and "notice:" not in err

@@ -11,10 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import tiny_args
 
 from atlasnet_lib.checkpoints import load_checkpoint
-
-from helpers import tiny_args
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = tiny_args(epochs=8, lr_steps=(6,))

@@ -6,8 +6,15 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from atlasnet_lib.config import AtlasNetConfig, preset
-from atlasnet_lib.models import (AtlasNet, PatchDecoder, PointNetEncoder, PointsBaseline, ResNet18Encoder,
-                                 build_model, count_parameters)
+from atlasnet_lib.models import (
+    AtlasNet,
+    PatchDecoder,
+    PointNetEncoder,
+    PointsBaseline,
+    ResNet18Encoder,
+    build_model,
+    count_parameters,
+)
 
 
 class LoopPatch(nn.Module):
@@ -156,8 +163,8 @@ def test_sphere_template_decoder_takes_3d_points():
 def test_pointnet_equals_the_official_conv1d_formulation():
     torch.manual_seed(0)
     enc = PointNetEncoder(48, (16, 32)).double().train()
-    convs = [nn.Conv1d(l.in_features, l.out_features, 1).double() for l in enc.point_layers]
-    bns = [nn.BatchNorm1d(l.out_features).double() for l in enc.point_layers]
+    convs = [nn.Conv1d(fc.in_features, fc.out_features, 1).double() for fc in enc.point_layers]
+    bns = [nn.BatchNorm1d(fc.out_features).double() for fc in enc.point_layers]
     with torch.no_grad():
         for conv, layer in zip(convs, enc.point_layers):
             conv.weight.copy_(layer.weight[:, :, None])

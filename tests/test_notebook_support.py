@@ -182,7 +182,8 @@ def _tiny_record(folder, out, data="humans"):
     """A laptop-checkpoint record whose command trains 3 steps; ``out`` has a space, so it is quoted in the
     command, as shlex.join writes it (a str.split of the command would break it in two)."""
     (folder / "tiny.pt").write_bytes(b"not used in retrain mode")
-    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
+    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data,
+                                      "--seed", "0",
                                       "--out", str(out), "--quiet", "--no-eval", "--set", "steps=3",
                                       "--set", "n_patches=2"]))
     (folder / "tiny.json").write_text(json.dumps({"command": command}))

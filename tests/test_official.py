@@ -20,7 +20,6 @@ from atlasnet_lib.checkpoints import CheckpointError
 from atlasnet_lib.official import load_official
 from atlasnet_lib.templates import sphere_samples
 
-
 # --- the official modules ---------------------------------------------------------------------------------------
 
 class Identity(nn.Module):

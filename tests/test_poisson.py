@@ -5,8 +5,14 @@ import pytest
 import trimesh
 
 from atlasnet_lib.metrics import metro_distance
-from atlasnet_lib.poisson import (fibonacci_directions, poisson_reconstruct, psr_mesh_from_generated,
-                                  psr_mesh_from_points, ray_shot_points, tangent_plane_augment)
+from atlasnet_lib.poisson import (
+    fibonacci_directions,
+    poisson_reconstruct,
+    psr_mesh_from_generated,
+    psr_mesh_from_points,
+    ray_shot_points,
+    tangent_plane_augment,
+)
 
 # Depth 6 (a 64^3 grid) keeps each PSR around a second on 2 cores; the sphere tests still measure a metro of
 # ~0.0003-0.0007, well inside their 0.005 bound.

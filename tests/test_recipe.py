@@ -5,12 +5,11 @@ import json
 
 import pytest
 import torch
+from helpers import Blobs, tiny
 
 from atlasnet_lib.config import AtlasNetConfig, preset
 from atlasnet_lib.models import PointNetEncoder, autocast, build_model, predict_points
 from atlasnet_lib.training import lr_factor, train
-
-from helpers import Blobs, tiny
 
 
 def step_cfg(**kw):

@@ -12,8 +12,8 @@ from atlasnet_lib.data import formats
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.models import build_model
 from atlasnet_lib.refine import RefineConfig, image_code, refine_to_silhouette, render_frame, silhouette
-from atlasnet_lib.viz.camera import project
 from atlasnet_lib.viz import raycast
+from atlasnet_lib.viz.camera import project
 
 
 def _box_render(az=40.0, el=27.0, size=64):

@@ -4,8 +4,16 @@ import numpy as np
 import pytest
 import torch
 
-from atlasnet_lib.templates import (grid_shape_for, patch_grid, sphere_mesh, sphere_samples, square_grid,
-                                    square_samples, template_grid, template_samples)
+from atlasnet_lib.templates import (
+    grid_shape_for,
+    patch_grid,
+    sphere_mesh,
+    sphere_samples,
+    square_grid,
+    square_samples,
+    template_grid,
+    template_samples,
+)
 
 
 def _triangle_areas(V, F):

@@ -105,7 +105,8 @@ def test_adopt_across_a_code_change_needs_a_run_that_reproduced_the_weights(tmp_
     with pytest.raises(SystemExit, match="code differs from OLD"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD")
     with pytest.raises(SystemExit, match="another configuration"):
-        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "changed"), "HEAD"))
+        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD",
+                     reproduced_by=(str(tmp_path / "changed"), "HEAD"))
     with pytest.raises(SystemExit, match="other weights"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "other"), "HEAD"))
     with pytest.raises(SystemExit, match="shows nothing about the library now"):

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import Blobs, tiny
 
 from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from atlasnet_lib.training import evaluate, load_model, train
-
-from helpers import Blobs, tiny
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,9 +58,10 @@ def test_single_view_decoder_stays_frozen_across_learning_rate_steps(tmp_path):
     assert [r["lr"] for r in svr.history] == pytest.approx([1e-3, 1e-4, 1e-5, 1e-6])  # the lr each epoch used
     for k, v in svr.model.decoder.state_dict().items():
         assert torch.equal(v, before[k]), f"decoder tensor {k} changed"  # weights and BN statistics
-    enc_changed = any(not torch.equal(p, q) for p, q in zip(
-        svr.model.encoder.parameters(), train(svr_cfg.replace(epochs=1), Blobs(8, 0), None, progress=False,
-                                              decoder_from=tmp_path / "ae" / "checkpoint.pt").model.encoder.parameters()))
+    one_epoch = train(svr_cfg.replace(epochs=1), Blobs(8, 0), None, progress=False,
+                      decoder_from=tmp_path / "ae" / "checkpoint.pt").model
+    enc_changed = any(not torch.equal(p, q) for p, q in zip(svr.model.encoder.parameters(),
+                                                             one_epoch.encoder.parameters()))
     assert enc_changed
 
 
@@ -73,8 +73,8 @@ def test_decoder_from_a_mismatched_autoencoder_is_refused(tmp_path):
 
 
 def test_single_view_latent_regression_fits_the_autoencoder_codes_and_keeps_the_decoder(tmp_path):
-    from atlasnet_lib.training import _teacher_encoder
     from atlasnet_lib.checkpoints import load_checkpoint
+    from atlasnet_lib.training import _teacher_encoder
 
     train(tiny(epochs=3), Blobs(8, 0), None, tmp_path / "ae", progress=False)
     ae_path = tmp_path / "ae" / "checkpoint.pt"
@@ -160,7 +160,7 @@ def test_malicious_pickle_checkpoint_is_refused_and_does_not_run(tmp_path):
 
 def test_save_checkpoint_is_atomic_when_writing_fails(tmp_path):
     path = save_checkpoint(tmp_path / "c.pt", {"config": {}, "model": {"w": torch.ones(2)}})
-    with pytest.raises(Exception):
+    with pytest.raises(pickle.PicklingError):  # a lambda cannot be pickled: the write fails half-way
         save_checkpoint(path, {"config": {}, "model": {"w": torch.ones(2)}, "bad": lambda: 0})
     assert torch.equal(load_checkpoint(path)["model"]["w"], torch.ones(2))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
@@ -182,8 +182,8 @@ def test_single_view_fine_tuning_starts_from_the_frozen_stage_and_trains_the_dec
 
 
 def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batches():
-    from atlasnet_lib.training import _loader, _train_slice, recalibrate_batch_norm
     from atlasnet_lib.models import build_model
+    from atlasnet_lib.training import _loader, _train_slice, recalibrate_batch_norm
 
     cfg = tiny(precision="fp32")
     torch.manual_seed(0)
@@ -211,7 +211,8 @@ def test_training_with_bn_recalibration_is_deterministic_and_changes_only_the_st
     assert a.history[-1]["test_chamfer"] == b.history[-1]["test_chamfer"]
     sa, sp = a.model.state_dict(), plain.model.state_dict()
     stats = {k for k in sa if k.endswith(("running_mean", "running_var"))}
-    assert stats and all(torch.equal(sa[k], sp[k]) for k in sa if k not in stats and not k.endswith("num_batches_tracked"))
+    assert stats and all(torch.equal(sa[k], sp[k]) for k in sa
+                         if k not in stats and not k.endswith("num_batches_tracked"))
     assert any(not torch.equal(sa[k], sp[k]) for k in stats)
 
 

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from atlasnet_lib.config import preset
-from atlasnet_lib.data.transforms import (augment, join_at_cut, mixing_cut, normalization_params, normalize,
-                                          smooth_warp)
+from atlasnet_lib.data.transforms import augment, join_at_cut, mixing_cut, normalization_params, normalize, smooth_warp
 
 
 def _sphere_points(n=2000, seed=0):

@@ -4,9 +4,15 @@ import pytest
 
 from atlasnet_lib.config import preset
 from atlasnet_lib.data import ShapeDataset, ShapeNetDataset, formats
-from atlasnet_lib.data.warped_renders import (VariantRenders, mix_plan, mix_points, mixed_dir, read_mix_plans,
-                                              variants_dir, warp_variant)
-from atlasnet_lib.viz import raycast
+from atlasnet_lib.data.warped_renders import (
+    VariantRenders,
+    mix_plan,
+    mix_points,
+    mixed_dir,
+    read_mix_plans,
+    variants_dir,
+    warp_variant,
+)
 from atlasnet_lib.viz.camera import DISTANCE, FOV_DEGREES, camera_frame
 
 
