@@ -160,7 +160,7 @@ def test_malicious_pickle_checkpoint_is_refused_and_does_not_run(tmp_path):
 
 def test_save_checkpoint_is_atomic_when_writing_fails(tmp_path):
     path = save_checkpoint(tmp_path / "c.pt", {"config": {}, "model": {"w": torch.ones(2)}})
-    with pytest.raises(pickle.PicklingError):  # a lambda cannot be pickled: the write fails half-way
+    with pytest.raises((pickle.PicklingError, AttributeError)):  # a local lambda cannot be pickled: fails half-way
         save_checkpoint(path, {"config": {}, "model": {"w": torch.ones(2)}, "bad": lambda: 0})
     assert torch.equal(load_checkpoint(path)["model"]["w"], torch.ones(2))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
