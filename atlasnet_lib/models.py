@@ -9,6 +9,7 @@ Conv1d modules, so batch-norm over (shape, point) for every (patch, channel) is 
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ from .templates import template_grid, template_samples
 
 __all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "ShapeNetwork", "AtlasNet", "AtlasMesh",
            "PointsBaseline", "build_encoder", "build_model", "count_parameters", "predict_points", "unwrap", "autocast",
+           "evaluating",
            "check_network"]
 
 # In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
@@ -355,6 +357,17 @@ class ShapeNetwork(nn.Module):
         shape = {"square": f"{self.cfg.n_patches} square patch{'es' if self.cfg.n_patches > 1 else ''}",
                  "sphere": "a sphere", "mesh": f"a template mesh ({self.cfg.template_mesh})"}[self.cfg.template]
         return f"AtlasNet, {shape}, {reads}"
+
+
+@contextlib.contextmanager
+def evaluating(model: torch.nn.Module):
+    """Eval mode for the block (batch-norm reads its running statistics, never updates them), then the caller's."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield model
+    finally:
+        model.train(was_training)
 
 
 def autocast(cfg: AtlasNetConfig, device: torch.device | str):

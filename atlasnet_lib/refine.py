@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 
 from . import checks
 from .losses import chamfer_distance
-from .models import AtlasMesh, autocast, check_network
+from .models import AtlasMesh, autocast, check_network, evaluating
 from .viz.camera import DISTANCE, FOV_DEGREES, project
 
 __all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "silhouette",
@@ -85,7 +85,7 @@ class Refined:
         """The refined shape's points [1, N, 3 or 6]: at template ``samples`` [1, K, P, d] for a surface (default:
         the regular grid), a point cloud's own points."""
         device = self.latent.device
-        with _evaluating(self.model), autocast(self.model.cfg, device):
+        with evaluating(self.model), autocast(self.model.cfg, device):
             if samples is None:
                 return self.model.grid_points(self.latent).float()
             return self.model._decoded(self.latent, samples.to(device)).float()
@@ -93,24 +93,13 @@ class Refined:
     @torch.no_grad()
     def points(self, n_points: int | None = None) -> torch.Tensor:
         """The refined shape on the template's regular grid: [N, 3 or 6] (a point cloud: its points)."""
-        with _evaluating(self.model), autocast(self.model.cfg, self.latent.device):
+        with evaluating(self.model), autocast(self.model.cfg, self.latent.device):
             return self.model.grid_points(self.latent, n_points)[0].float()
 
     def mesh(self, n_points: int) -> AtlasMesh:
         """The refined surface meshed on the template grid (:meth:`AtlasNet.generate_mesh`, so in float32)."""
-        with _evaluating(self.model):
+        with evaluating(self.model):
             return self.model.generate_mesh(self.latent, n_points)
-
-
-@contextlib.contextmanager
-def _evaluating(model: torch.nn.Module):
-    """Eval mode for the block (batch-norm reads its running statistics, never updates them), then the caller's."""
-    was_training = model.training
-    model.eval()
-    try:
-        yield model
-    finally:
-        model.train(was_training)
 
 
 @contextlib.contextmanager
@@ -142,7 +131,7 @@ def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineCo
     if model.reads_images:
         raise ValueError(f"a single-view network encodes images: pass {hint}")
     idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
-    with torch.no_grad(), _evaluating(model), autocast(model.cfg, target.device):
+    with torch.no_grad(), evaluating(model), autocast(model.cfg, target.device):
         return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
 
 
@@ -234,7 +223,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
 
     # eval: batch-norm (if any) keeps its running statistics -- one shape is no batch
     # the shipped decoder accumulates no gradient (a refined copy does)
-    with _evaluating(net), _trainable(decoder, refine_decoder):
+    with evaluating(net), _trainable(decoder, refine_decoder):
         history = _descend(opt, loss_of, config.steps, f"refining ({config.what})", progress, after)
     result.losses = [h[0] for h in history]
     result.latent = code.detach()
@@ -324,7 +313,7 @@ def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: R
         return chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss
 
     # gradients go to the copies (or the codes), never to the shipped decoder
-    with _evaluating(model), _trainable(decoder, False):
+    with evaluating(model), _trainable(decoder, False):
         history = _descend(opt, loss_of, config.steps, "", False)
     losses = [list(shape) for shape in zip(*history)]
     seconds = (time.perf_counter() - started) / S
@@ -383,7 +372,7 @@ def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
     _check_single_view(model, "image_code")
     device = next(model.parameters()).device
     image = torch.from_numpy(composite_on_white(np.asarray(rgba, np.uint8)))[None]
-    with torch.no_grad(), _evaluating(model), autocast(model.cfg, device):
+    with torch.no_grad(), evaluating(model), autocast(model.cfg, device):
         return model.encoder(model.batch_inputs({"image": image}, device)).float()
 
 
@@ -441,7 +430,7 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
         return chamfer_distance(seen, target).loss
 
     # the shipped decoder accumulates no gradient
-    with _evaluating(model), _trainable(model.code_reader(), False):
+    with evaluating(model), _trainable(model.code_reader(), False):
         history = _descend(opt, loss_of, config.steps, "refining to the silhouette", progress)
     result.losses = [h[0] for h in history]
     result.latent = code.detach()
