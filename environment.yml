@@ -31,3 +31,5 @@ dependencies:
       - nbstripout>=0.7
       - k3d>=3.2
       - playwright>=1.50
+      - ruff
+      - pre-commit>=3
