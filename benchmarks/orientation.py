@@ -15,10 +15,12 @@ reconstruct the file with the same ``refine=100`` steps and the same seed:
 
 Both are scored by the Chamfer distance from their output, mapped back to the file's own frame and units, to the
 held-out points; the printed ratio Chamfer(auto) / Chamfer(true) is unit-free. ``seconds`` are wall time of each
-whole reconstruction; the time ratio is auto's over true's (a plain ``refine=100``), both timed in this run. A case
-counts as "true" when the search chose the true rotation, "equivalent" when it chose another one whose result is
-as good (ratio <= ``EQUIVALENT``: a symmetric shape, or a frame the network was trained in -- the objects' training
-mirrored X and Z, i.e. also turned them half a turn about Y). The last printed line is the JSON summary.
+whole reconstruction (``cpu_seconds``: this process's CPU time); the time ratio is auto's over true's (a plain
+``refine=100``), summed over the cases, both timed in this run, each arm first in every other case. A case counts
+as "true" when the search chose the true rotation, "equivalent" when it chose another one whose result is as good or
+better (ratio <= ``EQUIVALENT``: a symmetric shape, a frame the network was trained in -- the objects' training
+mirrored X and Z, i.e. also turned them half a turn about Y -- or one it simply fits better), "worse" otherwise.
+The last printed line is the JSON summary.
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ from atlasnet_lib.inputs import frame_rotation
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.orientation import ROTATIONS, rotation_axes, search_orientation
 
-HERE = Path(__file__).resolve().parent
 ROTATIONS_PER_SHAPE = 4
 REFINE_STEPS = 100
 HELD_OUT = 2500
