@@ -1,5 +1,5 @@
-"""``python -m atlasnet_lib train | evaluate | reconstruct | correspond | reproduce | notebooks | demo``: presets plus
-``--set field=value`` overrides. A thin layer over the library: ``reconstruct`` and ``correspond`` are
+"""``python -m atlasnet_lib train | evaluate | reconstruct | correspond | reproduce | results | notebooks | demo``:
+presets plus ``--set field=value`` overrides. A thin layer over the library: ``reconstruct`` and ``correspond`` are
 ``atlasnet_lib.reconstruct`` / ``.correspond`` / ``.texture`` with their options, and print the API's reports.
 
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
@@ -580,6 +580,15 @@ def _notebooks_parser(sub) -> None:
                     help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
 
 
+def _results_parser(sub) -> None:
+    """``results``: which kept results, and whether to recompute them regardless."""
+    r = sub.add_parser("results", help="compute the notebooks' expensive results into results/ (missing or stale "
+                                       "ones; all with --recompute)")
+    r.add_argument("names", nargs="*", help="which (default: all of atlasnet_lib.results.NAMES)")
+    r.add_argument("--recompute", action="store_true", help="compute even where the kept result is current")
+    r.add_argument("--quiet", action="store_true")
+
+
 def _demo_parser(sub) -> None:
     """``demo``: the shape, the template and the optimisation of a direct fit."""
     d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
@@ -597,7 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     for add_command in (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser,
-                        _reproduce_parser, _notebooks_parser, _demo_parser):
+                        _reproduce_parser, _notebooks_parser, _results_parser, _demo_parser):
         add_command(sub)
     return parser
 
@@ -616,8 +625,20 @@ def cmd_notebooks(args) -> dict:
     return summary
 
 
+def cmd_results(args) -> dict:
+    """The notebooks' kept results (atlasnet_lib.results): computed where missing or stale, or all anew."""
+    from . import results
+
+    kept = results.compute(args.names or None, recompute=args.recompute, progress=not args.quiet)
+    for k in kept.values():
+        print(k.note)
+    return {name: {"read_back": k.read_back, "path": str(k.path), "cpu_seconds": k.cpu_seconds}
+            for name, k in kept.items()}
+
+
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct,
-            "correspond": cmd_correspond, "demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks}
+            "correspond": cmd_correspond, "demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks,
+            "results": cmd_results}
 
 
 def _attach_axis_values(argv: list[str]) -> list[str]:

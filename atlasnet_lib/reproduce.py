@@ -506,17 +506,20 @@ def format_table3(t3: dict) -> str:
 def reproduce(checkpoints: Checkpoints, quick: bool = False, progress: bool = True,
               device: str | torch.device = "cpu") -> dict:
     """Table 1 and the FAUST table from ``checkpoints`` (a folder of ``<name>.pt`` or a function name -> path),
-    printed beside the paper's numbers with the claims checked; returns the tables and the claims."""
-    budget = Budget.of(quick)
+    printed beside the paper's numbers with the claims checked; returns the tables and the claims. Both tables are
+    kept results (:mod:`atlasnet_lib.results`): read back when nothing they depend on changed."""
+    from . import results
+
     # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
     # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
     paths = {name: _locate(checkpoints, name) for name in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())}
     missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
     if missing:
         raise FileNotFoundError(f"missing checkpoints: {missing}")
-    t1 = table1(budget, paths.__getitem__, progress, device=device)
-    faust = faust_table(budget, paths.__getitem__, progress, device=device)
-    print(format_tables(t1, faust))
-    checked = claims(t1, faust)
+    t1, faust = (table(paths.__getitem__, quick, progress, device) for table in (results.table1, results.faust))
+    print(format_tables(t1.value, faust.value))
+    checked = claims(t1.value, faust.value)
     print(format_claims(checked))
-    return {"quick": quick, "claims": checked, "table1": t1, "faust": faust}
+    print(t1.note)
+    print(faust.note)
+    return {"quick": quick, "claims": checked, "table1": t1.value, "faust": faust.value}

@@ -317,10 +317,23 @@ class AtlasViewer:
         from IPython.display import Image, display
 
         display(Image(data=self.png(title)))
-        display(self.plot)
+        display_widget(self.plot, "3D view")
 
     def _ipython_display_(self):
         self.show()
+
+
+WIDGET_HINT = "(interactive {what}: run this cell in JupyterLab; the picture above is its first state)"
+
+
+def display_widget(widget, what: str = "view") -> None:
+    """Display an ipywidget whose plain-text stand-in -- what a saved notebook shows without a kernel, e.g. on
+    GitHub -- is a one-line hint instead of the widget's repr ("VBox(children=(...")."""
+    from IPython.display import display
+
+    bundle = widget._repr_mimebundle_()
+    bundle = bundle[0] if isinstance(bundle, tuple) else bundle
+    display({**bundle, "text/plain": WIDGET_HINT.format(what=what)}, raw=True)
 
 
 def _readout(control) -> str:
@@ -406,7 +419,7 @@ class Explorer:
         from IPython.display import Image, display
 
         display(Image(data=self.png()))
-        display(self.widget)
+        display_widget(self.widget, "explorer")
 
     def _ipython_display_(self):
         self.show()

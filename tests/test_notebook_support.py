@@ -97,7 +97,11 @@ def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
     text = "".join(o.get("text", "") for o in executed.cells[0].outputs)
     assert str(src) in text and str(tmp_path / "out" / "00_plot") in text and text.strip().endswith("1")
     assert list((tmp_path / "out" / "figures").glob("00_plot_00_*.png"))
-    assert json.loads((tmp_path / "out" / "summary.json").read_text())["notebooks"]["00_plot"]["figures"] >= 1
+    record = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert record["notebooks"]["00_plot"]["figures"] >= 1
+    cells = record["notebooks"]["00_plot"]["cells"]  # each cell's seconds, for the timings script
+    assert len(cells) == 1 and 0 <= cells[0] <= summary["notebooks"]["00_plot"]["seconds"]
+    assert 0 < record["seconds"] and record["cpu_count"] == os.cpu_count()
 
 
 @pytest.mark.slow
@@ -278,3 +282,34 @@ def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):
     monkeypatch.delenv("ATLASNET_QUICK")
     monkeypatch.setenv("ATLASNET_RETRAIN", "1")
     assert not quick_mode() and retrain_mode()
+
+
+def _summary(**notebooks):
+    return {"quick": False, "jobs": 2, "cpu_count": 2, "seconds": 330.0,
+            "notebooks": {name: {"seconds": sum(c for c in cells if c), "cells": cells}
+                          for name, cells in notebooks.items()}}
+
+
+def test_the_timings_script_names_each_notebooks_slowest_cells():
+    from atlasnet_lib.notebook.timings import format_slowest, slowest_cells
+
+    summary = _summary(**{"00_theory": [None, 4.0, 41.5, None, 9.0], "01_auto": [12.0, None, 58.0]})
+    assert slowest_cells(summary, 2) == {"00_theory": [(2, 41.5), (4, 9.0)], "01_auto": [(2, 58.0), (0, 12.0)]}
+    text = format_slowest(summary, 2)
+    assert "00_theory" in text and "2: 42, 4: 9" in text
+    assert text.splitlines()[-1] == ("main job: 5.5 minutes (2 notebooks at a time); slowest cell: 01_auto cell 2, "
+                                     "58 s")
+
+
+def test_the_timings_table_replaces_only_what_is_between_the_markers(tmp_path):
+    from atlasnet_lib.notebook.timings import update_readme
+
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- timings: regenerated -->\nold table\n<!-- /timings -->\nafter\n")
+    (tmp_path / "other.md").write_text("no markers\n")
+    changed = update_readme(_summary(**{"00_theory": [None, 30.0]}), [readme, tmp_path / "other.md"])
+    text = readme.read_text()
+    assert changed == [readme] and text.startswith("intro\n<!-- timings: regenerated -->\n| notebook |")
+    assert "| 00_theory | 0.5 | 30 |" in text and "old table" not in text and text.endswith("<!-- /timings -->\nafter\n")
+    with pytest.raises(ValueError, match="not a quick run"):
+        update_readme({**_summary(), "quick": True}, [readme])

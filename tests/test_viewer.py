@@ -175,3 +175,18 @@ def test_saved_notebooks_pair_every_interactive_view_with_a_png_and_carry_no_wid
             pngs = [o for o in outputs if "image/png" in o.get("data", {})]
             assert len(pngs) >= len(views), f"{path.name} cell {i}: an interactive view without its static PNG"
         assert path.stat().st_size < 3_000_000, f"{path.name}: {path.stat().st_size / 1e6:.1f} MB"
+
+
+def test_a_saved_widget_reads_as_a_one_line_hint_not_its_repr(monkeypatch):
+    import IPython.display
+    import ipywidgets as widgets
+
+    from atlasnet_lib import viewer
+
+    shown = []
+    monkeypatch.setattr(IPython.display, "display", lambda obj, raw=False: shown.append((obj, raw)))
+    viewer.display_widget(widgets.VBox([widgets.IntSlider()]), "explorer")
+    (bundle, raw), = shown
+    assert raw and "application/vnd.jupyter.widget-view+json" in bundle
+    assert bundle["text/plain"].startswith("(interactive explorer: run this cell in JupyterLab")
+    assert "VBox" not in bundle["text/plain"]

@@ -26,7 +26,7 @@ from pathlib import Path
 from ..checkout import NOTEBOOK_DIR
 from ..data.paths import atomic_write
 
-__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "SequenceError"]
+__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "cell_seconds", "SequenceError"]
 
 
 class SequenceError(RuntimeError):
@@ -107,7 +107,8 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     out = Path(out).resolve()
     paths = notebook_paths(only, Path(directory))
     paths = schedule(paths, jobs)
-    summary: dict = {"quick": quick, "jobs": jobs, "notebooks": {}}
+    summary: dict = {"quick": quick, "jobs": jobs, "cpu_count": os.cpu_count(), "seconds": None, "notebooks": {}}
+    started = time.time()
     if threads is None and jobs > 1:
         threads = max(1, (os.cpu_count() or 1) // jobs)
     ipc_dir = tempfile.mkdtemp(prefix="atlasnet-kernels-")  # short path: a Unix socket's name has ~100 bytes
@@ -127,9 +128,10 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
                     path = running.pop(future)
-                    seconds, figures, error = future.result()
+                    seconds, figures, error, cells = future.result()
                     summary["notebooks"][path.stem] = {"seconds": seconds, "figures": figures,
-                                                       "status": "error" if error else "ok"}
+                                                       "status": "error" if error else "ok", "cells": cells}
+                    summary["seconds"] = round(time.time() - started, 1)
                     _write_summary(out, summary)
                     bar.update()
                     if error and failure is None:
@@ -171,8 +173,9 @@ def _kernel_env(notebook_out: Path, quick: bool, threads: int | None) -> dict:
     return env
 
 
-def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[float, int, str | None]:
-    """Run one notebook in a fresh kernel; write the executed copy and its figures; (seconds, figures, error)."""
+def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[float, int, str | None, list]:
+    """Run one notebook in a fresh kernel; write the executed copy and its figures; (seconds, figures, error,
+    each code cell's seconds)."""
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
@@ -195,7 +198,24 @@ def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[
     # the schedule of the next run with jobs > 1 (longest first) reads this from the saved copy
     nb.metadata["atlasnet"] = {"seconds": seconds, "quick": env.get("ATLASNET_QUICK") == "1"}
     atomic_write(out / path.name, lambda tmp: nbformat.write(nb, tmp))
-    return seconds, len(_figures(nb, path.stem, out / "figures")), error
+    return seconds, len(_figures(nb, path.stem, out / "figures")), error, cell_seconds(nb)
+
+
+def cell_seconds(nb) -> list[float | None]:
+    """Each cell's execution time (None for markdown and cells not run), from the timestamps nbclient records in
+    ``metadata.execution``."""
+    from datetime import datetime
+
+    times = []
+    for cell in nb.cells:
+        stamps = cell.get("metadata", {}).get("execution", {})
+        start, end = stamps.get("iopub.execute_input"), stamps.get("shell.execute_reply")
+        if cell.get("cell_type") != "code" or not (start and end):
+            times.append(None)
+            continue
+        parse = [datetime.fromisoformat(t.replace("Z", "+00:00")) for t in (start, end)]
+        times.append(round((parse[1] - parse[0]).total_seconds(), 1))
+    return times
 
 
 def _write_summary(out: Path, summary: dict) -> None:

@@ -1,0 +1,137 @@
+"""The expensive results the notebooks show, kept in the clone's ``results/`` (:mod:`atlasnet_lib.kept`).
+
+    python -m atlasnet_lib results [NAME ...] [--recompute]    # compute what is missing or stale (or everything)
+
+Each function returns a :class:`~atlasnet_lib.kept.Kept`: the value, read back when the checkpoints, data, budget
+and code it depends on are those it was computed from, else computed now (with a progress bar) and kept. Results
+of the committed checkpoints go to ``results/``; of other checkpoints (your own, or retrained ones) to
+``$ATLASNET_CACHE/results``, so they never replace the committed ones. Quick mode computes with the small budget
+and keeps nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from . import kept as K
+from .notebook.modes import quick_mode
+
+__all__ = ["table1", "faust", "NAMES", "compute"]
+
+COMMAND = "python -m atlasnet_lib results {}"
+NAMES: dict = {}  # name -> the function computing it, with the committed checkpoints by default
+
+
+def _registered(fn):
+    NAMES[fn.__name__] = fn
+    return fn
+
+
+def _code() -> list:
+    """The modules that compute a reproduced table: a change to any of them (beyond docstrings) recomputes it."""
+    from . import losses, meshing, metrics, models, poisson, refine, reproduce, templates, training
+
+    return [losses, meshing, metrics, models, poisson, refine, reproduce, templates, training.load_model]
+
+
+def _folder(paths: dict[str, Path]):
+    """``results/`` for the committed checkpoints, the cache for any other (see the module docstring)."""
+    from .checkout import LAPTOP_DIR
+    from .data.paths import cache_root
+
+    committed = all(Path(p).resolve().parent == LAPTOP_DIR.resolve() for p in paths.values())
+    return K.results_root() if committed else cache_root() / "results"
+
+
+def _paths(checkpoints, names) -> dict[str, Path]:
+    from .reproduce import _locate
+
+    if checkpoints is None:
+        from .checkout import LAPTOP_DIR
+
+        checkpoints = LAPTOP_DIR
+    paths = {name: Path(_locate(checkpoints, name)) for name in names}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"missing checkpoints: {missing}")
+    return paths
+
+
+@_registered
+def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
+           force: bool | None = None) -> K.Kept:
+    """Table 1 (:func:`atlasnet_lib.reproduce.table1`, with the refined rows) of ``checkpoints`` (a folder or a
+    name -> path function; default: the committed ones) on the CC0 test split."""
+    from . import reproduce as rp
+    from .data import ShapeNetDataset, preprocess_objects
+
+    quick = quick_mode() if quick is None else quick
+    budget = rp.Budget.of(quick)
+    paths = _paths(checkpoints, [*rp.TABLE1_CHECKPOINTS.values()])
+    preprocess_objects()
+    test = ShapeNetDataset(split="test", n_points=2500)
+    return K.keep("table1", lambda: rp.table1(budget, paths.__getitem__, progress, device=device),
+                  depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
+                           "code": _code()},
+                  command=COMMAND.format("table1"), folder=_folder(paths), quick=quick, force=force)
+
+
+@_registered
+def faust(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
+           force: bool | None = None) -> K.Kept:
+    """The supplementary FAUST table (:func:`atlasnet_lib.reproduce.faust_table`) on the 50 anny test bodies."""
+    from . import reproduce as rp
+    from .data import HumansDataset
+
+    quick = quick_mode() if quick is None else quick
+    budget = rp.Budget.of(quick)
+    paths = _paths(checkpoints, [*rp.FAUST_CHECKPOINTS.values()])
+    test = HumansDataset(split="test", n_points=2500)
+    return K.keep("faust", lambda: rp.faust_table(budget, paths.__getitem__, progress, dataset=test, device=device),
+                  depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
+                           "code": _code()},
+                  command=COMMAND.format("faust"), folder=_folder(paths), quick=quick, force=force)
+
+
+# --- notebook 05: correspondences ---
+
+# notebook 05's labels of the three body networks, as its benchmark names them
+CORRESPONDENCE_CHECKPOINTS = {"25 patches": "humans_25patches", "1 sphere": "humans_sphere",
+                              "1 ref. human": "humans_ref_human"}
+
+
+@_registered
+def correspondences(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
+                    force: bool | None = None) -> K.Kept:
+    """Notebook 05's correspondence benchmark (:func:`atlasnet_lib.correspondences.human_benchmark`, summarised by
+    :func:`~atlasnet_lib.correspondences.benchmark_summary`): the three body networks and the reference human
+    refined to each body, on 100 ordered pairs of the 50 anny test bodies (quick mode: 6 pairs, smaller settings)."""
+    from . import api
+    from . import correspondences as corr
+    from .data import HumansDataset
+
+    quick = quick_mode() if quick is None else quick
+    settings = corr.BenchmarkSettings.of(quick)
+    paths = _paths(checkpoints, [*CORRESPONDENCE_CHECKPOINTS.values()])
+    bodies = HumansDataset(split="test")
+
+    def compute():
+        models = {label: api.load(paths[name], device) for label, name in CORRESPONDENCE_CHECKPOINTS.items()}
+        return corr.human_benchmark(bodies, models, settings, refine="1 ref. human", progress=progress)
+
+    return K.keep("correspondences", compute,
+                  depends={"checkpoints": paths, "data": bodies, "settings": settings, "code": [*_code(), corr]},
+                  command=COMMAND.format("correspondences"), folder=_folder(paths), quick=quick, force=force)
+
+# --- notebook 06: parameterization ---
+
+
+def compute(names: list[str] | None = None, recompute: bool = False, progress: bool = True) -> dict[str, K.Kept]:
+    """The kept results ``names`` (default: all of :data:`NAMES`), computed where missing or stale, or all anew
+    with ``recompute``; returns {name: Kept}."""
+    names = list(NAMES) if not names else names
+    unknown = [n for n in names if n not in NAMES]
+    if unknown:
+        raise ValueError(f"unknown result(s) {unknown}; have {sorted(NAMES)}")
+    return {name: NAMES[name](quick=False, progress=progress, force=True if recompute else None) for name in names}
