@@ -194,12 +194,22 @@ class PatchDecoder(nn.Module):
         decoder.residual = cfg.template_residual
         return decoder
 
+    def reset_running_stats(self) -> None:
+        """As ``nn.BatchNorm1d.reset_running_stats``: mean 0, variance 1, no batches seen."""
+        if self.batch_norm:
+            for i in range(len(self.widths)):
+                getattr(self, f"running_mean_{i}").zero_()
+                getattr(self, f"running_var_{i}").fill_(1.0)
+            self.num_batches_tracked.zero_()
+
     def _norm_act(self, h: torch.Tensor, i: int) -> torch.Tensor:
         K, C, N = h.shape
         if self.batch_norm:
+            # momentum None: a cumulative average, as nn.BatchNorm1d (precise batch-norm sets it so)
+            momentum = self.momentum if self.momentum is not None else 1.0 / max(1, int(self.num_batches_tracked))
             h = F.batch_norm(h.reshape(1, K * C, N), getattr(self, f"running_mean_{i}"),
                              getattr(self, f"running_var_{i}"), self.bn_weights[i], self.bn_biases[i],
-                             self.training, self.momentum, self.eps)
+                             self.training, momentum, self.eps)
         # The activation runs on the base tensor, never in place on a view: autograd would otherwise record a
         # CopySlices node that clones the whole gradient in backward.
         return self.act(h).view(K, C, N)

@@ -41,7 +41,7 @@ from .config import AtlasNetConfig
 from .data.paths import atomic_write
 from .data.transforms import augment_images
 from .losses import chamfer_distance, fscore
-from .models import autocast, build_model, predict_points, unwrap
+from .models import PatchDecoder, autocast, build_model, predict_points, unwrap
 from .runfolder import run_folder
 
 __all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
@@ -153,7 +153,9 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
     device = torch.device(device)
     net = unwrap(model)
     skip = set(net.code_reader().modules()) if frozen_decoder and net.has_surface else set()
-    norms = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) and m not in skip]
+    # nn batch-norm layers, and the decoder's own fused ones (PatchDecoder keeps its statistics as buffers)
+    norms = [m for m in net.modules() if m not in skip and (isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
+                                                           or (isinstance(m, PatchDecoder) and m.batch_norm))]
     if not norms or batches <= 0:
         return 0
     saved = [m.momentum for m in norms]

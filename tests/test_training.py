@@ -277,3 +277,23 @@ def test_mixing_until_needs_a_training_set_that_can_stop_mixing():
     with pytest.raises(ValueError, match="set_shape_mixing"):
         train(tiny(epochs=2, shape_mixing=0.5, mixing_until=0.5), Blobs(8, 0), None, None, progress=False)
     train(tiny(epochs=2, mixing_until=0.5), Blobs(8, 0), None, None, progress=False)  # no mixing: nothing to stop
+
+
+def test_batch_norm_recalibration_also_re_estimates_the_decoders_own_statistics():
+    from atlasnet_lib.models import build_model
+    from atlasnet_lib.training import recalibrate_batch_norm
+
+    cfg = tiny(precision="fp32", batch_norm=True)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    decoder = model.decoder
+    decoder.running_mean_0.fill_(5.0)  # stale: a cumulative mean over fresh batches cannot keep it
+    decoder.running_var_0.fill_(7.0)
+    recalibrate_batch_norm(model, Blobs(12, 0), cfg, batches=3)
+    assert int(decoder.num_batches_tracked) == 3 and decoder.momentum == 0.1
+    assert decoder.running_mean_0.abs().max() < 5.0 and not torch.allclose(decoder.running_var_0,
+                                                                          torch.full_like(decoder.running_var_0, 7.0))
+    frozen = build_model(cfg)
+    frozen.decoder.running_mean_0.fill_(5.0)
+    recalibrate_batch_norm(frozen, Blobs(12, 0), cfg, batches=3, frozen_decoder=True)
+    assert torch.all(frozen.decoder.running_mean_0 == 5.0)  # a frozen decoder keeps its statistics
