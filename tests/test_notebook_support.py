@@ -310,6 +310,7 @@ def test_the_timings_table_replaces_only_what_is_between_the_markers(tmp_path):
     changed = update_readme(_summary(**{"00_theory": [None, 30.0]}), [readme, tmp_path / "other.md"])
     text = readme.read_text()
     assert changed == [readme] and text.startswith("intro\n<!-- timings: regenerated -->\n| notebook |")
-    assert "| 00_theory | 0.5 | 30 |" in text and "old table" not in text and text.endswith("<!-- /timings -->\nafter\n")
+    assert "| 00_theory | 0.5 | 30 |" in text and "old table" not in text
+    assert text.endswith("<!-- /timings -->\nafter\n")
     with pytest.raises(ValueError, match="not a quick run"):
         update_readme({**_summary(), "quick": True}, [readme])
