@@ -102,8 +102,9 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     cpu = round(time.process_time() - started, 1)
     if quick:
         return Kept(name, value, False, None, command, cpu)
-    _write(path, {"name": name, "command": command, "key": key, "parts": parts, "cpu_seconds": cpu,
-                  "torch_threads": _threads(), "value": value})
+    _write(path, {"name": name, "command": command, "key": key, "parts": parts,
+                  "inputs": {part: _describe(obj) for part, obj in depends.items() if part != "code"},
+                  "cpu_seconds": cpu, "torch_threads": _threads(), "value": value})
     return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu)
 
 
@@ -111,6 +112,24 @@ def _threads() -> int:
     import torch
 
     return torch.get_num_threads()
+
+
+def _describe(obj):
+    """What a reader of the record needs to know an input by: file names, a dataset's class, split and size,
+    a budget's fields."""
+    if isinstance(obj, dict):
+        return {str(k): _describe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_describe(v) for v in obj]
+    if isinstance(obj, Path):
+        return obj.name
+    if hasattr(obj, "records") and hasattr(obj, "split"):
+        return f"{type(obj).__name__}, {obj.split} split, {len(obj)} items of {obj.n_points} points"
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    return type(obj).__name__
 
 
 def _read(path: Path) -> dict | None:
