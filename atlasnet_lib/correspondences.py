@@ -13,6 +13,7 @@ needed to transfer colours or points between shapes, and nothing in training ask
     transfers           transfer_points, transfer_colors (+ position_colors, patch_images for pictures)
     measuring           correspondence_errors, vertex_areas, fraction_within, error_summary, random_pairs,
                         nearest_neighbour_correspondences (the baseline), correspondence_benchmark
+    notebook 05         human_benchmark (its settings: BenchmarkSettings), benchmark_summary (what it shows)
 
 Template coordinates are d-dimensional: uv in [0, 1]^2 for square patches, a unit vector for the sphere, a point
 of the template surface for a mesh template (the "1 Ref. Human" row). Points are in each shape's normalised frame.
@@ -32,7 +33,7 @@ __all__ = ["shape_latents", "interpolate_latents", "interpolation_meshes", "deco
            "transfer_points", "position_colors", "transfer_colors", "patch_images", "project_to_surface",
            "correspondence_errors", "vertex_areas", "fraction_within", "error_summary", "random_pairs",
            "nearest_neighbour_correspondences", "template_vertex_predictions", "correspondence_benchmark",
-           "pull_colors"]
+           "BenchmarkSettings", "human_benchmark", "benchmark_summary", "CURVE_RADII_CM", "pull_colors"]
 
 
 
@@ -506,6 +507,92 @@ def _benchmark_summary(dataset, pairs, truth: _GroundTruth, errors: dict, surfac
             "area_weights": np.stack([vertex_areas(V[b], F[b]) for _, b in pairs]).astype(np.float32),
             "surface_distance": surface_distance, "bodies": truth.bodies,
             "body_scale": np.array([dataset.normalization_of(i)[1] for i in truth.bodies])}
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Notebook 05's benchmark on the anny test bodies, and what it shows of it
+# --------------------------------------------------------------------------------------------------------------
+
+CURVE_RADII_CM = np.linspace(0, 40, 161)  # the radii of the "% within r" curves (cm)
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchmarkSettings:
+    """Notebook 05's benchmark: ``n_pairs`` random ordered pairs of test bodies (:func:`random_pairs`, ``seed``),
+    atlases of ``n_atlas_points``, the ICP baseline on ``icp_points``, the refined model refined for
+    ``refine_steps`` (code and decoder copy, :class:`~atlasnet_lib.refine.RefineConfig`)."""
+
+    n_pairs: int = 100
+    n_atlas_points: int = 10_000
+    icp_points: int = 2000
+    seed: int = 0
+    refine_steps: int = 100  # most of the gain (benchmarks/refine.py humans runs 200), at the time a run can afford
+
+    @classmethod
+    def of(cls, quick: bool) -> BenchmarkSettings:
+        """The full settings, or quick mode's (6 pairs, smaller atlases, 10 refinement steps)."""
+        return cls(n_pairs=6, n_atlas_points=2500, refine_steps=10) if quick else cls()
+
+
+def human_benchmark(bodies, models: dict, settings: BenchmarkSettings | None = None,
+                    refine: str | None = "1 ref. human", progress: bool = True) -> dict:
+    """Notebook 05's correspondence benchmark, summarised (:func:`benchmark_summary`): the ``models`` ({label:
+    network}) plus ``refine``'s network refined to each body as ``"<refine>, refined"`` (3D-CODED's pipeline:
+    its code and a copy of its decoder, ``RefineConfig(steps=settings.refine_steps, what="latent+decoder")``), on
+    ``settings.n_pairs`` random ordered pairs of ``bodies`` (default settings: :class:`BenchmarkSettings`)."""
+    from .refine import RefineConfig
+
+    settings = BenchmarkSettings() if settings is None else settings
+    pairs = random_pairs(len(bodies), settings.n_pairs, seed=settings.seed)
+    models, refinements = dict(models), {}
+    if refine is not None:
+        if refine not in models:
+            raise ValueError(f"human_benchmark: no model {refine!r} to refine (models: {sorted(models)})")
+        refined = f"{refine}, refined"
+        models[refined] = models[refine]
+        refinements[refined] = RefineConfig(steps=settings.refine_steps, what="latent+decoder")
+    bench = correspondence_benchmark(bodies, pairs, models, n_atlas_points=settings.n_atlas_points,
+                                     icp_points=settings.icp_points, seed=settings.seed, progress=progress,
+                                     refinements=refinements)
+    return benchmark_summary(bench)
+
+
+def benchmark_summary(bench: dict, radii_cm=CURVE_RADII_CM) -> dict:
+    """What notebook 05 shows of a :func:`correspondence_benchmark` result, small enough to keep (the per-vertex
+    errors of 100 pairs are tens of MB). Distances in cm: the dataset's units (metres for anny) x 100.
+
+      methods          {method: :func:`error_summary` of the errors in cm with the area weights (mean, median,
+                       p90, p95, pair_best / pair_median / pair_worst, weighted_mean), plus within_5cm,
+                       within_10cm (fractions of vertices) and mean_units (the mean in normalised units)}
+      within, within_by_area   {method: [len(radii_cm)]} the "% within r" curves (fractions) at ``radii_cm``,
+                       of vertices and of surface area
+      per_pair_cm      {method: [n_pairs]} each pair's mean error
+      per_vertex_cm    {method: float32 [n_vertices]} each vertex's error, mean over the pairs
+      floor_cm         {model: mean distance of the true vertices to the body's own generated surface}
+      body_fit_cm      {model: [n_bodies]} the same, per body (in ``bodies``' order)
+      first_pair_areas float32 [n_vertices]: the vertex areas of the first pair's B
+      pairs, bodies, n_vertices, scale (per pair's B), body_scale (per body), radii_cm
+    """
+    cm = {k: e * bench["scale"][:, None] * 100 for k, e in bench["errors"].items()}  # B's units -> metres -> cm
+    area = bench["area_weights"]
+    methods = {}
+    for k, e in cm.items():
+        s = error_summary(e, area)
+        s["within_5cm"], s["within_10cm"] = (float(f) for f in fraction_within(e, [5, 10]))
+        s["mean_units"] = error_summary(bench["errors"][k])["mean"]
+        methods[k] = s
+    fit = {k: d * bench["body_scale"][:, None] * 100 for k, d in bench["surface_distance"].items()}
+    radii = np.asarray(radii_cm, np.float64)
+    return {"pairs": [[int(a), int(b)] for a, b in bench["pairs"]], "bodies": [int(i) for i in bench["bodies"]],
+            "n_vertices": int(area.shape[1]), "scale": np.asarray(bench["scale"], np.float64),
+            "body_scale": np.asarray(bench["body_scale"], np.float64), "methods": methods, "radii_cm": radii,
+            "within": {k: fraction_within(e, radii) for k, e in cm.items()},
+            "within_by_area": {k: fraction_within(e, radii, area) for k, e in cm.items()},
+            "per_pair_cm": {k: e.mean(1) for k, e in cm.items()},
+            "per_vertex_cm": {k: e.mean(0).astype(np.float32) for k, e in cm.items()},
+            "floor_cm": {k: float(d.mean()) for k, d in fit.items()},
+            "body_fit_cm": {k: d.mean(1) for k, d in fit.items()},
+            "first_pair_areas": np.asarray(area[0], np.float32)}
 
 
 # --------------------------------------------------------------------------------------------------------------

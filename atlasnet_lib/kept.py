@@ -53,6 +53,7 @@ class Kept:
     path: Path | None
     command: str
     cpu_seconds: float
+    why: str = ""  # why it was computed: nothing kept yet, which inputs changed, forced, quick mode
 
     @property
     def note(self) -> str:
@@ -61,8 +62,8 @@ class Kept:
         if self.read_back:
             return (f"({self.name}: read back from {self.path.parent.name}/{self.path.name}, computed by "
                     f"`{self.command}` in {minutes}; ATLASNET_RECOMPUTE={self.name} computes it anew)")
-        kept = f"kept in {self.path.parent.name}/{self.path.name}" if self.path else "not kept in quick mode"
-        return f"({self.name}: computed now in {minutes}, {kept})"
+        kept = f"kept in {self.path.parent.name}/{self.path.name}" if self.path else "not kept"
+        return f"({self.name}: computed now in {minutes} ({self.why}), {kept})"
 
 
 def results_root() -> Path:
@@ -93,19 +94,30 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     parts = {part: digest(obj) for part, obj in depends.items()}
     parts.setdefault("libraries", digest(library_versions()))
     key = digest(parts)
-    if not quick and not force:
-        record = _read(path)
-        if record is not None and record.get("key") == key:
-            return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"])
+    record = None if quick else _read(path)
+    if record is not None and record.get("key") == key and not force:
+        return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"])
+    why = _why(record, parts, quick, force)
     started = time.process_time()
     value = compute()
     cpu = round(time.process_time() - started, 1)
     if quick:
-        return Kept(name, value, False, None, command, cpu)
+        return Kept(name, value, False, None, command, cpu, why)
     _write(path, {"name": name, "command": command, "key": key, "parts": parts,
                   "inputs": {part: _describe(obj) for part, obj in depends.items() if part != "code"},
                   "cpu_seconds": cpu, "torch_threads": _threads(), "value": value})
-    return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu)
+    return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu, why)
+
+
+def _why(record: dict | None, parts: dict, quick: bool, force: bool) -> str:
+    if quick:
+        return "quick mode"
+    if record is None:
+        return "nothing kept yet"
+    if force:
+        return "recompute asked"
+    changed = [p for p in parts if (record.get("parts") or {}).get(p) != parts[p]]
+    return f"its {' and '.join(changed) or 'key'} changed" if changed else "its key changed"
 
 
 def _threads() -> int:

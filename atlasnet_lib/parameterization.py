@@ -41,7 +41,8 @@ __all__ = [
     "DEGENERATE_TOL", "Distortion", "SlimResult", "Parameterization",
     "check_mesh_uv", "triangle_jacobians", "degenerate_faces", "flipped_faces", "distortion",
     "chart_of_faces", "chart_outlines", "scale_charts_to_area", "slim_charts", "pack_charts", "xatlas_atlas",
-    "parameterize_atlas", "LAYOUT_LABELS", "format_layout_table", "distortion_study", "format_distortion_study",
+    "parameterize_atlas", "LAYOUT_LABELS", "format_layout_table", "StudySettings", "distortion_study",
+    "format_distortion_study",
     "distortion_colors", "checker_texture", "textured_mesh", "save_textured_glb", "load_textured_glb",
 ]
 
@@ -266,6 +267,36 @@ def scale_charts_to_area(V, F, UV, chart: np.ndarray) -> np.ndarray:
     return out
 
 
+def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
+    """``UV -> distortion(V, F, UV, tol).E_d`` (equal up to rounding) for the many layouts of one SLIM run: the same
+    area normalisation and the same triangles left out (degenerate in 3D, collapsed in UV), but the 3D frames are
+    inverted once and the singular values never formed: ``s1^2 + s2^2 = |J|_F^2`` and ``s1^-2 + s2^-2 = |J|_F^2 /
+    det(J)^2``. Measuring each iteration with :func:`distortion` took about 40% of a SLIM run."""
+    P, double_area, longest = _frames(V, F)
+    ok = double_area > tol * longest ** 2
+    if not ok.any():
+        raise ValueError(f"all {len(F)} triangles are degenerate in 3D: nothing to measure")
+    F, area = F[ok], double_area[ok] / 2
+    P_inv, total = np.linalg.inv(P[ok]), area.sum()
+
+    def energy(UV) -> float:
+        a, b, c = UV[F[:, 0]], UV[F[:, 1]], UV[F[:, 2]]
+        Q = np.stack([b - a, c - a], axis=2)  # columns = UV edges
+        signed = 0.5 * (Q[:, 0, 0] * Q[:, 1, 1] - Q[:, 1, 0] * Q[:, 0, 1])
+        uv_area = np.abs(signed).sum()
+        if not uv_area > 0:
+            raise ValueError(f"the UV layout has zero total area (all {len(F)} UV triangles collapsed)")
+        scale2 = total / uv_area  # the area normalisation's factor, squared
+        J = Q @ P_inv
+        use = np.abs(signed) > 0
+        fro = np.einsum("ijk,ijk->i", J[use], J[use])
+        det = J[use, 0, 0] * J[use, 1, 1] - J[use, 0, 1] * J[use, 1, 0]
+        e_d = (scale2 * fro + fro / (scale2 * det ** 2)) / 4
+        return float(area[use] @ e_d / area[use].sum())
+
+    return energy
+
+
 @dataclass
 class SlimResult:
     uv: np.ndarray                        # [n, 2] optimised UV (each chart at the scale of its 3D surface)
@@ -310,13 +341,14 @@ def slim_charts(V, F, UV, chart: np.ndarray | None = None, max_iterations: int =
         verts, local = np.unique(faces, return_inverse=True)
         local = local.reshape(-1, 3)
         Vc, Uc = V[verts], uv[verts]
-        history = [distortion(Vc, local, Uc, tol).E_d]
+        energy = _dirichlet_energy(Vc, local, tol)
+        history = [energy(Uc)]
         data = igl.slim_precompute(np.asfortranarray(Vc), np.asfortranarray(local.astype(np.int32)),
                                    np.asfortranarray(Uc), igl.MappingEnergyType.SYMMETRIC_DIRICHLET,
                                    np.zeros(0, np.int32), np.zeros((0, 2)), 0.0)
         for _ in range(max_iterations):
             Uc = np.array(igl.slim_solve(data, 1))
-            history.append(distortion(Vc, local, Uc, tol).E_d)
+            history.append(energy(Uc))
             if history[-2] - history[-1] < rel_tol * history[-2]:
                 break
         uv[verts] = Uc
@@ -470,6 +502,22 @@ def parameterize_atlas(V, F, UV, chart=None, *, max_iterations: int = 100, rel_t
         result.distortion["xatlas"] = distortion(V[vm], Fx, UVx)
         result.utilization["xatlas"] = float(np.abs(signed_uv_area(Fx, UVx)).sum())
     return result
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """What notebook 06's test-set study (:func:`distortion_study`) runs with: ``resolution`` grid vertices per patch
+    side, SLIM at most ``max_iterations`` per chart, over ``shapes`` (indices into the test set; None: all)."""
+
+    resolution: int = 20
+    max_iterations: int = 100
+    shapes: tuple[int, ...] | None = None
+
+    @classmethod
+    def of(cls, quick: bool) -> StudySettings:
+        """The notebook's settings: 20 x 20 per patch and <= 100 SLIM iterations on all 26 test shapes, or in quick
+        mode 12 x 12 and <= 20 on the first 4."""
+        return cls(12, 20, tuple(range(4))) if quick else cls()
 
 
 def distortion_study(model, dataset, resolution: int, max_iterations: int = 100, shapes=None,

@@ -437,24 +437,23 @@ def _fmt(x, scale, digits=2):
 
 
 def format_table1(t1: dict) -> str:
+    extra = [row for row in (HELD_OUT_ROW, *REFINED_ROWS) if row in t1]
+    w = max(len(row) for row in (*PAPER_TABLE1, *extra))  # one method column, so every row sits under the header
     lines = ["Table 1 analogue (CC0 ShapeNet-lite test split): CD x1e3 on 2500 points, Metro x10, F-score@0.001",
-             f"{'method':28s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s} {'Metro max':>9s} {'F':>6s}"]
+             f"{'method':{w}s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s} {'Metro max':>9s} {'F':>6s}"]
     for row, (pcd, pmetro) in PAPER_TABLE1.items():
         r = t1.get(row)
         if r is None:
-            lines.append(f"{row:28s} {'':>7s} {_fmt(pcd, 1):>6s} {'':>7s} {_fmt(pmetro, 1):>6s}  (not trained here)")
+            lines.append(f"{row:{w}s} {'':>7s} {_fmt(pcd, 1):>6s} {'':>7s} {_fmt(pmetro, 1):>6s}  (not trained here)")
             continue
-        lines.append(f"{row:28s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
+        lines.append(f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
                      f"{_fmt(pmetro, 1):>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
-    extra = [row for row in (HELD_OUT_ROW, *REFINED_ROWS) if row in t1]
     if extra:
-        lines.append("measured on 2,500 held-out points (the refinement fits the encoder's input points), "
-                     "s = refinement seconds per shape:")
+        lines.append("measured on 2,500 held-out points (the refinement fits the encoder's input points):")
     for row in extra:
         r = t1[row]
-        seconds = f"{r['seconds']:5.1f} s" if r.get("seconds") else ""
-        lines.append(f"{row:42s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(r.get('metro_mean'), 10):>7s} "
-                     f"{_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s} {seconds}")
+        lines.append(f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {'':>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
+                     f"{'':>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
     return "\n".join(lines)
 
 

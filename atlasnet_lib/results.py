@@ -17,7 +17,7 @@ from pathlib import Path
 from . import kept as K
 from .notebook.modes import quick_mode
 
-__all__ = ["table1", "faust", "NAMES", "compute"]
+__all__ = ["table1", "faust", "correspondences", "distortion_study", "NAMES", "compute"]
 
 COMMAND = "python -m atlasnet_lib results {}"
 NAMES: dict = {}  # name -> the function computing it, with the committed checkpoints by default
@@ -29,10 +29,21 @@ def _registered(fn):
 
 
 def _code() -> list:
-    """The modules that compute a reproduced table: a change to any of them (beyond docstrings) recomputes it."""
-    from . import losses, meshing, metrics, models, poisson, refine, reproduce, templates, training
+    """The code every kept result runs through -- the networks, their templates, meshing, refinement and the
+    measures: a change to any of it (beyond docstrings and comments) recomputes the result."""
+    from . import losses, meshing, metrics, models, poisson, refine, templates, training
 
-    return [losses, meshing, metrics, models, poisson, refine, reproduce, templates, training.load_model]
+    return [losses, meshing, metrics, models, poisson, refine, templates, training.load_model]
+
+
+def _table_code() -> list:
+    """The functions of :mod:`atlasnet_lib.reproduce` that compute Table 1 and the FAUST table (not the ones that
+    print them: a table's layout is no reason to measure again)."""
+    from . import reproduce as rp
+
+    return [rp.Budget, rp.table1, rp.faust_table, rp._oracles, rp.oracle_metro, rp.evaluate_checkpoint,
+            rp.refined_rows, rp._surface_job, rp._surface_metro, rp._metro, rp._mean_metro, rp._locate,
+            rp.REFINED_ROWS, rp.HELD_OUT_ROW, rp.TABLE1_CHECKPOINTS, rp.FAUST_CHECKPOINTS]
 
 
 def _folder(paths: dict[str, Path]):
@@ -73,7 +84,7 @@ def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, d
     test = ShapeNetDataset(split="test", n_points=2500)
     return K.keep("table1", lambda: rp.table1(budget, paths.__getitem__, progress, device=device),
                   depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
-                           "code": _code()},
+                           "code": [*_code(), *_table_code()]},
                   command=COMMAND.format("table1"), folder=_folder(paths), quick=quick, force=force)
 
 
@@ -90,11 +101,11 @@ def faust(checkpoints=None, quick: bool | None = None, progress: bool = True, de
     test = HumansDataset(split="test", n_points=2500)
     return K.keep("faust", lambda: rp.faust_table(budget, paths.__getitem__, progress, dataset=test, device=device),
                   depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
-                           "code": _code()},
+                           "code": [*_code(), *_table_code()]},
                   command=COMMAND.format("faust"), folder=_folder(paths), quick=quick, force=force)
 
 
-# --- notebook 05: correspondences ---
+# Notebook 05: correspondences
 
 # notebook 05's labels of the three body networks, as its benchmark names them
 CORRESPONDENCE_CHECKPOINTS = {"25 patches": "humans_25patches", "1 sphere": "humans_sphere",
@@ -106,8 +117,8 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
                     force: bool | None = None) -> K.Kept:
     """Notebook 05's correspondence benchmark (:func:`atlasnet_lib.correspondences.human_benchmark`, summarised by
     :func:`~atlasnet_lib.correspondences.benchmark_summary`): the three body networks and the reference human
-    refined to each body, on 100 ordered pairs of the 50 anny test bodies (quick mode: 6 pairs, smaller settings)."""
-    from . import api
+    refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6 pairs, smaller settings)."""
+    from . import api, losses, meshing, metrics, models, refine, templates, training
     from . import correspondences as corr
     from .data import HumansDataset
 
@@ -117,14 +128,45 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
     bodies = HumansDataset(split="test")
 
     def compute():
-        models = {label: api.load(paths[name], device) for label, name in CORRESPONDENCE_CHECKPOINTS.items()}
-        return corr.human_benchmark(bodies, models, settings, refine="1 ref. human", progress=progress)
+        networks = {label: api.load(paths[name], device) for label, name in CORRESPONDENCE_CHECKPOINTS.items()}
+        return corr.human_benchmark(bodies, networks, settings, refine="1 ref. human", progress=progress)
 
     return K.keep("correspondences", compute,
-                  depends={"checkpoints": paths, "data": bodies, "settings": settings, "code": [*_code(), corr]},
+                  depends={"checkpoints": paths, "data": bodies, "settings": settings,
+                           # what the benchmark runs (not _code(): reproduce and poisson play no part in it)
+                           "code": [corr, losses, meshing, metrics, models, refine, templates, training.load_model]},
                   command=COMMAND.format("correspondences"), folder=_folder(paths), quick=quick, force=force)
 
-# --- notebook 06: parameterization ---
+
+# Notebook 06: parameterization
+
+@_registered
+def distortion_study(checkpoints=None, quick: bool | None = None, progress: bool = True,
+                     force: bool | None = None) -> K.Kept:
+    """Notebook 06's section 5 (:func:`atlasnet_lib.parameterization.distortion_study`): the atlas of
+    ``ae_25patches`` (from ``checkpoints``, a folder or a name -> path function; default: the committed one) on every
+    CC0 test shape, measured as decoded, after SLIM and beside xatlas, with the settings of
+    :meth:`~atlasnet_lib.parameterization.StudySettings.of`; the value is the list of rows, one per shape."""
+    from tqdm.auto import tqdm
+
+    from . import parameterization as P
+    from .api import load
+    from .data import ShapeNetDataset
+
+    quick = quick_mode() if quick is None else quick
+    settings = P.StudySettings.of(quick)
+    paths = _paths(checkpoints, ["ae_25patches"])
+    test = ShapeNetDataset(split="test")
+
+    def study():
+        return P.distortion_study(load(paths["ae_25patches"]), test, settings.resolution, settings.max_iterations,
+                                  shapes=settings.shapes,
+                                  progress=lambda shapes: tqdm(shapes, desc="distortion study", disable=not progress,
+                                                               leave=False))
+
+    return K.keep("distortion_study", study,
+                  depends={"checkpoints": paths, "data": test, "settings": settings, "code": [*_code(), P]},
+                  command=COMMAND.format("distortion_study"), folder=_folder(paths), quick=quick, force=force)
 
 
 def compute(names: list[str] | None = None, recompute: bool = False, progress: bool = True) -> dict[str, K.Kept]:

@@ -76,6 +76,8 @@ def test_a_changed_checkpoint_budget_or_source_forces_a_recompute(setup, change)
         depends = {**depends, "code": [changed]}
     again = _keep(folder, compute, depends)
     assert compute.calls == 2 and not again.read_back and again.value["chamfer"] == 3.5
+    part = {"checkpoint": "checkpoints", "budget": "budget", "source": "code"}[change]
+    assert again.why == f"its {part} changed" and f"({again.why})" in again.note
     assert _keep(folder, compute, depends).read_back  # and the new result is the one kept
 
 
@@ -105,7 +107,7 @@ def test_quick_mode_computes_every_time_and_keeps_nothing(setup):
         result = _keep(folder, compute, depends, quick=True)
         assert not result.read_back and result.path is None
     assert compute.calls == 2 and not (folder / "results").exists()
-    assert "not kept in quick mode" in result.note
+    assert "(quick mode), not kept" in result.note
 
 
 def test_the_record_says_how_to_recompute_and_what_it_cost(setup):
