@@ -477,7 +477,7 @@ def _held_out_chamfer(net, latent, held_out: torch.Tensor) -> float:
 
 @dataclass
 class Correspondence:
-    """Points of shape A and where they land on shape B through the atlas (paper section 4.4).
+    """Points of shape A and where they land on shape B through the atlas (paper section 5.3).
 
     ``points_a`` [N, 3] in A's frame (A's vertices for a mesh, its points for a cloud); ``points_b`` [N, 3] in B's
     frame: point i of A goes to ``points_b[i]``. ``colors`` [N, 3] RGB in [0, 1]: A's points coloured by position,
@@ -532,7 +532,7 @@ def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bo
                front: str | None = None, n_points: int = 10_000, seed: int = 0,
                device: str | torch.device | None = None) -> Correspondence:
     """Map shape ``a`` onto shape ``b`` through the network's atlas: each point of A goes to its nearest point on
-    A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 4.4,
+    A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 5.3,
     3D-CODED's correspondences). ``a`` and ``b``: files or arrays as :func:`reconstruct` takes them, both in the
     frame given by ``up`` / ``front`` ("auto" finds each one's); ``refine`` steps fit each code (and with
     ``refine_decoder`` a decoder copy) to its shape first, which makes the map follow the shapes more closely.
@@ -621,7 +621,7 @@ TEXTURE_METHODS = ("slim", "xatlas")
 
 
 def texture(result: Reconstruction, method: str = "slim", image=None, max_iterations: int = 100) -> Textured:
-    """A texture atlas for ``result`` (paper section 4.4): ``"slim"`` keeps AtlasNet's own charts (one per patch),
+    """A texture atlas for ``result`` (paper section 5.3): ``"slim"`` keeps AtlasNet's own charts (one per patch),
     scales each to its 3-D area, removes their distortion with libigl's SLIM and packs them; ``"xatlas"`` cuts and
     packs the mesh anew with xatlas (any mesh, a Poisson one too). ``image``: the texture (default: a checker that
     shows the remaining distortion). Save it with ``.save("shape.glb")``."""

@@ -1,4 +1,4 @@
-"""Correspondences through the atlas: the paper's section 4.4 ("Shape interpolation", "Finding shape
+"""Correspondences through the atlas: the paper's section 5.3 ("Shape interpolation", "Finding shape
 correspondences") and the supplementary's correspondence figures, plus a measured version on the anny humans.
 
 An AtlasNet decoder maps a template coordinate (patch k, uv) and a shape's latent code z to a point f_k(uv; z).

@@ -245,7 +245,8 @@ def log_area_ratio(V, F, patch_ids) -> np.ndarray:
 
     The template grid's triangles all have one area in the unit square, so the spread of these values over a
     grid-propagated mesh (``AtlasNet.generate_mesh``) is the area distortion of the learned map, which the paper's
-    section 6 names as the limitation of one patch stretched over a whole object: 0 for every face of a patch
+    supplementary material names as the limitation of one patch stretched over a whole object: 0 for every face of a
+    patch
     mapped without changing relative areas (a uniform scale included), +1 for a face twice its patch's mean.
     ``patch_ids`` [n] per vertex; a face belongs to the patch of its first vertex (grid faces never cross
     patches). ``parameterization.distortion`` measures distortion per triangle against the UV map instead.
@@ -272,7 +273,8 @@ def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> 
 
     Neighbouring patches always meet along their borders, so touching is no overlap; a point of patch k that sits
     on patch j away from j's border (its nearest j-sample has uv in [margin, 1 - margin]^2) means two patches
-    cover the same piece of surface -- the redundancy the paper's section 6 names as a limitation of many patches.
+    cover the same piece of surface -- the redundancy the paper's supplementary material names as a limitation of
+    many patches.
     ``points`` [N, 3], ``patch_ids`` [N] ints, ``uv`` [N, 2] the template coordinate of each point.
     The test is against the other patch's *samples*, so ``radius`` should be about the grid spacing: a point lying
     on a regularly sampled patch is within spacing/sqrt(2) of one of its samples.

@@ -1,4 +1,4 @@
-"""The learned atlas as a texture atlas (paper section 4.4, "Mesh parameterization"): measure its distortion, lower
+"""The learned atlas as a texture atlas (paper section 5.3, "Mesh parameterization"): measure its distortion, lower
 it with SLIM, compare with xatlas, export a textured GLB.
 
 Each AtlasNet patch maps the unit square into 3D, so a mesh made from the regular template grid comes with a UV
@@ -522,7 +522,7 @@ class StudySettings:
 
 def distortion_study(model, dataset, resolution: int, max_iterations: int = 100, shapes=None,
                      progress=None) -> list[dict]:
-    """Section 4.4's measures over a set of shapes: each shape ``dataset[i]["points"]`` through the auto-encoder
+    """Section 5.3's measures over a set of shapes: each shape ``dataset[i]["points"]`` through the auto-encoder
     ``model`` (square patches), decoded on a ``resolution`` x ``resolution`` grid per patch, then
     :func:`parameterize_atlas` (SLIM at most ``max_iterations`` per chart, and xatlas). ``shapes``: indices into
     ``dataset`` (default all); ``progress``: optional wrapper for the shape loop, e.g. ``tqdm.auto.tqdm``.
@@ -560,7 +560,7 @@ def distortion_study(model, dataset, resolution: int, max_iterations: int = 100,
 
 
 def format_distortion_study(rows: list[dict], paper: dict | None = None, labels: dict = LAYOUT_LABELS) -> str:
-    """:func:`distortion_study`'s rows as text: totals (degenerate, folded, charts, atlas use, SLIM time), the mean
+    """:func:`distortion_study`'s rows as text: totals (degenerate, folded, charts, atlas use), the mean
     E_a and E_s per layout beside the paper's (``paper``: label -> (E_a, E_s), default
     ``reproduce.PAPER_PARAMETERIZATION``), and the means per category."""
     if not rows:
@@ -574,7 +574,7 @@ def format_distortion_study(rows: list[dict], paper: dict | None = None, labels:
     lines = [
         f"{len(rows)} shapes, {sum(r['degenerate'] for r in rows)} degenerate 3D triangles in total, 0 flipped after "
         f"SLIM on every shape (asserted), xatlas triangles folded inside a chart: "
-        f"{sum(r['xatlas_folded'] for r in rows)}; SLIM {mean('slim_seconds'):.1f} s per shape",
+        f"{sum(r['xatlas_folded'] for r in rows)}",
         f"xatlas: {mean('xatlas_charts'):.0f} charts per shape on average "
         f"(min {min(r['xatlas_charts'] for r in rows)}, max {max(r['xatlas_charts'] for r in rows)}), "
         f"{np.mean([r['xatlas_mirrored'] / r['xatlas_charts'] for r in rows]):.0%} of them mirrored; AtlasNet: "

@@ -67,7 +67,7 @@ PAPER_TABLE3 = {
 PAPER_FAUST = {"25 patches": (15.47, 11.62), "1 Sphere": (15.78, 15.22), "1 Ref. Human": (16.39, 13.46)}
 FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_sphere",
                      "1 Ref. Human": "humans_ref_human"}
-# Section 4.4, "Mesh parameterization": average per-triangle distortion (E_a, E_s; 1 = undistorted) of the inferred
+# Section 5.3, "Mesh parameterization": average per-triangle distortion (E_a, E_s; 1 = undistorted) of the inferred
 # atlas, and after optimising it (AQP, Kovalsky et al. 2016).
 PAPER_PARAMETERIZATION = {"inferred atlas": (1.9004, 6.1613), "optimised": (1.0016, 1.025)}
 

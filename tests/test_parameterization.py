@@ -340,7 +340,8 @@ def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
             _study_row("bench", "c", 1.0, 1.0)]
     text = P.format_distortion_study(rows, paper={"inferred atlas": (1.9004, 6.1613)})
     lines = text.splitlines()
-    assert lines[0].startswith("3 shapes, 3 degenerate 3D triangles in total") and "chart: 6;" in lines[0]
+    assert lines[0].startswith("3 shapes, 3 degenerate 3D triangles in total") and lines[0].endswith("chart: 6")
+    assert " s per shape" not in text  # seconds measure the machine, not the atlas
     assert "xatlas: 67 charts per shape on average (min 50, max 100), 42% of them mirrored; AtlasNet: 25." in lines[1]
     by_label = {line[:24].strip(): line[24:].split() for line in lines if line[:24].strip()}
     assert by_label["paper, inferred atlas"] == ["1.9004", "6.1613"]
@@ -352,7 +353,7 @@ def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
     assert list(cats) == ["bench", "car"]
     # n, then the means of AtlasNet's E_a and E_s, SLIM's E_a and E_s, xatlas's E_s
     assert cats["car"] == ["2", "2.5000", "4.0000", "4.5000", "6.0000", "7.0000"]
-    default = P.format_distortion_study(rows)  # the paper's two rows of section 4.4
+    default = P.format_distortion_study(rows)  # the paper's two rows of section 5.3
     assert "paper, optimised" in default and "1.0016" in default
     with pytest.raises(ValueError, match="no rows"):
         P.format_distortion_study([])
