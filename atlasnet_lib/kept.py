@@ -98,9 +98,9 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     if record is not None and record.get("key") == key and not force:
         return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"])
     why = _why(record, parts, quick, force)
-    started = time.process_time()
+    started = _cpu_seconds()
     value = compute()
-    cpu = round(time.process_time() - started, 1)
+    cpu = round(_cpu_seconds() - started, 1)
     if quick:
         return Kept(name, value, False, None, command, cpu, why)
     _write(path, {"name": name, "command": command, "key": key, "parts": parts,
@@ -118,6 +118,15 @@ def _why(record: dict | None, parts: dict, quick: bool, force: bool) -> str:
         return "recompute asked"
     changed = [p for p in parts if (record.get("parts") or {}).get(p) != parts[p]]
     return f"its {' and '.join(changed) or 'key'} changed" if changed else "its key changed"
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and of the child processes it has waited for (e.g. a finished process pool's
+    workers): what a computation cost, wherever it ran."""
+    import resource
+
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def _threads() -> int:

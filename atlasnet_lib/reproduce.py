@@ -137,8 +137,9 @@ def _surface_metro(job: tuple) -> tuple[float, float]:
 
 @contextlib.contextmanager
 def surface_workers(budget: Budget):
-    """A ``map`` for :func:`_surface_metro` jobs over ``budget.workers`` processes (forkserver: no copy of a
-    running torch's threads), or the built-in ``map`` for one worker."""
+    """A ``map`` for :func:`_surface_metro` jobs over ``budget.workers`` processes, or the built-in ``map`` for one
+    worker. Spawned, not forked: no copy of a running torch's threads, and the workers are this process's own
+    children, so their CPU time counts in the parent's ``RUSAGE_CHILDREN`` (what a kept result records)."""
     workers = budget.workers or min(os.cpu_count() or 1, 8)
     if workers <= 1:
         yield map
@@ -146,7 +147,7 @@ def surface_workers(budget: Budget):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         yield lambda fn, jobs: pool.map(fn, jobs, chunksize=1)
 
 
