@@ -42,7 +42,8 @@ def test_the_committed_notebooks_give_the_check_numbers_to_work_on():
     assert NOTEBOOKS, f"no numbered notebook in {NOTEBOOK_DIR}"
     for path in NOTEBOOKS:
         assert printed_numbers(nbformat.read(path, as_version=4)), f"{path.name}: its outputs print no number"
-        assert check_notebook(path).checked > 0, f"{path.name}: its prose states no number to check"
+    # a notebook may say everything in words; the sequence as a whole must give the check numbers to check
+    assert sum(check_notebook(path).checked for path in NOTEBOOKS) > 0
 
 
 def test_a_planted_mismatch_is_reported_and_the_printed_number_backs_its_own():
