@@ -2,7 +2,7 @@
 
 Chamfer ("CD") follows losses.py: squared Euclidean distances, mean over each set, summed over the two
 directions, reported multiplied by 10^3 -- on 2500 points for auto-encoding (Table 1), on 1024 points after a
-similarity ICP for single-view reconstruction (Table 2).
+similarity ICP for single-view reconstruction (Table 3).
 
 Metro is "the average Euclidean distance between the two meshes" (section 5), measured by dense random sampling
 of each surface and the exact point-to-surface distance to the other one (the METRO algorithm of Cignoni et al.
@@ -68,7 +68,7 @@ def chamfer_x1e3(pred_points, gt_points, n_points: int | None = None, seed: int 
     """Chamfer distance x 10^3 in the paper's convention (squared, mean both ways, summed).
 
     ``pred_points`` / ``gt_points``: [N, 3] and [M, 3] (returns a float) or [B, N, 3] and [B, M, 3] (returns a
-    numpy array [B]), numpy or torch. ``n_points`` (e.g. 2500, Table 1; 1024, Table 2) first draws that many points
+    numpy array [B]), numpy or torch. ``n_points`` (e.g. 2500, Table 1; 1024, Table 3) first draws that many points
     of each set at random with ``seed``; None uses every point.
     """
     x, y, batched = _pair(pred_points, gt_points, n_points, seed)
