@@ -320,7 +320,10 @@ def _preset_numbers() -> set[str]:
 @functools.lru_cache(maxsize=1)
 def library_numbers() -> frozenset[str]:
     """The library's numbers that prose may quote without printing them: the paper's (``PAPER_*``) and the presets'."""
-    return frozenset(_paper_numbers(Path(__file__).resolve().parents[1]) | _preset_numbers())
+    import importlib.resources
+
+    package = Path(str(importlib.resources.files("atlasnet_lib")))  # the installed package's source, in a clone or not
+    return frozenset(_paper_numbers(package) | _preset_numbers())
 
 
 def is_backed(number: Number, pool: list[Decimal]) -> bool:
