@@ -1,6 +1,7 @@
-"""What several test files train on: ``Blobs`` (a toy dataset), ``tiny`` (the laptop preset at a size that trains
-in seconds) and ``tiny_args`` (a tiny training's ``--set`` options for the command line). pytest puts this folder
-on the path of the tests it collects here, so a test file imports them with ``from helpers import Blobs, tiny``."""
+"""What several test files use: ``Blobs`` (a toy dataset), ``MeshCopies`` (shapes in correspondence), ``tiny``
+(the laptop preset at a size that trains in seconds) and ``tiny_args`` (a tiny training's ``--set`` options for the
+command line). pytest puts this folder on the path of the tests it collects here, so a test file imports them with
+``from helpers import Blobs, tiny``."""
 
 import numpy as np
 import torch
@@ -32,6 +33,35 @@ class Blobs(torch.utils.data.Dataset):
         image = np.broadcast_to(self.axes[i][:, None, None], (3, 32, 32)).astype(np.float32)
         return {"points": torch.tensor(p, dtype=torch.float32), "normals": torch.tensor(n, dtype=torch.float32),
                 "image": torch.from_numpy(image.copy()), "category": "blob", "name": f"b{i}"}
+
+
+class MeshCopies:
+    """Three moved copies of one mesh: vertex i corresponds across items (like anny's bodies). Item i's normalisation
+    scale is ``0.8 + scale_step * i``."""
+
+    def __init__(self, scale_step: float = 0.0):
+        import trimesh
+
+        sphere = trimesh.creation.icosphere(3)
+        V = sphere.vertices * np.array([1.0, 0.6, 0.35])
+        self.F = np.asarray(sphere.faces, np.int64)
+        self.V = [V + s for s in (np.zeros(3), np.array([0.05, 0, 0]), np.array([0, -0.04, 0.02]))]
+        self.scale_step = scale_step
+
+    def __len__(self):
+        return len(self.V)
+
+    def correspondence_vertices(self, i):
+        return self.V[i].astype(np.float32)
+
+    def ground_truth_mesh(self, i):
+        return self.V[i], self.F
+
+    def normalization_of(self, i):
+        return np.zeros(3), 0.8 + self.scale_step * i
+
+    def __getitem__(self, i):
+        return {"points": torch.from_numpy(self.V[i].astype(np.float32))}
 
 
 # Asking for epochs and lr_steps turns the step-scheduled laptop preset into an epoch-length multistep run

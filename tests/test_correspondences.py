@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from helpers import MeshCopies
 
 from atlasnet_lib import correspondences as C
 from atlasnet_lib.config import preset
@@ -175,36 +176,8 @@ def test_nearest_neighbour_baseline_on_a_rigidly_moved_copy_is_exact():
     assert C.correspondence_errors(B[index], B).mean() > 0.01  # without the alignment the copy is mismatched
 
 
-class _CopiesDataset:
-    """Three rigidly moved copies of one mesh: vertex i corresponds across items (like anny's bodies)."""
-
-    def __init__(self):
-        import trimesh
-
-        sphere = trimesh.creation.icosphere(3)
-        V = sphere.vertices * np.array([1.0, 0.6, 0.35])
-        self.F = np.asarray(sphere.faces, np.int64)
-        shifts = [np.zeros(3), np.array([0.05, 0, 0]), np.array([0, -0.04, 0.02])]
-        self.V = [V + s for s in shifts]
-
-    def __len__(self):
-        return len(self.V)
-
-    def correspondence_vertices(self, i):
-        return self.V[i].astype(np.float32)
-
-    def ground_truth_mesh(self, i):
-        return self.V[i], self.F
-
-    def normalization_of(self, i):
-        return np.zeros(3), 0.8
-
-    def __getitem__(self, i):
-        return {"points": torch.from_numpy(self.V[i].astype(np.float32))}
-
-
 def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
-    data = _CopiesDataset()
+    data = MeshCopies()
     pairs = [(0, 1), (2, 0)]
     r = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
                                    progress=False)
@@ -223,7 +196,7 @@ def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
 def test_correspondence_benchmark_refines_the_named_models_atlases_to_each_body():
     from atlasnet_lib.refine import RefineConfig
 
-    data = _CopiesDataset()
+    data = MeshCopies()
     pairs = [(0, 1), (2, 0)]
     model = _random_model(n_patches=4)
     before = {k: v.clone() for k, v in model.state_dict().items()}

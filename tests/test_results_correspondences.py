@@ -4,6 +4,7 @@ there, summarised exactly as from the full benchmark, and quick mode keeps nothi
 import numpy as np
 import pytest
 import torch
+from helpers import MeshCopies
 
 from atlasnet_lib import correspondences as C
 from atlasnet_lib.config import preset
@@ -15,33 +16,6 @@ NOTEBOOK_READS = {"pairs", "bodies", "n_vertices", "body_scale", "methods", "rad
 SUMMARY_FIELDS = {"mean", "median", "p90", "p95", "pair_best", "pair_median", "pair_worst", "weighted_mean",
                   "within_5cm", "within_10cm", "mean_units"}
 TINY = C.BenchmarkSettings(n_pairs=2, n_atlas_points=400, icp_points=300, refine_steps=2)
-
-
-class _Copies:
-    """Three moved and scaled copies of one mesh: vertex i corresponds across items (like anny's bodies)."""
-
-    def __init__(self):
-        import trimesh
-
-        sphere = trimesh.creation.icosphere(3)
-        self.F = np.asarray(sphere.faces, np.int64)
-        V = sphere.vertices * np.array([1.0, 0.6, 0.35])
-        self.V = [V + s for s in (np.zeros(3), np.array([0.05, 0, 0]), np.array([0, -0.04, 0.02]))]
-
-    def __len__(self):
-        return len(self.V)
-
-    def correspondence_vertices(self, i):
-        return self.V[i].astype(np.float32)
-
-    def ground_truth_mesh(self, i):
-        return self.V[i], self.F
-
-    def normalization_of(self, i):
-        return np.zeros(3), 0.8 + 0.1 * i
-
-    def __getitem__(self, i):
-        return {"points": torch.from_numpy(self.V[i].astype(np.float32))}
 
 
 def _model():
@@ -66,7 +40,7 @@ def _check_readable(value, n_pairs, n_vertices):
 
 
 def test_the_summary_is_what_the_full_benchmark_gives():
-    data, model = _Copies(), _model()
+    data, model = MeshCopies(scale_step=0.1), _model()
     value = C.human_benchmark(data, {"net": model}, TINY, refine="net", progress=False)
     n_vertices = len(data.V[0])
     _check_readable(value, 2, n_vertices)
