@@ -9,7 +9,7 @@
     an.correspond(model, "chair.obj", "other_chair.obj").save("chair_to_chair")
 
 The parts: :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :mod:`.poisson`, :mod:`.metrics`,
-:mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`, :mod:`.parameterization`, :mod:`.data`,
+:mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`, :mod:`.parameterization`, :mod:`.data`, :mod:`.precision`,
 :mod:`.training`, :mod:`.reproduce`; the notebooks' tooling (a clone's folders, quick and retrain modes) is
 :mod:`.notebook`.
 """

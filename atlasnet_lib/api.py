@@ -25,6 +25,7 @@ lacks (faces for the Points baseline, patches for a Poisson mesh) is ``None`` an
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -38,6 +39,7 @@ from . import checkout
 from .checkpoints import CheckpointError
 from .checks import InputError
 from .models import ShapeNetwork, check_network
+from .precision import requested, resolve
 
 __all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond",
            "Correspondence",
@@ -74,17 +76,19 @@ def available(root: str | os.PathLike | None = None) -> list[str]:
     return sorted(p.stem for p in checkpoint_folder(root).glob("*.pt"))
 
 
-def pretrained(name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu") -> ShapeNetwork:
+def pretrained(name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu",
+               precision: str | None = None) -> ShapeNetwork:
     """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
     object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`), ``model.trained_on`` (data, categories,
     frame), ``model.record`` (how it was made: command, steps, CPU minutes, train/test Chamfer), ``model.name``.
-    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`)."""
+    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`). ``precision``: where
+    it runs (``model.precision``; see :func:`load`)."""
     folder = checkpoint_folder(root)
     path = folder / f"{name}.pt"
     if not path.is_file():
         names = sorted(p.stem for p in folder.glob("*.pt"))
         raise FileNotFoundError(f"no network {name!r} in {folder}; available: {', '.join(names) or 'none'}")
-    model = load(path, device)
+    model = load(path, device, precision)
     record = folder / f"{name}.json"
     model.record = json.loads(record.read_text()) if record.is_file() else {}
     model.name = name
@@ -92,9 +96,10 @@ def pretrained(name: str, root: str | os.PathLike | None = None, device: str | t
 
 
 def describe(*models: ShapeNetwork) -> str:
-    """A small table of where networks come from: name, kind, optimiser steps, CPU-minutes of training, and the
+    """A small table of where networks come from: name, kind, optimiser steps, CPU-minutes of training, the
+    precision it was trained with (``model.trained_precision``; where it runs is ``model.precision``), and the
     train / test Chamfer x1e3 their records hold (``model.record``, the JSON beside a shipped checkpoint)."""
-    rows = [("network", "kind", "steps", "CPU-min", "train CD x1e3", "test CD x1e3")]
+    rows = [("network", "kind", "steps", "CPU-min", "trained in", "train CD x1e3", "test CD x1e3")]
     for m in models:
         r = getattr(m, "record", {}) or {}
 
@@ -102,16 +107,21 @@ def describe(*models: ShapeNetwork) -> str:
             return "-" if r.get(key) is None else format(r[key] * scale, fmt)
 
         rows.append((getattr(m, "name", "?"), m.kind, str(r.get("steps", "-")), figure("cpu_minutes_total", 1, ".1f"),
-                     figure("final_train_chamfer"), figure("final_test_chamfer")))
+                     m.trained_precision or "-", figure("final_train_chamfer"), figure("final_test_chamfer")))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
                      for row in rows)
 
 
-def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> ShapeNetwork:
+def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None) -> ShapeNetwork:
     """Any checkpoint the project writes (a shipped ``<name>.pt``, a run's ``checkpoint.pt``), or a network trained by
     the official AtlasNet code (its ``network.pth`` with ``options.json`` beside it, or their folder), in eval mode on
-    ``device``. The checkpoint is read with ``weights_only=True``."""
+    ``device``. The checkpoint is read with ``weights_only=True``.
+
+    ``precision``: where the network runs its refinement and orientation search -- ``"auto"`` (bf16 only where the
+    device computes it natively), ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else ``"auto"``
+    (:mod:`atlasnet_lib.precision`). Kept as ``model.precision``; what the checkpoint was trained with is
+    ``model.trained_precision``."""
     from .checkpoints import load_checkpoint
     from .training import load_model
 
@@ -131,6 +141,7 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> ShapeNe
             else "objects"
         model.trained_on = {"data": spec, "categories": categories, "frame": frame}
     model.checkpoint = path
+    model.precision = None if precision is None else requested(precision)
     model.name = getattr(model, "name", path.stem)
     model.record = getattr(model, "record", {})
     return model.eval()
@@ -174,7 +185,8 @@ def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", 
     dataset = open_dataset(spec, split, model.cfg, categories)
     metrics = evaluate_split(model, dataset, model.cfg, device or model.device)
     return {"data": spec, "categories": categories, "split": split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
-            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"]}
+            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"],
+            "precision": "fp32"}  # measurements decode in float32 whatever precision the network trains or refines at
 
 
 def _frame_of(model) -> str:
@@ -301,7 +313,8 @@ def _source_name(source) -> str:
 
 def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder: bool = False,
                 up: str | None = None, front: str | None = None, n_points: int = 22_500, method: str = "grid",
-                view=None, seed: int = 0, device: str | torch.device | None = None) -> Reconstruction:
+                view=None, seed: int = 0, device: str | torch.device | None = None,
+                precision: str | None = None) -> Reconstruction:
     """Reconstruct one shape with ``model``, in the input's own frame and units.
 
     ``source``: a file (mesh ``.obj .off .stl .glb .gltf .ply``, point cloud ``.ply .npy .xyz .txt .pts``, image
@@ -316,17 +329,41 @@ def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder:
     ``00.png``); ``refine_decoder``: tune a copy of the decoder too. ``n_points``: vertices of the output (the
     template grid rounds up to whole rows). ``method``: ``"grid"`` (the template's triangulation carried to 3-D) or
     ``"psr"`` (Poisson reconstruction from dense oriented points). ``seed`` fixes every random draw.
+    ``precision``: where refinement and the orientation search run (``"auto"``, ``"fp32"``, ``"bf16"``; None: the
+    network's ``model.precision``, else ``$ATLASNET_PRECISION``, else ``"auto"``); the report's ``precision`` says
+    which ran. Feed-forward encoding, decoding and every reported figure are float32 whatever it is.
     """
     return _reconstruct(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
-                        n_points=n_points, method=method, view=view, seed=seed, device=device)[0]
+                        n_points=n_points, method=method, view=view, seed=seed, device=device,
+                        precision=precision)[0]
 
 
-def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device):
+def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device,
+                 precision=None):
     """:func:`reconstruct`, and what it went through: (result, input, decoding network, code, atlas mesh or None)."""
+    model = check_network(model, "reconstruct")
+    asked = requested(precision) if precision is not None else None
+    with _running_at(model, asked):
+        return _reconstruct_at(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
+                               n_points=n_points, method=method, view=view, seed=seed, device=device)
+
+
+@contextlib.contextmanager
+def _running_at(model: ShapeNetwork, precision: str | None):
+    """The block with ``model.precision`` set to ``precision`` (None: as it is), then as it was."""
+    before = model.precision
+    if precision is not None:
+        model.precision = precision
+    try:
+        yield
+    finally:
+        model.precision = before
+
+
+def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device):
     from .inputs import read_input
 
     started = time.perf_counter()
-    model = check_network(model, "reconstruct")
     _check_options(model, method, refine, refine_decoder, view, up, n_points)
     if up == "auto" and front is not None:
         raise InputError("up='auto' finds the front too: give front only with an explicit up")
@@ -337,7 +374,7 @@ def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, 
     inp = read_input(source, "image" if model.reads_images else "points", model.cfg.n_input_points,
                      model.cfg.image_size, seed, up=None if auto else up, front=front, trained_on=frame)
     report: dict = {"input": _source_name(source), "network": getattr(model, "name", ""), "kind": model.kind,
-                    "notices": list(inp.notices)}
+                    "notices": list(inp.notices), "precision": resolve(model.precision, model.device)}
     if auto:
         inp, report["frame"] = _orient(model, inp, seed, frame)
     else:
@@ -530,13 +567,13 @@ class Correspondence:
 
 def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bool = False, up: str | None = None,
                front: str | None = None, n_points: int = 10_000, seed: int = 0,
-               device: str | torch.device | None = None) -> Correspondence:
+               device: str | torch.device | None = None, precision: str | None = None) -> Correspondence:
     """Map shape ``a`` onto shape ``b`` through the network's atlas: each point of A goes to its nearest point on
     A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 5.3,
     3D-CODED's correspondences). ``a`` and ``b``: files or arrays as :func:`reconstruct` takes them, both in the
     frame given by ``up`` / ``front`` ("auto" finds each one's); ``refine`` steps fit each code (and with
     ``refine_decoder`` a decoder copy) to its shape first, which makes the map follow the shapes more closely.
-    ``n_points``: vertices of the two reconstructions the map goes through."""
+    ``n_points``: vertices of the two reconstructions the map goes through. ``precision``: as :func:`reconstruct`."""
     from .correspondences import decode_at, nearest_atlas_coordinates, position_colors
 
     model = check_network(model, "correspond")
@@ -548,7 +585,7 @@ def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bo
     if "image" in kinds:
         raise InputError("correspond maps 3-D shapes: give two meshes or point clouds, not an image")
     options = dict(refine=refine, refine_decoder=refine_decoder, up=up, front=front, n_points=n_points,
-                   method="grid", view=None, seed=seed, device=device)
+                   method="grid", view=None, seed=seed, device=device, precision=precision)
     ra, inp_a, _, _, mesh_a = _reconstruct(model, a, **options)
     rb, inp_b, net_b, z_b, _ = _reconstruct(model, b, **options)
     own = _own_points(a)

@@ -91,12 +91,25 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
             from None
     if not isinstance(state, dict) or "config" not in state or "model" not in state:
         raise CheckpointError(f"{path}: not an atlasnet_lib checkpoint (no 'config' and 'model' entries)")
+    _read_precision(state)
     if expected is not None:
         diffs = {k: v for k, v in config_differences(state["config"], expected).items() if k in fields}
         if diffs:
             listing = ", ".join(f"{k}: checkpoint {a!r} vs expected {b!r}" for k, (a, b) in diffs.items())
             raise CheckpointError(f"{path}: checkpoint is from another config ({listing})")
     return state
+
+
+def _read_precision(state: dict) -> None:
+    """``state["precision"]``: the precision the checkpoint was trained with. Checkpoints written before the
+    precision followed the hardware record only their config's, which then was both the request and what ran; a
+    "bf16" there asked for speed where the CPU has bf16 units, which "auto" now says (atlasnet_lib.precision), so a
+    resumed run of one computes bf16 only where that is native. The file's bytes are never changed."""
+    config = state["config"]
+    if "precision" not in state and isinstance(config, dict):
+        state["precision"] = config.get("precision", "fp32")
+        if config.get("precision") == "bf16":
+            state["config"] = {**config, "precision": "auto"}
 
 
 def _first_line(exc: Exception) -> str:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from .checks import InputError
 from .config import PRESETS, AtlasNetConfig, preset
+from .precision import PRECISION_ENV, PRECISIONS
 
 EXIT_USAGE = 2  # as argparse: the input files or options cannot be used
 
@@ -79,6 +80,7 @@ def cmd_train(args) -> dict:
     from .training import train
 
     cfg = _config_from_args(args)
+    forced = _forced_precision(args, cfg)
     check_run_folder(args.out)  # refuse at once, not after the datasets (maybe a cache build) are ready
     categories = args.categories.split(",") if args.categories else None
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
@@ -99,7 +101,8 @@ def cmd_train(args) -> dict:
         res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
                     decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
                     progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
-                    eval_train_set=eval_train, metadata={"data_spec": args.data, "categories": categories})
+                    eval_train_set=eval_train, metadata={"data_spec": args.data, "categories": categories},
+                    precision=forced)
         rank = torch.distributed.get_rank() if distributed else 0
         if distributed:
             import gc
@@ -118,7 +121,16 @@ def cmd_train(args) -> dict:
     if rank != 0:
         return None  # rank 0 reports for everyone
     last = res.history[-1] if res.history else {}
-    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), **last}
+    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), "precision": res.net.precision, **last}
+
+
+def _forced_precision(args, cfg: AtlasNetConfig) -> str | None:
+    """The precision a ``train`` command asks for explicitly: ``--precision`` or ``--set precision=`` (either beats
+    ``$ATLASNET_PRECISION``, which beats the preset's); None when neither is given."""
+    in_set = "precision" in parse_overrides(args.set or [])
+    if args.precision and in_set and args.precision != cfg.precision:
+        raise UsageError(f"--precision {args.precision} and --set precision={cfg.precision} disagree: give one")
+    return args.precision or (cfg.precision if in_set else None)
 
 
 def cmd_evaluate(args) -> dict:
@@ -187,7 +199,8 @@ def _reconstruct_options(args) -> dict:
     if args.view is not None and not args.refine:
         raise UsageError("--view is the camera of an image refined with --refine N: without --refine it is unused")
     return dict(refine=args.refine or 0, refine_decoder=args.refine_decoder, up=args.up, front=args.front,
-                n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device)
+                n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device,
+                precision=args.precision)
 
 
 def _writes_mesh(model, args) -> bool:
@@ -394,7 +407,8 @@ def cmd_correspond(args) -> dict:
         _destination(out / name, protected, args.overwrite, True if name.endswith(".ply") else None)
     model = api.load(args.checkpoint, args.device)
     found = api.correspond(model, args.a, args.b, refine=args.refine or 0, refine_decoder=args.refine_decoder,
-                           up=args.up, front=args.front, n_points=args.points, seed=args.seed, device=args.device)
+                           up=args.up, front=args.front, n_points=args.points, seed=args.seed, device=args.device,
+                           precision=args.precision)
     for name, shape in (("A", found.a), ("B", found.b)):
         _tell(shape.report, name)
     files = found.save(out, overwrite=args.overwrite)
@@ -456,6 +470,13 @@ def _model_options(p) -> None:
     p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
     p.add_argument("--seed", type=int, default=None)
+    _precision_option(p)
+
+
+def _precision_option(p) -> None:
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="where the networks run: auto (bf16 only where the CPU or GPU computes it natively), fp32 "
+                        f"or bf16 (default: ${PRECISION_ENV}, else the preset's for train, else auto)")
 
 
 def _train_parser(sub) -> None:
@@ -531,6 +552,7 @@ def _reconstruct_parser(sub) -> None:
                         "camera (default: the rendering_metadata.txt row beside a render named like 00.png)")
     r.add_argument("--refine-decoder", action="store_true",
                    help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)")
+    _precision_option(r)
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
 
@@ -547,6 +569,7 @@ def _correspond_parser(sub) -> None:
     c.add_argument("--refine", type=_positive(int), default=None, metavar="N",
                    help="fit each shape's code in N steps first: the map follows the shapes more closely")
     c.add_argument("--refine-decoder", action="store_true", help="with --refine: a decoder copy too")
+    _precision_option(c)
     c.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None, help="both inputs' up axis, or auto")
     c.add_argument("--front", choices=AXIS_CHOICES, default=None)
     c.add_argument("--points", type=_positive(int), default=10_000,

@@ -14,8 +14,9 @@
     and without them the network fits its training shapes much further;
   * batch-norm in the PointNet encoder (``encoder_batch_norm=True``): on the whole training split it is the
     regulariser that narrows the train/test gap;
-  * bf16 autocast (``precision="bf16"``) for the networks, with the output layer, the Chamfer loss and every metric
-    in float32: the same fit as float32 at a cheaper step on CPUs with bf16 matrix units;
+  * the precision follows the hardware (``precision="auto"``, :mod:`atlasnet_lib.precision`): bf16 autocast for the
+    networks where the CPU or GPU computes bf16 natively (the output layer, the Chamfer loss and every metric stay
+    float32; the same fit as float32 at a cheaper step), float32 everywhere else;
   * batch 8 x 1,000 points (``batch_size=8``, ``train_points=1000``): more steps per CPU-minute, which pays more than
     a larger batch;
   * 8,000 optimiser steps (``steps``) with 100 warm-up steps and a cosine decay to 1e-5: scheduled by steps, not
@@ -44,7 +45,7 @@ _CHOICES = {
     "activation": ("relu", "softplus", "tanh"),
     "output_activation": ("tanh", "none"),
     "lr_schedule": ("multistep", "cosine"),
-    "precision": ("fp32", "bf16"),
+    "precision": ("auto", "fp32", "bf16"),
     "svr_loss": ("chamfer", "latent"),
     "resnet_norm": ("batch", "group"),
 }
@@ -92,7 +93,9 @@ class AtlasNetConfig:
     lr_final: float = 0.01  # cosine: the last step's lr, as a fraction of lr
     weight_decay: float = 0.0  # Adam's L2 penalty
     train_points: int = 0  # at most this many points per shape at training (input, target, generated); 0: no cap
-    precision: str = "fp32"  # "bf16": networks under torch.autocast(bfloat16); Chamfer and loss stay float32
+    # "bf16": networks under torch.autocast(bfloat16), Chamfer and loss stay float32; "auto": bf16 only where the
+    # hardware computes it natively (atlasnet_lib.precision). Training's default; $ATLASNET_PRECISION overrides it.
+    precision: str = "fp32"
     anisotropic_scaling: bool = False  # official augmentation of training shapes: per-axis scale in [0.75, 1.25]
     random_flips: bool = False  # official augmentation: X and Z each mirrored with probability 1/2
     random_warp: float = 0.0  # not official: a smooth random deformation of this RMS amplitude (0 = off)
@@ -269,7 +272,7 @@ PRESETS: dict[str, AtlasNetConfig] = {
     "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
                              output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
                              image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=True,
-                             precision="bf16", batch_size=8, train_points=1000, steps=8000, lr=1e-3,
+                             precision="auto", batch_size=8, train_points=1000, steps=8000, lr=1e-3,
                              lr_schedule="cosine", warmup_steps=100, lr_final=0.01, epochs=120, lr_steps=()),
 }
 

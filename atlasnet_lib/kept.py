@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .data.paths import atomic_write
+from .precision import PRECISION_ENV, describe_precision, resolve
 
 __all__ = ["Kept", "keep", "digest", "code_digest", "results_root", "recompute_requested", "LIBRARIES"]
 
@@ -54,16 +55,18 @@ class Kept:
     command: str
     cpu_seconds: float
     why: str = ""  # why it was computed: nothing kept yet, which inputs changed, forced, quick mode
+    precision: str = ""  # the precision its networks ran at ("fp32", "bf16"); "" in a record that does not say
 
     @property
     def note(self) -> str:
-        """One line for a notebook: read back or computed, and how to recompute."""
+        """One line for a notebook: read back or computed (at which precision), and how to recompute."""
         minutes = f"{self.cpu_seconds / 60:.1f} CPU-minutes"
+        at = f" in {describe_precision(self.precision)}" if self.precision else ""
         if self.read_back:
-            return (f"({self.name}: read back from {self.path.parent.name}/{self.path.name}, computed by "
+            return (f"({self.name}: read back from {self.path.parent.name}/{self.path.name}, computed{at} by "
                     f"`{self.command}` in {minutes}; ATLASNET_RECOMPUTE={self.name} computes it anew)")
         kept = f"kept in {self.path.parent.name}/{self.path.name}" if self.path else "not kept"
-        return f"({self.name}: computed now in {minutes} ({self.why}), {kept})"
+        return f"({self.name}: computed now{at} in {minutes} ({self.why}), {kept})"
 
 
 def results_root() -> Path:
@@ -86,7 +89,11 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
          folder: str | os.PathLike | None = None, quick: bool = False, force: bool | None = None) -> Kept:
     """``compute()``'s value, read back from ``folder/<name>.json`` when the digest of ``depends`` matches the one
     recorded there, else computed and kept there. ``quick``: compute and keep nothing (smaller budgets are not
-    worth keeping, and CI must run the computing path). ``force`` (default: :func:`recompute_requested`)."""
+    worth keeping, and CI must run the computing path). ``force`` (default: :func:`recompute_requested`).
+
+    The precision the networks run at (:func:`atlasnet_lib.precision.resolve` on the CPU) is recorded beside the
+    value, not in its key: a run at another precision reads the kept value back, and its note says at which
+    precision it was computed."""
     if not name.replace("_", "").isalnum():
         raise ValueError(f"keep: a result's name is a file name of letters, digits and '_', got {name!r}")
     force = recompute_requested(name) if force is None else force
@@ -96,17 +103,21 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     key = digest(parts)
     record = None if quick else _read(path)
     if record is not None and record.get("key") == key and not force:
-        return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"])
+        return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"],
+                    precision=record.get("precision", ""))
     why = _why(record, parts, quick, force)
+    used = resolve()
+    if os.environ.get(PRECISION_ENV, "").strip():  # the command as it ran, its precision included
+        command = f"{PRECISION_ENV}={os.environ[PRECISION_ENV].strip()} {command}"
     started = _cpu_seconds()
     value = compute()
     cpu = round(_cpu_seconds() - started, 1)
     if quick:
-        return Kept(name, value, False, None, command, cpu, why)
+        return Kept(name, value, False, None, command, cpu, why, used)
     _write(path, {"name": name, "command": command, "key": key, "parts": parts,
                   "inputs": {part: _describe(obj) for part, obj in depends.items() if part != "code"},
-                  "cpu_seconds": cpu, "torch_threads": _threads(), "value": value})
-    return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu, why)
+                  "cpu_seconds": cpu, "torch_threads": _threads(), "precision": used, "value": value})
+    return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu, why, used)
 
 
 def _why(record: dict | None, parts: dict, quick: bool, force: bool) -> str:

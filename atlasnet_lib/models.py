@@ -18,6 +18,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from . import precision
 from .checks import InputError
 from .config import AtlasNetConfig
 from .meshing import decode_grid
@@ -269,6 +270,10 @@ class ShapeNetwork(nn.Module):
     """
 
     cfg: AtlasNetConfig
+    # Where the network runs (training, refinement, orientation search): "auto", "fp32", "bf16", or None for
+    # $ATLASNET_PRECISION else "auto" (atlasnet_lib.precision). Not what it was trained with (``cfg.precision``).
+    precision: str | None = None
+    trained_precision: str | None = None  # what its checkpoint was trained with ("fp32", "bf16"); None: not known
 
     @property
     def has_surface(self) -> bool:
@@ -380,10 +385,12 @@ def evaluating(model: torch.nn.Module):
         model.train(was_training)
 
 
-def autocast(cfg: AtlasNetConfig, device: torch.device | str):
-    """The networks' precision: bfloat16 autocast for ``precision="bf16"``, else a no-op context."""
-    device = torch.device(device)
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+def autocast(model: ShapeNetwork | str | None, device: torch.device | str):
+    """The context a network runs in on ``device``: bfloat16 autocast where :func:`atlasnet_lib.precision.resolve`
+    gives ``"bf16"`` for the network's ``precision`` (or a precision given as such), else a no-op."""
+    if isinstance(model, nn.Module):
+        model = unwrap(model).precision
+    return precision.autocast(model, device)
 
 
 def unwrap(model: nn.Module) -> ShapeNetwork:
@@ -498,7 +505,7 @@ class AtlasNet(ShapeNetwork):
         ``latent`` ([L] or [1, L], e.g. ``model.encoder(x)`` for one input) -- the paper's meshing, section 4.3.
 
         Runs on the model's device, ``chunk`` template samples at a time (a 122,500-vertex mesh needs memory for one
-        chunk of activations); the arrays come back on the CPU. Float32 even for a ``precision="bf16"`` model:
+        chunk of activations); the arrays come back on the CPU. Float32 whatever precision the network runs at:
         meshes are measured (Metro) beside the float32 Chamfer of ``training.evaluate``, so they decode the same
         function."""
         if self.training:

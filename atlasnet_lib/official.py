@@ -96,6 +96,7 @@ def load_official(path: str | os.PathLike, device: str | torch.device = "cpu") -
     model.load_state_dict(_converted(state, model.state_dict(), cfg, encoder_bn))
     model.trained_on = {"source": "official", "network": str(network_path), "options_file": str(options_path),
                         "options": options}
+    model.trained_precision = "fp32"  # the official code trains in float32
     return model.to(device).eval()
 
 

@@ -11,7 +11,8 @@ correspondences through the template meaningful).
 The shipped network is never changed: the decoder is deep-copied before it is optimised, and the model passed in
 keeps its mode, weights and buffers. Every step draws fresh random template samples (as training does), so the
 surface is fitted, not ``n_points`` fixed points; the loss, the Chamfer and every reported figure are float32 --
-only the networks run under the model's precision (bf16 autocast for ``precision="bf16"``).
+only the networks run at the model's precision (bf16 autocast where :mod:`atlasnet_lib.precision` resolves
+``model.precision`` to "bf16").
 
     refined = refine(model, points)                      # points: [N, 3] in the network's normalised frame
     refined.losses                                       # Chamfer to the input per step
@@ -85,7 +86,7 @@ class Refined:
         """The refined shape's points [1, N, 3 or 6]: at template ``samples`` [1, K, P, d] for a surface (default:
         the regular grid), a point cloud's own points."""
         device = self.latent.device
-        with evaluating(self.model), autocast(self.model.cfg, device):
+        with evaluating(self.model), autocast(self.model, device):
             if samples is None:
                 return self.model.grid_points(self.latent).float()
             return self.model._decoded(self.latent, samples.to(device)).float()
@@ -93,7 +94,7 @@ class Refined:
     @torch.no_grad()
     def points(self, n_points: int | None = None) -> torch.Tensor:
         """The refined shape on the template's regular grid: [N, 3 or 6] (a point cloud: its points)."""
-        with evaluating(self.model), autocast(self.model.cfg, self.latent.device):
+        with evaluating(self.model), autocast(self.model, self.latent.device):
             return self.model.grid_points(self.latent, n_points)[0].float()
 
     def mesh(self, n_points: int) -> AtlasMesh:
@@ -131,7 +132,7 @@ def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineCo
     if model.reads_images:
         raise ValueError(f"a single-view network encodes images: pass {hint}")
     idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
-    with torch.no_grad(), evaluating(model), autocast(model.cfg, target.device):
+    with torch.no_grad(), evaluating(model), autocast(model, target.device):
         return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
 
 
@@ -213,7 +214,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
         measuring += time.perf_counter() - t
 
     def loss_of(step: int) -> torch.Tensor:
-        with autocast(net.cfg, device):
+        with autocast(net, device):
             pred = net.sample(code, config.n_points, gen)
         return chamfer_distance(pred.float(), target[None]).loss
 
@@ -308,7 +309,7 @@ def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: R
 
     def loss_of(step: int) -> torch.Tensor:  # [S]
         samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
-        with autocast(model.cfg, device):
+        with autocast(model, device):
             pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
         return chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss
 
@@ -372,7 +373,7 @@ def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
     _check_single_view(model, "image_code")
     device = next(model.parameters()).device
     image = torch.from_numpy(composite_on_white(np.asarray(rgba, np.uint8)))[None]
-    with torch.no_grad(), evaluating(model), autocast(model.cfg, device):
+    with torch.no_grad(), evaluating(model), autocast(model, device):
         return model.encoder(model.batch_inputs({"image": image}, device)).float()
 
 
@@ -423,7 +424,7 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
         progress = _interactive()
     started = time.perf_counter()
     def loss_of(step: int) -> torch.Tensor:
-        with autocast(model.cfg, device):
+        with autocast(model, device):
             pred = model.sample(code, config.n_points, gen)
         # positions only: the Points baseline + normals decodes [1, N, 6]
         seen = project(render_frame(pred.float()[..., :3]), azimuth, elevation, distance, fov)

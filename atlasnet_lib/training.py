@@ -4,8 +4,11 @@
   dataset gets many passes. Learning rate per step: ``multistep`` divides it by 10 at each epoch of
   ``cfg.lr_steps`` (paper: 1e-3 for 150 epochs, steps at 120/140/145); ``cosine`` warms up linearly over
   ``cfg.warmup_steps`` and then follows a cosine down to ``lr * lr_final``.
-- ``cfg.precision="bf16"`` runs the networks under ``torch.autocast(bfloat16)`` (AMX/tensor-core matmuls); the
-  generated points are cast back to float32 first, so the Chamfer loss and its gradient are exact float32.
+- The precision follows the hardware (:mod:`atlasnet_lib.precision`): ``TrainOptions.precision`` when given, else
+  ``$ATLASNET_PRECISION``, else ``cfg.precision`` (a resumed run: the precision its checkpoint asked for); ``"auto"``
+  is bf16 autocast only where the device computes bf16 natively. Under bf16 the generated points are cast back to
+  float32 first, so the Chamfer loss and its gradient are exact float32. The checkpoint records the precision asked
+  for (``config["precision"]``) and the one the run used (``precision``).
 - Training draws random template samples per shape; evaluation uses regular grids (paper 4.2: regular sampling
   "yields better performance ... All results used this regular sampling").
 - Every source of randomness is re-seeded from (seed, epoch): resuming from the checkpoint of epoch e gives the
@@ -35,6 +38,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from . import precision
 from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .checks import InputError
 from .config import AtlasNetConfig
@@ -170,7 +174,7 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
             n_before = used
             for batch in _loader(dataset, cfg, 10_000 + epoch, True, 0, 1):
                 batch = _train_slice(batch, cfg)
-                with autocast(cfg, device):
+                with autocast(net, device):
                     predict_points(net, net.batch_inputs(batch, device), generator=gen,
                                    n_points=cfg.train_generated_points)
                 used += 1
@@ -220,6 +224,8 @@ class TrainOptions:
     augmentation) is evaluated beside the test set, so history shows the train/test gap measured the same way.
     ``metadata`` (plain values) is stored in every checkpoint as its ``metadata`` entry -- the CLI records the data
     it trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
+    ``precision``: ``"auto"``, ``"fp32"`` or ``"bf16"``, over ``$ATLASNET_PRECISION`` and ``cfg.precision``
+    (:mod:`atlasnet_lib.precision`); None leaves the choice to those.
     """
 
     device: str | torch.device = "cpu"
@@ -233,6 +239,7 @@ class TrainOptions:
     checkpoint_seconds: float = 60.0
     eval_train_set: object = None
     metadata: dict | None = None
+    precision: str | None = None
 
 
 @dataclass
@@ -329,16 +336,22 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
         for stale in ckpt_path.parent.glob(".checkpoint.pt.*.tmp"):
             stale.unlink(missing_ok=True)
     run = _Run(cfg, net, net, opt, device, rank, world, frozen, teacher, extra, ckpt_path, [], 0, 0, None)
+    state = {}
     if options.resume and ckpt_path is not None and ckpt_path.exists():
-        # bn_recalibration acts only after the last step, so a run may resume with another value of it
-        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f != "bn_recalibration"))
+        # bn_recalibration acts only after the last step, so a run may resume with another value of it; the
+        # precision never blocks a resume (where a run continues may compute bf16 or not)
+        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict()
+                                                             if f not in ("bn_recalibration", "precision")))
         run.saved_recalibration = int(state["config"].get("bn_recalibration", 0))
+        # a resumed run keeps the precision it asked for, unless one is forced (options or the environment)
+        run.cfg = cfg.replace(precision=state["config"].get("precision", cfg.precision))
         net.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         run.history, run.start_epoch, run.step = list(state["history"]), int(state["epoch"]) + 1, int(state["step"])
         torch.set_rng_state(state["torch_rng"])
         if frozen:
             _frozen_decoder(net)
+    _set_precision(run, options.precision, state.get("precision"))
     if world > 1:
         run.model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=False)
     run.steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
@@ -348,6 +361,17 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
     run.total_steps = cfg.steps or cfg.epochs * run.steps_per_epoch
     run.n_epochs = math.ceil(run.total_steps / run.steps_per_epoch)
     return run
+
+
+def _set_precision(run: _Run, forced: str | None, before: str | None) -> None:
+    """The run's precision: asked for (forced, else the environment, else its config's), resolved on its device,
+    set on the network (every autocast of the run reads it) and recorded in its checkpoints beside the config."""
+    asked = precision.requested(forced, default=run.cfg.precision)
+    used = precision.resolve(asked, run.device)
+    run.cfg = run.cfg.replace(precision=asked)
+    run.net.precision = used
+    same = before is None or before.split(", then ")[-1] == used
+    run.extra["precision"] = used if before is None else before if same else f"{before}, then {used}"
 
 
 def _load_starting_weights(net, cfg: AtlasNetConfig, options: TrainOptions, extra: dict, device):
@@ -418,7 +442,7 @@ def _step(run: _Run, batch: dict, gen: torch.Generator) -> tuple[float, float]:
     batch = _train_slice(batch, cfg)
     if cfg.image_augmentation:
         batch["image"] = augment_images(batch["image"], gen)
-    with autocast(cfg, run.device):
+    with autocast(run.net, run.device):
         pred = predict_points(run.model, net.batch_inputs(batch, run.device), generator=gen,
                               n_points=cfg.train_generated_points, with_latent=run.teacher is not None)
     mse = 0.0
@@ -494,6 +518,7 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: weights do not fit the config stored with them "
                               f"({str(exc).splitlines()[0]})") from None
+    model.trained_precision = state["precision"]
     return model.eval(), cfg
 
 

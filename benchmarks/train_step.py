@@ -1,7 +1,7 @@
-"""One Adam training step at the paper's sizes: ours (float32 and bfloat16 autocast) against the official
-structure, and each against the matmul FLOP floor of its precision.
+"""One Adam training step at the paper's sizes: ours (float32, and bfloat16 autocast where the CPU computes bf16
+natively) against the official structure, and each against the matmul FLOP floor of its precision.
 
-    python benchmarks/train_step.py [--preset official|paper|laptop] [--batch 32] [--small]
+    python benchmarks/train_step.py [--preset official|paper|laptop] [--batch 32] [--small] [--force-bf16]
 
 Sizes: B=32 shapes, K=25 patches, N=2500 generated (and input) points, latent 1024; the `official` preset's
 decoder, 1024-512-512-512-3 (`--preset paper` times the paper's concat decoder instead). ``--small`` shrinks
@@ -16,6 +16,8 @@ Adam state in every variant):
 - ``seconds_ours_bf16``: the same, but the model forward (encoder + decoder) runs under
   ``torch.autocast("cpu", dtype=torch.bfloat16)``, so its matmuls -- and their backward -- run in bfloat16; the
   generated points are cast back with ``.float()`` and the Chamfer loss and its backward are the exact float32 ones.
+  Only where the CPU multiplies bf16 natively (AVX-512 BF16 or AMX: ``atlasnet_lib.precision.native_bf16``),
+  or with ``--force-bf16`` (below).
 - ``seconds_reference``: the official code's structure in float32 -- Conv1d PointNet, one Conv1d decoder module per
   patch called in a Python loop with one template draw shared by the batch, concatenated -- with the official
   *Python* Chamfer (``chamfer_python.distChamfer`` of AtlasNet's ChamferDistancePytorch, reproduced in
@@ -24,14 +26,20 @@ Adam state in every variant):
   full sizes that matrix is 1.6 GB in float64, and forward and backward hold a few such temporaries at once:
   budget about 5 GB, an estimate, not measured.)
 
-Speed-ups: ``speedup_vs_reference_fp32`` = reference / ours fp32; ``speedup_vs_reference`` = reference / ours bf16
-(the issue's bar, >= 5).
+Speed-ups: ``speedup_vs_reference_fp32`` = reference / ours fp32, on every CPU; ``speedup_vs_reference`` =
+reference / ours bf16 (the issue's bar, >= 5), only where bf16 is native.
 
 Floors: ``step_matmul_gflop`` counts the step's matmul FLOPs (forward, and backward for weights and for every input
 that needs a gradient; the Chamfer, batch norm, activations and Adam are not counted). ``seconds_floor_fp32`` divides
 it by ``gemm_gflops_fp32``, the rate of a 4096^2 float32 matmul measured in the same run; ``seconds_floor_bf16`` by
 ``gemm_gflops_bf16``, the rate of the same matmul in bfloat16. ``flop_floor_ratio_fp32`` / ``_bf16`` = our step of
 that precision / its floor (1 = every counted FLOP at the GEMM rate and everything else free).
+
+bf16 on a CPU without native bf16: PyTorch emulates it, several times slower than float32, and an emulated figure
+is no result, so there the bf16 keys (``seconds_ours_bf16``, ``speedup_vs_reference``, ``gemm_gflops_bf16``,
+``seconds_floor_bf16``, ``flop_floor_ratio_bf16``) are left out and ``bf16_skipped`` says why. ``--force-bf16``
+times the emulated bf16 anyway, labelled ``"bf16_emulated": true`` (``false`` where bf16 is native);
+``native_bf16`` is always printed.
 
 Last line: one JSON object with these numbers, the sizes and the thread count.
 """
@@ -51,6 +59,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _measure import median_seconds  # noqa: E402
 
+from atlasnet_lib import precision  # noqa: E402
 from atlasnet_lib.config import preset  # noqa: E402
 from atlasnet_lib.losses import chamfer_distance  # noqa: E402
 from atlasnet_lib.models import build_model  # noqa: E402
@@ -148,6 +157,25 @@ def ours_loss(out: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return chamfer_distance(out, points).loss.mean()
 
 
+BF16_SKIPPED = ("no native bf16 on this CPU: neither AVX-512 BF16 nor AMX (atlasnet_lib.precision.native_bf16), so "
+                "PyTorch would emulate it, several times slower than float32; --force-bf16 times the emulation "
+                "anyway, labelled bf16_emulated")
+
+
+def bf16_plan(force: bool = False) -> tuple[bool, dict]:
+    """(whether to time bf16, the keys that say what was done): bf16 is timed where the CPU computes it natively;
+    elsewhere only with ``force``, labelled ``bf16_emulated``, else it is skipped with the reason."""
+    native = precision.native_bf16("cpu")  # looked up on the module, so a test can monkeypatch it
+    if native or force:
+        return True, {"native_bf16": native, "bf16_emulated": not native}
+    return False, {"native_bf16": False, "bf16_skipped": BF16_SKIPPED}
+
+
+def sig(value: float) -> float:
+    """4 significant digits, so tiny ``--small`` times stay readable."""
+    return float(f"{value:.4g}")
+
+
 def matmul_flops(cfg, batch: int, n_in: int) -> float:
     """Matmul FLOPs of one training step: 2mnk forward, 2mnk for each weight gradient, 2mnk for each input
     gradient except where the input is data (encoder's first conv, decoder's template input)."""
@@ -192,6 +220,15 @@ def step_fn(model, opt, points, loss_fn, bf16: bool = False):
     return run
 
 
+def ours_step(cfg, points, seed: int = 0, bf16: bool = False):
+    """One training step of our model as a callable: the model built from ``seed``, the trainer's fused Adam
+    (as atlasnet_lib.training.train runs it), ``bf16``: the forward under bfloat16 autocast."""
+    torch.manual_seed(seed)
+    model = build_model(cfg)
+    opt = torch.optim.Adam(model.parameters(), cfg.lr, fused=True)
+    return step_fn(model, opt, points, ours_loss, bf16)
+
+
 def sizes(preset_name: str, batch: int, small: bool):
     """(config, batch): the paper's sizes, or tiny ones of the same structure for a sanity run."""
     if not small:
@@ -205,40 +242,40 @@ def sizes(preset_name: str, batch: int, small: bool):
                   decoder_widths=widths, encoder_widths=(16, 32)), 4
 
 
-def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: bool = False) -> dict:
+def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: bool = False,
+         force_bf16: bool = False) -> dict:
     cfg, batch = sizes(preset_name, batch, small)
+    time_bf16, bf16_keys = bf16_plan(force_bf16)
     torch.manual_seed(seed)
     points = torch.rand(batch, cfg.n_input_points, 3)
 
-    def time_ours(bf16: bool) -> float:
-        torch.manual_seed(seed)
-        model = build_model(cfg)
-        opt = torch.optim.Adam(model.parameters(), cfg.lr, fused=True)  # as atlasnet_lib.training.train runs it
-        return median_seconds(step_fn(model, opt, points, ours_loss, bf16), repeats=3)
-
-    ours_fp32 = time_ours(False)
-    ours_bf16 = time_ours(True)
+    ours_fp32 = median_seconds(ours_step(cfg, points, seed), repeats=3)
+    ours_bf16 = median_seconds(ours_step(cfg, points, seed, bf16=True), repeats=3) if time_bf16 else None
     torch.manual_seed(seed)
     ref_model = OfficialAtlasNet(cfg)
     ref = median_seconds(step_fn(ref_model, torch.optim.Adam(ref_model.parameters(), cfg.lr), points,
                                  reference_loss), repeats=2)
     n_gemm = 512 if small else 4096
     rate_fp32 = gemm_rate(n_gemm, torch.float32)
-    rate_bf16 = gemm_rate(n_gemm, torch.bfloat16)
     flops = matmul_flops(cfg, batch, cfg.n_input_points)
-    floor_fp32, floor_bf16 = flops / rate_fp32, flops / rate_bf16
-    sig = lambda v: float(f"{v:.4g}")  # noqa: E731 -- 4 significant digits, so tiny --small times stay readable
+    floor_fp32 = flops / rate_fp32
     result = {
         "preset": preset_name, "small": small, "batch": batch, "patches": cfg.n_patches, "points": cfg.n_points,
         "input_points": cfg.n_input_points, "latent": cfg.latent_dim, "decoder_widths": list(cfg.decoder_widths),
-        "seconds_ours_fp32": sig(ours_fp32), "seconds_ours_bf16": sig(ours_bf16), "seconds_reference": sig(ref),
-        "speedup_vs_reference_fp32": sig(ref / ours_fp32), "speedup_vs_reference": sig(ref / ours_bf16),
-        "step_matmul_gflop": sig(flops / 1e9), "gemm_n": n_gemm,
-        "gemm_gflops_fp32": sig(rate_fp32 / 1e9), "gemm_gflops_bf16": sig(rate_bf16 / 1e9),
-        "seconds_floor_fp32": sig(floor_fp32), "seconds_floor_bf16": sig(floor_bf16),
-        "flop_floor_ratio_fp32": sig(ours_fp32 / floor_fp32), "flop_floor_ratio_bf16": sig(ours_bf16 / floor_bf16),
+        **bf16_keys,
+        "seconds_ours_fp32": sig(ours_fp32), "seconds_reference": sig(ref),
+        "speedup_vs_reference_fp32": sig(ref / ours_fp32),
+        "step_matmul_gflop": sig(flops / 1e9), "gemm_n": n_gemm, "gemm_gflops_fp32": sig(rate_fp32 / 1e9),
+        "seconds_floor_fp32": sig(floor_fp32), "flop_floor_ratio_fp32": sig(ours_fp32 / floor_fp32),
         "threads": torch.get_num_threads(),
     }
+    if time_bf16:
+        rate_bf16 = gemm_rate(n_gemm, torch.bfloat16)
+        floor_bf16 = flops / rate_bf16
+        result.update({
+            "seconds_ours_bf16": sig(ours_bf16), "speedup_vs_reference": sig(ref / ours_bf16),
+            "gemm_gflops_bf16": sig(rate_bf16 / 1e9), "seconds_floor_bf16": sig(floor_bf16),
+            "flop_floor_ratio_bf16": sig(ours_bf16 / floor_bf16)})
     print(json.dumps(result))
     return result
 
@@ -248,5 +285,7 @@ if __name__ == "__main__":
     parser.add_argument("--preset", default="official", choices=["official", "paper", "laptop"])
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--small", action="store_true", help="tiny sizes for a sanity run (times mean nothing)")
+    parser.add_argument("--force-bf16", action="store_true",
+                        help="time bf16 even where the CPU emulates it (labelled bf16_emulated)")
     args = parser.parse_args()
-    main(args.preset, args.batch, small=args.small)
+    main(args.preset, args.batch, small=args.small, force_bf16=args.force_bf16)

@@ -284,8 +284,9 @@ def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):
     assert not quick_mode() and retrain_mode()
 
 
-def _summary(**notebooks):
-    return {"quick": False, "jobs": 2, "cpu_count": 2, "seconds": 330.0,
+def _summary(machine_class="CPU with native bf16", precision="fp32", **notebooks):
+    return {"quick": False, "jobs": 2, "cpu_count": 2, "seconds": 330.0, "machine_class": machine_class,
+            "precision": precision, "gemm_gflops_fp32": 321.0,
             "notebooks": {name: {"seconds": sum(c for c in cells if c), "cells": cells}
                           for name, cells in notebooks.items()}}
 
@@ -297,20 +298,34 @@ def test_the_timings_script_names_each_notebooks_slowest_cells():
     assert slowest_cells(summary, 2) == {"00_theory": [(2, 41.5), (4, 9.0)], "01_auto": [(2, 58.0), (0, 12.0)]}
     text = format_slowest(summary, 2)
     assert "00_theory" in text and "2: 42, 4: 9" in text
-    assert text.splitlines()[-1] == ("main job: 5.5 minutes (2 notebooks at a time); slowest cell: 01_auto cell 2, "
+    assert text.splitlines()[-2] == ("main job: 5.5 minutes (2 notebooks at a time); slowest cell: 01_auto cell 2, "
                                      "58 s")
+    assert text.splitlines()[-1] == "machine: CPU with native bf16, networks in fp32, float32 GEMM 321 GFLOP/s"
 
 
 def test_the_timings_table_replaces_only_what_is_between_the_markers(tmp_path):
     from atlasnet_lib.notebook.timings import update_readme
 
-    readme = tmp_path / "README.md"
+    readme, kept = tmp_path / "README.md", tmp_path / "timings.json"
     readme.write_text("intro\n<!-- timings: regenerated -->\nold table\n<!-- /timings -->\nafter\n")
     (tmp_path / "other.md").write_text("no markers\n")
-    changed = update_readme(_summary(**{"00_theory": [None, 30.0]}), [readme, tmp_path / "other.md"])
+    changed = update_readme(_summary(**{"00_theory": [None, 30.0]}), [readme, tmp_path / "other.md"], kept)
     text = readme.read_text()
-    assert changed == [readme] and text.startswith("intro\n<!-- timings: regenerated -->\n| notebook |")
+    assert changed == [kept, readme] and text.startswith("intro\n<!-- timings: regenerated -->\n| notebook |")
     assert "| 00_theory | 0.5 | 30 |" in text and "old table" not in text
+    assert "CPU with native bf16, fp32: minutes" in text and "CPU without native bf16: not measured yet" in text
     assert text.endswith("<!-- /timings -->\nafter\n")
     with pytest.raises(ValueError, match="not a quick run"):
-        update_readme({**_summary(), "quick": True}, [readme])
+        update_readme({**_summary(), "quick": True}, [readme], kept)
+
+
+def test_a_run_on_another_machine_class_keeps_the_first_classs_column(tmp_path):
+    from atlasnet_lib.notebook.timings import update_readme
+
+    readme, kept = tmp_path / "README.md", tmp_path / "timings.json"
+    readme.write_text("<!-- timings -->\n<!-- /timings -->\n")
+    update_readme(_summary(**{"00_theory": [None, 30.0]}), [readme], kept)
+    update_readme(_summary("CPU without native bf16", **{"00_theory": [None, 48.0]}), [readme], kept)
+    assert "| 00_theory | 0.5 | 30 | 0.8 | 48 |" in readme.read_text()
+    with pytest.raises(ValueError, match="emulated bf16"):  # never quoted
+        update_readme(_summary("CPU without native bf16", "bf16", **{"00_theory": [None, 99.0]}), [readme], kept)

@@ -2,6 +2,7 @@
 template, the train-points cap -- and that each keeps the trainer's guarantees (exact resume, determinism)."""
 
 import json
+import warnings
 
 import pytest
 import torch
@@ -74,8 +75,10 @@ def test_bf16_autocast_gives_float32_points_close_to_float32():
     grid = model.template_grid(100)[0]
     samples = torch.from_numpy(grid).expand(2, -1, -1, -1)
     ref = model(x, samples=samples)
-    with autocast(cfg32.replace(precision="bf16"), torch.device("cpu")):
-        low = model(x, samples=samples)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # where bf16 is emulated, forcing it warns
+        with autocast("bf16", torch.device("cpu")):
+            low = model(x, samples=samples)
     assert low.dtype == torch.float32  # the output layer runs in float32 under autocast
     assert (low - ref).abs().max() < 0.05 * ref.abs().max()
 
@@ -124,9 +127,11 @@ def test_predict_points_under_autocast_is_deterministic():
     cfg = tiny(precision="bf16")
     model = build_model(cfg).eval()
     x = torch.rand(2, 100, 3)
-    with autocast(cfg, torch.device("cpu")):
-        a = predict_points(model, x, regular=True)
-        b = predict_points(model, x, regular=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # where bf16 is emulated, forcing it warns
+        with autocast("bf16", torch.device("cpu")):
+            a = predict_points(model, x, regular=True)
+            b = predict_points(model, x, regular=True)
     assert torch.equal(a, b)
 
 

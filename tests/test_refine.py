@@ -94,8 +94,10 @@ def test_points_baseline_refines_its_latent_too():
 def _small_model(precision="fp32"):
     torch.manual_seed(0)
     cfg = preset("laptop").replace(n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                                   n_input_points=300, n_points=200, precision=precision)
-    return build_model(cfg).eval()
+                                   n_input_points=300, n_points=200)
+    model = build_model(cfg).eval()
+    model.precision = precision  # where it runs (atlasnet_lib.precision), whatever the CPU
+    return model
 
 
 @pytest.mark.parametrize("what", ["latent", "latent+decoder"])

@@ -1,5 +1,6 @@
 """benchmarks/train_step.py at tiny sizes: its reference Chamfer is the exact Chamfer, its bfloat16 step computes
-about the same loss as the float32 one, and the script prints every number the README's Benchmarks table uses."""
+about the same loss as the float32 one, and the script prints every number the README's Benchmarks table uses --
+its bf16 figures only where the CPU computes bf16 natively (or --force-bf16 asks, labelled as emulated)."""
 
 import importlib.util
 import json
@@ -72,14 +73,48 @@ def test_bf16_step_loss_close_to_fp32(ts, preset_name, seed):
     assert all(p.dtype == torch.float32 and torch.isfinite(p).all() for p in model.parameters())
 
 
+FP32_KEYS = ("seconds_ours_fp32", "seconds_reference", "speedup_vs_reference_fp32", "gemm_gflops_fp32",
+             "seconds_floor_fp32", "flop_floor_ratio_fp32", "threads")
+BF16_KEYS = ("seconds_ours_bf16", "speedup_vs_reference", "gemm_gflops_bf16", "seconds_floor_bf16",
+             "flop_floor_ratio_bf16")
+
+
+def _printed(capsys):
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
 def test_script_small_prints_every_number(ts, capsys):
     result = ts.main(small=True)
-    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    printed = _printed(capsys)
     assert printed == result
-    for key in ("seconds_ours_fp32", "seconds_ours_bf16", "seconds_reference", "speedup_vs_reference_fp32",
-                "speedup_vs_reference", "gemm_gflops_fp32", "gemm_gflops_bf16", "seconds_floor_fp32",
-                "seconds_floor_bf16", "flop_floor_ratio_fp32", "flop_floor_ratio_bf16", "threads"):
+    native = ts.precision.native_bf16("cpu")
+    assert result["native_bf16"] is native
+    # bf16 is timed only where the CPU computes it natively; elsewhere its keys are left out, with the reason
+    for key in FP32_KEYS + (BF16_KEYS if native else ()):
         assert result[key] > 0, key
     assert (result["batch"], result["patches"], result["points"]) == (4, 4, 64)
-    assert result["speedup_vs_reference"] == pytest.approx(
-        result["seconds_reference"] / result["seconds_ours_bf16"], rel=1e-2)
+    if native:
+        assert result["bf16_emulated"] is False and "bf16_skipped" not in result
+        assert result["speedup_vs_reference"] == pytest.approx(
+            result["seconds_reference"] / result["seconds_ours_bf16"], rel=1e-2)
+    else:
+        assert not set(BF16_KEYS) & set(result) and result["bf16_skipped"].startswith("no native bf16")
+
+
+def test_no_bf16_figures_without_native_bf16(ts, capsys, monkeypatch):
+    """On a CPU that would emulate bf16 no bf16 figure is printed, unless --force-bf16 asks, and then it is labelled."""
+    monkeypatch.setattr(ts.precision, "native_bf16", lambda device="cpu": False)
+    result = ts.main(small=True)
+    printed = _printed(capsys)
+    assert printed == result
+    assert {k for k in printed if "bf16" in k} == {"native_bf16", "bf16_skipped"}
+    assert printed["native_bf16"] is False and printed["bf16_skipped"].startswith("no native bf16 on this CPU: ")
+    assert "speedup_vs_reference" not in printed
+    for key in FP32_KEYS:
+        assert printed[key] > 0, key
+
+    forced = ts.main(small=True, force_bf16=True)
+    assert _printed(capsys) == forced
+    assert forced["bf16_emulated"] is True and "bf16_skipped" not in forced
+    for key in FP32_KEYS + BF16_KEYS:
+        assert forced[key] > 0, key

@@ -188,6 +188,7 @@ def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batc
     cfg = tiny(precision="fp32")
     torch.manual_seed(0)
     model = build_model(cfg)
+    model.precision = "fp32"  # the expected means below are computed in float32
     data = Blobs(12, 0)
     bn = model.encoder.point_bns[0]
     bn.running_mean.fill_(5.0)  # stale statistics that the recalibration must replace, not blend in

@@ -23,10 +23,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import torch
+
 from ..checkout import NOTEBOOK_DIR
 from ..data.paths import atomic_write
+from ..precision import native_bf16, resolve
 
-__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "cell_seconds", "SequenceError"]
+__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "cell_seconds", "SequenceError",
+           "machine", "machine_class", "gemm_gflops"]
 
 
 class SequenceError(RuntimeError):
@@ -107,7 +111,8 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     out = Path(out).resolve()
     paths = notebook_paths(only, Path(directory))
     paths = schedule(paths, jobs)
-    summary: dict = {"quick": quick, "jobs": jobs, "cpu_count": os.cpu_count(), "seconds": None, "notebooks": {}}
+    summary: dict = {"quick": quick, "jobs": jobs, "cpu_count": os.cpu_count(), **machine(), "seconds": None,
+                     "notebooks": {}}
     started = time.time()
     if threads is None and jobs > 1:
         threads = max(1, (os.cpu_count() or 1) // jobs)
@@ -145,6 +150,31 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     if failure is not None:
         raise failure
     return summary
+
+
+def machine() -> dict:
+    """What the run's figures depend on: the precision the kernels' networks run at (they inherit this process's
+    environment), the machine's class (native bf16 or not) and its float32 GEMM rate, measured now."""
+    return {"precision": resolve(), "machine_class": machine_class(),
+            "gemm_gflops_fp32": round(gemm_gflops(torch.float32), 1)}
+
+
+def machine_class() -> str:
+    return "CPU with native bf16" if native_bf16() else "CPU without native bf16"
+
+
+def gemm_gflops(dtype, n: int = 2048, repeats: int = 5) -> float:
+    """The rate of an n x n matrix product in ``dtype`` with torch's threads, in GFLOP/s (the best of ``repeats``)."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    torch.mm(a, b)  # warm-up
+    best = min(_timed(torch.mm, a, b) for _ in range(repeats))
+    return 2 * n**3 / best / 1e9
+
+
+def _timed(f, *args) -> float:
+    started = time.perf_counter()
+    f(*args)
+    return time.perf_counter() - started
 
 
 def schedule(paths: list[Path], jobs: int) -> list[Path]:
