@@ -121,7 +121,7 @@ def cmd_train(args) -> dict:
     if rank != 0:
         return None  # rank 0 reports for everyone
     last = res.history[-1] if res.history else {}
-    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), "precision": res.net.precision, **last}
+    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), "precision": res.model.precision, **last}
 
 
 def _forced_precision(args, cfg: AtlasNetConfig) -> str | None:

@@ -55,6 +55,10 @@ def configure_anny_cache() -> Path:
     cache costs minutes and ~790 MB to build, so every caller (tests with temporary caches included) shares it."""
     if "ANNY_CACHE_DIR" not in os.environ:
         os.environ["ANNY_CACHE_DIR"] = str(cache_root() / "anny")
+    import warp  # anny's skinning runs on warp: at warp's default level (INFO) its start-up banner lands in notebooks
+
+    if warp.config.log_level == 20:
+        warp.config.log_level = 30
     return Path(os.environ["ANNY_CACHE_DIR"])
 
 
