@@ -39,7 +39,7 @@ from . import checkout
 from .checkpoints import CheckpointError
 from .checks import InputError
 from .models import ShapeNetwork, check_network
-from .precision import requested, resolve
+from .precision import requested
 
 __all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond",
            "Correspondence",
@@ -81,8 +81,8 @@ def pretrained(name: str, root: str | os.PathLike | None = None, device: str | t
     """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
     object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`), ``model.trained_on`` (data, categories,
     frame), ``model.record`` (how it was made: command, steps, CPU minutes, train/test Chamfer), ``model.name``.
-    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`). ``precision``: where
-    it runs (``model.precision``; see :func:`load`)."""
+    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`). ``precision``: what
+    it trains and refines at (``model.precision``; see :func:`load`)."""
     folder = checkpoint_folder(root)
     path = folder / f"{name}.pt"
     if not path.is_file():
@@ -118,10 +118,10 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
     the official AtlasNet code (its ``network.pth`` with ``options.json`` beside it, or their folder), in eval mode on
     ``device``. The checkpoint is read with ``weights_only=True``.
 
-    ``precision``: where the network runs its refinement and orientation search -- ``"auto"`` (bf16 only where the
+    ``precision``: what the network trains, refines and searches orientations at -- ``"auto"`` (bf16 only where the
     device computes it natively), ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else ``"auto"``
-    (:mod:`atlasnet_lib.precision`). Kept as ``model.precision``; what the checkpoint was trained with is
-    ``model.trained_precision``."""
+    (:mod:`atlasnet_lib.precision`). Kept as ``model.precision`` (``model.run_precision`` is what it gives on the
+    device); what the checkpoint was trained with is ``model.trained_precision``."""
     from .checkpoints import load_checkpoint
     from .training import load_model
 
@@ -141,7 +141,8 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
             else "objects"
         model.trained_on = {"data": spec, "categories": categories, "frame": frame}
     model.checkpoint = path
-    model.precision = None if precision is None else requested(precision)
+    asked = requested(precision)  # a bad precision (or $ATLASNET_PRECISION) is refused here, not at first use
+    model.precision = None if precision is None else asked
     model.name = getattr(model, "name", path.stem)
     model.record = getattr(model, "record", {})
     return model.eval()
@@ -329,9 +330,9 @@ def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder:
     ``00.png``); ``refine_decoder``: tune a copy of the decoder too. ``n_points``: vertices of the output (the
     template grid rounds up to whole rows). ``method``: ``"grid"`` (the template's triangulation carried to 3-D) or
     ``"psr"`` (Poisson reconstruction from dense oriented points). ``seed`` fixes every random draw.
-    ``precision``: where refinement and the orientation search run (``"auto"``, ``"fp32"``, ``"bf16"``; None: the
+    ``precision``: what refinement and the orientation search run at (``"auto"``, ``"fp32"``, ``"bf16"``; None: the
     network's ``model.precision``, else ``$ATLASNET_PRECISION``, else ``"auto"``); the report's ``precision`` says
-    which ran. Feed-forward encoding, decoding and every reported figure are float32 whatever it is.
+    which ran ("fp32" when neither ran). Encoding, decoding and every reported figure are float32 whatever it is.
     """
     return _reconstruct(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
                         n_points=n_points, method=method, view=view, seed=seed, device=device,
@@ -374,7 +375,9 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
     inp = read_input(source, "image" if model.reads_images else "points", model.cfg.n_input_points,
                      model.cfg.image_size, seed, up=None if auto else up, front=front, trained_on=frame)
     report: dict = {"input": _source_name(source), "network": getattr(model, "name", ""), "kind": model.kind,
-                    "notices": list(inp.notices), "precision": resolve(model.precision, model.device)}
+                    "notices": list(inp.notices),
+                    # refinement and the orientation search run at the network's precision; all else is float32
+                    "precision": model.run_precision if refine or auto else "fp32"}
     if auto:
         inp, report["frame"] = _orient(model, inp, seed, frame)
     else:

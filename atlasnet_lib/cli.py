@@ -23,11 +23,12 @@ import json
 import os
 import sys
 import typing
+import warnings
 from pathlib import Path
 
 from .checks import InputError
 from .config import PRESETS, AtlasNetConfig, preset
-from .precision import PRECISION_ENV, PRECISIONS
+from .precision import PRECISION_ENV, PRECISIONS, requested
 
 EXIT_USAGE = 2  # as argparse: the input files or options cannot be used
 
@@ -81,6 +82,7 @@ def cmd_train(args) -> dict:
 
     cfg = _config_from_args(args)
     forced = _forced_precision(args, cfg)
+    requested(forced, default=cfg.precision)  # a bad $ATLASNET_PRECISION is refused before anything is built
     check_run_folder(args.out)  # refuse at once, not after the datasets (maybe a cache build) are ready
     categories = args.categories.split(",") if args.categories else None
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
@@ -121,7 +123,7 @@ def cmd_train(args) -> dict:
     if rank != 0:
         return None  # rank 0 reports for everyone
     last = res.history[-1] if res.history else {}
-    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), "precision": res.model.precision, **last}
+    return {"checkpoint": str(res.checkpoint), "epochs": len(res.history), "precision": res.precision, **last}
 
 
 def _forced_precision(args, cfg: AtlasNetConfig) -> str | None:
@@ -470,13 +472,15 @@ def _model_options(p) -> None:
     p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
     p.add_argument("--seed", type=int, default=None)
-    _precision_option(p)
+    _precision_option(p, "the training steps run at: auto (bf16 only where the CPU or GPU computes it natively), "
+                         "fp32 or bf16; same as --set precision=... (default: $ATLASNET_PRECISION, else the "
+                         "preset's: laptop auto, paper and official fp32; a resumed run: the precision it asked for)")
 
 
-def _precision_option(p) -> None:
-    p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="where the networks run: auto (bf16 only where the CPU or GPU computes it natively), fp32 "
-                        f"or bf16 (default: ${PRECISION_ENV}, else the preset's for train, else auto)")
+def _precision_option(p, what: str = "refinement and the orientation search run at: auto (bf16 only where the "
+                                     "CPU or GPU computes it natively), fp32 or bf16; encoding, decoding and every "
+                                     f"figure are float32 (default: ${PRECISION_ENV}, else auto)") -> None:
+    p.add_argument("--precision", choices=PRECISIONS, default=None, help=f"what {what}")
 
 
 def _train_parser(sub) -> None:
@@ -677,10 +681,17 @@ def _attach_axis_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A library warning on the command line is one ``warning: ...`` line, not a source location and its code."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
-        result = COMMANDS[args.command](args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            result = COMMANDS[args.command](args)
     # Only what the user can fix is a usage error (see _user_errors). Anything else -- a plain ValueError included,
     # or a notebook of the sequence failing -- propagates with its traceback (exit code 1).
     except _user_errors() as exc:

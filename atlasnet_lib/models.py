@@ -270,10 +270,18 @@ class ShapeNetwork(nn.Module):
     """
 
     cfg: AtlasNetConfig
-    # Where the network runs (training, refinement, orientation search): "auto", "fp32", "bf16", or None for
-    # $ATLASNET_PRECISION else "auto" (atlasnet_lib.precision). Not what it was trained with (``cfg.precision``).
+    # The precision asked for where the network trains and refines (and searches orientations): "auto", "fp32",
+    # "bf16", or None for $ATLASNET_PRECISION, else "auto"; ``run_precision`` is what that gives on its device.
     precision: str | None = None
-    trained_precision: str | None = None  # what its checkpoint was trained with ("fp32", "bf16"); None: not known
+    # What its checkpoint was trained with: "fp32", "bf16", or e.g. "bf16, then fp32" for a run resumed at another
+    # precision; None when not known (a network built here, not loaded).
+    trained_precision: str | None = None
+
+    @property
+    def run_precision(self) -> str:
+        """The precision ("fp32" or "bf16") this network's training steps, refinement and orientation search run at
+        on its device: :func:`atlasnet_lib.precision.resolve` of :attr:`precision`."""
+        return precision.resolve(self.precision, self.device)
 
     @property
     def has_surface(self) -> bool:

@@ -39,6 +39,7 @@ __all__ = ["PRECISIONS", "PRECISION_ENV", "native_bf16", "resolve", "requested",
 PRECISIONS = ("auto", "fp32", "bf16")
 PRECISION_ENV = "ATLASNET_PRECISION"
 _NAMES = {"fp32": "float32", "bf16": "bfloat16"}
+_ALIASES = {name: short for short, name in _NAMES.items()}  # "float32" is read as "fp32", in any case
 
 
 def native_bf16(device: torch.device | str = "cpu") -> bool:
@@ -58,16 +59,18 @@ def _cpu_bf16() -> bool:
 
 
 def _check(value: str, where: str) -> str:
-    if value not in PRECISIONS:
-        raise InputError(f"{where}: precision {value!r} is not one of {', '.join(PRECISIONS)}")
-    return value
+    name = str(value).strip().lower()
+    name = _ALIASES.get(name, name)
+    if name not in PRECISIONS:
+        raise InputError(f"{where}: unknown precision {value!r}; expected auto, fp32 (float32) or bf16 (bfloat16)")
+    return name
 
 
 def requested(precision: str | None = None, default: str = "auto") -> str:
     """The precision asked for, before the hardware is consulted: ``precision`` when given, else
     ``$ATLASNET_PRECISION`` when set, else ``default`` -- one of ``"auto"``, ``"fp32"``, ``"bf16"``."""
     if precision is not None:
-        return _check(precision, "precision=")
+        return _check(precision, "precision")
     env = os.environ.get(PRECISION_ENV, "").strip()
     if env:
         return _check(env, f"${PRECISION_ENV}")
@@ -93,9 +96,9 @@ def resolve(precision: str | None = None, device: torch.device | str = "cpu", de
 
 @functools.cache
 def _warn_emulated(device_type: str) -> None:  # cached: once per process and device type
-    warnings.warn(f"precision 'bf16' on a {device_type.upper()} without native bf16 (AVX-512 BF16, AMX or a GPU "
-                  "that supports it): PyTorch emulates it, several times slower than float32 "
-                  f"(precision='auto' or ${PRECISION_ENV}=auto picks float32 here)", stacklevel=3)
+    units = "AVX-512 BF16 or AMX" if device_type == "cpu" else "native bf16 support"
+    warnings.warn(f"bf16 asked for on a {device_type.upper()} without {units}: PyTorch emulates it, several times "
+                  "slower than float32 (precision auto picks float32 here)", stacklevel=2)
 
 
 def autocast(precision: str | None, device: torch.device | str):

@@ -132,7 +132,8 @@ def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineCo
     if model.reads_images:
         raise ValueError(f"a single-view network encodes images: pass {hint}")
     idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
-    with torch.no_grad(), evaluating(model), autocast(model, target.device):
+    # float32, as model.encode: the feed-forward code a refinement starts from is the one reported beside it
+    with torch.no_grad(), evaluating(model):
         return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
 
 

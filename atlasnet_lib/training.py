@@ -56,6 +56,7 @@ class TrainResult:
     model: torch.nn.Module
     history: list[dict]
     checkpoint: Path | None
+    precision: str = ""  # what the run trained with, as its checkpoint records it ("fp32", "bf16, then fp32", ...)
 
 
 def _train_slice(batch: dict, cfg: AtlasNetConfig) -> dict:
@@ -314,7 +315,7 @@ def _train(cfg, train_set, test_set, out_dir, options: TrainOptions) -> TrainRes
                 or time.monotonic() - last_save >= options.checkpoint_seconds):
             run.save(epoch)
             last_save = time.monotonic()
-    return TrainResult(run.net, run.history, run.ckpt_path)
+    return TrainResult(run.net, run.history, run.ckpt_path, run.extra["precision"])
 
 
 def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _Run:
@@ -351,7 +352,6 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
         torch.set_rng_state(state["torch_rng"])
         if frozen:
             _frozen_decoder(net)
-    _set_precision(run, options.precision, state.get("precision"))
     if world > 1:
         run.model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=False)
     run.steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
@@ -360,12 +360,18 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
                          f"{cfg.batch_size})")
     run.total_steps = cfg.steps or cfg.epochs * run.steps_per_epoch
     run.n_epochs = math.ceil(run.total_steps / run.steps_per_epoch)
+    _set_precision(run, options.precision, state.get("precision"), steps_left=run.start_epoch < run.n_epochs)
     return run
 
 
-def _set_precision(run: _Run, forced: str | None, before: str | None) -> None:
+def _set_precision(run: _Run, forced: str | None, before: str | None, steps_left: bool) -> None:
     """The run's precision: asked for (forced, else the environment, else its config's), resolved on its device,
-    set on the network (every autocast of the run reads it) and recorded in its checkpoints beside the config."""
+    set on the network (every autocast of the run reads it) and recorded in its checkpoints: what it trained with
+    (``precision``, e.g. "bf16, then fp32" for a run resumed at another precision) beside the request (its config's,
+    which a later resume keeps unless another is forced). A finished run keeps its record as it is."""
+    if not steps_left and before is not None:
+        run.extra["precision"] = before
+        return
     asked = precision.requested(forced, default=run.cfg.precision)
     used = precision.resolve(asked, run.device)
     run.cfg = run.cfg.replace(precision=asked)

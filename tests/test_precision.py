@@ -154,18 +154,22 @@ def test_the_environment_variable_sets_a_loaded_networks_precision_and_an_explic
     assert result.report["precision"] == "bf16" and model.precision is None  # only for that call
 
 
-@pytest.mark.parametrize("bad", ["float16", "BF16", ""])
-def test_an_unknown_precision_is_one_error_naming_it(cpu_bf16, monkeypatch, bad):
+@pytest.mark.parametrize("bad", ["float16", "half", "bf8"])
+def test_an_unknown_precision_is_one_error_naming_it_and_the_choices(cpu_bf16, monkeypatch, bad):
     cpu_bf16(False)
-    if bad:
-        with pytest.raises(InputError, match=f"precision {bad!r}"):
-            precision.resolve(bad)
-    monkeypatch.setenv(precision.PRECISION_ENV, bad or " ")
-    if bad:
-        with pytest.raises(ValueError, match="ATLASNET_PRECISION"):
-            precision.resolve()
-    else:
-        assert precision.resolve() == "fp32"  # a blank variable is not set
+    with pytest.raises(InputError, match=f"precision: unknown precision {bad!r}; expected auto, fp32"):
+        precision.resolve(bad)
+    monkeypatch.setenv(precision.PRECISION_ENV, bad)
+    with pytest.raises(InputError, match=rf"\$ATLASNET_PRECISION: unknown precision {bad!r}"):
+        an.pretrained("ae_points")  # refused when the network is loaded, not at its first refinement
+
+
+def test_precision_names_are_read_in_any_case_and_by_their_long_names(cpu_bf16, monkeypatch):
+    cpu_bf16(False)
+    assert precision.requested("FP32") == precision.requested("float32") == "fp32"
+    assert precision.requested(" BFloat16 ") == "bf16"
+    monkeypatch.setenv(precision.PRECISION_ENV, " ")  # a blank variable is not set
+    assert precision.resolve() == "fp32"
 
 
 def test_a_resumed_run_keeps_the_precision_it_asked_for_and_never_refuses_another(cpu_bf16, tmp_path):
@@ -186,3 +190,26 @@ def test_a_resumed_run_keeps_the_precision_it_asked_for_and_never_refuses_anothe
     copy = tmp_path / "copy.pt"
     shutil.copy(run / "checkpoint.pt", copy)
     assert an.load(copy).trained_precision == "bf16, then fp32"
+
+
+def test_a_reconstruction_that_neither_refines_nor_searches_reports_float32(cpu_bf16):
+    cpu_bf16(True)
+    model = an.pretrained("ae_points")
+    points = np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32)
+    assert model.run_precision == "bf16"
+    assert an.reconstruct(model, points).report["precision"] == "fp32"  # encoding and decoding are float32
+
+
+def test_the_command_line_prints_the_emulated_bf16_warning_as_one_line(cpu_bf16, tmp_path, capsys):
+    from atlasnet_lib.cli import main
+
+    cpu_bf16(False)
+    points = tmp_path / "cloud.npy"
+    np.save(points, np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32))
+    checkpoint = an.pretrained("ae_points").checkpoint
+    assert main(["reconstruct", "--checkpoint", str(checkpoint), "--input", str(points), "--out",
+                 str(tmp_path / "out.xyz"), "--refine", "1", "--precision", "bf16"]) == 0
+    captured = capsys.readouterr()
+    warning = [line for line in captured.err.splitlines() if "emulates it" in line]
+    assert len(warning) == 1 and warning[0].startswith("warning: bf16 asked for on a CPU without AVX-512 BF16")
+    assert '"precision": "bf16"' in captured.out
