@@ -32,4 +32,5 @@ dependencies:
       - k3d>=3.2
       - playwright>=1.50
       - ruff
+      - import-linter
       - pre-commit>=3

@@ -44,15 +44,16 @@ case "${1:-}" in
   main)
     setup
     shift
-    exec "$PY" -m atlasnet_lib notebooks --out out/notebooks "$@"
+    exec "$PY" -m atlasnet_lib.paper notebooks --out out/notebooks "$@"
     ;;
   test)
     setup
     browser
     shift
-    # The linter first (pyproject.toml's [tool.ruff]), then the tests; notebooks run in quick mode (smaller
-    # trainings and samples, every cell executed), each under a timeout.
+    # The linters first (pyproject.toml's [tool.ruff] and [tool.importlinter]), then the tests; notebooks run in
+    # quick mode (smaller trainings and samples, every cell executed), each under a timeout.
     "$PY" -m ruff check .
+    "$VENV/bin/lint-imports" --no-cache  # the layers of pyproject.toml's [tool.importlinter]
     ATLASNET_QUICK=1 exec "$PY" -m pytest --nbmake --nbmake-timeout=900 tests notebooks "$@"
     ;;
   *)

@@ -1,5 +1,5 @@
-"""``python -m atlasnet_lib train | evaluate | reconstruct | correspond | reproduce | results | notebooks | demo``:
-presets plus ``--set field=value`` overrides. A thin layer over the library: ``reconstruct`` and ``correspond`` are
+"""``python -m atlasnet_lib train | evaluate | reconstruct | correspond``: the library's commands, presets plus
+``--set field=value`` overrides (the paper's reproduction has its own: ``python -m atlasnet_lib.paper``). A thin layer over the library: ``reconstruct`` and ``correspond`` are
 ``atlasnet_lib.reconstruct`` / ``.correspond`` / ``.texture`` with their options, and print the API's reports.
 
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
@@ -417,31 +417,7 @@ def cmd_correspond(args) -> dict:
     return {"output": str(out), "files": {k: str(v) for k, v in files.items()}, **found.report}
 
 
-def cmd_reproduce(args) -> dict:
-    from .reproduce import reproduce
-
-    if args.checkpoints is None:
-        from .checkout import LAPTOP_DIR, in_checkout
-
-        if not in_checkout():
-            raise UsageError("reproduce: give --checkpoints DIR (the default, checkpoints/laptop, is a folder of a "
-                             "clone of the project)")
-        checkpoints = LAPTOP_DIR
-    else:
-        checkpoints = Path(args.checkpoints)
-    return reproduce(checkpoints, quick=args.quick, progress=not args.quiet, device=args.device)
-
-
-def cmd_demo(args) -> dict:
-    from .fitting import FitConfig
-    from .notebook.demo import run_demo
-
-    config = FitConfig(n_patches=1 if args.sphere else args.patches, template="sphere" if args.sphere else "square",
-                       steps=args.steps, seed=args.seed)
-    return run_demo(args.out, args.shape, config, mesh_points=args.mesh_points)
-
-
-def _positive(kind):
+def positive(kind):
     def parse(text: str):
         value = kind(text)
         if value <= 0:
@@ -498,11 +474,11 @@ def _train_parser(sub) -> None:
     t.add_argument("--finetune-decoder", action="store_true", help="with --decoder-from: train the decoder too")
     t.add_argument("--init-from", default=None, help="start from this checkpoint's weights (same network), e.g. "
                                                      "to fine-tune a frozen-decoder single-view model end to end")
-    t.add_argument("--stop-after-epochs", type=_positive(int), default=None)
-    t.add_argument("--eval-every", type=_positive(int), default=1, help="test-set evaluation every N epochs")
+    t.add_argument("--stop-after-epochs", type=positive(int), default=None)
+    t.add_argument("--eval-every", type=positive(int), default=1, help="test-set evaluation every N epochs")
     t.add_argument("--eval-train", action="store_true",
                    help="at each evaluation, also measure the training shapes (regular grid, no augmentation)")
-    t.add_argument("--eval-train-shapes", type=_positive(int), default=250,
+    t.add_argument("--eval-train-shapes", type=positive(int), default=250,
                    help="with --eval-train: measure the first N training shapes (default 250)")
     t.add_argument("--quiet", action="store_true")
 
@@ -539,14 +515,14 @@ def _reconstruct_parser(sub) -> None:
                         "axis-aligned rotations for the one the network fits best")
     r.add_argument("--front", choices=AXIS_CHOICES, default=None,
                    help="the way the input faces (default: the networks' front, -z for objects, z for humans)")
-    r.add_argument("--points", type=_positive(int), default=22_500, help="vertices of the output mesh")
+    r.add_argument("--points", type=positive(int), default=22_500, help="vertices of the output mesh")
     r.add_argument("--method", default="grid", choices=["grid", "psr"],
                    help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
                         "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
     r.add_argument("--texture", default=None, choices=["slim", "xatlas"],
                    help="write a textured .glb: slim keeps the patches as charts (SLIM, one per patch), xatlas cuts "
                         "the mesh anew")
-    r.add_argument("--refine", type=_positive(int), default=None, metavar="N",
+    r.add_argument("--refine", type=positive(int), default=None, metavar="N",
                    help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
                         "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points. "
                         "For an image (single-view network): fitting the surface's outline to the image's silhouette "
@@ -570,102 +546,29 @@ def _correspond_parser(sub) -> None:
     c.add_argument("--checkpoint", required=True, help="an auto-encoder with a surface (AtlasNet)")
     c.add_argument("--out", required=True, help="output folder (its three files new unless --overwrite)")
     c.add_argument("--overwrite", action="store_true")
-    c.add_argument("--refine", type=_positive(int), default=None, metavar="N",
+    c.add_argument("--refine", type=positive(int), default=None, metavar="N",
                    help="fit each shape's code in N steps first: the map follows the shapes more closely")
     c.add_argument("--refine-decoder", action="store_true", help="with --refine: a decoder copy too")
     _precision_option(c)
     c.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None, help="both inputs' up axis, or auto")
     c.add_argument("--front", choices=AXIS_CHOICES, default=None)
-    c.add_argument("--points", type=_positive(int), default=10_000,
+    c.add_argument("--points", type=positive(int), default=10_000,
                    help="vertices of the two reconstructions the map goes through")
     c.add_argument("--device", default="cpu")
     c.add_argument("--seed", type=int, default=0)
-
-
-def _reproduce_parser(sub) -> None:
-    """``reproduce``: where the checkpoints are, how much to measure."""
-    rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
-    rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
-    rp.add_argument("--checkpoints", default=None, metavar="DIR",
-                    help="folder of the <name>.pt checkpoints (default: the project's checkpoints/laptop)")
-    rp.add_argument("--device", default="cpu")
-    rp.add_argument("--quiet", action="store_true")
-
-
-def _notebooks_parser(sub) -> None:
-    """``notebooks``: which notebooks, where, how many at once."""
-    nb = sub.add_parser("notebooks", help="execute the notebook sequence; write executed copies and figures")
-    nb.add_argument("--out", default="out/notebooks", help="output folder (default: out/notebooks)")
-    nb.add_argument("--only", default=None, help="comma-separated notebook numbers, e.g. 01,03 (default: all)")
-    nb.add_argument("--quick", action="store_true", help="ATLASNET_QUICK=1: smaller runs, every cell executed")
-    nb.add_argument("--timeout", type=_positive(int), default=1800, help="seconds allowed per cell")
-    nb.add_argument("--jobs", type=_positive(int), default=min(2, os.cpu_count() or 1),
-                    help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
-                         "machine has 2 cores or more: one notebook alone leaves the second core idle most of the "
-                         "time)")
-    nb.add_argument("--threads", type=_positive(int), default=None,
-                    help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
-
-
-def _results_parser(sub) -> None:
-    """``results``: which kept results, and whether to recompute them regardless."""
-    r = sub.add_parser("results", help="compute the notebooks' expensive results into results/ (missing or stale "
-                                       "ones; all with --recompute)")
-    r.add_argument("names", nargs="*", help="which (default: all of atlasnet_lib.results.NAMES)")
-    r.add_argument("--recompute", action="store_true", help="compute even where the kept result is current")
-    r.add_argument("--quiet", action="store_true")
-
-
-def _demo_parser(sub) -> None:
-    """``demo``: the shape, the template and the optimisation of a direct fit."""
-    d = sub.add_parser("demo", help="fit AtlasNet patches directly to one shape; write a PLY mesh and a PNG")
-    d.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
-    d.add_argument("--shape", default=None, help="mesh file to fit (default: an airplane of the CC0 set)")
-    d.add_argument("--patches", type=_positive(int), default=10, help="number of square patches K")
-    d.add_argument("--sphere", action="store_true", help="deform one sphere instead of K squares")
-    d.add_argument("--steps", type=_positive(int), default=1500, help="optimisation steps")
-    d.add_argument("--mesh-points", type=_positive(int), default=22_500, help="vertices of the output mesh")
-    d.add_argument("--seed", type=int, default=0)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for add_command in (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser,
-                        _reproduce_parser, _notebooks_parser, _results_parser, _demo_parser):
+    for add_command in (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser):
         add_command(sub)
     return parser
 
 
-def cmd_notebooks(args) -> dict:
-    from .data import ensure_caches
-    from .notebook.sequence import run_sequence
-
-    only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
-    # Built here, once, before any kernel starts: the notebooks run two at a time, and on a fresh clone one that
-    # reads a cache would otherwise start while another is still building it (05 beside 01 did, and failed).
-    ensure_caches()
-    summary = run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs,
-                           threads=args.threads)
-    print(f"executed notebooks and figures in {Path(args.out).resolve()}")
-    return summary
-
-
-def cmd_results(args) -> dict:
-    """The notebooks' kept results (atlasnet_lib.results): computed where missing or stale, or all anew."""
-    from . import results
-
-    kept = results.compute(args.names or None, recompute=args.recompute, progress=not args.quiet)
-    for k in kept.values():
-        print(k.note)
-    return {name: {"read_back": k.read_back, "path": str(k.path), "cpu_seconds": k.cpu_seconds}
-            for name, k in kept.items()}
-
-
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct,
-            "correspond": cmd_correspond, "demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks,
-            "results": cmd_results}
+            "correspond": cmd_correspond}
 
 
 def _attach_axis_values(argv: list[str]) -> list[str]:
@@ -686,12 +589,17 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
+def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None,
+         commands: dict | None = None) -> int:
+    """Run one command: ``argv`` parsed by ``parser`` (default: this module's), its ``command`` looked up in
+    ``commands``; a user's mistake is one ``error: ...`` line and exit code 2, the result printed as JSON.
+    (``python -m atlasnet_lib.paper`` runs its own commands through this too.)"""
+    parser, commands = parser or build_parser(), commands or COMMANDS
+    args = parser.parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
-            result = COMMANDS[args.command](args)
+            result = commands[args.command](args)
     # Only what the user can fix is a usage error (see _user_errors). Anything else -- a plain ValueError included,
     # or a notebook of the sequence failing -- propagates with its traceback (exit code 1).
     except _user_errors() as exc:

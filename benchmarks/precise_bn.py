@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from atlasnet_lib.data import open_dataset
-from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
+from atlasnet_lib.paper.notebook import LAPTOP_DIR as CHECKPOINTS
 from atlasnet_lib.training import evaluate, load_model, recalibrate_batch_norm
 
 EPOCHS = (0, 300, 700, 1100, 1499)  # whose (augmented) training batches re-estimate the statistics

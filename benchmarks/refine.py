@@ -27,7 +27,8 @@ import numpy as np
 import torch
 
 from atlasnet_lib.losses import chamfer_distance
-from atlasnet_lib.notebook import LAPTOP_DIR as CHECKPOINTS
+from atlasnet_lib.paper.correspondence_benchmark import correspondence_benchmark
+from atlasnet_lib.paper.notebook import LAPTOP_DIR as CHECKPOINTS
 from atlasnet_lib.refine import RefineConfig, refine, refine_many
 from atlasnet_lib.training import load_model
 
@@ -90,7 +91,7 @@ def humans(n_pairs: int, checkpoint: str = "humans_ref_human") -> dict:
     pairs = corr.random_pairs(len(bodies), n_pairs, seed=0)
     names = {"feed-forward": None, **VARIANTS}
     t0 = time.perf_counter()
-    bench = corr.correspondence_benchmark(bodies, pairs, {k: model for k in names}, seed=0,
+    bench = correspondence_benchmark(bodies, pairs, {k: model for k in names}, seed=0,
                                           refinements={k: c for k, c in names.items() if c is not None})
     cm = {k: float((e * bench["scale"][:, None] * 100).mean()) for k, e in bench["errors"].items()}
     chamfer = {k: [] for k in names}

@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO))
 
 from atlasnet_lib.data import ShapeNetDataset, formats  # noqa: E402
 from atlasnet_lib.losses import chamfer_distance  # noqa: E402
-from atlasnet_lib.notebook import LAPTOP_DIR  # noqa: E402
+from atlasnet_lib.paper.notebook import LAPTOP_DIR  # noqa: E402
 from atlasnet_lib.refine import RefineConfig, Refined, image_code, refine_to_silhouette  # noqa: E402
 from atlasnet_lib.training import load_model  # noqa: E402
 

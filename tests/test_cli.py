@@ -374,8 +374,8 @@ def test_the_notebooks_command_builds_the_data_caches_before_any_kernel_starts(m
     import argparse
 
     import atlasnet_lib.data as data
-    import atlasnet_lib.notebook.sequence as sequence
-    from atlasnet_lib.cli import cmd_notebooks
+    import atlasnet_lib.paper.notebook.sequence as sequence
+    from atlasnet_lib.paper.cli import cmd_notebooks
 
     order = []
     monkeypatch.setattr(data, "ensure_caches", lambda: order.append("caches"))

@@ -8,6 +8,7 @@ from helpers import MeshCopies
 from atlasnet_lib import correspondences as C
 from atlasnet_lib.config import preset
 from atlasnet_lib.models import AtlasNet, build_model
+from atlasnet_lib.paper import correspondence_benchmark as B
 
 
 class AnalyticAtlas(AtlasNet):
@@ -179,7 +180,7 @@ def test_nearest_neighbour_baseline_on_a_rigidly_moved_copy_is_exact():
 def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
     data = MeshCopies()
     pairs = [(0, 1), (2, 0)]
-    r = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
+    r = B.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
                                    progress=False)
     assert set(r["errors"]) == {"random", "random + snap", "NN, no alignment", "NN after ICP"}
     assert all(e.shape == (2, len(data.V[0])) for e in r["errors"].values())
@@ -188,7 +189,7 @@ def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
     np.testing.assert_allclose(r["area_weights"].sum(1), [C.vertex_areas(*data.ground_truth_mesh(b)).sum()
                                                           for _, b in pairs], rtol=1e-5)
     assert r["bodies"] == [0, 1, 2] and r["surface_distance"]["random"].shape == (3, len(data.V[0]))
-    again = C.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
+    again = B.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
                                        progress=False)
     assert all((again["errors"][k] == v).all() for k, v in r["errors"].items())  # deterministic
 
@@ -200,13 +201,13 @@ def test_correspondence_benchmark_refines_the_named_models_atlases_to_each_body(
     pairs = [(0, 1), (2, 0)]
     model = _random_model(n_patches=4)
     before = {k: v.clone() for k, v in model.state_dict().items()}
-    r = C.correspondence_benchmark(data, pairs, {"ff": model, "refined": model}, n_atlas_points=400, progress=False,
+    r = B.correspondence_benchmark(data, pairs, {"ff": model, "refined": model}, n_atlas_points=400, progress=False,
                                    refinements={"refined": RefineConfig(steps=15, what="latent+decoder", n_points=400)})
     # the refined atlases lie closer to each body's true vertices than the feed-forward ones
     assert r["surface_distance"]["refined"].mean() < r["surface_distance"]["ff"].mean()
     assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
     with pytest.raises(ValueError, match="refinements for models not given"):
-        C.correspondence_benchmark(data, pairs, {"ff": model}, progress=False, refinements={"x": RefineConfig()})
+        B.correspondence_benchmark(data, pairs, {"ff": model}, progress=False, refinements={"x": RefineConfig()})
 
 
 def test_bad_inputs_raise_clear_errors():

@@ -11,8 +11,8 @@ import atlasnet_lib
 LIB = Path(atlasnet_lib.__file__).parent  # the code under test: the checkout, or an installed wheel
 # The modules that receive tensors from a network (or check / convert them).
 MODULES = ["models.py", "meshing.py", "losses.py", "metrics.py", "checks.py", "training.py", "refine.py",
-           "reproduce.py", "correspondences.py", "parameterization.py", "cli.py", "inputs.py", "viewer.py", "api.py",
-           "orientation.py"]
+           "paper/reproduce.py", "paper/correspondence_benchmark.py", "paper/distortion_study.py", "paper/cli.py",
+           "correspondences.py", "parameterization.py", "cli.py", "inputs.py", "viewer.py", "api.py", "orientation.py"]
 
 
 def _through_cpu(node: ast.AST) -> bool:

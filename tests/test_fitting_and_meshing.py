@@ -10,9 +10,9 @@ import pytest
 import torch
 import trimesh
 
-from atlasnet_lib.fitting import FitConfig, fit_surface
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.meshing import grid_mesh, patch_colors, save_mesh
+from atlasnet_lib.paper.fitting import FitConfig, fit_surface
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -78,7 +78,7 @@ def test_save_mesh_writes_atomically_with_patch_colours(tmp_path, suffix):
 @pytest.mark.slow
 def test_demo_cli_writes_mesh_png_and_summary(tmp_path):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "demo", "--out", str(out), "--steps", "40",
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(out), "--steps", "40",
                            "--patches", "4", "--mesh-points", "1000"], capture_output=True, text=True, cwd=REPO,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -92,7 +92,7 @@ def test_demo_cli_writes_mesh_png_and_summary(tmp_path):
 
 
 def test_demo_cli_reports_missing_shape_file_clearly(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "demo", "--out", str(tmp_path / "x"),
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(tmp_path / "x"),
                            "--shape", str(tmp_path / "nope.glb")], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 2
     assert "nope.glb" in proc.stderr and "Traceback" not in proc.stderr
@@ -102,7 +102,7 @@ def test_demo_cli_reports_missing_shape_file_clearly(tmp_path):
 def test_demo_cli_rejects_non_mesh_file(tmp_path):
     bad = tmp_path / "bad.ply"
     bad.write_bytes(b"\x00\x01garbage" * 10)
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "demo", "--out", str(tmp_path / "x"),
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(tmp_path / "x"),
                            "--shape", str(bad)], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 2
     assert "bad.ply" in proc.stderr and "Traceback" not in proc.stderr

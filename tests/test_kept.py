@@ -1,4 +1,4 @@
-"""Kept results (atlasnet_lib.kept): read back when what they depend on is unchanged, computed anew when not."""
+"""Kept results (atlasnet_lib.paper.kept): read back when what they depend on is unchanged, computed anew when not."""
 
 import importlib.util
 import json
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from atlasnet_lib import kept as K
+from atlasnet_lib.paper import kept as K
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ def setup(tmp_path, monkeypatch):
 
 
 def _keep(folder, compute, depends, **kw):
-    return K.keep("table", compute, depends=depends, command="python -m atlasnet_lib results table",
+    return K.keep("table", compute, depends=depends, command="python -m atlasnet_lib.paper results table",
                   folder=folder / "results", **kw)
 
 
@@ -114,7 +114,7 @@ def test_the_record_says_how_to_recompute_and_what_it_cost(setup):
     folder, _, depends = setup
     _keep(folder, Counter(), depends)
     record = json.loads((folder / "results" / "table.json").read_text())
-    assert record["command"] == "python -m atlasnet_lib results table"
+    assert record["command"] == "python -m atlasnet_lib.paper results table"
     assert set(record["parts"]) == {"checkpoints", "budget", "code", "libraries"}
     assert record["cpu_seconds"] >= 0 and (folder / "results" / "table.npz").is_file()
 
@@ -157,8 +157,8 @@ def test_a_dataset_is_keyed_by_its_sources_and_settings(tmp_path):
 
 
 def test_results_of_other_checkpoints_never_replace_the_committed_ones(tmp_path, monkeypatch):
-    from atlasnet_lib import results
     from atlasnet_lib.checkout import LAPTOP_DIR
+    from atlasnet_lib.paper import results
 
     monkeypatch.setenv("ATLASNET_CACHE", str(tmp_path / "cache"))
     assert results._folder({"ae_25patches": LAPTOP_DIR / "ae_25patches.pt"}) == K.results_root()

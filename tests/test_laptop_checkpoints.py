@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from atlasnet_lib.notebook import LAPTOP_DIR
-from atlasnet_lib.reproduce import FAUST_CHECKPOINTS, TABLE1_CHECKPOINTS
+from atlasnet_lib.paper.notebook import LAPTOP_DIR
+from atlasnet_lib.paper.reproduce import FAUST_CHECKPOINTS, TABLE1_CHECKPOINTS
 
 pytestmark = pytest.mark.checkout
 
@@ -42,7 +42,7 @@ def test_checkpoints_are_small_and_documented():
                     f"{sorted(set(EXPECTED) - set(PRESENT))}")
 @pytest.mark.slow
 def test_reproduce_command_prints_tables_and_claims(data_caches):
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reproduce", "--quick", "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "reproduce", "--quick", "--quiet"],
                           capture_output=True, text=True, cwd=REPO, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = proc.stdout.strip().splitlines()

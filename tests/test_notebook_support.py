@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from atlasnet_lib.metrics import patch_overlap
-from atlasnet_lib.notebook import LAPTOP_DIR, laptop_checkpoint
-from atlasnet_lib.notebook.sequence import SequenceError, notebook_paths, run_sequence
+from atlasnet_lib.paper.notebook import LAPTOP_DIR, laptop_checkpoint
+from atlasnet_lib.paper.notebook.sequence import SequenceError, notebook_paths, run_sequence
 from atlasnet_lib.templates import square_grid
 
 
@@ -60,7 +60,7 @@ def test_patch_overlap_rejects_mismatched_shapes():
 
 @pytest.mark.checkout
 def test_table3_reports_every_category_seen_and_their_mean():
-    from atlasnet_lib.reproduce import format_table3, table3
+    from atlasnet_lib.paper.reproduce import format_table3, table3
 
     t3 = table3(LAPTOP_DIR, n_shapes=3, progress=False)
     for column in ("Points baseline", "Ours - 25 patches"):
@@ -164,7 +164,7 @@ def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_ow
 
 @pytest.mark.slow
 def test_executed_copies_record_their_time_and_several_jobs_start_the_longest_first(tmp_path):
-    from atlasnet_lib.notebook.sequence import schedule
+    from atlasnet_lib.paper.notebook.sequence import schedule
 
     src = tmp_path / "nbs"
     src.mkdir()
@@ -196,7 +196,7 @@ def _tiny_record(folder, out, data="humans"):
 @pytest.mark.checkout
 @pytest.mark.slow
 def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypatch, data_caches):
-    import atlasnet_lib.notebook.laptop as laptop
+    import atlasnet_lib.paper.notebook.laptop as laptop
     from atlasnet_lib.training import load_model
 
     _tiny_record(tmp_path, tmp_path / "the run")
@@ -216,7 +216,7 @@ def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypa
 @pytest.mark.slow
 def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(tmp_path, monkeypatch,
                                                                                       boxes_and_cans, capsys):
-    import atlasnet_lib.notebook.laptop as laptop
+    import atlasnet_lib.paper.notebook.laptop as laptop
     from atlasnet_lib.training import load_model
 
     _tiny_record(tmp_path, tmp_path / "recorded run")
@@ -231,7 +231,7 @@ def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_
 @pytest.mark.slow
 def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_path, monkeypatch, data_caches,
                                                                             capsys):
-    import atlasnet_lib.notebook.laptop as laptop
+    import atlasnet_lib.paper.notebook.laptop as laptop
 
     _tiny_record(tmp_path, tmp_path / "base run")
     (tmp_path / "tiny.json").rename(tmp_path / "base.json")
@@ -250,7 +250,7 @@ def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_
 @pytest.mark.checkout
 def test_checkpoint_root_is_the_committed_folder_unless_retraining():
     import atlasnet_lib as an
-    from atlasnet_lib.notebook import LAPTOP_DIR, checkpoint_root, laptop_record
+    from atlasnet_lib.paper.notebook import LAPTOP_DIR, checkpoint_root, laptop_record
 
     assert checkpoint_root("ae_sphere", retrain=False) == LAPTOP_DIR
     model = an.pretrained("ae_sphere", root=checkpoint_root("ae_sphere", retrain=False))
@@ -262,7 +262,7 @@ def test_checkpoint_root_is_the_committed_folder_unless_retraining():
 
 def test_checkpoint_root_in_retrain_mode_fills_a_folder_pretrained_reads(tmp_path, monkeypatch):
     import atlasnet_lib as an
-    from atlasnet_lib.notebook import laptop
+    from atlasnet_lib.paper.notebook import laptop
 
     src = laptop.LAPTOP_DIR / "ae_sphere.pt"
     monkeypatch.setattr(laptop, "repo_root", lambda: tmp_path)
@@ -274,7 +274,7 @@ def test_checkpoint_root_in_retrain_mode_fills_a_folder_pretrained_reads(tmp_pat
 
 
 def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):
-    from atlasnet_lib.notebook import quick_mode, retrain_mode
+    from atlasnet_lib.paper.notebook import quick_mode, retrain_mode
 
     monkeypatch.setenv("ATLASNET_QUICK", "1")
     monkeypatch.setenv("ATLASNET_RETRAIN", "0")
@@ -292,7 +292,7 @@ def _summary(machine_class="CPU with native bf16", precision="fp32", **notebooks
 
 
 def test_the_timings_script_names_each_notebooks_slowest_cells():
-    from atlasnet_lib.notebook.timings import format_slowest, slowest_cells
+    from atlasnet_lib.paper.notebook.timings import format_slowest, slowest_cells
 
     summary = _summary(**{"00_theory": [None, 4.0, 41.5, None, 9.0], "01_auto": [12.0, None, 58.0]})
     assert slowest_cells(summary, 2) == {"00_theory": [(2, 41.5), (4, 9.0)], "01_auto": [(2, 58.0), (0, 12.0)]}
@@ -304,7 +304,7 @@ def test_the_timings_script_names_each_notebooks_slowest_cells():
 
 
 def test_the_timings_table_replaces_only_what_is_between_the_markers(tmp_path):
-    from atlasnet_lib.notebook.timings import update_readme
+    from atlasnet_lib.paper.notebook.timings import update_readme
 
     readme, kept = tmp_path / "README.md", tmp_path / "timings.json"
     readme.write_text("intro\n<!-- timings: regenerated -->\nold table\n<!-- /timings -->\nafter\n")
@@ -320,7 +320,7 @@ def test_the_timings_table_replaces_only_what_is_between_the_markers(tmp_path):
 
 
 def test_a_run_on_another_machine_class_keeps_the_first_classs_column(tmp_path):
-    from atlasnet_lib.notebook.timings import update_readme
+    from atlasnet_lib.paper.notebook.timings import update_readme
 
     readme, kept = tmp_path / "README.md", tmp_path / "timings.json"
     readme.write_text("<!-- timings -->\n<!-- /timings -->\n")

@@ -30,8 +30,8 @@ def test_torch_is_a_range_in_the_package_and_an_exact_pin_in_the_constraints():
     torch_spec = [r for r in _pyproject()["dependencies"] if _name(r) == "torch"]
     assert torch_spec == ["torch>=2.13"]
     assert not [r for r in _pyproject()["dependencies"] if "==" in r]  # no exact pin forces a user's torch out
-    # torch, and the linter whose rules the test command checks (they change between releases)
-    assert _pins(REPO / "constraints.txt") == {"torch": "2.13.0", "ruff": "0.17.8"}
+    # torch, and the linters whose rules the test command checks (they change between releases)
+    assert _pins(REPO / "constraints.txt") == {"torch": "2.13.0", "ruff": "0.17.8", "import-linter": "2.18"}
 
 
 def test_the_installed_torch_is_the_constrained_one():

@@ -8,6 +8,7 @@ import torch
 from atlasnet_lib import parameterization as P
 from atlasnet_lib.config import preset
 from atlasnet_lib.models import AtlasNet
+from atlasnet_lib.paper import distortion_study as D
 from atlasnet_lib.templates import square_grid
 
 
@@ -308,7 +309,7 @@ class _FlatRectangles(AtlasNet):
 def test_distortion_study_measures_the_decoded_atlas_and_slim_removes_a_known_stretch():
     data = _Records(["car", "chair", "car"])
     seen = []
-    rows = P.distortion_study(_FlatRectangles(), data, resolution=6, max_iterations=50, shapes=[0, 2],
+    rows = D.distortion_study(_FlatRectangles(), data, resolution=6, max_iterations=50, shapes=[0, 2],
                               progress=lambda shapes: seen.append(list(shapes)) or shapes)
     assert seen == [[0, 2]] and [r["name"] for r in rows] == ["car_0", "car_2"]
     for r in rows:
@@ -319,7 +320,7 @@ def test_distortion_study_measures_the_decoded_atlas_and_slim_removes_a_known_st
         assert r["atlasnet_charts"] == 2 and r["degenerate"] == 0
         assert 0 < r["slim_utilization"] <= 1 and 0 < r["xatlas_utilization"] <= 1
     with pytest.raises(ValueError, match="square patches"):
-        P.distortion_study(_random_sphere_model(), data, resolution=6)
+        D.distortion_study(_random_sphere_model(), data, resolution=6)
 
 
 def _random_sphere_model():
@@ -338,7 +339,7 @@ def _study_row(category, name, e_a, e_s, xatlas_charts=50, mirrored=25):
 def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
     rows = [_study_row("car", "a", 2.0, 3.0), _study_row("car", "b", 3.0, 5.0, 100, 25),
             _study_row("bench", "c", 1.0, 1.0)]
-    text = P.format_distortion_study(rows, paper={"inferred atlas": (1.9004, 6.1613)})
+    text = D.format_distortion_study(rows, paper={"inferred atlas": (1.9004, 6.1613)})
     lines = text.splitlines()
     assert lines[0].startswith("3 shapes, 3 degenerate 3D triangles in total") and lines[0].endswith("chart: 6")
     assert " s per shape" not in text  # seconds measure the machine, not the atlas
@@ -353,7 +354,7 @@ def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
     assert list(cats) == ["bench", "car"]
     # n, then the means of AtlasNet's E_a and E_s, SLIM's E_a and E_s, xatlas's E_s
     assert cats["car"] == ["2", "2.5000", "4.0000", "4.5000", "6.0000", "7.0000"]
-    default = P.format_distortion_study(rows)  # the paper's two rows of section 5.3
+    default = D.format_distortion_study(rows)  # the paper's two rows of section 5.3
     assert "paper, optimised" in default and "1.0016" in default
     with pytest.raises(ValueError, match="no rows"):
-        P.format_distortion_study([])
+        D.format_distortion_study([])

@@ -1,5 +1,5 @@
 """Every number the notebooks' markdown states is backed by their printed outputs, their code, the paper's figures
-the library holds or the presets' settings (atlasnet_lib.notebook.prose). Nothing is executed: the committed
+the library holds or the presets' settings (atlasnet_lib.paper.notebook.prose). Nothing is executed: the committed
 notebooks are read as JSON."""
 
 from decimal import Decimal
@@ -8,8 +8,8 @@ import nbformat
 import pytest
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_output
 
-from atlasnet_lib.notebook import NOTEBOOK_DIR
-from atlasnet_lib.notebook.prose import Number, check, check_notebook, is_backed, printed_numbers, prose_numbers
+from atlasnet_lib.paper.notebook import NOTEBOOK_DIR
+from atlasnet_lib.paper.notebook.prose import Number, check, check_notebook, is_backed, printed_numbers, prose_numbers
 
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 

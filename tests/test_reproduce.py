@@ -1,8 +1,8 @@
-"""atlasnet_lib.reproduce without the evaluation: the claims, their printing, and how checkpoints are located."""
+"""atlasnet_lib.paper.reproduce without the evaluation: the claims, their printing, and how checkpoints are located."""
 
 import pytest
 
-from atlasnet_lib import reproduce as rp
+from atlasnet_lib.paper import reproduce as rp
 
 
 def _t2(loo, every):

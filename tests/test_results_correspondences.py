@@ -1,4 +1,4 @@
-"""Notebook 05's kept correspondence benchmark (atlasnet_lib.results.correspondences): what the notebook reads is
+"""Notebook 05's kept correspondence benchmark (atlasnet_lib.paper.results.correspondences): what the notebook reads is
 there, summarised exactly as from the full benchmark, and quick mode keeps nothing."""
 
 import numpy as np
@@ -9,13 +9,14 @@ from helpers import MeshCopies
 from atlasnet_lib import correspondences as C
 from atlasnet_lib.config import preset
 from atlasnet_lib.models import build_model
+from atlasnet_lib.paper import correspondence_benchmark as B
 
 # what notebook 05 reads of the kept value (cells 13-25)
 NOTEBOOK_READS = {"pairs", "bodies", "n_vertices", "body_scale", "methods", "radii_cm", "within", "within_by_area",
                   "per_pair_cm", "per_vertex_cm", "floor_cm", "body_fit_cm", "first_pair_areas"}
 SUMMARY_FIELDS = {"mean", "median", "p90", "p95", "pair_best", "pair_median", "pair_worst", "weighted_mean",
                   "within_5cm", "within_10cm", "mean_units"}
-TINY = C.BenchmarkSettings(n_pairs=2, n_atlas_points=400, icp_points=300, refine_steps=2)
+TINY = B.BenchmarkSettings(n_pairs=2, n_atlas_points=400, icp_points=300, refine_steps=2)
 
 
 def _model():
@@ -41,7 +42,7 @@ def _check_readable(value, n_pairs, n_vertices):
 
 def test_the_summary_is_what_the_full_benchmark_gives():
     data, model = MeshCopies(scale_step=0.1), _model()
-    value = C.human_benchmark(data, {"net": model}, TINY, refine="net", progress=False)
+    value = B.human_benchmark(data, {"net": model}, TINY, refine="net", progress=False)
     n_vertices = len(data.V[0])
     _check_readable(value, 2, n_vertices)
     assert list(value["methods"])[:3] == ["net", "net + snap", "net, refined"]
@@ -50,7 +51,7 @@ def test_the_summary_is_what_the_full_benchmark_gives():
     # the same numbers as from the full per-vertex errors, the way the notebook computed them before
     from atlasnet_lib.refine import RefineConfig
 
-    bench = C.correspondence_benchmark(data, value["pairs"], {"net": model, "net, refined": model},
+    bench = B.correspondence_benchmark(data, value["pairs"], {"net": model, "net, refined": model},
                                        n_atlas_points=400, icp_points=300, progress=False,
                                        refinements={"net, refined": RefineConfig(steps=2, what="latent+decoder")})
     area = bench["area_weights"]
@@ -67,28 +68,28 @@ def test_the_summary_is_what_the_full_benchmark_gives():
         assert value["floor_cm"][k] == (d * bench["body_scale"][:, None] * 100).mean()
     np.testing.assert_array_equal(value["first_pair_areas"], area[0])
     with pytest.raises(ValueError, match="no model 'other' to refine"):
-        C.human_benchmark(data, {"net": model}, TINY, refine="other", progress=False)
+        B.human_benchmark(data, {"net": model}, TINY, refine="other", progress=False)
 
 
 @pytest.mark.checkout
 def test_quick_keeps_nothing_and_a_kept_result_reads_back_the_same(tmp_path, monkeypatch):
-    from atlasnet_lib import results
-    from atlasnet_lib.notebook import LAPTOP_DIR
+    from atlasnet_lib.paper import results
+    from atlasnet_lib.paper.notebook import LAPTOP_DIR
 
     missing = [n for n in results.CORRESPONDENCE_CHECKPOINTS.values() if not (LAPTOP_DIR / f"{n}.pt").is_file()]
     if missing:
         pytest.skip(f"checkpoints not trained: {missing}")
     monkeypatch.setenv("ATLASNET_RESULTS", str(tmp_path))
     monkeypatch.delenv("ATLASNET_RECOMPUTE", raising=False)
-    monkeypatch.setattr(C.BenchmarkSettings, "of", classmethod(lambda cls, quick: TINY))
+    monkeypatch.setattr(B.BenchmarkSettings, "of", classmethod(lambda cls, quick: TINY))
 
-    real, calls, known = C.human_benchmark, [], []
+    real, calls, known = B.human_benchmark, [], []
 
     def benchmark(*args, **kwargs):  # the real one, once
         calls.append(1)
         return known[0] if known else real(*args, **kwargs)
 
-    monkeypatch.setattr(C, "human_benchmark", benchmark)
+    monkeypatch.setattr(B, "human_benchmark", benchmark)
     quick = results.correspondences(quick=True, progress=False)
     assert not quick.read_back and quick.path is None and list(tmp_path.iterdir()) == []
     assert "(quick mode), not kept" in quick.note

@@ -1,4 +1,4 @@
-"""Notebook 06's kept test-set study (atlasnet_lib.results.distortion_study): quick mode computes the rows the
+"""Notebook 06's kept test-set study (atlasnet_lib.paper.results.distortion_study): quick mode computes the rows the
 notebook reads and keeps nothing; a kept result reads back exactly (the same printed table); and SLIM's
 per-iteration energy is the E_d that ``distortion`` measures."""
 
@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from atlasnet_lib import parameterization as P
+from atlasnet_lib.paper import distortion_study as D
 
-# what notebook 06 reads of each row (cell 25's boxplots, P.format_distortion_study in cell 24)
+# what notebook 06 reads of each row (cell 25's boxplots, D.format_distortion_study in cell 24)
 NOTEBOOK_READS = {f"{name}_{m}" for name in P.LAYOUT_LABELS for m in ("E_a", "E_s")} | {
     "category", "name", "degenerate", "atlasnet_charts", "xatlas_charts", "xatlas_mirrored", "xatlas_folded",
     "slim_utilization", "xatlas_utilization", "slim_seconds"}
@@ -28,9 +29,9 @@ def _check_rows(rows, names):
 
 @pytest.mark.checkout
 def test_quick_computes_the_rows_the_notebook_reads_and_keeps_nothing(tmp_path, monkeypatch):
-    from atlasnet_lib import results
     from atlasnet_lib.data import ShapeNetDataset
-    from atlasnet_lib.notebook import LAPTOP_DIR
+    from atlasnet_lib.paper import results
+    from atlasnet_lib.paper.notebook import LAPTOP_DIR
 
     if not (LAPTOP_DIR / "ae_25patches.pt").is_file():
         pytest.skip("checkpoint ae_25patches not trained")
@@ -42,7 +43,7 @@ def test_quick_computes_the_rows_the_notebook_reads_and_keeps_nothing(tmp_path, 
     assert not quick.read_back and quick.path is None and list(tmp_path.iterdir()) == []
     assert "(quick mode), not kept" in quick.note
     _check_rows(quick.value, names[:4])
-    assert P.format_distortion_study(quick.value).startswith("4 shapes, 0 degenerate 3D triangles")
+    assert D.format_distortion_study(quick.value).startswith("4 shapes, 0 degenerate 3D triangles")
 
     # kept: with the notebook's settings (the study itself stands in: it is run above), then read back exactly
     calls = []
@@ -51,14 +52,14 @@ def test_quick_computes_the_rows_the_notebook_reads_and_keeps_nothing(tmp_path, 
         calls.append((model.cfg.n_patches, len(dataset), resolution, max_iterations, shapes))
         return quick.value
 
-    monkeypatch.setattr(P, "distortion_study", study)
+    monkeypatch.setattr(D, "distortion_study", study)
     computed = results.distortion_study(quick=False, progress=False)
     assert calls == [(25, len(names), 20, 100, None)]
     assert not computed.read_back and [p.name for p in tmp_path.iterdir()] == ["distortion_study.json"]
     again = results.distortion_study(quick=False, progress=False)
     assert len(calls) == 1 and again.read_back and "ATLASNET_RECOMPUTE=distortion_study" in again.note
     assert again.value == quick.value
-    assert P.format_distortion_study(again.value) == P.format_distortion_study(quick.value)
+    assert D.format_distortion_study(again.value) == D.format_distortion_study(quick.value)
     assert not results.distortion_study(quick=False, progress=False, force=True).read_back and len(calls) == 2
 
 
@@ -104,6 +105,6 @@ def test_the_kept_study_runs_with_the_notebooks_settings(quick):
                         ["SET_RES"], ["MAX_ITER"]):
                     found[node.targets[0].id] = eval(compile(ast.Expression(node.value), "<cell>", "eval"),
                                                      {"QUICK": quick})
-    settings = P.StudySettings.of(quick)
+    settings = D.StudySettings.of(quick)
     assert found == {"SET_RES": settings.resolution, "MAX_ITER": settings.max_iterations}
     assert settings.shapes == (tuple(range(4)) if quick else None)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from atlasnet_lib.models import PatchDecoder
-from atlasnet_lib.theory import activation_patterns, linear_regions, patch_jacobians
+from atlasnet_lib.paper.theory import activation_patterns, linear_regions, patch_jacobians
 
 
 def _decoder(seed=0):

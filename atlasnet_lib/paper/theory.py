@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .models import PatchDecoder
+from ..models import PatchDecoder
 
 __all__ = ["activation_patterns", "linear_regions", "patch_jacobians"]
 

@@ -1,8 +1,8 @@
-"""The expensive results the notebooks show, kept in the clone's ``results/`` (:mod:`atlasnet_lib.kept`).
+"""The expensive results the notebooks show, kept in the clone's ``results/`` (:mod:`atlasnet_lib.paper.kept`).
 
-    python -m atlasnet_lib results [NAME ...] [--recompute]    # compute what is missing or stale (or everything)
+    python -m atlasnet_lib.paper results [NAME ...] [--recompute]    # compute what is missing or stale (or everything)
 
-Each function returns a :class:`~atlasnet_lib.kept.Kept`: the value, read back when the checkpoints, data, budget
+Each function returns a :class:`~atlasnet_lib.paper.kept.Kept`: the value, read back when the checkpoints, data, budget
 and code it depends on are those it was computed from, else computed now (with a progress bar) and kept. Results
 of the committed checkpoints go to ``results/``; of other checkpoints (your own, or retrained ones) to
 ``$ATLASNET_CACHE/results``, so they never replace the committed ones. Quick mode computes with the small budget
@@ -19,7 +19,7 @@ from .notebook.modes import quick_mode
 
 __all__ = ["table1", "faust", "correspondences", "distortion_study", "NAMES", "compute"]
 
-COMMAND = "python -m atlasnet_lib results {}"
+COMMAND = "python -m atlasnet_lib.paper results {}"
 NAMES: dict = {}  # name -> the function computing it, with the committed checkpoints by default
 
 
@@ -31,13 +31,13 @@ def _registered(fn):
 def _code() -> list:
     """The code every kept result runs through -- the networks, their templates, meshing, refinement and the
     measures: a change to any of it (beyond docstrings and comments) recomputes the result."""
-    from . import losses, meshing, metrics, models, poisson, refine, templates, training
+    from .. import losses, meshing, metrics, models, poisson, refine, templates, training
 
     return [losses, meshing, metrics, models, poisson, refine, templates, training.load_model]
 
 
 def _table_code() -> list:
-    """The functions of :mod:`atlasnet_lib.reproduce` that compute Table 1 and the FAUST table (not the ones that
+    """The functions of :mod:`atlasnet_lib.paper.reproduce` that compute Table 1 and the FAUST table (not the ones that
     print them: a table's layout is no reason to measure again)."""
     from . import reproduce as rp
 
@@ -48,8 +48,8 @@ def _table_code() -> list:
 
 def _folder(paths: dict[str, Path]):
     """``results/`` for the committed checkpoints, the cache for any other (see the module docstring)."""
-    from .checkout import LAPTOP_DIR
-    from .data.paths import cache_root
+    from ..checkout import LAPTOP_DIR
+    from ..data.paths import cache_root
 
     committed = all(Path(p).resolve().parent == LAPTOP_DIR.resolve() for p in paths.values())
     return K.results_root() if committed else cache_root() / "results"
@@ -59,7 +59,7 @@ def _paths(checkpoints, names) -> dict[str, Path]:
     from .reproduce import _locate
 
     if checkpoints is None:
-        from .checkout import LAPTOP_DIR
+        from ..checkout import LAPTOP_DIR
 
         checkpoints = LAPTOP_DIR
     paths = {name: Path(_locate(checkpoints, name)) for name in names}
@@ -72,10 +72,10 @@ def _paths(checkpoints, names) -> dict[str, Path]:
 @_registered
 def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
            force: bool | None = None) -> K.Kept:
-    """Table 1 (:func:`atlasnet_lib.reproduce.table1`, with the refined rows) of ``checkpoints`` (a folder or a
+    """Table 1 (:func:`atlasnet_lib.paper.reproduce.table1`, with the refined rows) of ``checkpoints`` (a folder or a
     name -> path function; default: the committed ones) on the CC0 test split."""
+    from ..data import ShapeNetDataset, preprocess_objects
     from . import reproduce as rp
-    from .data import ShapeNetDataset, preprocess_objects
 
     quick = quick_mode() if quick is None else quick
     budget = rp.Budget.of(quick)
@@ -91,9 +91,9 @@ def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, d
 @_registered
 def faust(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
            force: bool | None = None) -> K.Kept:
-    """The supplementary FAUST table (:func:`atlasnet_lib.reproduce.faust_table`) on the 50 anny test bodies."""
+    """The supplementary FAUST table (:func:`atlasnet_lib.paper.reproduce.faust_table`) on the 50 anny test bodies."""
+    from ..data import HumansDataset
     from . import reproduce as rp
-    from .data import HumansDataset
 
     quick = quick_mode() if quick is None else quick
     budget = rp.Budget.of(quick)
@@ -115,26 +115,29 @@ CORRESPONDENCE_CHECKPOINTS = {"25 patches": "humans_25patches", "1 sphere": "hum
 @_registered
 def correspondences(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
                     force: bool | None = None) -> K.Kept:
-    """Notebook 05's correspondence benchmark (:func:`atlasnet_lib.correspondences.human_benchmark`, summarised by
-    :func:`~atlasnet_lib.correspondences.benchmark_summary`): the three body networks and the reference human
-    refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6 pairs, smaller settings)."""
-    from . import api, losses, meshing, metrics, models, refine, templates, training
-    from . import correspondences as corr
-    from .data import HumansDataset
+    """Notebook 05's correspondence benchmark (:func:`atlasnet_lib.paper.correspondence_benchmark.human_benchmark`,
+    summarised by :func:`~atlasnet_lib.paper.correspondence_benchmark.benchmark_summary`): the three body networks
+    and the reference human refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6
+    pairs, smaller settings)."""
+    from .. import api, losses, meshing, metrics, models, refine, templates, training
+    from .. import correspondences as corr
+    from ..data import HumansDataset
+    from . import correspondence_benchmark as bench
 
     quick = quick_mode() if quick is None else quick
-    settings = corr.BenchmarkSettings.of(quick)
+    settings = bench.BenchmarkSettings.of(quick)
     paths = _paths(checkpoints, [*CORRESPONDENCE_CHECKPOINTS.values()])
     bodies = HumansDataset(split="test")
 
     def compute():
         networks = {label: api.load(paths[name], device) for label, name in CORRESPONDENCE_CHECKPOINTS.items()}
-        return corr.human_benchmark(bodies, networks, settings, refine="1 ref. human", progress=progress)
+        return bench.human_benchmark(bodies, networks, settings, refine="1 ref. human", progress=progress)
 
     return K.keep("correspondences", compute,
                   depends={"checkpoints": paths, "data": bodies, "settings": settings,
                            # what the benchmark runs (not _code(): reproduce and poisson play no part in it)
-                           "code": [corr, losses, meshing, metrics, models, refine, templates, training.load_model]},
+                           "code": [bench, corr, losses, meshing, metrics, models, refine, templates,
+                                    training.load_model]},
                   command=COMMAND.format("correspondences"), folder=_folder(paths), quick=quick, force=force)
 
 
@@ -143,29 +146,30 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
 @_registered
 def distortion_study(checkpoints=None, quick: bool | None = None, progress: bool = True,
                      force: bool | None = None) -> K.Kept:
-    """Notebook 06's section 5 (:func:`atlasnet_lib.parameterization.distortion_study`): the atlas of
+    """Notebook 06's section 5 (:func:`atlasnet_lib.paper.distortion_study.distortion_study`): the atlas of
     ``ae_25patches`` (from ``checkpoints``, a folder or a name -> path function; default: the committed one) on every
     CC0 test shape, measured as decoded, after SLIM and beside xatlas, with the settings of
-    :meth:`~atlasnet_lib.parameterization.StudySettings.of`; the value is the list of rows, one per shape."""
+    :meth:`~atlasnet_lib.paper.distortion_study.StudySettings.of`; the value is the list of rows, one per shape."""
     from tqdm.auto import tqdm
 
-    from . import parameterization as P
-    from .api import load
-    from .data import ShapeNetDataset
+    from .. import parameterization as P
+    from ..api import load
+    from ..data import ShapeNetDataset
+    from . import distortion_study as D
 
     quick = quick_mode() if quick is None else quick
-    settings = P.StudySettings.of(quick)
+    settings = D.StudySettings.of(quick)
     paths = _paths(checkpoints, ["ae_25patches"])
     test = ShapeNetDataset(split="test")
 
     def study():
-        return P.distortion_study(load(paths["ae_25patches"]), test, settings.resolution, settings.max_iterations,
+        return D.distortion_study(load(paths["ae_25patches"]), test, settings.resolution, settings.max_iterations,
                                   shapes=settings.shapes,
                                   progress=lambda shapes: tqdm(shapes, desc="distortion study", disable=not progress,
                                                                leave=False))
 
     return K.keep("distortion_study", study,
-                  depends={"checkpoints": paths, "data": test, "settings": settings, "code": [*_code(), P]},
+                  depends={"checkpoints": paths, "data": test, "settings": settings, "code": [*_code(), P, D]},
                   command=COMMAND.format("distortion_study"), folder=_folder(paths), quick=quick, force=force)
 
 

@@ -1,7 +1,7 @@
 """Execute the notebook sequence (the project's main job) and collect the executed notebooks and their figures.
 
-    python -m atlasnet_lib notebooks [--out out/notebooks] [--only 01,03] [--quick]
-    python -m atlasnet_lib.notebook.sequence NB.ipynb ...   # drop the tqdm progress bars of saved notebooks
+    python -m atlasnet_lib.paper notebooks [--out out/notebooks] [--only 01,03] [--quick]
+    python -m atlasnet_lib.paper.notebook.sequence NB.ipynb ...   # drop the tqdm progress bars of saved notebooks
 
 Each notebook runs in a fresh kernel with ``notebooks/`` as its working directory, exactly as a reader's JupyterLab
 would run it (default mode: checkpoints loaded, nothing retrained, unless ``ATLASNET_RETRAIN=1``). The executed copy
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import torch
 
-from ..checkout import NOTEBOOK_DIR
-from ..data.paths import atomic_write
-from ..precision import native_bf16, resolve
+from ...checkout import NOTEBOOK_DIR
+from ...data.paths import atomic_write
+from ...precision import native_bf16, resolve
 
 __all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "cell_seconds", "SequenceError",
            "machine", "machine_class", "gemm_gflops"]
@@ -252,7 +252,7 @@ def _write_summary(out: Path, summary: dict) -> None:
     atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))
 
 
-if __name__ == "__main__":  # python -m atlasnet_lib.notebook.sequence NB.ipynb ...: strip progress bars in place
+if __name__ == "__main__":  # python -m atlasnet_lib.paper.notebook.sequence NB.ipynb ...: strip progress bars in place
     import nbformat
 
     for arg in sys.argv[1:]:

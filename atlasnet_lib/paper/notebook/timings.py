@@ -1,6 +1,6 @@
 """How long the main job and each notebook cell took, read from the main job's ``summary.json``.
 
-    python -m atlasnet_lib.notebook.timings [--summary out/notebooks/summary.json] [--top 3] [--readme]
+    python -m atlasnet_lib.paper.notebook.timings [--summary out/notebooks/summary.json] [--top 3] [--readme]
 
 prints each notebook's minutes and its slowest cells; ``--readme`` also records the run under its machine class in
 ``docs/timings.json`` and rewrites the timings table between the ``<!-- timings ... -->`` and ``<!-- /timings -->``
@@ -15,8 +15,8 @@ import json
 import re
 from pathlib import Path
 
-from ..checkout import NOTEBOOK_DIR, OUT_DIR, REPO
-from ..data.paths import atomic_write
+from ...checkout import NOTEBOOK_DIR, OUT_DIR, REPO
+from ...data.paths import atomic_write
 
 __all__ = ["read_summary", "slowest_cells", "format_slowest", "record", "timings_table", "update_readme",
            "TIMINGS_FILE"]
@@ -123,7 +123,7 @@ def update_readme(summary: dict, paths=(REPO / "README.md", NOTEBOOK_DIR / "READ
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.notebook.timings", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.paper.notebook.timings", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--summary", default=str(OUT_DIR / "notebooks" / "summary.json"))
     parser.add_argument("--top", type=int, default=3)

@@ -1,7 +1,7 @@
 """Rebuild the laptop-scale analogues of Table 1 (auto-encoding) and the supplementary FAUST table from the
 project's checkpoints, print them beside the paper's numbers, and check the paper's claims.
 
-    python -m atlasnet_lib reproduce [--quick] [--checkpoints DIR]   # default DIR: a clone's checkpoints/laptop
+    python -m atlasnet_lib.paper reproduce [--quick] [--checkpoints DIR]   # default DIR: a clone's checkpoints/laptop
 
 Conventions (paper section 5): Chamfer is squared, mean both ways, on 2500 points, reported x10^3 (x10^4 for
 FAUST); Metro is the symmetric mean Euclidean surface distance (also the symmetric max, what the official code
@@ -25,51 +25,27 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .losses import chamfer_distance, fscore
-from .training import load_model
+from ..losses import chamfer_distance, fscore
+from ..training import load_model
+from .figures import PAPER_FAUST, PAPER_PARAMETERIZATION, PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3
 
 __all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
            "PAPER_FAUST", "PAPER_PARAMETERIZATION", "table1", "table2", "table3", "faust_table", "claims",
            "format_claims", "format_table1", "format_faust", "format_table2", "format_table3", "reproduce"]
 
 # Where checkpoints come from: a folder holding <name>.pt, or a function name -> path
-# (e.g. atlasnet_lib.notebook.laptop_checkpoint: the project's, retrained under ATLASNET_RETRAIN=1).
+# (e.g. atlasnet_lib.paper.notebook.laptop_checkpoint: the project's, retrained under ATLASNET_RETRAIN=1).
 Checkpoints = str | Path | Callable[[str], Path]
 
-# Table 1 of the paper: CD x1e3, Metro x10 (None where the paper prints "-").
-PAPER_TABLE1 = {
-    "Oracle 2500 pts": (0.85, 1.56), "Oracle 125K pts": (None, 1.26),
-    "Points baseline": (1.91, None), "Points baseline + normals": (2.15, 1.82),
-    "Ours - 1 patch": (1.84, 1.53), "Ours - 1 sphere": (1.72, 1.52), "Ours - 5 patches": (1.57, 1.48),
-    "Ours - 25 patches": (1.56, 1.47), "Ours - 125 patches": (1.51, 1.41),
-}
+# The networks of each row or column (their paper figures: atlasnet_lib.paper.figures)
 TABLE1_CHECKPOINTS = {
     "Points baseline": "ae_points", "Points baseline + normals": "ae_points_normals",
     "Ours - 1 patch": "ae_1patch", "Ours - 1 sphere": "ae_sphere", "Ours - 5 patches": "ae_5patches",
     "Ours - 25 patches": "ae_25patches",
 }
-# Table 2 (leave-one-category-out, CD x1e3): {category: {"LOO"|"All": (points baseline, 1 patch, 125 patches)}}.
-PAPER_TABLE2 = {
-    "chair": {"LOO": (3.66, 3.43, 2.69), "All": (1.88, 1.97, 1.55)},
-    "car": {"LOO": (3.38, 2.96, 2.49), "All": (1.59, 2.28, 1.56)},
-    "vessel": {"LOO": (2.90, 2.61, 1.81), "All": (1.69, 1.69, 1.23)},  # "watercraft"
-    "airplane": {"LOO": (6.47, 6.15, 3.58), "All": (1.11, 1.04, 0.86)},  # "plane"
-}
 TABLE2_COLUMNS = {"Points baseline": "ae_points", "Ours - 1 patch": "ae_1patch", "Ours - 25 patches": "ae_25patches"}
-# Table 3 (single view, CD x1e3 on 1024 points after ICP): Points baseline and Ours, per category. The paper's
-# cellphone column has no CC0 counterpart here.
-PAPER_TABLE3 = {
-    "airplane": (2.91, 2.54), "bench": (4.39, 3.91), "cabinet": (6.01, 5.39), "car": (4.45, 4.18),
-    "chair": (7.24, 6.77), "display": (5.95, 6.71), "lamp": (7.42, 7.24), "loudspeaker": (10.4, 8.18),
-    "rifle": (1.83, 1.63), "sofa": (6.65, 6.76), "table": (4.83, 4.35), "vessel": (4.65, 4.91),
-}
-# Supplementary FAUST table: CD x1e4, Metro x10.
-PAPER_FAUST = {"25 patches": (15.47, 11.62), "1 Sphere": (15.78, 15.22), "1 Ref. Human": (16.39, 13.46)}
 FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_sphere",
                      "1 Ref. Human": "humans_ref_human"}
-# Section 5.3, "Mesh parameterization": average per-triangle distortion (E_a, E_s; 1 = undistorted) of the inferred
-# atlas, and after optimising it (AQP, Kovalsky et al. 2016).
-PAPER_PARAMETERIZATION = {"inferred atlas": (1.9004, 6.1613), "optimised": (1.0016, 1.025)}
 
 
 # Test-time refinement rows of Table 1 (3D-CODED's regression step on the 25-patch network, atlasnet_lib.refine).
@@ -100,7 +76,7 @@ class Budget:
 
 
 def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
-    from .metrics import metro_distance
+    from ..metrics import metro_distance
 
     res = metro_distance(V, F, gt[0], gt[1], n_samples=budget.metro_samples, seed=seed)
     return res.mean, res.max
@@ -125,11 +101,11 @@ def _surface_metro(job: tuple) -> tuple[float, float]:
     normals, ...), PSR of ground-truth oriented points. A top-level function, so worker processes can run it."""
     kind, a, b, gt, budget, seed = job
     if kind == "psr":
-        from .poisson import psr_mesh_from_points
+        from ..poisson import psr_mesh_from_points
 
         a, b = psr_mesh_from_points(a, b, augment=True, seed=seed, depth=budget.psr_depth)
     elif kind == "oracle":
-        from .metrics import oracle_psr
+        from ..metrics import oracle_psr
 
         a, b = oracle_psr(a, b, n_points=None, seed=seed, depth=budget.psr_depth)
     return _metro(a, b, gt, budget, seed)
@@ -190,7 +166,7 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
     The feed-forward network measured the same way is the ``HELD_OUT_ROW``. Metro is to the true mesh, as above;
     ``seconds``: the refinement's wall time per shape, all shapes refined together (:func:`~atlasnet_lib.refine.
     refine_many`). The network (and the refinement) runs on ``device``."""
-    from .refine import RefineConfig, refine_many
+    from ..refine import RefineConfig, refine_many
 
     model, cfg = load_model(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
@@ -225,7 +201,7 @@ def _oracle_code() -> tuple[bytes, list[str]]:
     import importlib.metadata
     import inspect
 
-    from . import metrics, poisson
+    from .. import metrics, poisson
 
     source = "".join(inspect.getsource(fn) for fn in (_surface_metro, _metro, metrics.oracle_psr,
                                                       metrics.metro_distance, poisson.poisson_reconstruct))
@@ -257,7 +233,7 @@ def oracle_metro(jobs: list[tuple], pmap=map, cache: str | os.PathLike | None = 
     :func:`_oracle_key` (one small JSON per job, written atomically) and measured only when its key is new."""
     import json
 
-    from .data.paths import atomic_write
+    from ..data.paths import atomic_write
 
     if cache is None:
         return list(pmap(_surface_metro, jobs)), 0
@@ -311,8 +287,8 @@ def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
     """Table 1's rows on the CC0 test split, the networks on ``device``; ``refined``: with the test-time refinement
     rows (:func:`refined_rows`). ``oracle_cache``: the folder of the oracle rows' per-shape Metro values
     (:func:`oracle_metro`; "default": ``$ATLASNET_CACHE/oracles``, None: always recomputed)."""
-    from .data import ShapeNetDataset, preprocess_objects
-    from .data.paths import cache_root
+    from ..data import ShapeNetDataset, preprocess_objects
+    from ..data.paths import cache_root
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
@@ -332,7 +308,7 @@ def faust_table(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
                 dataset=None, device: str | torch.device = "cpu") -> dict:
     """The supplementary FAUST table on ``dataset`` (default: the 50 anny test bodies; or e.g.
     ``FaustDataset(root, split="test")`` for the real FAUST registrations)."""
-    from .data import HumansDataset
+    from ..data import HumansDataset
 
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
     with surface_workers(budget) as pmap:
@@ -345,7 +321,7 @@ def table2(category: str, checkpoints: Checkpoints, progress: bool = True,
     """Leave-one-category-out (Table 2): CD of the models trained on every category ("All") and on every category
     but ``category`` ("LOO"), on ``category``'s test shapes -- the same shapes for both, so the rows compare.
     The LOO checkpoints are ``<name>_no_<category>`` (scripts/train_checkpoints.py). Chamfer only, so no budget."""
-    from .data import ShapeNetDataset, preprocess_objects
+    from ..data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", categories=[category], n_points=2500)
@@ -368,8 +344,8 @@ def table3(checkpoints: Checkpoints, n_points: int = 1024, n_shapes: int | None 
     prediction to the ground truth by ICP over similarity transforms (the paper's protocol), for the single-view
     Points baseline and AtlasNet (25 patches, frozen auto-encoder decoder). Each test shape is seen through its
     first render. Returns {column: {category: mean CD}} with a category-wise "mean"."""
-    from .data import ShapeNetDataset, preprocess_objects
-    from .metrics import icp_similarity, subsample
+    from ..data import ShapeNetDataset, preprocess_objects
+    from ..metrics import icp_similarity, subsample
 
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
@@ -507,7 +483,7 @@ def reproduce(checkpoints: Checkpoints, quick: bool = False, progress: bool = Tr
               device: str | torch.device = "cpu") -> dict:
     """Table 1 and the FAUST table from ``checkpoints`` (a folder of ``<name>.pt`` or a function name -> path),
     printed beside the paper's numbers with the claims checked; returns the tables and the claims. Both tables are
-    kept results (:mod:`atlasnet_lib.results`): read back when nothing they depend on changed."""
+    kept results (:mod:`atlasnet_lib.paper.results`): read back when nothing they depend on changed."""
     from . import results
 
     # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before

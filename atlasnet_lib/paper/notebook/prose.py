@@ -305,7 +305,7 @@ def _paper_numbers(package: Path) -> set[str]:
 
 def _preset_numbers() -> set[str]:
     """The numeric settings of every preset (atlasnet_lib.config.PRESETS): each field's value, tuples element-wise."""
-    from ..config import PRESETS
+    from ...config import PRESETS
 
     found: set[str] = set()
     for config in PRESETS.values():

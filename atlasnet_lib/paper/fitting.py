@@ -14,10 +14,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from . import checks
-from .losses import chamfer_distance
-from .models import PatchDecoder
-from .templates import template_samples
+from .. import checks
+from ..losses import chamfer_distance
+from ..models import PatchDecoder
+from ..templates import template_samples
 
 __all__ = ["FitConfig", "FittedAtlas", "fit_surface", "target_points"]
 
@@ -90,7 +90,7 @@ def fit_surface(target: torch.Tensor | np.ndarray, config: FitConfig = FitConfig
 def target_points(mesh_path, n_points: int, seed: int) -> np.ndarray:
     """A fitting target: ``n_points`` points sampled uniformly on the surface of the mesh file ``mesh_path``,
     normalised to the unit ball (the official UnitBall), float32 [n_points, 3]."""
-    from .data import load_mesh, normalization_params, sample_surface
+    from ..data import load_mesh, normalization_params, sample_surface
 
     mesh = load_mesh(mesh_path)  # one InputError naming the file and the problem
     points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))

@@ -1,6 +1,6 @@
 """The main job's demo: fit AtlasNet patches directly to one real shape, write the mesh and a picture.
 
-    python -m atlasnet_lib demo --out out/demo
+    python -m atlasnet_lib.paper demo --out out/demo
 
 Paper section 3 in one run: K ReLU MLPs from the unit square, trained only by Chamfer distance to points of the
 target, cover its surface; the regular grid of each square then carries over to a mesh at any resolution.
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.paths import atomic_write
+from ...data.paths import atomic_write
+from ...losses import chamfer_distance
+from ...meshing import grid_mesh, patch_colors, save_mesh
 from ..fitting import FitConfig, fit_surface, target_points
-from ..losses import chamfer_distance
-from ..meshing import grid_mesh, patch_colors, save_mesh
 
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
 
@@ -33,7 +33,7 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..viz import draw_mesh, draw_points, frame
+    from ...viz import draw_mesh, draw_points, frame
 
     fig = plt.figure(figsize=(15, 5), dpi=110)
     ax = fig.add_subplot(1, 3, 1, projection="3d")
@@ -60,7 +60,7 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
 def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig | None = None,
              mesh_points: int = 22_500, n_target: int = 10_000, progress: bool = True) -> dict:
     """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
-    from ..data.paths import data_root
+    from ...data.paths import data_root
 
     config = FitConfig() if config is None else config
     out = Path(out)

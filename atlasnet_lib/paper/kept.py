@@ -6,7 +6,7 @@ a digest of everything the result depends on -- is the one recorded there, and o
 it (atomically, with the command that recomputes it and the CPU time it took)::
 
     kept = keep("table1", lambda: table1(budget, root), depends={"checkpoints": paths, "data": test_set,
-                "budget": budget, "code": [reproduce, metrics]}, command="python -m atlasnet_lib results table1")
+                "budget": budget, "code": [reproduce, metrics]}, command="python -m atlasnet_lib.paper results table1")
     kept.value, kept.note
 
 What a key covers (:func:`digest`): a file's bytes (a checkpoint), a dataset's sources (the mesh files it
@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from .data.paths import atomic_write
-from .precision import PRECISION_ENV, describe_precision, resolve
+from ..data.paths import atomic_write
+from ..precision import PRECISION_ENV, describe_precision, resolve
 
 __all__ = ["Kept", "keep", "digest", "code_digest", "results_root", "recompute_requested", "LIBRARIES"]
 
@@ -71,8 +71,8 @@ class Kept:
 
 def results_root() -> Path:
     """``$ATLASNET_RESULTS``, else the clone's ``results/`` folder, else ``$ATLASNET_CACHE/results``."""
-    from .checkout import REPO, in_checkout
-    from .data.paths import cache_root
+    from ..checkout import REPO, in_checkout
+    from ..data.paths import cache_root
 
     if os.environ.get("ATLASNET_RESULTS"):
         return Path(os.environ["ATLASNET_RESULTS"])
@@ -298,7 +298,7 @@ def dataset_sources(dataset) -> dict:
     """What a dataset's items are made from, stable across machines: each record's source file (its mesh, or its
     cloud when it has no mesh), the pose the CC0 manifest gives it, the split and sampling settings, the data code;
     for the anny bodies, the body model's version and the set's settings."""
-    from . import data
+    from .. import data
 
     sources: dict[str, Any] = {"class": type(dataset).__name__, "split": dataset.split,
                                "n_points": dataset.n_points, "normalization": dataset.normalization,

@@ -17,8 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..checkout import LAPTOP_DIR, repo_root
-from ..checkpoints import CheckpointError
+from ...checkout import LAPTOP_DIR, repo_root
+from ...checkpoints import CheckpointError
 from .modes import retrain_mode
 
 __all__ = ["laptop_record", "laptop_checkpoint", "retrain_checkpoint", "checkpoint_root"]
@@ -70,7 +70,7 @@ def retrain_checkpoint(name: str, data: str | None = None, out: str | os.PathLik
 def laptop_checkpoint(name: str, retrain: bool | None = None) -> Path:
     """Path of laptop checkpoint ``name`` (``checkpoints/laptop/<name>.pt``), or -- with ``retrain=True``
     (default: ``ATLASNET_RETRAIN=1``) -- of a fresh run of its recorded command (:func:`retrain_checkpoint`).
-    Usable as ``checkpoints=`` of the tables in :mod:`atlasnet_lib.reproduce`."""
+    Usable as ``checkpoints=`` of the tables in :mod:`atlasnet_lib.paper.reproduce`."""
     laptop_record(name)  # an unknown name fails here, listing the known ones
     if retrain_mode() if retrain is None else retrain:
         return retrain_checkpoint(name)
