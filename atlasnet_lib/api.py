@@ -12,7 +12,7 @@ units**: the input is rotated into the network's frame (+Y up; its front towards
 normalised to the unit ball, encoded, optionally refined, decoded, and put back. Figures in a ``report`` are
 measured in the network's normalised frame (Chamfer x1e3, the paper's convention), so they compare across inputs.
 
-- :func:`pretrained` / :func:`load`: a network as one object (``model.cfg``, ``model.trained_on``, ``model.kind``).
+- :func:`pretrained` / :func:`load`: a network as one object (``model.cfg``, ``model.record``, ``model.kind``).
 - :func:`evaluate`: its Chamfer and F-score on a split of the data it was trained on (or other data).
 - :func:`reconstruct`: one shape -> :class:`Reconstruction` (``vertices``, ``faces``, ``patch_ids``, ``uv``,
   ``report``; ``save``, ``show``).
@@ -26,7 +26,6 @@ lacks (faces for the Points baseline, patches for a Poisson mesh) is ``None`` an
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -79,8 +78,9 @@ def available(root: str | os.PathLike | None = None) -> list[str]:
 def pretrained(name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu",
                precision: str | None = None) -> ShapeNetwork:
     """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
-    object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`), ``model.trained_on`` (data, categories,
-    frame), ``model.record`` (how it was made: command, steps, CPU minutes, train/test Chamfer), ``model.name``.
+    object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`) and ``model.record``
+    (:class:`~atlasnet_lib.record.NetworkRecord`: its name and file, the data, categories and frame it was trained
+    on, its precision, and ``training``: how it was made -- command, steps, CPU minutes, train/test Chamfer).
     ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`). ``precision``: what
     it trains and refines at (``model.precision``; see :func:`load`)."""
     folder = checkpoint_folder(root)
@@ -88,26 +88,23 @@ def pretrained(name: str, root: str | os.PathLike | None = None, device: str | t
     if not path.is_file():
         names = sorted(p.stem for p in folder.glob("*.pt"))
         raise FileNotFoundError(f"no network {name!r} in {folder}; available: {', '.join(names) or 'none'}")
-    model = load(path, device, precision)
-    record = folder / f"{name}.json"
-    model.record = json.loads(record.read_text()) if record.is_file() else {}
-    model.name = name
-    return model
+    return load(path, device, precision)
 
 
 def describe(*models: ShapeNetwork) -> str:
     """A small table of where networks come from: name, kind, optimiser steps, CPU-minutes of training, the
-    precision it was trained with (``model.trained_precision``; where it runs is ``model.precision``), and the
-    train / test Chamfer x1e3 their records hold (``model.record``, the JSON beside a shipped checkpoint)."""
+    precision it was trained with (``model.record.precision``; where it runs is ``model.precision``), and the
+    train / test Chamfer x1e3 their training records hold (``model.record.training``, the JSON beside a shipped
+    checkpoint)."""
     rows = [("network", "kind", "steps", "CPU-min", "trained in", "train CD x1e3", "test CD x1e3")]
     for m in models:
-        r = getattr(m, "record", {}) or {}
+        r = m.record.training
 
         def figure(key, scale=1e3, fmt=".2f"):
             return "-" if r.get(key) is None else format(r[key] * scale, fmt)
 
-        rows.append((getattr(m, "name", "?"), m.kind, str(r.get("steps", "-")), figure("cpu_minutes_total", 1, ".1f"),
-                     m.trained_precision or "-", figure("final_train_chamfer"), figure("final_test_chamfer")))
+        rows.append((m.record.name or "?", m.kind, str(r.get("steps", "-")), figure("cpu_minutes_total", 1, ".1f"),
+                     m.record.precision or "-", figure("final_train_chamfer"), figure("final_test_chamfer")))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
                      for row in rows)
@@ -121,8 +118,10 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
     ``precision``: what the network trains, refines and searches orientations at -- ``"auto"`` (bf16 only where the
     device computes it natively), ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else ``"auto"``
     (:mod:`atlasnet_lib.precision`). Kept as ``model.precision`` (``model.run_precision`` is what it gives on the
-    device); what the checkpoint was trained with is ``model.trained_precision``."""
-    from .checkpoints import load_checkpoint
+    device); what the checkpoint was trained with is ``model.record.precision``.
+
+    ``model.record`` (:class:`~atlasnet_lib.record.NetworkRecord`) says what the network is and where it came from,
+    filled the same way for every kind of file."""
     from .training import load_model
 
     path = Path(path)
@@ -136,37 +135,9 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
             hint = f" (the run's checkpoint is {path / 'checkpoint.pt'})" if (path / "checkpoint.pt").is_file() else ""
             raise CheckpointError(f"{path} is a folder, not a checkpoint file{hint}")
         model, _ = load_model(path, device)
-        spec, categories = recorded_data(load_checkpoint(path))
-        frame = "humans" if (spec or "").split(":")[0] in ("humans", "faust") or model.cfg.template_mesh == "human" \
-            else "objects"
-        model.trained_on = {"data": spec, "categories": categories, "frame": frame}
-    model.checkpoint = path
     asked = requested(precision)  # a bad precision (or $ATLASNET_PRECISION) is refused here, not at first use
     model.precision = None if precision is None else asked
-    model.name = getattr(model, "name", path.stem)
-    model.record = getattr(model, "record", {})
     return model.eval()
-
-
-def recorded_data(state: dict) -> tuple[str | None, list[str] | None]:
-    """(data spec, categories) a checkpoint was trained on, as far as its ``metadata`` says: ``data_spec`` and
-    ``categories`` (run folders of ``train``; the project's checkpoints record the spec), else the ``--data`` and
-    ``--categories`` of its recorded training ``command``. (None, None) when nothing is recorded."""
-    import argparse
-    import shlex
-
-    meta = state.get("metadata") or {}
-    spec, categories = meta.get("data_spec"), meta.get("categories")
-    command = meta.get("command")
-    if isinstance(command, str) and (spec is None or categories is None):
-        options = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-        options.add_argument("--data")
-        options.add_argument("--categories")
-        ran, _ = options.parse_known_args(shlex.split(command))
-        spec = spec or ran.data
-        if categories is None and ran.categories:
-            categories = ran.categories.split(",")
-    return (str(spec) if spec else None), (list(categories) if categories else None)
 
 
 def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", categories: list[str] | None = None,
@@ -179,19 +150,15 @@ def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", 
     from .training import evaluate as evaluate_split
 
     model = check_network(model, "evaluate")
-    trained = getattr(model, "trained_on", {}) or {}
-    spec = data or trained.get("data") or "objects"
-    if categories is None and spec == trained.get("data"):
-        categories = trained.get("categories")
+    trained = model.record
+    spec = data or trained.data or "objects"
+    if categories is None and spec == trained.data:
+        categories = trained.categories
     dataset = open_dataset(spec, split, model.cfg, categories)
     metrics = evaluate_split(model, dataset, model.cfg, device or model.device)
     return {"data": spec, "categories": categories, "split": split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
             "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"],
             "precision": "fp32"}  # measurements decode in float32 whatever precision the network trains or refines at
-
-
-def _frame_of(model) -> str:
-    return getattr(model, "trained_on", {}).get("frame", "objects")
 
 
 # --- one shape -----------------------------------------------------------------------------------------------------
@@ -370,11 +337,11 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
         raise InputError("up='auto' finds the front too: give front only with an explicit up")
     if device is not None:
         model = model.to(device)
-    frame = _frame_of(model)
+    frame = model.record.frame
     auto = up == "auto"
     inp = read_input(source, "image" if model.reads_images else "points", model.cfg.n_input_points,
                      model.cfg.image_size, seed, up=None if auto else up, front=front, trained_on=frame)
-    report: dict = {"input": _source_name(source), "network": getattr(model, "name", ""), "kind": model.kind,
+    report: dict = {"input": _source_name(source), "network": model.record.name, "kind": model.kind,
                     "notices": list(inp.notices),
                     # refinement and the orientation search run at the network's precision; all else is float32
                     "precision": model.run_precision if refine or auto else "fp32"}
@@ -400,7 +367,7 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
         report["missing"] = missing
     report["seconds"] = round(time.perf_counter() - started, 2)
     protected = tuple(Path(p) for p in (source if isinstance(source, (str, os.PathLike)) else None,
-                                        getattr(model, "checkpoint", None)) if p is not None)
+                                        model.record.checkpoint) if p is not None)
     result = Reconstruction(inp.to_file_frame(vertices).astype(np.float32), faces, patch_ids, uv, report,
                             None if mesh is None else mesh.template, protected, inp.rotation)
     return result, inp, net, latent, mesh

@@ -6,6 +6,7 @@ arbitrary classes -- so ``torch.load(..., weights_only=True)`` reads it and a ho
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import zipfile
@@ -14,8 +15,10 @@ from pathlib import Path
 import torch
 
 from .config import AtlasNetConfig
+from .record import NetworkRecord, frame_of
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights"]
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights",
+           "network_record"]
 
 FORMAT_VERSION = 1
 # torch.save(..., _use_new_zipfile_serialization=False) starts with pickle protocol 2 and torch's MAGIC_NUMBER
@@ -112,6 +115,36 @@ def _read_precision(state: dict) -> None:
             state["config"] = {**config, "precision": "auto"}
 
 
+def network_record(state: dict, path: str | os.PathLike) -> NetworkRecord:
+    """The :class:`~atlasnet_lib.record.NetworkRecord` of the checkpoint ``state`` read from ``path``: its
+    ``record`` entry (checkpoints written since the record existed), else one made from what older ones hold --
+    ``metadata`` (``data_spec``, ``categories``), the precision (:func:`load_checkpoint`) -- and, for a shipped
+    network, the JSON record beside it (``<name>.json``: how it was made, its categories). The file is not
+    changed."""
+    path = Path(path)
+    stored = state.get("record")
+    if isinstance(stored, dict):
+        record = NetworkRecord.from_dict(stored)
+    else:
+        meta = state.get("metadata") or {}
+        config = state["config"]
+        record = NetworkRecord(data=meta.get("data_spec"), categories=meta.get("categories"),
+                               frame=frame_of(meta.get("data_spec"), config.get("template_mesh", "")),
+                               precision=state.get("precision"))
+    beside = path.with_suffix(".json")
+    if not record.training and beside.is_file():
+        try:
+            shipped = json.loads(beside.read_text())
+        except (OSError, ValueError) as exc:
+            raise CheckpointError(f"{beside}: the record beside {path.name} is not readable JSON ({exc})") from None
+        record.training = shipped
+        record.categories = record.categories or shipped.get("categories")
+        record.name = record.name or shipped.get("name", "")
+    record.name = record.name or path.stem
+    record.checkpoint = str(path)
+    return record
+
+
 def _first_line(exc: Exception) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
@@ -169,6 +202,6 @@ def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -
     """A release copy of a training checkpoint: weights, config and history, without the optimizer state
     (which would triple the size) -- enough for evaluation and inference, not for resuming."""
     state = load_checkpoint(src)
-    keep = {k: state[k] for k in ("model", "config", "history", "epoch") if k in state}
+    keep = {k: state[k] for k in ("model", "config", "history", "epoch", "record", "precision") if k in state}
     return save_checkpoint(dst, {**keep, "metadata": metadata})
 

@@ -1,6 +1,7 @@
 """``python -m atlasnet_lib train | evaluate | reconstruct | correspond``: the library's commands, presets plus
-``--set field=value`` overrides (the paper's reproduction has its own: ``python -m atlasnet_lib.paper``). A thin layer over the library: ``reconstruct`` and ``correspond`` are
-``atlasnet_lib.reconstruct`` / ``.correspond`` / ``.texture`` with their options, and print the API's reports.
+``--set field=value`` overrides (the paper's reproduction has its own: ``python -m atlasnet_lib.paper``). A thin
+layer over the library: ``reconstruct`` and ``correspond`` are ``atlasnet_lib.reconstruct`` / ``.correspond`` /
+``.texture`` with their options, and print the API's reports.
 
 Data sources (``--data``): ``objects`` (the CC0 set, cached in the AtlasNet layout), ``humans`` (anny bodies),
 ``shapenet:DIR`` (AtlasNet's data folder with ShapeNetV1PointCloud / ShapeNetV1Renderings), ``faust:DIR``
@@ -142,7 +143,7 @@ def cmd_evaluate(args) -> dict:
     from . import api
 
     model = api.load(args.checkpoint, args.device)
-    spec = (getattr(model, "trained_on", None) or {}).get("data")
+    spec = model.record.data
     if args.data and spec and args.data != spec:
         print(f"note: {args.checkpoint} was trained on --data {spec}; evaluating on --data {args.data} as asked",
               file=sys.stderr)

@@ -22,6 +22,7 @@ from . import precision
 from .checks import InputError
 from .config import AtlasNetConfig
 from .meshing import decode_grid
+from .record import NetworkRecord
 from .templates import template_grid, template_samples
 
 __all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "ShapeNetwork", "AtlasNet", "AtlasMesh",
@@ -273,9 +274,19 @@ class ShapeNetwork(nn.Module):
     # The precision asked for where the network trains and refines (and searches orientations): "auto", "fp32",
     # "bf16", or None for $ATLASNET_PRECISION, else "auto"; ``run_precision`` is what that gives on its device.
     precision: str | None = None
-    # What its checkpoint was trained with: "fp32", "bf16", or e.g. "bf16, then fp32" for a run resumed at another
-    # precision; None when not known (a network built here, not loaded).
-    trained_precision: str | None = None
+    # What the network is and where it came from (atlasnet_lib.record): every loader fills it; a network built
+    # here, not loaded, has an empty one.
+    record: NetworkRecord
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.record = NetworkRecord()
+
+    @property
+    def trained_precision(self) -> str | None:
+        """What its checkpoint was trained with (``record.precision``): "fp32", "bf16", or e.g. "bf16, then fp32"
+        for a run resumed at another precision; None when not known."""
+        return self.record.precision
 
     @property
     def run_precision(self) -> str:

@@ -44,11 +44,12 @@ The same function, sampled differently -- these change which points are decoded,
   makes (``template_grid`` picks it for 2,500 points), in another order;
 * its random training samples are one draw shared by the batch, here one draw per shape (templates.py).
 
-``model.trained_on`` keeps the options verbatim (the data: ``class_choice`` / ``shapenet13``, ``normalization``; the
-augmentations without a counterpart here: ``random_rotation``, ``random_translation``, ...). The schedule fields
-copied into ``cfg`` are ``nepoch``, ``batch_size``, ``lr_decay_{1,2,3}`` and the two augmentations both codes share;
-``cfg.lr`` stays the preset's (the official default, 1e-3), because ``options.json``'s ``lrate`` is the learning
-rate of the last epoch written (the official scheduler divides ``opt.lrate`` in place).
+``model.record.training["options"]`` keeps the options verbatim (the data: ``class_choice`` / ``shapenet13``,
+``normalization``; the augmentations without a counterpart here: ``random_rotation``, ``random_translation``,
+...). The schedule fields copied into ``cfg`` are ``nepoch``, ``batch_size``, ``lr_decay_{1,2,3}`` and the two
+augmentations both codes share; ``cfg.lr`` stays the preset's (the official default, 1e-3), because
+``options.json``'s ``lrate`` is the learning rate of the last epoch written (the official scheduler divides
+``opt.lrate`` in place).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ import torch
 from .checkpoints import CheckpointError
 from .config import preset
 from .models import AtlasNet
+from .record import NetworkRecord
 
 __all__ = ["load_official"]
 
@@ -78,9 +80,9 @@ def load_official(path: str | os.PathLike, device: str | torch.device = "cpu") -
 
     ``path`` is the official ``network.pth`` or the log folder holding it; ``options.json`` is read beside it. The
     returned model has ``model.cfg`` (the ``official`` preset with the network's fields, and the schedule fields
-    whose meaning is the same, from the options) and ``model.trained_on = {"source": "official", "network": ...,
-    "options_file": ..., "options": {the options verbatim}}``. Anything that cannot be read or represented raises
-    one :class:`CheckpointError` naming the file and the problem.
+    whose meaning is the same, from the options) and ``model.record`` (:class:`~atlasnet_lib.record.NetworkRecord`
+    with ``source="official"``, ``training={"options_file": ..., "options": {the options verbatim}}``). Anything
+    that cannot be read or represented raises one :class:`CheckpointError` naming the file and the problem.
     """
     network_path, options_path = _paths(Path(path))
     options = _read_options(options_path)
@@ -94,9 +96,12 @@ def load_official(path: str | os.PathLike, device: str | torch.device = "cpu") -
                               f"({exc})") from None
     model = AtlasNet(cfg)
     model.load_state_dict(_converted(state, model.state_dict(), cfg, encoder_bn))
-    model.trained_on = {"source": "official", "network": str(network_path), "options_file": str(options_path),
-                        "options": options}
-    model.trained_precision = "fp32"  # the official code trains in float32
+    choice = options.get("class_choice")
+    model.record = NetworkRecord(
+        name=network_path.parent.name, checkpoint=str(network_path), source="official",
+        categories=list(choice) if isinstance(choice, list) and choice else None, frame="objects",
+        precision="fp32",  # the official code trains in float32
+        training={"options_file": str(options_path), "options": options})
     return model.to(device).eval()
 
 

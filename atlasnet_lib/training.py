@@ -39,13 +39,14 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from . import precision
-from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoints import CheckpointError, load_checkpoint, network_record, save_checkpoint
 from .checks import InputError
 from .config import AtlasNetConfig
 from .data.paths import atomic_write
 from .data.transforms import augment_images
 from .losses import chamfer_distance, fscore
 from .models import PatchDecoder, autocast, build_model, predict_points, unwrap
+from .record import NetworkRecord, frame_of
 from .runfolder import run_folder
 
 __all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
@@ -267,9 +268,13 @@ class _Run:
     n_epochs: int = 0
 
     def state(self, epoch: int) -> dict:
+        meta = self.extra.get("metadata") or {}
+        record = NetworkRecord(data=meta.get("data_spec"), categories=meta.get("categories"),
+                               frame=frame_of(meta.get("data_spec"), self.cfg.template_mesh),
+                               precision=self.extra["precision"])
         return {"model": self.net.state_dict(), "optimizer": self.opt.state_dict(), "epoch": epoch,
                 "step": self.step, "config": self.cfg.to_dict(), "history": self.history,
-                "torch_rng": torch.get_rng_state(), **self.extra}
+                "torch_rng": torch.get_rng_state(), "record": record.to_dict(), **self.extra}
 
     def save(self, epoch: int) -> None:
         save_checkpoint(self.ckpt_path, self.state(epoch))
@@ -524,7 +529,7 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: weights do not fit the config stored with them "
                               f"({str(exc).splitlines()[0]})") from None
-    model.trained_precision = state["precision"]
+    model.record = network_record(state, path)
     return model.eval(), cfg
 
 

@@ -57,8 +57,8 @@ def _mesh_chamfer(path_a, path_b, n=20_000) -> float:
 def test_every_shipped_network_reconstructs_refines_and_evaluates_through_the_same_calls(name, objects, bodies,
                                                                                         tmp_path):
     model = an.pretrained(name, root=ROOT)
-    assert not model.training and model.cfg is not None and model.record["command"]
-    data = bodies if model.trained_on["frame"] == "humans" else objects
+    assert not model.training and model.cfg is not None and model.record.training["command"]
+    data = bodies if model.record.frame == "humans" else objects
     if model.reads_images:
         source = Path(data.records[0].image_dir) / "00.png"
     else:
@@ -82,11 +82,11 @@ def test_every_shipped_network_reconstructs_refines_and_evaluates_through_the_sa
     assert out.is_file()
     # no data given: the data and categories the checkpoint records (leave-one-category-out networks recorded their
     # test Chamfer on the categories they were trained on)
-    trained = shlex.split(model.record["command"])
+    trained = shlex.split(model.record.training["command"])
     categories = trained[trained.index("--categories") + 1].split(",") if "--categories" in trained else None
     metrics = an.evaluate(model)
-    assert (metrics["data"], metrics["categories"]) == (model.record["data_spec"], categories)
-    assert metrics["chamfer_x1e3"] == pytest.approx(model.record["final_test_chamfer"] * 1e3, rel=1e-4)
+    assert (metrics["data"], metrics["categories"]) == (model.record.data, categories)
+    assert metrics["chamfer_x1e3"] == pytest.approx(model.record.training["final_test_chamfer"] * 1e3, rel=1e-4)
 
 
 def test_pretrained_lists_the_networks_it_knows_and_says_where_it_looked(tmp_path, monkeypatch):
@@ -101,7 +101,7 @@ def test_pretrained_lists_the_networks_it_knows_and_says_where_it_looked(tmp_pat
 
 def test_load_reads_a_run_checkpoint_and_refuses_a_folder(tmp_path):
     model = an.load(ROOT / "ae_sphere.pt")
-    assert model.kind.startswith("AtlasNet, a sphere") and model.trained_on["frame"] == "objects"
+    assert model.kind.startswith("AtlasNet, a sphere") and model.record.frame == "objects"
     with pytest.raises(an.api.CheckpointError, match="is a folder"):
         an.load(tmp_path)
 
@@ -238,7 +238,7 @@ def test_show_stands_a_z_up_file_upright_and_describe_tabulates_the_records(obje
     assert result.show()[:8] == b"\x89PNG\r\n\x1a\n"  # no kernel here: the static picture
     table = an.describe(model, an.pretrained("ae_points", root=ROOT)).splitlines()
     assert len(table) == 3 and table[1].startswith("ae_5patches") and "Points baseline" in table[2]
-    assert f"{model.record['final_test_chamfer'] * 1e3:.2f}" in table[1]
+    assert f"{model.record.training['final_test_chamfer'] * 1e3:.2f}" in table[1]
 
 
 def test_correspondence_colours_any_points_of_b(objects, tmp_path):

@@ -101,15 +101,22 @@ def test_evaluate_names_the_recorded_data_when_it_is_gone(mesh_folder, tmp_path)
     assert f"{data} is not a folder" in proc.stderr and "records it was trained on; pass --data" in proc.stderr
 
 
-def test_recorded_data_reads_the_spec_or_the_recorded_command():
-    from atlasnet_lib.api import recorded_data
+def test_a_checkpoints_record_comes_from_its_record_entry_or_from_what_an_older_one_holds(tmp_path):
+    from atlasnet_lib.checkpoints import network_record
+    from atlasnet_lib.record import NetworkRecord
 
-    command = ("python -m atlasnet_lib train --preset laptop --data objects --seed 0 --out runs/x "
-               "--decoder-from ckpt.pt --categories airplane,car")
-    assert recorded_data({"metadata": {"command": command}}) == ("objects", ["airplane", "car"])
-    assert recorded_data({"metadata": {"data_spec": "humans", "command": command}}) == ("humans", ["airplane", "car"])
-    assert recorded_data({"metadata": {"data_spec": "humans", "categories": None}}) == ("humans", None)
-    assert recorded_data({"model": {}}) == (None, None)  # a checkpoint written by train() without metadata
+    path = tmp_path / "net.pt"
+    config = {"template_mesh": ""}
+    new = NetworkRecord(data="humans", categories=["a"], frame="humans", precision="fp32").to_dict()
+    assert network_record({"config": config, "record": new}, path) == NetworkRecord(
+        name="net", checkpoint=str(path), data="humans", categories=["a"], frame="humans", precision="fp32")
+    old = network_record({"config": config, "precision": "bf16", "metadata": {"data_spec": "faust:/x"}}, path)
+    assert (old.data, old.frame, old.precision, old.categories) == ("faust:/x", "humans", "bf16", None)
+    # a shipped network: the JSON record beside it says how it was made and, for the older ones, the categories
+    path.with_suffix(".json").write_text('{"name": "shipped", "categories": ["car"], "steps": 3}')
+    shipped = network_record({"config": config, "metadata": {"data_spec": "objects"}}, path)
+    assert (shipped.name, shipped.categories, shipped.training["steps"]) == ("shipped", ["car"], 3)
+    assert network_record({"config": config}, path).data is None  # written by train() without metadata
 
 
 @pytest.mark.slow

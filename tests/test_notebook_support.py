@@ -255,7 +255,7 @@ def test_checkpoint_root_is_the_committed_folder_unless_retraining():
     assert checkpoint_root("ae_sphere", retrain=False) == LAPTOP_DIR
     model = an.pretrained("ae_sphere", root=checkpoint_root("ae_sphere", retrain=False))
     assert model.cfg.template == "sphere" and not model.training
-    assert model.record == laptop_record("ae_sphere")
+    assert model.record.training == laptop_record("ae_sphere")
     with pytest.raises(FileNotFoundError, match="no such laptop checkpoint record"):
         checkpoint_root("no_such_network", retrain=False)
 
@@ -270,7 +270,7 @@ def test_checkpoint_root_in_retrain_mode_fills_a_folder_pretrained_reads(tmp_pat
     root = laptop.checkpoint_root("ae_sphere", retrain=True)
     assert root == tmp_path / "runs" / "retrained"
     assert (root / "ae_sphere.pt").read_bytes() == src.read_bytes()
-    assert an.pretrained("ae_sphere", root=root).record["command"].startswith("python -m atlasnet_lib train")
+    assert an.pretrained("ae_sphere", root=root).record.training["command"].startswith("python -m atlasnet_lib train")
 
 
 def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):

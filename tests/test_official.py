@@ -232,9 +232,9 @@ def test_folder_gives_the_network_its_options_describe_and_keeps_them(tmp_path):
     assert (cfg.latent_injection, cfg.output_activation, cfg.activation) == ("add", "none", "softplus")
     assert (cfg.batch_norm, cfg.encoder_batch_norm, cfg.n_points, cfg.n_input_points) == (True, True, 250, 250)
     assert (cfg.epochs, cfg.batch_size, cfg.lr_steps, cfg.random_flips) == (40, 16, (20, 30, 35), True)
-    assert model.trained_on["source"] == "official"
-    assert model.trained_on["options"] == options
-    assert model.trained_on["options"]["class_choice"] == ["chair", "table"]
+    assert model.record.source == "official" and model.record.precision == "fp32"
+    assert model.record.training["options"] == options
+    assert model.record.categories == ["chair", "table"]
     mesh = model.generate_mesh(torch.zeros(16), 100)  # the converted network meshes like any other
     assert mesh.vertices.shape == (5 * 20, 3)
 
@@ -368,7 +368,7 @@ def test_an_load_reads_an_official_run_and_reconstructs_with_it(tmp_path):
     official_run(tmp_path / "run", template_type="SQUARE", nb_primitives=4, number_points=400, **SMALL)
     for path in (tmp_path / "run", tmp_path / "run" / "network.pth"):
         model = an.load(path)
-        assert model.trained_on["source"] == "official" and model.has_surface and not model.reads_images
+        assert model.record.source == "official" and model.has_surface and not model.reads_images
     cloud = np.random.default_rng(0).normal(size=(3000, 3))
     result = an.reconstruct(model, cloud, n_points=400, refine=2)
     assert result.faces is not None and np.isfinite(result.vertices).all()

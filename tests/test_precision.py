@@ -58,7 +58,7 @@ def _runs_of_a_shipped_network(tmp_path, **precision_given) -> tuple[str, str, l
     two steps of the silhouette fit, and two training steps resumed from it: (the precision reconstruct reports,
     the one the resumed training records, whether autocast was on at each layer call)."""
     model = an.pretrained("ae_25patches", **precision_given)
-    assert model.trained_precision == "bf16"
+    assert model.trained_precision == model.record.precision == "bf16"
     # a run folder holding the shipped weights as a checkpoint after 2 of 4 steps, its config as the file says
     cfg = model.cfg.replace(steps=4, batch_size=2, warmup_steps=0, n_input_points=300, train_points=200,
                             shape_mixing=0.0)
@@ -206,7 +206,7 @@ def test_the_command_line_prints_the_emulated_bf16_warning_as_one_line(cpu_bf16,
     cpu_bf16(False)
     points = tmp_path / "cloud.npy"
     np.save(points, np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32))
-    checkpoint = an.pretrained("ae_points").checkpoint
+    checkpoint = an.pretrained("ae_points").record.checkpoint
     assert main(["reconstruct", "--checkpoint", str(checkpoint), "--input", str(points), "--out",
                  str(tmp_path / "out.xyz"), "--refine", "1", "--precision", "bf16"]) == 0
     captured = capsys.readouterr()
