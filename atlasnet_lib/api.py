@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from . import checkout
-from .checkpoints import CheckpointError
+from .checkpoints import CheckpointError, load_network
 from .checks import InputError
 from .models import ShapeNetwork, check_network
 from .precision import requested
@@ -122,7 +122,6 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
 
     ``model.record`` (:class:`~atlasnet_lib.record.NetworkRecord`) says what the network is and where it came from,
     filled the same way for every kind of file."""
-    from .training import load_model
 
     path = Path(path)
     device = torch.device(device)
@@ -134,7 +133,7 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
         if path.is_dir():
             hint = f" (the run's checkpoint is {path / 'checkpoint.pt'})" if (path / "checkpoint.pt").is_file() else ""
             raise CheckpointError(f"{path} is a folder, not a checkpoint file{hint}")
-        model, _ = load_model(path, device)
+        model = load_network(path, device)
     asked = requested(precision)  # a bad precision (or $ATLASNET_PRECISION) is refused here, not at first use
     model.precision = None if precision is None else asked
     return model.eval()

@@ -9,16 +9,18 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
 import torch
 
 from .config import AtlasNetConfig
+from .models import ShapeNetwork, build_model
 from .record import NetworkRecord, frame_of
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "config_differences", "export_weights",
-           "network_record"]
+__all__ = ["CheckpointError", "save_checkpoint", "read_weights", "load_checkpoint", "load_network",
+           "config_differences", "export_weights", "network_record"]
 
 FORMAT_VERSION = 1
 # torch.save(..., _use_new_zipfile_serialization=False) starts with pickle protocol 2 and torch's MAGIC_NUMBER
@@ -65,10 +67,10 @@ MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "late
                 "template_mesh", "template_residual", "image_size")
 
 
-def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,
-                    fields: tuple[str, ...] = MODEL_FIELDS, map_location: str | torch.device = "cpu") -> dict:
-    """Read a checkpoint safely. With ``expected``, the saved config must agree on ``fields`` (by default the
-    fields that define the network); a mismatch names every differing field."""
+def read_weights(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
+    """What a ``torch.save`` file holds, read with ``weights_only=True`` (tensors and plain containers only: a
+    hostile file cannot run code) -- the package's one ``torch.load``. A file that is missing, empty, not a PyTorch
+    file, damaged, or that pickles a Python object raises one :class:`CheckpointError` naming it and the problem."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
@@ -81,6 +83,10 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
         state = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
         # weights_only refuses anything but tensors and plain containers: a file that needs more is not ours.
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
+        if found:  # e.g. a whole pickled nn.Module; torch's advice to allowlist it is not ours to give
+            raise CheckpointError(f"{path}: refused to load: it pickles a Python object ({found.group(1)}), not a "
+                                  "plain state dict of tensors (read with weights_only=True)") from None
         raise CheckpointError(f"{path}: refused to load (not a plain weights file; weights_only=True): "
                               f"{_unpickler_reason(exc)}") from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
@@ -92,6 +98,15 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
             f"{type(exc).__module__}.{type(exc).__qualname__}"
         raise CheckpointError(f"{path}: not a PyTorch checkpoint file (torch.load: {kind}: {_first_line(exc)})") \
             from None
+    return state
+
+
+def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,
+                    fields: tuple[str, ...] = MODEL_FIELDS, map_location: str | torch.device = "cpu") -> dict:
+    """Read a checkpoint safely (:func:`read_weights`). With ``expected``, the saved config must agree on ``fields``
+    (by default the fields that define the network); a mismatch names every differing field."""
+    path = Path(path)
+    state = read_weights(path, map_location)
     if not isinstance(state, dict) or "config" not in state or "model" not in state:
         raise CheckpointError(f"{path}: not an atlasnet_lib checkpoint (no 'config' and 'model' entries)")
     _read_precision(state)
@@ -113,6 +128,24 @@ def _read_precision(state: dict) -> None:
         state["precision"] = config.get("precision", "fp32")
         if config.get("precision") == "bf16":
             state["config"] = {**config, "precision": "auto"}
+
+
+def load_network(path: str | os.PathLike, device: str | torch.device = "cpu") -> ShapeNetwork:
+    """The network a checkpoint of the project holds (a shipped ``<name>.pt``, a run's ``checkpoint.pt``), in eval
+    mode on ``device``, its :class:`~atlasnet_lib.record.NetworkRecord` filled (:func:`network_record`). Users load
+    through :func:`atlasnet_lib.load`, which reads official AtlasNet runs too."""
+    state = load_checkpoint(path, map_location=device)
+    cfg = AtlasNetConfig.from_dict(state["config"])
+    weights = state["model"]
+    template = (weights["template_V"], weights["template_F"]) if "template_V" in weights else None
+    model = build_model(cfg, template).to(device)
+    try:
+        model.load_state_dict(weights)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: weights do not fit the config stored with them "
+                              f"({str(exc).splitlines()[0]})") from None
+    model.record = network_record(state, path)
+    return model.eval()
 
 
 def network_record(state: dict, path: str | os.PathLike) -> NetworkRecord:

@@ -43,7 +43,7 @@ __all__ = ["shape_latents", "interpolate_latents", "interpolation_meshes", "deco
 def _check_eval(model) -> None:
     if getattr(model, "training", False):
         # Batch-norm in training mode mixes the shapes of a batch: latents would depend on their neighbours.
-        raise ValueError("model is in training mode; call model.eval() first (load_model returns it in eval mode)")
+        raise ValueError("model is in training mode; call model.eval() first (atlasnet_lib.load gives it in eval mode)")
 
 
 def _latent(latent, model=None) -> torch.Tensor:

@@ -56,13 +56,11 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
-import re
 from pathlib import Path
 
 import torch
 
-from .checkpoints import CheckpointError
+from .checkpoints import CheckpointError, read_weights
 from .config import preset
 from .models import AtlasNet
 from .record import NetworkRecord
@@ -129,23 +127,7 @@ def _read_options(path: Path) -> dict:
 
 
 def _read_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    if path.stat().st_size == 0:
-        raise CheckpointError(f"{path}: the file is empty")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except MemoryError:
-        raise
-    except Exception as exc:  # torch.load on arbitrary bytes fails in many ways (KeyError, RuntimeError, ...)
-        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
-        if isinstance(exc, pickle.UnpicklingError) and found:
-            # weights_only refuses anything but tensors and plain containers, e.g. a whole pickled nn.Module.
-            raise CheckpointError(f"{path}: refused to load: it pickles a Python object ({found.group(1)}), not a "
-                                  "plain state dict of tensors (read with weights_only=True)") from None
-        detail = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else ""
-        if detail.startswith("Weights only load failed"):  # torch's advice on unsafe loading, not the cause
-            detail = "no pickled tensors in it"
-        raise CheckpointError(f"{path}: not a readable PyTorch state-dict file (torch.load raised "
-                              f"{type(exc).__name__}{': ' + detail if detail else ''})") from None
+    state = read_weights(path)
     if not isinstance(state, dict) or not state:
         raise CheckpointError(f"{path}: not a state dict (a torch.save of {type(state).__name__}; expected the "
                               f"official EncoderDecoder's state_dict())")

@@ -39,7 +39,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from . import precision
-from .checkpoints import CheckpointError, load_checkpoint, network_record, save_checkpoint
+from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .checks import InputError
 from .config import AtlasNetConfig
 from .data.paths import atomic_write
@@ -49,7 +49,7 @@ from .models import PatchDecoder, autocast, build_model, predict_points, unwrap
 from .record import NetworkRecord, frame_of
 from .runfolder import run_folder
 
-__all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "load_model", "plot_history", "lr_factor"]
+__all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "plot_history", "lr_factor"]
 
 
 @dataclass
@@ -515,22 +515,6 @@ def _write_history(out: Path, history: list[dict]) -> None:
 
     atomic_write(out / "history.csv", write_csv)
     atomic_write(out / "history.json", lambda tmp: Path(tmp).write_text(json.dumps(history, indent=1)))
-
-
-def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, AtlasNetConfig]:
-    """A trained model (eval mode) and its config from a checkpoint, loaded with weights_only=True."""
-    state = load_checkpoint(path, map_location=device)
-    cfg = AtlasNetConfig.from_dict(state["config"])
-    weights = state["model"]
-    template = (weights["template_V"], weights["template_F"]) if "template_V" in weights else None
-    model = build_model(cfg, template).to(device)
-    try:
-        model.load_state_dict(state["model"])
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not fit the config stored with them "
-                              f"({str(exc).splitlines()[0]})") from None
-    model.record = network_record(state, path)
-    return model.eval(), cfg
 
 
 def plot_history(history: list[dict], ax=None, title: str | None = None):

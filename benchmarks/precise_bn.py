@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from atlasnet_lib.api import load
 from atlasnet_lib.data import open_dataset
 from atlasnet_lib.paper.notebook import LAPTOP_DIR as CHECKPOINTS
-from atlasnet_lib.training import evaluate, load_model, recalibrate_batch_norm
+from atlasnet_lib.training import evaluate, recalibrate_batch_norm
 
 EPOCHS = (0, 300, 700, 1100, 1499)  # whose (augmented) training batches re-estimate the statistics
 BATCHES = 300
@@ -27,12 +28,14 @@ BATCHES = 300
 
 def measure(name: str) -> dict:
     path = CHECKPOINTS / f"{name}.pt"
-    model, cfg = load_model(path)
+    model = load(path)
+    cfg = model.cfg
     test = open_dataset("objects", "test", cfg)
     train = open_dataset("objects", "train", cfg, augment=True)
     row = {"running_averages": round(evaluate(model, test, cfg)["chamfer"] * 1e3, 3), "re_estimated": []}
     for epoch in EPOCHS:
-        model, cfg = load_model(path)
+        model = load(path)
+        cfg = model.cfg
         train.set_epoch(epoch)
         recalibrate_batch_norm(model, train, cfg, BATCHES)
         row["re_estimated"].append(round(evaluate(model, test, cfg)["chamfer"] * 1e3, 3))

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from atlasnet_lib.api import load
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.paper.correspondence_benchmark import correspondence_benchmark
 from atlasnet_lib.paper.notebook import LAPTOP_DIR as CHECKPOINTS
 from atlasnet_lib.refine import RefineConfig, refine, refine_many
-from atlasnet_lib.training import load_model
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "refine"
@@ -51,7 +51,8 @@ def objects(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
     from atlasnet_lib.data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
-    model, cfg = load_model(CHECKPOINTS / f"{checkpoint}.pt")
+    model = load(CHECKPOINTS / f"{checkpoint}.pt")
+    cfg = model.cfg
     ds = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
     n = len(ds) if n_shapes is None else min(n_shapes, len(ds))
     rows = {"feed-forward": [], "oracle": [], **{k: [] for k in VARIANTS}}
@@ -86,7 +87,9 @@ def humans(n_pairs: int, checkpoint: str = "humans_ref_human") -> dict:
     from atlasnet_lib import correspondences as corr
     from atlasnet_lib.data import HumansDataset
 
-    model, cfg = load_model(CHECKPOINTS / f"{checkpoint}.pt")
+    model = load(CHECKPOINTS / f"{checkpoint}.pt")
+
+    cfg = model.cfg
     bodies = HumansDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
     pairs = corr.random_pairs(len(bodies), n_pairs, seed=0)
     names = {"feed-forward": None, **VARIANTS}
@@ -119,7 +122,8 @@ def batched(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
     from atlasnet_lib.data import ShapeNetDataset, preprocess_objects
 
     preprocess_objects()
-    model, cfg = load_model(CHECKPOINTS / f"{checkpoint}.pt")
+    model = load(CHECKPOINTS / f"{checkpoint}.pt")
+    cfg = model.cfg
     ds = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
     n = min(n_shapes or 8, len(ds))
     points = torch.stack([ds[i]["points"] for i in range(n)])

@@ -31,11 +31,11 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from atlasnet_lib.api import load  # noqa: E402
 from atlasnet_lib.data import ShapeNetDataset, formats  # noqa: E402
 from atlasnet_lib.losses import chamfer_distance  # noqa: E402
 from atlasnet_lib.paper.notebook import LAPTOP_DIR  # noqa: E402
 from atlasnet_lib.refine import RefineConfig, Refined, image_code, refine_to_silhouette  # noqa: E402
-from atlasnet_lib.training import load_model  # noqa: E402
 
 NETWORKS = ("svr_25patches", "svr_points")
 
@@ -46,7 +46,8 @@ def measure(name: str, config: RefineConfig, limit: int | None = None) -> dict:
     its own; ``evaluate`` encodes 8 renders at a time, and under bf16 that can move the mean in its second
     decimal."""
     path = LAPTOP_DIR / f"{name}.pt" if name in NETWORKS else Path(name)
-    model, cfg = load_model(path)
+    model = load(path)
+    cfg = model.cfg
     data = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed, with_normals=False)
     rows, cpu = [], time.process_time()
     for i in range(len(data) if limit is None else limit):

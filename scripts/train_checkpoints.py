@@ -130,7 +130,7 @@ def commit() -> str:
 def n_parameters(path) -> int:
     """Counted by a fresh interpreter, with the library as it is now: this process may have imported an older one
     (a queue of runs outlives edits to the library, and a checkpoint with a newer config field would not load)."""
-    code = ("import sys; from atlasnet_lib.training import load_model; m, _ = load_model(sys.argv[1]); "
+    code = ("import sys; from atlasnet_lib import load; m = load(sys.argv[1]); "
             "print(sum(p.numel() for p in m.parameters()))")
     proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=REPO)
     if proc.returncode != 0:

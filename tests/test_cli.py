@@ -303,15 +303,15 @@ def test_cli_reports_bad_options_clearly(args, message, tmp_path):
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
 
 
-# evaluate with training.load_model replaced by one that raises ``error``: the CLI as a user runs it, otherwise
+# evaluate with api.load_network replaced by one that raises ``error``: the CLI as a user runs it, otherwise
 BROKEN_LOAD_MODEL = """import sys
-import atlasnet_lib.training
+import atlasnet_lib.api
 from atlasnet_lib.checks import InputError
 
 def broken(*args, **kwargs):
     raise {error}
 
-atlasnet_lib.training.load_model = broken
+atlasnet_lib.api.load_network = broken
 from atlasnet_lib.cli import main
 sys.exit(main(sys.argv[1:]))
 """

@@ -197,13 +197,14 @@ def _tiny_record(folder, out, data="humans"):
 @pytest.mark.slow
 def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypatch, data_caches):
     import atlasnet_lib.paper.notebook.laptop as laptop
-    from atlasnet_lib.training import load_model
+    from atlasnet_lib.api import load
 
     _tiny_record(tmp_path, tmp_path / "the run")
     monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
     path = laptop.laptop_checkpoint("tiny", retrain=True)
     assert path == tmp_path / "the run" / "checkpoint.pt"
-    model, cfg = load_model(path)
+    model = load(path)
+    cfg = model.cfg
     assert cfg.n_patches == 2 and cfg.steps == 3
     assert json.loads((tmp_path / "the run" / "history.json").read_text())[-1]["step"] == 3
     # the committed file is left alone, and a finished run is reused rather than trained again
@@ -217,13 +218,13 @@ def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypa
 def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(tmp_path, monkeypatch,
                                                                                       boxes_and_cans, capsys):
     import atlasnet_lib.paper.notebook.laptop as laptop
-    from atlasnet_lib.training import load_model
+    from atlasnet_lib.api import load
 
     _tiny_record(tmp_path, tmp_path / "recorded run")
     monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
     path = laptop.retrain_checkpoint("tiny", data=f"folder:{boxes_and_cans}", out=tmp_path / "on boxes")
     assert path == tmp_path / "on boxes" / "checkpoint.pt" and not (tmp_path / "recorded run").exists()
-    assert load_model(path)[1].n_patches == 2
+    assert load(path).cfg.n_patches == 2
     assert shlex.join(["--data", f"folder:{boxes_and_cans}"]) in capsys.readouterr().out  # what it ran, printed
 
 

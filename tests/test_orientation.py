@@ -46,10 +46,12 @@ def test_axis_name_refuses_a_vector_that_is_not_an_axis():
 def turned_shape(data_caches):
     """(model, the first CC0 test shape in the network's frame [2500, 3], the same points in a Z-up file facing
     +X, the rotation taking that file back)."""
+    from atlasnet_lib.api import load
     from atlasnet_lib.data import ShapeNetDataset
-    from atlasnet_lib.training import load_model
 
-    model, cfg = load_model(CHECKPOINT)
+    model = load(CHECKPOINT)
+
+    cfg = model.cfg
     ds = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
     canonical = ds[0]["points"].numpy()
     true = frame_rotation("z", "x", "objects")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from atlasnet_lib.api import load
 from atlasnet_lib.config import preset
 from atlasnet_lib.losses import chamfer_distance
 from atlasnet_lib.models import build_model
 from atlasnet_lib.refine import RefineConfig, refine, refine_many
-from atlasnet_lib.training import load_model
 
 CHECKPOINT = "checkpoints/laptop/ae_25patches.pt"  # relative to the clone, where the suite runs (marker "checkout")
 
@@ -19,7 +19,9 @@ CHECKPOINT = "checkpoints/laptop/ae_25patches.pt"  # relative to the clone, wher
 def test_shape(data_caches):
     from atlasnet_lib.data import ShapeNetDataset
 
-    model, cfg = load_model(CHECKPOINT)
+    model = load(CHECKPOINT)
+
+    cfg = model.cfg
     ds = ShapeNetDataset(split="test", n_points=cfg.n_input_points, seed=cfg.seed)
     return model, ds[0]["points"], torch.from_numpy(ds.held_out_points(0))
 

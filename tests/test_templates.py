@@ -139,10 +139,10 @@ def test_mesh_template_samples_lie_on_the_template_surface_and_grid_subdivides()
 def test_atlasnet_with_mesh_template_carries_it_in_the_checkpoint(tmp_path):
     import trimesh
 
+    from atlasnet_lib.api import load
     from atlasnet_lib.checkpoints import save_checkpoint
     from atlasnet_lib.config import preset
     from atlasnet_lib.models import build_model
-    from atlasnet_lib.training import load_model
 
     path = tmp_path / "ref.obj"
     trimesh.creation.capsule(1.0, 0.3).export(path)
@@ -152,7 +152,7 @@ def test_atlasnet_with_mesh_template_carries_it_in_the_checkpoint(tmp_path):
     x = torch.rand(2, 300, 3)
     save_checkpoint(tmp_path / "c.pt", {"model": model.state_dict(), "config": cfg.to_dict()})
     path.unlink()  # the checkpoint alone must suffice
-    again, _ = load_model(tmp_path / "c.pt")
+    again = load(tmp_path / "c.pt")
     grid, _ = again.template_grid(500)
     samples = torch.from_numpy(grid).expand(2, -1, -1, -1)
     assert torch.equal(model(x, samples=samples), again(x, samples=samples))

@@ -8,8 +8,9 @@ import pytest
 import torch
 from helpers import Blobs, tiny
 
+from atlasnet_lib.api import load
 from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from atlasnet_lib.training import evaluate, load_model, train
+from atlasnet_lib.training import evaluate, train
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -22,7 +23,8 @@ def test_training_reduces_chamfer_and_writes_history_and_checkpoint(tmp_path):
     assert h[-1]["lr"] == pytest.approx(3e-4)
     assert (tmp_path / "history.csv").read_text().splitlines()[0].startswith("epoch,")
     assert {"test_chamfer", "test_fscore"} <= set(h[-1])
-    model, cfg2 = load_model(tmp_path / "checkpoint.pt")
+    model = load(tmp_path / "checkpoint.pt")
+    cfg2 = model.cfg
     assert cfg2 == cfg
     again = evaluate(model, Blobs(4, 1), cfg)
     assert again["chamfer"] == pytest.approx(h[-1]["test_chamfer"], rel=1e-6)

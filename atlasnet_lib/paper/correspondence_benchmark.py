@@ -114,7 +114,7 @@ def _body_atlases(model, bodies, clouds, refinement, progress: bool) -> dict:
     if refinement is None:
         return {i: (model, z) for i, z in zip(bodies, shape_latents(model, clouds))}
     if model.training:  # batch-norm in training mode would mix the bodies of a batch
-        raise ValueError("model is in training mode; call model.eval() first (load_model returns it in eval mode)")
+        raise ValueError("model is in training mode; call model.eval() first (atlasnet_lib.load gives it in eval mode)")
     # every body at once: each refined as alone, the network calls shared (refine_many)
     refined = refine_many(model, clouds, refinement, progress=progress)
     return {i: (r.model, r.latent) for i, r in zip(bodies, refined)}

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..api import load
 from ..losses import chamfer_distance, fscore
-from ..training import load_model
 from .figures import PAPER_FAUST, PAPER_PARAMETERIZATION, PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3
 
 __all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
@@ -139,7 +139,8 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
                         device: str | torch.device = "cpu", pmap=map) -> dict:
     """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling), with
     the network on ``device``; ``pmap`` runs the surface measurements (e.g. :func:`surface_workers`)."""
-    model, cfg = load_model(path, device)
+    model = load(path, device)
+    cfg = model.cfg
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     cds, fs, jobs = [], [], []
     for i in tqdm(range(n), desc=path.stem, disable=not progress, leave=False):
@@ -168,7 +169,7 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
     refine_many`). The network (and the refinement) runs on ``device``."""
     from ..refine import RefineConfig, refine_many
 
-    model, cfg = load_model(path, device)
+    model = load(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     variants = {HELD_OUT_ROW: RefineConfig(steps=0), **{row: RefineConfig(steps=budget.refine_steps, what=what)
                                                        for row, what in REFINED_ROWS.items()}}
@@ -352,7 +353,7 @@ def table3(checkpoints: Checkpoints, n_points: int = 1024, n_shapes: int | None 
     n = len(test) if n_shapes is None else min(n_shapes, len(test))
     out = {}
     for column, name in (("Points baseline", "svr_points"), ("Ours - 25 patches", "svr_25patches")):
-        model, cfg = load_model(_locate(checkpoints, name), device)
+        model = load(_locate(checkpoints, name), device)
         per_cat: dict[str, list[float]] = {}
         before = []
         for i in tqdm(range(n), desc=name, disable=not progress, leave=False):

@@ -31,9 +31,11 @@ def _registered(fn):
 def _code() -> list:
     """The code every kept result runs through -- the networks, their templates, meshing, refinement and the
     measures: a change to any of it (beyond docstrings and comments) recomputes the result."""
-    from .. import losses, meshing, metrics, models, poisson, refine, templates, training
+    from .. import losses, meshing, metrics, models, poisson, refine, templates
+    from ..checkpoints import load_network, network_record
 
-    return [losses, meshing, metrics, models, poisson, refine, templates, training.load_model]
+    return [losses, meshing, metrics, models, poisson, refine, templates, load_network,
+            network_record]
 
 
 def _table_code() -> list:
@@ -119,8 +121,9 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
     summarised by :func:`~atlasnet_lib.paper.correspondence_benchmark.benchmark_summary`): the three body networks
     and the reference human refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6
     pairs, smaller settings)."""
-    from .. import api, losses, meshing, metrics, models, refine, templates, training
+    from .. import api, losses, meshing, metrics, models, refine, templates
     from .. import correspondences as corr
+    from ..checkpoints import load_network, network_record
     from ..data import HumansDataset
     from . import correspondence_benchmark as bench
 
@@ -137,7 +140,7 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
                   depends={"checkpoints": paths, "data": bodies, "settings": settings,
                            # what the benchmark runs (not _code(): reproduce and poisson play no part in it)
                            "code": [bench, corr, losses, meshing, metrics, models, refine, templates,
-                                    training.load_model]},
+                                    load_network, network_record]},
                   command=COMMAND.format("correspondences"), folder=_folder(paths), quick=quick, force=force)
 
 
