@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import checkout
+from . import checkout, checks
 from .checkpoints import CheckpointError, load_network
 from .checks import InputError
 from .models import ShapeNetwork, check_network
@@ -250,17 +250,23 @@ def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = F
     return path
 
 
-def _check_options(model, method: str, refine: int, refine_decoder: bool, view, up, n_points: int) -> None:
-    if method not in METHODS:
-        raise InputError(f"method must be one of {METHODS}, got {method!r}")
+def check_refinement(refine: int, refine_decoder: bool = False, view=None) -> None:
+    """The refinement options of :func:`reconstruct` and :func:`correspond`, checked before anything is loaded
+    (the command line calls it too, and names its flags in the error): ``InputError`` naming the option."""
     if not isinstance(refine, (int, np.integer)) or refine < 0:
         raise InputError(f"refine is a number of steps >= 0, got {refine!r}")
     if refine_decoder and not refine:
         raise InputError("refine_decoder goes with refine=N (the number of refinement steps)")
-    if view is not None and not model.reads_images:
-        raise InputError("view is the camera of an image: this network reads 3-D points")
     if view is not None and not refine:
         raise InputError("view is the camera of an image refined with refine=N: without refine it is unused")
+
+
+def _check_options(model, method: str, refine: int, refine_decoder: bool, view, up, n_points: int) -> None:
+    if method not in METHODS:
+        raise InputError(f"method must be one of {METHODS}, got {method!r}")
+    if view is not None and not model.reads_images:
+        raise InputError("view is the camera of an image: this network reads 3-D points")
+    check_refinement(refine, refine_decoder, view)
     if not isinstance(n_points, (int, np.integer)) or n_points < 1:
         raise InputError(f"n_points must be a positive number of vertices, got {n_points!r}")
     if method == "psr" and not model.has_surface and not model.has_normals:
@@ -409,7 +415,7 @@ def _code_from_silhouette(model, source, steps: int, view, seed: int):
     else:
         path, rgba = None, np.asarray(source)
     if view is not None:
-        view = _check_view(view)
+        view = checks.camera_view(view)
         camera_from = "view"
     elif path is not None and path.stem.isdigit() and (path.parent / "rendering_metadata.txt").is_file():
         view = read_render_view(path.parent, int(path.stem))
@@ -426,23 +432,6 @@ def _code_from_silhouette(model, source, steps: int, view, seed: int):
         "what": "latent", "fitted": "the image's silhouette", "steps": steps, "seconds": round(result.seconds, 2),
         "silhouette_before": result.losses[0], "silhouette_after": result.losses[-1],
         "camera": [float(v) for v in np.ravel(view)], "camera_from": camera_from}
-
-
-def _check_view(view) -> tuple[float, ...]:
-    if isinstance(view, str):
-        try:
-            view = [float(v) for v in view.split(",")]
-        except ValueError:
-            view = []
-    values = np.ravel(np.asarray(view, dtype=object))
-    try:
-        values = np.asarray(values, np.float64)
-    except (TypeError, ValueError):
-        values = np.zeros(0)
-    if len(values) not in (2, 5) or not np.isfinite(values).all():
-        raise InputError(f"view {view!r}: expected (AZIMUTH, ELEVATION) in degrees, e.g. (30, 25), or a "
-                         "rendering_metadata.txt row of 5 numbers")
-    return tuple(float(v) for v in values)
 
 
 def _decode(model, latent, n_points: int, method: str, seed: int):
@@ -577,7 +566,6 @@ def _input_kind(source) -> str:
 
 def _own_points(source) -> np.ndarray:
     """A's points to map, in its own frame: a mesh's vertices, a cloud's points."""
-    from . import checks
     from .inputs import CLOUD_SUFFIXES, MESH_SUFFIXES, _ply_has_faces, read_point_cloud
 
     if isinstance(source, (str, os.PathLike)):

@@ -18,7 +18,7 @@ import os
 
 import numpy as np
 
-__all__ = ["InputError", "OutputError", "points", "normals", "faces", "mesh", "affordable"]
+__all__ = ["InputError", "OutputError", "points", "normals", "faces", "mesh", "affordable", "camera_view"]
 
 
 class InputError(ValueError):
@@ -142,3 +142,24 @@ def affordable(n_bytes: int, what: str) -> None:
     gib = 2.0 ** 30
     raise InputError(f"{what} needs about {n_bytes / gib:.1f} GiB of memory, more than this machine can hold: the "
                      f"limit is {MEMORY_SHARE * total / gib:.1f} GiB (half of its {total / gib:.1f} GiB); ask for less")
+
+
+def camera_view(view, who: str = "view") -> tuple[float, ...]:
+    """A render's camera: ``(azimuth, elevation)`` in degrees, or a whole ``rendering_metadata.txt`` row of 5
+    numbers (azimuth, elevation, in-plane rotation, distance, field of view), from numbers or a text such as
+    ``"30,25"``; anything else is one ``InputError`` naming ``who``."""
+    values = view
+    if isinstance(view, str):
+        try:
+            values = [float(v) for v in view.split(",")]
+        except ValueError:
+            values = []
+    flat = np.ravel(np.asarray(values, dtype=object))
+    try:
+        flat = np.asarray(flat, np.float64)
+    except (TypeError, ValueError):
+        flat = np.zeros(0)
+    if len(flat) not in (2, 5) or not np.isfinite(flat).all():
+        raise InputError(f"{who} {view!r}: expected (AZIMUTH, ELEVATION) in degrees, e.g. (30, 25), or a "
+                         "rendering_metadata.txt row of 5 numbers")
+    return tuple(float(v) for v in flat)

@@ -27,7 +27,7 @@ import typing
 import warnings
 from pathlib import Path
 
-from .checks import InputError
+from .checks import InputError, camera_view
 from .config import PRESETS, AtlasNetConfig, preset
 from .precision import PRECISION_ENV, PRECISIONS, requested
 
@@ -181,29 +181,41 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError
 
 
-def _view(text: str | None) -> tuple[float, float] | None:
-    import math
-
+def _view(text: str | None) -> tuple[float, ...] | None:
+    """``--view``, checked as the API checks a view (:func:`atlasnet_lib.checks.camera_view`), named as the flag."""
     if text is None:
         return None
     try:
-        view = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        view = ()
-    if len(view) != 2 or not all(math.isfinite(v) for v in view):
-        raise UsageError(f"--view {text!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25")
-    return view
+        return camera_view(text, "--view")
+    except InputError:
+        raise UsageError(f"--view {text!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25 (or the 5 "
+                         "numbers of a rendering_metadata.txt row)") from None
 
 
 def _reconstruct_options(args) -> dict:
     """The keyword arguments of ``api.reconstruct`` from the command line."""
-    if args.refine_decoder and not args.refine:
-        raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
-    if args.view is not None and not args.refine:
-        raise UsageError("--view is the camera of an image refined with --refine N: without --refine it is unused")
+    _check_refinement(args.refine or 0, args.refine_decoder, args.view)
     return dict(refine=args.refine or 0, refine_decoder=args.refine_decoder, up=args.up, front=args.front,
                 n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device,
                 precision=args.precision)
+
+
+# the API's option names in its errors, as the command line spells them
+FLAGS = {"refine_decoder": "--refine-decoder", "refine=N": "--refine N", "without refine": "without --refine",
+         "view ": "--view "}
+
+
+def _check_refinement(refine: int, refine_decoder: bool, view=None) -> None:
+    """:func:`atlasnet_lib.api.check_refinement`, its error naming the flags."""
+    from .api import check_refinement
+
+    try:
+        check_refinement(refine, refine_decoder, view)
+    except InputError as exc:
+        message = str(exc)
+        for name, flag in FLAGS.items():
+            message = message.replace(name, flag)
+        raise UsageError(message) from None
 
 
 def _writes_mesh(model, args) -> bool:
@@ -400,8 +412,7 @@ def cmd_correspond(args) -> dict:
     """Points of A carried onto B through the atlas, written as OUT/map.npz, OUT/a.ply, OUT/b.ply."""
     from . import api
 
-    if args.refine_decoder and not args.refine:
-        raise UsageError("--refine-decoder goes with --refine N (the number of refinement steps)")
+    _check_refinement(args.refine or 0, args.refine_decoder)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file: correspond writes a folder ({', '.join(CORRESPOND_FILES)})")

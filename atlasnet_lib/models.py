@@ -266,6 +266,7 @@ class ShapeNetwork(nn.Module):
                                   the regular grid) for a surface, [B, N, 3 or 6] for a point cloud
         ``sample(latent, n)``     codes -> points drawn anew from the decoded shapes [B, N, 3 or 6] (differentiable)
         ``grid_points(latent)``   codes -> points on the template's regular grid [B, N, 3 or 6] (differentiable)
+        ``points_at(latent, s)``  codes -> points at given template samples [B, N, 3 or 6] (differentiable)
         ``predict(inputs)``       inputs -> points [B, N, 3 or 6] (regular grid by default), no gradient
         ``code_reader()``         the layers that read the code (what test-time refinement may copy and tune)
     """
@@ -359,13 +360,16 @@ class ShapeNetwork(nn.Module):
         """Points [B, N, 3 or 6] of the shapes decoded from ``latent`` [B, L], drawn anew from ``generator``
         (a surface: ``n_points`` fresh template samples; a point cloud: its points)."""
         samples = self.template_samples(latent.shape[0], n_points, False, generator)
-        return self._decoded(latent, samples)
+        return self.points_at(latent, samples)
 
     def grid_points(self, latent: torch.Tensor, n_points: int | None = None) -> torch.Tensor:
         """Points [B, N, 3 or 6] of the decoded shapes on the template's regular grid (a point cloud: its points)."""
-        return self._decoded(latent, self.template_samples(latent.shape[0], n_points, True))
+        return self.points_at(latent, self.template_samples(latent.shape[0], n_points, True))
 
-    def _decoded(self, latent: torch.Tensor, samples: torch.Tensor | None) -> torch.Tensor:
+    def points_at(self, latent: torch.Tensor, samples: torch.Tensor | None) -> torch.Tensor:
+        """Points [B, N, 3 or 6] of the shapes ``latent`` [B, L] at template ``samples`` [B, K, P, d] (from
+        :meth:`template_samples`; None for a point cloud, which has no template): :meth:`decode` with the patches
+        flattened into one point set (differentiable)."""
         raise NotImplementedError
 
     @torch.no_grad()
@@ -512,7 +516,7 @@ class AtlasNet(ShapeNetwork):
             return torch.from_numpy(grid).to(self.device).expand(batch, -1, -1, -1)
         return self.sample_template(batch, n_points, generator)
 
-    def _decoded(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
+    def points_at(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
         return self.decode(latent, samples).reshape(latent.shape[0], -1, 3)
 
     def code_reader(self) -> nn.Module:
@@ -591,7 +595,7 @@ class PointsBaseline(ShapeNetwork):
         out = self.decode(_noisy(latent, self.cfg.latent_noise, self.training))
         return (out, latent) if with_latent else out
 
-    def _decoded(self, latent: torch.Tensor, samples: None) -> torch.Tensor:
+    def points_at(self, latent: torch.Tensor, samples: None) -> torch.Tensor:
         return self.decode(latent)
 
     def code_reader(self) -> nn.Module:

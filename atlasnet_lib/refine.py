@@ -89,7 +89,7 @@ class Refined:
         with evaluating(self.model), autocast(self.model, device):
             if samples is None:
                 return self.model.grid_points(self.latent).float()
-            return self.model._decoded(self.latent, samples.to(device)).float()
+            return self.model.points_at(self.latent, samples.to(device)).float()
 
     @torch.no_grad()
     def points(self, n_points: int | None = None) -> torch.Tensor:
@@ -394,10 +394,7 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     if config.what != "latent":
         raise ValueError("refine_to_silhouette moves only the code (what='latent'): one view does not constrain "
                          "the depth that a decoder copy could bend")
-    view = [float(v) for v in np.ravel(view)]
-    if len(view) not in (2, 5) or not np.isfinite(view).all():
-        raise checks.InputError(f"refine_to_silhouette: view must be (azimuth, elevation) or a rendering_metadata "
-                                f"row of 5 numbers, got {view}")
+    view = list(checks.camera_view(view, "refine_to_silhouette: view"))
     azimuth, elevation = view[:2]
     distance, fov = (view[3], view[4]) if len(view) == 5 else (DISTANCE, FOV_DEGREES)
     if len(view) == 5 and view[2] != 0:

@@ -91,7 +91,8 @@ def test_refinement_to_a_silhouette_refuses_point_networks_decoder_refinement_an
         refine_to_silhouette(points_net, rgba, (0, 25))
     with pytest.raises(ValueError, match="moves only the code"):
         refine_to_silhouette(model, rgba, (0, 25), RefineConfig(what="latent+decoder"))
-    for view, message in [((1.0, 2.0, 3.0), "view must be"), ((0, 25, 10, 4.8, 25), "in-plane rotation"),
+    for view, message in [((1.0, 2.0, 3.0), r"view \(1.0, 2.0, 3.0\): expected \(AZIMUTH, ELEVATION\)"),
+                          ((0, 25, 10, 4.8, 25), "in-plane rotation"),
                           ((0, 25, 0, 0.75, 25), "does not frame the shape")]:  # a 3D-R2N2 metadata row
         with pytest.raises(InputError, match=message):
             refine_to_silhouette(model, rgba, view)
