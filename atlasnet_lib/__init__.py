@@ -10,8 +10,8 @@
 
 The parts: :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :mod:`.poisson`, :mod:`.metrics`,
 :mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`, :mod:`.parameterization`, :mod:`.data`, :mod:`.precision`,
-:mod:`.training`, :mod:`.reproduce`; the notebooks' tooling (a clone's folders, quick and retrain modes) is
-:mod:`.notebook`.
+:mod:`.training`, :mod:`.record`. The paper's reproduction (its tables, the kept results, the notebooks' tooling) is
+:mod:`.paper`, built on the library and never imported by it.
 """
 
 from .api import (

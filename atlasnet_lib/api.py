@@ -136,6 +136,8 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
         model = load_network(path, device)
     asked = requested(precision)  # a bad precision (or $ATLASNET_PRECISION) is refused here, not at first use
     model.precision = None if precision is None else asked
+    # absolute, so that "never over the checkpoint" still finds it after a change of working directory
+    model.record.checkpoint = str(Path(model.record.checkpoint).resolve())
     return model.eval()
 
 
@@ -261,7 +263,9 @@ def check_refinement(refine: int, refine_decoder: bool = False, view=None) -> No
         raise InputError("view is the camera of an image refined with refine=N: without refine it is unused")
 
 
-def _check_options(model, method: str, refine: int, refine_decoder: bool, view, up, n_points: int) -> None:
+def check_options(model, method: str, refine: int, refine_decoder: bool, view, up, n_points: int) -> None:
+    """:func:`reconstruct`'s options checked against ``model`` before the input is read: ``InputError`` naming
+    the option (the command line calls it too, and names its flags)."""
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
     if view is not None and not model.reads_images:
@@ -337,7 +341,7 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
     from .inputs import read_input
 
     started = time.perf_counter()
-    _check_options(model, method, refine, refine_decoder, view, up, n_points)
+    check_options(model, method, refine, refine_decoder, view, up, n_points)
     if up == "auto" and front is not None:
         raise InputError("up='auto' finds the front too: give front only with an explicit up")
     if device is not None:

@@ -27,6 +27,7 @@ import typing
 import warnings
 from pathlib import Path
 
+from . import api
 from .checks import InputError, camera_view
 from .config import PRESETS, AtlasNetConfig, preset
 from .precision import PRECISION_ENV, PRECISIONS, requested
@@ -194,23 +195,24 @@ def _view(text: str | None) -> tuple[float, ...] | None:
 
 def _reconstruct_options(args) -> dict:
     """The keyword arguments of ``api.reconstruct`` from the command line."""
-    _check_refinement(args.refine or 0, args.refine_decoder, args.view)
+    _flagged(api.check_refinement, args.refine or 0, args.refine_decoder, args.view)
     return dict(refine=args.refine or 0, refine_decoder=args.refine_decoder, up=args.up, front=args.front,
                 n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device,
                 precision=args.precision)
 
 
+# the commands of python -m atlasnet_lib.paper (atlasnet_lib.paper.cli), which this command line points to
+PAPER_COMMANDS = ("reproduce", "results", "notebooks", "demo")
+
 # the API's option names in its errors, as the command line spells them
 FLAGS = {"refine_decoder": "--refine-decoder", "refine=N": "--refine N", "without refine": "without --refine",
-         "view ": "--view "}
+         "view ": "--view ", "method=": "--method ", "up='auto'": "--up auto", "n_points": "--points"}
 
 
-def _check_refinement(refine: int, refine_decoder: bool, view=None) -> None:
-    """:func:`atlasnet_lib.api.check_refinement`, its error naming the flags."""
-    from .api import check_refinement
-
+def _flagged(check, *args) -> None:
+    """``check(*args)`` -- one of the API's option checks -- its error naming the command line's flags."""
     try:
-        check_refinement(refine, refine_decoder, view)
+        check(*args)
     except InputError as exc:
         message = str(exc)
         for name, flag in FLAGS.items():
@@ -298,6 +300,8 @@ def cmd_reconstruct(args):
     if args.format is not None:
         raise UsageError("--format names the outputs' suffix with --input DIR; for one file, --out's suffix says it")
     model = api.load(args.checkpoint, args.device)
+    _flagged(api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up,
+             args.points)
     _check_texture(model, args, Path(args.out).suffix, f"--out {Path(args.out).with_suffix('.glb')}")
     out = _destination(args.out, (args.input, args.checkpoint), args.overwrite, _writes_mesh(model, args))
     result = api.reconstruct(model, args.input, **options)
@@ -347,6 +351,8 @@ def _reconstruct_folder(args, options: dict) -> Outcome:
     folder = Path(args.input)
     out = _output_folder(args, folder)
     model = api.load(args.checkpoint, args.device)
+    _flagged(api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up,
+             args.points)
     suffix = _output_suffix(model, args)
     readable = _readable_suffixes(model)
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
@@ -412,7 +418,7 @@ def cmd_correspond(args) -> dict:
     """Points of A carried onto B through the atlas, written as OUT/map.npz, OUT/a.ply, OUT/b.ply."""
     from . import api
 
-    _check_refinement(args.refine or 0, args.refine_decoder)
+    _flagged(api.check_refinement, args.refine or 0, args.refine_decoder)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file: correspond writes a folder ({', '.join(CORRESPOND_FILES)})")
@@ -606,8 +612,13 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
     """Run one command: ``argv`` parsed by ``parser`` (default: this module's), its ``command`` looked up in
     ``commands``; a user's mistake is one ``error: ...`` line and exit code 2, the result printed as JSON.
     (``python -m atlasnet_lib.paper`` runs its own commands through this too.)"""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if parser is None and argv and argv[0] in PAPER_COMMANDS:
+        print(f"error: {argv[0]} is the paper's reproduction, not the library's: python -m atlasnet_lib.paper "
+              f"{' '.join(argv)}", file=sys.stderr)
+        return EXIT_USAGE
     parser, commands = parser or build_parser(), commands or COMMANDS
-    args = parser.parse_args(_attach_axis_values(sys.argv[1:] if argv is None else list(argv)))
+    args = parser.parse_args(_attach_axis_values(argv))
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning

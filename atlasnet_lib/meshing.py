@@ -1,9 +1,9 @@
 """Meshes from a learned atlas (paper section 4.3): propagate the template's regular triangulation to 3D.
 
 ``generate`` is any function from template samples [1, K, P, d] to points [1, K, P, 3] -- a directly fitted atlas
-(fitting.py), or a trained network's decoder at one latent code (``AtlasNet.generate_mesh`` wraps that case, with the
-template's coordinates per vertex). Points are generated in chunks of the template so a very fine mesh (122,500
-vertices and more) needs memory for one chunk of activations only.
+(``atlasnet_lib.paper.fitting``), or a trained network's decoder at one latent code (``AtlasNet.generate_mesh``
+wraps that case, with the template's coordinates per vertex). Points are generated in chunks of the template so a
+very fine mesh (122,500 vertices and more) needs memory for one chunk of activations only.
 """
 
 from __future__ import annotations

@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from .checks import InputError
+
 __all__ = ["NetworkRecord", "FRAMES", "frame_of"]
 
 # The frames the networks were trained in (atlasnet_lib.inputs): both +Y up; objects face -Z (ShapeNet's
@@ -41,7 +43,15 @@ class NetworkRecord:
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
-            raise ValueError(f"NetworkRecord.frame must be one of {FRAMES}, got {self.frame!r}")
+            raise InputError(f"a network record's frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.categories is not None and (isinstance(self.categories, str) or not all(
+                isinstance(c, str) for c in self.categories)):
+            raise InputError(f"a network record's categories must be a list of names, got {self.categories!r}")
+        for name in ("name", "source"):
+            if not isinstance(getattr(self, name), str):
+                raise InputError(f"a network record's {name} must be text, got {getattr(self, name)!r}")
+        if not isinstance(self.training, dict):
+            raise InputError(f"a network record's training record must be a mapping, got {self.training!r}")
 
     def to_dict(self) -> dict:
         """Plain types only (what a checkpoint stores)."""

@@ -89,7 +89,7 @@ def reconstruct(model, file_points: np.ndarray, up: str | None, front: str | Non
     result = an.reconstruct(model, file_points, refine=REFINE_STEPS, up=up, front=front, seed=SEED)
     seconds = {"wall": time.perf_counter() - started, "cpu": time.process_time() - cpu}
     frame = result.report["frame"]
-    rotation = frame_rotation(frame["up"], frame["front"], model.trained_on["frame"])
+    rotation = frame_rotation(frame["up"], frame["front"], model.record.frame)
     return result.vertices.astype(np.float64), np.eye(3) if rotation is None else rotation, seconds, frame
 
 

@@ -28,7 +28,7 @@ WHEEL="$(ls "$WORK"/dist/atlasnet_lib-*.whl)"
 import sys, zipfile
 names = zipfile.ZipFile(sys.argv[1]).namelist()
 needed = ["atlasnet_lib/__init__.py", "atlasnet_lib/data/orientation.csv", "atlasnet_lib/data/objects_manifest.csv",
-          "atlasnet_lib/notebook/__init__.py"]
+          "atlasnet_lib/paper/__init__.py", "atlasnet_lib/paper/notebook/__init__.py"]  # the paper wing ships too
 missing = [n for n in needed if n not in names]
 unwanted = [n for n in names if n.endswith((".pt", ".ipynb")) or n.split("/")[0] in ("checkpoints", "notebooks", "tests")]
 assert not missing and not unwanted, f"wheel: missing {missing}, should not hold {unwanted}"
@@ -93,7 +93,7 @@ except FileExistsError:
 found = an.reconstruct(model, src, up="auto", n_points=2500)
 check_in_file_frame(found.save(folder / "auto.ply"))
 assert found.report["frame"]["how"] == "auto" and found.report["frame"]["up"] in ("z", "-z"), found.report["frame"]
-print(f"API from the wheel: {model.name}, refined Chamfer x1e3 {r['chamfer_x1e3_before']:.2f} -> "
+print(f"API from the wheel: {model.record.name}, refined Chamfer x1e3 {r['chamfer_x1e3_before']:.2f} -> "
       f"{r['chamfer_x1e3_after']:.2f}; up='auto' found up {found.report['frame']['up']}; outputs in the file's frame")
 EOF
 OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" "$PY" -m pytest -q -ra -p no:cacheprovider "${@:-tests}"

@@ -107,6 +107,9 @@ def cmd_notebooks(args) -> dict:
 
 def cmd_results(args) -> dict:
     """The notebooks' kept results (atlasnet_lib.paper.results): computed where missing or stale, or all anew."""
+    unknown = [n for n in args.names if n not in results.NAMES]
+    if unknown:
+        raise UsageError(f"results: unknown result(s) {', '.join(unknown)}; have {', '.join(results.NAMES)}")
     kept = results.compute(args.names or None, recompute=args.recompute, progress=not args.quiet)
     for k in kept.values():
         print(k.note)

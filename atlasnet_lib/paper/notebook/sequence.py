@@ -18,7 +18,6 @@ import json
 import os
 import re
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -253,9 +252,16 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 
 if __name__ == "__main__":  # python -m atlasnet_lib.paper.notebook.sequence NB.ipynb ...: strip progress bars in place
+    import argparse
+
     import nbformat
 
-    for arg in sys.argv[1:]:
+    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.paper.notebook.sequence",
+                                     description="drop the saved tqdm progress bars of executed notebooks, in place")
+    parser.add_argument("notebooks", nargs="+", metavar="NB.ipynb")
+    for arg in parser.parse_args().notebooks:
+        if not Path(arg).is_file():
+            parser.error(f"{arg}: no such notebook")
         notebook = nbformat.read(arg, as_version=4)
         n = strip_progress_bars(notebook)
         atomic_write(Path(arg), lambda tmp: nbformat.write(notebook, tmp))
