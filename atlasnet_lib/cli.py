@@ -576,13 +576,19 @@ def _correspond_parser(sub) -> None:
     c.add_argument("--seed", type=int, default=0)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib", description=__doc__,
+def command_parser(prog: str, description: str, commands) -> argparse.ArgumentParser:
+    """A parser of sub-commands, each added by one of ``commands`` (a function given the sub-parsers)."""
+    parser = argparse.ArgumentParser(prog=prog, description=description,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for add_command in (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser):
+    for add_command in commands:
         add_command(sub)
     return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return command_parser("python -m atlasnet_lib", __doc__,
+                          (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser))
 
 
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct,

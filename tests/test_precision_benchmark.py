@@ -1,13 +1,13 @@
 """benchmarks/precision.py at tiny sizes: it prints every key its docstring lists, with positive numbers, and on a
 CPU without native bf16 it times float32 alone and prints no bf16 figure (unless --force-bf16, labelled)."""
 
-import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import load_benchmark
 
 from atlasnet_lib import precision
 
@@ -21,10 +21,7 @@ pytestmark = pytest.mark.checkout
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("precision_benchmark", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("precision")
 
 
 def _common(result: dict, native: bool) -> None:

@@ -2,25 +2,20 @@
 about the same loss as the float32 one, and the script prints every number the README's Benchmarks table uses --
 its bf16 figures only where the CPU computes bf16 natively (or --force-bf16 asks, labelled as emulated)."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import torch
+from helpers import load_benchmark
 
 from atlasnet_lib.losses import chamfer_distance
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "train_step.py"
 pytestmark = pytest.mark.checkout
 
 
 @pytest.fixture(scope="module")
 def ts():
-    spec = importlib.util.spec_from_file_location("train_step_benchmark", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("train_step")
 
 
 def _shapes(batch, n, seed):

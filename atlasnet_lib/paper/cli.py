@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 
 from .. import checkout, data
-from ..cli import UsageError, positive
+from ..cli import UsageError, command_parser, positive
 from ..cli import main as run_command
 from . import results
 from .fitting import FitConfig
@@ -118,12 +118,8 @@ def cmd_results(args) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.paper", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add_command in (_reproduce_parser, _notebooks_parser, _results_parser, _demo_parser):
-        add_command(sub)
-    return parser
+    return command_parser("python -m atlasnet_lib.paper", __doc__,
+                          (_reproduce_parser, _notebooks_parser, _results_parser, _demo_parser))
 
 
 COMMANDS = {"demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks, "results": cmd_results}
