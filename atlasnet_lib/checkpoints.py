@@ -119,10 +119,9 @@ def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = N
 
 
 def _read_precision(state: dict) -> None:
-    """``state["precision"]``: the precision the checkpoint was trained with. Checkpoints written before the
-    precision followed the hardware record only their config's, which then was both the request and what ran; a
-    "bf16" there asked for speed where the CPU has bf16 units, which "auto" now says (atlasnet_lib.precision), so a
-    resumed run of one computes bf16 only where that is native. The file's bytes are never changed."""
+    """``state["precision"]``: the precision the checkpoint was trained with. A checkpoint without that entry
+    trained at its config's precision; a "bf16" there is read as the request "auto" (bf16 where it is native,
+    :mod:`atlasnet_lib.precision`), so resuming it never forces emulated bf16. The file is not changed."""
     config = state["config"]
     if "precision" not in state and isinstance(config, dict):
         state["precision"] = config.get("precision", "fp32")
@@ -150,10 +149,9 @@ def load_network(path: str | os.PathLike, device: str | torch.device = "cpu") ->
 
 def network_record(state: dict, path: str | os.PathLike) -> NetworkRecord:
     """The :class:`~atlasnet_lib.record.NetworkRecord` of the checkpoint ``state`` read from ``path``: its
-    ``record`` entry (checkpoints written since the record existed), else one made from what older ones hold --
-    ``metadata`` (``data_spec``, ``categories``), the precision (:func:`load_checkpoint`) -- and, for a shipped
-    network, the JSON record beside it (``<name>.json``: how it was made, its categories). The file is not
-    changed."""
+    ``record`` entry, else one made from its ``metadata`` (``data_spec``, ``categories``) and its precision
+    (:func:`load_checkpoint`); and, for a shipped network, the JSON record beside it (``<name>.json``: how it was
+    made, its categories). The file is not changed."""
     path = Path(path)
     stored = state.get("record")
     if isinstance(stored, dict):

@@ -141,8 +141,6 @@ def cmd_evaluate(args) -> dict:
     """``--data`` and ``--categories`` default to what the checkpoint was trained on (its record), so a humans
     network is measured on the bodies and a leave-one-out one on its own categories, not on whatever the CLI's
     default happens to be; given explicitly, they are used as they are (with a note when they differ)."""
-    from . import api
-
     model = api.load(args.checkpoint, args.device)
     spec = model.record.data
     if args.data and spec and args.data != spec:
@@ -275,8 +273,6 @@ def _refinement_line(report: dict) -> str:
 
 def _write(result, out: Path, args) -> dict:
     """Save ``result`` (textured with ``--texture``) at ``out``; the report of what was written."""
-    from . import api
-
     report = {"output": None, **result.report}
     if args.texture:
         textured = api.texture(result, args.texture)
@@ -292,8 +288,6 @@ def _write(result, out: Path, args) -> dict:
 
 
 def cmd_reconstruct(args):
-    from . import api
-
     options = _reconstruct_options(args)
     if Path(args.input).is_dir():
         return _reconstruct_folder(args, options)
@@ -345,7 +339,6 @@ def _output_suffix(model, args) -> str:
 def _reconstruct_folder(args, options: dict) -> Outcome:
     """``reconstruct --input DIR --out DIR``: one output per file the network reads (same stem), one line each; a
     file that cannot be done is reported and skipped, the others go on; the exit code says whether any failed."""
-    from . import api
     from .data.paths import atomic_write
 
     folder = Path(args.input)
@@ -416,8 +409,6 @@ def _file_line(src: Path, entry: dict) -> str:
 
 def cmd_correspond(args) -> dict:
     """Points of A carried onto B through the atlas, written as OUT/map.npz, OUT/a.ply, OUT/b.ply."""
-    from . import api
-
     _flagged(api.check_refinement, args.refine or 0, args.refine_decoder)
     out = Path(args.out)
     if out.exists() and not out.is_dir():

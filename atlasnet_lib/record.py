@@ -8,8 +8,8 @@
     model.record.training                        # how it was made (command, steps, CPU-minutes, figures) or the
                                                  # official code's options
 
-New checkpoints carry it as plain types (``state["record"]``), so ``torch.load(..., weights_only=True)`` reads it;
-older ones are converted on read (:func:`atlasnet_lib.checkpoints.network_record`) and keep their bytes.
+A checkpoint carries it as plain types (``state["record"]``), so ``torch.load(..., weights_only=True)`` reads it;
+one without it gets one made from its metadata on read (:func:`atlasnet_lib.checkpoints.network_record`).
 """
 
 from __future__ import annotations
