@@ -15,22 +15,35 @@ The parts: :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :
 """
 
 from .api import (
-                  Correspondence,
-                  Reconstruction,
-                  Textured,
-                  available,
-                  correspond,
-                  describe,
-                  evaluate,
-                  load,
-                  pretrained,
-                  reconstruct,
-                  texture,
+    Correspondence,
+    Reconstruction,
+    Textured,
+    available,
+    correspond,
+    describe,
+    evaluate,
+    load,
+    pretrained,
+    reconstruct,
+    texture,
 )
 from .config import AtlasNetConfig, preset
 
 __version__ = "0.1.0"
 
-__all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "correspond", "texture",
-           "Reconstruction",
-           "Correspondence", "Textured", "AtlasNetConfig", "preset", "__version__"]
+__all__ = [
+    "pretrained",
+    "load",
+    "available",
+    "describe",
+    "evaluate",
+    "reconstruct",
+    "correspond",
+    "texture",
+    "Reconstruction",
+    "Correspondence",
+    "Textured",
+    "AtlasNetConfig",
+    "preset",
+    "__version__",
+]

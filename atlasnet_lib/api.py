@@ -40,15 +40,28 @@ from .checks import InputError
 from .models import ShapeNetwork, check_network
 from .precision import requested
 
-__all__ = ["pretrained", "load", "available", "describe", "evaluate", "reconstruct", "Reconstruction", "correspond",
-           "Correspondence",
-           "texture", "Textured", "checkpoint_folder", "CHECKPOINTS_ENV"]
+__all__ = [
+    "pretrained",
+    "load",
+    "available",
+    "describe",
+    "evaluate",
+    "reconstruct",
+    "Reconstruction",
+    "correspond",
+    "Correspondence",
+    "texture",
+    "Textured",
+    "checkpoint_folder",
+    "CHECKPOINTS_ENV",
+]
 
 CHECKPOINTS_ENV = "ATLASNET_CHECKPOINTS"
 METHODS = ("grid", "psr")
 
 
 # --- networks ------------------------------------------------------------------------------------------------------
+
 
 def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
     """Where :func:`pretrained` looks: ``root``, else ``$ATLASNET_CHECKPOINTS``, else the clone's
@@ -62,11 +75,15 @@ def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
     elif checkout.in_checkout():
         folder, how = checkout.LAPTOP_DIR, "the clone's checkpoints/laptop"
     else:
-        raise FileNotFoundError(f"no checkpoint folder: pass root=DIR or set ${CHECKPOINTS_ENV} to the folder of the "
-                                "<name>.pt files (the project's clone has them under checkpoints/laptop)")
+        raise FileNotFoundError(
+            f"no checkpoint folder: pass root=DIR or set ${CHECKPOINTS_ENV} to the folder of the "
+            "<name>.pt files (the project's clone has them under checkpoints/laptop)"
+        )
     if not folder.is_dir():
-        raise FileNotFoundError(f"{folder} ({how}): no such folder; the shipped networks are committed under "
-                                "checkpoints/laptop of the project's clone: pass that folder as root=")
+        raise FileNotFoundError(
+            f"{folder} ({how}): no such folder; the shipped networks are committed under "
+            "checkpoints/laptop of the project's clone: pass that folder as root="
+        )
     return folder
 
 
@@ -75,8 +92,9 @@ def available(root: str | os.PathLike | None = None) -> list[str]:
     return sorted(p.stem for p in checkpoint_folder(root).glob("*.pt"))
 
 
-def pretrained(name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-               precision: str | None = None) -> ShapeNetwork:
+def pretrained(
+    name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu", precision: str | None = None
+) -> ShapeNetwork:
     """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
     object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`) and ``model.record``
     (:class:`~atlasnet_lib.record.NetworkRecord`: its name and file, the data, categories and frame it was trained
@@ -103,11 +121,21 @@ def describe(*models: ShapeNetwork) -> str:
         def figure(key, scale=1e3, fmt=".2f"):
             return "-" if r.get(key) is None else format(r[key] * scale, fmt)
 
-        rows.append((m.record.name or "?", m.kind, str(r.get("steps", "-")), figure("cpu_minutes_total", 1, ".1f"),
-                     m.record.precision or "-", figure("final_train_chamfer"), figure("final_test_chamfer")))
+        rows.append(
+            (
+                m.record.name or "?",
+                m.kind,
+                str(r.get("steps", "-")),
+                figure("cpu_minutes_total", 1, ".1f"),
+                m.record.precision or "-",
+                figure("final_train_chamfer"),
+                figure("final_test_chamfer"),
+            )
+        )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
-                     for row in rows)
+    return "\n".join(
+        "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths))) for row in rows
+    )
 
 
 def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None) -> ShapeNetwork:
@@ -141,8 +169,13 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
     return model.eval()
 
 
-def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", categories: list[str] | None = None,
-             device: str | torch.device | None = None) -> dict:
+def evaluate(
+    model: ShapeNetwork,
+    data: str | None = None,
+    split: str = "test",
+    categories: list[str] | None = None,
+    device: str | torch.device | None = None,
+) -> dict:
     """Mean Chamfer x1e3 (the paper's convention: squared, mean both ways, regular template grid) and F-score of
     ``model`` on a split. ``data``: a ``--data`` spec (``objects``, ``humans``, ``shapenet:DIR``, ``faust:DIR``,
     ``folder:DIR``); by default the data and categories the network records it was trained on, so a humans network
@@ -157,12 +190,19 @@ def evaluate(model: ShapeNetwork, data: str | None = None, split: str = "test", 
         categories = trained.categories
     dataset = open_dataset(spec, split, model.cfg, categories)
     metrics = evaluate_split(model, dataset, model.cfg, device or model.device)
-    return {"data": spec, "categories": categories, "split": split, "chamfer_x1e3": metrics["chamfer"] * 1e3,
-            "fscore": metrics["fscore"], "n_shapes": metrics["n_shapes"],
-            "precision": "fp32"}  # measurements decode in float32 whatever precision the network trains or refines at
+    return {
+        "data": spec,
+        "categories": categories,
+        "split": split,
+        "chamfer_x1e3": metrics["chamfer"] * 1e3,
+        "fscore": metrics["fscore"],
+        "n_shapes": metrics["n_shapes"],
+        "precision": "fp32",
+    }  # measurements decode in float32 whatever precision the network trains or refines at
 
 
 # --- one shape -----------------------------------------------------------------------------------------------------
+
 
 @dataclass
 class Reconstruction:
@@ -230,8 +270,7 @@ def _show(shapes, title: str):
     return render_png(shapes, title)
 
 
-def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = False,
-                      mesh: bool | None = True) -> Path:
+def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = False, mesh: bool | None = True) -> Path:
     """``path`` as an output may be written: a file name of a format that holds what is written (a mesh, or points
     when ``mesh`` is False; any format when None), never a folder, never one of the ``protected`` files (also through
     a link or under another name), not an existing file unless ``overwrite``."""
@@ -242,11 +281,14 @@ def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = F
         raise InputError(f"{path} is a folder: give a file name, e.g. {path / 'reconstruction.ply'}")
     for other in protected:
         if path.exists() and Path(other).exists() and os.path.samefile(path, other):
-            raise InputError(f"{path} is the input or checkpoint file {other}: refusing to write over it "
-                             "(choose another output name)")
+            raise InputError(
+                f"{path} is the input or checkpoint file {other}: refusing to write over it "
+                "(choose another output name)"
+            )
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} already exists: pass overwrite=True (--overwrite) to replace it, or choose "
-                              "another name")
+        raise FileExistsError(
+            f"{path} already exists: pass overwrite=True (--overwrite) to replace it, or choose another name"
+        )
     if mesh is not None:
         check_output_format(path, mesh=mesh)
     return path
@@ -277,21 +319,36 @@ def check_options(model, method: str, refine: int, refine_decoder: bool, view, u
         raise InputError("method='psr' needs normals: this Points baseline predicts positions only")
     if model.reads_images:
         if up == "auto":
-            raise InputError("up='auto' finds the orientation by fitting 3-D points: an image has none (give the "
-                             "image's frame with up/front, or none)")
+            raise InputError(
+                "up='auto' finds the orientation by fitting 3-D points: an image has none (give the "
+                "image's frame with up/front, or none)"
+            )
         if refine_decoder:
-            raise InputError("refine_decoder: refining to an image moves only the code (one view does not constrain "
-                             "the depth that a decoder copy could bend)")
+            raise InputError(
+                "refine_decoder: refining to an image moves only the code (one view does not constrain "
+                "the depth that a decoder copy could bend)"
+            )
 
 
 def _source_name(source) -> str:
     return str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
 
 
-def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder: bool = False,
-                up: str | None = None, front: str | None = None, n_points: int = 22_500, method: str = "grid",
-                view=None, seed: int = 0, device: str | torch.device | None = None,
-                precision: str | None = None) -> Reconstruction:
+def reconstruct(
+    model: ShapeNetwork,
+    source,
+    *,
+    refine: int = 0,
+    refine_decoder: bool = False,
+    up: str | None = None,
+    front: str | None = None,
+    n_points: int = 22_500,
+    method: str = "grid",
+    view=None,
+    seed: int = 0,
+    device: str | torch.device | None = None,
+    precision: str | None = None,
+) -> Reconstruction:
     """Reconstruct one shape with ``model``, in the input's own frame and units.
 
     ``source``: a file (mesh ``.obj .off .stl .glb .gltf .ply``, point cloud ``.ply .npy .xyz .txt .pts``, image
@@ -310,19 +367,42 @@ def reconstruct(model: ShapeNetwork, source, *, refine: int = 0, refine_decoder:
     network's ``model.precision``, else ``$ATLASNET_PRECISION``, else ``"auto"``); the report's ``precision`` says
     which ran ("fp32" when neither ran). Encoding, decoding and every reported figure are float32 whatever it is.
     """
-    return _reconstruct(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
-                        n_points=n_points, method=method, view=view, seed=seed, device=device,
-                        precision=precision)[0]
+    return _reconstruct(
+        model,
+        source,
+        refine=refine,
+        refine_decoder=refine_decoder,
+        up=up,
+        front=front,
+        n_points=n_points,
+        method=method,
+        view=view,
+        seed=seed,
+        device=device,
+        precision=precision,
+    )[0]
 
 
-def _reconstruct(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device,
-                 precision=None):
+def _reconstruct(
+    model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device, precision=None
+):
     """:func:`reconstruct`, and what it went through: (result, input, decoding network, code, atlas mesh or None)."""
     model = check_network(model, "reconstruct")
     asked = requested(precision) if precision is not None else None
     with _running_at(model, asked):
-        return _reconstruct_at(model, source, refine=refine, refine_decoder=refine_decoder, up=up, front=front,
-                               n_points=n_points, method=method, view=view, seed=seed, device=device)
+        return _reconstruct_at(
+            model,
+            source,
+            refine=refine,
+            refine_decoder=refine_decoder,
+            up=up,
+            front=front,
+            n_points=n_points,
+            method=method,
+            view=view,
+            seed=seed,
+            device=device,
+        )
 
 
 @contextlib.contextmanager
@@ -348,12 +428,24 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
         model = model.to(device)
     frame = model.record.frame
     auto = up == "auto"
-    inp = read_input(source, "image" if model.reads_images else "points", model.cfg.n_input_points,
-                     model.cfg.image_size, seed, up=None if auto else up, front=front, trained_on=frame)
-    report: dict = {"input": _source_name(source), "network": model.record.name, "kind": model.kind,
-                    "notices": list(inp.notices),
-                    # refinement and the orientation search run at the network's precision; all else is float32
-                    "precision": model.run_precision if refine or auto else "fp32"}
+    inp = read_input(
+        source,
+        "image" if model.reads_images else "points",
+        model.cfg.n_input_points,
+        model.cfg.image_size,
+        seed,
+        up=None if auto else up,
+        front=front,
+        trained_on=frame,
+    )
+    report: dict = {
+        "input": _source_name(source),
+        "network": model.record.name,
+        "kind": model.kind,
+        "notices": list(inp.notices),
+        # refinement and the orientation search run at the network's precision; all else is float32
+        "precision": model.run_precision if refine or auto else "fp32",
+    }
     if auto:
         inp, report["frame"] = _orient(model, inp, seed, frame)
     else:
@@ -364,8 +456,11 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
     if not model.reads_images:
         check = inp.held_out if inp.held_out is not None else inp.tensor[0]
         report["chamfer_x1e3"] = _held_out_chamfer(net, latent, check)
-        report["measured_on"] = (f"{len(check)} held-out input points" if inp.held_out is not None else
-                                 "the input points themselves (too few spare points to hold some out)")
+        report["measured_on"] = (
+            f"{len(check)} held-out input points"
+            if inp.held_out is not None
+            else "the input points themselves (too few spare points to hold some out)"
+        )
         if refinement is not None:
             refinement["chamfer_x1e3_before"] = _held_out_chamfer(model, feed_forward, check)
             refinement["chamfer_x1e3_after"] = report["chamfer_x1e3"]
@@ -375,10 +470,21 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
     if missing:
         report["missing"] = missing
     report["seconds"] = round(time.perf_counter() - started, 2)
-    protected = tuple(Path(p) for p in (source if isinstance(source, (str, os.PathLike)) else None,
-                                        model.record.checkpoint) if p is not None)
-    result = Reconstruction(inp.to_file_frame(vertices).astype(np.float32), faces, patch_ids, uv, report,
-                            None if mesh is None else mesh.template, protected, inp.rotation)
+    protected = tuple(
+        Path(p)
+        for p in (source if isinstance(source, (str, os.PathLike)) else None, model.record.checkpoint)
+        if p is not None
+    )
+    result = Reconstruction(
+        inp.to_file_frame(vertices).astype(np.float32),
+        faces,
+        patch_ids,
+        uv,
+        report,
+        None if mesh is None else mesh.template,
+        protected,
+        inp.rotation,
+    )
     return result, inp, net, latent, mesh
 
 
@@ -386,8 +492,12 @@ def _orient(model, inp, seed: int, frame: str):
     from .orientation import search_orientation
 
     found = search_orientation(model, inp.tensor[0].cpu().numpy(), seed=seed, trained_on=frame)
-    return inp.rotated(found.rotation), {"up": found.up, "front": found.front, "how": "auto",
-                                         "seconds": round(found.seconds, 2)}
+    return inp.rotated(found.rotation), {
+        "up": found.up,
+        "front": found.front,
+        "how": "auto",
+        "seconds": round(found.seconds, 2),
+    }
 
 
 def _code(model, inp, source, feed_forward, steps: int, refine_decoder: bool, view, seed: int):
@@ -402,8 +512,17 @@ def _code(model, inp, source, feed_forward, steps: int, refine_decoder: bool, vi
         raise InputError("refine: a network that predicts normals is not supported (its output is 6-D)")
     config = RefineConfig(steps=steps, what="latent+decoder" if refine_decoder else "latent", seed=seed)
     result = refine(model, inp.tensor[0], config)
-    return result.model, result.latent, {"what": config.what, "steps": steps, "seconds": round(result.seconds, 2),
-                                         "loss_before": result.losses[0], "loss_after": result.losses[-1]}
+    return (
+        result.model,
+        result.latent,
+        {
+            "what": config.what,
+            "steps": steps,
+            "seconds": round(result.seconds, 2),
+            "loss_before": result.losses[0],
+            "loss_after": result.losses[-1],
+        },
+    )
 
 
 def _code_from_silhouette(model, source, steps: int, view, seed: int):
@@ -425,17 +544,29 @@ def _code_from_silhouette(model, source, steps: int, view, seed: int):
         view = read_render_view(path.parent, int(path.stem))
         camera_from = f"{path.parent / 'rendering_metadata.txt'} row {int(path.stem)}"
     else:
-        raise InputError(f"refine on an image fits its silhouette seen through its camera: give view=(AZIMUTH, "
-                         f"ELEVATION) in degrees (the renders' camera), or keep rendering_metadata.txt beside a "
-                         f"render named like 00.png ({_source_name(source)} has neither)")
+        raise InputError(
+            f"refine on an image fits its silhouette seen through its camera: give view=(AZIMUTH, "
+            f"ELEVATION) in degrees (the renders' camera), or keep rendering_metadata.txt beside a "
+            f"render named like 00.png ({_source_name(source)} has neither)"
+        )
     try:
         result = refine_to_silhouette(model, rgba, view, RefineConfig(steps=steps, seed=seed))
     except InputError as exc:
         raise InputError(f"{_source_name(source)}: {exc}") from None
-    return result.model, result.latent, {
-        "what": "latent", "fitted": "the image's silhouette", "steps": steps, "seconds": round(result.seconds, 2),
-        "silhouette_before": result.losses[0], "silhouette_after": result.losses[-1],
-        "camera": [float(v) for v in np.ravel(view)], "camera_from": camera_from}
+    return (
+        result.model,
+        result.latent,
+        {
+            "what": "latent",
+            "fitted": "the image's silhouette",
+            "steps": steps,
+            "seconds": round(result.seconds, 2),
+            "silhouette_before": result.losses[0],
+            "silhouette_after": result.losses[-1],
+            "camera": [float(v) for v in np.ravel(view)],
+            "camera_from": camera_from,
+        },
+    )
 
 
 def _decode(model, latent, n_points: int, method: str, seed: int):
@@ -443,8 +574,10 @@ def _decode(model, latent, n_points: int, method: str, seed: int):
     if not model.has_surface:
         with torch.no_grad():
             points = model.grid_points(latent)[0].float().cpu().numpy()
-        missing = {"patch_ids": "the Points baseline decodes a point cloud: no patches",
-                   "uv": "the Points baseline has no template"}
+        missing = {
+            "patch_ids": "the Points baseline decodes a point cloud: no patches",
+            "uv": "the Points baseline has no template",
+        }
         if method == "psr":
             from .poisson import psr_mesh_from_points
 
@@ -473,6 +606,7 @@ def _held_out_chamfer(net, latent, held_out: torch.Tensor) -> float:
 
 
 # --- two shapes ----------------------------------------------------------------------------------------------------
+
 
 @dataclass
 class Correspondence:
@@ -527,9 +661,20 @@ class Correspondence:
         return _show(shapes, title)
 
 
-def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bool = False, up: str | None = None,
-               front: str | None = None, n_points: int = 10_000, seed: int = 0,
-               device: str | torch.device | None = None, precision: str | None = None) -> Correspondence:
+def correspond(
+    model: ShapeNetwork,
+    a,
+    b,
+    *,
+    refine: int = 0,
+    refine_decoder: bool = False,
+    up: str | None = None,
+    front: str | None = None,
+    n_points: int = 10_000,
+    seed: int = 0,
+    device: str | torch.device | None = None,
+    precision: str | None = None,
+) -> Correspondence:
     """Map shape ``a`` onto shape ``b`` through the network's atlas: each point of A goes to its nearest point on
     A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 5.3,
     3D-CODED's correspondences). ``a`` and ``b``: files or arrays as :func:`reconstruct` takes them, both in the
@@ -546,8 +691,18 @@ def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bo
     kinds = {_input_kind(s) for s in (a, b)}
     if "image" in kinds:
         raise InputError("correspond maps 3-D shapes: give two meshes or point clouds, not an image")
-    options = dict(refine=refine, refine_decoder=refine_decoder, up=up, front=front, n_points=n_points,
-                   method="grid", view=None, seed=seed, device=device, precision=precision)
+    options = dict(
+        refine=refine,
+        refine_decoder=refine_decoder,
+        up=up,
+        front=front,
+        n_points=n_points,
+        method="grid",
+        view=None,
+        seed=seed,
+        device=device,
+        precision=precision,
+    )
     ra, inp_a, _, _, mesh_a = _reconstruct(model, a, **options)
     rb, inp_b, net_b, z_b, _ = _reconstruct(model, b, **options)
     own = _own_points(a)
@@ -555,8 +710,15 @@ def correspond(model: ShapeNetwork, a, b, *, refine: int = 0, refine_decoder: bo
     patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, (canonical - inp_a.center) / inp_a.scale)
     landed = decode_at(net_b, z_b, patch_ids, coords)
     report = {"a": ra.report, "b": rb.report, "n_points": len(own), "refine": refine}
-    return Correspondence(own.astype(np.float32), inp_b.to_file_frame(landed).astype(np.float32),
-                          position_colors(own), ra, rb, position_colors(mesh_a.vertices), report)
+    return Correspondence(
+        own.astype(np.float32),
+        inp_b.to_file_frame(landed).astype(np.float32),
+        position_colors(own),
+        ra,
+        rb,
+        position_colors(mesh_a.vertices),
+        report,
+    )
 
 
 def _input_kind(source) -> str:
@@ -589,6 +751,7 @@ def _own_points(source) -> np.ndarray:
 
 
 # --- a texture -----------------------------------------------------------------------------------------------------
+
 
 @dataclass
 class Textured:
@@ -636,7 +799,9 @@ def texture(result: Reconstruction, method: str = "slim", image=None, max_iterat
         return Textured(V[vmap], Fx, UVx, image, method, P.distortion(V[vmap], Fx, UVx), result.protected)
     if result.uv is None or result.uv.shape[1] != 2:
         why = (result.report.get("missing") or {}).get("uv") or f"a {result.template} template has no 2-D charts"
-        raise InputError(f"texture(method='slim') starts from the square patches' charts, which this reconstruction "
-                         f"lacks ({why}): use method='xatlas'")
+        raise InputError(
+            f"texture(method='slim') starts from the square patches' charts, which this reconstruction "
+            f"lacks ({why}): use method='xatlas'"
+        )
     layout = P.parameterize_atlas(V, F, result.uv, max_iterations=max_iterations, with_xatlas=False)
     return Textured(V, F, layout.uv["slim"], image, method, layout.distortion["slim"], result.protected)

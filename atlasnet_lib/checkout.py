@@ -17,8 +17,19 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "CACHE_DIR", "SHARED_OBJECTS", "in_checkout",
-           "repo_root", "notebook_out", "default_folder"]
+__all__ = [
+    "REPO",
+    "NOTEBOOK_DIR",
+    "LAPTOP_DIR",
+    "RUNS_DIR",
+    "OUT_DIR",
+    "CACHE_DIR",
+    "SHARED_OBJECTS",
+    "in_checkout",
+    "repo_root",
+    "notebook_out",
+    "default_folder",
+]
 
 # atlasnet_lib/checkout.py -> the folder holding atlasnet_lib/: the clone's root, when this is a clone.
 REPO = Path(__file__).resolve().parents[1]
@@ -38,9 +49,11 @@ def in_checkout() -> bool:
 def repo_root() -> Path:
     """The clone's root folder; raises ``FileNotFoundError`` when atlasnet_lib is installed outside one."""
     if not in_checkout():
-        raise FileNotFoundError(f"atlasnet_lib at {REPO / 'atlasnet_lib'} is not in a clone of the project (no "
-                                f"pyproject.toml and notebooks/ beside it): the notebooks, checkpoints/laptop and "
-                                f"runs/ exist only in a clone; pass the folders you mean explicitly")
+        raise FileNotFoundError(
+            f"atlasnet_lib at {REPO / 'atlasnet_lib'} is not in a clone of the project (no "
+            f"pyproject.toml and notebooks/ beside it): the notebooks, checkpoints/laptop and "
+            f"runs/ exist only in a clone; pass the folders you mean explicitly"
+        )
     return REPO
 
 

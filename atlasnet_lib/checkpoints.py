@@ -19,8 +19,16 @@ from .config import AtlasNetConfig
 from .models import ShapeNetwork, build_model
 from .record import NetworkRecord, frame_of
 
-__all__ = ["CheckpointError", "save_checkpoint", "read_weights", "load_checkpoint", "load_network",
-           "config_differences", "export_weights", "network_record"]
+__all__ = [
+    "CheckpointError",
+    "save_checkpoint",
+    "read_weights",
+    "load_checkpoint",
+    "load_network",
+    "config_differences",
+    "export_weights",
+    "network_record",
+]
 
 FORMAT_VERSION = 1
 # torch.save(..., _use_new_zipfile_serialization=False) starts with pickle protocol 2 and torch's MAGIC_NUMBER
@@ -60,11 +68,30 @@ def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple
     return diffs
 
 
-MODEL_FIELDS = ("model", "encoder", "template", "n_patches", "latent_dim", "latent_injection", "decoder_widths",
-                "batch_norm", "encoder_batch_norm", "encoder_fc_norm", "activation", "output_activation",
-                "encoder_widths",
-                "encoder_pool_dim", "baseline_widths", "predict_normals", "n_points", "resnet_width", "resnet_norm",
-                "template_mesh", "template_residual", "image_size")
+MODEL_FIELDS = (
+    "model",
+    "encoder",
+    "template",
+    "n_patches",
+    "latent_dim",
+    "latent_injection",
+    "decoder_widths",
+    "batch_norm",
+    "encoder_batch_norm",
+    "encoder_fc_norm",
+    "activation",
+    "output_activation",
+    "encoder_widths",
+    "encoder_pool_dim",
+    "baseline_widths",
+    "predict_normals",
+    "n_points",
+    "resnet_width",
+    "resnet_norm",
+    "template_mesh",
+    "template_residual",
+    "image_size",
+)
 
 
 def read_weights(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
@@ -85,24 +112,35 @@ def read_weights(path: str | os.PathLike, map_location: str | torch.device = "cp
         # weights_only refuses anything but tensors and plain containers: a file that needs more is not ours.
         found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
         if found:  # e.g. a whole pickled nn.Module; torch's advice to allowlist it is not ours to give
-            raise CheckpointError(f"{path}: refused to load: it pickles a Python object ({found.group(1)}), not a "
-                                  "plain state dict of tensors (read with weights_only=True)") from None
-        raise CheckpointError(f"{path}: refused to load (not a plain weights file; weights_only=True): "
-                              f"{_unpickler_reason(exc)}") from None
+            raise CheckpointError(
+                f"{path}: refused to load: it pickles a Python object ({found.group(1)}), not a "
+                "plain state dict of tensors (read with weights_only=True)"
+            ) from None
+        raise CheckpointError(
+            f"{path}: refused to load (not a plain weights file; weights_only=True): {_unpickler_reason(exc)}"
+        ) from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
         raise CheckpointError(f"{path}: truncated or corrupted checkpoint ({_first_line(exc)})") from None
     except MemoryError:
         raise
     except Exception as exc:  # a pickle's garbage raises nearly anything in the unpickler (KeyError, struct.error...)
-        kind = type(exc).__name__ if type(exc).__module__ == "builtins" else \
-            f"{type(exc).__module__}.{type(exc).__qualname__}"
-        raise CheckpointError(f"{path}: not a PyTorch checkpoint file (torch.load: {kind}: {_first_line(exc)})") \
-            from None
+        kind = (
+            type(exc).__name__
+            if type(exc).__module__ == "builtins"
+            else f"{type(exc).__module__}.{type(exc).__qualname__}"
+        )
+        raise CheckpointError(
+            f"{path}: not a PyTorch checkpoint file (torch.load: {kind}: {_first_line(exc)})"
+        ) from None
     return state
 
 
-def load_checkpoint(path: str | os.PathLike, expected: AtlasNetConfig | None = None,
-                    fields: tuple[str, ...] = MODEL_FIELDS, map_location: str | torch.device = "cpu") -> dict:
+def load_checkpoint(
+    path: str | os.PathLike,
+    expected: AtlasNetConfig | None = None,
+    fields: tuple[str, ...] = MODEL_FIELDS,
+    map_location: str | torch.device = "cpu",
+) -> dict:
     """Read a checkpoint safely (:func:`read_weights`). With ``expected``, the saved config must agree on ``fields``
     (by default the fields that define the network); a mismatch names every differing field."""
     path = Path(path)
@@ -141,8 +179,9 @@ def load_network(path: str | os.PathLike, device: str | torch.device = "cpu") ->
     try:
         model.load_state_dict(weights)
     except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not fit the config stored with them "
-                              f"({str(exc).splitlines()[0]})") from None
+        raise CheckpointError(
+            f"{path}: weights do not fit the config stored with them ({str(exc).splitlines()[0]})"
+        ) from None
     model.record = network_record(state, path)
     return model.eval()
 
@@ -159,9 +198,12 @@ def network_record(state: dict, path: str | os.PathLike) -> NetworkRecord:
     else:
         meta = state.get("metadata") or {}
         config = state["config"]
-        record = NetworkRecord(data=meta.get("data_spec"), categories=meta.get("categories"),
-                               frame=frame_of(meta.get("data_spec"), config.get("template_mesh", "")),
-                               precision=state.get("precision"))
+        record = NetworkRecord(
+            data=meta.get("data_spec"),
+            categories=meta.get("categories"),
+            frame=frame_of(meta.get("data_spec"), config.get("template_mesh", "")),
+            precision=state.get("precision"),
+        )
     beside = path.with_suffix(".json")
     if not record.training and beside.is_file():
         try:
@@ -210,8 +252,10 @@ def _not_torch(path: Path) -> str | None:
             return None
         if not names:
             return "an empty zip archive"
-        return f"a zip archive without PyTorch's data.pkl: {len(names)} entr{'y' if len(names) == 1 else 'ies'}, " \
-               f"the first {names[0]!r}"
+        return (
+            f"a zip archive without PyTorch's data.pkl: {len(names)} entr{'y' if len(names) == 1 else 'ies'}, "
+            f"the first {names[0]!r}"
+        )
     if head.startswith(b"\x80"):  # pickle's PROTO opcode: torch.save's legacy format starts with its magic number
         return None if head.startswith(LEGACY_MAGIC) else "pickle data without torch.save's magic number"
     if head.startswith(b"\x93NUMPY"):
@@ -219,7 +263,7 @@ def _not_torch(path: Path) -> str | None:
     try:
         text = head.decode("utf-8")
     except UnicodeDecodeError as exc:  # 64 bytes may end inside a character
-        text = head[:exc.start].decode("utf-8") if exc.start >= len(head) - 3 else None
+        text = head[: exc.start].decode("utf-8") if exc.start >= len(head) - 3 else None
     if text is not None:
         text = text.lstrip("\ufeff")
     if text is not None and all(c.isprintable() or c.isspace() for c in text):
@@ -235,4 +279,3 @@ def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -
     state = load_checkpoint(src)
     keep = {k: state[k] for k in ("model", "config", "history", "epoch", "record", "precision") if k in state}
     return save_checkpoint(dst, {**keep, "metadata": metadata})
-

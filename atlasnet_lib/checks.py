@@ -47,8 +47,9 @@ def _shape(arr: np.ndarray) -> str:
     return "[" + ", ".join(str(n) for n in arr.shape) + "]"
 
 
-def points(x, name: str = "points", dims: int = 3, min_count: int = 1, batch: bool = False,
-           extra_columns: bool = False) -> np.ndarray:
+def points(
+    x, name: str = "points", dims: int = 3, min_count: int = 1, batch: bool = False, extra_columns: bool = False
+) -> np.ndarray:
     """``x`` as a finite float64 array [N, dims] with at least ``min_count`` rows, else ``InputError``.
 
     ``batch``: [B, N, dims] is accepted too (and returned as such; ``min_count`` applies to each item).
@@ -70,8 +71,9 @@ def points(x, name: str = "points", dims: int = 3, min_count: int = 1, batch: bo
     if bad.any():
         first = np.argwhere(bad)[0]
         where = f"point {first[-1]}" + (f" of item {first[0]}" if arr.ndim == 3 else "")
-        raise InputError(f"{name} has {int(bad.sum())} of {bad.size} points non-finite (NaN or Inf); "
-                         f"the first is {where}")
+        raise InputError(
+            f"{name} has {int(bad.sum())} of {bad.size} points non-finite (NaN or Inf); the first is {where}"
+        )
     return arr
 
 
@@ -85,8 +87,10 @@ def normals(x, n: int, name: str = "normals") -> np.ndarray:
     length = np.linalg.norm(arr, axis=1, keepdims=True)
     zero = length[:, 0] < 1e-12
     if zero.any():
-        raise InputError(f"{name}: {int(zero.sum())} zero-length normal(s) have no orientation; the first is "
-                         f"normal {int(np.argmax(zero))}")
+        raise InputError(
+            f"{name}: {int(zero.sum())} zero-length normal(s) have no orientation; the first is "
+            f"normal {int(np.argmax(zero))}"
+        )
     return arr / length
 
 
@@ -106,8 +110,10 @@ def faces(x, n_vertices: int, name: str = "F", allow_empty: bool = False) -> np.
     if outside.any():
         rows = outside.any(1)
         first = int(np.argmax(rows))
-        raise InputError(f"{name} indexes vertices outside [0, {n_vertices}) in {int(rows.sum())} of {len(arr)} "
-                         f"faces; the first is face {first} {arr[first].tolist()}")
+        raise InputError(
+            f"{name} indexes vertices outside [0, {n_vertices}) in {int(rows.sum())} of {len(arr)} "
+            f"faces; the first is face {first} {arr[first].tolist()}"
+        )
     return arr.astype(np.int64, copy=False)
 
 
@@ -139,9 +145,11 @@ def affordable(n_bytes: int, what: str) -> None:
     total = _physical_memory()
     if total is None or n_bytes <= MEMORY_SHARE * total:
         return
-    gib = 2.0 ** 30
-    raise InputError(f"{what} needs about {n_bytes / gib:.1f} GiB of memory, more than this machine can hold: the "
-                     f"limit is {MEMORY_SHARE * total / gib:.1f} GiB (half of its {total / gib:.1f} GiB); ask for less")
+    gib = 2.0**30
+    raise InputError(
+        f"{what} needs about {n_bytes / gib:.1f} GiB of memory, more than this machine can hold: the "
+        f"limit is {MEMORY_SHARE * total / gib:.1f} GiB (half of its {total / gib:.1f} GiB); ask for less"
+    )
 
 
 def camera_view(view, who: str = "view") -> tuple[float, ...]:
@@ -160,6 +168,8 @@ def camera_view(view, who: str = "view") -> tuple[float, ...]:
     except (TypeError, ValueError):
         flat = np.zeros(0)
     if len(flat) not in (2, 5) or not np.isfinite(flat).all():
-        raise InputError(f"{who} {view!r}: expected (AZIMUTH, ELEVATION) in degrees, e.g. (30, 25), or a "
-                         "rendering_metadata.txt row of 5 numbers")
+        raise InputError(
+            f"{who} {view!r}: expected (AZIMUTH, ELEVATION) in degrees, e.g. (30, 25), or a "
+            "rendering_metadata.txt row of 5 numbers"
+        )
     return tuple(float(v) for v in flat)

@@ -48,8 +48,10 @@ def parse_overrides(pairs: list[str]) -> dict:
             raise UsageError(f"--set expects field=value, got {pair!r}")
         name, text = pair.split("=", 1)
         if name not in hints:
-            raise UsageError(f"--set: unknown config field {name!r}; valid fields: "
-                             f"{sorted(f.name for f in dataclasses.fields(AtlasNetConfig))}")
+            raise UsageError(
+                f"--set: unknown config field {name!r}; valid fields: "
+                f"{sorted(f.name for f in dataclasses.fields(AtlasNetConfig))}"
+            )
         kind = hints[name]
         try:
             if kind is bool:
@@ -102,11 +104,23 @@ def cmd_train(args) -> dict:
             from .data import FirstItems
 
             eval_train = FirstItems(open_dataset(args.data, "train", cfg, categories), args.eval_train_shapes)
-        res = train(cfg, train_set, test_set, args.out, device=args.device, resume=not args.no_resume,
-                    decoder_from=args.decoder_from, freeze_decoder=not args.finetune_decoder, init_from=args.init_from,
-                    progress=not args.quiet, stop_after_epochs=args.stop_after_epochs, eval_every=args.eval_every,
-                    eval_train_set=eval_train, metadata={"data_spec": args.data, "categories": categories},
-                    precision=forced)
+        res = train(
+            cfg,
+            train_set,
+            test_set,
+            args.out,
+            device=args.device,
+            resume=not args.no_resume,
+            decoder_from=args.decoder_from,
+            freeze_decoder=not args.finetune_decoder,
+            init_from=args.init_from,
+            progress=not args.quiet,
+            stop_after_epochs=args.stop_after_epochs,
+            eval_every=args.eval_every,
+            eval_train_set=eval_train,
+            metadata={"data_spec": args.data, "categories": categories},
+            precision=forced,
+        )
         rank = torch.distributed.get_rank() if distributed else 0
         if distributed:
             import gc
@@ -144,20 +158,24 @@ def cmd_evaluate(args) -> dict:
     model = api.load(args.checkpoint, args.device)
     spec = model.record.data
     if args.data and spec and args.data != spec:
-        print(f"note: {args.checkpoint} was trained on --data {spec}; evaluating on --data {args.data} as asked",
-              file=sys.stderr)
+        print(
+            f"note: {args.checkpoint} was trained on --data {spec}; evaluating on --data {args.data} as asked",
+            file=sys.stderr,
+        )
     categories = args.categories.split(",") if args.categories else None
     try:
         metrics = api.evaluate(model, data=args.data, split=args.split, categories=categories, device=args.device)
     except InputError as exc:
         if args.data or not spec:
             raise
-        raise UsageError(f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on "
-                         "other data)") from None
+        raise UsageError(
+            f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on other data)"
+        ) from None
     return {"checkpoint": args.checkpoint, **metrics}
 
 
 # --- reconstruct and correspond: the options as the API's arguments, its reports printed -------------------------
+
 
 @dataclasses.dataclass
 class Outcome:
@@ -187,24 +205,42 @@ def _view(text: str | None) -> tuple[float, ...] | None:
     try:
         return camera_view(text, "--view")
     except InputError:
-        raise UsageError(f"--view {text!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25 (or the 5 "
-                         "numbers of a rendering_metadata.txt row)") from None
+        raise UsageError(
+            f"--view {text!r}: expected AZIMUTH,ELEVATION in degrees, e.g. --view 30,25 (or the 5 "
+            "numbers of a rendering_metadata.txt row)"
+        ) from None
 
 
 def _reconstruct_options(args) -> dict:
     """The keyword arguments of ``api.reconstruct`` from the command line."""
     _flagged(api.check_refinement, args.refine or 0, args.refine_decoder, args.view)
-    return dict(refine=args.refine or 0, refine_decoder=args.refine_decoder, up=args.up, front=args.front,
-                n_points=args.points, method=args.method, view=_view(args.view), seed=args.seed, device=args.device,
-                precision=args.precision)
+    return dict(
+        refine=args.refine or 0,
+        refine_decoder=args.refine_decoder,
+        up=args.up,
+        front=args.front,
+        n_points=args.points,
+        method=args.method,
+        view=_view(args.view),
+        seed=args.seed,
+        device=args.device,
+        precision=args.precision,
+    )
 
 
 # the commands of python -m atlasnet_lib.paper (atlasnet_lib.paper.cli), which this command line points to
 PAPER_COMMANDS = ("reproduce", "results", "notebooks", "demo")
 
 # the API's option names in its errors, as the command line spells them
-FLAGS = {"refine_decoder": "--refine-decoder", "refine=N": "--refine N", "without refine": "without --refine",
-         "view ": "--view ", "method=": "--method ", "up='auto'": "--up auto", "n_points": "--points"}
+FLAGS = {
+    "refine_decoder": "--refine-decoder",
+    "refine=N": "--refine N",
+    "without refine": "without --refine",
+    "view ": "--view ",
+    "method=": "--method ",
+    "up='auto'": "--up auto",
+    "n_points": "--points",
+}
 
 
 def _flagged(check, *args) -> None:
@@ -239,8 +275,10 @@ def _check_texture(model, args, suffix: str, instead: str) -> None:
     if not args.texture:
         return
     if suffix.lower() != ".glb":
-        raise UsageError(f"--texture writes a textured binary glTF (the texture inside the file): give {instead}, "
-                         f"not {suffix or 'a name without extension'}")
+        raise UsageError(
+            f"--texture writes a textured binary glTF (the texture inside the file): give {instead}, "
+            f"not {suffix or 'a name without extension'}"
+        )
     if not _writes_mesh(model, args):
         raise UsageError(f"--texture: this network ({model.kind}) decodes a point cloud, with no faces to texture")
 
@@ -252,8 +290,11 @@ def _tell(report: dict, name: str = "") -> None:
         print(f"notice: {prefix}{notice}", file=sys.stderr)
     frame = report.get("frame") or {}
     if frame.get("how") == "auto":
-        print(f"{prefix}orientation (--up auto, {frame.get('seconds', 0):.1f} s): up {frame['up']}, front "
-              f"{frame['front']}", file=sys.stderr)
+        print(
+            f"{prefix}orientation (--up auto, {frame.get('seconds', 0):.1f} s): up {frame['up']}, front "
+            f"{frame['front']}",
+            file=sys.stderr,
+        )
     if "refinement" in report:
         print(f"{prefix}{_refinement_line(report)}", file=sys.stderr)
 
@@ -261,14 +302,20 @@ def _tell(report: dict, name: str = "") -> None:
 def _refinement_line(report: dict) -> str:
     r = report["refinement"]
     if "silhouette_before" in r:
-        return (f"refinement ({r['what']}, to the silhouette, {r['steps']} steps, {r['seconds']:.1f} s; camera from "
-                f"{r['camera_from']}): 2-D Chamfer x1e3 to the silhouette {r['silhouette_before'] * 1e3:.3f} -> "
-                f"{r['silhouette_after'] * 1e3:.3f}")
+        return (
+            f"refinement ({r['what']}, to the silhouette, {r['steps']} steps, {r['seconds']:.1f} s; camera from "
+            f"{r['camera_from']}): 2-D Chamfer x1e3 to the silhouette {r['silhouette_before'] * 1e3:.3f} -> "
+            f"{r['silhouette_after'] * 1e3:.3f}"
+        )
     if "chamfer_x1e3_before" in r:
-        return (f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to "
-                f"{report['measured_on']} {r['chamfer_x1e3_before']:.3f} -> {r['chamfer_x1e3_after']:.3f}")
-    return (f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to the input points "
-            f"{r['loss_before'] * 1e3:.3f} -> {r['loss_after'] * 1e3:.3f}")
+        return (
+            f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to "
+            f"{report['measured_on']} {r['chamfer_x1e3_before']:.3f} -> {r['chamfer_x1e3_after']:.3f}"
+        )
+    return (
+        f"refinement ({r['what']}, {r['steps']} steps, {r['seconds']:.1f} s): Chamfer x1e3 to the input points "
+        f"{r['loss_before'] * 1e3:.3f} -> {r['loss_after'] * 1e3:.3f}"
+    )
 
 
 def _write(result, out: Path, args) -> dict:
@@ -294,8 +341,9 @@ def cmd_reconstruct(args):
     if args.format is not None:
         raise UsageError("--format names the outputs' suffix with --input DIR; for one file, --out's suffix says it")
     model = api.load(args.checkpoint, args.device)
-    _flagged(api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up,
-             args.points)
+    _flagged(
+        api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up, args.points
+    )
     _check_texture(model, args, Path(args.out).suffix, f"--out {Path(args.out).with_suffix('.glb')}")
     out = _destination(args.out, (args.input, args.checkpoint), args.overwrite, _writes_mesh(model, args))
     result = api.reconstruct(model, args.input, **options)
@@ -316,11 +364,12 @@ def _output_folder(args, folder: Path) -> Path:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file: with --input DIR (a folder), --out is the folder of the outputs")
     if not out.exists() and out.suffix.lower() in set(MESH_FORMATS) | set(POINT_FORMATS):
-        raise UsageError(f"--input {folder} is a folder: --out names the folder of the outputs (one per input), not "
-                         f"a file like {out.name}")
+        raise UsageError(
+            f"--input {folder} is a folder: --out names the folder of the outputs (one per input), not "
+            f"a file like {out.name}"
+        )
     if out.exists() and os.path.samefile(out, folder):
-        raise UsageError(f"--out {out} is the --input folder: give another folder, so no output lands among the "
-                         "inputs")
+        raise UsageError(f"--out {out} is the --input folder: give another folder, so no output lands among the inputs")
     return out
 
 
@@ -344,15 +393,15 @@ def _reconstruct_folder(args, options: dict) -> Outcome:
     folder = Path(args.input)
     out = _output_folder(args, folder)
     model = api.load(args.checkpoint, args.device)
-    _flagged(api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up,
-             args.points)
+    _flagged(
+        api.check_options, model, args.method, args.refine or 0, args.refine_decoder, args.view, args.up, args.points
+    )
     suffix = _output_suffix(model, args)
     readable = _readable_suffixes(model)
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     inputs = [p for p in files if p.suffix.lower() in readable]
     if not inputs:
-        raise UsageError(f"--input {folder}: no file that {model.kind} reads (accepted: "
-                         f"{', '.join(sorted(readable))})")
+        raise UsageError(f"--input {folder}: no file that {model.kind} reads (accepted: {', '.join(sorted(readable))})")
     report_path = _destination(out / REPORT_FILE, (), args.overwrite, None)
     protected = (*inputs, Path(args.checkpoint))
     user_errors = _user_errors()
@@ -375,10 +424,18 @@ def _reconstruct_folder(args, options: dict) -> Outcome:
             print(_file_line(src, entry), flush=True)
         entries.append(entry)
     failed = sum("error" in e for e in entries)
-    summary = {"input": str(folder), "output": str(out), "checkpoint": args.checkpoint, "network": model.kind,
-               "options": {k: v for k, v in options.items() if k != "device"}, "texture": args.texture,
-               "written": len(entries) - failed, "failed": failed,
-               "not_read": [p.name for p in files if p.suffix.lower() not in readable], "files": entries}
+    summary = {
+        "input": str(folder),
+        "output": str(out),
+        "checkpoint": args.checkpoint,
+        "network": model.kind,
+        "options": {k: v for k, v in options.items() if k != "device"},
+        "texture": args.texture,
+        "written": len(entries) - failed,
+        "failed": failed,
+        "not_read": [p.name for p in files if p.suffix.lower() not in readable],
+        "files": entries,
+    }
     text = json.dumps(summary, indent=1, default=str)
     atomic_write(report_path, lambda tmp: Path(tmp).write_text(text + "\n"), overwrite=args.overwrite)
     brief = {k: summary[k] for k in ("input", "output", "written", "failed", "not_read")}
@@ -394,9 +451,13 @@ def _file_line(src: Path, entry: dict) -> str:
         parts.append(f"Chamfer x1e3 {entry['chamfer_x1e3']:.3f}")
     if "refinement" in entry:
         r = entry["refinement"]
-        before, after = (("chamfer_x1e3_before", "chamfer_x1e3_after") if "chamfer_x1e3_before" in r
-                         else ("silhouette_before", "silhouette_after") if "silhouette_before" in r
-                         else ("loss_before", "loss_after"))
+        before, after = (
+            ("chamfer_x1e3_before", "chamfer_x1e3_after")
+            if "chamfer_x1e3_before" in r
+            else ("silhouette_before", "silhouette_after")
+            if "silhouette_before" in r
+            else ("loss_before", "loss_after")
+        )
         scale = 1 if before.startswith("chamfer_x1e3") else 1e3
         parts.append(f"refined {r[before] * scale:.3f} -> {r[after] * scale:.3f}")
     if entry.get("frame", {}).get("how") == "auto":
@@ -417,9 +478,19 @@ def cmd_correspond(args) -> dict:
     for name in CORRESPOND_FILES:
         _destination(out / name, protected, args.overwrite, True if name.endswith(".ply") else None)
     model = api.load(args.checkpoint, args.device)
-    found = api.correspond(model, args.a, args.b, refine=args.refine or 0, refine_decoder=args.refine_decoder,
-                           up=args.up, front=args.front, n_points=args.points, seed=args.seed, device=args.device,
-                           precision=args.precision)
+    found = api.correspond(
+        model,
+        args.a,
+        args.b,
+        refine=args.refine or 0,
+        refine_decoder=args.refine_decoder,
+        up=args.up,
+        front=args.front,
+        n_points=args.points,
+        seed=args.seed,
+        device=args.device,
+        precision=args.precision,
+    )
     for name, shape in (("A", found.a), ("B", found.b)):
         _tell(shape.report, name)
     files = found.save(out, overwrite=args.overwrite)
@@ -432,6 +503,7 @@ def positive(kind):
         if value <= 0:
             raise argparse.ArgumentTypeError(f"must be positive, got {text}")
         return value
+
     return parse
 
 
@@ -457,14 +529,20 @@ def _model_options(p) -> None:
     p.add_argument("--preset", default="laptop", choices=sorted(PRESETS))
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeat)")
     p.add_argument("--seed", type=int, default=None)
-    _precision_option(p, "the training steps run at: auto (bf16 only where the CPU or GPU computes it natively), "
-                         "fp32 or bf16; same as --set precision=... (default: $ATLASNET_PRECISION, else the "
-                         "preset's: laptop auto, paper and official fp32; a resumed run: the precision it asked for)")
+    _precision_option(
+        p,
+        "the training steps run at: auto (bf16 only where the CPU or GPU computes it natively), "
+        "fp32 or bf16; same as --set precision=... (default: $ATLASNET_PRECISION, else the "
+        "preset's: laptop auto, paper and official fp32; a resumed run: the precision it asked for)",
+    )
 
 
-def _precision_option(p, what: str = "refinement and the orientation search run at: auto (bf16 only where the "
-                                     "CPU or GPU computes it natively), fp32 or bf16; encoding, decoding and every "
-                                     f"figure are float32 (default: ${PRECISION_ENV}, else auto)") -> None:
+def _precision_option(
+    p,
+    what: str = "refinement and the orientation search run at: auto (bf16 only where the "
+    "CPU or GPU computes it natively), fp32 or bf16; encoding, decoding and every "
+    f"figure are float32 (default: ${PRECISION_ENV}, else auto)",
+) -> None:
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=f"what {what}")
 
 
@@ -474,21 +552,36 @@ def _train_parser(sub) -> None:
     _model_options(t)
     t.add_argument("--data", default="objects")
     t.add_argument("--categories", default=None, help="comma-separated category names")
-    t.add_argument("--out", required=True, help="run folder: new, empty, or an earlier run to continue (never "
-                                                "a folder holding other files); locked while training")
+    t.add_argument(
+        "--out",
+        required=True,
+        help="run folder: new, empty, or an earlier run to continue (never "
+        "a folder holding other files); locked while training",
+    )
     t.add_argument("--device", default="cpu")
     t.add_argument("--no-resume", action="store_true")
     t.add_argument("--no-eval", action="store_true")
     t.add_argument("--decoder-from", default=None, help="auto-encoder checkpoint (single view: frozen decoder)")
     t.add_argument("--finetune-decoder", action="store_true", help="with --decoder-from: train the decoder too")
-    t.add_argument("--init-from", default=None, help="start from this checkpoint's weights (same network), e.g. "
-                                                     "to fine-tune a frozen-decoder single-view model end to end")
+    t.add_argument(
+        "--init-from",
+        default=None,
+        help="start from this checkpoint's weights (same network), e.g. "
+        "to fine-tune a frozen-decoder single-view model end to end",
+    )
     t.add_argument("--stop-after-epochs", type=positive(int), default=None)
     t.add_argument("--eval-every", type=positive(int), default=1, help="test-set evaluation every N epochs")
-    t.add_argument("--eval-train", action="store_true",
-                   help="at each evaluation, also measure the training shapes (regular grid, no augmentation)")
-    t.add_argument("--eval-train-shapes", type=positive(int), default=250,
-                   help="with --eval-train: measure the first N training shapes (default 250)")
+    t.add_argument(
+        "--eval-train",
+        action="store_true",
+        help="at each evaluation, also measure the training shapes (regular grid, no augmentation)",
+    )
+    t.add_argument(
+        "--eval-train-shapes",
+        type=positive(int),
+        default=250,
+        help="with --eval-train: measure the first N training shapes (default 250)",
+    )
     t.add_argument("--quiet", action="store_true")
 
 
@@ -496,51 +589,100 @@ def _evaluate_parser(sub) -> None:
     """``evaluate``: a checkpoint measured on a split."""
     e = sub.add_parser("evaluate", help="Chamfer (x1e3) and F-score of a checkpoint on a split")
     e.add_argument("--checkpoint", required=True)
-    e.add_argument("--data", default=None, help="default: the data the checkpoint was trained on (its record), "
-                                                "else objects")
-    e.add_argument("--categories", default=None, help="comma-separated category names (default: the ones the "
-                                                      "checkpoint was trained on, with its --data)")
+    e.add_argument(
+        "--data", default=None, help="default: the data the checkpoint was trained on (its record), else objects"
+    )
+    e.add_argument(
+        "--categories",
+        default=None,
+        help="comma-separated category names (default: the ones the checkpoint was trained on, with its --data)",
+    )
     e.add_argument("--split", default="test", choices=["train", "test"])
     e.add_argument("--device", default="cpu")
 
 
 def _reconstruct_parser(sub) -> None:
     """``reconstruct``: one file or a folder, the input's frame, the mesh, texture and refinement."""
-    r = sub.add_parser("reconstruct", help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file, or from "
-                                           "every such file of a folder",
-                       description=RECONSTRUCT_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    r = sub.add_parser(
+        "reconstruct",
+        help="mesh from a mesh, point cloud (.ply/.npy/.xyz) or image file, or from every such file of a folder",
+        description=RECONSTRUCT_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("--checkpoint", required=True)
-    r.add_argument("--input", required=True, help="a file, or a folder: each file the network reads (meshes and "
-                                                  "point clouds, or images for a single-view network)")
-    r.add_argument("--out", required=True, help="output file, new unless --overwrite: a mesh (.ply, .obj, .glb, "
-                                                ".off, .stl) or points (.xyz, .npy: the vertices); with --input DIR "
-                                                f"a folder (not the input's): one file per input and {REPORT_FILE}")
-    r.add_argument("--format", default=None, metavar="SUFFIX",
-                   help="with --input DIR: the outputs' suffix, e.g. obj (default: ply, glb with --texture)")
-    r.add_argument("--overwrite", action="store_true", help="replace existing outputs (never the input or the "
-                                                            "checkpoint); each file is replaced whole, atomically")
-    r.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None,
-                   help="the input's up axis (default y: the networks expect +Y up); auto: search the 24 "
-                        "axis-aligned rotations for the one the network fits best")
-    r.add_argument("--front", choices=AXIS_CHOICES, default=None,
-                   help="the way the input faces (default: the networks' front, -z for objects, z for humans)")
+    r.add_argument(
+        "--input",
+        required=True,
+        help="a file, or a folder: each file the network reads (meshes and "
+        "point clouds, or images for a single-view network)",
+    )
+    r.add_argument(
+        "--out",
+        required=True,
+        help="output file, new unless --overwrite: a mesh (.ply, .obj, .glb, "
+        ".off, .stl) or points (.xyz, .npy: the vertices); with --input DIR "
+        f"a folder (not the input's): one file per input and {REPORT_FILE}",
+    )
+    r.add_argument(
+        "--format",
+        default=None,
+        metavar="SUFFIX",
+        help="with --input DIR: the outputs' suffix, e.g. obj (default: ply, glb with --texture)",
+    )
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing outputs (never the input or the checkpoint); each file is replaced whole, atomically",
+    )
+    r.add_argument(
+        "--up",
+        choices=AXIS_CHOICES + ["auto"],
+        default=None,
+        help="the input's up axis (default y: the networks expect +Y up); auto: search the 24 "
+        "axis-aligned rotations for the one the network fits best",
+    )
+    r.add_argument(
+        "--front",
+        choices=AXIS_CHOICES,
+        default=None,
+        help="the way the input faces (default: the networks' front, -z for objects, z for humans)",
+    )
     r.add_argument("--points", type=positive(int), default=22_500, help="vertices of the output mesh")
-    r.add_argument("--method", default="grid", choices=["grid", "psr"],
-                   help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
-                        "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)")
-    r.add_argument("--texture", default=None, choices=["slim", "xatlas"],
-                   help="write a textured .glb: slim keeps the patches as charts (SLIM, one per patch), xatlas cuts "
-                        "the mesh anew")
-    r.add_argument("--refine", type=positive(int), default=None, metavar="N",
-                   help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
-                        "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points. "
-                        "For an image (single-view network): fitting the surface's outline to the image's silhouette "
-                        "(transparent background) seen through its camera (--view)")
-    r.add_argument("--view", default=None, metavar="AZ,EL",
-                   help="with --refine on an image: the camera's azimuth and elevation in degrees, as the renders' "
-                        "camera (default: the rendering_metadata.txt row beside a render named like 00.png)")
-    r.add_argument("--refine-decoder", action="store_true",
-                   help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)")
+    r.add_argument(
+        "--method",
+        default="grid",
+        choices=["grid", "psr"],
+        help="grid: the template's triangulation carried to 3D; psr: Poisson reconstruction from dense "
+        "ray-shot oriented points (AtlasNet) or from predicted points + normals (Points baseline)",
+    )
+    r.add_argument(
+        "--texture",
+        default=None,
+        choices=["slim", "xatlas"],
+        help="write a textured .glb: slim keeps the patches as charts (SLIM, one per patch), xatlas cuts the mesh anew",
+    )
+    r.add_argument(
+        "--refine",
+        type=positive(int),
+        default=None,
+        metavar="N",
+        help="test-time refinement: N Adam steps on the input's latent code, fitting the surface to the "
+        "input's points (3D-CODED); prints the Chamfer before and after, to held-out input points. "
+        "For an image (single-view network): fitting the surface's outline to the image's silhouette "
+        "(transparent background) seen through its camera (--view)",
+    )
+    r.add_argument(
+        "--view",
+        default=None,
+        metavar="AZ,EL",
+        help="with --refine on an image: the camera's azimuth and elevation in degrees, as the renders' "
+        "camera (default: the rendering_metadata.txt row beside a render named like 00.png)",
+    )
+    r.add_argument(
+        "--refine-decoder",
+        action="store_true",
+        help="with --refine: optimise a copy of the decoder too (finer fit; the checkpoint is unchanged)",
+    )
     _precision_option(r)
     r.add_argument("--device", default="cpu")
     r.add_argument("--seed", type=int, default=0)
@@ -548,29 +690,39 @@ def _reconstruct_parser(sub) -> None:
 
 def _correspond_parser(sub) -> None:
     """``correspond``: two shapes, their frame, the refinement of their codes."""
-    c = sub.add_parser("correspond", help="points of shape A carried onto shape B through the atlas: OUT/map.npz, "
-                                          "OUT/a.ply, OUT/b.ply (coloured alike)")
+    c = sub.add_parser(
+        "correspond",
+        help="points of shape A carried onto shape B through the atlas: OUT/map.npz, "
+        "OUT/a.ply, OUT/b.ply (coloured alike)",
+    )
     c.add_argument("a", help="mesh or point cloud file")
     c.add_argument("b", help="mesh or point cloud file")
     c.add_argument("--checkpoint", required=True, help="an auto-encoder with a surface (AtlasNet)")
     c.add_argument("--out", required=True, help="output folder (its three files new unless --overwrite)")
     c.add_argument("--overwrite", action="store_true")
-    c.add_argument("--refine", type=positive(int), default=None, metavar="N",
-                   help="fit each shape's code in N steps first: the map follows the shapes more closely")
+    c.add_argument(
+        "--refine",
+        type=positive(int),
+        default=None,
+        metavar="N",
+        help="fit each shape's code in N steps first: the map follows the shapes more closely",
+    )
     c.add_argument("--refine-decoder", action="store_true", help="with --refine: a decoder copy too")
     _precision_option(c)
     c.add_argument("--up", choices=AXIS_CHOICES + ["auto"], default=None, help="both inputs' up axis, or auto")
     c.add_argument("--front", choices=AXIS_CHOICES, default=None)
-    c.add_argument("--points", type=positive(int), default=10_000,
-                   help="vertices of the two reconstructions the map goes through")
+    c.add_argument(
+        "--points", type=positive(int), default=10_000, help="vertices of the two reconstructions the map goes through"
+    )
     c.add_argument("--device", default="cpu")
     c.add_argument("--seed", type=int, default=0)
 
 
 def command_parser(prog: str, description: str, commands) -> argparse.ArgumentParser:
     """A parser of sub-commands, each added by one of ``commands`` (a function given the sub-parsers)."""
-    parser = argparse.ArgumentParser(prog=prog, description=description,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for add_command in commands:
         add_command(sub)
@@ -578,12 +730,12 @@ def command_parser(prog: str, description: str, commands) -> argparse.ArgumentPa
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return command_parser("python -m atlasnet_lib", __doc__,
-                          (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser))
+    return command_parser(
+        "python -m atlasnet_lib", __doc__, (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser)
+    )
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct,
-            "correspond": cmd_correspond}
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "reconstruct": cmd_reconstruct, "correspond": cmd_correspond}
 
 
 def _attach_axis_values(argv: list[str]) -> list[str]:
@@ -604,15 +756,19 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
-def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None,
-         commands: dict | None = None) -> int:
+def main(
+    argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None, commands: dict | None = None
+) -> int:
     """Run one command: ``argv`` parsed by ``parser`` (default: this module's), its ``command`` looked up in
     ``commands``; a user's mistake is one ``error: ...`` line and exit code 2, the result printed as JSON.
     (``python -m atlasnet_lib.paper`` runs its own commands through this too.)"""
     argv = sys.argv[1:] if argv is None else list(argv)
     if parser is None and argv and argv[0] in PAPER_COMMANDS:
-        print(f"error: {argv[0]} is the paper's reproduction, not the library's: python -m atlasnet_lib.paper "
-              f"{' '.join(argv)}", file=sys.stderr)
+        print(
+            f"error: {argv[0]} is the paper's reproduction, not the library's: python -m atlasnet_lib.paper "
+            f"{' '.join(argv)}",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     parser, commands = parser or build_parser(), commands or COMMANDS
     args = parser.parse_args(_attach_axis_values(argv))

@@ -49,10 +49,25 @@ _CHOICES = {
     "svr_loss": ("chamfer", "latent"),
     "resnet_norm": ("batch", "group"),
 }
-_AT_LEAST_ONE = ("n_patches", "latent_dim", "n_points", "n_input_points", "epochs", "batch_size", "image_size",
-                 "resnet_width")
-_NOT_NEGATIVE = ("steps", "warmup_steps", "train_points", "bn_recalibration", "encoder_pool_dim", "warped_renders",
-                 "mixed_renders")
+_AT_LEAST_ONE = (
+    "n_patches",
+    "latent_dim",
+    "n_points",
+    "n_input_points",
+    "epochs",
+    "batch_size",
+    "image_size",
+    "resnet_width",
+)
+_NOT_NEGATIVE = (
+    "steps",
+    "warmup_steps",
+    "train_points",
+    "bn_recalibration",
+    "encoder_pool_dim",
+    "warped_renders",
+    "mixed_renders",
+)
 
 
 @dataclass(frozen=True)
@@ -101,7 +116,7 @@ class AtlasNetConfig:
     random_warp: float = 0.0  # not official: a smooth random deformation of this RMS amplitude (0 = off)
     image_augmentation: bool = False  # not official: zoom, shift, colour permutation of renders (single view)
     shape_mixing: float = 0.0  # not official: probability that a training item is two same-category shapes cut
-                               # and joined (ShapeDataset._mix)
+    # and joined (ShapeDataset._mix)
     # shape mixing only in this first fraction of the steps; the epochs after it draw the real shapes (as detectors
     # switch mosaic augmentation off for their last epochs): the mixed shapes help the test shapes, and the last
     # steps, at a small learning rate, then fit the training shapes themselves
@@ -141,8 +156,9 @@ class AtlasNetConfig:
             if value not in allowed:
                 raise ValueError(f"AtlasNetConfig.{name}={value!r}: expected one of {allowed}")
         if self.encoder_fc_norm not in ("batch", "layer", "none"):
-            raise ValueError(f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got "
-                             f"{self.encoder_fc_norm!r}")
+            raise ValueError(
+                f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got {self.encoder_fc_norm!r}"
+            )
 
     def _check_ranges(self) -> None:
         for name in _AT_LEAST_ONE:
@@ -166,52 +182,69 @@ class AtlasNetConfig:
         if not 0 <= self.shape_mixing <= 1:
             raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
         if not 0 < self.mixing_until <= 1:
-            raise ValueError(f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got "
-                             f"{self.mixing_until}")
+            raise ValueError(
+                f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}"
+            )
         if self.warped_amplitude <= 0:
-            raise ValueError(f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got "
-                             f"{self.warped_amplitude}")
+            raise ValueError(
+                f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}"
+            )
 
     def _check_template(self) -> None:
         if self.template in ("sphere", "mesh") and self.n_patches != 1:
-            raise ValueError(f"AtlasNetConfig: the {self.template} template has one patch, got "
-                             f"n_patches={self.n_patches}")
+            raise ValueError(
+                f"AtlasNetConfig: the {self.template} template has one patch, got n_patches={self.n_patches}"
+            )
         if (self.template == "mesh") != bool(self.template_mesh):
-            raise ValueError("AtlasNetConfig: template='mesh' and template_mesh go together (a mesh file or "
-                             f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}")
+            raise ValueError(
+                "AtlasNetConfig: template='mesh' and template_mesh go together (a mesh file or "
+                f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}"
+            )
         if self.template_residual and self.template == "square":
-            raise ValueError("AtlasNetConfig: template_residual adds the output to a 3-D template point; the square "
-                             "patches are 2-D (use template='sphere' or 'mesh')")
+            raise ValueError(
+                "AtlasNetConfig: template_residual adds the output to a 3-D template point; the square "
+                "patches are 2-D (use template='sphere' or 'mesh')"
+            )
 
     def _check_sizes(self) -> None:
         if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:
-            raise ValueError(f"AtlasNetConfig: latent_injection='add' adds the latent to layer 1, so "
-                             f"decoder_widths[0] must equal latent_dim ({self.decoder_widths[0]} != {self.latent_dim})")
+            raise ValueError(
+                f"AtlasNetConfig: latent_injection='add' adds the latent to layer 1, so "
+                f"decoder_widths[0] must equal latent_dim ({self.decoder_widths[0]} != {self.latent_dim})"
+            )
         if self.n_points < self.n_patches:
             raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
         if self.train_points and self.train_points < self.n_patches:
-            raise ValueError(f"AtlasNetConfig: train_points={self.train_points} is fewer than "
-                             f"n_patches={self.n_patches}")
+            raise ValueError(
+                f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}"
+            )
 
     def _check_single_view(self) -> None:
         """What only an image encoder has (svr_loss, rendered variants, image augmentation), and what it cannot have:
         shape augmentation, which would change the target without changing the render."""
         if self.svr_loss == "latent" and (self.encoder != "resnet18" or self.model != "atlasnet"):
-            raise ValueError("AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it "
-                             "needs "
-                             f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})")
+            raise ValueError(
+                "AtlasNetConfig: svr_loss='latent' regresses an auto-encoder's codes from images: it "
+                "needs "
+                f"encoder='resnet18' and model='atlasnet' (got {self.encoder!r}, {self.model!r})"
+            )
         if (self.warped_renders or self.mixed_renders) and self.encoder != "resnet18":
-            raise ValueError("AtlasNetConfig: warped_renders / mixed_renders make image/shape pairs, for "
-                             f"encoder='resnet18' (got {self.encoder!r}; an auto-encoder has random_warp and "
-                             "shape_mixing)")
+            raise ValueError(
+                "AtlasNetConfig: warped_renders / mixed_renders make image/shape pairs, for "
+                f"encoder='resnet18' (got {self.encoder!r}; an auto-encoder has random_warp and "
+                "shape_mixing)"
+            )
         if self.image_augmentation and self.encoder != "resnet18":
-            raise ValueError("AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got "
-                             f"{self.encoder!r})")
+            raise ValueError(
+                f"AtlasNetConfig: image_augmentation augments renders, for encoder='resnet18' (got {self.encoder!r})"
+            )
         if self.encoder == "resnet18" and any(self.augmentation.values()):
             on = ", ".join(f"{k}={v}" for k, v in self.augmentation.items() if v)
-            raise ValueError(f"AtlasNetConfig: shape augmentation ({on}) with the single-view encoder would change "
-                             "the target without changing the render; switch it off (e.g. an auto-encoder's config: "
-                             "cfg.replace(encoder='resnet18', **cfg.no_shape_augmentation))")
+            raise ValueError(
+                f"AtlasNetConfig: shape augmentation ({on}) with the single-view encoder would change "
+                "the target without changing the render; switch it off (e.g. an auto-encoder's config: "
+                "cfg.replace(encoder='resnet18', **cfg.no_shape_augmentation))"
+            )
 
     @property
     def template_dim(self) -> int:
@@ -224,8 +257,12 @@ class AtlasNetConfig:
     @property
     def augmentation(self) -> dict:
         """The dataset keyword arguments of the training-time augmentation."""
-        return {"anisotropic_scaling": self.anisotropic_scaling, "random_flips": self.random_flips,
-                "random_warp": self.random_warp, "shape_mixing": self.shape_mixing}
+        return {
+            "anisotropic_scaling": self.anisotropic_scaling,
+            "random_flips": self.random_flips,
+            "random_warp": self.random_warp,
+            "shape_mixing": self.shape_mixing,
+        }
 
     @property
     def no_shape_augmentation(self) -> dict:
@@ -266,14 +303,30 @@ class AtlasNetConfig:
 
 PRESETS: dict[str, AtlasNetConfig] = {
     "paper": AtlasNetConfig(),
-    "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512),
-                               output_activation="none"),
+    "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512), output_activation="none"),
     # Chosen by the recipe study (docs/recipe.md): see the module docstring.
-    "laptop": AtlasNetConfig(latent_dim=256, latent_injection="add", decoder_widths=(256, 128, 128),
-                             output_activation="none", encoder_widths=(64, 128), baseline_widths=(256, 256, 96),
-                             image_size=128, resnet_width=16, batch_norm=False, encoder_batch_norm=True,
-                             precision="auto", batch_size=8, train_points=1000, steps=8000, lr=1e-3,
-                             lr_schedule="cosine", warmup_steps=100, lr_final=0.01, epochs=120, lr_steps=()),
+    "laptop": AtlasNetConfig(
+        latent_dim=256,
+        latent_injection="add",
+        decoder_widths=(256, 128, 128),
+        output_activation="none",
+        encoder_widths=(64, 128),
+        baseline_widths=(256, 256, 96),
+        image_size=128,
+        resnet_width=16,
+        batch_norm=False,
+        encoder_batch_norm=True,
+        precision="auto",
+        batch_size=8,
+        train_points=1000,
+        steps=8000,
+        lr=1e-3,
+        lr_schedule="cosine",
+        warmup_steps=100,
+        lr_final=0.01,
+        epochs=120,
+        lr_steps=(),
+    ),
 }
 
 

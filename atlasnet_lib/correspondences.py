@@ -29,16 +29,32 @@ import torch
 from . import checks
 from .models import AtlasMesh
 
-__all__ = ["shape_latents", "interpolate_latents", "interpolation_meshes", "decode_at", "nearest_atlas_coordinates",
-           "transfer_points", "position_colors", "transfer_colors", "patch_images", "project_to_surface",
-           "correspondence_errors", "vertex_areas", "fraction_within", "error_summary", "random_pairs",
-           "nearest_neighbour_correspondences", "template_vertex_predictions", "pull_colors"]
-
+__all__ = [
+    "shape_latents",
+    "interpolate_latents",
+    "interpolation_meshes",
+    "decode_at",
+    "nearest_atlas_coordinates",
+    "transfer_points",
+    "position_colors",
+    "transfer_colors",
+    "patch_images",
+    "project_to_surface",
+    "correspondence_errors",
+    "vertex_areas",
+    "fraction_within",
+    "error_summary",
+    "random_pairs",
+    "nearest_neighbour_correspondences",
+    "template_vertex_predictions",
+    "pull_colors",
+]
 
 
 # --------------------------------------------------------------------------------------------------------------
 # Input checks
 # --------------------------------------------------------------------------------------------------------------
+
 
 def _check_eval(model) -> None:
     if getattr(model, "training", False):
@@ -66,6 +82,7 @@ def _latent(latent, model=None) -> torch.Tensor:
 # Latent codes and interpolation (paper Figure "Shape interpolation")
 # --------------------------------------------------------------------------------------------------------------
 
+
 @torch.no_grad()
 def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
     """Latent codes [B, L] of point clouds [B, N, 3] (or one cloud [N, 3] -> [1, L]) from the model's encoder."""
@@ -76,7 +93,7 @@ def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
         x = x[None]
     if x.dim() != 3 or x.shape[-1] != 3 or x.shape[1] == 0:
         raise ValueError(f"clouds must be [B, N, 3] or [N, 3] with N > 0, got shape {tuple(x.shape)}")
-    return torch.cat([model.encoder(x[s:s + batch_size]) for s in range(0, len(x), batch_size)])
+    return torch.cat([model.encoder(x[s : s + batch_size]) for s in range(0, len(x), batch_size)])
 
 
 def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
@@ -106,6 +123,7 @@ def interpolation_meshes(model, latent_a, latent_b, weights=7, n_points: int = 2
 # The atlas, forwards and backwards
 # --------------------------------------------------------------------------------------------------------------
 
+
 def _single_patch_decoders(model) -> list | None:
     """One-patch copies of an AtlasNet's PatchDecoder (same weights), so a point costs one patch MLP, not K.
 
@@ -122,8 +140,16 @@ def _single_patch_decoders(model) -> list | None:
     for k in range(K):
         one = PatchDecoder.from_config(cfg, n_patches=1)
         # Per-patch tensors are [K, ...] (weights, biases) or [K * width] (batch-norm): slice patch k of each.
-        one.load_state_dict({name: t if t.dim() == 0 else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
-                             if t.shape[0] == K else t.reshape(K, -1)[k] for name, t in state.items()})
+        one.load_state_dict(
+            {
+                name: t
+                if t.dim() == 0
+                else t.reshape(K, -1)[k].reshape(1, *t.shape[1:])
+                if t.shape[0] == K
+                else t.reshape(K, -1)[k]
+                for name, t in state.items()
+            }
+        )
         copies.append(one.to(device).eval())
     return copies
 
@@ -193,8 +219,9 @@ def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.n
     return np.asarray(mesh.patch_ids)[corners[:, 0]].astype(np.int64), coords.astype(np.float32), sq
 
 
-def transfer_points(model, latent_a, latent_b, points_a, n_points: int = 10_000,
-                    mesh_a: AtlasMesh | None = None) -> np.ndarray:
+def transfer_points(
+    model, latent_a, latent_b, points_a, n_points: int = 10_000, mesh_a: AtlasMesh | None = None
+) -> np.ndarray:
     """Where points of shape A land on shape B through the atlas: nearest point of A's generated surface ->
     (patch, coordinate) -> B's atlas at that coordinate. ``mesh_a`` reuses A's generated mesh if already made."""
     mesh_a = model.generate_mesh(latent_a, n_points) if mesh_a is None else mesh_a
@@ -205,6 +232,7 @@ def transfer_points(model, latent_a, latent_b, points_a, n_points: int = 10_000,
 # --------------------------------------------------------------------------------------------------------------
 # Colour transfer (paper Figure "Shape correspondences", supplementary figures)
 # --------------------------------------------------------------------------------------------------------------
+
 
 def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.ndarray:
     """RGB in [0, 1] [N, 3], a smooth function of 3D position: ``"distance"`` to the centre of gravity through
@@ -222,8 +250,9 @@ def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.nda
     raise ValueError(f"mode must be 'distance' or 'position', got {mode!r}")
 
 
-def transfer_colors(model, latent_ref, latents, n_points: int = 2500, mode: str = "distance"
-                    ) -> tuple[AtlasMesh, np.ndarray, list[AtlasMesh]]:
+def transfer_colors(
+    model, latent_ref, latents, n_points: int = 2500, mode: str = "distance"
+) -> tuple[AtlasMesh, np.ndarray, list[AtlasMesh]]:
     """Colour the reference shape's generated surface by ``position_colors`` and push the colours to other shapes.
 
     The colour of vertex j is a colour of the template point (patch, uv) of vertex j (the pull-back to the atlas);
@@ -255,6 +284,7 @@ def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
 # Measuring correspondences against ground truth
 # --------------------------------------------------------------------------------------------------------------
 
+
 def project_to_surface(points, V, F) -> np.ndarray:
     """Nearest point of the mesh (V, F) to each point [N, 3] (exact, libigl)."""
     import igl
@@ -268,8 +298,9 @@ def correspondence_errors(predicted, truth) -> np.ndarray:
     """Euclidean distance [N] between each predicted position and the true corresponding point."""
     p, t = checks.points(predicted, "predicted"), checks.points(truth, "truth")
     if p.shape != t.shape:
-        raise ValueError(f"predicted and truth must have the same shape (one prediction per true point), got "
-                         f"{p.shape} and {t.shape}")
+        raise ValueError(
+            f"predicted and truth must have the same shape (one prediction per true point), got {p.shape} and {t.shape}"
+        )
     return np.linalg.norm(p - t, axis=1)
 
 
@@ -319,10 +350,17 @@ def error_summary(errors, weights=None) -> dict:
     if e.ndim != 2 or e.size == 0:
         raise ValueError(f"errors must be [n_pairs, n_vertices], got shape {e.shape}")
     per_pair = e.mean(1)
-    out = {"mean": float(e.mean()), "median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
-           "p95": float(np.percentile(e, 95)), "pair_best": float(per_pair.min()),
-           "pair_median": float(np.median(per_pair)), "pair_worst": float(per_pair.max()),
-           "n_pairs": int(e.shape[0]), "n_vertices": int(e.shape[1])}
+    out = {
+        "mean": float(e.mean()),
+        "median": float(np.median(e)),
+        "p90": float(np.percentile(e, 90)),
+        "p95": float(np.percentile(e, 95)),
+        "pair_best": float(per_pair.min()),
+        "pair_median": float(np.median(per_pair)),
+        "pair_worst": float(per_pair.max()),
+        "n_pairs": int(e.shape[0]),
+        "n_vertices": int(e.shape[1]),
+    }
     if weights is not None:
         w = _weights_like(weights, e)
         out["weighted_mean"] = float((w * e).sum() / w.sum())
@@ -341,8 +379,9 @@ def random_pairs(n_shapes: int, n_pairs: int, seed: int = 0) -> list[tuple[int, 
     return [(int(i), int(j + (j >= i))) for i, j in zip(a, r)]
 
 
-def nearest_neighbour_correspondences(V_a, V_b, align: str = "similarity", n_icp_points: int = 2000,
-                                      seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def nearest_neighbour_correspondences(
+    V_a, V_b, align: str = "similarity", n_icp_points: int = 2000, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """The baseline: align A's points to B's (``"similarity"``: the project's similarity ICP, from the identity,
     on ``n_icp_points`` random points of each; ``"none"``: as they are), then match each point of A to its nearest
     point of B. Returns (index into V_b [N_a], the 4x4 alignment applied to A)."""
@@ -376,6 +415,7 @@ def template_vertex_predictions(model, latent) -> np.ndarray:
 # Showing predicted correspondences as colours
 # --------------------------------------------------------------------------------------------------------------
 
+
 def pull_colors(colors_a, predicted_a, vertices_b) -> np.ndarray:
     """Colours [M, c] of shape B's vertices taken from shape A through predicted correspondences: vertex j of B
     gets the colour of the A point whose prediction on B (``predicted_a`` [N, 3], e.g. :func:`transfer_points`)
@@ -389,6 +429,7 @@ def pull_colors(colors_a, predicted_a, vertices_b) -> np.ndarray:
     B = checks.points(vertices_b, "pull_colors: vertices_b")
     colors = np.asarray(colors_a)
     if len(colors) != len(pred):
-        raise checks.InputError(f"pull_colors: colors_a has {len(colors)} rows for {len(pred)} predicted points "
-                                "(one colour per point of A)")
+        raise checks.InputError(
+            f"pull_colors: colors_a has {len(colors)} rows for {len(pred)} predicted points (one colour per point of A)"
+        )
     return colors[cKDTree(pred).query(B)[1]]

@@ -24,9 +24,20 @@ import torch
 from . import checks
 from .checks import InputError
 
-__all__ = ["ModelInput", "read_input", "points_input", "image_tensor", "read_point_cloud", "read_image",
-           "frame_rotation", "up_shares",
-           "AXES", "NETWORK_FRONT", "UP_SHARE", "MAX_POINTS"]
+__all__ = [
+    "ModelInput",
+    "read_input",
+    "points_input",
+    "image_tensor",
+    "read_point_cloud",
+    "read_image",
+    "frame_rotation",
+    "up_shares",
+    "AXES",
+    "NETWORK_FRONT",
+    "UP_SHARE",
+    "MAX_POINTS",
+]
 
 MESH_SUFFIXES = {".obj", ".off", ".stl", ".glb", ".gltf", ".ply"}
 CLOUD_SUFFIXES = {".npy", ".xyz", ".txt", ".pts", ".ply"}
@@ -69,9 +80,15 @@ class ModelInput:
         R = np.asarray(rotation, np.float64)
         Rt = torch.from_numpy(R.T.astype(np.float32))
         total = R if self.rotation is None else R @ self.rotation
-        return ModelInput(self.tensor @ Rt, self.kind, R @ self.center, self.scale, list(self.notices),
-                          None if np.array_equal(total, np.eye(3)) else total,
-                          None if self.held_out is None else self.held_out @ Rt)
+        return ModelInput(
+            self.tensor @ Rt,
+            self.kind,
+            R @ self.center,
+            self.scale,
+            list(self.notices),
+            None if np.array_equal(total, np.eye(3)) else total,
+            None if self.held_out is None else self.held_out @ Rt,
+        )
 
     def to_file_frame(self, points: np.ndarray) -> np.ndarray:
         """Points [N, 3] in the networks' normalised frame (e.g. a reconstruction) -> the file's frame and units."""
@@ -119,8 +136,9 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     except InputError:
         raise
     except Exception as exc:
-        raise InputError(f"{path}: unreadable point cloud "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+        raise InputError(
+            f"{path}: unreadable point cloud ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})"
+        ) from None
     return _check_cloud(np.asarray(points), path)
 
 
@@ -146,8 +164,9 @@ def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
     except InputError:
         raise
     except (UnidentifiedImageError, OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable image "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+        raise InputError(
+            f"{path}: not a readable image ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})"
+        ) from None
     return torch.from_numpy(array.transpose(2, 0, 1).copy())[None]
 
 
@@ -194,9 +213,11 @@ def _frame_notice(points: np.ndarray, path: Path, trained_on: str, rotation: np.
     best = min((0, 2), key=lambda a: abs(share[a] - ref["median"]))
     file_axis = _axis_name(rotation[best] if rotation is not None else np.eye(3)[best])
     shape = {"objects": "object", "humans": "body"}[trained_on]
-    return (f"{path}: only {share[1]:.0%} of its spread lies along the up axis the network expects (+Y; every "
-            f"training {shape} has at least {ref['min']:.0%}); if the file is not Y-up, pass "
-            f"--up {file_axis} (or --up -{file_axis}); nothing was rotated")
+    return (
+        f"{path}: only {share[1]:.0%} of its spread lies along the up axis the network expects (+Y; every "
+        f"training {shape} has at least {ref['min']:.0%}); if the file is not Y-up, pass "
+        f"--up {file_axis} (or --up -{file_axis}); nothing was rotated"
+    )
 
 
 def up_shares(dataset) -> np.ndarray:
@@ -209,9 +230,16 @@ def up_shares(dataset) -> np.ndarray:
     return np.array(shares)
 
 
-def read_input(source, kind: str, n_points: int = 2500, image_size: int = 224,
-               seed: int = 0, up: str | None = None, front: str | None = None,
-               trained_on: str = "objects") -> ModelInput:
+def read_input(
+    source,
+    kind: str,
+    n_points: int = 2500,
+    image_size: int = 224,
+    seed: int = 0,
+    up: str | None = None,
+    front: str | None = None,
+    trained_on: str = "objects",
+) -> ModelInput:
     """``source`` as the encoder's input. ``source``: a file (mesh, point cloud or image), or arrays -- points
     [N, 3], a mesh as ``(V, F)`` or a ``trimesh.Trimesh``, an image [H, W, 3 or 4] (uint8 or floats in [0, 1]).
     ``kind`` "points": a mesh is surface-sampled, a point cloud subsampled to ``n_points``; "image": a picture.
@@ -232,8 +260,10 @@ def read_input(source, kind: str, n_points: int = 2500, image_size: int = 224,
     if suffix in IMAGE_SUFFIXES:
         raise InputError(f"{path}: this model auto-encodes 3D shapes: give a mesh or point cloud, not an image")
     if suffix not in MESH_SUFFIXES | CLOUD_SUFFIXES:
-        raise InputError(f"{path}: unknown file type {suffix or '(none)'}: expected a mesh "
-                               f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}")
+        raise InputError(
+            f"{path}: unknown file type {suffix or '(none)'}: expected a mesh "
+            f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}"
+        )
     if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and _ply_has_faces(path)):
         from .data.meshes import load_mesh
 
@@ -252,10 +282,12 @@ def _array_input(source, kind: str, n_points: int, image_size: int, seed: int, r
         source = (np.asarray(source.vertices), np.asarray(source.faces))
     if isinstance(source, tuple) and len(source) == 2:
         V = checks.points(source[0], "mesh: V", min_count=3)
-        return points_input((V, checks.faces(source[1], len(V), "mesh: F")), n_points, seed, rotation, trained_on,
-                            "mesh")
-    return points_input(_check_cloud(checks._numpy(source, "points"), "points"), n_points, seed, rotation,
-                        trained_on, "points")
+        return points_input(
+            (V, checks.faces(source[1], len(V), "mesh: F")), n_points, seed, rotation, trained_on, "mesh"
+        )
+    return points_input(
+        _check_cloud(checks._numpy(source, "points"), "points"), n_points, seed, rotation, trained_on, "points"
+    )
 
 
 def image_tensor(image: np.ndarray, size: int) -> torch.Tensor:
@@ -272,8 +304,14 @@ def image_tensor(image: np.ndarray, size: int) -> torch.Tensor:
     return torch.from_numpy((np.asarray(im, np.float32) / 255.0).transpose(2, 0, 1).copy())[None]
 
 
-def points_input(source, n_points: int = 2500, seed: int = 0, rotation: np.ndarray | None = None,
-                 trained_on: str = "objects", name: str = "points") -> ModelInput:
+def points_input(
+    source,
+    n_points: int = 2500,
+    seed: int = 0,
+    rotation: np.ndarray | None = None,
+    trained_on: str = "objects",
+    name: str = "points",
+) -> ModelInput:
     """A point cloud [N, 3] or a mesh ``(V, F)`` (surface-sampled) as the encoder's input: rotated by ``rotation``
     (canonical = R @ point), normalised to the unit ball, ``n_points`` of it for the encoder and up to 2,500 others
     held out; ``name`` names the input in notices."""
@@ -301,8 +339,9 @@ def points_input(source, n_points: int = 2500, seed: int = 0, rotation: np.ndarr
     rest = np.setdiff1d(np.arange(len(normalised)), pick)
     held_out = None
     if len(rest) >= HELD_OUT_MIN:
-        held_out = torch.from_numpy(normalised[rng.choice(rest, min(len(rest), 2500), replace=False)]
-                                    .astype(np.float32))
+        held_out = torch.from_numpy(
+            normalised[rng.choice(rest, min(len(rest), 2500), replace=False)].astype(np.float32)
+        )
     if faces is None and len(points) < n_points:
         notices.append(f"{name}: {len(points)} points, resampled with repetition to the {n_points} the model takes")
     frame = _frame_notice(normalised, name, trained_on, rotation)

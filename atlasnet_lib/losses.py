@@ -34,11 +34,15 @@ def _check_point_sets(x: torch.Tensor, y: torch.Tensor) -> None:
     if not (isinstance(x, torch.Tensor) and isinstance(y, torch.Tensor)):
         raise TypeError(f"chamfer_distance expects torch tensors, got {type(x).__name__} and {type(y).__name__}")
     if x.dim() != 3 or y.dim() != 3:
-        raise ValueError(f"chamfer_distance expects [B, N, D] and [B, M, D] tensors, got shapes "
-                         f"{tuple(x.shape)} and {tuple(y.shape)}")
+        raise ValueError(
+            f"chamfer_distance expects [B, N, D] and [B, M, D] tensors, got shapes "
+            f"{tuple(x.shape)} and {tuple(y.shape)}"
+        )
     if x.shape[0] != y.shape[0] or x.shape[2] != y.shape[2]:
-        raise ValueError(f"chamfer_distance: batch size and point dimension must agree, got shapes "
-                         f"{tuple(x.shape)} and {tuple(y.shape)}")
+        raise ValueError(
+            f"chamfer_distance: batch size and point dimension must agree, got shapes "
+            f"{tuple(x.shape)} and {tuple(y.shape)}"
+        )
     if x.shape[1] == 0 or y.shape[1] == 0:
         raise ValueError(f"chamfer_distance: empty point set (shapes {tuple(x.shape)} and {tuple(y.shape)})")
     if not (x.is_floating_point() and y.is_floating_point()):
@@ -84,9 +88,11 @@ def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int | None) -> tuple[t
     xs, ys = _stack_batch(xn, spacing), _stack_batch(yn, spacing)
     # balanced_tree=False builds with the sliding midpoint rule: several times faster and queries as well here.
     _, idx_xy = scipy.spatial.cKDTree(ys, balanced_tree=False, compact_nodes=False).query(
-        xs, k=1, workers=_query_workers(workers, len(xs)))
+        xs, k=1, workers=_query_workers(workers, len(xs))
+    )
     _, idx_yx = scipy.spatial.cKDTree(xs, balanced_tree=False, compact_nodes=False).query(
-        ys, k=1, workers=_query_workers(workers, len(ys)))
+        ys, k=1, workers=_query_workers(workers, len(ys))
+    )
     # Flat indices -> per-shape indices.
     idx_xy = idx_xy.reshape(b, n) - (np.arange(b) * m)[:, None]
     idx_yx = idx_yx.reshape(b, m) - (np.arange(b) * n)[:, None]
@@ -102,14 +108,15 @@ def _nn_chunked(x: torch.Tensor, y: torch.Tensor, chunk: int) -> torch.Tensor:
         xd, yd = x.to(dtype), y.to(dtype)
         yy = (yd * yd).sum(-1)  # [B, M]
         for start in range(0, x.shape[1], chunk):
-            xc = xd[:, start:start + chunk]
+            xc = xd[:, start : start + chunk]
             d = (xc * xc).sum(-1, keepdim=True) + yy[:, None, :] - 2.0 * torch.bmm(xc, yd.transpose(1, 2))
-            idx[:, start:start + chunk] = d.argmin(dim=2)
+            idx[:, start : start + chunk] = d.argmin(dim=2)
     return idx
 
 
-def nearest_neighbours(x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024,
-                       workers: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def nearest_neighbours(
+    x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024, workers: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Exact nearest-neighbour indices both ways: (idx_xy [B, N] into y, idx_yx [B, M] into x).
 
     ``method``: "kdtree" (scipy cKDTree, CPU), "chunked" (brute force in chunks of ``chunk`` rows, for GPUs), or
@@ -132,8 +139,9 @@ def _gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return torch.gather(points, 1, idx.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
 
 
-def chamfer_distance(x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024,
-                     workers: int | None = None) -> ChamferResult:
+def chamfer_distance(
+    x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024, workers: int | None = None
+) -> ChamferResult:
     """Exact Chamfer distance between batches of point sets x [B, N, D] and y [B, M, D], any D.
 
     Returns per-shape values (``.loss``, shape [B]; take ``.mean()`` for a training loss), the squared distances

@@ -18,14 +18,27 @@ import torch
 from .checks import InputError
 from .templates import template_grid
 
-__all__ = ["grid_mesh", "decode_grid", "patch_colors", "save_mesh", "check_output_format", "MESH_FORMATS",
-           "POINT_FORMATS"]
+__all__ = [
+    "grid_mesh",
+    "decode_grid",
+    "patch_colors",
+    "save_mesh",
+    "check_output_format",
+    "MESH_FORMATS",
+    "POINT_FORMATS",
+]
 
 
 @torch.no_grad()
-def grid_mesh(generate: Callable[[torch.Tensor], torch.Tensor], template: str, n_patches: int, n_points: int,
-              chunk: int = 20_000, mesh: tuple[np.ndarray, np.ndarray] | None = None,
-              device: str | torch.device = "cpu") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def grid_mesh(
+    generate: Callable[[torch.Tensor], torch.Tensor],
+    template: str,
+    n_patches: int,
+    n_points: int,
+    chunk: int = 20_000,
+    mesh: tuple[np.ndarray, np.ndarray] | None = None,
+    device: str | torch.device = "cpu",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n].
     ``mesh``: the template (V, F) when ``template`` is "mesh"; ``device``: where ``generate`` runs."""
     grid, F = template_grid(template, n_patches, n_points, mesh)  # [K, P, d]
@@ -34,14 +47,18 @@ def grid_mesh(generate: Callable[[torch.Tensor], torch.Tensor], template: str, n
 
 
 @torch.no_grad()
-def decode_grid(generate: Callable[[torch.Tensor], torch.Tensor], grid: np.ndarray, chunk: int = 20_000,
-                device: str | torch.device = "cpu") -> np.ndarray:
+def decode_grid(
+    generate: Callable[[torch.Tensor], torch.Tensor],
+    grid: np.ndarray,
+    chunk: int = 20_000,
+    device: str | torch.device = "cpu",
+) -> np.ndarray:
     """``generate`` on template samples ``grid`` [K, P, d], about ``chunk`` samples at a time, on ``device``:
     the points [K * P, 3] float32, patch by patch, as a CPU array."""
     K, P, _ = grid.shape
     grid_t = torch.from_numpy(np.ascontiguousarray(grid, np.float32)).to(device)
     per_patch = max(1, chunk // K)
-    parts = [generate(grid_t[None, :, s:s + per_patch]).reshape(K, -1, 3) for s in range(0, P, per_patch)]
+    parts = [generate(grid_t[None, :, s : s + per_patch]).reshape(K, -1, 3) for s in range(0, P, per_patch)]
     return torch.cat(parts, dim=1).reshape(-1, 3).float().cpu().numpy()
 
 
@@ -65,12 +82,18 @@ def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
     accepted = sorted(set(MESH_FORMATS) | set(POINT_FORMATS)) if mesh else list(POINT_FORMATS)
     if suffix not in accepted:
         what = "a mesh" if mesh else "a point cloud (points, no faces)"
-        raise InputError(f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: "
-                         f"{', '.join(accepted)}")
+        raise InputError(
+            f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: {', '.join(accepted)}"
+        )
 
 
-def save_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray | None,
-              vertex_colors: np.ndarray | None = None, overwrite: bool = True) -> Path:
+def save_mesh(
+    path: str | os.PathLike,
+    V: np.ndarray,
+    F: np.ndarray | None,
+    vertex_colors: np.ndarray | None = None,
+    overwrite: bool = True,
+) -> Path:
     """Write a mesh (format from the suffix: .ply, .obj, .glb, .off, .stl), or a point cloud when ``F`` is None or
     the suffix is a point format (.xyz: text columns, .npy: float32 [N, 3]), atomically: temp file in the same
     folder, then rename, so an interrupted export never leaves a half-written file. ``overwrite=False``: raise

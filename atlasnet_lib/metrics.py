@@ -23,13 +23,23 @@ from . import checks
 from .losses import chamfer_distance, fscore
 from .poisson import poisson_reconstruct, tangent_plane_augment
 
-__all__ = ["chamfer_x1e3", "fscore_at", "MetroResult", "metro_distance", "icp_similarity", "oracle_psr",
-           "subsample", "log_area_ratio", "patch_overlap"]
+__all__ = [
+    "chamfer_x1e3",
+    "fscore_at",
+    "MetroResult",
+    "metro_distance",
+    "icp_similarity",
+    "oracle_psr",
+    "subsample",
+    "log_area_ratio",
+    "patch_overlap",
+]
 
 
 # --------------------------------------------------------------------------------------------------------------
 # Point-set criteria
 # --------------------------------------------------------------------------------------------------------------
+
 
 def subsample(points, n_points: int, seed: int = 0) -> np.ndarray:
     """``n_points`` distinct rows of ``points`` [N, 3], drawn uniformly at random (seeded)."""
@@ -50,9 +60,11 @@ def _pair(pred, gt, n_points: int | None, seed: int):
     x, batched = _point_batch(pred, "pred")
     y, batched_y = _point_batch(gt, "gt")
     if batched != batched_y or x.shape[0] != y.shape[0]:
-        raise ValueError(f"pred and gt must both be [N, 3] or both [B, *, 3] with the same B, got shapes "
-                         f"{tuple(x.shape) if batched else tuple(x.shape[1:])} and "
-                         f"{tuple(y.shape) if batched_y else tuple(y.shape[1:])}")
+        raise ValueError(
+            f"pred and gt must both be [N, 3] or both [B, *, 3] with the same B, got shapes "
+            f"{tuple(x.shape) if batched else tuple(x.shape[1:])} and "
+            f"{tuple(y.shape) if batched_y else tuple(y.shape[1:])}"
+        )
     if n_points is not None:
         for name, t in (("pred", x), ("gt", y)):
             if t.shape[1] < n_points:
@@ -90,6 +102,7 @@ def fscore_at(pred_points, gt_points, threshold: float = 0.001, n_points: int | 
 # Metro
 # --------------------------------------------------------------------------------------------------------------
 
+
 class MetroResult(NamedTuple):
     mean: float  # symmetric mean: (mean_12 + mean_21) / 2 -- the paper's "average Euclidean distance"
     max: float  # symmetric Hausdorff: max(max_12, max_21) -- what the official code parses from METRO
@@ -121,8 +134,10 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     if n_samples < 1:
         raise ValueError(f"metro_distance: n_samples must be >= 1, got {n_samples}")
     rng = np.random.default_rng(seed)
-    meshes = [(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
-              for V, F in ((V1, F1), (V2, F2))]
+    meshes = [
+        (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64))
+        for V, F in ((V1, F1), (V2, F2))
+    ]
     samples = []
     for i, (V, F) in enumerate(meshes, start=1):
         mesh = trimesh.Trimesh(V, F, process=False)
@@ -140,6 +155,7 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
 # --------------------------------------------------------------------------------------------------------------
 # ICP with a similarity transform (single-view evaluation)
 # --------------------------------------------------------------------------------------------------------------
+
 
 def _umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The 4x4 similarity (s R, t), det R = +1, minimising sum_i w_i |s R src_i + t - dst_i|^2 (Umeyama 1991).
@@ -163,8 +179,14 @@ def _umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray) -> np.ndarra
     return M
 
 
-def icp_similarity(source_points, target_points, initial: np.ndarray | None = None, max_iterations: int = 100,
-                   tolerance: float = 1e-12, symmetric: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def icp_similarity(
+    source_points,
+    target_points,
+    initial: np.ndarray | None = None,
+    max_iterations: int = 100,
+    tolerance: float = 1e-12,
+    symmetric: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """Align ``source_points`` [N, 3] to ``target_points`` [M, 3] by ICP over similarity transforms.
 
     The paper (section 5.2, single-view) runs ICP (Besl & McKay) "to optimize a similarity transform" -- rotation,
@@ -215,8 +237,16 @@ def icp_similarity(source_points, target_points, initial: np.ndarray | None = No
 # Table 1 oracles
 # --------------------------------------------------------------------------------------------------------------
 
-def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0, depth: int = 8,
-               augment: bool = False, **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+
+def oracle_psr(
+    gt_points,
+    gt_normals,
+    n_points: int | None = 2500,
+    seed: int = 0,
+    depth: int = 8,
+    augment: bool = False,
+    **psr_kwargs,
+) -> tuple[np.ndarray, np.ndarray]:
     """PSR of the ground truth's own oriented points: Table 1's "Oracle 2500 pts" (``n_points=2500``, drawn at
     random with ``seed``) or "Oracle 125K pts" (``n_points=None``: every point).
 
@@ -240,6 +270,7 @@ def oracle_psr(gt_points, gt_normals, n_points: int | None = 2500, seed: int = 0
 # The paper's first limitation: area distortion of the propagated grid
 # --------------------------------------------------------------------------------------------------------------
 
+
 def log_area_ratio(V, F, patch_ids) -> np.ndarray:
     """Per face [m]: log2 of its 3D area over the mean 3D area of its patch's faces.
 
@@ -254,8 +285,10 @@ def log_area_ratio(V, F, patch_ids) -> np.ndarray:
     V, F = checks.mesh(V, F, "log_area_ratio")
     ids = np.asarray(patch_ids)
     if ids.shape != (len(V),) or not np.issubdtype(ids.dtype, np.integer) or (ids < 0).any():
-        raise checks.InputError(f"log_area_ratio: patch_ids must be [{len(V)}] non-negative integers (one per "
-                                f"vertex), got shape {list(ids.shape)}, dtype {ids.dtype}")
+        raise checks.InputError(
+            f"log_area_ratio: patch_ids must be [{len(V)}] non-negative integers (one per "
+            f"vertex), got shape {list(ids.shape)}, dtype {ids.dtype}"
+        )
     tri = V[F]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     face_patch = ids[F[:, 0]]
@@ -267,6 +300,7 @@ def log_area_ratio(V, F, patch_ids) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------------
 # The paper's second limitation: overlapping patches
 # --------------------------------------------------------------------------------------------------------------
+
 
 def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> np.ndarray:
     """Per generated point: True where it lies within ``radius`` of the *interior* of another patch.
@@ -285,8 +319,9 @@ def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> 
     ids = np.asarray(patch_ids)
     uv = np.asarray(uv, dtype=np.float64)
     if ids.shape != (len(p),) or uv.shape != (len(p), 2):
-        raise ValueError(f"patch_overlap: expected patch_ids [{len(p)}] and uv [{len(p)}, 2], got shapes "
-                         f"{ids.shape} and {uv.shape}")
+        raise ValueError(
+            f"patch_overlap: expected patch_ids [{len(p)}] and uv [{len(p)}, 2], got shapes {ids.shape} and {uv.shape}"
+        )
     if not radius > 0:
         raise ValueError(f"patch_overlap: radius must be > 0, got {radius}")
     interior = np.all((uv >= margin) & (uv <= 1 - margin), axis=1)

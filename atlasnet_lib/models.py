@@ -25,10 +25,23 @@ from .meshing import decode_grid
 from .record import NetworkRecord
 from .templates import template_grid, template_samples
 
-__all__ = ["PointNetEncoder", "ResNet18Encoder", "PatchDecoder", "ShapeNetwork", "AtlasNet", "AtlasMesh",
-           "PointsBaseline", "build_encoder", "build_model", "count_parameters", "predict_points", "unwrap", "autocast",
-           "evaluating",
-           "check_network"]
+__all__ = [
+    "PointNetEncoder",
+    "ResNet18Encoder",
+    "PatchDecoder",
+    "ShapeNetwork",
+    "AtlasNet",
+    "AtlasMesh",
+    "PointsBaseline",
+    "build_encoder",
+    "build_model",
+    "count_parameters",
+    "predict_points",
+    "unwrap",
+    "autocast",
+    "evaluating",
+    "check_network",
+]
 
 # In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
 # backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
@@ -49,8 +62,15 @@ class PointNetEncoder(nn.Module):
     GEMM per layer, which runs at about twice the speed of the 1x1 convolution on CPU.
     """
 
-    def __init__(self, latent_dim: int = 1024, widths: tuple[int, ...] = (64, 128), in_dim: int = 3,
-                 batch_norm: bool = True, pool_dim: int = 0, fc_norm: str = "batch"):
+    def __init__(
+        self,
+        latent_dim: int = 1024,
+        widths: tuple[int, ...] = (64, 128),
+        in_dim: int = 3,
+        batch_norm: bool = True,
+        pool_dim: int = 0,
+        fc_norm: str = "batch",
+    ):
         super().__init__()
         pool_dim = pool_dim or latent_dim  # 0: pool as many features as the latent has
         dims = (in_dim, *widths, pool_dim)
@@ -118,8 +138,9 @@ class ResNet18Encoder(nn.Module):
     def __init__(self, latent_dim: int = 1024, width: int = 64, norm: str = "batch"):
         super().__init__()
         w = width
-        self.stem = nn.Sequential(nn.Conv2d(3, w, 7, 2, 3, bias=False), _image_norm(norm, w), nn.ReLU(inplace=True),
-                                  nn.MaxPool2d(3, 2, 1))
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, w, 7, 2, 3, bias=False), _image_norm(norm, w), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
+        )
         layers, c_in = [], w
         for c_out, stride in ((w, 1), (2 * w, 2), (4 * w, 2), (8 * w, 2)):
             layers += [_BasicBlock(c_in, c_out, stride, norm), _BasicBlock(c_out, c_out, 1, norm)]
@@ -154,9 +175,17 @@ class PatchDecoder(nn.Module):
     # The batch-norm constants: torch's BatchNorm1d defaults, those of the official code's layers.
     eps, momentum = 1e-5, 0.1
 
-    def __init__(self, n_patches: int, template_dim: int, latent_dim: int, widths: tuple[int, ...],
-                 latent_injection: str = "concat", batch_norm: bool = True, activation: str = "relu",
-                 output_activation: str = "tanh"):
+    def __init__(
+        self,
+        n_patches: int,
+        template_dim: int,
+        latent_dim: int,
+        widths: tuple[int, ...],
+        latent_injection: str = "concat",
+        batch_norm: bool = True,
+        activation: str = "relu",
+        output_activation: str = "tanh",
+    ):
         super().__init__()
         self.residual = False
         if latent_injection == "add" and widths[0] != latent_dim:
@@ -191,8 +220,16 @@ class PatchDecoder(nn.Module):
     def from_config(cls, cfg: AtlasNetConfig, n_patches: int | None = None) -> PatchDecoder:
         """The decoder of an AtlasNet built from ``cfg``; ``n_patches`` (default ``cfg.n_patches``) gives a copy with
         fewer patches. The config's own checks cover a residual decoder's 3-D template."""
-        decoder = cls(n_patches or cfg.n_patches, cfg.template_dim, cfg.latent_dim, cfg.decoder_widths,
-                      cfg.latent_injection, cfg.batch_norm, cfg.activation, cfg.output_activation)
+        decoder = cls(
+            n_patches or cfg.n_patches,
+            cfg.template_dim,
+            cfg.latent_dim,
+            cfg.decoder_widths,
+            cfg.latent_injection,
+            cfg.batch_norm,
+            cfg.activation,
+            cfg.output_activation,
+        )
         decoder.residual = cfg.template_residual
         return decoder
 
@@ -209,9 +246,16 @@ class PatchDecoder(nn.Module):
         if self.batch_norm:
             # momentum None: a cumulative average, as nn.BatchNorm1d (precise batch-norm sets it so)
             momentum = self.momentum if self.momentum is not None else 1.0 / max(1, int(self.num_batches_tracked))
-            h = F.batch_norm(h.reshape(1, K * C, N), getattr(self, f"running_mean_{i}"),
-                             getattr(self, f"running_var_{i}"), self.bn_weights[i], self.bn_biases[i],
-                             self.training, momentum, self.eps)
+            h = F.batch_norm(
+                h.reshape(1, K * C, N),
+                getattr(self, f"running_mean_{i}"),
+                getattr(self, f"running_var_{i}"),
+                self.bn_weights[i],
+                self.bn_biases[i],
+                self.training,
+                momentum,
+                self.eps,
+            )
         # The activation runs on the base tensor, never in place on a view: autograd would otherwise record a
         # CopySlices node that clones the whole gradient in backward.
         return self.act(h).view(K, C, N)
@@ -220,8 +264,10 @@ class PatchDecoder(nn.Module):
         """samples [B, K, P, d] template points, latent [B, L] -> points [B, K, P, 3]."""
         B, K, P, d = samples.shape
         if K != self.n_patches or d != self.template_dim:
-            raise ValueError(f"PatchDecoder expects samples [B, {self.n_patches}, P, {self.template_dim}], "
-                             f"got {tuple(samples.shape)}")
+            raise ValueError(
+                f"PatchDecoder expects samples [B, {self.n_patches}, P, {self.template_dim}], "
+                f"got {tuple(samples.shape)}"
+            )
         if latent.shape != (B, self.latent_dim):
             raise ValueError(f"PatchDecoder expects latent [{B}, {self.latent_dim}], got {tuple(latent.shape)}")
         if self.batch_norm and self.training:
@@ -321,8 +367,9 @@ class ShapeNetwork(nn.Module):
             raise InputError("a single-view network reads renders: this dataset's items have no 'image'")
         image = batch["image"].to(device)
         if image.shape[-1] != self.cfg.image_size or image.shape[-2] != self.cfg.image_size:
-            image = F.interpolate(image, size=(self.cfg.image_size, self.cfg.image_size), mode="bilinear",
-                                  align_corners=False)
+            image = F.interpolate(
+                image, size=(self.cfg.image_size, self.cfg.image_size), mode="bilinear", align_corners=False
+            )
         return image
 
     def batch_targets(self, batch: dict, device: torch.device | str | None = None) -> torch.Tensor:
@@ -349,14 +396,16 @@ class ShapeNetwork(nn.Module):
             x = x[None]
         return self.encoder(x.to(self.device, torch.float32))
 
-    def template_samples(self, batch: int, n_points: int | None = None, regular: bool = False,
-                         generator: torch.Generator | None = None) -> torch.Tensor | None:
+    def template_samples(
+        self, batch: int, n_points: int | None = None, regular: bool = False, generator: torch.Generator | None = None
+    ) -> torch.Tensor | None:
         """What the decoder reads besides the code: template samples [B, K, P, d] (random, or the regular grid);
         None for a network without a template."""
         return None
 
-    def sample(self, latent: torch.Tensor, n_points: int | None = None,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(
+        self, latent: torch.Tensor, n_points: int | None = None, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """Points [B, N, 3 or 6] of the shapes decoded from ``latent`` [B, L], drawn anew from ``generator``
         (a surface: ``n_points`` fresh template samples; a point cloud: its points)."""
         samples = self.template_samples(latent.shape[0], n_points, False, generator)
@@ -383,8 +432,10 @@ class ShapeNetwork(nn.Module):
         raise NotImplementedError
 
     def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
-        raise InputError(f"{self.kind} decodes a point cloud, not a surface: it has no mesh (use grid_points or "
-                         "predict for its points)")
+        raise InputError(
+            f"{self.kind} decodes a point cloud, not a surface: it has no mesh (use grid_points or "
+            "predict for its points)"
+        )
 
     @property
     def kind(self) -> str:
@@ -392,8 +443,11 @@ class ShapeNetwork(nn.Module):
         reads = "image encoder" if self.reads_images else "point encoder"
         if not self.has_surface:
             return f"Points baseline{' + normals' if self.has_normals else ''}, {reads}"
-        shape = {"square": f"{self.cfg.n_patches} square patch{'es' if self.cfg.n_patches > 1 else ''}",
-                 "sphere": "a sphere", "mesh": f"a template mesh ({self.cfg.template_mesh})"}[self.cfg.template]
+        shape = {
+            "square": f"{self.cfg.n_patches} square patch{'es' if self.cfg.n_patches > 1 else ''}",
+            "sphere": "a sphere",
+            "mesh": f"a template mesh ({self.cfg.template_mesh})",
+        }[self.cfg.template]
         return f"AtlasNet, {shape}, {reads}"
 
 
@@ -424,13 +478,21 @@ def unwrap(model: nn.Module) -> ShapeNetwork:
 def check_network(model, who: str) -> ShapeNetwork:
     """``model`` when it is one of the project's networks, else a ``TypeError`` naming ``who`` asked."""
     if not isinstance(model, ShapeNetwork):
-        raise TypeError(f"{who} expects one of atlasnet_lib's networks (AtlasNet or the Points baseline, e.g. from "
-                        f"atlasnet_lib.pretrained or atlasnet_lib.load), got {type(model).__name__}")
+        raise TypeError(
+            f"{who} expects one of atlasnet_lib's networks (AtlasNet or the Points baseline, e.g. from "
+            f"atlasnet_lib.pretrained or atlasnet_lib.load), got {type(model).__name__}"
+        )
     return model
 
 
-def predict_points(model: nn.Module, inputs: torch.Tensor, regular: bool = False, n_points: int | None = None,
-                   generator: torch.Generator | None = None, with_latent: bool = False):
+def predict_points(
+    model: nn.Module,
+    inputs: torch.Tensor,
+    regular: bool = False,
+    n_points: int | None = None,
+    generator: torch.Generator | None = None,
+    with_latent: bool = False,
+):
     """Generated points [B, N, 3 or 6] through ``model``'s forward -- so a DDP wrapper synchronises the gradients
     (training); ``regular`` samples the template on its regular grid. ``with_latent``: (points, codes [B, L]).
     Without a wrapper and gradients, :meth:`ShapeNetwork.predict` is the same."""
@@ -446,11 +508,11 @@ class AtlasMesh:
     """One shape's generated surface (:meth:`AtlasNet.generate_mesh`) that remembers where each vertex comes from
     on the template: vertex j is the decoder's image of template sample ``uv[j]`` on patch ``patch_ids[j]``."""
 
-    vertices: np.ndarray   # [n, 3] float32
-    faces: np.ndarray      # [m, 3] int64: the template's regular triangulation, carried to 3D
+    vertices: np.ndarray  # [n, 3] float32
+    faces: np.ndarray  # [m, 3] int64: the template's regular triangulation, carried to 3D
     patch_ids: np.ndarray  # [n] int64
-    uv: np.ndarray         # [n, d] float32 template sample: d = 2 (square patches), 3 (sphere, mesh template)
-    template: str          # "square", "sphere" or "mesh"
+    uv: np.ndarray  # [n, d] float32 template sample: d = 2 (square patches), 3 (sphere, mesh template)
+    template: str  # "square", "sphere" or "mesh"
 
 
 def _noisy(latent: torch.Tensor, std: float, training: bool, generator: torch.Generator | None = None):
@@ -494,11 +556,19 @@ class AtlasNet(ShapeNetwork):
         mesh = None if mesh is None else (mesh[0].cpu().numpy(), mesh[1].cpu().numpy())
         return template_grid(self.cfg.template, self.cfg.n_patches, n_points or self.cfg.n_points, mesh)
 
-    def sample_template(self, batch: int, n_points: int | None = None,
-                        generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample_template(
+        self, batch: int, n_points: int | None = None, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         device = next(self.parameters()).device
-        return template_samples(self.cfg.template, batch, self.cfg.n_patches, n_points or self.cfg.n_points,
-                                generator, device, self.template_mesh)
+        return template_samples(
+            self.cfg.template,
+            batch,
+            self.cfg.n_patches,
+            n_points or self.cfg.n_points,
+            generator,
+            device,
+            self.template_mesh,
+        )
 
     def decode(self, latent: torch.Tensor, samples: torch.Tensor | None = None) -> torch.Tensor:
         """Codes [B, L] at template ``samples`` [B, K, P, d] (default: the regular grid of ``cfg.n_points``) ->
@@ -509,8 +579,9 @@ class AtlasNet(ShapeNetwork):
 
     has_surface = True
 
-    def template_samples(self, batch: int, n_points: int | None = None, regular: bool = False,
-                         generator: torch.Generator | None = None) -> torch.Tensor:
+    def template_samples(
+        self, batch: int, n_points: int | None = None, regular: bool = False, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         if regular:
             grid, _ = self.template_grid(n_points)
             return torch.from_numpy(grid).to(self.device).expand(batch, -1, -1, -1)
@@ -538,11 +609,15 @@ class AtlasNet(ShapeNetwork):
         if z.dim() == 1:
             z = z[None]
         if z.dim() != 2 or z.shape[0] != 1:
-            raise InputError(f"generate_mesh meshes one shape: expected one latent code [L] or [1, L], got shape "
-                             f"{tuple(z.shape)} (call it once per shape)")
+            raise InputError(
+                f"generate_mesh meshes one shape: expected one latent code [L] or [1, L], got shape "
+                f"{tuple(z.shape)} (call it once per shape)"
+            )
         if z.shape[1] != self.cfg.latent_dim:
-            raise InputError(f"generate_mesh: the latent code has {z.shape[1]} values, the model expects "
-                             f"latent_dim={self.cfg.latent_dim}")
+            raise InputError(
+                f"generate_mesh: the latent code has {z.shape[1]} values, the model expects "
+                f"latent_dim={self.cfg.latent_dim}"
+            )
         if not torch.isfinite(z).all():
             raise InputError("generate_mesh: the latent code contains NaN or Inf")
         device = next(self.parameters()).device
@@ -550,11 +625,21 @@ class AtlasNet(ShapeNetwork):
         grid, faces = self.template_grid(n_points)  # [K, P, d]
         K, P, d = grid.shape
         vertices = decode_grid(lambda s: self.decode(z, s), grid, chunk, device)
-        return AtlasMesh(vertices, np.asarray(faces, np.int64), np.repeat(np.arange(K), P),
-                         grid.reshape(-1, d).astype(np.float32), self.cfg.template)
+        return AtlasMesh(
+            vertices,
+            np.asarray(faces, np.int64),
+            np.repeat(np.arange(K), P),
+            grid.reshape(-1, d).astype(np.float32),
+            self.cfg.template,
+        )
 
-    def forward(self, inputs: torch.Tensor, samples: torch.Tensor | None = None,
-                generator: torch.Generator | None = None, with_latent: bool = False):
+    def forward(
+        self,
+        inputs: torch.Tensor,
+        samples: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+        with_latent: bool = False,
+    ):
         """Decoded points [B, K, P, 3]; with ``with_latent``, (points, latent codes [B, L])."""
         latent = self.encoder(inputs)
         if samples is None:
@@ -584,8 +669,13 @@ class PointsBaseline(ShapeNetwork):
     def has_normals(self) -> bool:
         return self.cfg.predict_normals
 
-    def forward(self, inputs: torch.Tensor, samples: None = None, generator: torch.Generator | None = None,
-                with_latent: bool = False):
+    def forward(
+        self,
+        inputs: torch.Tensor,
+        samples: None = None,
+        generator: torch.Generator | None = None,
+        with_latent: bool = False,
+    ):
         """-> [B, N, 3], or [B, N, 6] (xyz, 0.1 * unit normal) with predict_normals; with ``with_latent``,
         (points, latent codes [B, L]). ``samples`` must be None (there is no template); the training noise on the
         code (``latent_noise``) draws from the global generator, not from ``generator``."""
@@ -633,8 +723,13 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
     if cfg.encoder == "pointnet":
-        return PointNetEncoder(cfg.latent_dim, cfg.encoder_widths, batch_norm=cfg.encoder_batch_norm,
-                               pool_dim=cfg.encoder_pool_dim, fc_norm=cfg.encoder_fc_norm)
+        return PointNetEncoder(
+            cfg.latent_dim,
+            cfg.encoder_widths,
+            batch_norm=cfg.encoder_batch_norm,
+            pool_dim=cfg.encoder_pool_dim,
+            fc_norm=cfg.encoder_fc_norm,
+        )
     return ResNet18Encoder(cfg.latent_dim, cfg.resnet_width, cfg.resnet_norm)
 
 

@@ -90,16 +90,21 @@ def load_official(path: str | os.PathLike, device: str | torch.device = "cpu") -
     try:
         cfg = preset("official", **cfg_fields, **_schedule_fields(options))
     except ValueError as exc:
-        raise CheckpointError(f"{options_path}: the options describe a network AtlasNetConfig cannot hold "
-                              f"({exc})") from None
+        raise CheckpointError(
+            f"{options_path}: the options describe a network AtlasNetConfig cannot hold ({exc})"
+        ) from None
     model = AtlasNet(cfg)
     model.load_state_dict(_converted(state, model.state_dict(), cfg, encoder_bn))
     choice = options.get("class_choice")
     model.record = NetworkRecord(
-        name=network_path.parent.name, checkpoint=str(network_path), source="official",
-        categories=list(choice) if isinstance(choice, list) and choice else None, frame="objects",
+        name=network_path.parent.name,
+        checkpoint=str(network_path),
+        source="official",
+        categories=list(choice) if isinstance(choice, list) and choice else None,
+        frame="objects",
         precision="fp32",  # the official code trains in float32
-        training={"options_file": str(options_path), "options": options})
+        training={"options_file": str(options_path), "options": options},
+    )
     return model.to(device).eval()
 
 
@@ -110,8 +115,10 @@ def _paths(path: Path) -> tuple[Path, Path]:
         raise CheckpointError(f"{where} (load_official reads the official trainer's {NETWORK_FILE} + {OPTIONS_FILE})")
     options = network.parent / OPTIONS_FILE
     if not options.is_file():
-        raise CheckpointError(f"{options}: missing -- the official trainer writes {OPTIONS_FILE} beside "
-                              f"{network.name}, and the network's sizes are read from it")
+        raise CheckpointError(
+            f"{options}: missing -- the official trainer writes {OPTIONS_FILE} beside "
+            f"{network.name}, and the network's sizes are read from it"
+        )
     return network, options
 
 
@@ -121,25 +128,30 @@ def _read_options(path: Path) -> dict:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{path}: not a readable JSON file ({exc})") from None
     if not isinstance(options, dict):
-        raise CheckpointError(f"{path}: expected a JSON object of the official options, got "
-                              f"{type(options).__name__}")
+        raise CheckpointError(f"{path}: expected a JSON object of the official options, got {type(options).__name__}")
     return options
 
 
 def _read_state_dict(path: Path) -> dict[str, torch.Tensor]:
     state = read_weights(path)
     if not isinstance(state, dict) or not state:
-        raise CheckpointError(f"{path}: not a state dict (a torch.save of {type(state).__name__}; expected the "
-                              f"official EncoderDecoder's state_dict())")
+        raise CheckpointError(
+            f"{path}: not a state dict (a torch.save of {type(state).__name__}; expected the "
+            f"official EncoderDecoder's state_dict())"
+        )
     if {"config", "model"} <= set(state):
-        raise CheckpointError(f"{path}: an atlasnet_lib checkpoint, not an official one: read it with "
-                              "atlasnet_lib.checkpoints.load_checkpoint")
+        raise CheckpointError(
+            f"{path}: an atlasnet_lib checkpoint, not an official one: read it with "
+            "atlasnet_lib.checkpoints.load_checkpoint"
+        )
     not_tensors = [k for k, v in state.items() if not (isinstance(k, str) and isinstance(v, torch.Tensor))]
     if not_tensors:
-        raise CheckpointError(f"{path}: not a state dict of tensors (entries {sorted(map(str, not_tensors))[:_SHOWN]} "
-                              "are not tensors; an optimizer.pth?)")
+        raise CheckpointError(
+            f"{path}: not a state dict of tensors (entries {sorted(map(str, not_tensors))[:_SHOWN]} "
+            "are not tensors; an optimizer.pth?)"
+        )
     if all(k.startswith("module.") for k in state):  # saved from the nn.DataParallel wrapper
-        state = {k[len("module."):]: v for k, v in state.items()}
+        state = {k[len("module.") :]: v for k, v in state.items()}
     return state
 
 
@@ -160,37 +172,57 @@ def _network_fields(options: dict, state: dict, options_path: Path, network_path
     image_encoder = any(k.startswith(("encoder.layer1.", "encoder.fc.")) for k in state)
     if options.get("SVR", False) or image_encoder:
         source = options_path if options.get("SVR", False) else network_path
-        raise CheckpointError(f"{source}: a single-view (SVR) network with the official ResNet-18 image encoder; "
-                              "load_official reads auto-encoders (PointNet encoder) only")
+        raise CheckpointError(
+            f"{source}: a single-view (SVR) network with the official ResNet-18 image encoder; "
+            "load_official reads auto-encoders (PointNet encoder) only"
+        )
     template_type = _option(options, "template_type", str, options_path)
     if template_type not in _TEMPLATES:
-        raise CheckpointError(f"{options_path}: option 'template_type' is {template_type!r}; the official code knows "
-                              f"{sorted(_TEMPLATES)}")
+        raise CheckpointError(
+            f"{options_path}: option 'template_type' is {template_type!r}; the official code knows {sorted(_TEMPLATES)}"
+        )
     template, dim = _TEMPLATES[template_type]
     if "dim_template" in options and options["dim_template"] != dim:
-        raise CheckpointError(f"{options_path}: option 'dim_template' is {options['dim_template']!r} but a "
-                              f"{template_type} template is {dim}-dimensional")
+        raise CheckpointError(
+            f"{options_path}: option 'dim_template' is {options['dim_template']!r} but a "
+            f"{template_type} template is {dim}-dimensional"
+        )
     n_patches = _option(options, "nb_primitives", int, options_path, 1)
     if template == "sphere" and n_patches != 1:
-        raise CheckpointError(f"{options_path}: option 'nb_primitives' = {n_patches} SPHERE primitives cannot be "
-                              "represented: a sphere template has one patch here (AtlasNetConfig.n_patches)")
+        raise CheckpointError(
+            f"{options_path}: option 'nb_primitives' = {n_patches} SPHERE primitives cannot be "
+            "represented: a sphere template has one patch here (AtlasNetConfig.n_patches)"
+        )
     latent = _option(options, "bottleneck_size", int, options_path, 1)
     hidden = _option(options, "hidden_neurons", int, options_path, 1)
     num_layers = _option(options, "num_layers", int, options_path, 0)
     n_points = _option(options, "number_points", int, options_path, 1)
     activation = _option(options, "activation", str, options_path)
     if activation not in _ACTIVATIONS:
-        raise CheckpointError(f"{options_path}: option 'activation' = {activation!r} cannot be represented: the "
-                              f"decoder here has {list(_ACTIVATIONS)}")
+        raise CheckpointError(
+            f"{options_path}: option 'activation' = {activation!r} cannot be represented: the "
+            f"decoder here has {list(_ACTIVATIONS)}"
+        )
     no_batch_norm = _option(options, "remove_all_batchNorms", bool, options_path)
     # The encoder is built before Atlasnet.__init__ swaps BatchNorm1d out (module docstring): with the option set it
     # normally keeps its batch norms, but a process that had swapped it already would have built it without.
     encoder_bn = not no_batch_norm or "encoder.bn1.weight" in state
-    fields = {"template": template, "n_patches": n_patches, "latent_dim": latent,
-              "decoder_widths": (latent, hidden, *[hidden] * num_layers), "activation": activation,
-              "batch_norm": not no_batch_norm, "encoder_batch_norm": encoder_bn, "encoder_widths": (64, 128),
-              "encoder_pool_dim": 0, "encoder_fc_norm": "batch", "latent_injection": "add",
-              "output_activation": "none", "n_points": n_points, "n_input_points": n_points}
+    fields = {
+        "template": template,
+        "n_patches": n_patches,
+        "latent_dim": latent,
+        "decoder_widths": (latent, hidden, *[hidden] * num_layers),
+        "activation": activation,
+        "batch_norm": not no_batch_norm,
+        "encoder_batch_norm": encoder_bn,
+        "encoder_widths": (64, 128),
+        "encoder_pool_dim": 0,
+        "encoder_fc_norm": "batch",
+        "latent_injection": "add",
+        "output_activation": "none",
+        "n_points": n_points,
+        "n_input_points": n_points,
+    }
     return fields, encoder_bn
 
 
@@ -201,8 +233,10 @@ def _schedule_fields(options: dict) -> dict:
     decays = [options.get(f"lr_decay_{i}") for i in (1, 2, 3)]
     if all(isinstance(d, int) and not isinstance(d, bool) for d in decays):
         fields["lr_steps"] = tuple(decays)
-    flags = {"anisotropic_scaling": options.get("anisotropic_scaling"),
-             "random_flips": options.get("data_augmentation_random_flips")}
+    flags = {
+        "anisotropic_scaling": options.get("anisotropic_scaling"),
+        "random_flips": options.get("data_augmentation_random_flips"),
+    }
     fields.update({k: v for k, v in flags.items() if isinstance(v, bool)})
     return fields
 
@@ -248,14 +282,20 @@ def _check_keys(state: dict, shapes: dict, network_path: Path, options_path: Pat
     # num_batches_tracked only counts (BatchNorm's momentum is set): files from PyTorch < 0.4.1 lack it.
     missing = [k for k in shapes if k not in state and not k.endswith(".num_batches_tracked")]
     unexpected = [k for k in state if k not in shapes]
-    wrong = [f"{k} {tuple(state[k].shape)} (expected {shapes[k]})" for k in shapes
-             if k in state and tuple(state[k].shape) != shapes[k]]
-    problems = [f"{what}: {', '.join(keys[:_SHOWN])}{f' and {len(keys) - _SHOWN} more' if len(keys) > _SHOWN else ''}"
-                for what, keys in (("missing keys", missing), ("unexpected keys", unexpected),
-                                   ("wrong shapes", wrong)) if keys]
+    wrong = [
+        f"{k} {tuple(state[k].shape)} (expected {shapes[k]})"
+        for k in shapes
+        if k in state and tuple(state[k].shape) != shapes[k]
+    ]
+    problems = [
+        f"{what}: {', '.join(keys[:_SHOWN])}{f' and {len(keys) - _SHOWN} more' if len(keys) > _SHOWN else ''}"
+        for what, keys in (("missing keys", missing), ("unexpected keys", unexpected), ("wrong shapes", wrong))
+        if keys
+    ]
     if problems:
-        raise CheckpointError(f"{network_path}: does not match the network {options_path.name} describes -- "
-                              + "; ".join(problems))
+        raise CheckpointError(
+            f"{network_path}: does not match the network {options_path.name} describes -- " + "; ".join(problems)
+        )
     bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
         raise CheckpointError(f"{network_path}: NaN or Inf in {', '.join(bad[:_SHOWN])}")
@@ -296,8 +336,12 @@ def _converted(state: dict, target: dict, cfg, encoder_bn: bool) -> dict[str, to
             put(f"decoder.bn_biases.{i}", torch.cat([state[f"{p}.{bn}.bias"] for p in patches]))
             put(f"decoder.running_mean_{i}", torch.cat([state[f"{p}.{bn}.running_mean"] for p in patches]))
             put(f"decoder.running_var_{i}", torch.cat([state[f"{p}.{bn}.running_var"] for p in patches]))
-        counts = [state[f"{p}.{bn}.num_batches_tracked"] for p in patches for bn in bns
-                  if f"{p}.{bn}.num_batches_tracked" in state]
+        counts = [
+            state[f"{p}.{bn}.num_batches_tracked"]
+            for p in patches
+            for bn in bns
+            if f"{p}.{bn}.num_batches_tracked" in state
+        ]
         if counts:  # one counter for all patches here; the official ones all count the same steps
             put("decoder.num_batches_tracked", torch.stack(counts).max())
     return out

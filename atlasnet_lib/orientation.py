@@ -94,8 +94,17 @@ class Orientation:
         return self.index == 0
 
 
-def search_orientation(model: torch.nn.Module, points, *, steps: int = 30, keep: int = 8, n_points: int = 1000,
-                       seed: int = 0, trained_on: str = "objects", progress: bool | None = None) -> Orientation:
+def search_orientation(
+    model: torch.nn.Module,
+    points,
+    *,
+    steps: int = 30,
+    keep: int = 8,
+    n_points: int = 1000,
+    seed: int = 0,
+    trained_on: str = "objects",
+    progress: bool | None = None,
+) -> Orientation:
     """The axis-aligned rotation that puts ``points`` [N, 3] (unit ball, centroid at 0, in the file's axes) in the
     frame ``model`` was trained in, chosen by how well the network can fit each rotated copy.
 
@@ -118,7 +127,7 @@ def search_orientation(model: torch.nn.Module, points, *, steps: int = 30, keep:
         raise ValueError(f"search_orientation: points must be [N, 3] with N >= 3, got {tuple(P.shape)}")
     gen = torch.Generator().manual_seed(seed)
     if len(P) > model.cfg.n_input_points:  # as many as the encoder takes: 24 copies of a dense scan would not pay
-        P = P[torch.randperm(len(P), generator=gen)[:model.cfg.n_input_points]]
+        P = P[torch.randperm(len(P), generator=gen)[: model.cfg.n_input_points]]
     copies = torch.einsum("rij,nj->rni", torch.from_numpy(ROTATIONS.astype(np.float32)), P)  # copy r: R_r @ points
     pick = torch.randperm(len(P), generator=gen)[:n_points]
     with evaluating(model):
@@ -131,9 +140,13 @@ def search_orientation(model: torch.nn.Module, points, *, steps: int = 30, keep:
         latents = codes[kept]
         if steps:
             # every candidate is refined on the same n_points of the input (rotated), with the same template draws
-            refined = refine_many(model, copies[kept][:, pick], RefineConfig(steps=steps, n_points=n_points,
-                                                                             seed=seed),
-                                  latents=latents, progress=progress)
+            refined = refine_many(
+                model,
+                copies[kept][:, pick],
+                RefineConfig(steps=steps, n_points=n_points, seed=seed),
+                latents=latents,
+                progress=progress,
+            )
             latents = torch.cat([r.latent for r in refined])
         # judged on every input point and the network's own output size, finer than the refinement's loss
         scores[kept] = _fits(model, latents, copies[kept], model.cfg.n_points, seed)
@@ -143,10 +156,10 @@ def search_orientation(model: torch.nn.Module, points, *, steps: int = 30, keep:
     return Orientation(rotation, up, front, best, scores, feed_forward, time.perf_counter() - started, trained_on)
 
 
-def _fits(model: torch.nn.Module, latents: torch.Tensor, targets: torch.Tensor, n_points: int,
-          seed: int) -> np.ndarray:
+def _fits(model: torch.nn.Module, latents: torch.Tensor, targets: torch.Tensor, n_points: int, seed: int) -> np.ndarray:
     """Chamfer [S] from each code's surface, ``n_points`` decoded points, to its target [S, N, 3]: zero steps of
     ``refine_many``, so all S codes go through the network in one batched call (and the same template samples)."""
-    start = refine_many(model, targets, RefineConfig(steps=0, n_points=n_points, seed=seed), latents=latents,
-                        progress=False)
+    start = refine_many(
+        model, targets, RefineConfig(steps=0, n_points=n_points, seed=seed), latents=latents, progress=False
+    )
     return np.array([r.losses[0] for r in start])

@@ -38,11 +38,29 @@ import numpy as np
 from . import checks
 
 __all__ = [
-    "DEGENERATE_TOL", "Distortion", "SlimResult", "Parameterization",
-    "check_mesh_uv", "triangle_jacobians", "degenerate_faces", "flipped_faces", "distortion",
-    "chart_of_faces", "chart_outlines", "scale_charts_to_area", "slim_charts", "pack_charts", "xatlas_atlas",
-    "parameterize_atlas", "LAYOUT_LABELS", "format_layout_table",
-    "distortion_colors", "checker_texture", "textured_mesh", "save_textured_glb", "load_textured_glb",
+    "DEGENERATE_TOL",
+    "Distortion",
+    "SlimResult",
+    "Parameterization",
+    "check_mesh_uv",
+    "triangle_jacobians",
+    "degenerate_faces",
+    "flipped_faces",
+    "distortion",
+    "chart_of_faces",
+    "chart_outlines",
+    "scale_charts_to_area",
+    "slim_charts",
+    "pack_charts",
+    "xatlas_atlas",
+    "parameterize_atlas",
+    "LAYOUT_LABELS",
+    "format_layout_table",
+    "distortion_colors",
+    "checker_texture",
+    "textured_mesh",
+    "save_textured_glb",
+    "load_textured_glb",
 ]
 
 # float32 decoder output carries ~6e-8 relative rounding: a triangle thinner than 1e-6 of its longest edge is flat
@@ -50,8 +68,12 @@ __all__ = [
 DEGENERATE_TOL = 1e-6
 
 # The four layouts of :func:`parameterize_atlas`, as figures and tables name them.
-LAYOUT_LABELS = {"atlasnet": "AtlasNet (equal tiles)", "atlasnet_scaled": "AtlasNet, charts scaled",
-                 "slim": "after SLIM", "xatlas": "xatlas"}
+LAYOUT_LABELS = {
+    "atlasnet": "AtlasNet (equal tiles)",
+    "atlasnet_scaled": "AtlasNet, charts scaled",
+    "slim": "after SLIM",
+    "xatlas": "xatlas",
+}
 
 
 def check_mesh_uv(V, F, UV=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -87,7 +109,7 @@ def degenerate_faces(V, F, tol: float = DEGENERATE_TOL) -> np.ndarray:
     """bool [m]: 3D triangles whose height is below ``tol`` x their longest edge (zero-length edges included)."""
     V, F, _ = check_mesh_uv(V, F)
     _, double_area, longest = _frames(V, F)
-    return ~(double_area > tol * longest ** 2)
+    return ~(double_area > tol * longest**2)
 
 
 def signed_uv_area(F, UV) -> np.ndarray:
@@ -110,7 +132,7 @@ def triangle_jacobians(V, F, UV) -> np.ndarray:
     P, double_area, longest = _frames(V, F)
     Q = np.stack([UV[F[:, 1]] - UV[F[:, 0]], UV[F[:, 2]] - UV[F[:, 0]]], axis=2)  # columns = UV edges
     J = np.full((len(F), 2, 2), np.nan)
-    ok = double_area > DEGENERATE_TOL * longest ** 2
+    ok = double_area > DEGENERATE_TOL * longest**2
     J[ok] = Q[ok] @ np.linalg.inv(P[ok])
     return J
 
@@ -119,12 +141,12 @@ def triangle_jacobians(V, F, UV) -> np.ndarray:
 class Distortion:
     """Per-triangle singular values and the area-weighted energies of one UV layout (see the module docstring)."""
 
-    sigma: np.ndarray          # [m, 2] s1 >= s2 of the 3D -> UV Jacobian after the area normalisation (NaN: degenerate)
-    area: np.ndarray           # [m] 3D triangle areas
-    flipped: np.ndarray        # [m] bool, signed UV area <= 0
-    degenerate: np.ndarray     # [m] bool, 3D triangle collapsed: excluded from the energies
-    collapsed: np.ndarray      # [m] bool, UV triangle of zero area (3D one fine): excluded from the energies
-    uv_scale: float            # factor applied to UV so that total UV area = total 3D area
+    sigma: np.ndarray  # [m, 2] s1 >= s2 of the 3D -> UV Jacobian after the area normalisation (NaN: degenerate)
+    area: np.ndarray  # [m] 3D triangle areas
+    flipped: np.ndarray  # [m] bool, signed UV area <= 0
+    degenerate: np.ndarray  # [m] bool, 3D triangle collapsed: excluded from the energies
+    collapsed: np.ndarray  # [m] bool, UV triangle of zero area (3D one fine): excluded from the energies
+    uv_scale: float  # factor applied to UV so that total UV area = total 3D area
     E_a: float
     E_s: float
     E_d: float
@@ -162,8 +184,9 @@ class Distortion:
             raise ValueError(f"chart must give one id per face ({len(self.flipped)}), got shape {chart.shape}")
         ok = ~self.degenerate
         ids = np.unique(chart)
-        flipped_share = np.array([self.flipped[ok & (chart == c)].mean() if (ok & (chart == c)).any() else 0.0
-                                  for c in ids])
+        flipped_share = np.array(
+            [self.flipped[ok & (chart == c)].mean() if (ok & (chart == c)).any() else 0.0 for c in ids]
+        )
         return ids[flipped_share > 0.5]
 
     def n_folded(self, chart: np.ndarray) -> int:
@@ -172,8 +195,15 @@ class Distortion:
         return int((~self.degenerate & (self.flipped != mirrored)).sum())
 
     def summary(self) -> dict:
-        return {"E_a": self.E_a, "E_s": self.E_s, "E_d": self.E_d, "flipped": self.n_flipped,
-                "degenerate": self.n_degenerate, "collapsed": self.n_collapsed, "faces": len(self.area)}
+        return {
+            "E_a": self.E_a,
+            "E_s": self.E_s,
+            "E_d": self.E_d,
+            "flipped": self.n_flipped,
+            "degenerate": self.n_degenerate,
+            "collapsed": self.n_collapsed,
+            "faces": len(self.area),
+        }
 
 
 def distortion(V, F, UV, tol: float = DEGENERATE_TOL) -> Distortion:
@@ -181,7 +211,7 @@ def distortion(V, F, UV, tol: float = DEGENERATE_TOL) -> Distortion:
     the non-degenerate triangles) equals their total 3D area."""
     V, F, UV = check_mesh_uv(V, F, UV)
     P, double_area, longest = _frames(V, F)
-    degenerate = ~(double_area > tol * longest ** 2)
+    degenerate = ~(double_area > tol * longest**2)
     ok = ~degenerate
     if not ok.any():
         raise ValueError(f"all {len(F)} triangles are degenerate in 3D: nothing to measure")
@@ -203,9 +233,18 @@ def distortion(V, F, UV, tol: float = DEGENERATE_TOL) -> Distortion:
     w = area[use] / area[use].sum()
     e_a = np.maximum(s1 * s2, 1.0 / (s1 * s2))
     e_s = s1 / s2
-    e_d = (s1 ** 2 + s2 ** 2 + s1 ** -2.0 + s2 ** -2.0) / 4
-    return Distortion(sigma=sigma, area=area, flipped=~(signed > 0), degenerate=degenerate, collapsed=collapsed,
-                      uv_scale=scale, E_a=float(w @ e_a), E_s=float(w @ e_s), E_d=float(w @ e_d))
+    e_d = (s1**2 + s2**2 + s1**-2.0 + s2**-2.0) / 4
+    return Distortion(
+        sigma=sigma,
+        area=area,
+        flipped=~(signed > 0),
+        degenerate=degenerate,
+        collapsed=collapsed,
+        uv_scale=scale,
+        E_a=float(w @ e_a),
+        E_s=float(w @ e_s),
+        E_d=float(w @ e_d),
+    )
 
 
 def chart_of_faces(F, n_vertices: int | None = None) -> np.ndarray:
@@ -272,7 +311,7 @@ def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
     inverted once and the singular values never formed: ``s1^2 + s2^2 = |J|_F^2`` and ``s1^-2 + s2^-2 = |J|_F^2 /
     det(J)^2``. Measuring each iteration with :func:`distortion` took about 40% of a SLIM run."""
     P, double_area, longest = _frames(V, F)
-    ok = double_area > tol * longest ** 2
+    ok = double_area > tol * longest**2
     if not ok.any():
         raise ValueError(f"all {len(F)} triangles are degenerate in 3D: nothing to measure")
     F, area = F[ok], double_area[ok] / 2
@@ -290,7 +329,7 @@ def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
         use = np.abs(signed) > 0
         fro = np.einsum("ijk,ijk->i", J[use], J[use])
         det = J[use, 0, 0] * J[use, 1, 1] - J[use, 0, 1] * J[use, 1, 0]
-        e_d = (scale2 * fro + fro / (scale2 * det ** 2)) / 4
+        e_d = (scale2 * fro + fro / (scale2 * det**2)) / 4
         return float(area[use] @ e_d / area[use].sum())
 
     return energy
@@ -298,14 +337,22 @@ def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
 
 @dataclass
 class SlimResult:
-    uv: np.ndarray                        # [n, 2] optimised UV (each chart at the scale of its 3D surface)
-    iterations: list[int]                 # SLIM iterations run per chart
-    energy: list[list[float]]             # E_d per iteration per chart (index 0 = initial)
+    uv: np.ndarray  # [n, 2] optimised UV (each chart at the scale of its 3D surface)
+    iterations: list[int]  # SLIM iterations run per chart
+    energy: list[list[float]]  # E_d per iteration per chart (index 0 = initial)
     seconds: float = 0.0
 
 
-def slim_charts(V, F, UV, chart: np.ndarray | None = None, max_iterations: int = 100, rel_tol: float = 1e-5,
-                tol: float = DEGENERATE_TOL, progress=None) -> SlimResult:
+def slim_charts(
+    V,
+    F,
+    UV,
+    chart: np.ndarray | None = None,
+    max_iterations: int = 100,
+    rel_tol: float = 1e-5,
+    tol: float = DEGENERATE_TOL,
+    progress=None,
+) -> SlimResult:
     """Minimise the symmetric Dirichlet energy of each chart independently with libigl's SLIM (Rabinovich et al.
     2017), starting from ``UV`` (which must have no flipped triangle: SLIM's line search keeps that invariant).
 
@@ -331,7 +378,7 @@ def slim_charts(V, F, UV, chart: np.ndarray | None = None, max_iterations: int =
     iterations, energies = [], []
     start = time.perf_counter()
     charts = np.unique(chart)
-    for c in (progress(charts) if progress else charts):
+    for c in progress(charts) if progress else charts:
         faces = F[(chart == c) & keep]
         if len(faces) == 0:
             iterations.append(0)
@@ -342,9 +389,15 @@ def slim_charts(V, F, UV, chart: np.ndarray | None = None, max_iterations: int =
         Vc, Uc = V[verts], uv[verts]
         energy = _dirichlet_energy(Vc, local, tol)
         history = [energy(Uc)]
-        data = igl.slim_precompute(np.asfortranarray(Vc), np.asfortranarray(local.astype(np.int32)),
-                                   np.asfortranarray(Uc), igl.MappingEnergyType.SYMMETRIC_DIRICHLET,
-                                   np.zeros(0, np.int32), np.zeros((0, 2)), 0.0)
+        data = igl.slim_precompute(
+            np.asfortranarray(Vc),
+            np.asfortranarray(local.astype(np.int32)),
+            np.asfortranarray(Uc),
+            igl.MappingEnergyType.SYMMETRIC_DIRICHLET,
+            np.zeros(0, np.int32),
+            np.zeros((0, 2)),
+            0.0,
+        )
         for _ in range(max_iterations):
             Uc = np.array(igl.slim_solve(data, 1))
             history.append(energy(Uc))
@@ -444,12 +497,12 @@ class Parameterization:
 
     V: np.ndarray
     F: np.ndarray
-    chart: np.ndarray                     # per face
-    uv: dict = field(default_factory=dict)            # name -> [n, 2] packed UV
-    distortion: dict = field(default_factory=dict)    # name -> Distortion
-    utilization: dict = field(default_factory=dict)   # name -> fraction of the atlas square covered
+    chart: np.ndarray  # per face
+    uv: dict = field(default_factory=dict)  # name -> [n, 2] packed UV
+    distortion: dict = field(default_factory=dict)  # name -> Distortion
+    utilization: dict = field(default_factory=dict)  # name -> fraction of the atlas square covered
     slim: SlimResult | None = None
-    xatlas: tuple | None = None           # (vmapping, F', UV', chart per face)
+    xatlas: tuple | None = None  # (vmapping, F', UV', chart per face)
 
     def charts_of(self, name: str) -> np.ndarray:
         return self.xatlas[3] if name == "xatlas" else self.chart
@@ -460,25 +513,46 @@ class Parameterization:
         rows = []
         for name, d in self.distortion.items():
             chart = self.charts_of(name)
-            rows.append({"atlas": name, **d.summary(), "charts": int(len(np.unique(chart))),
-                         "mirrored charts": int(len(d.mirrored_charts(chart))), "folded": d.n_folded(chart),
-                         "utilization": self.utilization.get(name)})
+            rows.append(
+                {
+                    "atlas": name,
+                    **d.summary(),
+                    "charts": int(len(np.unique(chart))),
+                    "mirrored charts": int(len(d.mirrored_charts(chart))),
+                    "folded": d.n_folded(chart),
+                    "utilization": self.utilization.get(name),
+                }
+            )
         return rows
 
 
 def format_layout_table(rows: list[dict]) -> str:
     """:meth:`Parameterization.table` as a text table, one line per layout."""
-    lines = [f"{'layout':16s} {'E_a':>7s} {'E_s':>7s} {'E_d':>7s} {'charts':>6s} {'flipped':>8s} {'mirrored':>8s} "
-             f"{'folded':>6s} {'degen.':>6s} {'UV=0':>5s} {'atlas used':>10s}"]
+    lines = [
+        f"{'layout':16s} {'E_a':>7s} {'E_s':>7s} {'E_d':>7s} {'charts':>6s} {'flipped':>8s} {'mirrored':>8s} "
+        f"{'folded':>6s} {'degen.':>6s} {'UV=0':>5s} {'atlas used':>10s}"
+    ]
     for r in rows:
-        lines.append(f"{r['atlas']:16s} {r['E_a']:7.4f} {r['E_s']:7.4f} {r['E_d']:7.4f} {r['charts']:6d} "
-                     f"{r['flipped']:8d} {r['mirrored charts']:8d} {r['folded']:6d} {r['degenerate']:6d} "
-                     f"{r['collapsed']:5d} {r['utilization']:10.1%}")
+        lines.append(
+            f"{r['atlas']:16s} {r['E_a']:7.4f} {r['E_s']:7.4f} {r['E_d']:7.4f} {r['charts']:6d} "
+            f"{r['flipped']:8d} {r['mirrored charts']:8d} {r['folded']:6d} {r['degenerate']:6d} "
+            f"{r['collapsed']:5d} {r['utilization']:10.1%}"
+        )
     return "\n".join(lines)
 
 
-def parameterize_atlas(V, F, UV, chart=None, *, max_iterations: int = 100, rel_tol: float = 1e-5,
-                       with_xatlas: bool = True, padding: float = 0.01, progress=None) -> Parameterization:
+def parameterize_atlas(
+    V,
+    F,
+    UV,
+    chart=None,
+    *,
+    max_iterations: int = 100,
+    rel_tol: float = 1e-5,
+    with_xatlas: bool = True,
+    padding: float = 0.01,
+    progress=None,
+) -> Parameterization:
     """The notebook's pipeline for one decoded mesh with per-patch square UVs:
 
     ``atlasnet``   the decoded UVs, every patch a unit square, packed as a grid of equal tiles
@@ -570,4 +644,3 @@ def load_textured_glb(path: str | os.PathLike):
         if uv is not None and image is not None:
             return np.asarray(m.vertices), np.asarray(m.faces), np.asarray(uv, np.float64), image
     raise ValueError(f"{path}: no mesh with UV coordinates and a texture")
-

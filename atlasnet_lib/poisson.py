@@ -27,8 +27,14 @@ import numpy as np
 from . import checks
 from .viz.rays import fibonacci_directions
 
-__all__ = ["ray_shot_points", "poisson_reconstruct", "tangent_plane_augment", "psr_mesh_from_generated",
-           "psr_mesh_from_points", "fibonacci_directions"]
+__all__ = [
+    "ray_shot_points",
+    "poisson_reconstruct",
+    "tangent_plane_augment",
+    "psr_mesh_from_generated",
+    "psr_mesh_from_points",
+    "fibonacci_directions",
+]
 
 # Fewer points than this and PSR's octree is mostly empty: the "surface" is a few blobs, not a mesh to measure.
 MIN_PSR_POINTS = 16
@@ -37,6 +43,7 @@ MIN_PSR_POINTS = 16
 # --------------------------------------------------------------------------------------------------------------
 # Ray shooting
 # --------------------------------------------------------------------------------------------------------------
+
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
@@ -75,8 +82,12 @@ def _shoot(target: _Target, n_rays: int, rng) -> tuple[np.ndarray, np.ndarray, n
     r = radius * np.sqrt(rng.random(n_rays))  # uniform in the disk
     a = 2.0 * math.pi * rng.random(n_rays)
     d = -views[view]
-    origins = (target.center + 2.0 * radius * views[view]
-               + (r * np.cos(a))[:, None] * t1[view] + (r * np.sin(a))[:, None] * t2[view])
+    origins = (
+        target.center
+        + 2.0 * radius * views[view]
+        + (r * np.cos(a))[:, None] * t1[view]
+        + (r * np.sin(a))[:, None] * t2[view]
+    )
     # Triangle ids only (embree, float32 traversal); the hit point is recomputed in float64 on that
     # triangle's plane, which is more accurate than embree's t and handles degenerate faces explicitly.
     index_tri = target.mesh.ray.intersects_first(origins, d)
@@ -92,8 +103,15 @@ def _shoot(target: _Target, n_rays: int, rng) -> tuple[np.ndarray, np.ndarray, n
     return points, np.where((denom > 0)[:, None], -n_f, n_f), d[ray_ids]  # normals face the ray origin: n . d < 0
 
 
-def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162,
-                    return_directions: bool = False, max_rounds: int = 8):
+def ray_shot_points(
+    V,
+    F,
+    n_points: int = 100_000,
+    seed: int = 0,
+    n_views: int = 162,
+    return_directions: bool = False,
+    max_rounds: int = 8,
+):
     """Points and normals on the outer skin of a triangle soup, by first hits of parallel rays from afar.
 
     Each of ``n_views`` directions (a Fibonacci sphere, randomly rotated by ``seed``; the default 162 puts a view
@@ -161,8 +179,10 @@ def ray_shot_points(V, F, n_points: int = 100_000, seed: int = 0, n_views: int =
 # Poisson reconstruction
 # --------------------------------------------------------------------------------------------------------------
 
-def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float = 1.5, point_weight: float = 4.0,
-                        threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+
+def poisson_reconstruct(
+    points, normals, depth: int = 8, samples_per_node: float = 1.5, point_weight: float = 4.0, threads: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """Screened PSR of an oriented point cloud: (V [n, 3] float64, F [m, 3] int64), watertight in general.
 
     ``depth`` is the octree depth (grid 2^depth over ~1.1x the bounding box: 8 gives ~0.01 resolution on a shape
@@ -183,8 +203,12 @@ def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float
     # Vertices + our vertex normals: pymeshlab then has no reason to estimate (and mis-sign) normals itself.
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
     ms.generate_surface_reconstruction_screened_poisson(
-        depth=int(depth), samplespernode=float(samples_per_node), pointweight=float(point_weight),
-        preclean=False, threads=int(threads))
+        depth=int(depth),
+        samplespernode=float(samples_per_node),
+        pointweight=float(point_weight),
+        preclean=False,
+        threads=int(threads),
+    )
     out = ms.current_mesh()
     V, F = out.vertex_matrix().astype(np.float64), out.face_matrix().astype(np.int64)
     if len(F) == 0:
@@ -192,8 +216,9 @@ def poisson_reconstruct(points, normals, depth: int = 8, samples_per_node: float
     return V, F
 
 
-def tangent_plane_augment(points, normals, k: int = 20, radius: float | None = None,
-                          seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def tangent_plane_augment(
+    points, normals, k: int = 20, radius: float | None = None, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """The paper's densification for the Points baseline + normals: ``k`` extra points per point, uniform in the
     disk of ``radius`` around it in its tangent plane, each with the same normal.
 
@@ -222,16 +247,25 @@ def tangent_plane_augment(points, normals, k: int = 20, radius: float | None = N
     return np.concatenate([points, new]), np.concatenate([normals, np.repeat(normals, k, axis=0)])
 
 
-def psr_mesh_from_generated(V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162, depth: int = 8,
-                            **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+def psr_mesh_from_generated(
+    V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162, depth: int = 8, **psr_kwargs
+) -> tuple[np.ndarray, np.ndarray]:
     """Section 4.3's closed mesh from a generated (grid) mesh: :func:`ray_shot_points` then
     :func:`poisson_reconstruct`."""
     points, normals = ray_shot_points(V, F, n_points=n_points, seed=seed, n_views=n_views)
     return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)
 
 
-def psr_mesh_from_points(points, normals, augment: bool = True, k: int = 20, radius: float | None = None,
-                         seed: int = 0, depth: int = 8, **psr_kwargs) -> tuple[np.ndarray, np.ndarray]:
+def psr_mesh_from_points(
+    points,
+    normals,
+    augment: bool = True,
+    k: int = 20,
+    radius: float | None = None,
+    seed: int = 0,
+    depth: int = 8,
+    **psr_kwargs,
+) -> tuple[np.ndarray, np.ndarray]:
     """The "Points baseline + normals" route: an oriented cloud (normals of any non-zero length), densified by
     :func:`tangent_plane_augment` unless ``augment=False``, then :func:`poisson_reconstruct`."""
     if augment:

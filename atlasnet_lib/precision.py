@@ -33,8 +33,16 @@ import torch
 
 from .checks import InputError
 
-__all__ = ["PRECISIONS", "PRECISION_ENV", "native_bf16", "resolve", "requested", "autocast", "describe_precision",
-           "explain"]
+__all__ = [
+    "PRECISIONS",
+    "PRECISION_ENV",
+    "native_bf16",
+    "resolve",
+    "requested",
+    "autocast",
+    "describe_precision",
+    "explain",
+]
 
 PRECISIONS = ("auto", "fp32", "bf16")
 PRECISION_ENV = "ATLASNET_PRECISION"
@@ -97,8 +105,11 @@ def resolve(precision: str | None = None, device: torch.device | str = "cpu", de
 @functools.cache
 def _warn_emulated(device_type: str) -> None:  # cached: once per process and device type
     units = "AVX-512 BF16 or AMX" if device_type == "cpu" else "native bf16 support"
-    warnings.warn(f"bf16 asked for on a {device_type.upper()} without {units}: PyTorch emulates it, several times "
-                  "slower than float32 (precision auto picks float32 here)", stacklevel=2)
+    warnings.warn(
+        f"bf16 asked for on a {device_type.upper()} without {units}: PyTorch emulates it, several times "
+        "slower than float32 (precision auto picks float32 here)",
+        stacklevel=2,
+    )
 
 
 def autocast(precision: str | None, device: torch.device | str):

@@ -44,8 +44,9 @@ class NetworkRecord:
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
             raise InputError(f"a network record's frame must be one of {FRAMES}, got {self.frame!r}")
-        if self.categories is not None and (isinstance(self.categories, str) or not all(
-                isinstance(c, str) for c in self.categories)):
+        if self.categories is not None and (
+            isinstance(self.categories, str) or not all(isinstance(c, str) for c in self.categories)
+        ):
             raise InputError(f"a network record's categories must be a list of names, got {self.categories!r}")
         for name in ("name", "source"):
             if not isinstance(getattr(self, name), str):

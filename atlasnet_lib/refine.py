@@ -43,8 +43,16 @@ from .losses import chamfer_distance
 from .models import AtlasMesh, autocast, check_network, evaluating
 from .viz.camera import DISTANCE, FOV_DEGREES, project
 
-__all__ = ["RefineConfig", "Refined", "refine", "refine_many", "render_frame", "silhouette",
-           "image_code", "refine_to_silhouette"]
+__all__ = [
+    "RefineConfig",
+    "Refined",
+    "refine",
+    "refine_many",
+    "render_frame",
+    "silhouette",
+    "image_code",
+    "refine_to_silhouette",
+]
 
 WHAT = ("latent", "latent+decoder")
 
@@ -134,11 +142,12 @@ def _encoder_code(model: torch.nn.Module, target: torch.Tensor, config: RefineCo
     idx = torch.randperm(len(target), generator=torch.Generator().manual_seed(config.seed))
     # float32, as model.encode: the feed-forward code a refinement starts from is the one reported beside it
     with torch.no_grad(), evaluating(model):
-        return model.encoder(target[idx[:model.cfg.n_input_points].to(target.device)][None])
+        return model.encoder(target[idx[: model.cfg.n_input_points].to(target.device)][None])
 
 
-def _descend(opt: torch.optim.Optimizer, loss_of, steps: int, desc: str, progress: bool, after=None
-             ) -> list[list[float]]:
+def _descend(
+    opt: torch.optim.Optimizer, loss_of, steps: int, desc: str, progress: bool, after=None
+) -> list[list[float]]:
     """The Adam loop every refinement shares. ``loss_of(step)`` gives the per-shape losses [S] of the current
     parameters; they are recorded (one list per step), ``after(step)`` runs (e.g. a held-out measurement), and
     unless this was the last of the ``steps + 1`` evaluations one step is taken on their sum -- whose gradient with
@@ -176,8 +185,15 @@ def _refine_inputs(model, points, config: RefineConfig, latent, held_out, held_o
     return target, check, start
 
 
-def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig(), latent: torch.Tensor | None = None,
-           progress: bool | None = None, held_out=None, held_out_every: int = 25) -> Refined:
+def refine(
+    model: torch.nn.Module,
+    points,
+    config: RefineConfig = RefineConfig(),
+    latent: torch.Tensor | None = None,
+    progress: bool | None = None,
+    held_out=None,
+    held_out_every: int = 25,
+) -> Refined:
     """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
     Chamfer distance to ``points``.
 
@@ -197,8 +213,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     code = torch.nn.Parameter(start)
     groups = [{"params": [code], "lr": config.lr}]
     if refine_decoder:
-        groups.append({"params": [p for p in decoder.parameters() if p.is_floating_point()],
-                       "lr": config.decoder_lr})
+        groups.append({"params": [p for p in decoder.parameters() if p.is_floating_point()], "lr": config.decoder_lr})
     opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(config.seed)
     result = Refined(net, code.data, config)
@@ -210,8 +225,7 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
         nonlocal measuring
         t = time.perf_counter()
         result.latent = code.detach()
-        result.held_out.append((step, chamfer_distance(result.points()[None], check)
-                                .loss.item()))
+        result.held_out.append((step, chamfer_distance(result.points()[None], check).loss.item()))
         measuring += time.perf_counter() - t
 
     def loss_of(step: int) -> torch.Tensor:
@@ -233,8 +247,14 @@ def refine(model: torch.nn.Module, points, config: RefineConfig = RefineConfig()
     return result
 
 
-def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineConfig(), latents=None,
-                progress: bool | None = None, chunk: int = 16) -> list[Refined]:
+def refine_many(
+    model: torch.nn.Module,
+    shapes,
+    config: RefineConfig = RefineConfig(),
+    latents=None,
+    progress: bool | None = None,
+    chunk: int = 16,
+) -> list[Refined]:
     """:func:`refine` for many shapes at once: ``shapes`` is [S, N, 3] (or a list of [N_i, 3] arrays), the result
     one :class:`Refined` per shape, in order.
 
@@ -254,25 +274,30 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     check_network(model, "refine_many")
     if chunk < 1:
         raise ValueError(f"refine_many: chunk must be >= 1, got {chunk}")
-    targets = [_check_points(s, model) for s in (shapes if not isinstance(shapes, (np.ndarray, torch.Tensor))
-                                                 or shapes.ndim == 3 else [shapes])]
+    targets = [
+        _check_points(s, model)
+        for s in (shapes if not isinstance(shapes, (np.ndarray, torch.Tensor)) or shapes.ndim == 3 else [shapes])
+    ]
     if latents is not None:
         latents = torch.as_tensor(latents).detach().float()
         if latents.shape != (len(targets), model.cfg.latent_dim):
-            raise ValueError(f"refine_many: latents must be [{len(targets)}, {model.cfg.latent_dim}] (one code per "
-                             f"shape), got {tuple(latents.shape)}")
+            raise ValueError(
+                f"refine_many: latents must be [{len(targets)}, {model.cfg.latent_dim}] (one code per "
+                f"shape), got {tuple(latents.shape)}"
+            )
     if progress is None:
         progress = _interactive()
-    starts = [None if latents is None else latents[i:i + 1] for i in range(len(targets))]
+    starts = [None if latents is None else latents[i : i + 1] for i in range(len(targets))]
     if not model.has_surface:
         return [refine(model, t, config, latent=z, progress=progress) for t, z in zip(targets, starts)]
     results: list[Refined | None] = [None] * len(targets)
     by_count: dict[int, list[int]] = {}
     for i, t in enumerate(targets):
         by_count.setdefault(len(t), []).append(i)
-    groups = [idx[s:s + chunk] for idx in by_count.values() for s in range(0, len(idx), chunk)]
-    bar = tqdm(total=len(targets), desc=f"refining {len(targets)} shapes ({config.what})", disable=not progress,
-               leave=False)
+    groups = [idx[s : s + chunk] for idx in by_count.values() for s in range(0, len(idx), chunk)]
+    bar = tqdm(
+        total=len(targets), desc=f"refining {len(targets)} shapes ({config.what})", disable=not progress, leave=False
+    )
     for idx in groups:
         for i, r in zip(idx, _refine_batch(model, [targets[i] for i in idx], config, [starts[i] for i in idx])):
             results[i] = r
@@ -281,16 +306,19 @@ def refine_many(model: torch.nn.Module, shapes, config: RefineConfig = RefineCon
     return results
 
 
-def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: RefineConfig,
-                  starts: list[torch.Tensor | None]) -> list[Refined]:
+def _refine_batch(
+    model: torch.nn.Module, targets: list[torch.Tensor], config: RefineConfig, starts: list[torch.Tensor | None]
+) -> list[Refined]:
     """One vmapped refinement of len(targets) shapes with equal point counts (see :func:`refine_many`)."""
     from torch.func import functional_call, stack_module_state, vmap
 
     device = targets[0].device
     S = len(targets)
     target = torch.stack(targets)  # [S, N, 3]
-    codes = [_encoder_code(model, t, config, "latents=model.encoder(images)") if z is None else z.to(device)
-             for t, z in zip(targets, starts)]
+    codes = [
+        _encoder_code(model, t, config, "latents=model.encoder(images)") if z is None else z.to(device)
+        for t, z in zip(targets, starts)
+    ]
     code = torch.nn.Parameter(torch.cat(codes).float().clone())
     refine_decoder = config.what == "latent+decoder"
     decoder = model.code_reader()
@@ -327,11 +355,12 @@ def _refine_batch(model: torch.nn.Module, targets: list[torch.Tensor], config: R
             with torch.no_grad():
                 for name, p in net.decoder.named_parameters():
                     p.copy_(params[name][s])
-        out.append(Refined(net, code.detach()[s:s + 1].clone(), config, losses[s], seconds))
+        out.append(Refined(net, code.detach()[s : s + 1].clone(), config, losses[s], seconds))
     return out
 
 
 # --- single view: the code refined to the input's silhouette ---------------------------------------------------------
+
 
 def render_frame(points: torch.Tensor) -> torch.Tensor:
     """``points`` [..., N, 3] placed as the renders place a shape (:func:`atlasnet_lib.viz.raycast.unit_ball`:
@@ -349,14 +378,18 @@ def silhouette(rgba, threshold: float = 0.5) -> np.ndarray:
     or one whose alpha marks nothing or everything, has no silhouette to fit: ``InputError``."""
     rgba = np.asarray(rgba)
     if rgba.ndim != 3 or rgba.shape[2] != 4 or rgba.shape[0] != rgba.shape[1]:
-        raise checks.InputError(f"silhouette: expected a square RGBA image [H, H, 4] (the alpha channel marks the "
-                                f"object), got shape {list(rgba.shape)}")
+        raise checks.InputError(
+            f"silhouette: expected a square RGBA image [H, H, 4] (the alpha channel marks the "
+            f"object), got shape {list(rgba.shape)}"
+        )
     alpha = rgba[..., 3] / 255.0 if np.issubdtype(rgba.dtype, np.integer) else rgba[..., 3].astype(np.float64)
     rows, cols = np.nonzero(alpha > threshold)
     if len(rows) == 0 or len(rows) == alpha.size:
-        raise checks.InputError(f"silhouette: the alpha channel marks {'no' if len(rows) == 0 else 'every'} pixel "
-                                "as the object: there is no silhouette to fit (a render with a transparent "
-                                "background is needed)")
+        raise checks.InputError(
+            f"silhouette: the alpha channel marks {'no' if len(rows) == 0 else 'every'} pixel "
+            "as the object: there is no silhouette to fit (a render with a transparent "
+            "background is needed)"
+        )
     size = alpha.shape[0]
     return np.stack([(cols + 0.5) / size * 2 - 1, 1 - (rows + 0.5) / size * 2], 1).astype(np.float32)
 
@@ -378,8 +411,14 @@ def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
         return model.encoder(model.batch_inputs({"image": image}, device)).float()
 
 
-def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfig = RefineConfig(steps=100),
-                         latent: torch.Tensor | None = None, progress: bool | None = None) -> Refined:
+def refine_to_silhouette(
+    model: torch.nn.Module,
+    rgba,
+    view,
+    config: RefineConfig = RefineConfig(steps=100),
+    latent: torch.Tensor | None = None,
+    progress: bool | None = None,
+) -> Refined:
     """Refine a single-view network's code for the render ``rgba`` (uint8 [H, H, 4], transparent background) taken
     from ``view`` -- (azimuth, elevation) in degrees, or a whole ``rendering_metadata.txt`` row (azimuth,
     elevation, in-plane rotation, distance, field of view) -- by Adam on the 2-D Chamfer distance between the
@@ -392,8 +431,10 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     """
     _check_single_view(model, "refine_to_silhouette")
     if config.what != "latent":
-        raise ValueError("refine_to_silhouette moves only the code (what='latent'): one view does not constrain "
-                         "the depth that a decoder copy could bend")
+        raise ValueError(
+            "refine_to_silhouette moves only the code (what='latent'): one view does not constrain "
+            "the depth that a decoder copy could bend"
+        )
     view = list(checks.camera_view(view, "refine_to_silhouette: view"))
     azimuth, elevation = view[:2]
     distance, fov = (view[3], view[4]) if len(view) == 5 else (DISTANCE, FOV_DEGREES)
@@ -402,18 +443,19 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     if not 0 < fov < 180 or distance * np.sin(np.deg2rad(fov / 2)) < 1:
         # 3D-R2N2's own ShapeNet renders write a distance *ratio* (~0.6-0.9) there, for models in ShapeNet's frame:
         # read as this camera, it would sit inside the shape
-        raise checks.InputError(f"refine_to_silhouette: a camera at distance {distance:g} with a {fov:g} degree "
-                                "field of view does not frame the shape the way this project's renders do (the "
-                                "shape scaled into the unit ball, the whole ball in view): other renderers' "
-                                "metadata (e.g. 3D-R2N2's distance ratios) describe another camera")
+        raise checks.InputError(
+            f"refine_to_silhouette: a camera at distance {distance:g} with a {fov:g} degree "
+            "field of view does not frame the shape the way this project's renders do (the "
+            "shape scaled into the unit ball, the whole ball in view): other renderers' "
+            "metadata (e.g. 3D-R2N2's distance ratios) describe another camera"
+        )
     device = next(model.parameters()).device
     target = torch.from_numpy(silhouette(rgba)).to(device)[None]
     if latent is None:
         latent = image_code(model, rgba)
     start = latent.detach().float().clone().to(device)
     if start.shape != (1, model.cfg.latent_dim):
-        raise ValueError(f"refine_to_silhouette: latent must be [1, {model.cfg.latent_dim}], got "
-                         f"{tuple(start.shape)}")
+        raise ValueError(f"refine_to_silhouette: latent must be [1, {model.cfg.latent_dim}], got {tuple(start.shape)}")
     code = torch.nn.Parameter(start)
     opt = torch.optim.Adam([code], lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
@@ -421,6 +463,7 @@ def refine_to_silhouette(model: torch.nn.Module, rgba, view, config: RefineConfi
     if progress is None:
         progress = _interactive()
     started = time.perf_counter()
+
     def loss_of(step: int) -> torch.Tensor:
         with autocast(model, device):
             pred = model.sample(code, config.n_points, gen)

@@ -98,8 +98,10 @@ def check_run_folder(folder: str | os.PathLike) -> None:
     if not folder.exists():
         return
     if not folder.is_dir():
-        raise RunFolderError(f"{folder} is a file, not a folder: give train --out a new or empty folder, or an "
-                             "earlier run folder of this project")
+        raise RunFolderError(
+            f"{folder} is a file, not a folder: give train --out a new or empty folder, or an "
+            "earlier run folder of this project"
+        )
     lock = folder / LOCK_FILE
     if lock.is_file():
         fd = os.open(lock, os.O_RDONLY | os.O_CLOEXEC)
@@ -112,11 +114,14 @@ def check_run_folder(folder: str | os.PathLike) -> None:
             os.close(fd)
     foreign = _foreign_files(folder)
     if foreign:
-        listing = ", ".join(foreign[:LIST_AT_MOST]) + (f" and {len(foreign) - LIST_AT_MOST} more"
-                                                       if len(foreign) > LIST_AT_MOST else "")
-        raise RunFolderError(f"{folder} holds files that are not from an atlasnet_lib training run ({listing}); "
-                             f"training would write {', '.join(RUN_FILES)} there: give --out a new or empty folder "
-                             f"(or an earlier run folder, marked by {MARKER})")
+        listing = ", ".join(foreign[:LIST_AT_MOST]) + (
+            f" and {len(foreign) - LIST_AT_MOST} more" if len(foreign) > LIST_AT_MOST else ""
+        )
+        raise RunFolderError(
+            f"{folder} holds files that are not from an atlasnet_lib training run ({listing}); "
+            f"training would write {', '.join(RUN_FILES)} there: give --out a new or empty folder "
+            f"(or an earlier run folder, marked by {MARKER})"
+        )
 
 
 def _unwritable(folder: Path, exc: OSError):
@@ -176,8 +181,10 @@ def run_folder(folder: str | os.PathLike):
     try:
         if not (folder / MARKER).exists():
             if legacy:
-                _notice(f"{folder}: an earlier run of this project (checkpoint.pt and history.json, no {MARKER} "
-                        f"yet): marked as a run folder and continued")
+                _notice(
+                    f"{folder}: an earlier run of this project (checkpoint.pt and history.json, no {MARKER} "
+                    f"yet): marked as a run folder and continued"
+                )
             atomic_write(folder / MARKER, lambda tmp: Path(tmp).write_text(json.dumps(MARKER_CONTENT, indent=1)))
         yield folder
     finally:

@@ -17,18 +17,32 @@ import torch
 from . import checks
 
 __all__ = [
-    "square_samples", "square_grid", "patch_grid", "grid_shape_for",
-    "sphere_samples", "sphere_mesh", "mesh_samples", "mesh_grid", "template_samples", "template_grid",
+    "square_samples",
+    "square_grid",
+    "patch_grid",
+    "grid_shape_for",
+    "sphere_samples",
+    "sphere_mesh",
+    "mesh_samples",
+    "mesh_grid",
+    "template_samples",
+    "template_grid",
     "grid_bytes",
 ]
 
 
-def square_samples(batch: int, n_patches: int, n_per_patch: int, generator: torch.Generator | None = None,
-                   device: torch.device | str = "cpu") -> torch.Tensor:
+def square_samples(
+    batch: int,
+    n_patches: int,
+    n_per_patch: int,
+    generator: torch.Generator | None = None,
+    device: torch.device | str = "cpu",
+) -> torch.Tensor:
     """Uniform random points in [0, 1]^2, drawn independently for every shape and patch: [B, K, P, 2]."""
     if min(batch, n_patches, n_per_patch) < 1:
-        raise ValueError(f"square_samples: batch, n_patches and n_per_patch must be >= 1, got "
-                         f"{batch}, {n_patches}, {n_per_patch}")
+        raise ValueError(
+            f"square_samples: batch, n_patches and n_per_patch must be >= 1, got {batch}, {n_patches}, {n_per_patch}"
+        )
     return torch.rand(batch, n_patches, n_per_patch, 2, generator=generator).to(device)
 
 
@@ -66,8 +80,9 @@ def patch_grid(n_patches: int, rows: int, cols: int | None = None) -> tuple[np.n
     return np.broadcast_to(V, (n_patches, *V.shape)).copy(), (F[None] + offsets).reshape(-1, 3)
 
 
-def sphere_samples(batch: int, n_points: int, generator: torch.Generator | None = None,
-                   device: torch.device | str = "cpu") -> torch.Tensor:
+def sphere_samples(
+    batch: int, n_points: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu"
+) -> torch.Tensor:
     """Uniform random points on the unit sphere, per shape: [B, 1, P, 3] (one 'patch')."""
     if min(batch, n_points) < 1:
         raise ValueError(f"sphere_samples: batch and n_points must be >= 1, got {batch}, {n_points}")
@@ -78,11 +93,48 @@ def sphere_samples(batch: int, n_points: int, generator: torch.Generator | None 
 
 def _icosahedron() -> tuple[np.ndarray, np.ndarray]:
     t = (1.0 + math.sqrt(5.0)) / 2.0
-    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=np.float64)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-                  [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.int64)
+    V = np.array(
+        [
+            [-1, t, 0],
+            [1, t, 0],
+            [-1, -t, 0],
+            [1, -t, 0],
+            [0, -1, t],
+            [0, 1, t],
+            [0, -1, -t],
+            [0, 1, -t],
+            [t, 0, -1],
+            [t, 0, 1],
+            [-t, 0, -1],
+            [-t, 0, 1],
+        ],
+        dtype=np.float64,
+    )
+    F = np.array(
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ],
+        dtype=np.int64,
+    )
     return V / np.linalg.norm(V, axis=1, keepdims=True), F
 
 
@@ -117,8 +169,11 @@ def sphere_mesh(n_vertices: int | None = None, frequency: int | None = None) -> 
     tris = np.array(tris, dtype=np.int64)
     w1, w2 = ii / f, jj / f
     w0 = 1.0 - w1 - w2
-    pts = (w0[None, :, None] * V0[F0[:, 0]][:, None] + w1[None, :, None] * V0[F0[:, 1]][:, None]
-           + w2[None, :, None] * V0[F0[:, 2]][:, None]).reshape(-1, 3)
+    pts = (
+        w0[None, :, None] * V0[F0[:, 0]][:, None]
+        + w1[None, :, None] * V0[F0[:, 1]][:, None]
+        + w2[None, :, None] * V0[F0[:, 2]][:, None]
+    ).reshape(-1, 3)
     faces = (tris[None] + (np.arange(len(F0)) * len(ii))[:, None, None]).reshape(-1, 3)
     # Merge coincident lattice points of neighbouring faces (exact up to rounding) before projecting.
     key = np.round(pts * (8 * f), 0).astype(np.int64)
@@ -133,8 +188,9 @@ def sphere_mesh(n_vertices: int | None = None, frequency: int | None = None) -> 
     return V.astype(np.float32), F
 
 
-def mesh_samples(V: torch.Tensor, F: torch.Tensor, batch: int, n_points: int,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
+def mesh_samples(
+    V: torch.Tensor, F: torch.Tensor, batch: int, n_points: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """Uniform random points on a template mesh's surface (area-weighted), per shape: [B, 1, P, 3].
 
     The paper's "1 Ref. Human" row deforms a reference human this way instead of a square or a sphere.
@@ -160,9 +216,15 @@ def mesh_grid(V: np.ndarray, F: np.ndarray, n_points: int) -> tuple[np.ndarray, 
     return V.astype(np.float32)[None], F
 
 
-def template_samples(template: str, batch: int, n_patches: int, n_points: int,
-                     generator: torch.Generator | None = None, device: torch.device | str = "cpu",
-                     mesh: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+def template_samples(
+    template: str,
+    batch: int,
+    n_patches: int,
+    n_points: int,
+    generator: torch.Generator | None = None,
+    device: torch.device | str = "cpu",
+    mesh: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
     """Training samples for ``n_points`` output points in all: [B, K, n_points // K, d] (d = 2 square, 3 sphere
     or mesh; ``mesh`` = (V, F) of the template for "mesh")."""
     if template == "square":
@@ -178,8 +240,9 @@ def template_samples(template: str, batch: int, n_patches: int, n_points: int,
     raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")
 
 
-def template_grid(template: str, n_patches: int, n_points: int,
-                  mesh: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def template_grid(
+    template: str, n_patches: int, n_points: int, mesh: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n.
 
     ``checks.InputError`` naming ``n_points``, before anything is allocated, when the mesh laid out here could not
@@ -190,9 +253,11 @@ def template_grid(template: str, n_patches: int, n_points: int,
         raise ValueError("the mesh template needs the template mesh (V, F)")
     if template not in ("square", "sphere", "mesh"):
         raise ValueError(f"unknown template {template!r} (expected 'square', 'sphere' or 'mesh')")
-    checks.affordable(grid_bytes(template, n_patches, n_points, mesh),
-                      f"a mesh of n_points={n_points} vertices ({template} template"
-                      f"{f', {n_patches} patches' if template == 'square' else ''})")
+    checks.affordable(
+        grid_bytes(template, n_patches, n_points, mesh),
+        f"a mesh of n_points={n_points} vertices ({template} template"
+        f"{f', {n_patches} patches' if template == 'square' else ''})",
+    )
     if template == "square":
         rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))
         return patch_grid(n_patches, rows, cols)
@@ -202,8 +267,7 @@ def template_grid(template: str, n_patches: int, n_points: int,
     return mesh_grid(np.asarray(mesh[0]), np.asarray(mesh[1]), n_points)
 
 
-def grid_bytes(template: str, n_patches: int, n_points: int,
-               mesh: tuple[np.ndarray, np.ndarray] | None = None) -> int:
+def grid_bytes(template: str, n_patches: int, n_points: int, mesh: tuple[np.ndarray, np.ndarray] | None = None) -> int:
     """Bytes a mesh of at least ``n_points`` vertices takes, counted without building it: the template grid
     (float32 [n, d]), the decoded vertices (float32 [n, 3]) and the faces (int64 [m, 3]). A lower bound -- copies
     on the way (patch ids, colours, float64 in the input's frame) and the decoder's activations (in chunks) are not

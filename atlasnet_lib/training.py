@@ -82,6 +82,7 @@ def lr_factor(cfg: AtlasNetConfig, step: int, steps_per_epoch: int, total_steps:
 
 # --- the loop ---------------------------------------------------------------------------------------------------
 
+
 def _distributed() -> tuple[int, int]:
     if dist.is_available() and dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
@@ -97,8 +98,9 @@ def _loader(dataset, cfg: AtlasNetConfig, epoch: int, shuffle: bool, rank: int, 
         return DataLoader(dataset, cfg.batch_size, sampler=sampler, drop_last=shuffle)
     g = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
     # drop_last at training: a last batch of one shape would break batch-norm.
-    return DataLoader(dataset, cfg.batch_size, shuffle=shuffle, generator=g,
-                      drop_last=shuffle and len(dataset) > cfg.batch_size)
+    return DataLoader(
+        dataset, cfg.batch_size, shuffle=shuffle, generator=g, drop_last=shuffle and len(dataset) > cfg.batch_size
+    )
 
 
 def _end_mixing(train_set, cfg: AtlasNetConfig, step: int, total_steps: int) -> None:
@@ -107,8 +109,10 @@ def _end_mixing(train_set, cfg: AtlasNetConfig, step: int, total_steps: int) -> 
     if not cfg.shape_mixing or cfg.mixing_until >= 1:
         return
     if not hasattr(train_set, "set_shape_mixing"):
-        raise InputError(f"mixing_until={cfg.mixing_until}: the training set ({type(train_set).__name__}) has no "
-                         "set_shape_mixing(probability) to switch its shape mixing off")
+        raise InputError(
+            f"mixing_until={cfg.mixing_until}: the training set ({type(train_set).__name__}) has no "
+            "set_shape_mixing(probability) to switch its shape mixing off"
+        )
     if step >= cfg.mixing_until * total_steps:
         train_set.set_shape_mixing(0.0)
 
@@ -122,7 +126,7 @@ def _frozen_decoder(model: torch.nn.Module) -> None:
 def _submodule_state(state: dict, name: str) -> dict:
     """The weights of submodule ``name`` (e.g. "decoder") from a whole model's state dict, keys without the prefix."""
     prefix = name + "."
-    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+    return {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
 
 
 def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
@@ -131,8 +135,9 @@ def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
 
     ae_cfg = AtlasNetConfig.from_dict(ae["config"])
     if ae_cfg.encoder != "pointnet":
-        raise CheckpointError(f"{path}: svr_loss='latent' needs a point-cloud auto-encoder, this one has a "
-                              f"{ae_cfg.encoder} encoder")
+        raise CheckpointError(
+            f"{path}: svr_loss='latent' needs a point-cloud auto-encoder, this one has a {ae_cfg.encoder} encoder"
+        )
     teacher = build_encoder(ae_cfg)
     teacher.load_state_dict(_submodule_state(ae["model"], "encoder"))
     for p in teacher.parameters():
@@ -147,8 +152,14 @@ def _set_train(model: torch.nn.Module, frozen: bool) -> None:
 
 
 @torch.no_grad()
-def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, batches: int,
-                           device: str | torch.device = "cpu", frozen_decoder: bool = False) -> int:
+def recalibrate_batch_norm(
+    model: torch.nn.Module,
+    dataset,
+    cfg: AtlasNetConfig,
+    batches: int,
+    device: str | torch.device = "cpu",
+    frozen_decoder: bool = False,
+) -> int:
     """Precise batch-norm: reset the running statistics of every trained batch-norm layer and re-estimate them as
     plain means over ``batches`` training batches (the inputs training sees, under its precision) at the current
     weights; returns the number of batches used. A frozen decoder keeps its statistics.
@@ -160,8 +171,12 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
     net = unwrap(model)
     skip = set(net.code_reader().modules()) if frozen_decoder and net.has_surface else set()
     # nn batch-norm layers, and the decoder's own fused ones (PatchDecoder keeps its statistics as buffers)
-    norms = [m for m in net.modules() if m not in skip and (isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
-                                                           or (isinstance(m, PatchDecoder) and m.batch_norm))]
+    norms = [
+        m
+        for m in net.modules()
+        if m not in skip
+        and (isinstance(m, torch.nn.modules.batchnorm._BatchNorm) or (isinstance(m, PatchDecoder) and m.batch_norm))
+    ]
     if not norms or batches <= 0:
         return 0
     saved = [m.momentum for m in norms]
@@ -177,14 +192,16 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
             for batch in _loader(dataset, cfg, 10_000 + epoch, True, 0, 1):
                 batch = _train_slice(batch, cfg)
                 with autocast(net, device):
-                    predict_points(net, net.batch_inputs(batch, device), generator=gen,
-                                   n_points=cfg.train_generated_points)
+                    predict_points(
+                        net, net.batch_inputs(batch, device), generator=gen, n_points=cfg.train_generated_points
+                    )
                 used += 1
                 if used >= batches:
                     break
             if used == n_before:
-                raise InputError(f"recalibrate_batch_norm: no batch of {cfg.batch_size} in a dataset of "
-                                 f"{len(dataset)} items")
+                raise InputError(
+                    f"recalibrate_batch_norm: no batch of {cfg.batch_size} in a dataset of {len(dataset)} items"
+                )
             epoch += 1
     finally:
         for m, momentum in zip(norms, saved):
@@ -194,8 +211,14 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, cfg: AtlasNetConfig,
 
 
 @torch.no_grad()
-def evaluate(model: torch.nn.Module, dataset, cfg: AtlasNetConfig, device: str | torch.device = "cpu",
-             n_points: int | None = None, threshold: float = 0.001) -> dict:
+def evaluate(
+    model: torch.nn.Module,
+    dataset,
+    cfg: AtlasNetConfig,
+    device: str | torch.device = "cpu",
+    n_points: int | None = None,
+    threshold: float = 0.001,
+) -> dict:
     """Mean Chamfer (paper convention, squared, mean both ways) and F-score over ``dataset``, regular sampling.
 
     Chamfer of the Points baseline + normals is measured on the 3-D positions, as the paper's Table 1 does.
@@ -269,20 +292,37 @@ class _Run:
 
     def state(self, epoch: int) -> dict:
         meta = self.extra.get("metadata") or {}
-        record = NetworkRecord(data=meta.get("data_spec"), categories=meta.get("categories"),
-                               frame=frame_of(meta.get("data_spec"), self.cfg.template_mesh),
-                               precision=self.extra["precision"])
-        return {"model": self.net.state_dict(), "optimizer": self.opt.state_dict(), "epoch": epoch,
-                "step": self.step, "config": self.cfg.to_dict(), "history": self.history,
-                "torch_rng": torch.get_rng_state(), "record": record.to_dict(), **self.extra}
+        record = NetworkRecord(
+            data=meta.get("data_spec"),
+            categories=meta.get("categories"),
+            frame=frame_of(meta.get("data_spec"), self.cfg.template_mesh),
+            precision=self.extra["precision"],
+        )
+        return {
+            "model": self.net.state_dict(),
+            "optimizer": self.opt.state_dict(),
+            "epoch": epoch,
+            "step": self.step,
+            "config": self.cfg.to_dict(),
+            "history": self.history,
+            "torch_rng": torch.get_rng_state(),
+            "record": record.to_dict(),
+            **self.extra,
+        }
 
     def save(self, epoch: int) -> None:
         save_checkpoint(self.ckpt_path, self.state(epoch))
         _write_history(self.ckpt_path.parent, self.history)
 
 
-def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathLike | None = None,
-          options: TrainOptions | None = None, **fields) -> TrainResult:
+def train(
+    cfg: AtlasNetConfig,
+    train_set,
+    test_set=None,
+    out_dir: str | os.PathLike | None = None,
+    options: TrainOptions | None = None,
+    **fields,
+) -> TrainResult:
     """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
 
     ``options``: a :class:`TrainOptions`, or its fields as keywords (``device="cuda", progress=False``).
@@ -299,8 +339,11 @@ def train(cfg: AtlasNetConfig, train_set, test_set=None, out_dir: str | os.PathL
 
 def _train(cfg, train_set, test_set, out_dir, options: TrainOptions) -> TrainResult:
     run = _set_up(cfg, train_set, out_dir, options)
-    end_epoch = run.n_epochs if options.stop_after_epochs is None else min(
-        run.n_epochs, run.start_epoch + options.stop_after_epochs)
+    end_epoch = (
+        run.n_epochs
+        if options.stop_after_epochs is None
+        else min(run.n_epochs, run.start_epoch + options.stop_after_epochs)
+    )
     if run.start_epoch >= run.n_epochs and run.saved_recalibration not in (None, cfg.bn_recalibration):
         _refinish(run, train_set, test_set, options)
     last_save = time.monotonic()
@@ -315,9 +358,16 @@ def _train(cfg, train_set, test_set, out_dir, options: TrainOptions) -> TrainRes
         if evaluated:
             row.update(_evaluation_row(run.net, test_set, options.eval_train_set, cfg, run.device))
         run.history.append(row)
-        if run.rank == 0 and run.ckpt_path is not None and (
-                evaluated or last_epoch or epoch + 1 == end_epoch
-                or time.monotonic() - last_save >= options.checkpoint_seconds):
+        if (
+            run.rank == 0
+            and run.ckpt_path is not None
+            and (
+                evaluated
+                or last_epoch
+                or epoch + 1 == end_epoch
+                or time.monotonic() - last_save >= options.checkpoint_seconds
+            )
+        ):
             run.save(epoch)
             last_save = time.monotonic()
     return TrainResult(run.net, run.history, run.ckpt_path, run.extra["precision"])
@@ -346,8 +396,9 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
     if options.resume and ckpt_path is not None and ckpt_path.exists():
         # bn_recalibration acts only after the last step, so a run may resume with another value of it; the
         # precision never blocks a resume (where a run continues may compute bf16 or not)
-        state = load_checkpoint(ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict()
-                                                             if f not in ("bn_recalibration", "precision")))
+        state = load_checkpoint(
+            ckpt_path, cfg, fields=tuple(f for f in cfg.to_dict() if f not in ("bn_recalibration", "precision"))
+        )
         run.saved_recalibration = int(state["config"].get("bn_recalibration", 0))
         # a resumed run keeps the precision it asked for, unless one is forced (options or the environment)
         run.cfg = cfg.replace(precision=state["config"].get("precision", cfg.precision))
@@ -361,8 +412,7 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
         run.model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=False)
     run.steps_per_epoch = len(_loader(train_set, cfg, 0, True, rank, world))
     if run.steps_per_epoch == 0:
-        raise InputError(f"train: no training batch (dataset of {len(train_set)} items, batch size "
-                         f"{cfg.batch_size})")
+        raise InputError(f"train: no training batch (dataset of {len(train_set)} items, batch size {cfg.batch_size})")
     run.total_steps = cfg.steps or cfg.epochs * run.steps_per_epoch
     run.n_epochs = math.ceil(run.total_steps / run.steps_per_epoch)
     _set_precision(run, options.precision, state.get("precision"), steps_left=run.start_epoch < run.n_epochs)
@@ -393,9 +443,20 @@ def _load_starting_weights(net, cfg: AtlasNetConfig, options: TrainOptions, extr
             raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
         ae = load_checkpoint(options.decoder_from)
         ae_cfg = AtlasNetConfig.from_dict(ae["config"])
-        clash = {k: (getattr(ae_cfg, k), getattr(cfg, k)) for k in
-                 ("template", "n_patches", "latent_dim", "latent_injection", "decoder_widths", "batch_norm",
-                  "activation", "output_activation") if getattr(ae_cfg, k) != getattr(cfg, k)}
+        clash = {
+            k: (getattr(ae_cfg, k), getattr(cfg, k))
+            for k in (
+                "template",
+                "n_patches",
+                "latent_dim",
+                "latent_injection",
+                "decoder_widths",
+                "batch_norm",
+                "activation",
+                "output_activation",
+            )
+            if getattr(ae_cfg, k) != getattr(cfg, k)
+        }
         if clash:
             raise CheckpointError(f"{options.decoder_from}: its decoder does not fit this config ({clash})")
         net.decoder.load_state_dict(_submodule_state(ae["model"], "decoder"))
@@ -436,8 +497,13 @@ def _epoch(run: _Run, epoch: int, train_set, progress: bool) -> dict:
         totals = torch.tensor([loss_sum, mse_sum, float(n_batches)], dtype=torch.float64)
         dist.all_reduce(totals)
         loss_sum, mse_sum, n_batches = totals[0].item(), totals[1].item(), int(totals[2].item())
-    row = {"epoch": epoch + 1, "step": run.step, "lr": run.opt.param_groups[0]["lr"],
-           "train_chamfer": loss_sum / max(1, n_batches), "cpu_seconds": 0.0}  # the caller times the whole epoch
+    row = {
+        "epoch": epoch + 1,
+        "step": run.step,
+        "lr": run.opt.param_groups[0]["lr"],
+        "train_chamfer": loss_sum / max(1, n_batches),
+        "cpu_seconds": 0.0,
+    }  # the caller times the whole epoch
     if run.teacher is not None:
         row["train_latent_mse"] = mse_sum / max(1, n_batches)
     return row
@@ -454,8 +520,13 @@ def _step(run: _Run, batch: dict, gen: torch.Generator) -> tuple[float, float]:
     if cfg.image_augmentation:
         batch["image"] = augment_images(batch["image"], gen)
     with autocast(run.net, run.device):
-        pred = predict_points(run.model, net.batch_inputs(batch, run.device), generator=gen,
-                              n_points=cfg.train_generated_points, with_latent=run.teacher is not None)
+        pred = predict_points(
+            run.model,
+            net.batch_inputs(batch, run.device),
+            generator=gen,
+            n_points=cfg.train_generated_points,
+            with_latent=run.teacher is not None,
+        )
     mse = 0.0
     if run.teacher is None:
         loss = chamfer = chamfer_distance(pred.float(), net.batch_targets(batch, run.device)).loss.mean()
@@ -488,8 +559,10 @@ def _refinish(run: _Run, train_set, test_set, options: TrainOptions) -> None:
     re-estimate, the last evaluation), as a run trained with that value from the start would have done them."""
     cfg = run.cfg
     if not cfg.bn_recalibration:
-        raise CheckpointError(f"{run.ckpt_path}: this run finished with bn_recalibration={run.saved_recalibration}; "
-                              "its running averages are gone, so it cannot be made a bn_recalibration=0 run")
+        raise CheckpointError(
+            f"{run.ckpt_path}: this run finished with bn_recalibration={run.saved_recalibration}; "
+            "its running averages are gone, so it cannot be made a bn_recalibration=0 run"
+        )
     started = time.process_time()
     if hasattr(train_set, "set_epoch"):
         train_set.set_epoch(run.n_epochs - 1)  # the dataset as the last epoch left it
@@ -527,8 +600,12 @@ def plot_history(history: list[dict], ax=None, title: str | None = None):
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 3.5))
     key = "step" if all("step" in r for r in history) else "epoch"
-    ax.semilogy([r[key] for r in history], [r["train_chamfer"] for r in history], alpha=0.6,
-                label="training loss (random samples)")
+    ax.semilogy(
+        [r[key] for r in history],
+        [r["train_chamfer"] for r in history],
+        alpha=0.6,
+        label="training loss (random samples)",
+    )
     for name, label in (("train_eval_chamfer", "train shapes (regular grid)"), ("test_chamfer", "test (regular grid)")):
         points = [(r[key], r[name]) for r in history if name in r]
         if points:

@@ -29,8 +29,18 @@ import numpy as np
 from .viz import AZIMUTH, ELEVATION, camera_frame, checker_colors, crop, draw_mesh, draw_points, frame, view_direction
 
 __all__ = [
-    "Shape", "AtlasViewer", "Explorer", "render_png", "to_rgb", "side_by_side", "screen_right", "png_bytes",
-    "resolution_explorer", "interpolation_explorer", "correspondence_explorer", "toggle_explorer",
+    "Shape",
+    "AtlasViewer",
+    "Explorer",
+    "render_png",
+    "to_rgb",
+    "side_by_side",
+    "screen_right",
+    "png_bytes",
+    "resolution_explorer",
+    "interpolation_explorer",
+    "correspondence_explorer",
+    "toggle_explorer",
 ]
 
 GREY = np.array([200, 200, 200], dtype=np.uint8)
@@ -128,9 +138,18 @@ def _bounds(shapes: Sequence[Shape]) -> tuple[np.ndarray, float]:
     return (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
 
 
-def render_png(shapes: Shape | Sequence[Shape], title: str | None = None, *, size: tuple[float, float] = (6.0, 4.0),
-               dpi: int = 140, texture_squares: int | None = None, max_faces: int = 100_000,
-               point_size: float = 1.0, azimuth: float = AZIMUTH, elevation: float = ELEVATION) -> bytes:
+def render_png(
+    shapes: Shape | Sequence[Shape],
+    title: str | None = None,
+    *,
+    size: tuple[float, float] = (6.0, 4.0),
+    dpi: int = 140,
+    texture_squares: int | None = None,
+    max_faces: int = 100_000,
+    point_size: float = 1.0,
+    azimuth: float = AZIMUTH,
+    elevation: float = ELEVATION,
+) -> bytes:
     """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib through
     :mod:`atlasnet_lib.viz.mpl`, no pyplot figure is left open). Meshes are flat-shaded per face; with
     ``texture_squares`` faces take the checker colour of their UV centroid."""
@@ -189,7 +208,8 @@ def _trim(png: bytes, margin: int = 6) -> bytes:
 
     buf = io.BytesIO()
     Image.fromarray(crop(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), margin)).save(
-        buf, format="PNG", optimize=True)
+        buf, format="PNG", optimize=True
+    )
     return buf.getvalue()
 
 
@@ -202,9 +222,16 @@ class AtlasViewer:
     data units (default: 1/150 of the scene's diagonal). ``azimuth``, ``elevation``: the initial view, in degrees
     as everywhere in the project (:mod:`atlasnet_lib.viz.camera`; the static picture uses the same)."""
 
-    def __init__(self, shapes: Shape | Sequence[Shape], height: int = 420, texture: bytes | None = None,
-                 point_size: float | None = None, background: int = 0xFFFFFF, azimuth: float = AZIMUTH,
-                 elevation: float = ELEVATION):
+    def __init__(
+        self,
+        shapes: Shape | Sequence[Shape],
+        height: int = 420,
+        texture: bytes | None = None,
+        point_size: float | None = None,
+        background: int = 0xFFFFFF,
+        azimuth: float = AZIMUTH,
+        elevation: float = ELEVATION,
+    ):
         import k3d
 
         shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
@@ -217,9 +244,16 @@ class AtlasViewer:
         self.texture_squares = 8
         # camera_up_axis="y": the data are Y up (ShapeNet); the camera is placed, not auto-fitted, so that the view
         # does not jump while a slider moves and starts where the static picture looks from.
-        self.plot = k3d.plot(height=height, grid_visible=False, menu_visibility=False, camera_auto_fit=False,
-                             camera_up_axis="y", background_color=background, axes_helper=0.0,
-                             snapshot_type="full")
+        self.plot = k3d.plot(
+            height=height,
+            grid_visible=False,
+            menu_visibility=False,
+            camera_auto_fit=False,
+            camera_up_axis="y",
+            background_color=background,
+            axes_helper=0.0,
+            snapshot_type="full",
+        )
         self.objects: list = []
         self.wires: list = []
         self.shapes: list[Shape] = []
@@ -268,7 +302,7 @@ class AtlasViewer:
         azimuth = self.azimuth if azimuth is None else azimuth
         elevation = self.elevation if elevation is None else elevation
         center, _ = _bounds(self.shapes)
-        back = view_direction(azimuth, elevation)       # from the target towards the camera
+        back = view_direction(azimuth, elevation)  # from the target towards the camera
         _, _, right, up = camera_frame(azimuth, elevation)
         P = np.concatenate([s.V[:: max(1, len(s.V) // 20_000)] for s in self.shapes]).astype(np.float64) - center
         half_w, half_h = np.abs(P @ right).max(), np.abs(P @ up).max()
@@ -285,7 +319,8 @@ class AtlasViewer:
         shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
         same_kinds = len(shapes) == len(self.shapes) and all(
             (a.F is None) == (b.F is None) and (a.uvs is None) == (b.uvs is None) and a.edges == b.edges
-            for a, b in zip(shapes, self.shapes))
+            for a, b in zip(shapes, self.shapes)
+        )
         if not same_kinds:
             self._set(shapes)
             return
@@ -356,19 +391,31 @@ class Explorer:
     once the new shapes were sent, so seeing it in the browser proves the round trip. An exception in
     ``compute`` is written to the echo (class ``atlas-error``) instead of being lost in the log."""
 
-    def __init__(self, control, compute: Callable[[object], tuple[Sequence[Shape] | Shape, str]],
-                 title: str | None = None, *, extra: Sequence = (), height: int = 420, texture: bytes | None = None,
-                 texture_squares: int = 8, point_size: float | None = None, azimuth: float = AZIMUTH,
-                 elevation: float = ELEVATION, static_size: tuple[float, float] | None = None,
-                 static_values: Sequence = ()):
+    def __init__(
+        self,
+        control,
+        compute: Callable[[object], tuple[Sequence[Shape] | Shape, str]],
+        title: str | None = None,
+        *,
+        extra: Sequence = (),
+        height: int = 420,
+        texture: bytes | None = None,
+        texture_squares: int = 8,
+        point_size: float | None = None,
+        azimuth: float = AZIMUTH,
+        elevation: float = ELEVATION,
+        static_size: tuple[float, float] | None = None,
+        static_values: Sequence = (),
+    ):
         import ipywidgets as widgets
 
         self.control, self.compute, self.title = control, compute, title
         self.static_values = list(static_values)
         self.static_size = static_size or ((2.4 * len(self.static_values), 3.2) if self.static_values else (6.0, 4.0))
         shapes, sentence = compute(control.value)
-        self.viewer = AtlasViewer(shapes, height=height, texture=texture, point_size=point_size, azimuth=azimuth,
-                                  elevation=elevation)
+        self.viewer = AtlasViewer(
+            shapes, height=height, texture=texture, point_size=point_size, azimuth=azimuth, elevation=elevation
+        )
         self.viewer.texture_squares = texture_squares
         self.echo = widgets.Label(self._echo_text(sentence))
         control.add_class("atlas-control")
@@ -405,13 +452,16 @@ class Explorer:
             if len(shapes) != 1:
                 raise ValueError("static_values needs a single shape per state")
             row.append(shapes[0])
-        labels = [format(v, ".2f") if isinstance(v, float) else f"{v:,}" if isinstance(v, int) else str(v)
-                  for v in self.static_values]
+        labels = [
+            format(v, ".2f") if isinstance(v, float) else f"{v:,}" if isinstance(v, int) else str(v)
+            for v in self.static_values
+        ]
         title = f"{self.title + ': ' if self.title else ''}{self.control.description} = {', '.join(labels)}"
         kwargs = {"texture_squares": self.viewer.texture_squares} if self.viewer.texture is not None else {}
         laid = side_by_side(row, direction=screen_right(self.viewer.azimuth, self.viewer.elevation))
-        return render_png(laid, title, size=self.static_size, azimuth=self.viewer.azimuth,
-                          elevation=self.viewer.elevation, **kwargs)
+        return render_png(
+            laid, title, size=self.static_size, azimuth=self.viewer.azimuth, elevation=self.viewer.elevation, **kwargs
+        )
 
     def show(self):
         """Display the static PNG of the first state (what a saved notebook shows without a kernel), then the
@@ -429,10 +479,19 @@ def _slider_options(values: Sequence[int]) -> list[tuple[str, int]]:
     return [(f"{int(v):,}", int(v)) for v in values]
 
 
-def resolution_explorer(generate: Callable, template: str, n_patches: int, *,
-                        values: Sequence[int] = (100, 625, 2_500, 10_000, 22_500, 40_000), start: int = 2_500,
-                        mesh: tuple[np.ndarray, np.ndarray] | None = None, points: bool = False,
-                        edges: bool = True, title: str | None = None, **kwargs) -> Explorer:
+def resolution_explorer(
+    generate: Callable,
+    template: str,
+    n_patches: int,
+    *,
+    values: Sequence[int] = (100, 625, 2_500, 10_000, 22_500, 40_000),
+    start: int = 2_500,
+    mesh: tuple[np.ndarray, np.ndarray] | None = None,
+    points: bool = False,
+    edges: bool = True,
+    title: str | None = None,
+    **kwargs,
+) -> Explorer:
     """Re-sample the same atlas (``generate``: template samples [1, K, P, d] -> points [1, K, P, 3], e.g.
     ``lambda s: model.decode(z, s)``) on a regular template grid of each size in ``values``: the paper's "any
     resolution" claim. Coloured by patch, with the triangle edges drawn (``edges``; a smooth surface looks the
@@ -443,8 +502,13 @@ def resolution_explorer(generate: Callable, template: str, n_patches: int, *,
 
     options = _slider_options(values)
     start = min((v for _, v in options), key=lambda v: abs(v - start))
-    slider = widgets.SelectionSlider(options=options, value=start, description="vertices", continuous_update=False,
-                                     layout=widgets.Layout(width="420px"))
+    slider = widgets.SelectionSlider(
+        options=options,
+        value=start,
+        description="vertices",
+        continuous_update=False,
+        layout=widgets.Layout(width="420px"),
+    )
 
     def compute(n):
         V, F, ids = grid_mesh(generate, template, n_patches, n, mesh=mesh)
@@ -459,8 +523,16 @@ def resolution_explorer(generate: Callable, template: str, n_patches: int, *,
     return Explorer(slider, compute, title or f"{n_patches}-patch atlas", **kwargs)
 
 
-def interpolation_explorer(model, z_a, z_b, n_points: int = 2_500, names: tuple[str, str] = ("A", "B"),
-                           steps: int = 10, title: str | None = None, **kwargs) -> Explorer:
+def interpolation_explorer(
+    model,
+    z_a,
+    z_b,
+    n_points: int = 2_500,
+    names: tuple[str, str] = ("A", "B"),
+    steps: int = 10,
+    title: str | None = None,
+    **kwargs,
+) -> Explorer:
     """The AtlasNet ``model``'s mesh (:meth:`AtlasNet.generate_mesh`, ``n_points`` vertices) of the latent code
     ``(1 - t) z_a + t z_b`` for t in [0, 1], coloured by patch: the paper's latent-space interpolation."""
     import ipywidgets as widgets
@@ -470,21 +542,36 @@ def interpolation_explorer(model, z_a, z_b, n_points: int = 2_500, names: tuple[
 
     z_a = torch.as_tensor(z_a).detach().reshape(1, -1).float()
     z_b = torch.as_tensor(z_b).detach().reshape(1, -1).float()
-    slider = widgets.FloatSlider(value=0.0, min=0.0, max=1.0, step=1.0 / steps, description="t",
-                                 readout_format=".2f", continuous_update=False, layout=widgets.Layout(width="420px"))
+    slider = widgets.FloatSlider(
+        value=0.0,
+        min=0.0,
+        max=1.0,
+        step=1.0 / steps,
+        description="t",
+        readout_format=".2f",
+        continuous_update=False,
+        layout=widgets.Layout(width="420px"),
+    )
 
     def compute(t):
         mesh = model.generate_mesh((1.0 - t) * z_a + t * z_b, n_points)
-        return (Shape(mesh.vertices, mesh.faces, patch_colors(mesh.patch_ids)),
-                f"{1 - t:.0%} {names[0]} + {t:.0%} {names[1]}, {len(mesh.vertices):,} vertices")
+        return (
+            Shape(mesh.vertices, mesh.faces, patch_colors(mesh.patch_ids)),
+            f"{1 - t:.0%} {names[0]} + {t:.0%} {names[1]}, {len(mesh.vertices):,} vertices",
+        )
 
     kwargs.setdefault("static_values", [0.0, 0.25, 0.5, 0.75, 1.0])
     return Explorer(slider, compute, title or f"{names[0]} (t = 0) to {names[1]} (t = 1)", **kwargs)
 
 
-def correspondence_explorer(shapes: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
-                            reference: str | None = None, colors=None, gap: float = 0.15,
-                            title: str | None = None, **kwargs) -> Explorer:
+def correspondence_explorer(
+    shapes: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+    reference: str | None = None,
+    colors=None,
+    gap: float = 0.15,
+    title: str | None = None,
+    **kwargs,
+) -> Explorer:
     """Several shapes decoded from the *same* template grid (``name -> (V, F, patch ids)``, e.g. the fields of
     ``AtlasNet.generate_mesh``'s mesh; same vertex order), shown in a row, all painted with one colour per template
     grid vertex: ``colors`` (e.g. from ``correspondences.transfer_colors``), by default the reference shape's
@@ -500,8 +587,10 @@ def correspondence_explorer(shapes: Mapping[str, tuple[np.ndarray, np.ndarray, n
     n = len(shapes[reference][0])
     for name in names:
         if len(shapes[name][0]) != n:
-            raise ValueError(f"{name!r} has {len(shapes[name][0])} vertices, the reference {n}: the shapes must "
-                             "come from the same template grid")
+            raise ValueError(
+                f"{name!r} has {len(shapes[name][0])} vertices, the reference {n}: the shapes must "
+                "come from the same template grid"
+            )
     if colors is None:
         from .correspondences import position_colors
 
@@ -509,26 +598,41 @@ def correspondence_explorer(shapes: Mapping[str, tuple[np.ndarray, np.ndarray, n
     colors = to_rgb(colors, n)
     ids = np.asarray(shapes[reference][2])
     K = int(ids.max()) + 1
-    laid = side_by_side([Shape(shapes[k][0], shapes[k][1], colors, name=k) for k in names], gap,
-                        screen_right(kwargs.get("azimuth", AZIMUTH), kwargs.get("elevation", ELEVATION)))
+    laid = side_by_side(
+        [Shape(shapes[k][0], shapes[k][1], colors, name=k) for k in names],
+        gap,
+        screen_right(kwargs.get("azimuth", AZIMUTH), kwargs.get("elevation", ELEVATION)),
+    )
     kwargs.setdefault("static_size", (3.0 * len(names), 3.5))
-    slider = widgets.SelectionSlider(options=["all"] + [str(k) for k in range(1, K + 1)], value="all",
-                                     description="patch", continuous_update=False,
-                                     layout=widgets.Layout(width="420px"))
+    slider = widgets.SelectionSlider(
+        options=["all"] + [str(k) for k in range(1, K + 1)],
+        value="all",
+        description="patch",
+        continuous_update=False,
+        layout=widgets.Layout(width="420px"),
+    )
 
     def compute(choice):
         if choice == "all":
             return laid, f"colours of {reference} carried by the atlas to {len(names)} shapes"
         keep = ids == int(choice) - 1
         rgb = np.where(keep[:, None], colors, GREY)
-        return ([Shape(s.V, s.F, rgb, name=s.name) for s in laid],
-                f"patch {choice} of {K} ({int(keep.sum()):,} vertices) on {len(names)} shapes")
+        return (
+            [Shape(s.V, s.F, rgb, name=s.name) for s in laid],
+            f"patch {choice} of {K} ({int(keep.sum()):,} vertices) on {len(names)} shapes",
+        )
 
     return Explorer(slider, compute, title or " / ".join(names), **kwargs)
 
 
-def toggle_explorer(states: Mapping[str, Shape | Sequence[Shape]], texture=None, texture_squares: int = 8,
-                    notes: Mapping[str, str] | None = None, title: str | None = None, **kwargs) -> Explorer:
+def toggle_explorer(
+    states: Mapping[str, Shape | Sequence[Shape]],
+    texture=None,
+    texture_squares: int = 8,
+    notes: Mapping[str, str] | None = None,
+    title: str | None = None,
+    **kwargs,
+) -> Explorer:
     """Switch between named states of the same scene (e.g. a parameterization before and after optimisation),
     with toggle buttons. ``notes[name]`` is the echo's sentence for that state. With ``texture`` (an image with
     ``texture_squares`` checker squares per side, e.g. ``parameterization.checker_texture(256, 8)``), meshes with

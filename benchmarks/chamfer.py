@@ -25,6 +25,7 @@ def fwd_bwd(fn, x, y):
         xg = x.detach().requires_grad_(True)
         yg = y.detach().requires_grad_(True)
         fn(xg, yg).loss.mean().backward()
+
     return run
 
 
@@ -47,9 +48,12 @@ def main(seed: int = 0) -> dict:
     # In a fresh process: the first call's peak, with nothing earlier having grown the heap.
     extra = peak_extra_mb_fresh(clouds_30000, run_once)
     result = {
-        "seconds_b32_n2500_ours": round(ours, 4), "seconds_b32_n2500_bruteforce_float32": round(brute, 3),
-        "speedup_b32_n2500": round(brute / ours, 1), "seconds_b1_n30000": round(big, 4),
-        "extra_mb_b1_n30000": round(extra, 1), "threads": torch.get_num_threads(),
+        "seconds_b32_n2500_ours": round(ours, 4),
+        "seconds_b32_n2500_bruteforce_float32": round(brute, 3),
+        "speedup_b32_n2500": round(brute / ours, 1),
+        "seconds_b1_n30000": round(big, 4),
+        "extra_mb_b1_n30000": round(extra, 1),
+        "threads": torch.get_num_threads(),
     }
     print(json.dumps(result))
     return result

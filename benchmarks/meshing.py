@@ -71,14 +71,22 @@ def main(seed: int = 0) -> dict:
 
     timer["psr"] = median_seconds(psr, repeats=1, warmup=0)
     Vp, Fp = out["VF"]
-    print(f"ray shooting: {len(points)} points in {timer['ray']:.3f} s; PSR depth 8: {len(Vp)} vertices, "
-          f"{len(Fp)} faces in {timer['psr']:.2f} s")
+    print(
+        f"ray shooting: {len(points)} points in {timer['ray']:.3f} s; PSR depth 8: {len(Vp)} vertices, "
+        f"{len(Fp)} faces in {timer['psr']:.2f} s"
+    )
     result = {
-        "seconds_122500": round(seconds, 3), "goal_seconds_122500": 2.0,
-        "extra_mb_122500": round(extra, 1), "goal_extra_mb_122500": 500,
-        "seconds_ray_shot_100k": round(timer["ray"], 3), "seconds_psr_depth8": round(timer["psr"], 2),
-        "n_vertices": int(len(V)), "n_faces": int(len(F)), "psr_vertices": int(len(Vp)),
-        "weights": "random init (no trained checkpoint yet)", "threads": torch.get_num_threads(),
+        "seconds_122500": round(seconds, 3),
+        "goal_seconds_122500": 2.0,
+        "extra_mb_122500": round(extra, 1),
+        "goal_extra_mb_122500": 500,
+        "seconds_ray_shot_100k": round(timer["ray"], 3),
+        "seconds_psr_depth8": round(timer["psr"], 2),
+        "n_vertices": int(len(V)),
+        "n_faces": int(len(F)),
+        "psr_vertices": int(len(Vp)),
+        "weights": "random init (no trained checkpoint yet)",
+        "threads": torch.get_num_threads(),
     }
     print(json.dumps(result))
     return result

@@ -108,21 +108,33 @@ def run(quick: bool) -> tuple[dict, list[dict]]:
             for r in drawn:
                 true = ROTATIONS[r]
                 file, held = user_file(points, true, rng)
-                arms = {"true": lambda: reconstruct(model, file, *rotation_axes(true, kind)),
-                        "auto": lambda: reconstruct(model, file, "auto")}
+                arms = {
+                    "true": lambda: reconstruct(model, file, *rotation_axes(true, kind)),
+                    "auto": lambda: reconstruct(model, file, "auto"),
+                }
                 # each arm goes first in every other case, so neither is timed on a colder or busier machine
                 done = {arm: arms[arm]() for arm in (("true", "auto") if len(rows) % 2 == 0 else ("auto", "true"))}
                 (out_true, _, sec_true, _), (out_auto, chosen, sec_auto, frame) = done["true"], done["auto"]
                 cd_true, cd_auto = chamfer(out_true, held), chamfer(out_auto, held)
                 index = int(np.flatnonzero((ROTATIONS == chosen).all((1, 2)))[0])
-                rows.append({
-                    "set": kind, "shape": name, "true_rotation": int(r), "chosen_rotation": index,
-                    "true_frame": "up={} front={}".format(*rotation_axes(true, kind)),
-                    "chosen_frame": "up={} front={}".format(*rotation_axes(chosen, kind)),
-                    "chamfer_auto": cd_auto, "chamfer_true": cd_true, "ratio": cd_auto / cd_true,
-                    "seconds_auto": round(sec_auto["wall"], 3), "seconds_true": round(sec_true["wall"], 3),
-                    "seconds_search": frame.get("seconds"),
-                    "cpu_seconds_auto": round(sec_auto["cpu"], 3), "cpu_seconds_true": round(sec_true["cpu"], 3)})
+                rows.append(
+                    {
+                        "set": kind,
+                        "shape": name,
+                        "true_rotation": int(r),
+                        "chosen_rotation": index,
+                        "true_frame": "up={} front={}".format(*rotation_axes(true, kind)),
+                        "chosen_frame": "up={} front={}".format(*rotation_axes(chosen, kind)),
+                        "chamfer_auto": cd_auto,
+                        "chamfer_true": cd_true,
+                        "ratio": cd_auto / cd_true,
+                        "seconds_auto": round(sec_auto["wall"], 3),
+                        "seconds_true": round(sec_true["wall"], 3),
+                        "seconds_search": frame.get("seconds"),
+                        "cpu_seconds_auto": round(sec_auto["cpu"], 3),
+                        "cpu_seconds_true": round(sec_true["cpu"], 3),
+                    }
+                )
                 print(json.dumps(rows[-1]), flush=True)
     return summary(rows), rows
 
@@ -131,26 +143,35 @@ def summary(rows: list[dict]) -> dict:
     ratio = np.array([r["ratio"] for r in rows])
     true = np.array([r["chosen_rotation"] == r["true_rotation"] for r in rows])
     equivalent = ~true & (ratio <= EQUIVALENT)
-    sec_auto, sec_true, cpu_auto, cpu_true = (np.array([r[k] for r in rows]) for k in (
-        "seconds_auto", "seconds_true", "cpu_seconds_auto", "cpu_seconds_true"))
-    out = {"cases": len(rows), "shapes": len({(r["set"], r["shape"]) for r in rows}),
-           "chamfer_ratio_median": round(float(np.median(ratio)), 4),
-           "chamfer_ratio_p90": round(float(np.percentile(ratio, 90)), 4),
-           "chamfer_ratio_max": round(float(ratio.max()), 4),
-           "time_ratio": round(float(sec_auto.sum() / sec_true.sum()), 3),
-           "time_ratio_median": round(float(np.median(sec_auto / sec_true)), 3),
-           "cpu_time_ratio": round(float(cpu_auto.sum() / cpu_true.sum()), 3),
-           "cpu_time_ratio_median": round(float(np.median(cpu_auto / cpu_true)), 3),
-           "seconds_true_per_shape": round(float(sec_true.mean()), 2),
-           "seconds_auto_per_shape": round(float(sec_auto.mean()), 2),
-           "chose_true": int(true.sum()), "chose_equivalent": int(equivalent.sum()),
-           "chose_worse": int((~true & ~equivalent).sum())}
+    sec_auto, sec_true, cpu_auto, cpu_true = (
+        np.array([r[k] for r in rows]) for k in ("seconds_auto", "seconds_true", "cpu_seconds_auto", "cpu_seconds_true")
+    )
+    out = {
+        "cases": len(rows),
+        "shapes": len({(r["set"], r["shape"]) for r in rows}),
+        "chamfer_ratio_median": round(float(np.median(ratio)), 4),
+        "chamfer_ratio_p90": round(float(np.percentile(ratio, 90)), 4),
+        "chamfer_ratio_max": round(float(ratio.max()), 4),
+        "time_ratio": round(float(sec_auto.sum() / sec_true.sum()), 3),
+        "time_ratio_median": round(float(np.median(sec_auto / sec_true)), 3),
+        "cpu_time_ratio": round(float(cpu_auto.sum() / cpu_true.sum()), 3),
+        "cpu_time_ratio_median": round(float(np.median(cpu_auto / cpu_true)), 3),
+        "seconds_true_per_shape": round(float(sec_true.mean()), 2),
+        "seconds_auto_per_shape": round(float(sec_auto.mean()), 2),
+        "chose_true": int(true.sum()),
+        "chose_equivalent": int(equivalent.sum()),
+        "chose_worse": int((~true & ~equivalent).sum()),
+    }
     for kind in SETS:
         mine = np.array([r["set"] == kind for r in rows])
         if mine.any():
-            out[kind] = {"cases": int(mine.sum()), "chamfer_ratio_median": round(float(np.median(ratio[mine])), 4),
-                         "chamfer_ratio_p90": round(float(np.percentile(ratio[mine], 90)), 4),
-                         "chose_true": int(true[mine].sum()), "chose_equivalent": int(equivalent[mine].sum())}
+            out[kind] = {
+                "cases": int(mine.sum()),
+                "chamfer_ratio_median": round(float(np.median(ratio[mine])), 4),
+                "chamfer_ratio_p90": round(float(np.percentile(ratio[mine], 90)), 4),
+                "chose_true": int(true[mine].sum()),
+                "chose_equivalent": int(equivalent[mine].sum()),
+            }
     search = inspect.signature(search_orientation).parameters
     out["search"] = {k: search[k].default for k in ("steps", "keep", "n_points")}
     out["refine_steps"] = REFINE_STEPS

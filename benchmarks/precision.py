@@ -90,9 +90,10 @@ def train_step_fns(small: bool, seed: int = 0) -> dict:
 
 def reconstruct_fns(model, mesh: Path, small: bool) -> dict:
     refine, n_points = SIZES["refine"][small], SIZES["n_points"][small]
-    return {p: (lambda p=p: an.reconstruct(model, mesh, refine=refine, refine_decoder=True, n_points=n_points,
-                                           precision=p))
-            for p in ("fp32", "bf16")}
+    return {
+        p: (lambda p=p: an.reconstruct(model, mesh, refine=refine, refine_decoder=True, n_points=n_points, precision=p))
+        for p in ("fp32", "bf16")
+    }
 
 
 def orientation_fns(model, mesh: Path, small: bool) -> dict:
@@ -102,6 +103,7 @@ def orientation_fns(model, mesh: Path, small: bool) -> dict:
     def run(p: str):
         model.precision = p
         return search_orientation(model, points, seed=0, progress=False, **SIZES["search"][small])
+
     return {p: (lambda p=p: run(p)) for p in ("fp32", "bf16")}
 
 
@@ -115,7 +117,9 @@ def main(small: bool = False, repeats: int | None = None, force_bf16: bool = Fal
         "native_bf16": bf16_keys["native_bf16"],
         "avx512_bf16": bool(torch.cpu._is_avx512_bf16_supported()),
         "amx": bool(torch.cpu._is_amx_tile_supported()),
-        "threads": torch.get_num_threads(), "small": small, "repeats": repeats,
+        "threads": torch.get_num_threads(),
+        "small": small,
+        "repeats": repeats,
         **{k: v for k, v in bf16_keys.items() if k != "native_bf16"},
     }
     n_gemm = SIZES["gemm_n"][small]
@@ -127,9 +131,11 @@ def main(small: bool = False, repeats: int | None = None, force_bf16: bool = Fal
     model = an.pretrained(CHECKPOINT)
     mesh = data_root() / MESH
     result["checkpoint"], result["mesh"] = CHECKPOINT, MESH
-    tasks = {"train_step": lambda: train_step_fns(small),
-             "reconstruct": lambda: reconstruct_fns(model, mesh, small),
-             "orientation": lambda: orientation_fns(model, mesh, small)}
+    tasks = {
+        "train_step": lambda: train_step_fns(small),
+        "reconstruct": lambda: reconstruct_fns(model, mesh, small),
+        "orientation": lambda: orientation_fns(model, mesh, small),
+    }
     for task, build in tasks.items():
         fns = build()
         seconds = interleaved({p: fns[p] for p in timed}, repeats)
@@ -147,7 +153,8 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=None, help="timed calls per precision (default 3, 1 --small)")
     parser.add_argument("--small", action="store_true", help="tiny sizes for a smoke test (times mean nothing)")
-    parser.add_argument("--force-bf16", action="store_true",
-                        help="time bf16 even where the CPU emulates it (labelled bf16_emulated)")
+    parser.add_argument(
+        "--force-bf16", action="store_true", help="time bf16 even where the CPU emulates it (labelled bf16_emulated)"
+    )
     args = parser.parse_args()
     main(args.small, args.repeats, args.force_bf16)

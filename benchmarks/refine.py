@@ -70,14 +70,20 @@ def objects(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
             seconds[name].append(r.seconds)
             curves[name].append(r.held_out)
     record = {
-        "checkpoint": checkpoint, "n_shapes": n, "split": "test (CC0 objects)",
+        "checkpoint": checkpoint,
+        "n_shapes": n,
+        "split": "test (CC0 objects)",
         "torch_threads": torch.get_num_threads(),
         "chamfer_x1e3": {k: round(float(np.mean(v)) * 1e3, 3) for k, v in rows.items()},
         "seconds_per_shape": {k: round(float(np.mean(v)), 2) for k, v in seconds.items()},
         "configs": {k: vars(c) for k, c in VARIANTS.items()},
-        "curves": {k: {"steps": [s for s, _ in c[0]],
-                       "chamfer_x1e3": [round(float(np.mean([cv[j][1] for cv in c])) * 1e3, 4)
-                                        for j in range(len(c[0]))]} for k, c in curves.items()},
+        "curves": {
+            k: {
+                "steps": [s for s, _ in c[0]],
+                "chamfer_x1e3": [round(float(np.mean([cv[j][1] for cv in c])) * 1e3, 4) for j in range(len(c[0]))],
+            }
+            for k, c in curves.items()
+        },
     }
     _write("objects", record)
     return record
@@ -94,8 +100,9 @@ def humans(n_pairs: int, checkpoint: str = "humans_ref_human") -> dict:
     pairs = corr.random_pairs(len(bodies), n_pairs, seed=0)
     names = {"feed-forward": None, **VARIANTS}
     t0 = time.perf_counter()
-    bench = correspondence_benchmark(bodies, pairs, {k: model for k in names}, seed=0,
-                                          refinements={k: c for k, c in names.items() if c is not None})
+    bench = correspondence_benchmark(
+        bodies, pairs, {k: model for k in names}, seed=0, refinements={k: c for k, c in names.items() if c is not None}
+    )
     cm = {k: float((e * bench["scale"][:, None] * 100).mean()) for k, e in bench["errors"].items()}
     chamfer = {k: [] for k in names}
     for i in bench["bodies"]:
@@ -104,10 +111,13 @@ def humans(n_pairs: int, checkpoint: str = "humans_ref_human") -> dict:
             r = refine(model, points, c or RefineConfig(steps=0), progress=False)
             chamfer[k].append(chamfer_distance(r.points()[None], held[None]).loss.item())
     record = {
-        "checkpoint": checkpoint, "n_pairs": len(pairs), "n_bodies": len(bench["bodies"]),
+        "checkpoint": checkpoint,
+        "n_pairs": len(pairs),
+        "n_bodies": len(bench["bodies"]),
         "template_vertices_cm": {k: round(cm[f"{k}, template vertices"], 3) for k in names},
         "through_atlas_snapped_cm": {k: round(cm[f"{k} + snap"], 3) for k in names},
-        "nn_after_icp_cm": round(cm["NN after ICP"], 3), "nn_no_alignment_cm": round(cm["NN, no alignment"], 3),
+        "nn_after_icp_cm": round(cm["NN after ICP"], 3),
+        "nn_no_alignment_cm": round(cm["NN, no alignment"], 3),
         "chamfer_x1e4": {k: round(float(np.mean(v)) * 1e4, 3) for k, v in chamfer.items()},
         "configs": {k: vars(c) for k, c in VARIANTS.items()},
         "seconds_total": round(time.perf_counter() - t0, 1),
@@ -136,13 +146,26 @@ def batched(n_shapes: int | None, checkpoint: str = "ae_25patches") -> dict:
         t = time.perf_counter()
         together = refine_many(model, points, config, progress=False)
         t_together = time.perf_counter() - t
-        cd = {k: round(float(np.mean([chamfer_distance(r.points()[None], h[None]).loss.item()
-                                      for r, h in zip(rs, held)])) * 1e3, 3)
-              for k, rs in (("refine", alone), ("refine_many", together))}
-        out[name] = {"seconds_per_shape": {"refine": round(t_alone / n, 3), "refine_many": round(t_together / n, 3)},
-                     "speedup": round(t_alone / t_together, 2), "chamfer_x1e3": cd}
-    record = {"checkpoint": checkpoint, "n_shapes": n, "torch_threads": torch.get_num_threads(), "variants": out,
-              "configs": {k: vars(c) for k, c in VARIANTS.items()}}
+        cd = {
+            k: round(
+                float(np.mean([chamfer_distance(r.points()[None], h[None]).loss.item() for r, h in zip(rs, held)]))
+                * 1e3,
+                3,
+            )
+            for k, rs in (("refine", alone), ("refine_many", together))
+        }
+        out[name] = {
+            "seconds_per_shape": {"refine": round(t_alone / n, 3), "refine_many": round(t_together / n, 3)},
+            "speedup": round(t_alone / t_together, 2),
+            "chamfer_x1e3": cd,
+        }
+    record = {
+        "checkpoint": checkpoint,
+        "n_shapes": n,
+        "torch_threads": torch.get_num_threads(),
+        "variants": out,
+        "configs": {k: vars(c) for k, c in VARIANTS.items()},
+    }
     _write("batched", record)
     return record
 
@@ -156,8 +179,13 @@ def plot() -> Path:
     rec = json.loads((OUT / "objects.json").read_text())
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
     for name, c in rec["curves"].items():
-        ax.plot(c["steps"], c["chamfer_x1e3"], marker="o", ms=3,
-                label=f"{name} ({rec['seconds_per_shape'][name]:.1f} s/shape)")
+        ax.plot(
+            c["steps"],
+            c["chamfer_x1e3"],
+            marker="o",
+            ms=3,
+            label=f"{name} ({rec['seconds_per_shape'][name]:.1f} s/shape)",
+        )
     ax.axhline(rec["chamfer_x1e3"]["oracle"], color="k", ls=":", label="oracle (two samples of the true shape)")
     ax.set_xlabel("refinement steps")
     ax.set_ylabel("Chamfer to held-out points (x 10^3)")

@@ -17,6 +17,7 @@ regular grid, 2,500 points, the ground-truth points the checkpoint's record was 
 after, per shape and on average, with the CPU seconds. The settings are the point refinement's (lr 0.01, 2,500
 generated points a step) with notebook 01's 100 steps, chosen before looking at any test figure.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,35 +57,66 @@ def measure(name: str, config: RefineConfig, limit: int | None = None) -> dict:
         before = Refined(model, image_code(model, rgba), config)  # the network's own code: the fit's start
         refined = refine_to_silhouette(model, rgba, view, config, latent=before.latent, progress=False)
         cds = [chamfer_distance(r.points()[None, :, :3], gt).loss.item() * 1e3 for r in (before, refined)]
-        rows.append({"shape": record.name, "chamfer_before": cds[0], "chamfer_after": cds[1],
-                     "silhouette_before": refined.losses[0] * 1e3, "silhouette_after": refined.losses[-1] * 1e3})
-        print(f"{name} {record.name[:40]:40s} CD {cds[0]:6.2f} -> {cds[1]:6.2f}   silhouette "
-              f"{rows[-1]['silhouette_before']:.2f} -> {rows[-1]['silhouette_after']:.2f}", flush=True)
+        rows.append(
+            {
+                "shape": record.name,
+                "chamfer_before": cds[0],
+                "chamfer_after": cds[1],
+                "silhouette_before": refined.losses[0] * 1e3,
+                "silhouette_after": refined.losses[-1] * 1e3,
+            }
+        )
+        print(
+            f"{name} {record.name[:40]:40s} CD {cds[0]:6.2f} -> {cds[1]:6.2f}   silhouette "
+            f"{rows[-1]['silhouette_before']:.2f} -> {rows[-1]['silhouette_after']:.2f}",
+            flush=True,
+        )
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "shape"}
-    return {"checkpoint": name, **mean, "n_shapes": len(rows), "cpu_seconds": time.process_time() - cpu,
-            "shapes": rows}
+    return {"checkpoint": name, **mean, "n_shapes": len(rows), "cpu_seconds": time.process_time() - cpu, "shapes": rows}
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--lr", type=float, default=1e-2)
-    parser.add_argument("--networks", default=",".join(NETWORKS),
-                        help="comma-separated laptop checkpoint names or checkpoint files (default: %(default)s)")
+    parser.add_argument(
+        "--networks",
+        default=",".join(NETWORKS),
+        help="comma-separated laptop checkpoint names or checkpoint files (default: %(default)s)",
+    )
     parser.add_argument("--limit", type=int, default=None, help="only the first N test shapes (a quick check)")
-    parser.add_argument("--out", default=None, help="JSON file (default: benchmarks/svr_silhouette.json for the "
-                                                    "default networks on every test shape, else none)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="JSON file (default: benchmarks/svr_silhouette.json for the "
+        "default networks on every test shape, else none)",
+    )
     args = parser.parse_args(argv)
     torch.manual_seed(0)
     config = RefineConfig(steps=args.steps, lr=args.lr)
-    result = {"steps": args.steps, "lr": args.lr, "n_points": config.n_points,
-              "networks": {name: measure(name, config, args.limit) for name in args.networks.split(",")}}
+    result = {
+        "steps": args.steps,
+        "lr": args.lr,
+        "n_points": config.n_points,
+        "networks": {name: measure(name, config, args.limit) for name in args.networks.split(",")},
+    }
     for name, r in result["networks"].items():
-        print(json.dumps({"checkpoint": name, "chamfer_before": round(r["chamfer_before"], 3),
-                          "chamfer_after": round(r["chamfer_after"], 3), "n_shapes": r["n_shapes"],
-                          "cpu_seconds": round(r["cpu_seconds"], 1)}))
-    out = args.out or (REPO / "benchmarks" / "svr_silhouette.json" if args.limit is None
-                       and args.networks == ",".join(NETWORKS) else None)
+        print(
+            json.dumps(
+                {
+                    "checkpoint": name,
+                    "chamfer_before": round(r["chamfer_before"], 3),
+                    "chamfer_after": round(r["chamfer_after"], 3),
+                    "n_shapes": r["n_shapes"],
+                    "cpu_seconds": round(r["cpu_seconds"], 1),
+                }
+            )
+        )
+    out = args.out or (
+        REPO / "benchmarks" / "svr_silhouette.json"
+        if args.limit is None and args.networks == ",".join(NETWORKS)
+        else None
+    )
     if out is not None:
         out = Path(out)
         tmp = out.with_suffix(".json.tmp")

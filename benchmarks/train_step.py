@@ -78,8 +78,7 @@ class OfficialPatch(nn.Module):
 
     def forward(self, x, latent):  # x [1, d, P] shared by the batch, latent [B, L]
         if self.concat:
-            x = torch.cat([x.expand(latent.shape[0], -1, -1),
-                           latent[:, :, None].expand(-1, -1, x.shape[2])], dim=1)
+            x = torch.cat([x.expand(latent.shape[0], -1, -1), latent[:, :, None].expand(-1, -1, x.shape[2])], dim=1)
         for i, conv in enumerate(self.convs):
             x = conv(x)
             if i == 0 and not self.concat:
@@ -118,8 +117,11 @@ class OfficialAtlasNet(nn.Module):
         self.cfg = cfg
         self.encoder = OfficialPointNet(cfg.latent_dim, cfg.encoder_widths)
         self.patches = nn.ModuleList(
-            OfficialPatch(cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection == "concat",
-                          cfg.output_activation == "tanh") for _ in range(cfg.n_patches))
+            OfficialPatch(
+                cfg.latent_dim, cfg.decoder_widths, cfg.latent_injection == "concat", cfg.output_activation == "tanh"
+            )
+            for _ in range(cfg.n_patches)
+        )
 
     def forward(self, points):
         latent = self.encoder(points)
@@ -157,9 +159,11 @@ def ours_loss(out: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return chamfer_distance(out, points).loss.mean()
 
 
-BF16_SKIPPED = ("no native bf16 on this CPU: neither AVX-512 BF16 nor AMX (atlasnet_lib.precision.native_bf16), so "
-                "PyTorch would emulate it, several times slower than float32; --force-bf16 times the emulation "
-                "anyway, labelled bf16_emulated")
+BF16_SKIPPED = (
+    "no native bf16 on this CPU: neither AVX-512 BF16 nor AMX (atlasnet_lib.precision.native_bf16), so "
+    "PyTorch would emulate it, several times slower than float32; --force-bf16 times the emulation "
+    "anyway, labelled bf16_emulated"
+)
 
 
 def bf16_plan(force: bool = False) -> tuple[bool, dict]:
@@ -179,6 +183,7 @@ def sig(value: float) -> float:
 def matmul_flops(cfg, batch: int, n_in: int) -> float:
     """Matmul FLOPs of one training step: 2mnk forward, 2mnk for each weight gradient, 2mnk for each input
     gradient except where the input is data (encoder's first conv, decoder's template input)."""
+
     def mlp(dims, rows, first_input_grad):
         total = 0.0
         for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
@@ -198,7 +203,7 @@ def matmul_flops(cfg, batch: int, n_in: int) -> float:
 def gemm_rate(n: int = 4096, dtype: torch.dtype = torch.float32) -> float:
     """FLOP/s of one n x n by n x n matmul in ``dtype``, median of 5."""
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    return 2.0 * n ** 3 / median_seconds(lambda: a @ b, repeats=5)
+    return 2.0 * n**3 / median_seconds(lambda: a @ b, repeats=5)
 
 
 def step_loss(model, points, loss_fn, bf16: bool = False) -> torch.Tensor:
@@ -217,6 +222,7 @@ def step_fn(model, opt, points, loss_fn, bf16: bool = False):
         loss.backward()
         opt.step()
         return loss
+
     return run
 
 
@@ -238,12 +244,20 @@ def sizes(preset_name: str, batch: int, small: bool):
     widths = tuple(max(4, w // 16) for w in base.decoder_widths)
     if base.latent_injection == "add":
         widths = (latent, *widths[1:])
-    return preset(preset_name, n_patches=4, n_points=64, n_input_points=64, latent_dim=latent,
-                  decoder_widths=widths, encoder_widths=(16, 32)), 4
+    return preset(
+        preset_name,
+        n_patches=4,
+        n_points=64,
+        n_input_points=64,
+        latent_dim=latent,
+        decoder_widths=widths,
+        encoder_widths=(16, 32),
+    ), 4
 
 
-def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: bool = False,
-         force_bf16: bool = False) -> dict:
+def main(
+    preset_name: str = "official", batch: int = 32, seed: int = 0, small: bool = False, force_bf16: bool = False
+) -> dict:
     cfg, batch = sizes(preset_name, batch, small)
     time_bf16, bf16_keys = bf16_plan(force_bf16)
     torch.manual_seed(seed)
@@ -253,29 +267,45 @@ def main(preset_name: str = "official", batch: int = 32, seed: int = 0, small: b
     ours_bf16 = median_seconds(ours_step(cfg, points, seed, bf16=True), repeats=3) if time_bf16 else None
     torch.manual_seed(seed)
     ref_model = OfficialAtlasNet(cfg)
-    ref = median_seconds(step_fn(ref_model, torch.optim.Adam(ref_model.parameters(), cfg.lr), points,
-                                 reference_loss), repeats=2)
+    ref = median_seconds(
+        step_fn(ref_model, torch.optim.Adam(ref_model.parameters(), cfg.lr), points, reference_loss), repeats=2
+    )
     n_gemm = 512 if small else 4096
     rate_fp32 = gemm_rate(n_gemm, torch.float32)
     flops = matmul_flops(cfg, batch, cfg.n_input_points)
     floor_fp32 = flops / rate_fp32
     result = {
-        "preset": preset_name, "small": small, "batch": batch, "patches": cfg.n_patches, "points": cfg.n_points,
-        "input_points": cfg.n_input_points, "latent": cfg.latent_dim, "decoder_widths": list(cfg.decoder_widths),
+        "preset": preset_name,
+        "small": small,
+        "batch": batch,
+        "patches": cfg.n_patches,
+        "points": cfg.n_points,
+        "input_points": cfg.n_input_points,
+        "latent": cfg.latent_dim,
+        "decoder_widths": list(cfg.decoder_widths),
         **bf16_keys,
-        "seconds_ours_fp32": sig(ours_fp32), "seconds_reference": sig(ref),
+        "seconds_ours_fp32": sig(ours_fp32),
+        "seconds_reference": sig(ref),
         "speedup_vs_reference_fp32": sig(ref / ours_fp32),
-        "step_matmul_gflop": sig(flops / 1e9), "gemm_n": n_gemm, "gemm_gflops_fp32": sig(rate_fp32 / 1e9),
-        "seconds_floor_fp32": sig(floor_fp32), "flop_floor_ratio_fp32": sig(ours_fp32 / floor_fp32),
+        "step_matmul_gflop": sig(flops / 1e9),
+        "gemm_n": n_gemm,
+        "gemm_gflops_fp32": sig(rate_fp32 / 1e9),
+        "seconds_floor_fp32": sig(floor_fp32),
+        "flop_floor_ratio_fp32": sig(ours_fp32 / floor_fp32),
         "threads": torch.get_num_threads(),
     }
     if time_bf16:
         rate_bf16 = gemm_rate(n_gemm, torch.bfloat16)
         floor_bf16 = flops / rate_bf16
-        result.update({
-            "seconds_ours_bf16": sig(ours_bf16), "speedup_vs_reference": sig(ref / ours_bf16),
-            "gemm_gflops_bf16": sig(rate_bf16 / 1e9), "seconds_floor_bf16": sig(floor_bf16),
-            "flop_floor_ratio_bf16": sig(ours_bf16 / floor_bf16)})
+        result.update(
+            {
+                "seconds_ours_bf16": sig(ours_bf16),
+                "speedup_vs_reference": sig(ref / ours_bf16),
+                "gemm_gflops_bf16": sig(rate_bf16 / 1e9),
+                "seconds_floor_bf16": sig(floor_bf16),
+                "flop_floor_ratio_bf16": sig(ours_bf16 / floor_bf16),
+            }
+        )
     print(json.dumps(result))
     return result
 
@@ -285,7 +315,8 @@ if __name__ == "__main__":
     parser.add_argument("--preset", default="official", choices=["official", "paper", "laptop"])
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--small", action="store_true", help="tiny sizes for a sanity run (times mean nothing)")
-    parser.add_argument("--force-bf16", action="store_true",
-                        help="time bf16 even where the CPU emulates it (labelled bf16_emulated)")
+    parser.add_argument(
+        "--force-bf16", action="store_true", help="time bf16 even where the CPU emulates it (labelled bf16_emulated)"
+    )
     args = parser.parse_args()
     main(args.preset, args.batch, small=args.small, force_bf16=args.force_bf16)

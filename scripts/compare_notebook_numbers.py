@@ -32,11 +32,16 @@ WIDTH = 110  # longer lines are trimmed around their first differing number
 
 # a number not glued to a word before or after it: 12, -3.5, 1,234, 2.5e-4, .5, but not "ae_25patches", "x1e3",
 # "1360x510", "0x7f3a", "1.20.1"
-NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d{1,3}(?:,\d{3})+(?:\.\d+)?|\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?"
-                    r"(?!\d|\.\d|[\w.]*(?:_|[A-Za-z]\d)|\.[A-Za-z])")
+NUMBER = re.compile(
+    r"(?<![\w.])[-+]?(?:\d{1,3}(?:,\d{3})+(?:\.\d+)?|\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?"
+    r"(?!\d|\.\d|[\w.]*(?:_|[A-Za-z]\d)|\.[A-Za-z])"
+)
 FILE_NAME = re.compile(r"(?:[\w.$-]*/)*[\w-]+(?:\.[\w-]+)*\.[A-Za-z][A-Za-z0-9]{0,4}\b|(?:[\w.$-]*/){2,}[\w.-]*")
-DURATION = re.compile(r"(?<![\w.])\d[\d.,]*(?:[eE][-+]?\d+)?\s?(?:CPU[- ])?"
-                      r"(?:s|secs?|seconds?|ms|min|mins|minutes?|h|hours?)\b", re.IGNORECASE)
+DURATION = re.compile(
+    r"(?<![\w.])\d[\d.,]*(?:[eE][-+]?\d+)?\s?(?:CPU[- ])?"
+    r"(?:s|secs?|seconds?|ms|min|mins|minutes?|h|hours?)\b",
+    re.IGNORECASE,
+)
 PROGRESS = re.compile(r"\d+%\||[█▏▎▍▌▋▊▉]|\[\d+:\d+<|\b(?:s/it|it/s)\b")  # a tqdm bar: the line is left out
 ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 OBJECT_REPR = re.compile(r"^<[^<>]*>$")
@@ -60,8 +65,13 @@ def read_notebooks(source: str) -> dict[str, dict]:
     if folder.is_dir():
         texts = {p.stem: (str(p), p) for p in sorted(folder.glob("*.ipynb"))}
     else:
-        if subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{source}^{{commit}}"],
-                          capture_output=True).returncode != 0:
+        if (
+            subprocess.run(
+                ["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{source}^{{commit}}"],
+                capture_output=True,
+            ).returncode
+            != 0
+        ):
             fail(f"{source!r} is neither a folder nor a git ref")
         names = [n for n in _git("ls-tree", "--name-only", source, "notebooks/").split() if n.endswith(".ipynb")]
         texts = {Path(n).stem: (f"{source}:{n}", _git("show", f"{source}:{n}")) for n in names}
@@ -133,7 +143,7 @@ def trim(line: str, at: int) -> str:
     if len(line) <= WIDTH:
         return line
     start = max(0, min(at - WIDTH // 3, len(line) - WIDTH))
-    return ("…" if start else "") + line[start:start + WIDTH] + ("…" if start + WIDTH < len(line) else "")
+    return ("…" if start else "") + line[start : start + WIDTH] + ("…" if start + WIDTH < len(line) else "")
 
 
 def first_difference(before: str, after: str) -> tuple[int, int]:
@@ -150,16 +160,15 @@ def compare_cell(before: list[str], after: list[str]) -> list[tuple[str, str | N
     """[(kind, before line, after line)], kind "changed", "added" or "removed"; lines are aligned on their text
     without numbers, so a line whose figures alone changed is paired with its old self."""
     found = []
-    matcher = difflib.SequenceMatcher(None, [skeleton(x) for x in before], [skeleton(x) for x in after],
-                                      autojunk=False)
+    matcher = difflib.SequenceMatcher(None, [skeleton(x) for x in before], [skeleton(x) for x in after], autojunk=False)
     for op, b0, b1, a0, a1 in matcher.get_opcodes():
         pairs = list(zip(before[b0:b1], after[a0:a1])) if op in ("equal", "replace") else []
         for b, a in pairs:
             if op == "replace" or [v for v, _ in numbers(b)] != [v for v, _ in numbers(a)]:  # replace: text differs
                 pb, pa = first_difference(b, a)
                 found.append(("changed", trim(b, pb), trim(a, pa)))
-        found += [("removed", trim(b, 0), None) for b in before[b0 + len(pairs):b1]]
-        found += [("added", None, trim(a, 0)) for a in after[a0 + len(pairs):a1]]
+        found += [("removed", trim(b, 0), None) for b in before[b0 + len(pairs) : b1]]
+        found += [("added", None, trim(a, 0)) for a in after[a0 + len(pairs) : a1]]
     return found
 
 
@@ -202,34 +211,48 @@ def report_text(results: dict, before: str, after: str) -> str:
             out.append(f"{name} cell {k}: {what}")
     out += ["" if out else "no printed number changed", f"summary ({before} -> {after}):"]
     width = max(len(n) for n in results)
-    out.append(f"  {'notebook':<{width}}  cells compared  lines changed  added  removed  cells identical  "
-               "sources changed")
+    out.append(
+        f"  {'notebook':<{width}}  cells compared  lines changed  added  removed  cells identical  sources changed"
+    )
     for name, (_, c) in results.items():
-        out.append(f"  {name:<{width}}  {c['cells']:14d}  {c['changed']:13d}  {c['added']:5d}  {c['removed']:7d}  "
-                   f"{c['identical']:15d}  {c['source']:15d}")
+        out.append(
+            f"  {name:<{width}}  {c['cells']:14d}  {c['changed']:13d}  {c['added']:5d}  {c['removed']:7d}  "
+            f"{c['identical']:15d}  {c['source']:15d}"
+        )
     return "\n".join(out)
 
 
 def report_markdown(results: dict, before: str, after: str) -> str:
     cell = lambda s: "" if s is None else "`" + " ".join(s.split()).replace("|", "\\|").replace("`", "'") + "`"
-    rows = [(n, k, cell(b) or "— *(added)*", cell(a) or "— *(removed)*") for n, (f, _) in results.items()
-            for k, _, b, a in f]
+    rows = [
+        (n, k, cell(b) or "— *(added)*", cell(a) or "— *(removed)*")
+        for n, (f, _) in results.items()
+        for k, _, b, a in f
+    ]
     out = [f"Printed numbers, `{before}` -> `{after}`:", ""]
     if rows:
         out += ["| notebook | cell | before | after |", "|---|---:|---|---|"]
         out += [f"| {n} | {k} | {b} | {a} |" for n, k, b, a in rows]
     else:
         out.append("No printed number changed.")
-    out += ["", "| notebook | cells compared | lines changed | added | removed | cells identical | sources changed |",
-            "|---|---:|---:|---:|---:|---:|---:|"]
-    out += [f"| {n} | " + " | ".join(str(c[k]) for k in ("cells", "changed", "added", "removed", "identical", "source"))
-            + " |" for n, (_, c) in results.items()]
+    out += [
+        "",
+        "| notebook | cells compared | lines changed | added | removed | cells identical | sources changed |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    out += [
+        f"| {n} | "
+        + " | ".join(str(c[k]) for k in ("cells", "changed", "added", "removed", "identical", "source"))
+        + " |"
+        for n, (_, c) in results.items()
+    ]
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--before", required=True, help="a folder of .ipynb files or a git ref")
     parser.add_argument("--after", default=str(ROOT / "notebooks"), help="a folder or a git ref (default notebooks/)")
     parser.add_argument("--only", default="", help="comma-separated name prefixes, e.g. 01,03")

@@ -38,8 +38,16 @@ HUMANS_ONE_PATCH: list[str] = ["--set", "steps=20000", "--set", "bn_recalibratio
 # The CC0 objects are few (98 training shapes): the official augmentations (per-axis scaling, flips) and two of ours
 # (a smooth random warp, same-category shape mixing) narrow the train/test gap. No precise batch-norm for them: its
 # re-estimates move their test figure only within their own spread (benchmarks/precise_bn.py).
-AUGMENT = ["--set", "anisotropic_scaling=true", "--set", "random_flips=true", "--set", "random_warp=0.05",
-           "--set", "shape_mixing=0.5"]
+AUGMENT = [
+    "--set",
+    "anisotropic_scaling=true",
+    "--set",
+    "random_flips=true",
+    "--set",
+    "random_warp=0.05",
+    "--set",
+    "shape_mixing=0.5",
+]
 # The AtlasNet auto-encoders of Table 1 (25, 5 and 1 patches, sphere) change three fields of the preset:
 # - the PointNet's two FC layers layer-normalised: batch-normalised, their statistics come from only 8 shapes a step;
 # - 500 points a step instead of 1,000: a step then costs ~55 %, so the same CPU time buys more steps;
@@ -64,14 +72,34 @@ POINTS_NORMALS = ["--set", "model=points", "--set", "predict_normals=true", "--s
 # longer identify it) and, for half of the items, one of 16 warped or 16 mixed variants of the shape with its own
 # render (data/warped_renders.py: a smooth warp, or the shape cut by a plane and joined to another same-category
 # shape's other side) -- without them the image encoder memorises the ~100 training shapes.
-SVR = ["--set", "encoder=resnet18", "--set", "image_augmentation=true", "--set", "warped_renders=16",
-       "--set", "mixed_renders=16"]
+SVR = [
+    "--set",
+    "encoder=resnet18",
+    "--set",
+    "image_augmentation=true",
+    "--set",
+    "warped_renders=16",
+    "--set",
+    "mixed_renders=16",
+]
 # Test (and train) evaluation every this many epochs: ~10 points on each curve of the recipe study (29,000 steps are
 # ~2,400 epochs of the 98 objects). Some checkpoints were trained with 50 for the objects and their records say so.
 EVAL_EVERY = {"objects": 100, "humans": 2}
 # Leave-one-category-out (the paper's Table 2): every CC0 category except the held-out one.
-CATEGORIES = ["airplane", "bench", "cabinet", "car", "chair", "display", "lamp", "loudspeaker", "rifle", "sofa",
-              "table", "vessel"]
+CATEGORIES = [
+    "airplane",
+    "bench",
+    "cabinet",
+    "car",
+    "chair",
+    "display",
+    "lamp",
+    "loudspeaker",
+    "rifle",
+    "sofa",
+    "table",
+    "vessel",
+]
 
 
 def all_but(category: str) -> list[str]:
@@ -82,8 +110,10 @@ CHECKPOINTS = {
     "ae_25patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE]),
     "ae_5patches": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=5"]),
     "ae_1patch": ("objects", [*AUGMENT, *ATLASNET_STEPS, *ATLASNET_RECIPE, "--set", "n_patches=1"]),
-    "ae_sphere": ("objects", [*AUGMENT, *SPHERE_STEPS, *ATLASNET_RECIPE, "--set", "template=sphere",
-                              "--set", "n_patches=1"]),
+    "ae_sphere": (
+        "objects",
+        [*AUGMENT, *SPHERE_STEPS, *ATLASNET_RECIPE, "--set", "template=sphere", "--set", "n_patches=1"],
+    ),
     # single view's frozen decoder (BN_STEPS above)
     "ae_25patches_bn": ("objects", [*AUGMENT, *BN_STEPS]),
     "ae_points": ("objects", [*AUGMENT, *POINTS]),
@@ -96,8 +126,20 @@ CHECKPOINTS = {
     "humans_sphere": ("humans", HUMANS_ONE_PATCH + ["--set", "template=sphere", "--set", "n_patches=1"]),
     # the reference human deforms the template by displacements, which fit the bodies far better than absolute
     # positions (the recipe study's o8_humans_ref_human_residual row)
-    "humans_ref_human": ("humans", HUMANS_ONE_PATCH + ["--set", "template=mesh", "--set", "template_mesh=human",
-                                             "--set", "n_patches=1", "--set", "template_residual=true"]),
+    "humans_ref_human": (
+        "humans",
+        HUMANS_ONE_PATCH
+        + [
+            "--set",
+            "template=mesh",
+            "--set",
+            "template_mesh=human",
+            "--set",
+            "n_patches=1",
+            "--set",
+            "template_residual=true",
+        ],
+    ),
     # Table 2's three networks that never saw a chair stay on the batch-norm recipe (BN_STEPS, POINTS): one recipe
     # for the whole leave-one-out row, since the layer-norm one's 25-patch run costs more than 30 CPU-minutes on 11
     # categories (docs/checkpoints.md).
@@ -117,21 +159,25 @@ def cpu_model() -> str:
     except OSError:
         pass
     import platform
+
     return platform.processor() or "unknown"
 
 
 def commit() -> str:
     sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True,
-                           cwd=REPO).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "atlasnet_lib"], capture_output=True, text=True, cwd=REPO
+    ).stdout.strip()
     return sha + ("+uncommitted-library-changes" if dirty else "")
 
 
 def n_parameters(path) -> int:
     """Counted by a fresh interpreter, with the library as it is now: this process may have imported an older one
     (a queue of runs outlives edits to the library, and a checkpoint with a newer config field would not load)."""
-    code = ("import sys; from atlasnet_lib import load; m = load(sys.argv[1]); "
-            "print(sum(p.numel() for p in m.parameters()))")
+    code = (
+        "import sys; from atlasnet_lib import load; m = load(sys.argv[1]); "
+        "print(sum(p.numel() for p in m.parameters()))"
+    )
     proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=REPO)
     if proc.returncode != 0:
         raise SystemExit(f"{path}: the exported checkpoint does not load:\n{proc.stderr[-3000:]}")
@@ -140,8 +186,24 @@ def n_parameters(path) -> int:
 
 def train_one(name: str) -> dict:
     data, extra = CHECKPOINTS[name]
-    args = ["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data, "--seed", "0",
-            "--out", f"runs/{name}", "--eval-every", str(EVAL_EVERY[data]), "--eval-train", "--quiet", *extra]
+    args = [
+        "-m",
+        "atlasnet_lib",
+        "train",
+        "--preset",
+        "laptop",
+        "--data",
+        data,
+        "--seed",
+        "0",
+        "--out",
+        f"runs/{name}",
+        "--eval-every",
+        str(EVAL_EVERY[data]),
+        "--eval-train",
+        "--quiet",
+        *extra,
+    ]
     command = "python " + shlex.join(args)
     print(f"== {name}: {command}", flush=True)
     code = commit()  # the code the run starts with
@@ -159,8 +221,13 @@ def library_code(commit: str) -> dict[str, str]:
     """What the library at ``commit`` computes with: each module's syntax tree without its docstrings (comments
     are not in it), and the bytes of its data files -- so a commit that changes only documentation changes nothing
     here."""
-    files = subprocess.run(["git", "ls-tree", "-r", "--name-only", commit, "atlasnet_lib"], capture_output=True,
-                           text=True, cwd=REPO, check=True).stdout.split()
+    files = subprocess.run(
+        ["git", "ls-tree", "-r", "--name-only", commit, "atlasnet_lib"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=True,
+    ).stdout.split()
     code = {}
     for path in files:
         text = subprocess.run(["git", "show", f"{commit}:{path}"], capture_output=True, cwd=REPO, check=True).stdout
@@ -170,17 +237,25 @@ def library_code(commit: str) -> dict[str, str]:
         tree = ast.parse(text)
         for node in ast.walk(tree):
             body = getattr(node, "body", None)
-            if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
-                    and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
-                    and isinstance(body[0].value.value, str)):
+            if (
+                isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                and body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)
+            ):
                 node.body = body[1:] or [ast.Pass()]
         code[path] = ast.dump(tree)
     return code
 
 
 def _resolve(code: str) -> str:
-    return subprocess.run(["git", "rev-parse", "--verify", code + "^{commit}"], capture_output=True, text=True,
-                          cwd=REPO).stdout.strip() or code
+    return (
+        subprocess.run(
+            ["git", "rev-parse", "--verify", code + "^{commit}"], capture_output=True, text=True, cwd=REPO
+        ).stdout.strip()
+        or code
+    )
 
 
 def _finished(run: Path) -> dict:
@@ -189,8 +264,10 @@ def _finished(run: Path) -> dict:
     state = load_checkpoint(run / "checkpoint.pt")
     steps, epochs = state["config"].get("steps") or 0, state["config"].get("epochs")
     if (steps and state["step"] < steps) or (not steps and state["epoch"] + 1 < epochs):
-        raise SystemExit(f"{run}: the run stopped at step {state['step']} of {steps or epochs} "
-                         f"{'steps' if steps else 'epochs'}: finish it first")
+        raise SystemExit(
+            f"{run}: the run stopped at step {state['step']} of {steps or epochs} "
+            f"{'steps' if steps else 'epochs'}: finish it first"
+        )
     return state
 
 
@@ -221,12 +298,16 @@ def adopt(name: str, time_log: str, code: str, reproduced_by: tuple[str, str] | 
     extra, now = {}, library_code("HEAD")
     if library_code(code) != now:
         if reproduced_by is None:
-            raise SystemExit(f"the library's code differs from {code}, where the run started: train {name} again "
-                             "instead, or name a run that reproduced it (--reproduced-by RUN COMMIT2)")
+            raise SystemExit(
+                f"the library's code differs from {code}, where the run started: train {name} again "
+                "instead, or name a run that reproduced it (--reproduced-by RUN COMMIT2)"
+            )
         again, code2 = REPO / reproduced_by[0], _resolve(reproduced_by[1])
         if library_code(code2) != now:
-            raise SystemExit(f"the library's code differs from {code2}, where {again} started: it shows nothing "
-                             "about the library now")
+            raise SystemExit(
+                f"the library's code differs from {code2}, where {again} started: it shows nothing "
+                "about the library now"
+            )
         other = _finished(again)
         if other["config"] != state["config"]:
             raise SystemExit(f"{again} trained another configuration than {run}")
@@ -234,16 +315,21 @@ def adopt(name: str, time_log: str, code: str, reproduced_by: tuple[str, str] | 
         if a.keys() != b.keys() or not all(a[k].equal(b[k]) for k in a):
             raise SystemExit(f"{again} ended with other weights than {run}: the library no longer trains that run")
         cpu = sum(r["cpu_seconds"] for r in json.loads((again / "history.json").read_text())) / 60
-        extra = {"reproduced_by": {"run": reproduced_by[0], "commit": code2, "cpu_minutes_total": round(cpu, 2),
-                                   "weights": "identical"}}
+        extra = {
+            "reproduced_by": {
+                "run": reproduced_by[0],
+                "commit": code2,
+                "cpu_minutes_total": round(cpu, 2),
+                "weights": "identical",
+            }
+        }
     h, m, s = ([0, 0] + [float(x) for x in field("Elapsed (wall clock) time (h:mm:ss or m:ss)").split(":")])[-3:]
     cpu_minutes = (float(field("User time (seconds)")) + float(field("System time (seconds)"))) / 60
     command = "python " + shlex.join(ran[1:])
     return export(name, run, command, code, cpu_minutes, h * 60 + m + s / 60, **extra)
 
 
-def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wall_minutes: float,
-           **extra) -> dict:
+def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wall_minutes: float, **extra) -> dict:
     """checkpoints/laptop/<name>.pt (the run's weights, no optimizer state) and <name>.json: how it was made."""
     from atlasnet_lib.checkpoints import export_weights
 
@@ -252,11 +338,17 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
     last = history[-1]
     dst = OUT / f"{name}.pt"
     record = {
-        "name": name, "command": command, "commit": code, "seed": 0,
-        "data": {"objects": "CC0 ShapeNet-lite, 124 models ($ATLASNET_DATA, default ../shared/data/objects), "
-                            "cached by atlasnet_lib.data.preprocess_objects (seed 0 split)",
-                 "humans": "anny bodies, atlasnet_lib.data.HumansDataset() defaults (build_humans)"}[data],
-        "data_spec": data, "epochs": last["epoch"],
+        "name": name,
+        "command": command,
+        "commit": code,
+        "seed": 0,
+        "data": {
+            "objects": "CC0 ShapeNet-lite, 124 models ($ATLASNET_DATA, default ../shared/data/objects), "
+            "cached by atlasnet_lib.data.preprocess_objects (seed 0 split)",
+            "humans": "anny bodies, atlasnet_lib.data.HumansDataset() defaults (build_humans)",
+        }[data],
+        "data_spec": data,
+        "epochs": last["epoch"],
         "cpu_minutes_this_run": round(cpu_minutes, 2),
         "cpu_minutes_total": round(sum(r["cpu_seconds"] for r in history) / 60, 2),
         "wall_minutes": round(wall_minutes, 2),
@@ -265,14 +357,16 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
         "final_train_loss": last["train_chamfer"],
         # the training shapes measured as the test shapes are (regular grid, 2,500 points, no augmentation)
         "final_train_chamfer": last.get("train_eval_chamfer"),
-        "final_test_chamfer": last.get("test_chamfer"), "final_test_fscore": last.get("test_fscore"),
-        "machine": "2 CPU cores, no GPU", "cpu_model": cpu_model(),
+        "final_test_chamfer": last.get("test_chamfer"),
+        "final_test_fscore": last.get("test_fscore"),
+        "machine": "2 CPU cores, no GPU",
+        "cpu_model": cpu_model(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS", "default (2)"),
         **extra,
     }
     export_weights(run / "checkpoint.pt", dst, **record)
     record["n_parameters"] = n_parameters(dst)
-    record["file_mb"] = round(dst.stat().st_size / 2 ** 20, 2)
+    record["file_mb"] = round(dst.stat().st_size / 2**20, 2)
     tmp = dst.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(dst.with_suffix(".json"))
@@ -285,8 +379,9 @@ if __name__ == "__main__":
         args = sys.argv[2:]
         again = tuple(args[4:6]) if args[3:4] == ["--reproduced-by"] else None
         if len(args) != (6 if again else 3) or args[0] not in CHECKPOINTS:
-            raise SystemExit("usage: python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT "
-                             "[--reproduced-by RUN COMMIT2]")
+            raise SystemExit(
+                "usage: python scripts/train_checkpoints.py --adopt NAME TIME_LOG COMMIT [--reproduced-by RUN COMMIT2]"
+            )
         adopt(*args[:3], reproduced_by=again)
         raise SystemExit(0)
     names = sys.argv[1:] or list(CHECKPOINTS)

@@ -1,6 +1,7 @@
 """Shared fixtures for the data tests: the real caches are built once per session (or reused from disk); the
 ``checkout`` marker for the tests that need the project's clone around them, and the ``slow`` marker that
 ``pytest -m "not slow" tests`` leaves out for a quick loop. The tiny training configs and data are in helpers.py."""
+
 from pathlib import Path
 
 import pytest
@@ -13,11 +14,17 @@ CHECKOUT = in_checkout() and (Path(__file__).resolve().parents[1] / "notebooks")
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "checkout: needs the project's clone around the tests and the installed "
-                                       "package (notebooks, checkpoints/laptop, benchmarks or scripts)")
-    config.addinivalue_line("markers", "slow: trains for more than a few seconds, runs a training in a subprocess, "
-                                       "executes notebooks, drives the browser, checks the wheel or evaluates every "
-                                       "checkpoint; -m 'not slow' leaves these out for a quick loop")
+    config.addinivalue_line(
+        "markers",
+        "checkout: needs the project's clone around the tests and the installed "
+        "package (notebooks, checkpoints/laptop, benchmarks or scripts)",
+    )
+    config.addinivalue_line(
+        "markers",
+        "slow: trains for more than a few seconds, runs a training in a subprocess, "
+        "executes notebooks, drives the browser, checks the wheel or evaluates every "
+        "checkpoint; -m 'not slow' leaves these out for a quick loop",
+    )
 
 
 def pytest_collection_modifyitems(config, items):
@@ -26,8 +33,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.slow)
     if CHECKOUT:
         return
-    skip = pytest.mark.skip(reason="needs the project's clone (notebooks, checkpoints/laptop, benchmarks or "
-                                   "scripts): the library is installed outside it here")
+    skip = pytest.mark.skip(
+        reason="needs the project's clone (notebooks, checkpoints/laptop, benchmarks or "
+        "scripts): the library is installed outside it here"
+    )
     for item in items:
         if "checkout" in item.keywords:
             item.add_marker(skip)
@@ -49,8 +58,10 @@ def boxes_and_cans(tmp_path_factory):
     import trimesh
 
     root = tmp_path_factory.mktemp("boxes_and_cans")
-    for cat, make in {"boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
-                      "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i)}.items():
+    for cat, make in {
+        "boxes": lambda i: trimesh.creation.box(extents=[1 + 0.2 * i, 1, 0.5]),
+        "cans": lambda i: trimesh.creation.cylinder(0.5, 1 + 0.3 * i),
+    }.items():
         (root / cat).mkdir()
         for i in range(5):
             make(i).export(root / cat / f"{cat}{i}.obj")

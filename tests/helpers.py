@@ -31,8 +31,13 @@ class Blobs(torch.utils.data.Dataset):
         n = u / self.axes[i]
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         image = np.broadcast_to(self.axes[i][:, None, None], (3, 32, 32)).astype(np.float32)
-        return {"points": torch.tensor(p, dtype=torch.float32), "normals": torch.tensor(n, dtype=torch.float32),
-                "image": torch.from_numpy(image.copy()), "category": "blob", "name": f"b{i}"}
+        return {
+            "points": torch.tensor(p, dtype=torch.float32),
+            "normals": torch.tensor(n, dtype=torch.float32),
+            "image": torch.from_numpy(image.copy()),
+            "category": "blob",
+            "name": f"b{i}",
+        }
 
 
 class MeshCopies:
@@ -66,8 +71,19 @@ class MeshCopies:
 
 # Asking for epochs and lr_steps turns the step-scheduled laptop preset into an epoch-length multistep run
 # (AtlasNetConfig.replace): 4 epochs of the 2 or 3 batches of a Blobs set.
-TINY = dict(n_patches=2, n_points=100, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-            baseline_widths=(32, 32), batch_size=4, epochs=4, lr=1e-3, lr_steps=(3,), seed=0)
+TINY = dict(
+    n_patches=2,
+    n_points=100,
+    latent_dim=32,
+    decoder_widths=(32, 16),
+    encoder_widths=(16, 32),
+    baseline_widths=(32, 32),
+    batch_size=4,
+    epochs=4,
+    lr=1e-3,
+    lr_steps=(3,),
+    seed=0,
+)
 
 
 def tiny(**overrides) -> AtlasNetConfig:
@@ -76,8 +92,17 @@ def tiny(**overrides) -> AtlasNetConfig:
 
 
 # The command line's tiny training, on the five-meshes-a-category folders of tests/test_cli.py and conftest.py.
-TINY_CLI = dict(n_patches=4, n_points=200, n_input_points=300, latent_dim=32, decoder_widths=(32, 16),
-                encoder_widths=(16, 32), batch_size=4, epochs=3, lr_steps=(2,))
+TINY_CLI = dict(
+    n_patches=4,
+    n_points=200,
+    n_input_points=300,
+    latent_dim=32,
+    decoder_widths=(32, 16),
+    encoder_widths=(16, 32),
+    batch_size=4,
+    epochs=3,
+    lr_steps=(2,),
+)
 
 
 def tiny_args(**overrides) -> list[str]:

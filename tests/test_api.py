@@ -16,8 +16,9 @@ from atlasnet_lib.inputs import frame_rotation
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = Path(os.environ.get("ATLASNET_CHECKPOINTS") or REPO / "checkpoints" / "laptop")
-pytestmark = pytest.mark.skipif(not (ROOT / "ae_25patches.pt").is_file(),
-                                reason=f"no shipped checkpoints at {ROOT} (set $ATLASNET_CHECKPOINTS)")
+pytestmark = pytest.mark.skipif(
+    not (ROOT / "ae_25patches.pt").is_file(), reason=f"no shipped checkpoints at {ROOT} (set $ATLASNET_CHECKPOINTS)"
+)
 NAMES = sorted(p.stem for p in ROOT.glob("*.pt"))
 
 
@@ -54,8 +55,9 @@ def _mesh_chamfer(path_a, path_b, n=20_000) -> float:
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.slow
-def test_every_shipped_network_reconstructs_refines_and_evaluates_through_the_same_calls(name, objects, bodies,
-                                                                                        tmp_path):
+def test_every_shipped_network_reconstructs_refines_and_evaluates_through_the_same_calls(
+    name, objects, bodies, tmp_path
+):
     model = an.pretrained(name, root=ROOT)
     assert not model.training and model.cfg is not None and model.record.training["command"]
     data = bodies if model.record.frame == "humans" else objects
@@ -120,7 +122,7 @@ def test_a_rotated_scaled_moved_file_comes_back_in_its_own_frame(objects, tmp_pa
     for path, scale in ((upright, 1.0), (moved, 100.0)):
         r = an.reconstruct(model, path, refine=100, up="auto")
         out = r.save(tmp_path / f"{path.stem}_atlas.ply")
-        errors[path.stem] = _mesh_chamfer(out, path) / scale ** 2
+        errors[path.stem] = _mesh_chamfer(out, path) / scale**2
     assert r.report["frame"]["how"] == "auto"
     assert errors["x"] <= 1.1 * errors["upright"], errors
 
@@ -146,8 +148,9 @@ def test_poisson_mesh_and_sphere_have_no_patches_so_texture_uses_xatlas(objects)
         an.texture(result, "slim")
     textured = an.texture(result, "xatlas")
     assert textured.uv.min() >= 0 and textured.uv.max() <= 1
-    psr = an.reconstruct(an.pretrained("ae_25patches", root=ROOT), objects[0]["points"].numpy(), method="psr",
-                         n_points=2500)
+    psr = an.reconstruct(
+        an.pretrained("ae_25patches", root=ROOT), objects[0]["points"].numpy(), method="psr", n_points=2500
+    )
     assert psr.patch_ids is None and "Poisson" in psr.report["missing"]["patch_ids"]
 
 
@@ -194,13 +197,15 @@ def test_single_view_refuses_auto_orientation_and_a_decoder_copy(objects):
 def test_bad_options_are_one_clear_error(objects):
     model = an.pretrained("ae_5patches", root=ROOT)
     points = objects[0]["points"].numpy()
-    for kwargs, message in (({"method": "marching"}, "method must be one of"),
-                            ({"refine": -1}, "refine is a number of steps"),
-                            ({"refine_decoder": True}, "goes with refine"),
-                            ({"view": (0, 0)}, "this network reads 3-D points"),
-                            ({"n_points": 0}, "n_points must be a positive"),
-                            ({"up": "q"}, "up: expected one of"),
-                            ({"up": "auto", "front": "z"}, "give front only with an explicit up")):
+    for kwargs, message in (
+        ({"method": "marching"}, "method must be one of"),
+        ({"refine": -1}, "refine is a number of steps"),
+        ({"refine_decoder": True}, "goes with refine"),
+        ({"view": (0, 0)}, "this network reads 3-D points"),
+        ({"n_points": 0}, "n_points must be a positive"),
+        ({"up": "q"}, "up: expected one of"),
+        ({"up": "auto", "front": "z"}, "give front only with an explicit up"),
+    ):
         with pytest.raises(InputError, match=message):
             an.reconstruct(model, points, **kwargs)
     with pytest.raises(TypeError, match="one of atlasnet_lib's networks"):

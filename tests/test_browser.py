@@ -46,16 +46,30 @@ BROKEN = sorted((REPO / "tests" / "browser").glob("broken_*.ipynb"))
 ARTIFACTS = Path(os.environ.get("ATLASNET_ARTIFACTS", REPO / "out" / "test-artifacts")) / "browser"
 CHROMIUM = os.environ.get("ATLASNET_CHROMIUM", "/usr/bin/chromium")
 # As root in a closed network: no sandbox, no GPU (SwiftShader's WebGL instead), no background connections.
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                 "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--disable-default-apps", "--disable-domain-reliability", "--no-pings",
-                 "--disable-features=Translate,OptimizationHints,MediaRouter"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-default-apps",
+    "--disable-domain-reliability",
+    "--no-pings",
+    "--disable-features=Translate,OptimizationHints,MediaRouter",
+]
 RUN_TIMEOUT = float(os.environ.get("ATLASNET_BROWSER_RUN_TIMEOUT", "900"))  # all cells of one notebook, seconds
-ECHO_TIMEOUT = 45.0     # from releasing the slider to the kernel's echo in the page
-CANVAS_TIMEOUT = 20.0   # from the echo to changed pixels
+ECHO_TIMEOUT = 45.0  # from releasing the slider to the kernel's echo in the page
+CANVAS_TIMEOUT = 20.0  # from the echo to changed pixels
 LOOPBACK = re.compile(r"^(127\.\d+\.\d+\.\d+|localhost|\[?::1\]?)$")
-WIDGET_IMPORT = re.compile(r"^\s*(import ipywidgets|from ipywidgets|from atlasnet_lib import .*\bviewer\b|"
-                           r"import atlasnet_lib\.viewer|from atlasnet_lib\.viewer)", re.M)
+WIDGET_IMPORT = re.compile(
+    r"^\s*(import ipywidgets|from ipywidgets|from atlasnet_lib import .*\bviewer\b|"
+    r"import atlasnet_lib\.viewer|from atlasnet_lib\.viewer)",
+    re.M,
+)
 
 
 def widget_notebooks() -> list[Path]:
@@ -126,16 +140,34 @@ class LabServer:
         for d in dirs.values():
             d.mkdir(parents=True)
         _write_settings(dirs["settings"])
-        env = dict(os.environ, JUPYTER_CONFIG_DIR=str(dirs["config"]), JUPYTER_DATA_DIR=str(dirs["data"]),
-                   JUPYTER_RUNTIME_DIR=str(dirs["runtime"]), JUPYTERLAB_SETTINGS_DIR=str(dirs["settings"]),
-                   JUPYTERLAB_WORKSPACES_DIR=str(dirs["workspaces"]), ATLASNET_QUICK="1", JUPYTER_PLATFORM_DIRS="1",
-                   PYDEVD_DISABLE_FILE_VALIDATION="1")
+        env = dict(
+            os.environ,
+            JUPYTER_CONFIG_DIR=str(dirs["config"]),
+            JUPYTER_DATA_DIR=str(dirs["data"]),
+            JUPYTER_RUNTIME_DIR=str(dirs["runtime"]),
+            JUPYTERLAB_SETTINGS_DIR=str(dirs["settings"]),
+            JUPYTERLAB_WORKSPACES_DIR=str(dirs["workspaces"]),
+            ATLASNET_QUICK="1",
+            JUPYTER_PLATFORM_DIRS="1",
+            PYDEVD_DISABLE_FILE_VALIDATION="1",
+        )
         self.log_path = scratch / "jupyterlab.log"
         self._log = open(self.log_path, "w")
-        cmd = [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root", "--ServerApp.ip=127.0.0.1",
-               f"--ServerApp.port={self.port}", "--ServerApp.port_retries=0", f"--IdentityProvider.token={self.token}",
-               f"--ServerApp.root_dir={root}", "--LabApp.expose_app_in_browser=True", "--LabApp.news_url=",
-               "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "jupyterlab",
+            "--no-browser",
+            "--allow-root",
+            "--ServerApp.ip=127.0.0.1",
+            f"--ServerApp.port={self.port}",
+            "--ServerApp.port_retries=0",
+            f"--IdentityProvider.token={self.token}",
+            f"--ServerApp.root_dir={root}",
+            "--LabApp.expose_app_in_browser=True",
+            "--LabApp.news_url=",
+            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+        ]
         self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT, cwd=root)
         deadline = time.monotonic() + 120
         while True:
@@ -147,13 +179,13 @@ class LabServer:
                 break
             except OSError:
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"JupyterLab did not answer in 120 s:\n{self.log_path.read_text()[-3000:]}") \
-                        from None
+                    raise RuntimeError(
+                        f"JupyterLab did not answer in 120 s:\n{self.log_path.read_text()[-3000:]}"
+                    ) from None
                 time.sleep(0.5)
 
     def api(self, method: str, path: str):
-        req = urllib.request.Request(self.base + path, method=method,
-                                     headers={"Authorization": f"token {self.token}"})
+        req = urllib.request.Request(self.base + path, method=method, headers={"Authorization": f"token {self.token}"})
         with urllib.request.urlopen(req, timeout=10) as r:
             body = r.read()
         return json.loads(body) if body else None
@@ -353,7 +385,8 @@ def exercise(lab: LabServer, browser: Browser, notebook: Path, shots: Path) -> d
         page.goto(lab.url(path))
         page.wait_for_function(KERNEL_IDLE, arg=path, timeout=120_000)
         open_panels = page.evaluate(
-            "() => [...window.jupyterapp.shell.widgets('main')].filter(w => w.context).map(w => w.context.path)")
+            "() => [...window.jupyterapp.shell.widgets('main')].filter(w => w.context).map(w => w.context.path)"
+        )
         if len(open_panels) != 1:
             raise CheckFailed(f"{notebook.name}: expected only this notebook open, found {open_panels}")
         t0 = time.monotonic()
@@ -361,10 +394,18 @@ def exercise(lab: LabServer, browser: Browser, notebook: Path, shots: Path) -> d
         page.wait_for_function(RUN_DONE, arg=path, timeout=RUN_TIMEOUT * 1000, polling=500)
         report["run_seconds"] = round(time.monotonic() - t0, 1)
         cells = page.evaluate(OUTPUTS, path)
-        errors = [f"cell {c['index']}: {o['ename']}: {o['text'][:300]}" for c in cells for o in c["outputs"]
-                  if o["type"] == "error"]
-        stderr = [f"cell {c['index']}: {o['text'][:300]}" for c in cells for o in c["outputs"]
-                  if o["type"] == "stream" and o["name"] == "stderr"]
+        errors = [
+            f"cell {c['index']}: {o['ename']}: {o['text'][:300]}"
+            for c in cells
+            for o in c["outputs"]
+            if o["type"] == "error"
+        ]
+        stderr = [
+            f"cell {c['index']}: {o['text'][:300]}"
+            for c in cells
+            for o in c["outputs"]
+            if o["type"] == "stream" and o["name"] == "stderr"
+        ]
         if errors or stderr:
             page.screenshot(path=str(shots / "page_error.png"), full_page=True)
             raise CheckFailed(f"{notebook.name}: error output in the browser: {errors + stderr}")
@@ -398,23 +439,32 @@ def exercise(lab: LabServer, browser: Browser, notebook: Path, shots: Path) -> d
             if new == readout_before:
                 raise CheckFailed(f"{notebook.name}, viewer {i}: the control did not move ({action}, readout {new!r})")
             prefix = f"= {new}:"
-            ok = _wait(lambda: prefix in echo.inner_text() and "atlas-error" not in (echo.get_attribute("class") or ""),
-                       ECHO_TIMEOUT)
+            ok = _wait(
+                lambda: prefix in echo.inner_text() and "atlas-error" not in (echo.get_attribute("class") or ""),
+                ECHO_TIMEOUT,
+            )
             entry["echo_after"] = echo.inner_text().strip()
             if not ok:
                 box.screenshot(path=str(shots / f"{i}_viewer_no_echo.png"))
-                raise CheckFailed(f"{notebook.name}, viewer {i}: no kernel round trip within {ECHO_TIMEOUT:.0f} s "
-                                  f"after {action}: the echo reads {entry['echo_after']!r}, expected it to contain "
-                                  f"{prefix!r}")
-            after = _wait(lambda: (lambda png: png if changed_fraction(before, png) > 0.002 else None)(
-                target.screenshot()), CANVAS_TIMEOUT, interval=0.5)
+                raise CheckFailed(
+                    f"{notebook.name}, viewer {i}: no kernel round trip within {ECHO_TIMEOUT:.0f} s "
+                    f"after {action}: the echo reads {entry['echo_after']!r}, expected it to contain "
+                    f"{prefix!r}"
+                )
+            after = _wait(
+                lambda: (lambda png: png if changed_fraction(before, png) > 0.002 else None)(target.screenshot()),
+                CANVAS_TIMEOUT,
+                interval=0.5,
+            )
             last = after or target.screenshot()
             (shots / f"{i}_after.png").write_bytes(last)
             box.screenshot(path=str(shots / f"{i}_viewer_after.png"))
             entry["changed_pixels"] = round(changed_fraction(before, last), 4)
             if not after:
-                raise CheckFailed(f"{notebook.name}, viewer {i}: the echo changed but the canvas did not "
-                                  f"({entry['changed_pixels']:.2%} of its pixels moved) after {action}")
+                raise CheckFailed(
+                    f"{notebook.name}, viewer {i}: the echo changed but the canvas did not "
+                    f"({entry['changed_pixels']:.2%} of its pixels moved) after {action}"
+                )
         page.screenshot(path=str(shots / "page.png"), full_page=True)
         if ctx.page_errors:
             raise CheckFailed(f"{notebook.name}: errors in the page: {ctx.page_errors[:5]}")
@@ -434,8 +484,10 @@ def exercise(lab: LabServer, browser: Browser, notebook: Path, shots: Path) -> d
 @pytest.fixture(scope="module")
 def chromium():
     if not Path(CHROMIUM).exists():
-        message = (f"{CHROMIUM} not found: Debian's chromium is needed (bash run.sh test installs it as root; "
-                   "or apt-get install chromium)")
+        message = (
+            f"{CHROMIUM} not found: Debian's chromium is needed (bash run.sh test installs it as root; "
+            "or apt-get install chromium)"
+        )
         if os.environ.get("CI"):
             pytest.fail(message)
         pytest.skip(message)

@@ -63,11 +63,15 @@ def test_a_clone_reads_its_own_folders_when_nothing_is_given_and_changes_no_vari
     if (SHARED_OBJECTS / "manifest.csv").is_file():
         assert data_root() == SHARED_OBJECTS
     # importing the notebooks' tooling (or anything else) sets no environment variable
-    code = ("import os, atlasnet_lib, atlasnet_lib.paper.notebook, atlasnet_lib.cli; "
-            "print(sorted(k for k in os.environ if k.startswith('ATLASNET_')))")
+    code = (
+        "import os, atlasnet_lib, atlasnet_lib.paper.notebook, atlasnet_lib.cli; "
+        "print(sorted(k for k in os.environ if k.startswith('ATLASNET_')))"
+    )
     env = {k: v for k, v in os.environ.items() if not k.startswith("ATLASNET_")}
-    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          check=True).stdout.strip() == "[]"
+    assert (
+        subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.strip()
+        == "[]"
+    )
 
 
 def test_reproduce_command_outside_a_clone_asks_for_the_checkpoints_folder(monkeypatch, capsys, tmp_path):

@@ -1,4 +1,5 @@
 """atlasnet_lib.checks: one InputError whose message names the input and what is wrong with it."""
+
 import numpy as np
 import pytest
 import torch
@@ -113,15 +114,19 @@ def test_a_face_index_out_of_range_names_the_first_bad_face():
     F[3, 0] = -1
     with pytest.raises(InputError) as info:
         checks.mesh(TETRA_V, F, "cow.obj")
-    assert str(info.value) == ("cow.obj: F indexes vertices outside [0, 4) in 2 of 4 faces; the first is "
-                               "face 2 [0, 4, 2]")
+    assert str(info.value) == (
+        "cow.obj: F indexes vertices outside [0, 4) in 2 of 4 faces; the first is face 2 [0, 4, 2]"
+    )
 
 
-@pytest.mark.parametrize("F, message", [
-    (TETRA_F[:, :2], r"cow.obj: F must be \[m, 3\] vertex indices \(one row per triangle\), got \[4, 2\]"),
-    (TETRA_F.astype(float), "cow.obj: F must hold integer vertex indices, got dtype float64"),
-    (np.zeros((0, 3), int), r"cow.obj: F has no triangles \(an empty mesh\)"),
-])
+@pytest.mark.parametrize(
+    "F, message",
+    [
+        (TETRA_F[:, :2], r"cow.obj: F must be \[m, 3\] vertex indices \(one row per triangle\), got \[4, 2\]"),
+        (TETRA_F.astype(float), "cow.obj: F must hold integer vertex indices, got dtype float64"),
+        (np.zeros((0, 3), int), r"cow.obj: F has no triangles \(an empty mesh\)"),
+    ],
+)
 def test_bad_faces_name_the_problem(F, message):
     with pytest.raises(InputError, match=message):
         checks.mesh(TETRA_V, F, "cow.obj")
@@ -130,8 +135,11 @@ def test_bad_faces_name_the_problem(F, message):
 def test_mesh_vertices_are_checked_as_points_and_named_v():
     V = TETRA_V.copy()
     V[2, 2] = np.nan
-    with pytest.raises(InputError, match=r"^cow.obj: V has 1 of 4 points non-finite \(NaN or Inf\); the first is "
-                                         "point 2$"):
+    with pytest.raises(
+        InputError,
+        match=r"^cow.obj: V has 1 of 4 points non-finite \(NaN or Inf\); the first is "
+        "point 2$",
+    ):
         checks.mesh(V, TETRA_F, "cow.obj")
     with pytest.raises(InputError, match=r"^V must be \[N, 3\], got \[4, 2\]$"):
         checks.mesh(TETRA_V[:, :2], TETRA_F)

@@ -67,15 +67,29 @@ def test_reconstruct_folder_keeps_an_existing_output_as_that_files_error_unless_
     out = tmp_path / "out"
     out.mkdir()
     (out / "box.obj").write_bytes(b"the user's own file")
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--format",
-                          "obj", *FAST)
+    code, _, stderr = run(
+        capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--format", "obj", *FAST
+    )
     assert code == 2 and len(stderr) == 1 and "box.obj already exists" in stderr[0]
     assert (out / "box.obj").read_bytes() == b"the user's own file" and (out / "can.obj").is_file()
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--format",
-                          "obj", *FAST)
+    code, _, stderr = run(
+        capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--format", "obj", *FAST
+    )
     assert code == 2 and "report.json already exists" in stderr[0]  # refused at once: nothing computed
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--format",
-                          "obj", "--overwrite", *FAST)
+    code, _, stderr = run(
+        capsys,
+        "reconstruct",
+        "--checkpoint",
+        AE,
+        "--input",
+        shapes,
+        "--out",
+        out,
+        "--format",
+        "obj",
+        "--overwrite",
+        *FAST,
+    )
     assert code == 0 and stderr == [] and (out / "box.obj").read_bytes() != b"the user's own file"
     assert json.loads((out / "report.json").read_text())["failed"] == 0
 
@@ -84,15 +98,25 @@ def test_reconstruct_folder_refuses_the_input_folder_as_out_and_a_bad_format_at_
     before = sorted(p.name for p in shapes.iterdir())
     (tmp_path / "link").symlink_to(shapes)
     for out in (shapes, tmp_path / "link"):
-        code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out,
-                              "--overwrite")
+        code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", out, "--overwrite")
         assert code == 2 and len(stderr) == 1 and "is the --input folder" in stderr[0]
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", tmp_path / "o",
-                          "--format", "abc")
+    code, _, stderr = run(
+        capsys, "reconstruct", "--checkpoint", AE, "--input", shapes, "--out", tmp_path / "o", "--format", "abc"
+    )
     assert code == 2 and len(stderr) == 1 and "--format abc" in stderr[0] and "accepted:" in stderr[0]
     assert sorted(p.name for p in shapes.iterdir()) == before and not (tmp_path / "o").exists()
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", shapes / "box.obj", "--out",
-                          tmp_path / "o.ply", "--format", "obj")
+    code, _, stderr = run(
+        capsys,
+        "reconstruct",
+        "--checkpoint",
+        AE,
+        "--input",
+        shapes / "box.obj",
+        "--out",
+        tmp_path / "o.ply",
+        "--format",
+        "obj",
+    )
     assert code == 2 and len(stderr) == 1 and "--format names the outputs' suffix with --input DIR" in stderr[0]
 
 
@@ -116,8 +140,17 @@ def test_correspond_writes_the_map_and_both_meshes_and_keeps_an_existing_output(
 def test_correspond_of_an_image_and_a_mesh_is_one_error_line_and_writes_nothing(capsys, shapes, tmp_path):
     Image.fromarray(np.zeros((64, 64, 4), np.uint8)).save(tmp_path / "view.png")
     for ckpt, message in ((AE, "not an image"), (SVR, "a single-view network reads images")):
-        code, _, stderr = run(capsys, "correspond", tmp_path / "view.png", shapes / "box.obj", "--checkpoint", ckpt,
-                              "--out", tmp_path / "map", *FAST)
+        code, _, stderr = run(
+            capsys,
+            "correspond",
+            tmp_path / "view.png",
+            shapes / "box.obj",
+            "--checkpoint",
+            ckpt,
+            "--out",
+            tmp_path / "map",
+            *FAST,
+        )
         assert code == 2 and len(stderr) == 1 and message in stderr[0] and "Traceback" not in stderr[0]
     assert not (tmp_path / "map").exists()
 
@@ -137,27 +170,67 @@ def test_texture_writes_a_textured_glb_and_keeps_an_existing_one(capsys, shapes,
     assert out.read_bytes() == before
 
 
-@pytest.mark.parametrize("ckpt, out, message", [
-    (POINTS, "cloud.glb", "decodes a point cloud, with no faces to texture"),
-    (AE, "box.ply", "--texture writes a textured binary glTF"),
-])
+@pytest.mark.parametrize(
+    "ckpt, out, message",
+    [
+        (POINTS, "cloud.glb", "decodes a point cloud, with no faces to texture"),
+        (AE, "box.ply", "--texture writes a textured binary glTF"),
+    ],
+)
 def test_texture_that_cannot_be_written_is_one_line_before_any_work(capsys, shapes, tmp_path, ckpt, out, message):
-    code, stdout, stderr = run(capsys, "reconstruct", "--checkpoint", ckpt, "--input", shapes / "box.obj", "--out",
-                               tmp_path / out, "--texture", "xatlas", *FAST)
+    code, stdout, stderr = run(
+        capsys,
+        "reconstruct",
+        "--checkpoint",
+        ckpt,
+        "--input",
+        shapes / "box.obj",
+        "--out",
+        tmp_path / out,
+        "--texture",
+        "xatlas",
+        *FAST,
+    )
     assert code == 2 and stdout == [] and len(stderr) == 1 and message in stderr[0]
     assert list(tmp_path.iterdir()) == [shapes]
 
 
 def test_up_auto_finds_a_z_up_files_frame_and_answers_in_it(capsys, tmp_path):
     pytest.importorskip("atlasnet_lib.orientation", reason="atlasnet_lib.orientation (--up auto) is not there yet")
-    lying = trimesh.creation.box(extents=[2, 1, 0.6]).apply_transform(
-        trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])).apply_translation([0, 3, 0])
+    lying = (
+        trimesh.creation.box(extents=[2, 1, 0.6])
+        .apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+        .apply_translation([0, 3, 0])
+    )
     lying.export(tmp_path / "zup.obj")
-    code, stdout, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", tmp_path / "zup.obj", "--out",
-                               tmp_path / "o.ply", "--up", "auto", *FAST)
+    code, stdout, stderr = run(
+        capsys,
+        "reconstruct",
+        "--checkpoint",
+        AE,
+        "--input",
+        tmp_path / "zup.obj",
+        "--out",
+        tmp_path / "o.ply",
+        "--up",
+        "auto",
+        *FAST,
+    )
     assert code == 0, stderr
     assert json.loads(stdout[-1])["frame"]["how"] == "auto" and any("orientation (--up auto" in line for line in stderr)
     assert overlaps(bounds(tmp_path / "o.ply"), bounds(tmp_path / "zup.obj"))
-    code, _, stderr = run(capsys, "reconstruct", "--checkpoint", AE, "--input", tmp_path / "zup.obj", "--out",
-                          tmp_path / "p.ply", "--up", "auto", "--front", "-y")
+    code, _, stderr = run(
+        capsys,
+        "reconstruct",
+        "--checkpoint",
+        AE,
+        "--input",
+        tmp_path / "zup.obj",
+        "--out",
+        tmp_path / "p.ply",
+        "--up",
+        "auto",
+        "--front",
+        "-y",
+    )
     assert code == 2 and len(stderr) == 1 and "front" in stderr[0]

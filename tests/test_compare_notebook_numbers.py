@@ -12,8 +12,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("compare_notebook_numbers",
-                                                  REPO / "scripts" / "compare_notebook_numbers.py")
+    spec = importlib.util.spec_from_file_location(
+        "compare_notebook_numbers", REPO / "scripts" / "compare_notebook_numbers.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -39,8 +40,10 @@ def test_a_changed_number_is_reported_with_before_and_after(script, tmp_path, ca
     after = _write(tmp_path / "after", "ae_25patches: test CD x1e3 = 3.51 on 2,500 points\nsteps 100\nnew 7\n")
     assert script.main(["--before", str(before), "--after", str(after)]) == 0
     out = capsys.readouterr().out
-    assert ("01_demo cell 1: ae_25patches: test CD x1e3 = 3.43 on 2,500 points  ->  "
-            "ae_25patches: test CD x1e3 = 3.51 on 2,500 points") in out
+    assert (
+        "01_demo cell 1: ae_25patches: test CD x1e3 = 3.43 on 2,500 points  ->  "
+        "ae_25patches: test CD x1e3 = 3.51 on 2,500 points"
+    ) in out
     assert "01_demo cell 1: added: new 7" in out
     assert "steps 100" not in out
     assert script.main(["--before", str(before), "--after", str(after), "--markdown"]) == 0
@@ -62,12 +65,17 @@ def test_an_unchanged_notebook_reports_nothing(script, tmp_path, capsys):
 
 
 def test_progress_bars_and_timings_are_not_figures(script, tmp_path, capsys):
-    before = _write(tmp_path / "before", "refining:  40%|████      | 2/5 [00:03<00:04,  1.5s/it]\r"
-                                         "refining: 100%|██████████| 5/5 [00:07<00:00,  1.4s/it]\n"
-                                         "fitted in 12.5 seconds (2.0 CPU-min): CD 4.40\n",
-                    progress="refining: 100%|██████████| 5/5 [00:07<00:00,  1.4s/it]\n")
-    after = _write(tmp_path / "after", "refining: 100%|██████████| 5/5 [00:09<00:00,  1.9s/it]\n"
-                                       "fitted in 17.1 seconds (2.6 CPU-min): CD 4.40\n",
-                   progress="refining: 100%|██████████| 5/5 [00:09<00:00,  1.9s/it]\n")
+    before = _write(
+        tmp_path / "before",
+        "refining:  40%|████      | 2/5 [00:03<00:04,  1.5s/it]\r"
+        "refining: 100%|██████████| 5/5 [00:07<00:00,  1.4s/it]\n"
+        "fitted in 12.5 seconds (2.0 CPU-min): CD 4.40\n",
+        progress="refining: 100%|██████████| 5/5 [00:07<00:00,  1.4s/it]\n",
+    )
+    after = _write(
+        tmp_path / "after",
+        "refining: 100%|██████████| 5/5 [00:09<00:00,  1.9s/it]\nfitted in 17.1 seconds (2.6 CPU-min): CD 4.40\n",
+        progress="refining: 100%|██████████| 5/5 [00:09<00:00,  1.9s/it]\n",
+    )
     assert script.main(["--before", str(before), "--after", str(after)]) == 0
     assert capsys.readouterr().out.startswith("no printed number changed")

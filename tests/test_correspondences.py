@@ -58,8 +58,9 @@ def test_decode_at_matches_the_generated_mesh_vertices_in_any_order(injection):
     z = torch.randn(32)
     mesh = model.generate_mesh(z, 500)
     order = np.random.default_rng(1).permutation(len(mesh.vertices))
-    np.testing.assert_allclose(C.decode_at(model, z, mesh.patch_ids[order], mesh.uv[order]), mesh.vertices[order],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        C.decode_at(model, z, mesh.patch_ids[order], mesh.uv[order]), mesh.vertices[order], atol=1e-5
+    )
 
 
 def test_nearest_atlas_coordinates_recover_known_patch_and_uv_on_an_analytic_atlas():
@@ -180,17 +181,20 @@ def test_nearest_neighbour_baseline_on_a_rigidly_moved_copy_is_exact():
 def test_correspondence_benchmark_reports_every_method_per_pair_and_vertex():
     data = MeshCopies()
     pairs = [(0, 1), (2, 0)]
-    r = B.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
-                                   progress=False)
+    r = B.correspondence_benchmark(
+        data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400, progress=False
+    )
     assert set(r["errors"]) == {"random", "random + snap", "NN, no alignment", "NN after ICP"}
     assert all(e.shape == (2, len(data.V[0])) for e in r["errors"].values())
     np.testing.assert_allclose(r["scale"], 0.8)
     assert r["errors"]["NN after ICP"].max() < 1e-4  # translated copies: ICP undoes the shift exactly
-    np.testing.assert_allclose(r["area_weights"].sum(1), [C.vertex_areas(*data.ground_truth_mesh(b)).sum()
-                                                          for _, b in pairs], rtol=1e-5)
+    np.testing.assert_allclose(
+        r["area_weights"].sum(1), [C.vertex_areas(*data.ground_truth_mesh(b)).sum() for _, b in pairs], rtol=1e-5
+    )
     assert r["bodies"] == [0, 1, 2] and r["surface_distance"]["random"].shape == (3, len(data.V[0]))
-    again = B.correspondence_benchmark(data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400,
-                                       progress=False)
+    again = B.correspondence_benchmark(
+        data, pairs, {"random": _random_model(n_patches=4)}, n_atlas_points=400, progress=False
+    )
     assert all((again["errors"][k] == v).all() for k, v in r["errors"].items())  # deterministic
 
 
@@ -201,8 +205,14 @@ def test_correspondence_benchmark_refines_the_named_models_atlases_to_each_body(
     pairs = [(0, 1), (2, 0)]
     model = _random_model(n_patches=4)
     before = {k: v.clone() for k, v in model.state_dict().items()}
-    r = B.correspondence_benchmark(data, pairs, {"ff": model, "refined": model}, n_atlas_points=400, progress=False,
-                                   refinements={"refined": RefineConfig(steps=15, what="latent+decoder", n_points=400)})
+    r = B.correspondence_benchmark(
+        data,
+        pairs,
+        {"ff": model, "refined": model},
+        n_atlas_points=400,
+        progress=False,
+        refinements={"refined": RefineConfig(steps=15, what="latent+decoder", n_points=400)},
+    )
     # the refined atlases lie closer to each body's true vertices than the feed-forward ones
     assert r["surface_distance"]["refined"].mean() < r["surface_distance"]["ff"].mean()
     assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())

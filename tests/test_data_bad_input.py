@@ -1,4 +1,5 @@
 """Bad meshes raise one InputError naming the file and the problem; bulk preprocessing reports what it skipped."""
+
 import pytest
 import trimesh
 
@@ -21,9 +22,16 @@ def _write_bad(tmp_path):
     return files
 
 
-@pytest.mark.parametrize("kind, words", [("unreadable", "unreadable"), ("empty", "empty"),
-                                         ("non-finite", "non-finite"), ("degenerate", "degenerate"),
-                                         ("missing", "does not exist")])
+@pytest.mark.parametrize(
+    "kind, words",
+    [
+        ("unreadable", "unreadable"),
+        ("empty", "empty"),
+        ("non-finite", "non-finite"),
+        ("degenerate", "degenerate"),
+        ("missing", "does not exist"),
+    ],
+)
 def test_bad_meshes_raise_input_error_naming_file_and_problem(tmp_path, kind, words):
     path = _write_bad(tmp_path)[kind]
     with pytest.raises(InputError) as info:
@@ -37,10 +45,13 @@ def test_bulk_preprocessing_skips_bad_files_with_a_printed_report(tmp_path, caps
     (root / "chair").mkdir(parents=True)
     trimesh.creation.box((1, 2, 1)).export(root / "chair" / "good.glb")
     (root / "chair" / "bad.glb").write_bytes(b"broken")
-    entries = [ObjectEntry("chair/good.glb", "chair", "03001627", "good", 0.0, 1.0),
-               ObjectEntry("chair/bad.glb", "chair", "03001627", "bad", 0.0, 1.0)]
-    report = preprocess_objects(root=root, cache=tmp_path / "cache", entries=entries, workers=1, n_views=2,
-                                n_points=1000, progress=False)
+    entries = [
+        ObjectEntry("chair/good.glb", "chair", "03001627", "good", 0.0, 1.0),
+        ObjectEntry("chair/bad.glb", "chair", "03001627", "bad", 0.0, 1.0),
+    ]
+    report = preprocess_objects(
+        root=root, cache=tmp_path / "cache", entries=entries, workers=1, n_views=2, n_points=1000, progress=False
+    )
     out = capsys.readouterr().out
     assert "skipped 1 file" in out and "bad.glb" in out and "unreadable" in out
     assert [f for f, _ in report["skipped"]] == ["chair/bad.glb"] and report["processed"] == 1

@@ -1,4 +1,5 @@
 """The download command, run against a local HTTP server on 127.0.0.1 serving a copy of the sources."""
+
 import csv
 import functools
 import http.server
@@ -18,8 +19,11 @@ from atlasnet_lib.data.paths import data_root
 def data_mirror(tmp_path):
     """Serve <repo>/<commit>/<path> for the Kenney rows of two categories. Kenney's sources are .glb; the
     shared copy is what converting them gives, and converting it again must give the same mesh."""
-    rows = [r for r in csv.DictReader(open(fetch.MANIFEST))
-            if r["author"].startswith("Kenney") and r["category"] in ("display", "loudspeaker")]
+    rows = [
+        r
+        for r in csv.DictReader(open(fetch.MANIFEST))
+        if r["author"].startswith("Kenney") and r["category"] in ("display", "loudspeaker")
+    ]
     # Loopback only, behind a random token in the path (requests without it get 404), stopped by this fixture.
     token = secrets.token_hex(16)
     root = tmp_path / "www"
@@ -47,11 +51,12 @@ def test_fetch_downloads_converts_and_verifies_against_the_manifest(tmp_path, da
     url, rows, _ = data_mirror
     assert len(rows) == 5
     dest = tmp_path / "objects"
-    code = fetch.main(["--dest", str(dest), "--base-url", url, "--categories", "display", "loudspeaker",
-                       "--sources", "kenney"])
+    code = fetch.main(
+        ["--dest", str(dest), "--base-url", url, "--categories", "display", "loudspeaker", "--sources", "kenney"]
+    )
     assert code == 0
     assert sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*.glb")) == sorted(r["file"] for r in rows)
-    assert data_root(dest) == dest          # the result is a valid ATLASNET_DATA root
+    assert data_root(dest) == dest  # the result is a valid ATLASNET_DATA root
     assert not (dest / "_sources").exists()
 
 
@@ -59,7 +64,18 @@ def test_fetch_reports_a_corrupted_or_missing_download(tmp_path, data_mirror, ca
     url, rows, site = data_mirror
     (site / rows[0]["source_repo"] / fetch.COMMITS[rows[0]["source_repo"]] / rows[0]["source_path"]).write_bytes(b"xx")
     (site / rows[1]["source_repo"] / fetch.COMMITS[rows[1]["source_repo"]] / rows[1]["source_path"]).unlink()
-    code = fetch.main(["--dest", str(tmp_path / "o"), "--base-url", url, "--categories", "display", "loudspeaker",
-                       "--sources", "kenney"])
+    code = fetch.main(
+        [
+            "--dest",
+            str(tmp_path / "o"),
+            "--base-url",
+            url,
+            "--categories",
+            "display",
+            "loudspeaker",
+            "--sources",
+            "kenney",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 1 and "2 problem(s)" in out and rows[0]["file"] in out and "HTTPError" in out

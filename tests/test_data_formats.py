@@ -1,4 +1,5 @@
 """Loaders for the real formats, on small fixture files the tests write: AtlasNet layout, FAUST, mesh folder."""
+
 import json
 
 import numpy as np
@@ -40,7 +41,7 @@ def test_atlasnet_layout_loader_reads_points_images_and_official_split(data_atla
     chair = next(test[i] for i in range(len(test)) if test.records[i].category == "chair")
     assert chair["points"].shape == (500, 3) and "normals" not in chair
     assert chair["image"].shape == (3, 137, 137)
-    assert torch.allclose(chair["image"][:, 0, 0], torch.ones(3))          # transparent -> white
+    assert torch.allclose(chair["image"][:, 0, 0], torch.ones(3))  # transparent -> white
     assert torch.allclose(chair["image"][:, 70, 70], torch.tensor([1.0, 0, 0]))
     plane = next(train[i] for i in range(len(train)) if train.records[i].category == "airplane")
     assert plane["normals"].shape == (500, 3) and "image" not in plane

@@ -1,5 +1,6 @@
 """The anny body set: sizes, split, the 50 test bodies unchanged since the 300-body set, exact correspondences,
 quantisation bound, stored normalisation, determinism, topology without inner parts."""
+
 import numpy as np
 import pytest
 import trimesh
@@ -30,7 +31,7 @@ def old_set():
             return z["vertices"]
     model = humans.load_anny()
     ph, rv = humans.sample_parameters(300, seed=0)
-    return np.concatenate([humans.pose_bodies(model, ph[s:s + 64], rv[s:s + 64]) for s in range(0, 300, 64)])
+    return np.concatenate([humans.pose_bodies(model, ph[s : s + 64], rv[s : s + 64]) for s in range(0, 300, 64)])
 
 
 def test_body_set_has_2300_bodies_split_2250_50(bodies):
@@ -93,14 +94,15 @@ def test_anny_correspondences_are_exact_up_to_the_quantisation_step(bodies, anny
     # the parameters' float32 rounding (< 1e-5 m) plus, for training bodies, the quantisation step.
     assert np.array_equal(bodies["faces"], anny.faces.numpy())
     k = [0, 137, 299, 300, 1777, 2299]
-    again = humans.pose_bodies(anny, bodies["phenotypes"][k].astype(np.float64),
-                               bodies["rotvecs_degrees"][k].astype(np.float64))
+    again = humans.pose_bodies(
+        anny, bodies["phenotypes"][k].astype(np.float64), bodies["rotvecs_degrees"][k].astype(np.float64)
+    )
     err = np.abs(again - bodies["vertices"][k]).max(axis=(1, 2))
-    assert err.max() < humans.MAX_QUANTIZATION_ERROR + 1e-5 and err[2] < 1e-5      # 299: a test body, lossless
+    assert err.max() < humans.MAX_QUANTIZATION_ERROR + 1e-5 and err[2] < 1e-5  # 299: a test body, lossless
 
 
 def test_quantisation_error_is_at_most_0_0305_mm(bodies):
-    assert humans.MAX_QUANTIZATION_ERROR == 2.0 ** -15 and humans.MAX_QUANTIZATION_ERROR * 1e3 < 0.0306
+    assert humans.MAX_QUANTIZATION_ERROR == 2.0**-15 and humans.MAX_QUANTIZATION_ERROR * 1e3 < 0.0306
     assert 0 < float(bodies["quantization_max_error_m"]) <= humans.MAX_QUANTIZATION_ERROR
     V = np.random.default_rng(0).uniform(-1.99, 1.99, (4, 1000, 3)).astype(np.float32)
     q = humans.quantize(V)
@@ -121,7 +123,8 @@ def test_stored_normalisation_is_what_normalization_of_computes(bodies, old_set)
         for i in range(50):
             # the 300-body set's dataset computed this lazily from its own float32 vertices
             center, scale = normalization_params(
-                sample_surface(old_set[250 + i].astype(np.float64), F, 30000, np.random.default_rng(0))[0], mode)
+                sample_surface(old_set[250 + i].astype(np.float64), F, 30000, np.random.default_rng(0))[0], mode
+            )
             c, s = test.normalization_of(i)
             assert np.array_equal(c, center) and s == scale and type(s) is float
         train = HumansDataset(split="train", normalization=mode)

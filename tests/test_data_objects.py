@@ -1,4 +1,5 @@
 """The CC0 object cache: scanner points, renders, split, normalisation, canonical pose bookkeeping."""
+
 import csv
 import json
 
@@ -24,7 +25,7 @@ def test_every_object_has_30000_points_with_unit_normals(data_caches):
 def test_scanner_normals_point_outward_on_watertight_models(data_caches):
     rows = [r for r in csv.DictReader(open(data_root() / "manifest.csv")) if r["watertight"] == "true"]
     pose = read_orientation_table()
-    for row in rows[::7]:   # a spread over categories and sources; containment queries are the slow part
+    for row in rows[::7]:  # a spread over categories and sources; containment queries are the slow part
         p = pose[row["file"]]
         mesh = canonical_mesh(data_root() / row["file"], float(p["yaw_degrees"]), float(p["scale"]))
         tm = trimesh.Trimesh(mesh.V, mesh.F, process=False)
@@ -64,7 +65,7 @@ def test_renders_are_24_nonempty_centred_137px_rgba(data_caches):
 
 
 def test_renders_use_model_colours(data_caches):
-    e = next(e for e in list_objects() if e.shape_id == "kenney_sedan")   # a red car
+    e = next(e for e in list_objects() if e.shape_id == "kenney_sedan")  # a red car
     im = formats.read_render(formats.rendering_dir(data_caches, e.synset, e.shape_id), 0).astype(float)
     fg = im[im[..., 3] == 255][:, :3]
     assert (fg[:, 0] > fg[:, 2] + 40).mean() > 0.2
@@ -119,8 +120,9 @@ def test_ground_truth_mesh_lies_on_the_item_points(data_caches):
 
 def test_augmentation_is_off_by_default_and_changes_points_when_on(data_caches):
     plain = ShapeNetDataset(split="test", categories=["car"])[0]
-    aug = ShapeNetDataset(split="test", categories=["car"], anisotropic_scaling=True, axis_rotation=True,
-                          random_flips=True)[0]
+    aug = ShapeNetDataset(
+        split="test", categories=["car"], anisotropic_scaling=True, axis_rotation=True, random_flips=True
+    )[0]
     assert not np.allclose(plain["points"], aug["points"])
     assert np.allclose(np.linalg.norm(aug["normals"].numpy(), axis=1), 1, atol=1e-4)
 
@@ -131,9 +133,11 @@ def test_training_items_leave_out_what_the_network_does_not_read_with_the_same_p
 
     aug = dict(anisotropic_scaling=True, random_flips=True, random_warp=0.05, shape_mixing=0.5)
     full = ShapeNetDataset(split="train", categories=["chair", "car"], **aug)
-    nets = {"pointnet": preset("laptop", **aug), "points+normals": preset("laptop", model="points",
-                                                                          predict_normals=True, **aug),
-            "resnet18": preset("laptop", encoder="resnet18")}
+    nets = {
+        "pointnet": preset("laptop", **aug),
+        "points+normals": preset("laptop", model="points", predict_normals=True, **aug),
+        "resnet18": preset("laptop", encoder="resnet18"),
+    }
     lean = {k: open_dataset("objects", "train", cfg, ["chair", "car"], augment=True) for k, cfg in nets.items()}
     for epoch in (0, 1):
         for ds in (full, *lean.values()):

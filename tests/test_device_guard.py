@@ -10,9 +10,26 @@ import atlasnet_lib
 
 LIB = Path(atlasnet_lib.__file__).parent  # the code under test: the checkout, or an installed wheel
 # The modules that receive tensors from a network (or check / convert them).
-MODULES = ["models.py", "meshing.py", "losses.py", "metrics.py", "checks.py", "training.py", "refine.py",
-           "paper/reproduce.py", "paper/correspondence_benchmark.py", "paper/distortion_study.py", "paper/cli.py",
-           "correspondences.py", "parameterization.py", "cli.py", "inputs.py", "viewer.py", "api.py", "orientation.py"]
+MODULES = [
+    "models.py",
+    "meshing.py",
+    "losses.py",
+    "metrics.py",
+    "checks.py",
+    "training.py",
+    "refine.py",
+    "paper/reproduce.py",
+    "paper/correspondence_benchmark.py",
+    "paper/distortion_study.py",
+    "paper/cli.py",
+    "correspondences.py",
+    "parameterization.py",
+    "cli.py",
+    "inputs.py",
+    "viewer.py",
+    "api.py",
+    "orientation.py",
+]
 
 
 def _through_cpu(node: ast.AST) -> bool:
@@ -49,12 +66,21 @@ def device_violations(source: str, filename: str) -> list[str]:
         elif isinstance(node, ast.Compare):
             allowed |= {id(n) for side in (node.left, *node.comparators) for n in _operands(side)}
         elif isinstance(node, ast.ClassDef):  # a dataclass field's default: device: str = "cpu"
-            allowed |= {id(n) for item in node.body if isinstance(item, ast.AnnAssign) and item.value is not None
-                        for n in ast.walk(item.value)}
+            allowed |= {
+                id(n)
+                for item in node.body
+                if isinstance(item, ast.AnnAssign) and item.value is not None
+                for n in ast.walk(item.value)
+            }
     problems = []
     for node in ast.walk(tree):
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "numpy"
-                and not node.args and not _through_cpu(node.func.value)):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "numpy"
+            and not node.args
+            and not _through_cpu(node.func.value)
+        ):
             problems.append((node.lineno, node.col_offset, ".numpy() without .cpu() first"))
         elif isinstance(node, ast.Constant) and node.value == "cpu" and id(node) not in allowed:
             problems.append((node.lineno, node.col_offset, 'literal "cpu" device (take device= or follow the inputs)'))
@@ -67,7 +93,7 @@ def test_model_output_modules_are_device_agnostic():
 
 
 def test_the_guard_catches_planted_mistakes_and_allows_defaults_and_comparisons():
-    planted = '''
+    planted = """
 def mesh(model, x, device="cpu", *, where: str = "cpu"):
     a = model(x).numpy()
     b = model(x)[0].detach().cpu().double().numpy()
@@ -75,7 +101,7 @@ def mesh(model, x, device="cpu", *, where: str = "cpu"):
     if x.device.type == "cpu" or x.device.type in ("cpu", "cuda") or hasattr(x, "cpu"):
         parser.add_argument("--device", default="cpu")
     return torch.device("cpu"), x.numpy().astype("f4")
-'''
+"""
     assert device_violations(planted, "planted.py") == [
         "planted.py:3: .numpy() without .cpu() first",
         'planted.py:5: literal "cpu" device (take device= or follow the inputs)',

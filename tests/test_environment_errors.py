@@ -30,9 +30,13 @@ from atlasnet_lib.parameterization import save_textured_glb
 from atlasnet_lib.templates import grid_bytes, template_grid
 
 REPO = Path(__file__).resolve().parents[1]
-CAUSES = {errno.ENOSPC: "no space left on device", errno.EROFS: "read-only file system",
-          errno.EACCES: "permission denied", errno.EDQUOT: "disk quota exceeded"}
-GIB = 2 ** 30
+CAUSES = {
+    errno.ENOSPC: "no space left on device",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EDQUOT: "disk quota exceeded",
+}
+GIB = 2**30
 
 
 def files_in(folder: Path) -> list[str]:
@@ -46,17 +50,27 @@ def disk_error(code: int, filename=None) -> OSError:
 
 def half_then(error: OSError):
     """A write callback that writes half a file, then meets ``error``."""
+
     def write(tmp, *args, **kw):
         Path(tmp).write_bytes(b"ply\nformat ascii 1.0\n")
         raise error
+
     return write
 
 
 @pytest.fixture(scope="module")
 def tiny_ckpt(tmp_path_factory):
     """An untrained two-patch network saved as a checkpoint: enough for the command line to read and run."""
-    cfg = preset("laptop", n_patches=2, n_points=100, n_input_points=200, latent_dim=16, decoder_widths=(16, 16),
-                 encoder_widths=(16, 16), seed=0)
+    cfg = preset(
+        "laptop",
+        n_patches=2,
+        n_points=100,
+        n_input_points=200,
+        latent_dim=16,
+        decoder_widths=(16, 16),
+        encoder_widths=(16, 16),
+        seed=0,
+    )
     torch.manual_seed(0)
     model = build_model(cfg)
     path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
@@ -79,9 +93,9 @@ def run_cli(capsys, *argv) -> tuple[int, list[str]]:
 
 # -- 1. outputs on a full disk, a read-only file system, without permission, over quota --------------------------
 
+
 @pytest.mark.parametrize("code", sorted(CAUSES))
-def test_atomic_write_failing_mid_write_raises_output_error_naming_path_and_cause_and_leaves_no_temp(tmp_path,
-                                                                                                     code):
+def test_atomic_write_failing_mid_write_raises_output_error_naming_path_and_cause_and_leaves_no_temp(tmp_path, code):
     out = tmp_path / "out" / "x.ply"
     with pytest.raises(OutputError) as info:
         atomic_write(out, half_then(disk_error(code)))
@@ -143,6 +157,7 @@ def test_atomic_write_into_a_real_read_only_folder_says_permission_denied(tmp_pa
 
 def test_a_full_disk_behind_torch_saves_runtime_error_is_still_named(tmp_path):
     """torch.save closes its zip writer after the OSError and raises RuntimeError("[enforce fail ...]") instead."""
+
     def torch_like(tmp):
         try:
             raise disk_error(errno.ENOSPC)
@@ -172,6 +187,7 @@ def test_save_checkpoint_failing_at_fsync_keeps_the_previous_checkpoint_and_no_t
     """A network file system or a quota often reports the full disk only when the data is flushed."""
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, {"model": {"w": torch.ones(3)}, "config": {}})
+
     def full_at_flush(fd):
         raise disk_error(code)
 
@@ -204,34 +220,35 @@ def test_save_mesh_and_save_textured_glb_name_the_output_and_the_cause(tmp_path,
     V, F = np.eye(3), np.array([[0, 1, 2]])
     fail = half_then(disk_error(code))
     monkeypatch.setattr(trimesh.Trimesh, "export", lambda self, file_obj=None, **kw: fail(file_obj))
-    for path, write in [(tmp_path / "x.ply", lambda p: save_mesh(p, V, F)),
-                        (tmp_path / "x.glb", lambda p: save_textured_glb(p, V, F, np.eye(3)[:, :2],
-                                                                         np.zeros((4, 4, 3), np.uint8)))]:
+    for path, write in [
+        (tmp_path / "x.ply", lambda p: save_mesh(p, V, F)),
+        (tmp_path / "x.glb", lambda p: save_textured_glb(p, V, F, np.eye(3)[:, :2], np.zeros((4, 4, 3), np.uint8))),
+    ]:
         with pytest.raises(OutputError, match=f"^{path}: cannot write: {CAUSES[code]}$"):
             write(path)
     assert files_in(tmp_path) == []
 
 
-def test_cli_reconstruct_into_a_read_only_folder_is_one_error_line_and_writes_nothing(capsys, tiny_ckpt, box, tmp_path,
-                                                                                    monkeypatch):
+def test_cli_reconstruct_into_a_read_only_folder_is_one_error_line_and_writes_nothing(
+    capsys, tiny_ckpt, box, tmp_path, monkeypatch
+):
     def read_only(*args, **kw):
         raise disk_error(errno.EROFS)
 
     monkeypatch.setattr(tempfile, "mkstemp", read_only)
     out = tmp_path / "readonly" / "x.ply"
-    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out,
-                        "--points", 400)
+    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out, "--points", 400)
     assert code == 2 and err == [f"error: {out}: cannot write: read-only file system"]
     assert files_in(tmp_path) == ["readonly"] and files_in(out.parent) == []
 
 
-def test_cli_reconstruct_on_a_disk_filling_mid_export_leaves_no_half_file(capsys, tiny_ckpt, box, tmp_path,
-                                                                        monkeypatch):
+def test_cli_reconstruct_on_a_disk_filling_mid_export_leaves_no_half_file(
+    capsys, tiny_ckpt, box, tmp_path, monkeypatch
+):
     fail = half_then(disk_error(errno.ENOSPC))
     monkeypatch.setattr(trimesh.Trimesh, "export", lambda self, file_obj=None, **kw: fail(file_obj))
     out = tmp_path / "x.ply"
-    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out,
-                        "--points", 400)
+    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out, "--points", 400)
     assert code == 2 and err == [f"error: {out}: cannot write: no space left on device"]
     assert files_in(tmp_path) == []
 
@@ -239,8 +256,7 @@ def test_cli_reconstruct_on_a_disk_filling_mid_export_leaves_no_half_file(capsys
 def _private_mounts_work() -> bool:
     if os.name != "posix" or os.geteuid() != 0 or not shutil.which("unshare"):
         return False
-    probe = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"],
-                           capture_output=True)
+    probe = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"], capture_output=True)
     return probe.returncode == 0
 
 
@@ -269,19 +285,30 @@ def test_real_full_and_read_only_file_systems_give_output_errors_and_leave_nothi
     (tmp_path / "full").mkdir()
     (tmp_path / "ro").mkdir()
     full, ro = tmp_path / "full", tmp_path / "ro"
-    script = (f"mount -t tmpfs -o size=64k tmpfs {full} && mount -t tmpfs -o ro,size=64k tmpfs {ro} && "
-              f"{sys.executable} -c '{REAL_DISKS}' {full} {ro}")
-    run = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, cwd=REPO,
-                         timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    script = (
+        f"mount -t tmpfs -o size=64k tmpfs {full} && mount -t tmpfs -o ro,size=64k tmpfs {ro} && "
+        f"{sys.executable} -c '{REAL_DISKS}' {full} {ro}"
+    )
+    run = subprocess.run(
+        ["unshare", "-m", "sh", "-c", script],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert run.returncode == 0, run.stderr[-2000:]
-    assert run.stdout.splitlines() == [f"{full}/checkpoint.pt: cannot write: no space left on device",
-                                       f"{full}/x.npy: cannot write: no space left on device",
-                                       f"{ro}/x.ply: cannot write: read-only file system",
-                                       f"{ro}/run/checkpoint.pt: cannot write: read-only file system",
-                                       "[] []"]
+    assert run.stdout.splitlines() == [
+        f"{full}/checkpoint.pt: cannot write: no space left on device",
+        f"{full}/x.npy: cannot write: no space left on device",
+        f"{ro}/x.ply: cannot write: read-only file system",
+        f"{ro}/run/checkpoint.pt: cannot write: read-only file system",
+        "[] []",
+    ]
 
 
 # -- 2. a file given as --checkpoint that is not one ----------------------------------------------------------
+
 
 def _not_checkpoints(folder: Path) -> dict[str, str]:
     """{file name: words its error must hold}."""
@@ -295,10 +322,14 @@ def _not_checkpoints(folder: Path) -> dict[str, str]:
         z.writestr("holiday/readme.txt", "not weights")
     np.save(folder / "array.npy", np.zeros((10, 3)))
     (folder / "config.json").write_text('{"n_patches": 25}')
-    return {"notes.txt": "a text file, starting 'lr 1e-3 worked best'", "random.bin": "binary data starting 01",
-            "pickle_like.pt": "pickle data without torch.save's magic number",
-            "photos.zip": "a zip archive without PyTorch's data.pkl", "array.npy": "a NumPy .npy array",
-            "config.json": "a JSON file"}
+    return {
+        "notes.txt": "a text file, starting 'lr 1e-3 worked best'",
+        "random.bin": "binary data starting 01",
+        "pickle_like.pt": "pickle data without torch.save's magic number",
+        "photos.zip": "a zip archive without PyTorch's data.pkl",
+        "array.npy": "a NumPy .npy array",
+        "config.json": "a JSON file",
+    }
 
 
 def test_load_checkpoint_names_files_that_are_not_pytorch_checkpoints(tmp_path):
@@ -310,11 +341,18 @@ def test_load_checkpoint_names_files_that_are_not_pytorch_checkpoints(tmp_path):
         assert "\n" not in message
 
 
-@pytest.mark.parametrize("raised, kind", [(KeyError(101), "KeyError"), (IndexError("pop from empty"), "IndexError"),
-                                          (TypeError("bad"), "TypeError"),
-                                          (struct.error("unpack requires a buffer of 4 bytes"), "struct.error")])
-def test_load_checkpoint_turns_whatever_the_unpickler_raises_into_a_checkpoint_error(tmp_path, monkeypatch, raised,
-                                                                                      kind):
+@pytest.mark.parametrize(
+    "raised, kind",
+    [
+        (KeyError(101), "KeyError"),
+        (IndexError("pop from empty"), "IndexError"),
+        (TypeError("bad"), "TypeError"),
+        (struct.error("unpack requires a buffer of 4 bytes"), "struct.error"),
+    ],
+)
+def test_load_checkpoint_turns_whatever_the_unpickler_raises_into_a_checkpoint_error(
+    tmp_path, monkeypatch, raised, kind
+):
     path = tmp_path / "model.pt"
     save_checkpoint(path, {"model": {}, "config": {}})  # passes the format sniffing; the unpickler then fails
 
@@ -326,13 +364,15 @@ def test_load_checkpoint_turns_whatever_the_unpickler_raises_into_a_checkpoint_e
         load_checkpoint(path)
 
 
-def test_cli_evaluate_and_reconstruct_with_a_text_file_as_checkpoint_print_one_error_line(capsys, box, tmp_path,
-                                                                                          monkeypatch):
+def test_cli_evaluate_and_reconstruct_with_a_text_file_as_checkpoint_print_one_error_line(
+    capsys, box, tmp_path, monkeypatch
+):
     _not_checkpoints(tmp_path)
     monkeypatch.chdir(tmp_path)
     code, err = run_cli(capsys, "evaluate", "--checkpoint", "notes.txt")
-    assert code == 2 and err == ["error: notes.txt: not a PyTorch checkpoint file (a text file, starting "
-                                 "'lr 1e-3 worked best')"]
+    assert code == 2 and err == [
+        "error: notes.txt: not a PyTorch checkpoint file (a text file, starting 'lr 1e-3 worked best')"
+    ]
     for name in ("random.bin", "photos.zip", "array.npy", "config.json", "pickle_like.pt"):
         code, err = run_cli(capsys, "reconstruct", "--checkpoint", name, "--input", box, "--out", "x.ply")
         assert code == 2 and len(err) == 1 and err[0].startswith(f"error: {name}: not a PyTorch checkpoint file")
@@ -341,28 +381,41 @@ def test_cli_evaluate_and_reconstruct_with_a_text_file_as_checkpoint_print_one_e
 
 # -- 3. a mesh larger than the memory ---------------------------------------------------------------------------
 
+
 def test_affordable_refuses_above_half_the_memory_naming_the_request_and_the_limit(monkeypatch):
     monkeypatch.setattr(checks, "_physical_memory", lambda: 16 * GIB)
     checks.affordable(8 * GIB, "a request of half the memory")
     with pytest.raises(InputError) as info:
         checks.affordable(8 * GIB + 1, "a mesh of n_points=5 vertices")
-    assert str(info.value) == ("a mesh of n_points=5 vertices needs about 8.0 GiB of memory, more than this machine "
-                               "can hold: the limit is 8.0 GiB (half of its 16.0 GiB); ask for less")
+    assert str(info.value) == (
+        "a mesh of n_points=5 vertices needs about 8.0 GiB of memory, more than this machine "
+        "can hold: the limit is 8.0 GiB (half of its 16.0 GiB); ask for less"
+    )
     monkeypatch.setattr(checks, "_physical_memory", lambda: None)  # a system that cannot tell refuses nothing
-    checks.affordable(10 ** 15, "anything")
+    checks.affordable(10**15, "anything")
 
 
-@pytest.mark.parametrize("template, n_patches, n_points", [("square", 25, 2500), ("square", 1, 10_001),
-                                                           ("sphere", 1, 2562), ("sphere", 1, 5000),
-                                                           ("mesh", 1, 42), ("mesh", 1, 3000)])
+@pytest.mark.parametrize(
+    "template, n_patches, n_points",
+    [
+        ("square", 25, 2500),
+        ("square", 1, 10_001),
+        ("sphere", 1, 2562),
+        ("sphere", 1, 5000),
+        ("mesh", 1, 42),
+        ("mesh", 1, 3000),
+    ],
+)
 def test_grid_bytes_counts_exactly_the_grid_vertices_and_faces_template_grid_lays_out(template, n_patches, n_points):
     sphere = trimesh.creation.icosphere(1)
     mesh = (sphere.vertices, sphere.faces[:-5]) if template == "mesh" else None  # open: its boundary adds edges
     grid, faces = template_grid(template, n_patches, n_points, mesh)
     n_vertices = grid.shape[0] * grid.shape[1]
     decoded = n_vertices * 3 * 4  # float32 [n, 3]
-    assert grid_bytes(template, n_patches, n_points, mesh) == grid.astype(np.float32).nbytes + decoded + \
-        np.asarray(faces, np.int64).nbytes
+    assert (
+        grid_bytes(template, n_patches, n_points, mesh)
+        == grid.astype(np.float32).nbytes + decoded + np.asarray(faces, np.int64).nbytes
+    )
 
 
 @pytest.mark.parametrize("template, n_patches", [("square", 25), ("sphere", 1), ("mesh", 1)])
@@ -377,38 +430,47 @@ def test_template_grid_refuses_a_mesh_beyond_memory_before_allocating_it(monkeyp
     assert "the limit is 8.0 GiB (half of its 16.0 GiB)" in str(info.value)
 
 
-def test_cli_reconstruct_with_two_billion_points_is_one_error_line_and_writes_nothing(capsys, tiny_ckpt, box, tmp_path,
-                                                                                    monkeypatch):
+def test_cli_reconstruct_with_two_billion_points_is_one_error_line_and_writes_nothing(
+    capsys, tiny_ckpt, box, tmp_path, monkeypatch
+):
     # the machine's memory is pinned so the test means the same on any host (and never allocates 100+ GiB)
     monkeypatch.setattr(checks, "_physical_memory", lambda: 16 * GIB)
     out = tmp_path / "x.ply"
-    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out,
-                        "--points", 2_000_000_000)
+    code, err = run_cli(
+        capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", box, "--out", out, "--points", 2_000_000_000
+    )
     assert code == 2 and len(err) == 1
     assert err[0].startswith("error: a mesh of n_points=2000000000 vertices (square template, 2 patches) needs about ")
-    assert err[0].endswith("GiB of memory, more than this machine can hold: the limit is 8.0 GiB (half of its "
-                           "16.0 GiB); ask for less")
+    assert err[0].endswith(
+        "GiB of memory, more than this machine can hold: the limit is 8.0 GiB (half of its 16.0 GiB); ask for less"
+    )
     assert files_in(tmp_path) == []
 
 
 # -- 4. a mesh file with vertices and no faces ------------------------------------------------------------------
+
 
 def test_load_mesh_says_a_file_of_vertices_without_faces_holds_no_faces(tmp_path):
     three = tmp_path / "x.obj"
     three.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
     with pytest.raises(InputError) as info:
         load_mesh(three)
-    assert str(info.value) == (f"{three}: 3 vertices and no faces: a mesh needs faces to sample a surface; give a "
-                               "mesh or a point cloud (.xyz/.npy/.ply)")
+    assert str(info.value) == (
+        f"{three}: 3 vertices and no faces: a mesh needs faces to sample a surface; give a "
+        "mesh or a point cloud (.xyz/.npy/.ply)"
+    )
 
 
 def test_cli_reconstruct_of_an_obj_without_faces_is_one_error_line(capsys, tiny_ckpt, tmp_path):
     three = tmp_path / "x.obj"
     three.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
-    code, err = run_cli(capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", three, "--out",
-                        tmp_path / "out.ply")
-    assert code == 2 and err == [f"error: {three}: 3 vertices and no faces: a mesh needs faces to sample a "
-                                 "surface; give a mesh or a point cloud (.xyz/.npy/.ply)"]
+    code, err = run_cli(
+        capsys, "reconstruct", "--checkpoint", tiny_ckpt, "--input", three, "--out", tmp_path / "out.ply"
+    )
+    assert code == 2 and err == [
+        f"error: {three}: 3 vertices and no faces: a mesh needs faces to sample a "
+        "surface; give a mesh or a point cloud (.xyz/.npy/.ply)"
+    ]
     assert files_in(tmp_path) == ["x.obj"]
 
 

@@ -20,8 +20,9 @@ from atlasnet_lib.training import train
 
 REPO = Path(__file__).resolve().parents[1]
 # A smaller network than helpers.tiny's, for runs that only have to write their files.
-SMALL = dict(n_patches=2, n_points=100, n_input_points=200, latent_dim=16, decoder_widths=(16, 16),
-             encoder_widths=(16, 16))
+SMALL = dict(
+    n_patches=2, n_points=100, n_input_points=200, latent_dim=16, decoder_widths=(16, 16), encoder_widths=(16, 16)
+)
 TINY = tiny_args(**SMALL, epochs=2, lr_steps=(1,))
 
 
@@ -68,6 +69,7 @@ def temp_files(folder):
 
 # --- reconstruct: the output path --------------------------------------------------------------------------------
 
+
 def test_reconstruct_refuses_out_that_is_the_input_even_with_overwrite(capsys, atlas_ckpt, cow):
     before = cow.read_bytes()
     link = cow.with_name("link_to_cow.obj")
@@ -97,8 +99,9 @@ def test_reconstruct_keeps_an_existing_output_unless_overwrite(capsys, atlas_ckp
     assert temp_files(tmp_path) == []
 
 
-def test_reconstruct_crash_while_writing_leaves_the_old_file_whole_and_no_temp(capsys, atlas_ckpt, cow, tmp_path,
-                                                                                monkeypatch):
+def test_reconstruct_crash_while_writing_leaves_the_old_file_whole_and_no_temp(
+    capsys, atlas_ckpt, cow, tmp_path, monkeypatch
+):
     mine = tmp_path / "mine.ply"
     mine.write_bytes(b"the previous result")
 
@@ -151,6 +154,7 @@ def test_reconstruct_writes_points_as_xyz_and_npy(capsys, atlas_ckpt, points_ckp
 
 # --- the input frame ---------------------------------------------------------------------------------------------
 
+
 def test_frame_rotation_is_none_by_default_and_proper_otherwise():
     assert frame_rotation() is None and frame_rotation("y", "-z") is None and frame_rotation("y", "z", "humans") is None
     R = frame_rotation("z", "-y")  # Blender's frame for an object: Z up, facing -Y
@@ -166,8 +170,9 @@ def test_up_and_front_rotate_the_input_in_and_the_output_back_onto_it(capsys, at
     np.save(tmp_path / "canonical.npy", cloud)
     np.save(tmp_path / "blender.npy", cloud @ R)  # the same shape as a Z-up file facing -Y
     assert reconstruct(capsys, atlas_ckpt, tmp_path / "canonical.npy", tmp_path / "a.ply")[0] == 0
-    code, out, err = reconstruct(capsys, atlas_ckpt, tmp_path / "blender.npy", tmp_path / "b.ply",
-                                 "--up", "z", "--front", "-y")
+    code, out, err = reconstruct(
+        capsys, atlas_ckpt, tmp_path / "blender.npy", tmp_path / "b.ply", "--up", "z", "--front", "-y"
+    )
     assert code == 0, err
     assert json.loads(out)["frame"] == {"up": "z", "front": "-y", "how": "given"}
     a = trimesh.load(tmp_path / "a.ply", process=False).vertices
@@ -213,6 +218,7 @@ def test_up_share_heuristic_flags_lying_human_bodies_and_no_upright_test_body(da
 
 # --- train: the run folder ---------------------------------------------------------------------------------------
 
+
 def test_train_refuses_a_folder_of_the_users_files_and_leaves_it_untouched(capsys, tmp_path):
     folder = tmp_path / "results"
     folder.mkdir()
@@ -244,8 +250,9 @@ def test_train_refuses_a_file_as_out_and_a_foreign_checkpoint(capsys, tmp_path):
 def test_train_marks_its_folder_and_resumes_into_it(tmp_path, capsys):
     out = tmp_path / "new" / "run"
     first = train(small(epochs=2), Blobs(8, 0, n_points=100), None, out, progress=False, stop_after_epochs=1)
-    assert sorted(p.name for p in out.iterdir()) == sorted(["checkpoint.pt", "history.csv", "history.json", MARKER,
-                                                            LOCK_FILE])
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["checkpoint.pt", "history.csv", "history.json", MARKER, LOCK_FILE]
+    )
     assert (out / LOCK_FILE).read_text() == ""  # released: nothing for the next run to take over
     resumed = train(small(epochs=2), Blobs(8, 0, n_points=100), None, out, progress=False)
     assert len(first.history) == 1 and [r["epoch"] for r in resumed.history] == [1, 2]
@@ -275,26 +282,42 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over_with_a_notice(tmp_path, ca
 @pytest.mark.slow
 def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_taken_over(boxes_and_cans, tmp_path):
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "atlasnet_lib", "train", "--data", f"folder:{boxes_and_cans}", "--out", str(out),
-            "--quiet", "--no-eval", *tiny_args(**SMALL, epochs=100000, lr_steps=(1,))]
+    args = [
+        sys.executable,
+        "-m",
+        "atlasnet_lib",
+        "train",
+        "--data",
+        f"folder:{boxes_and_cans}",
+        "--out",
+        str(out),
+        "--quiet",
+        "--no-eval",
+        *tiny_args(**SMALL, epochs=100000, lr_steps=(1,)),
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     first = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         lock, deadline = out / LOCK_FILE, time.time() + 300
-        while time.time() < deadline and first.poll() is None and not (
-                lock.is_file() and lock.read_text().strip() == str(first.pid)):
+        while (
+            time.time() < deadline
+            and first.poll() is None
+            and not (lock.is_file() and lock.read_text().strip() == str(first.pid))
+        ):
             time.sleep(0.05)
         assert lock.read_text().strip() == str(first.pid), "the first run never took the lock"
         second = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
         assert second.returncode == 2
-        assert second.stderr.strip().splitlines() == [f"error: {out} is in use by process {first.pid} "
-                                                      f"(a training run holds {lock})"]
+        assert second.stderr.strip().splitlines() == [
+            f"error: {out} is in use by process {first.pid} (a training run holds {lock})"
+        ]
         assert first.poll() is None  # the first run goes on
     finally:
         first.send_signal(signal.SIGKILL)
         first.wait()
-    third = subprocess.run([*args, "--stop-after-epochs", "1"], cwd=REPO, env=env, capture_output=True, text=True,
-                           timeout=300)
+    third = subprocess.run(
+        [*args, "--stop-after-epochs", "1"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
     assert third.returncode == 0, third.stderr[-2000:]
     assert f"taking over the stale lock of process {first.pid} (no longer running)" in third.stderr
 

@@ -45,7 +45,7 @@ def test_fit_surface_rejects_bad_targets():
 
 def test_grid_mesh_is_the_same_in_any_chunking_and_keeps_patch_topology():
     fitted = fit_surface(_sphere_points(500), FitConfig(n_patches=3, widths=(16,), steps=2), progress=False)
-    V1, F1, ids1 = grid_mesh(fitted, "square", 3, 3 * 900, chunk=10 ** 9)
+    V1, F1, ids1 = grid_mesh(fitted, "square", 3, 3 * 900, chunk=10**9)
     V2, F2, ids2 = grid_mesh(fitted, "square", 3, 3 * 900, chunk=7)
     assert np.allclose(V1, V2, atol=1e-6) and np.array_equal(F1, F2) and np.array_equal(ids1, ids2)
     assert V1.shape == (2700, 3) and F1.shape == (3 * 2 * 29 * 29, 3)
@@ -53,8 +53,9 @@ def test_grid_mesh_is_the_same_in_any_chunking_and_keeps_patch_topology():
 
 
 def test_grid_mesh_on_sphere_template_is_closed():
-    fitted = fit_surface(_sphere_points(500), FitConfig(n_patches=1, template="sphere", widths=(16,), steps=2),
-                         progress=False)
+    fitted = fit_surface(
+        _sphere_points(500), FitConfig(n_patches=1, template="sphere", widths=(16,), steps=2), progress=False
+    )
     V, F, _ = grid_mesh(fitted, "sphere", 1, 1000)
     mesh = trimesh.Trimesh(V, F, process=False)
     assert len(V) >= 1000
@@ -78,9 +79,26 @@ def test_save_mesh_writes_atomically_with_patch_colours(tmp_path, suffix):
 @pytest.mark.slow
 def test_demo_cli_writes_mesh_png_and_summary(tmp_path):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(out), "--steps", "40",
-                           "--patches", "4", "--mesh-points", "1000"], capture_output=True, text=True, cwd=REPO,
-                          timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atlasnet_lib.paper",
+            "demo",
+            "--out",
+            str(out),
+            "--steps",
+            "40",
+            "--patches",
+            "4",
+            "--mesh-points",
+            "1000",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["n_vertices"] >= 1000 and summary["chamfer_x1e3_2500_grid_points"] > 0
@@ -92,8 +110,21 @@ def test_demo_cli_writes_mesh_png_and_summary(tmp_path):
 
 
 def test_demo_cli_reports_missing_shape_file_clearly(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(tmp_path / "x"),
-                           "--shape", str(tmp_path / "nope.glb")], capture_output=True, text=True, cwd=REPO)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atlasnet_lib.paper",
+            "demo",
+            "--out",
+            str(tmp_path / "x"),
+            "--shape",
+            str(tmp_path / "nope.glb"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert proc.returncode == 2
     assert "nope.glb" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "x").exists()
@@ -102,7 +133,11 @@ def test_demo_cli_reports_missing_shape_file_clearly(tmp_path):
 def test_demo_cli_rejects_non_mesh_file(tmp_path):
     bad = tmp_path / "bad.ply"
     bad.write_bytes(b"\x00\x01garbage" * 10)
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(tmp_path / "x"),
-                           "--shape", str(bad)], capture_output=True, text=True, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib.paper", "demo", "--out", str(tmp_path / "x"), "--shape", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert proc.returncode == 2
     assert "bad.ply" in proc.stderr and "Traceback" not in proc.stderr

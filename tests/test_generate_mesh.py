@@ -42,8 +42,10 @@ def test_generate_mesh_on_a_mesh_template_keeps_its_triangles():
     V, F = sphere_mesh(n_vertices=200)
     V = V * np.array([1.0, 0.5, 0.3], np.float32)
     torch.manual_seed(0)
-    model = AtlasNet(preset("laptop", template="mesh", template_mesh="custom", n_patches=1, latent_dim=32,
-                            decoder_widths=(32, 16)), template_mesh=(V, F)).eval()
+    model = AtlasNet(
+        preset("laptop", template="mesh", template_mesh="custom", n_patches=1, latent_dim=32, decoder_widths=(32, 16)),
+        template_mesh=(V, F),
+    ).eval()
     z = torch.randn(32)
     mesh = model.generate_mesh(z, 100)  # a mesh template is decoded at its own vertices, whatever n_points
     np.testing.assert_allclose(mesh.uv, V, atol=1e-6)
@@ -56,7 +58,7 @@ def test_generate_mesh_on_a_mesh_template_keeps_its_triangles():
 def test_generate_mesh_is_the_same_in_any_chunking_and_for_l_or_1_by_l():
     model = _model(n_patches=4)
     z = torch.randn(32)
-    whole = model.generate_mesh(z, 900, chunk=10 ** 9)
+    whole = model.generate_mesh(z, 900, chunk=10**9)
     pieces = model.generate_mesh(z[None], 900, chunk=7)
     np.testing.assert_allclose(pieces.vertices, whole.vertices, atol=1e-6)
     np.testing.assert_array_equal(pieces.faces, whole.faces)

@@ -41,12 +41,21 @@ def _train_args(folder, out):
 
 @pytest.mark.slow
 def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes_exactly(boxes_and_cans, tmp_path):
-    ref = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, tmp_path / "ref")],
-                         capture_output=True, text=True, cwd=REPO, timeout=600)
+    ref = subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, tmp_path / "ref")],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=600,
+    )
     assert ref.returncode == 0, ref.stderr[-2000:]
     out, marker = tmp_path / "run", tmp_path / "saving"
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_SAVE, str(marker), *_train_args(boxes_and_cans, out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_SAVE, str(marker), *_train_args(boxes_and_cans, out)],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 300
     while not marker.exists() and time.time() < deadline:
         time.sleep(0.05)
@@ -57,8 +66,13 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
     assert stale, "the kill should land while the temp file exists"
     state = load_checkpoint(out / "checkpoint.pt")  # the previous checkpoint is whole and loadable
     assert state["epoch"] == 1  # epochs are 0-based: epoch 2 (index 1) was the last complete one
-    resumed = subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, out)],
-                             capture_output=True, text=True, cwd=REPO, timeout=600)
+    resumed = subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, out)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=600,
+    )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert not list(out.glob(".checkpoint.pt.*.tmp"))  # the stale temp file was cleaned up
     a = json.loads((tmp_path / "ref" / "history.json").read_text())
@@ -72,8 +86,13 @@ def test_kill_during_checkpoint_write_keeps_last_complete_checkpoint_and_resumes
 @pytest.mark.slow
 def test_ten_million_point_cloud_is_subsampled_with_a_notice(boxes_and_cans, tmp_path):
     ckpt = tmp_path / "m"
-    subprocess.run([sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, ckpt), "--set", "epochs=1"],
-                   check=True, capture_output=True, cwd=REPO, timeout=600)
+    subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib", *_train_args(boxes_and_cans, ckpt), "--set", "epochs=1"],
+        check=True,
+        capture_output=True,
+        cwd=REPO,
+        timeout=600,
+    )
     cloud = tmp_path / "big.npy"
     np.save(cloud, np.random.default_rng(0).random((10_000_000, 3), dtype=np.float32))
     probe = textwrap.dedent(f"""
@@ -81,8 +100,8 @@ def test_ten_million_point_cloud_is_subsampled_with_a_notice(boxes_and_cans, tmp
         sys.path.insert(0, "benchmarks")
         from _measure import _status_kb
         from atlasnet_lib.cli import main
-        code = main(["reconstruct", "--checkpoint", "{ckpt / 'checkpoint.pt'}", "--input", "{cloud}",
-                     "--out", "{tmp_path / 'big.ply'}", "--points", "2000"])
+        code = main(["reconstruct", "--checkpoint", "{ckpt / "checkpoint.pt"}", "--input", "{cloud}",
+                     "--out", "{tmp_path / "big.ply"}", "--points", "2000"])
         # VmHWM is this process's own peak; ru_maxrss would carry the forking pytest process's peak over exec
         print("PEAK_MB", _status_kb("VmHWM") / 1024)
         sys.exit(code)
@@ -118,8 +137,9 @@ MEMORY_PROBE = textwrap.dedent("""
 @pytest.mark.checkout
 @pytest.mark.parametrize("what, bound_mb", [("mesh", 500), ("chamfer", 150)])
 def test_peak_memory_stays_within_the_issue_bounds(what, bound_mb):
-    proc = subprocess.run([sys.executable, "-c", MEMORY_PROBE, what], capture_output=True, text=True, cwd=REPO,
-                          timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", MEMORY_PROBE, what], capture_output=True, text=True, cwd=REPO, timeout=600
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     extra = float(proc.stdout.strip().splitlines()[-1])
     assert 0 < extra <= bound_mb, f"{what}: {extra:.0f} MB"
@@ -129,8 +149,18 @@ def test_single_view_training_is_deterministic(tmp_path):
     from atlasnet_lib.config import preset
     from atlasnet_lib.training import train
 
-    cfg = preset("laptop", encoder="resnet18", image_size=32, n_patches=2, n_points=100, latent_dim=32,
-                 decoder_widths=(32, 16), batch_size=2, epochs=2, resnet_width=8)
+    cfg = preset(
+        "laptop",
+        encoder="resnet18",
+        image_size=32,
+        n_patches=2,
+        n_points=100,
+        latent_dim=32,
+        decoder_widths=(32, 16),
+        batch_size=2,
+        epochs=2,
+        resnet_width=8,
+    )
 
     class Items(torch.utils.data.Dataset):
         def __len__(self):

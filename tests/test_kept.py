@@ -46,8 +46,14 @@ def setup(tmp_path, monkeypatch):
 
 
 def _keep(folder, compute, depends, **kw):
-    return K.keep("table", compute, depends=depends, command="python -m atlasnet_lib.paper results table",
-                  folder=folder / "results", **kw)
+    return K.keep(
+        "table",
+        compute,
+        depends=depends,
+        command="python -m atlasnet_lib.paper results table",
+        folder=folder / "results",
+        **kw,
+    )
 
 
 def test_an_unchanged_key_reads_the_result_back_without_computing(setup):

@@ -22,7 +22,7 @@ def test_checkpoints_are_small_and_documented():
     for name in PRESENT:
         pt = LAPTOP_DIR / f"{name}.pt"
         record = json.loads((LAPTOP_DIR / f"{name}.json").read_text())
-        size = pt.stat().st_size / 2 ** 20
+        size = pt.stat().st_size / 2**20
         total += size
         assert size <= 8.0, f"{name}: {size:.1f} MB"
         assert record["command"].startswith("python -m atlasnet_lib train") and record["seed"] == 0
@@ -38,20 +38,30 @@ def test_checkpoints_are_small_and_documented():
 # public API: tests/test_api.py (test_every_shipped_network_...).
 
 
-@pytest.mark.skipif(set(EXPECTED) - set(PRESENT), reason=f"laptop checkpoints not all trained yet: "
-                    f"{sorted(set(EXPECTED) - set(PRESENT))}")
+@pytest.mark.skipif(
+    set(EXPECTED) - set(PRESENT),
+    reason=f"laptop checkpoints not all trained yet: {sorted(set(EXPECTED) - set(PRESENT))}",
+)
 @pytest.mark.slow
 def test_reproduce_command_prints_tables_and_claims(data_caches):
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib.paper", "reproduce", "--quick", "--quiet"],
-                          capture_output=True, text=True, cwd=REPO, timeout=1800)
+    proc = subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib.paper", "reproduce", "--quick", "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=1800,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = proc.stdout.strip().splitlines()
     result = json.loads(out[-1])
     # Table 1's four claims, the refinement's, the FAUST table's
     assert len(result["claims"]) == 6 and all(isinstance(v, bool) for v in result["claims"].values())
     assert "Ours - 25 patches" in result["table1"] and "1 Ref. Human" in result["faust"]
-    assert {"Ours - 25 patches, held-out pts", "Ours - 25 patches + refinement (latent)",
-            "Ours - 25 patches + refinement (+ decoder)"} <= set(result["table1"])
+    assert {
+        "Ours - 25 patches, held-out pts",
+        "Ours - 25 patches + refinement (latent)",
+        "Ours - 25 patches + refinement (+ decoder)",
+    } <= set(result["table1"])
     assert result["table1"]["Ours - 25 patches + refinement (+ decoder)"]["seconds"] > 0
     assert any(line.startswith("Ours - 25 patches") for line in out)
     for row in result["table1"].values():

@@ -33,8 +33,11 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = importlib.util.resolve_name("." * node.level + base, package) if base else \
-                    importlib.util.resolve_name("." * node.level, package + ".x").rpartition(".")[0] or package
+                base = (
+                    importlib.util.resolve_name("." * node.level + base, package)
+                    if base
+                    else importlib.util.resolve_name("." * node.level, package + ".x").rpartition(".")[0] or package
+                )
             # `from pkg import sub` imports the submodule pkg.sub when there is one
             targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base for alias in node.names]
         else:
@@ -63,7 +66,7 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
         path.append(node)
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                return path[path.index(nxt):] + [nxt]
+                return path[path.index(nxt) :] + [nxt]
             if nxt not in state and (found := visit(nxt)):
                 return found
         path.pop()
@@ -77,23 +80,34 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 
 def test_the_library_never_imports_the_paper_wing():
-    offenders = {name: sorted(t for t in targets if t == PAPER or t.startswith(PAPER + "."))
-                 for name, targets in _graph().items()}
+    offenders = {
+        name: sorted(t for t in targets if t == PAPER or t.startswith(PAPER + "."))
+        for name, targets in _graph().items()
+    }
     assert not {k: v for k, v in offenders.items() if v}
 
 
 def test_the_library_has_no_import_cycle_even_through_function_level_imports():
     # a package's __init__ re-exporting its submodules is not a cycle when they import each other through it
-    graph = {name: {t for t in targets if not (name.startswith(t + ".") and (PACKAGE.parent / t.replace(".", "/")
-                                                                              / "__init__.py").is_file())}
-             for name, targets in _graph().items()}
+    graph = {
+        name: {
+            t
+            for t in targets
+            if not (name.startswith(t + ".") and (PACKAGE.parent / t.replace(".", "/") / "__init__.py").is_file())
+        }
+        for name, targets in _graph().items()
+    }
     assert _cycle(graph) is None, " -> ".join(_cycle(graph))
 
 
 def test_no_dynamic_import_reaches_the_paper_from_the_library():
     dynamic = re.compile(r"(import_module|__import__)\s*\(")
-    hits = [f"{path.relative_to(PACKAGE.parent)}:{i}" for path in _library_modules().values()
-            for i, line in enumerate(path.read_text().splitlines(), 1) if dynamic.search(line)]
+    hits = [
+        f"{path.relative_to(PACKAGE.parent)}:{i}"
+        for path in _library_modules().values()
+        for i, line in enumerate(path.read_text().splitlines(), 1)
+        if dynamic.search(line)
+    ]
     assert hits == [], f"dynamic imports in the library (could reach atlasnet_lib.paper unseen): {hits}"
 
 

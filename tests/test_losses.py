@@ -70,9 +70,11 @@ def test_chamfer_handles_duplicate_points(method):
     ref, rx, ry = _value_and_grads(chamfer_bruteforce, x, y)
     assert _rel(ours.loss, ref.loss) <= 1e-5
     assert _rel(gx, rx) <= 1e-5
+
     # Among identical copies in y either may be chosen: compare y-gradients summed over the copies of a point.
     def fold(g):
         return g[:, :100] + g[:, 100:200] + torch.nn.functional.pad(g[:, 200:], (0, 0, 0, 90))
+
     assert _rel(fold(gy), fold(ry)) <= 1e-5
     # And the returned index must point at a true nearest neighbour.
     d_at_idx = ((x - torch.gather(y, 1, ours.idx_xy[..., None].expand(-1, -1, 3))) ** 2).sum(-1)
@@ -99,14 +101,17 @@ def test_chamfer_is_symmetric_and_zero_on_identical_sets():
     assert torch.equal(chamfer_distance(x, x).loss, torch.zeros(2, dtype=torch.float64))
 
 
-@pytest.mark.parametrize("bad, match", [
-    ((torch.zeros(2, 10), torch.zeros(2, 10)), r"\[B, N, D\]"),
-    ((torch.zeros(2, 10, 3), torch.zeros(3, 10, 3)), "batch size and point dimension"),
-    ((torch.zeros(2, 10, 3), torch.zeros(2, 10, 6)), "batch size and point dimension"),
-    ((torch.zeros(2, 0, 3), torch.zeros(2, 10, 3)), "empty point set"),
-    ((torch.zeros(2, 4, 3, dtype=torch.long), torch.zeros(2, 4, 3, dtype=torch.long)), "floating point"),
-    ((torch.full((1, 4, 3), float("nan")), torch.zeros(1, 4, 3)), "NaN or Inf"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ((torch.zeros(2, 10), torch.zeros(2, 10)), r"\[B, N, D\]"),
+        ((torch.zeros(2, 10, 3), torch.zeros(3, 10, 3)), "batch size and point dimension"),
+        ((torch.zeros(2, 10, 3), torch.zeros(2, 10, 6)), "batch size and point dimension"),
+        ((torch.zeros(2, 0, 3), torch.zeros(2, 10, 3)), "empty point set"),
+        ((torch.zeros(2, 4, 3, dtype=torch.long), torch.zeros(2, 4, 3, dtype=torch.long)), "floating point"),
+        ((torch.full((1, 4, 3), float("nan")), torch.zeros(1, 4, 3)), "NaN or Inf"),
+    ],
+)
 def test_chamfer_rejects_bad_inputs_with_a_clear_error(bad, match):
     with pytest.raises((ValueError, TypeError), match=match):
         chamfer_distance(*bad)
@@ -114,8 +119,8 @@ def test_chamfer_rejects_bad_inputs_with_a_clear_error(bad, match):
 
 def test_fscore_uses_squared_distance_threshold():
     # Distances 0.03 (squared 0.0009 < 0.001) match; 0.04 (squared 0.0016) do not.
-    dist_xy = torch.tensor([[0.03 ** 2, 0.04 ** 2, 0.0, 0.0]])
-    dist_yx = torch.tensor([[0.03 ** 2, 0.04 ** 2]])
+    dist_xy = torch.tensor([[0.03**2, 0.04**2, 0.0, 0.0]])
+    dist_yx = torch.tensor([[0.03**2, 0.04**2]])
     p, r = 0.75, 0.5
     assert torch.allclose(fscore(dist_xy, dist_yx), torch.tensor([2 * p * r / (p + r)]))
     assert fscore(torch.ones(1, 3), torch.ones(1, 3)).item() == 0.0

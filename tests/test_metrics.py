@@ -102,8 +102,10 @@ def test_metro_distances_are_exact_point_to_triangle_distances():
     Vs, Fs = _sphere(0.8, subdivisions=3)
     r = metro_distance(Vg, Fg, Vs, Fs, n_samples=3000, seed=3)
     draw = np.random.default_rng(3)
-    samples = [trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False), 3000, seed=draw)[0]
-               for V, F in ((Vg, Fg), (Vs, Fs))]
+    samples = [
+        trimesh.sample.sample_surface(trimesh.Trimesh(V, F, process=False), 3000, seed=draw)[0]
+        for V, F in ((Vg, Fg), (Vs, Fs))
+    ]
     _, d12, _ = trimesh.proximity.closest_point(trimesh.Trimesh(Vs, Fs, process=False), samples[0])
     _, d21, _ = trimesh.proximity.closest_point(trimesh.Trimesh(Vg, Fg, process=False), samples[1])
     assert r.mean_12 == pytest.approx(d12.mean(), rel=1e-6) and r.mean_21 == pytest.approx(d21.mean(), rel=1e-6)
@@ -157,8 +159,12 @@ def test_icp_similarity_recovers_rotation_scale_and_translation_of_a_non_symmetr
 
 def test_icp_similarity_aligns_independent_surface_samples_as_in_single_view_evaluation():
     # Prediction and ground truth are different samples of one surface (a box with a ball on one corner).
-    shape = trimesh.util.concatenate([trimesh.creation.box(extents=(1.0, 0.6, 0.3)),
-                                      trimesh.creation.icosphere(radius=0.2).apply_translation((0.4, 0.2, 0.2))])
+    shape = trimesh.util.concatenate(
+        [
+            trimesh.creation.box(extents=(1.0, 0.6, 0.3)),
+            trimesh.creation.icosphere(radius=0.2).apply_translation((0.4, 0.2, 0.2)),
+        ]
+    )
     gt, _ = trimesh.sample.sample_surface(shape, 2500, seed=0)
     pred, _ = trimesh.sample.sample_surface(shape, 2500, seed=1)
     T = _similarity(15, (0, 1, 1), 0.8, (0.0, 0.1, -0.1))
@@ -207,8 +213,10 @@ def test_bad_inputs_raise_value_errors_that_name_the_problem():
 
 def test_log_area_ratio_compares_each_face_with_its_own_patch_and_ignores_a_uniform_scale():
     # patch 0: two triangles of areas 1 and 3 (mean 2); patch 1: one triangle, its own mean
-    V = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [5, 0, 0], [6, 0, 0], [5, 6, 0], [9, 0, 0], [9, 1, 0], [9, 0, 7]],
-                 dtype=np.float64)
+    V = np.array(
+        [[0, 0, 0], [1, 0, 0], [0, 2, 0], [5, 0, 0], [6, 0, 0], [5, 6, 0], [9, 0, 0], [9, 1, 0], [9, 0, 7]],
+        dtype=np.float64,
+    )
     F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
     ids = np.array([0, 0, 0, 0, 0, 0, 1, 1, 1])
     expected = [-1.0, np.log2(1.5), 0.0]

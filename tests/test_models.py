@@ -42,8 +42,9 @@ class LoopPatch(nn.Module):
 
 
 def _loop_copy(dec: PatchDecoder, k: int) -> LoopPatch:
-    ref = LoopPatch(dec.template_dim, dec.latent_dim, dec.widths, dec.latent_injection, dec.batch_norm,
-                    dec.output_tanh).double()
+    ref = LoopPatch(
+        dec.template_dim, dec.latent_dim, dec.widths, dec.latent_injection, dec.batch_norm, dec.output_tanh
+    ).double()
     with torch.no_grad():
         for i, conv in enumerate(ref.convs):
             w = dec.weights[i][k]
@@ -53,16 +54,19 @@ def _loop_copy(dec: PatchDecoder, k: int) -> LoopPatch:
             conv.bias.copy_(dec.biases[i][k])
         if dec.batch_norm:
             for i, (bn, width) in enumerate(zip(ref.bns, dec.widths)):
-                bn.weight.copy_(dec.bn_weights[i][k * width:(k + 1) * width])
-                bn.bias.copy_(dec.bn_biases[i][k * width:(k + 1) * width])
+                bn.weight.copy_(dec.bn_weights[i][k * width : (k + 1) * width])
+                bn.bias.copy_(dec.bn_biases[i][k * width : (k + 1) * width])
     return ref
 
 
-@pytest.mark.parametrize("injection, widths, bn, out", [
-    ("concat", (35, 17, 8), True, "tanh"),
-    ("add", (32, 16, 16, 16), True, "none"),
-    ("concat", (20, 10), False, "none"),
-])
+@pytest.mark.parametrize(
+    "injection, widths, bn, out",
+    [
+        ("concat", (35, 17, 8), True, "tanh"),
+        ("add", (32, 16, 16, 16), True, "none"),
+        ("concat", (20, 10), False, "none"),
+    ],
+)
 @pytest.mark.parametrize("d", [2, 3])
 def test_batched_decoder_equals_per_patch_loop(injection, widths, bn, out, d):
     torch.manual_seed(0)
@@ -88,14 +92,15 @@ def test_batched_decoder_equals_per_patch_loop(injection, widths, bn, out, d):
         ga = torch.autograd.grad(ours, (samples, z, dec.weights[1]), g)
         gb = torch.autograd.grad(theirs, (samples, z), g, retain_graph=True)
         assert torch.allclose(ga[0], gb[0], atol=1e-10) and torch.allclose(ga[1], gb[1], atol=1e-10)
-        w1_ref = torch.stack([torch.autograd.grad(theirs, refs[k].convs[1].weight, g, retain_graph=True)[0][..., 0]
-                              for k in range(K)])
+        w1_ref = torch.stack(
+            [torch.autograd.grad(theirs, refs[k].convs[1].weight, g, retain_graph=True)[0][..., 0] for k in range(K)]
+        )
         assert torch.allclose(ga[2], w1_ref, atol=1e-10)
     if bn:  # running statistics were updated per (patch, channel) exactly like the loop's BatchNorm1d
         for k in range(K):
             w = widths[0]
-            assert torch.allclose(dec.running_mean_0[k * w:(k + 1) * w], refs[k].bns[0].running_mean)
-            assert torch.allclose(dec.running_var_0[k * w:(k + 1) * w], refs[k].bns[0].running_var)
+            assert torch.allclose(dec.running_mean_0[k * w : (k + 1) * w], refs[k].bns[0].running_mean)
+            assert torch.allclose(dec.running_var_0[k * w : (k + 1) * w], refs[k].bns[0].running_var)
 
 
 def _mlp_params(dims, bn_widths=()):
@@ -204,12 +209,15 @@ def test_forward_is_deterministic_with_a_seeded_generator():
     assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("template", "torus", "template"),
-    ("latent_injection", "mul", "latent_injection"),
-    ("decoder_widths", (100, 50), "decoder_widths\\[0\\] must equal latent_dim"),
-    ("n_patches", 0, "n_patches"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("template", "torus", "template"),
+        ("latent_injection", "mul", "latent_injection"),
+        ("decoder_widths", (100, 50), "decoder_widths\\[0\\] must equal latent_dim"),
+        ("n_patches", 0, "n_patches"),
+    ],
+)
 def test_config_rejects_bad_values_naming_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         preset("laptop", **{field: value})
@@ -252,8 +260,15 @@ def test_resnet_with_group_norm_encodes_an_image_independently_of_its_batch():
 
 @pytest.mark.parametrize("model", ["atlasnet", "points"])
 def test_latent_noise_perturbs_the_decoded_code_only_while_training(model):
-    cfg = preset("laptop", model=model, latent_noise=0.1, n_patches=4, n_points=64, n_input_points=64,
-                 baseline_widths=(32, 32, 16))
+    cfg = preset(
+        "laptop",
+        model=model,
+        latent_noise=0.1,
+        n_patches=4,
+        n_points=64,
+        n_input_points=64,
+        baseline_widths=(32, 32, 16),
+    )
     torch.manual_seed(0)
     net = build_model(cfg)
     clean = build_model(cfg.replace(latent_noise=0.0))

@@ -41,8 +41,8 @@ def test_patch_overlap_flags_a_patch_lying_on_another_patch_interior():
     over = patch_overlap(points, ids, uv, radius=0.06)  # grid spacing 1/19
     # points of patch 1 over the interior of patch 0 are flagged; patch 1's far half is not
     above_interior = (b[:, 0] < 0.85) & (b[:, 1] > 0.15) & (b[:, 1] < 0.85)
-    assert over[len(a):][above_interior].all()
-    assert not over[len(a):][b[:, 0] > 1.05].any()
+    assert over[len(a) :][above_interior].all()
+    assert not over[len(a) :][b[:, 0] > 1.05].any()
 
 
 def test_patch_overlap_does_not_count_patches_that_only_touch_along_a_border():
@@ -89,8 +89,11 @@ def test_notebook_paths_are_the_numbered_sequence_in_order():
 def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()
-    _notebook(src / "00_plot.ipynb", "import os\nimport matplotlib.pyplot as plt\nplt.plot([0, 1]); plt.show()\n"
-              "print(os.getcwd(), os.environ['ATLASNET_OUT'], os.environ.get('ATLASNET_QUICK'))")
+    _notebook(
+        src / "00_plot.ipynb",
+        "import os\nimport matplotlib.pyplot as plt\nplt.plot([0, 1]); plt.show()\n"
+        "print(os.getcwd(), os.environ['ATLASNET_OUT'], os.environ.get('ATLASNET_QUICK'))",
+    )
     summary = run_sequence(tmp_path / "out", quick=True, progress=False, directory=src)
     assert summary["notebooks"]["00_plot"]["status"] == "ok"
     executed = nbformat.read(tmp_path / "out" / "00_plot.ipynb", as_version=4)
@@ -108,8 +111,11 @@ def test_run_sequence_writes_executed_notebooks_figures_and_summary(tmp_path):
 def test_run_sequence_kernels_use_local_sockets_and_print_no_tcp_warning(tmp_path, capfd):
     src = tmp_path / "nbs"
     src.mkdir()
-    _notebook(src / "00_a.ipynb", "import json\nfrom ipykernel import get_connection_file\n"
-              "print(json.load(open(get_connection_file()))['transport'])")
+    _notebook(
+        src / "00_a.ipynb",
+        "import json\nfrom ipykernel import get_connection_file\n"
+        "print(json.load(open(get_connection_file()))['transport'])",
+    )
     _notebook(src / "01_b.ipynb", "print(1 + 1)")
     summary = run_sequence(tmp_path / "out", quick=True, progress=False, directory=src)
     assert [v["status"] for v in summary["notebooks"].values()] == ["ok", "ok"]
@@ -146,8 +152,10 @@ def test_run_sequence_reports_the_failing_notebook_and_keeps_its_traceback(tmp_p
 def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_own_env(tmp_path):
     src = tmp_path / "nbs"
     src.mkdir()
-    code = ("import os, time\ntime.sleep(3)\n"
-            "print(os.environ['ATLASNET_OUT'], os.environ['OMP_NUM_THREADS'], os.environ.get('ATLASNET_QUICK'))")
+    code = (
+        "import os, time\ntime.sleep(3)\n"
+        "print(os.environ['ATLASNET_OUT'], os.environ['OMP_NUM_THREADS'], os.environ.get('ATLASNET_QUICK'))"
+    )
     for name in ("00_a", "01_b"):
         _notebook(src / f"{name}.ipynb", code)
     started = time.time()
@@ -157,8 +165,9 @@ def test_run_sequence_with_two_jobs_runs_notebooks_side_by_side_each_with_its_ow
     assert summary["jobs"] == 2 and [summary["notebooks"][n]["status"] for n in ("00_a", "01_b")] == ["ok", "ok"]
     threads = str(max(1, (os.cpu_count() or 1) // 2))
     for name in ("00_a", "01_b"):
-        text = "".join(o.get("text", "") for o in nbformat.read(tmp_path / "out" / f"{name}.ipynb",
-                                                                as_version=4).cells[0].outputs).split()
+        text = "".join(
+            o.get("text", "") for o in nbformat.read(tmp_path / "out" / f"{name}.ipynb", as_version=4).cells[0].outputs
+        ).split()
         assert text == [str(tmp_path / "out" / name), threads, "None"]
 
 
@@ -186,10 +195,27 @@ def _tiny_record(folder, out, data="humans"):
     """A laptop-checkpoint record whose command trains 3 steps; ``out`` has a space, so it is quoted in the
     command, as shlex.join writes it (a str.split of the command would break it in two)."""
     (folder / "tiny.pt").write_bytes(b"not used in retrain mode")
-    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", data,
-                                      "--seed", "0",
-                                      "--out", str(out), "--quiet", "--no-eval", "--set", "steps=3",
-                                      "--set", "n_patches=2"]))
+    command = "python " + shlex.join(
+        [
+            "-m",
+            "atlasnet_lib",
+            "train",
+            "--preset",
+            "laptop",
+            "--data",
+            data,
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-eval",
+            "--set",
+            "steps=3",
+            "--set",
+            "n_patches=2",
+        ]
+    )
     (folder / "tiny.json").write_text(json.dumps({"command": command}))
 
 
@@ -215,8 +241,9 @@ def test_laptop_checkpoint_retrains_from_the_recorded_command(tmp_path, monkeypa
 
 @pytest.mark.checkout
 @pytest.mark.slow
-def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(tmp_path, monkeypatch,
-                                                                                      boxes_and_cans, capsys):
+def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_folder(
+    tmp_path, monkeypatch, boxes_and_cans, capsys
+):
     import atlasnet_lib.paper.notebook.laptop as laptop
     from atlasnet_lib.api import load
 
@@ -230,16 +257,34 @@ def test_retrain_checkpoint_runs_the_recorded_recipe_on_other_data_into_another_
 
 @pytest.mark.checkout
 @pytest.mark.slow
-def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_path, monkeypatch, data_caches,
-                                                                            capsys):
+def test_retraining_retrains_the_committed_checkpoint_a_command_starts_from(tmp_path, monkeypatch, data_caches, capsys):
     import atlasnet_lib.paper.notebook.laptop as laptop
 
     _tiny_record(tmp_path, tmp_path / "base run")
     (tmp_path / "tiny.json").rename(tmp_path / "base.json")
-    command = ("python " + shlex.join(["-m", "atlasnet_lib", "train", "--preset", "laptop", "--data", "humans",
-                                      "--seed", "0", "--out", str(tmp_path / "fine run"), "--quiet", "--no-eval",
-                                      "--set", "steps=6", "--set", "n_patches=2",
-                                      "--init-from", str(tmp_path / "base.pt")]))
+    command = "python " + shlex.join(
+        [
+            "-m",
+            "atlasnet_lib",
+            "train",
+            "--preset",
+            "laptop",
+            "--data",
+            "humans",
+            "--seed",
+            "0",
+            "--out",
+            str(tmp_path / "fine run"),
+            "--quiet",
+            "--no-eval",
+            "--set",
+            "steps=6",
+            "--set",
+            "n_patches=2",
+            "--init-from",
+            str(tmp_path / "base.pt"),
+        ]
+    )
     (tmp_path / "fine.json").write_text(json.dumps({"command": command}))
     monkeypatch.setattr(laptop, "LAPTOP_DIR", tmp_path)
     assert laptop.retrain_checkpoint("fine") == tmp_path / "fine run" / "checkpoint.pt"
@@ -286,10 +331,18 @@ def test_quick_and_retrain_modes_read_their_environment_variables(monkeypatch):
 
 
 def _summary(machine_class="CPU with native bf16", precision="fp32", **notebooks):
-    return {"quick": False, "jobs": 2, "cpu_count": 2, "seconds": 330.0, "machine_class": machine_class,
-            "precision": precision, "gemm_gflops_fp32": 321.0,
-            "notebooks": {name: {"seconds": sum(c for c in cells if c), "cells": cells}
-                          for name, cells in notebooks.items()}}
+    return {
+        "quick": False,
+        "jobs": 2,
+        "cpu_count": 2,
+        "seconds": 330.0,
+        "machine_class": machine_class,
+        "precision": precision,
+        "gemm_gflops_fp32": 321.0,
+        "notebooks": {
+            name: {"seconds": sum(c for c in cells if c), "cells": cells} for name, cells in notebooks.items()
+        },
+    }
 
 
 def test_the_timings_script_names_each_notebooks_slowest_cells():
@@ -299,8 +352,9 @@ def test_the_timings_script_names_each_notebooks_slowest_cells():
     assert slowest_cells(summary, 2) == {"00_theory": [(2, 41.5), (4, 9.0)], "01_auto": [(2, 58.0), (0, 12.0)]}
     text = format_slowest(summary, 2)
     assert "00_theory" in text and "2: 42, 4: 9" in text
-    assert text.splitlines()[-2] == ("main job: 5.5 minutes (2 notebooks at a time); slowest cell: 01_auto cell 2, "
-                                     "58 s")
+    assert text.splitlines()[-2] == (
+        "main job: 5.5 minutes (2 notebooks at a time); slowest cell: 01_auto cell 2, 58 s"
+    )
     assert text.splitlines()[-1] == "machine: CPU with native bf16, networks in fp32, float32 GEMM 321 GFLOP/s"
 
 

@@ -22,6 +22,7 @@ from atlasnet_lib.templates import sphere_samples
 
 # --- the official modules ---------------------------------------------------------------------------------------
 
+
 class Identity(nn.Module):
     def __init__(self, *args, **kwargs):
         super().__init__()
@@ -31,8 +32,14 @@ class Identity(nn.Module):
 
 
 def get_activation(argument):
-    return {"relu": F.relu, "sigmoid": torch.sigmoid, "softplus": F.softplus, "logsigmoid": F.logsigmoid,
-            "softsign": F.softsign, "tanh": torch.tanh}[argument]
+    return {
+        "relu": F.relu,
+        "sigmoid": torch.sigmoid,
+        "softplus": F.softplus,
+        "logsigmoid": F.logsigmoid,
+        "softsign": F.softsign,
+        "tanh": torch.tanh,
+    }[argument]
 
 
 class PointNet(nn.Module):
@@ -70,8 +77,9 @@ class Mapping2Dto3D(nn.Module):
         norm = Identity if opt.remove_all_batchNorms else nn.BatchNorm1d
         self.conv1 = nn.Conv1d(opt.dim_template, opt.bottleneck_size, 1)
         self.conv2 = nn.Conv1d(opt.bottleneck_size, opt.hidden_neurons, 1)
-        self.conv_list = nn.ModuleList([nn.Conv1d(opt.hidden_neurons, opt.hidden_neurons, 1)
-                                        for _ in range(opt.num_layers)])
+        self.conv_list = nn.ModuleList(
+            [nn.Conv1d(opt.hidden_neurons, opt.hidden_neurons, 1) for _ in range(opt.num_layers)]
+        )
         self.last_conv = nn.Conv1d(opt.hidden_neurons, 3, 1)
         self.bn1 = norm(opt.bottleneck_size)
         self.bn2 = norm(opt.hidden_neurons)
@@ -94,8 +102,13 @@ class Atlasnet(nn.Module):
         self.decoder = nn.ModuleList([Mapping2Dto3D(opt) for _ in range(opt.nb_primitives)])
 
     def forward(self, latent_vector, input_points):  # input_points: one [B or 1, dim, P] per primitive
-        return torch.cat([self.decoder[i](input_points[i], latent_vector.unsqueeze(2)).unsqueeze(1)
-                          for i in range(self.opt.nb_primitives)], dim=1).contiguous()  # [B, K, 3, P]
+        return torch.cat(
+            [
+                self.decoder[i](input_points[i], latent_vector.unsqueeze(2)).unsqueeze(1)
+                for i in range(self.opt.nb_primitives)
+            ],
+            dim=1,
+        ).contiguous()  # [B, K, 3, P]
 
 
 class EncoderDecoder(nn.Module):
@@ -108,25 +121,63 @@ class EncoderDecoder(nn.Module):
 
 # --- what the official trainer writes ----------------------------------------------------------------------------
 
+
 def official_options(**overrides) -> dict:
     """options.json as the official trainer dumps it: the argparse defaults of auxiliary/argument_parser.py, the
     fields the trainer adds, minus ``device`` (trainer_abstract.dump_stats pops it)."""
-    opt = {"no_learning": False, "train_only_encoder": False, "batch_size": 32, "batch_size_test": 32, "workers": 0,
-           "nepoch": 150, "start_epoch": 149, "random_seed": False, "lrate": 1e-6, "lr_decay_1": 120,
-           "lr_decay_2": 140, "lr_decay_3": 145, "run_single_eval": False, "demo": False,
-           "normalization": "UnitBall", "shapenet13": False, "SVR": False, "sample": True,
-           "class_choice": ["airplane"], "number_points": 2500, "number_points_eval": 2500,
-           "random_rotation": False, "data_augmentation_axis_rotation": False,
-           "data_augmentation_random_flips": False, "random_translation": False, "anisotropic_scaling": False,
-           "id": "0", "env": "Atlasnet2025-01-01T00:00:00", "visdom_port": 8890, "http_port": 8891,
-           "dir_name": "log/2025-01-01T00:00:00", "demo_input_path": "./doc/pictures/plane_input_demo.png",
-           "reload_decoder_path": "", "reload_model_path": "", "num_layers": 2, "hidden_neurons": 512,
-           "loop_per_epoch": 1, "nb_primitives": 1, "template_type": "SPHERE", "multi_gpu": [0],
-           "remove_all_batchNorms": False, "bottleneck_size": 1024, "activation": "relu", "no_metro": False,
-           "date": "2025-01-01 00:00:00", "dim_template": 3, "log_path": "log/2025-01-01T00:00:00/log.txt",
-           "optimizer_path": "log/2025-01-01T00:00:00/optimizer.pth",
-           "model_path": "log/2025-01-01T00:00:00/network.pth", "reload_optimizer_path": "",
-           "training_media_path": "log/2025-01-01T00:00:00/training_media"}
+    opt = {
+        "no_learning": False,
+        "train_only_encoder": False,
+        "batch_size": 32,
+        "batch_size_test": 32,
+        "workers": 0,
+        "nepoch": 150,
+        "start_epoch": 149,
+        "random_seed": False,
+        "lrate": 1e-6,
+        "lr_decay_1": 120,
+        "lr_decay_2": 140,
+        "lr_decay_3": 145,
+        "run_single_eval": False,
+        "demo": False,
+        "normalization": "UnitBall",
+        "shapenet13": False,
+        "SVR": False,
+        "sample": True,
+        "class_choice": ["airplane"],
+        "number_points": 2500,
+        "number_points_eval": 2500,
+        "random_rotation": False,
+        "data_augmentation_axis_rotation": False,
+        "data_augmentation_random_flips": False,
+        "random_translation": False,
+        "anisotropic_scaling": False,
+        "id": "0",
+        "env": "Atlasnet2025-01-01T00:00:00",
+        "visdom_port": 8890,
+        "http_port": 8891,
+        "dir_name": "log/2025-01-01T00:00:00",
+        "demo_input_path": "./doc/pictures/plane_input_demo.png",
+        "reload_decoder_path": "",
+        "reload_model_path": "",
+        "num_layers": 2,
+        "hidden_neurons": 512,
+        "loop_per_epoch": 1,
+        "nb_primitives": 1,
+        "template_type": "SPHERE",
+        "multi_gpu": [0],
+        "remove_all_batchNorms": False,
+        "bottleneck_size": 1024,
+        "activation": "relu",
+        "no_metro": False,
+        "date": "2025-01-01 00:00:00",
+        "dim_template": 3,
+        "log_path": "log/2025-01-01T00:00:00/log.txt",
+        "optimizer_path": "log/2025-01-01T00:00:00/optimizer.pth",
+        "model_path": "log/2025-01-01T00:00:00/network.pth",
+        "reload_optimizer_path": "",
+        "training_media_path": "log/2025-01-01T00:00:00/training_media",
+    }
     opt.update(overrides)
     opt["dim_template"] = {"SQUARE": 2, "SPHERE": 3}.get(opt["template_type"], opt["dim_template"])
     return opt
@@ -173,12 +224,26 @@ def assert_one_error(excinfo, *fragments):
 SMALL = {"bottleneck_size": 16, "hidden_neurons": 12}
 
 CASES = {
-    "square-3-patches": dict(template_type="SQUARE", nb_primitives=3, num_layers=2, activation="relu",
-                             number_points=30, data_parallel=False),
-    "sphere-1-patch-dataparallel": dict(template_type="SPHERE", nb_primitives=1, num_layers=1,
-                                        activation="softplus", number_points=40, data_parallel=True),
-    "square-no-decoder-batchnorm": dict(template_type="SQUARE", nb_primitives=2, num_layers=0, activation="tanh",
-                                        remove_all_batchNorms=True, number_points=20, data_parallel=True),
+    "square-3-patches": dict(
+        template_type="SQUARE", nb_primitives=3, num_layers=2, activation="relu", number_points=30, data_parallel=False
+    ),
+    "sphere-1-patch-dataparallel": dict(
+        template_type="SPHERE",
+        nb_primitives=1,
+        num_layers=1,
+        activation="softplus",
+        number_points=40,
+        data_parallel=True,
+    ),
+    "square-no-decoder-batchnorm": dict(
+        template_type="SQUARE",
+        nb_primitives=2,
+        num_layers=0,
+        activation="tanh",
+        remove_all_batchNorms=True,
+        number_points=20,
+        data_parallel=True,
+    ),
 }
 
 
@@ -222,10 +287,23 @@ def test_one_template_draw_for_the_whole_batch_decodes_as_officially(tmp_path):
 
 
 def test_folder_gives_the_network_its_options_describe_and_keeps_them(tmp_path):
-    _, options = official_run(tmp_path, data_parallel=True, template_type="SQUARE", nb_primitives=5,
-                              number_points=250, num_layers=3, activation="softplus", nepoch=40, batch_size=16,
-                              lr_decay_1=20, lr_decay_2=30, lr_decay_3=35, data_augmentation_random_flips=True,
-                              class_choice=["chair", "table"], **SMALL)
+    _, options = official_run(
+        tmp_path,
+        data_parallel=True,
+        template_type="SQUARE",
+        nb_primitives=5,
+        number_points=250,
+        num_layers=3,
+        activation="softplus",
+        nepoch=40,
+        batch_size=16,
+        lr_decay_1=20,
+        lr_decay_2=30,
+        lr_decay_3=35,
+        data_augmentation_random_flips=True,
+        class_choice=["chair", "table"],
+        **SMALL,
+    )
     model = load_official(tmp_path)
     cfg = model.cfg
     assert (cfg.template, cfg.n_patches, cfg.latent_dim, cfg.decoder_widths) == ("square", 5, 16, (16, 12, 12, 12, 12))
@@ -240,6 +318,7 @@ def test_folder_gives_the_network_its_options_describe_and_keeps_them(tmp_path):
 
 
 # --- bad input: one clear error each -----------------------------------------------------------------------------
+
 
 def test_missing_options_json_is_one_error_naming_it(tmp_path):
     official_run(tmp_path, **SMALL)
@@ -263,8 +342,9 @@ def test_options_json_that_is_not_json_is_one_error(tmp_path):
     assert_one_error(excinfo, "options.json", "JSON")
 
 
-@pytest.mark.parametrize("name, value", [("hidden_neurons", None), ("nb_primitives", "25"),
-                                         ("remove_all_batchNorms", 0)])
+@pytest.mark.parametrize(
+    "name, value", [("hidden_neurons", None), ("nb_primitives", "25"), ("remove_all_batchNorms", 0)]
+)
 def test_missing_or_mistyped_option_is_one_error_naming_it(tmp_path, name, value):
     _, options = official_run(tmp_path, **SMALL)
     if value is None:
@@ -294,8 +374,9 @@ def test_weights_of_another_shape_are_one_error_naming_key_and_shapes(tmp_path):
     (tmp_path / "options.json").write_text(json.dumps(options))
     with pytest.raises(CheckpointError) as excinfo:
         load_official(tmp_path)
-    assert_one_error(excinfo, "network.pth", "wrong shapes", "decoder.decoder.0.conv2.weight (12, 16, 1) "
-                                                            "(expected (10, 16, 1))")
+    assert_one_error(
+        excinfo, "network.pth", "wrong shapes", "decoder.decoder.0.conv2.weight (12, 16, 1) (expected (10, 16, 1))"
+    )
 
 
 def test_single_view_options_are_refused(tmp_path):
@@ -310,9 +391,14 @@ def test_image_encoder_weights_are_refused(tmp_path):
     official_run(tmp_path, **SMALL)
     state = torch.load(tmp_path / "network.pth", weights_only=True)
     state = {k: v for k, v in state.items() if not k.startswith("encoder.")}
-    state.update({"encoder.conv1.weight": torch.zeros(64, 3, 7, 7), "encoder.layer1.0.conv1.weight":
-                  torch.zeros(64, 64, 3, 3), "encoder.fc.weight": torch.zeros(16, 512), "encoder.fc.bias":
-                  torch.zeros(16)})
+    state.update(
+        {
+            "encoder.conv1.weight": torch.zeros(64, 3, 7, 7),
+            "encoder.layer1.0.conv1.weight": torch.zeros(64, 64, 3, 3),
+            "encoder.fc.weight": torch.zeros(16, 512),
+            "encoder.fc.bias": torch.zeros(16),
+        }
+    )
     torch.save(state, tmp_path / "network.pth")
     with pytest.raises(CheckpointError) as excinfo:
         load_official(tmp_path)
@@ -351,10 +437,14 @@ def test_pickled_module_is_refused_naming_its_class(tmp_path):
     assert_one_error(excinfo, "network.pth", "torch.nn.modules.linear.Linear", "not a plain state dict")
 
 
-@pytest.mark.parametrize("overrides, fragment", [
-    (dict(activation="sigmoid"), "'activation' = 'sigmoid' cannot be represented"),
-    (dict(template_type="SPHERE", nb_primitives=2, number_points=20), "2 SPHERE primitives cannot be represented"),
-], ids=["sigmoid-activation", "two-spheres"])
+@pytest.mark.parametrize(
+    "overrides, fragment",
+    [
+        (dict(activation="sigmoid"), "'activation' = 'sigmoid' cannot be represented"),
+        (dict(template_type="SPHERE", nb_primitives=2, number_points=20), "2 SPHERE primitives cannot be represented"),
+    ],
+    ids=["sigmoid-activation", "two-spheres"],
+)
 def test_official_option_without_counterpart_is_one_error_naming_it(tmp_path, overrides, fragment):
     official_run(tmp_path, **SMALL, **overrides)
     with pytest.raises(CheckpointError) as excinfo:

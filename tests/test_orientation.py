@@ -1,5 +1,6 @@
 """Orientation found, not asked: the 24 candidate rotations, their names, and a search that recovers a known
 rotation of a real test shape (or one that fits at least as well), the same way for the same seed."""
+
 import itertools
 
 import numpy as np
@@ -103,8 +104,9 @@ def test_search_refuses_points_that_are_not_a_cloud():
     from atlasnet_lib.config import preset
     from atlasnet_lib.models import build_model
 
-    cfg = preset("laptop").replace(n_patches=2, latent_dim=16, decoder_widths=(16,), encoder_widths=(8, 16),
-                                   n_input_points=50, n_points=40)
+    cfg = preset("laptop").replace(
+        n_patches=2, latent_dim=16, decoder_widths=(16,), encoder_widths=(8, 16), n_input_points=50, n_points=40
+    )
     model = build_model(cfg).eval()
     with pytest.raises(ValueError, match=r"\[N, 3\]"):
         search_orientation(model, np.zeros((10, 2)))

@@ -54,8 +54,11 @@ def test_environment_yml_carries_every_dependency_of_pyproject_and_the_same_pins
     for extra in ("notebooks", "test"):
         wanted |= {_name(r) for r in project["optional-dependencies"][extra]}
     text = (REPO / "environment.yml").read_text()
-    body = text[text.index("dependencies:"):]
-    listed = {_name(line) for line in body.splitlines()[1:] if line.strip().startswith("- ")
-              and not line.strip().startswith(("- -", "- pip:"))}
+    body = text[text.index("dependencies:") :]
+    listed = {
+        _name(line)
+        for line in body.splitlines()[1:]
+        if line.strip().startswith("- ") and not line.strip().startswith(("- -", "- pip:"))
+    }
     assert wanted - listed == set(), f"missing from environment.yml: {sorted(wanted - listed)}"
     assert "- -c constraints.txt" in body and "torch==" not in body  # the pins come from constraints.txt

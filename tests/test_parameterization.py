@@ -57,10 +57,13 @@ def test_pure_scale_is_undone_by_the_area_normalisation():
     assert np.allclose(d.sigma, 1.0) and d.E_a == pytest.approx(1.0) and d.E_s == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("A, s1, s2", [
-    (np.array([[2.0, 0.0], [0.0, 0.5]]), 2.0, 0.5),                       # area-preserving stretch
-    (np.array([[1.0, 1.0], [0.0, 1.0]]), (1 + 5 ** 0.5) / 2, (5 ** 0.5 - 1) / 2),  # shear: golden ratio
-])
+@pytest.mark.parametrize(
+    "A, s1, s2",
+    [
+        (np.array([[2.0, 0.0], [0.0, 0.5]]), 2.0, 0.5),  # area-preserving stretch
+        (np.array([[1.0, 1.0], [0.0, 1.0]]), (1 + 5**0.5) / 2, (5**0.5 - 1) / 2),  # shear: golden ratio
+    ],
+)
 def test_linear_map_has_its_known_singular_values(A, s1, s2):
     V, F, UV = _flat_grid(seed=1)
     d = P.distortion(V, F, UV @ A.T)
@@ -68,7 +71,7 @@ def test_linear_map_has_its_known_singular_values(A, s1, s2):
     assert np.allclose(d.sigma[:, 0], s1) and np.allclose(d.sigma[:, 1], s2)
     assert d.E_a == pytest.approx(1.0)
     assert d.E_s == pytest.approx(s1 / s2)
-    assert d.E_d == pytest.approx((s1 ** 2 + s2 ** 2 + s1 ** -2 + s2 ** -2) / 4)
+    assert d.E_d == pytest.approx((s1**2 + s2**2 + s1**-2 + s2**-2) / 4)
 
 
 def test_area_distortion_is_normalised_globally_and_area_weighted():
@@ -78,7 +81,7 @@ def test_area_distortion_is_normalised_globally_and_area_weighted():
     UV = np.array([[0, 0], [2, 0], [0, 2], [5, 0], [6, 0], [5, 1]], float)
     d = P.distortion(V, F, UV)
     # Total UV area 2.5 vs 3D area 1: scale c^2 = 0.4, area ratios 1.6 and 0.4 -> e_a 1.6 and 2.5, equal weights.
-    assert d.uv_scale ** 2 == pytest.approx(0.4)
+    assert d.uv_scale**2 == pytest.approx(0.4)
     assert np.allclose(d.area_distortion, [1.6, 2.5])
     assert d.E_a == pytest.approx(2.05)
     assert d.E_s == pytest.approx(1.0)
@@ -106,7 +109,7 @@ def test_flipped_triangle_is_detected_and_a_mirrored_chart_is_told_apart():
 def test_degenerate_3d_triangle_is_counted_and_excluded():
     V, F, UV = _flat_grid(rows=4)
     V = V.copy()
-    V[5] = V[4]                      # zero-length edge: the triangles using both vertices collapse
+    V[5] = V[4]  # zero-length edge: the triangles using both vertices collapse
     degenerate = P.degenerate_faces(V, F)
     assert degenerate.sum() == int(((F == 4).any(1) & (F == 5).any(1)).sum()) >= 1
     d = P.distortion(V, F, UV)
@@ -149,7 +152,7 @@ def test_slim_runs_each_chart_and_skips_degenerate_triangles():
     V1, F1, UV1 = _bent_patch(6)
     V2, F2, UV2 = _bent_patch(6)
     V2 = V2.copy()
-    V2[8] = V2[7]                    # zero-length edge: degenerate triangles in the second chart
+    V2[8] = V2[7]  # zero-length edge: degenerate triangles in the second chart
     V = np.r_[V1, V2 + [4.0, 0, 0]]
     F = np.r_[F1, F2 + len(V1)]
     UV = np.r_[UV1, UV2]
@@ -196,7 +199,7 @@ def test_xatlas_atlas_is_flip_free_up_to_mirrors_and_deterministic():
     V, F, _ = _bent_patch(8)
     vm, Fx, UVx, chart = P.xatlas_atlas(V, F, resolution=256)
     assert Fx.shape == F.shape and UVx.min() >= 0 and UVx.max() <= 1
-    assert np.allclose(V[vm][Fx], V[F])         # same triangles, split vertices
+    assert np.allclose(V[vm][Fx], V[F])  # same triangles, split vertices
     d = P.distortion(V[vm], Fx, UVx)
     assert d.n_folded(chart) == 0 and d.E_s < 1.1 and d.E_a < 1.1
     again = P.xatlas_atlas(V, F, resolution=256)
@@ -224,15 +227,18 @@ def test_checker_texture_alternates_and_rejects_bad_sizes():
         P.checker_texture(16, 32)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda V, F, UV: (V[:, :2], F, UV), r"V must be \[N, 3\], got \[9, 2\]"),
-    (lambda V, F, UV: (V, F[:, :2], UV), r"F must be .*\[m, 3\]"),
-    (lambda V, F, UV: (V, F.astype(float), UV), "integer"),
-    (lambda V, F, UV: (V, F + 1, UV), "indexes vertices"),
-    (lambda V, F, UV: (V, F, UV[:-1]), "one row per vertex"),
-    (lambda V, F, UV: (np.where(np.arange(len(V))[:, None] == 3, np.nan, V), F, UV), "V has 1 of"),
-    (lambda V, F, UV: (V, F, np.where(np.arange(len(UV))[:, None] == 0, np.inf, UV)), "UV has 1 of"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda V, F, UV: (V[:, :2], F, UV), r"V must be \[N, 3\], got \[9, 2\]"),
+        (lambda V, F, UV: (V, F[:, :2], UV), r"F must be .*\[m, 3\]"),
+        (lambda V, F, UV: (V, F.astype(float), UV), "integer"),
+        (lambda V, F, UV: (V, F + 1, UV), "indexes vertices"),
+        (lambda V, F, UV: (V, F, UV[:-1]), "one row per vertex"),
+        (lambda V, F, UV: (np.where(np.arange(len(V))[:, None] == 3, np.nan, V), F, UV), "V has 1 of"),
+        (lambda V, F, UV: (V, F, np.where(np.arange(len(UV))[:, None] == 0, np.inf, UV)), "UV has 1 of"),
+    ],
+)
 def test_bad_input_gives_one_clear_error(change, message):
     V, F, UV = change(*_flat_grid(rows=3))
     with pytest.raises(ValueError, match=message):
@@ -251,10 +257,12 @@ def test_chart_outlines_are_the_edges_of_one_triangle_only():
     UV, F = square_grid(4)  # 4 x 4 vertices, 18 triangles: the boundary is 12 unit-grid edges
     segments = P.chart_outlines(UV, F)
     assert segments.shape == (12, 2, 2)
-    on_border = (np.isclose(segments, 0) | np.isclose(segments, 1))
+    on_border = np.isclose(segments, 0) | np.isclose(segments, 1)
     # each boundary segment lies on one side of the unit square: both ends share a coordinate that is 0 or 1
-    assert all((on_border[k, 0] & on_border[k, 1] & np.isclose(segments[k, 0], segments[k, 1])).any()
-               for k in range(len(segments)))
+    assert all(
+        (on_border[k, 0] & on_border[k, 1] & np.isclose(segments[k, 0], segments[k, 1])).any()
+        for k in range(len(segments))
+    )
     # two charts side by side (no shared vertices): twice the outline
     two = P.chart_outlines(np.r_[UV, UV + [2.0, 0.0]], np.r_[F, F + len(UV)])
     assert len(two) == 24
@@ -266,8 +274,20 @@ def test_layout_table_has_a_header_and_one_aligned_line_per_layout():
     V, F, UV = _bent_patch(6)
     rows = P.parameterize_atlas(V, F, UV, max_iterations=5).table()
     lines = P.format_layout_table(rows).splitlines()
-    assert lines[0].split() == ["layout", "E_a", "E_s", "E_d", "charts", "flipped", "mirrored", "folded", "degen.",
-                                "UV=0", "atlas", "used"]
+    assert lines[0].split() == [
+        "layout",
+        "E_a",
+        "E_s",
+        "E_d",
+        "charts",
+        "flipped",
+        "mirrored",
+        "folded",
+        "degen.",
+        "UV=0",
+        "atlas",
+        "used",
+    ]
     assert [line.split()[0] for line in lines[1:]] == [r["atlas"] for r in rows]
     assert len({len(line) for line in lines}) == 1  # fixed-width columns
     slim = lines[1 + [r["atlas"] for r in rows].index("slim")].split()
@@ -309,8 +329,14 @@ class _FlatRectangles(AtlasNet):
 def test_distortion_study_measures_the_decoded_atlas_and_slim_removes_a_known_stretch():
     data = _Records(["car", "chair", "car"])
     seen = []
-    rows = D.distortion_study(_FlatRectangles(), data, resolution=6, max_iterations=50, shapes=[0, 2],
-                              progress=lambda shapes: seen.append(list(shapes)) or shapes)
+    rows = D.distortion_study(
+        _FlatRectangles(),
+        data,
+        resolution=6,
+        max_iterations=50,
+        shapes=[0, 2],
+        progress=lambda shapes: seen.append(list(shapes)) or shapes,
+    )
     assert seen == [[0, 2]] and [r["name"] for r in rows] == ["car_0", "car_2"]
     for r in rows:
         assert r["atlasnet_E_s"] == pytest.approx(2.0) and r["atlasnet_E_a"] == pytest.approx(1.0)
@@ -329,16 +355,31 @@ def _random_sphere_model():
 
 
 def _study_row(category, name, e_a, e_s, xatlas_charts=50, mirrored=25):
-    return {"category": category, "name": name, "degenerate": 1, "atlasnet_charts": 25,
-            "xatlas_charts": xatlas_charts, "xatlas_mirrored": mirrored, "xatlas_folded": 2,
-            "slim_utilization": 0.5, "xatlas_utilization": 0.6, "slim_seconds": 1.0,
-            **{f"{layout}_{m}": {"E_a": e_a, "E_s": e_s}[m] + k
-               for k, layout in enumerate(P.LAYOUT_LABELS) for m in ("E_a", "E_s")}}
+    return {
+        "category": category,
+        "name": name,
+        "degenerate": 1,
+        "atlasnet_charts": 25,
+        "xatlas_charts": xatlas_charts,
+        "xatlas_mirrored": mirrored,
+        "xatlas_folded": 2,
+        "slim_utilization": 0.5,
+        "xatlas_utilization": 0.6,
+        "slim_seconds": 1.0,
+        **{
+            f"{layout}_{m}": {"E_a": e_a, "E_s": e_s}[m] + k
+            for k, layout in enumerate(P.LAYOUT_LABELS)
+            for m in ("E_a", "E_s")
+        },
+    }
 
 
 def test_distortion_study_text_gives_the_paper_the_means_and_each_category():
-    rows = [_study_row("car", "a", 2.0, 3.0), _study_row("car", "b", 3.0, 5.0, 100, 25),
-            _study_row("bench", "c", 1.0, 1.0)]
+    rows = [
+        _study_row("car", "a", 2.0, 3.0),
+        _study_row("car", "b", 3.0, 5.0, 100, 25),
+        _study_row("bench", "c", 1.0, 1.0),
+    ]
     text = D.format_distortion_study(rows, paper={"inferred atlas": (1.9004, 6.1613)})
     lines = text.splitlines()
     assert lines[0].startswith("3 shapes, 3 degenerate 3D triangles in total") and lines[0].endswith("chart: 6")

@@ -92,9 +92,13 @@ def test_ray_shot_points_on_a_sphere_lie_on_it_with_outward_normals_and_even_cov
 
 def test_ray_shot_normals_face_the_ray_origin_on_open_self_intersecting_patches_whatever_the_winding():
     # Two overlapping horizontal squares (one wound the other way) and a vertical one cutting through both.
-    V, F = _soup([_square([0, 0, 0], [1, 0, 0], [0, 1, 0]),
-                  _square([0.5, 0, 0.3], [1, 0, 0], [0, 1, 0], flip=True),
-                  _square([0.75, -0.2, -0.3], [0, 1.4, 0], [0, 0, 0.9])])
+    V, F = _soup(
+        [
+            _square([0, 0, 0], [1, 0, 0], [0, 1, 0]),
+            _square([0.5, 0, 0.3], [1, 0, 0], [0, 1, 0], flip=True),
+            _square([0.75, -0.2, -0.3], [0, 1.4, 0], [0, 0, 0.9]),
+        ]
+    )
     points, normals, dirs = ray_shot_points(V, F, n_points=5000, seed=1, return_directions=True)
     assert len(points) == 5000
     assert ((normals * dirs).sum(1) < 0).all()

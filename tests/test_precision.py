@@ -60,21 +60,33 @@ def _runs_of_a_shipped_network(tmp_path, **precision_given) -> tuple[str, str, l
     model = an.pretrained("ae_25patches", **precision_given)
     assert model.trained_precision == model.record.precision == "bf16"
     # a run folder holding the shipped weights as a checkpoint after 2 of 4 steps, its config as the file says
-    cfg = model.cfg.replace(steps=4, batch_size=2, warmup_steps=0, n_input_points=300, train_points=200,
-                            shape_mixing=0.0)
+    cfg = model.cfg.replace(
+        steps=4, batch_size=2, warmup_steps=0, n_input_points=300, train_points=200, shape_mixing=0.0
+    )
     with run_folder(tmp_path / "run") as run:
-        save_checkpoint(run / "checkpoint.pt", {
-            "model": model.state_dict(), "optimizer": torch.optim.Adam(model.parameters()).state_dict(), "step": 2,
-            "epoch": 0, "history": [], "torch_rng": torch.get_rng_state(),
-            "config": {**cfg.to_dict(), "precision": "bf16"}})
+        save_checkpoint(
+            run / "checkpoint.pt",
+            {
+                "model": model.state_dict(),
+                "optimizer": torch.optim.Adam(model.parameters()).state_dict(),
+                "step": 2,
+                "epoch": 0,
+                "history": [],
+                "torch_rng": torch.get_rng_state(),
+                "config": {**cfg.to_dict(), "precision": "bf16"},
+            },
+        )
     svr = an.pretrained("svr_25patches", **precision_given)
     with autocast_seen() as seen:
-        result = an.reconstruct(model, data_root().joinpath(*CHAIR), refine=2, refine_decoder=True, up="auto",
-                                n_points=400)
-        refine_to_silhouette(svr, _disc_render(svr.cfg.image_size), (30.0, 20.0),
-                             RefineConfig(steps=2, n_points=200), progress=False)
-        resumed = train(cfg, Blobs(4, 0, n_points=300), None, run, progress=False,
-                        precision=precision_given.get("precision"))
+        result = an.reconstruct(
+            model, data_root().joinpath(*CHAIR), refine=2, refine_decoder=True, up="auto", n_points=400
+        )
+        refine_to_silhouette(
+            svr, _disc_render(svr.cfg.image_size), (30.0, 20.0), RefineConfig(steps=2, n_points=200), progress=False
+        )
+        resumed = train(
+            cfg, Blobs(4, 0, n_points=300), None, run, progress=False, precision=precision_given.get("precision")
+        )
     assert [row["step"] for row in resumed.history] == [4]  # two steps, resumed
     return result.report["precision"], load_checkpoint(run / "checkpoint.pt")["precision"], seen
 
@@ -102,8 +114,9 @@ def test_an_explicit_precision_or_the_environment_overrides_the_hardware(cpu_bf1
     if how == "environment":
         monkeypatch.setenv(precision.PRECISION_ENV, "bf16")
     with pytest.warns(UserWarning, match="emulates it"):
-        used, trained_at, seen = _runs_of_a_shipped_network(tmp_path, **({"precision": "bf16"}
-                                                                         if how == "explicit" else {}))
+        used, trained_at, seen = _runs_of_a_shipped_network(
+            tmp_path, **({"precision": "bf16"} if how == "explicit" else {})
+        )
     assert used == trained_at == "bf16" and any(seen)
 
 
@@ -140,8 +153,7 @@ def test_forcing_bf16_without_native_units_warns_once_and_runs_bf16(cpu_bf16):
     assert precision.resolve("auto") == precision.resolve() == "fp32"
 
 
-def test_the_environment_variable_sets_a_loaded_networks_precision_and_an_explicit_one_beats_it(cpu_bf16,
-                                                                                                 monkeypatch):
+def test_the_environment_variable_sets_a_loaded_networks_precision_and_an_explicit_one_beats_it(cpu_bf16, monkeypatch):
     cpu_bf16(True)
     model = an.pretrained("ae_points")
     assert model.precision is None and precision.resolve(model.precision) == "bf16"
@@ -207,8 +219,24 @@ def test_the_command_line_prints_the_emulated_bf16_warning_as_one_line(cpu_bf16,
     points = tmp_path / "cloud.npy"
     np.save(points, np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32))
     checkpoint = an.pretrained("ae_points").record.checkpoint
-    assert main(["reconstruct", "--checkpoint", str(checkpoint), "--input", str(points), "--out",
-                 str(tmp_path / "out.xyz"), "--refine", "1", "--precision", "bf16"]) == 0
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--checkpoint",
+                str(checkpoint),
+                "--input",
+                str(points),
+                "--out",
+                str(tmp_path / "out.xyz"),
+                "--refine",
+                "1",
+                "--precision",
+                "bf16",
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     warning = [line for line in captured.err.splitlines() if "emulates it" in line]
     assert len(warning) == 1 and warning[0].startswith("warning: bf16 asked for on a CPU without AVX-512 BF16")

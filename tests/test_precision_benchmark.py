@@ -35,8 +35,9 @@ def _common(result: dict, native: bool) -> None:
 
 @pytest.mark.slow  # a fresh process: imports, the checkpoint and every warm-up again, about 20 s
 def test_small_run_prints_every_key():
-    proc = subprocess.run([sys.executable, str(BENCH), "--small"], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+    proc = subprocess.run(
+        [sys.executable, str(BENCH), "--small"], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     native = precision.native_bf16("cpu")

@@ -32,9 +32,10 @@ def test_every_number_of_the_notebooks_prose_is_backed():
         print(f"{r.path.name}: {r.checked} numbers checked, {len(r.unbacked)} unbacked")
     print(f"all notebooks: {total} numbers checked")
     unbacked = [f"{r.path.name} cell {u.cell}: {u.text!r} in {u.excerpt!r}" for r in reports for u in r.unbacked]
-    assert not unbacked, (f"{len(unbacked)} of the {total} numbers in the notebooks' prose are not printed by their "
-                          "outputs, set by their code, nor held by the library (PAPER_* or a preset):\n"
-                          + "\n".join(unbacked))
+    assert not unbacked, (
+        f"{len(unbacked)} of the {total} numbers in the notebooks' prose are not printed by their "
+        "outputs, set by their code, nor held by the library (PAPER_* or a preset):\n" + "\n".join(unbacked)
+    )
 
 
 @pytest.mark.checkout
@@ -56,43 +57,71 @@ def test_a_planted_mismatch_is_reported_and_the_printed_number_backs_its_own():
     assert is_backed(prose_numbers("1.56")[0], sorted(Decimal(s) for s in printed_numbers(nb)))
 
 
-@pytest.mark.parametrize("prose, printed, backed", [
-    ("1.6", "1.57", True), ("1.6", "1.64", True), ("1.6", "1.66", False), ("1.56", "1.5", False),
-    ("50", "50.2", True), ("50", "49", False), ("2,500", "2500", True), ("2,500", "2,550", False),
-    ("62.5 %", "62.5", True), ("62.5 %", "0.625", True), ("Adam 10⁻³", "0.001", True), ("1e-2", "0.01", True),
-    ("~30", "30.4", True), ("9.35e-04", "0.000935", True),
-])
+@pytest.mark.parametrize(
+    "prose, printed, backed",
+    [
+        ("1.6", "1.57", True),
+        ("1.6", "1.64", True),
+        ("1.6", "1.66", False),
+        ("1.56", "1.5", False),
+        ("50", "50.2", True),
+        ("50", "49", False),
+        ("2,500", "2500", True),
+        ("2,500", "2,550", False),
+        ("62.5 %", "62.5", True),
+        ("62.5 %", "0.625", True),
+        ("Adam 10⁻³", "0.001", True),
+        ("1e-2", "0.01", True),
+        ("~30", "30.4", True),
+        ("9.35e-04", "0.000935", True),
+    ],
+)
 def test_a_printed_number_backs_the_prose_at_the_precision_the_prose_writes(prose, printed, backed):
     number = prose_numbers(prose)[0]
     assert is_backed(number, [Decimal(s) for s in printed_numbers(_notebook("", printed))]) is backed
 
 
-@pytest.mark.parametrize("kind, prose", [
-    ("section reference", "as in section 4.2 and sections 4.3–4.4"),
-    ("table reference", "Table 1 and Tables 2, 3"),
-    ("figure and equation references", "Fig. 3, Figure 5a, Eq. (2), eq. 2, Proposition 1"),
-    ("notebook and cell references", "notebook 03 measures it; cell 7 prints it"),
-    ("inline math", "with $E_a = 1.9004$ and $10^{-2}$"),
-    ("display math", "$$\\sigma_2 > 10^{-6}$$"),
-    ("code span", "run `--set steps=500` on `ae_25patches`"),
-    ("fenced code", "```\nsteps = 500\n```"),
-    ("link target and URL", "[the table](../docs/table_3.md), <https://example.org/v2/1.5>, https://x.org/42"),
-    ("file path", "see benchmarks/svr_2025/run.py"),
-    ("year citation", "(AQP, Kovalsky et al. 2016), (Groueix et al., CVPR 2018), Rabinovich (2017)"),
-    ("version", "torch 2.13, Python 3.11, JupyterLab 4.2, v2, version 5, 1.2.3"),
-    ("HTML comment and tag", "<!-- 42 hidden --> <img width='31'>"),
-    ("name", "3D, 2-D, bf16, ResNet-18, rank-2, ae_25patches, 03_humans.ipynb, R2N2"),
-    ("unit marker", "Chamfer ×10³, Metro (×10), CD x1e3"),
-    ("heading numbering", "## 2. Fit the patches\n# 00 · Theory"),
-    ("list numbering", "Steps:\n\n1. load\n2. fit\n   then\n3. draw"),
-])
+@pytest.mark.parametrize(
+    "kind, prose",
+    [
+        ("section reference", "as in section 4.2 and sections 4.3–4.4"),
+        ("table reference", "Table 1 and Tables 2, 3"),
+        ("figure and equation references", "Fig. 3, Figure 5a, Eq. (2), eq. 2, Proposition 1"),
+        ("notebook and cell references", "notebook 03 measures it; cell 7 prints it"),
+        ("inline math", "with $E_a = 1.9004$ and $10^{-2}$"),
+        ("display math", "$$\\sigma_2 > 10^{-6}$$"),
+        ("code span", "run `--set steps=500` on `ae_25patches`"),
+        ("fenced code", "```\nsteps = 500\n```"),
+        ("link target and URL", "[the table](../docs/table_3.md), <https://example.org/v2/1.5>, https://x.org/42"),
+        ("file path", "see benchmarks/svr_2025/run.py"),
+        ("year citation", "(AQP, Kovalsky et al. 2016), (Groueix et al., CVPR 2018), Rabinovich (2017)"),
+        ("version", "torch 2.13, Python 3.11, JupyterLab 4.2, v2, version 5, 1.2.3"),
+        ("HTML comment and tag", "<!-- 42 hidden --> <img width='31'>"),
+        ("name", "3D, 2-D, bf16, ResNet-18, rank-2, ae_25patches, 03_humans.ipynb, R2N2"),
+        ("unit marker", "Chamfer ×10³, Metro (×10), CD x1e3"),
+        ("heading numbering", "## 2. Fit the patches\n# 00 · Theory"),
+        ("list numbering", "Steps:\n\n1. load\n2. fit\n   then\n3. draw"),
+    ],
+)
 def test_each_exemption_is_exempt_and_leaves_the_numbers_beside_it(kind, prose):
     assert _texts(prose + "\n\nand 7 more") == ["7"], kind
 
 
 def test_numbers_are_read_as_written():
     assert _texts("2,500 points, ~30 % slower, 3.2 %, 10³, a 25-patch net, a 2-32-32-3 MLP, 24–27 min, 2x") == [
-        "2,500", "~30 %", "3.2 %", "10³", "25", "2", "32", "32", "3", "24", "27", "2"]
+        "2,500",
+        "~30 %",
+        "3.2 %",
+        "10³",
+        "25",
+        "2",
+        "32",
+        "32",
+        "3",
+        "24",
+        "27",
+        "2",
+    ]
     assert _texts("## 2,500 or 250 points\n## 25 patches") == ["2,500", "250", "25"]  # not heading numbering
     assert _texts("just above\n8. That is all") == ["8"]  # a wrapped sentence, not a list item
     assert _texts("two patches, one sphere") == []  # words are not numbers
@@ -103,10 +132,16 @@ def test_numbers_are_read_as_written():
 
 def test_printed_numbers_read_text_and_html_and_skip_images_and_widgets():
     outputs = [
-        new_output("display_data", data={"image/png": "iVBORw0KGgo=",
-                                         "text/plain": "<Figure size 1200x500 with 2 Axes>"}),
-        new_output("display_data", data={"application/vnd.jupyter.widget-view+json": {"model_id": "a1"},
-                                         "text/plain": "VBox(children=(IntSlider(value=77),))"}),
+        new_output(
+            "display_data", data={"image/png": "iVBORw0KGgo=", "text/plain": "<Figure size 1200x500 with 2 Axes>"}
+        ),
+        new_output(
+            "display_data",
+            data={
+                "application/vnd.jupyter.widget-view+json": {"model_id": "a1"},
+                "text/plain": "VBox(children=(IntSlider(value=77),))",
+            },
+        ),
         new_output("display_data", data={"text/html": "<td style='width:31px'>4.86</td><script>x = 99</script>"}),
         new_output("execute_result", data={"text/plain": "2,500 points, CD x1e3 ×10³"}, execution_count=1),
         new_output("display_data", data={"text/markdown": "**3.43**"}),

@@ -15,8 +15,10 @@ pytestmark = pytest.mark.checkout
 MAX_WORDS = 1300
 # Words that belong to the story of earlier runs on particular machines, not to a newcomer's front page.
 FORBIDDEN = re.compile(r"\b(hosts?|steal\w*|AMD|Intel)\b", re.IGNORECASE)
-MONTHS = ("January|February|March|April|May|June|July|August|September|October|November|December|"
-          "Jan|Feb|Mar|Apr|Jun|Jul|Aug|Sep|Sept|Oct|Nov|Dec")
+MONTHS = (
+    "January|February|March|April|May|June|July|August|September|October|November|December|"
+    "Jan|Feb|Mar|Apr|Jun|Jul|Aug|Sep|Sept|Oct|Nov|Dec"
+)
 DATES = re.compile(rf"\b(20\d\d-\d\d-\d\d|(?:{MONTHS})\.?\s+(?:\d{{1,2}}(?:st|nd|rd|th)?,?\s+)?(?:19|20)\d\d)\b")
 ISSUES = re.compile(r"\bissues?\s+#?\d+|(?<![\w/&])#\d+\b", re.IGNORECASE)
 

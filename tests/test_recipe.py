@@ -154,10 +154,12 @@ def test_plot_history_draws_loss_train_and_test_against_steps(tmp_path):
     matplotlib.use("Agg")
     from atlasnet_lib.training import plot_history
 
-    res = train(step_cfg(steps=6), Blobs(8, 0), Blobs(4, 1), progress=False, eval_every=1,
-                eval_train_set=Blobs(4, 0))
+    res = train(step_cfg(steps=6), Blobs(8, 0), Blobs(4, 1), progress=False, eval_every=1, eval_train_set=Blobs(4, 0))
     ax = plot_history(res.history)
     assert ax.get_xlabel() == "optimiser step"
-    assert [line.get_label() for line in ax.get_lines()] == ["training loss (random samples)",
-                                                             "train shapes (regular grid)", "test (regular grid)"]
+    assert [line.get_label() for line in ax.get_lines()] == [
+        "training loss (random samples)",
+        "train shapes (regular grid)",
+        "test (regular grid)",
+    ]
     assert list(ax.get_lines()[2].get_xdata()) == [r["step"] for r in res.history]

@@ -1,5 +1,6 @@
 """Test-time refinement: it fits the shape (measured on points it never saw), it never changes the shipped network,
 and the same seed gives the same result."""
+
 import hashlib
 
 import numpy as np
@@ -69,12 +70,15 @@ def test_refinement_leaves_the_checkpoint_file_and_the_model_unchanged(test_shap
 
 def test_same_seed_gives_the_same_refinement_and_another_seed_does_not():
     torch.manual_seed(0)
-    cfg = preset("laptop").replace(n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                                   n_input_points=300, n_points=200)
+    cfg = preset("laptop").replace(
+        n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32), n_input_points=300, n_points=200
+    )
     model = build_model(cfg).eval()
     points = torch.rand(300, 3) - 0.5
-    runs = [refine(model, points, RefineConfig(steps=10, what="latent+decoder", seed=s, n_points=200),
-                   progress=False) for s in (3, 3, 4)]
+    runs = [
+        refine(model, points, RefineConfig(steps=10, what="latent+decoder", seed=s, n_points=200), progress=False)
+        for s in (3, 3, 4)
+    ]
     assert runs[0].losses == runs[1].losses
     assert torch.equal(runs[0].latent, runs[1].latent)
     assert runs[0].losses != runs[2].losses
@@ -82,9 +86,15 @@ def test_same_seed_gives_the_same_refinement_and_another_seed_does_not():
 
 def test_points_baseline_refines_its_latent_too():
     torch.manual_seed(0)
-    cfg = preset("laptop").replace(model="points", latent_dim=32, decoder_widths=(32,), baseline_widths=(32, 32),
-                                   encoder_widths=(16, 32),
-                                   n_input_points=300, n_points=200)
+    cfg = preset("laptop").replace(
+        model="points",
+        latent_dim=32,
+        decoder_widths=(32,),
+        baseline_widths=(32, 32),
+        encoder_widths=(16, 32),
+        n_input_points=300,
+        n_points=200,
+    )
     model = build_model(cfg).eval()
     points = torch.rand(300, 3) - 0.5
     refined = refine(model, points, RefineConfig(steps=30, lr=1e-1), progress=False)
@@ -92,11 +102,11 @@ def test_points_baseline_refines_its_latent_too():
     assert refined.losses[-1] < refined.losses[0]
 
 
-
 def _small_model(precision="fp32"):
     torch.manual_seed(0)
-    cfg = preset("laptop").replace(n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32),
-                                   n_input_points=300, n_points=200)
+    cfg = preset("laptop").replace(
+        n_patches=4, latent_dim=32, decoder_widths=(32, 16), encoder_widths=(16, 32), n_input_points=300, n_points=200
+    )
     model = build_model(cfg).eval()
     model.precision = precision  # where it runs (atlasnet_lib.precision), whatever the CPU
     return model
@@ -132,8 +142,7 @@ def test_refine_many_refuses_latents_that_are_not_one_per_shape():
         refine_many(model, torch.rand(2, 300, 3), RefineConfig(steps=1), latents=torch.zeros(3, 32), progress=False)
 
 
-@pytest.mark.parametrize("bad, message", [(np.zeros((10, 2)), r"\[N, 3\]"),
-                                          (np.full((10, 3), np.nan), "NaN or Inf")])
+@pytest.mark.parametrize("bad, message", [(np.zeros((10, 2)), r"\[N, 3\]"), (np.full((10, 3), np.nan), "NaN or Inf")])
 def test_bad_target_points_are_refused_with_their_shape_or_problem(bad, message):
     cfg = preset("laptop").replace(n_patches=2, latent_dim=16, decoder_widths=(16,), encoder_widths=(8, 16))
     with pytest.raises(ValueError, match=message):
@@ -141,8 +150,7 @@ def test_bad_target_points_are_refused_with_their_shape_or_problem(bad, message)
 
 
 def test_a_single_view_network_needs_a_starting_latent():
-    cfg = preset("laptop").replace(encoder="resnet18", n_patches=2, latent_dim=16, decoder_widths=(16,),
-                                   resnet_width=8)
+    cfg = preset("laptop").replace(encoder="resnet18", n_patches=2, latent_dim=16, decoder_widths=(16,), resnet_width=8)
     with pytest.raises(ValueError, match="latent=model.encoder"):
         refine(build_model(cfg), np.random.rand(50, 3), RefineConfig(steps=1), progress=False)
 
@@ -157,10 +165,28 @@ def test_reconstruct_refine_prints_the_held_out_chamfer_before_and_after_and_lea
 
     trimesh.creation.box(extents=[1, 0.6, 0.4]).export(tmp_path / "box.obj")
     digest = hashlib.sha256(open(CHECKPOINT, "rb").read()).hexdigest()
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reconstruct", "--checkpoint", CHECKPOINT,
-                           "--input", str(tmp_path / "box.obj"), "--out", str(tmp_path / "box.ply"),
-                           "--points", "2500", "--refine", "40", "--refine-decoder"],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atlasnet_lib",
+            "reconstruct",
+            "--checkpoint",
+            CHECKPOINT,
+            "--input",
+            str(tmp_path / "box.obj"),
+            "--out",
+            str(tmp_path / "box.ply"),
+            "--points",
+            "2500",
+            "--refine",
+            "40",
+            "--refine-decoder",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     printed = json.loads(proc.stdout)
     report = printed["refinement"]
@@ -176,7 +202,22 @@ def test_refine_decoder_without_refine_is_a_usage_error(tmp_path):
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-m", "atlasnet_lib", "reconstruct", "--checkpoint", CHECKPOINT,
-                           "--input", "nothing.obj", "--out", str(tmp_path / "x.ply"), "--refine-decoder"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atlasnet_lib",
+            "reconstruct",
+            "--checkpoint",
+            CHECKPOINT,
+            "--input",
+            "nothing.obj",
+            "--out",
+            str(tmp_path / "x.ply"),
+            "--refine-decoder",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "--refine-decoder goes with --refine N" in proc.stderr

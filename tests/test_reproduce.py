@@ -7,8 +7,10 @@ from atlasnet_lib.paper import reproduce as rp
 
 def _t2(loo, every):
     columns = ("Points baseline", "Ours - 1 patch", "Ours - 25 patches")
-    return {label: {c: {"chamfer": v, "n_shapes": 3} for c, v in zip(columns, values)}
-            for label, values in (("LOO", loo), ("All", every))}
+    return {
+        label: {c: {"chamfer": v, "n_shapes": 3} for c, v in zip(columns, values)}
+        for label, values in (("LOO", loo), ("All", every))
+    }
 
 
 def test_table2_claims_compare_held_out_with_all_categories_and_the_methods():
@@ -49,7 +51,6 @@ def test_reproduce_calls_a_checkpoints_function_once_per_name_and_never_divides_
         rp.reproduce(locate, quick=True, progress=False)
     expected = [*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values()]
     assert asked == expected
-
 
 
 def _oracle_jobs(n=2, seed=0):

@@ -12,10 +12,34 @@ from atlasnet_lib.models import build_model
 from atlasnet_lib.paper import correspondence_benchmark as B
 
 # what notebook 05 reads of the kept value (cells 13-25)
-NOTEBOOK_READS = {"pairs", "bodies", "n_vertices", "body_scale", "methods", "radii_cm", "within", "within_by_area",
-                  "per_pair_cm", "per_vertex_cm", "floor_cm", "body_fit_cm", "first_pair_areas"}
-SUMMARY_FIELDS = {"mean", "median", "p90", "p95", "pair_best", "pair_median", "pair_worst", "weighted_mean",
-                  "within_5cm", "within_10cm", "mean_units"}
+NOTEBOOK_READS = {
+    "pairs",
+    "bodies",
+    "n_vertices",
+    "body_scale",
+    "methods",
+    "radii_cm",
+    "within",
+    "within_by_area",
+    "per_pair_cm",
+    "per_vertex_cm",
+    "floor_cm",
+    "body_fit_cm",
+    "first_pair_areas",
+}
+SUMMARY_FIELDS = {
+    "mean",
+    "median",
+    "p90",
+    "p95",
+    "pair_best",
+    "pair_median",
+    "pair_worst",
+    "weighted_mean",
+    "within_5cm",
+    "within_10cm",
+    "mean_units",
+}
 TINY = B.BenchmarkSettings(n_pairs=2, n_atlas_points=400, icp_points=300, refine_steps=2)
 
 
@@ -51,9 +75,15 @@ def test_the_summary_is_what_the_full_benchmark_gives():
     # the same numbers as from the full per-vertex errors, the way the notebook computed them before
     from atlasnet_lib.refine import RefineConfig
 
-    bench = B.correspondence_benchmark(data, value["pairs"], {"net": model, "net, refined": model},
-                                       n_atlas_points=400, icp_points=300, progress=False,
-                                       refinements={"net, refined": RefineConfig(steps=2, what="latent+decoder")})
+    bench = B.correspondence_benchmark(
+        data,
+        value["pairs"],
+        {"net": model, "net, refined": model},
+        n_atlas_points=400,
+        icp_points=300,
+        progress=False,
+        refinements={"net, refined": RefineConfig(steps=2, what="latent+decoder")},
+    )
     area = bench["area_weights"]
     for k, e in bench["errors"].items():
         cm = e * bench["scale"][:, None] * 100
@@ -99,8 +129,10 @@ def test_quick_keeps_nothing_and_a_kept_result_reads_back_the_same(tmp_path, mon
     # kept (the quick value again, not recomputed: the benchmark itself is tested above), then read back
     known.append(quick.value)
     computed = results.correspondences(quick=False, progress=False)
-    assert not computed.read_back and sorted(p.name for p in tmp_path.iterdir()) == ["correspondences.json",
-                                                                                      "correspondences.npz"]
+    assert not computed.read_back and sorted(p.name for p in tmp_path.iterdir()) == [
+        "correspondences.json",
+        "correspondences.npz",
+    ]
     again = results.correspondences(quick=False, progress=False)
     assert len(calls) == 2 and again.read_back and "ATLASNET_RECOMPUTE=correspondences" in again.note
     _check_readable(again.value, 2, quick.value["n_vertices"])

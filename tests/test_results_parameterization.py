@@ -12,8 +12,17 @@ from atlasnet_lib.paper import distortion_study as D
 
 # what notebook 06 reads of each row (cell 25's boxplots, D.format_distortion_study in cell 24)
 NOTEBOOK_READS = {f"{name}_{m}" for name in P.LAYOUT_LABELS for m in ("E_a", "E_s")} | {
-    "category", "name", "degenerate", "atlasnet_charts", "xatlas_charts", "xatlas_mirrored", "xatlas_folded",
-    "slim_utilization", "xatlas_utilization", "slim_seconds"}
+    "category",
+    "name",
+    "degenerate",
+    "atlasnet_charts",
+    "xatlas_charts",
+    "xatlas_mirrored",
+    "xatlas_folded",
+    "slim_utilization",
+    "xatlas_utilization",
+    "slim_seconds",
+}
 
 
 def _check_rows(rows, names):
@@ -102,9 +111,12 @@ def test_the_kept_study_runs_with_the_notebooks_settings(quick):
         if cell.cell_type == "code":
             for node in ast.parse(cell.source).body:
                 if isinstance(node, ast.Assign) and [getattr(t, "id", None) for t in node.targets] in (
-                        ["SET_RES"], ["MAX_ITER"]):
-                    found[node.targets[0].id] = eval(compile(ast.Expression(node.value), "<cell>", "eval"),
-                                                     {"QUICK": quick})
+                    ["SET_RES"],
+                    ["MAX_ITER"],
+                ):
+                    found[node.targets[0].id] = eval(
+                        compile(ast.Expression(node.value), "<cell>", "eval"), {"QUICK": quick}
+                    )
     settings = D.StudySettings.of(quick)
     assert found == {"SET_RES": settings.resolution, "MAX_ITER": settings.max_iterations}
     assert settings.shapes == (tuple(range(4)) if quick else None)

@@ -1,6 +1,7 @@
 """Single view refined to the input's silhouette: the camera model matches the renderer's, the render frame is the
 one the renders use, bad images and views are refused clearly, and refinement fits the outline without touching
 the network."""
+
 import numpy as np
 import pytest
 import torch
@@ -45,20 +46,30 @@ def test_render_frame_is_the_renders_unit_ball_and_ignores_the_networks_shift_an
     assert torch.allclose(render_frame(3.0 * points + torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)), framed)
 
 
-@pytest.mark.parametrize("image, message", [
-    (np.zeros((8, 8, 3), np.uint8), "RGBA"),
-    (np.zeros((8, 6, 4), np.uint8), "square"),
-    (np.zeros((8, 8, 4), np.uint8), "marks no pixel"),
-    (np.full((8, 8, 4), 255, np.uint8), "marks every pixel"),
-])
+@pytest.mark.parametrize(
+    "image, message",
+    [
+        (np.zeros((8, 8, 3), np.uint8), "RGBA"),
+        (np.zeros((8, 6, 4), np.uint8), "square"),
+        (np.zeros((8, 8, 4), np.uint8), "marks no pixel"),
+        (np.full((8, 8, 4), 255, np.uint8), "marks every pixel"),
+    ],
+)
 def test_an_image_without_a_silhouette_is_refused_with_what_is_wrong(image, message):
     with pytest.raises(InputError, match=message):
         silhouette(image)
 
 
 def _tiny_single_view():
-    cfg = preset("laptop").replace(encoder="resnet18", image_size=32, resnet_width=4, n_patches=2, latent_dim=16,
-                                   decoder_widths=(16, 16), precision="fp32")
+    cfg = preset("laptop").replace(
+        encoder="resnet18",
+        image_size=32,
+        resnet_width=4,
+        n_patches=2,
+        latent_dim=16,
+        decoder_widths=(16, 16),
+        precision="fp32",
+    )
     torch.manual_seed(0)
     return build_model(cfg).eval()
 
@@ -85,15 +96,18 @@ def test_refinement_fits_the_silhouette_deterministically_and_leaves_the_network
 def test_refinement_to_a_silhouette_refuses_point_networks_decoder_refinement_and_bad_views():
     model = _tiny_single_view()
     _, rgba = _box_render(size=32)
-    points_net = build_model(preset("laptop").replace(n_patches=2, latent_dim=16, decoder_widths=(16,),
-                                                       encoder_widths=(8, 16)))
+    points_net = build_model(
+        preset("laptop").replace(n_patches=2, latent_dim=16, decoder_widths=(16,), encoder_widths=(8, 16))
+    )
     with pytest.raises(TypeError, match="single-view network"):
         refine_to_silhouette(points_net, rgba, (0, 25))
     with pytest.raises(ValueError, match="moves only the code"):
         refine_to_silhouette(model, rgba, (0, 25), RefineConfig(what="latent+decoder"))
-    for view, message in [((1.0, 2.0, 3.0), r"view \(1.0, 2.0, 3.0\): expected \(AZIMUTH, ELEVATION\)"),
-                          ((0, 25, 10, 4.8, 25), "in-plane rotation"),
-                          ((0, 25, 0, 0.75, 25), "does not frame the shape")]:  # a 3D-R2N2 metadata row
+    for view, message in [
+        ((1.0, 2.0, 3.0), r"view \(1.0, 2.0, 3.0\): expected \(AZIMUTH, ELEVATION\)"),
+        ((0, 25, 10, 4.8, 25), "in-plane rotation"),
+        ((0, 25, 0, 0.75, 25), "does not frame the shape"),
+    ]:  # a 3D-R2N2 metadata row
         with pytest.raises(InputError, match=message):
             refine_to_silhouette(model, rgba, view)
 

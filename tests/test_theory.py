@@ -17,10 +17,12 @@ def test_patch_jacobians_equal_autograd():
     uv = torch.rand(20, 2, dtype=torch.float64)
     A = patch_jacobians(dec, 1, uv)
     for i in range(len(uv)):
+
         def f(p):
             s = torch.zeros(1, 3, 1, 2, dtype=torch.float64)
             s = s.index_put((torch.tensor([0]), torch.tensor([1]), torch.tensor([0])), p[None])
             return dec(s, torch.zeros(1, 0, dtype=torch.float64))[0, 1, 0]
+
         J = torch.autograd.functional.jacobian(f, uv[i])
         assert torch.allclose(J, A[i], atol=1e-10)
 

@@ -29,8 +29,10 @@ def _needs_a_committed_library():
 
 
 def _report(command: str) -> str:
-    return (f'\tCommand being timed: "{command}"\n\tUser time (seconds): 90.00\n\tSystem time (seconds): 30.00\n'
-            "\tPercent of CPU this job got: 99%\n\tElapsed (wall clock) time (h:mm:ss or m:ss): 2:05.50\n")
+    return (
+        f'\tCommand being timed: "{command}"\n\tUser time (seconds): 90.00\n\tSystem time (seconds): 30.00\n'
+        "\tPercent of CPU this job got: 99%\n\tElapsed (wall clock) time (h:mm:ss or m:ss): 2:05.50\n"
+    )
 
 
 def test_adopt_records_the_command_and_cpu_time_of_the_run_that_ran(tmp_path, monkeypatch):
@@ -105,16 +107,22 @@ def test_adopt_across_a_code_change_needs_a_run_that_reproduced_the_weights(tmp_
     with pytest.raises(SystemExit, match="code differs from OLD"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD")
     with pytest.raises(SystemExit, match="another configuration"):
-        script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD",
-                     reproduced_by=(str(tmp_path / "changed"), "HEAD"))
+        script.adopt(
+            "ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "changed"), "HEAD")
+        )
     with pytest.raises(SystemExit, match="other weights"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "other"), "HEAD"))
     with pytest.raises(SystemExit, match="shows nothing about the library now"):
         script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "again"), "OLD"))
-    record = script.adopt("ae_25patches", str(tmp_path / "time.log"), "OLD",
-                          reproduced_by=(str(tmp_path / "again"), "HEAD"))
+    record = script.adopt(
+        "ae_25patches", str(tmp_path / "time.log"), "OLD", reproduced_by=(str(tmp_path / "again"), "HEAD")
+    )
     assert record["commit"] == "OLD" and record["cpu_minutes_this_run"] == 2.0
     again_cpu = sum(h["cpu_seconds"] for h in json.loads((tmp_path / "again" / "history.json").read_text())) / 60
-    assert record["reproduced_by"] == {"run": str(tmp_path / "again"), "commit": record["reproduced_by"]["commit"],
-                                       "cpu_minutes_total": round(again_cpu, 2), "weights": "identical"}
+    assert record["reproduced_by"] == {
+        "run": str(tmp_path / "again"),
+        "commit": record["reproduced_by"]["commit"],
+        "cpu_minutes_total": round(again_cpu, 2),
+        "weights": "identical",
+    }
     assert json.loads((tmp_path / "out" / "ae_25patches.json").read_text()) == record

@@ -68,10 +68,22 @@ def test_bf16_step_loss_close_to_fp32(ts, preset_name, seed):
     assert all(p.dtype == torch.float32 and torch.isfinite(p).all() for p in model.parameters())
 
 
-FP32_KEYS = ("seconds_ours_fp32", "seconds_reference", "speedup_vs_reference_fp32", "gemm_gflops_fp32",
-             "seconds_floor_fp32", "flop_floor_ratio_fp32", "threads")
-BF16_KEYS = ("seconds_ours_bf16", "speedup_vs_reference", "gemm_gflops_bf16", "seconds_floor_bf16",
-             "flop_floor_ratio_bf16")
+FP32_KEYS = (
+    "seconds_ours_fp32",
+    "seconds_reference",
+    "speedup_vs_reference_fp32",
+    "gemm_gflops_fp32",
+    "seconds_floor_fp32",
+    "flop_floor_ratio_fp32",
+    "threads",
+)
+BF16_KEYS = (
+    "seconds_ours_bf16",
+    "speedup_vs_reference",
+    "gemm_gflops_bf16",
+    "seconds_floor_bf16",
+    "flop_floor_ratio_bf16",
+)
 
 
 def _printed(capsys):
@@ -91,7 +103,8 @@ def test_script_small_prints_every_number(ts, capsys):
     if native:
         assert result["bf16_emulated"] is False and "bf16_skipped" not in result
         assert result["speedup_vs_reference"] == pytest.approx(
-            result["seconds_reference"] / result["seconds_ours_bf16"], rel=1e-2)
+            result["seconds_reference"] / result["seconds_ours_bf16"], rel=1e-2
+        )
     else:
         assert not set(BF16_KEYS) & set(result) and result["bf16_skipped"].startswith("no native bf16")
 

@@ -55,23 +55,31 @@ def test_single_view_decoder_stays_frozen_across_learning_rate_steps(tmp_path):
     ae = train(tiny(epochs=2), Blobs(8, 0), None, tmp_path / "ae", progress=False)
     svr_cfg = tiny(encoder="resnet18", image_size=32, epochs=4, lr_steps=(1, 2, 3))
     before = {k: v.clone() for k, v in ae.model.decoder.state_dict().items()}
-    svr = train(svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt",
-                progress=False)
+    svr = train(
+        svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt", progress=False
+    )
     assert [r["lr"] for r in svr.history] == pytest.approx([1e-3, 1e-4, 1e-5, 1e-6])  # the lr each epoch used
     for k, v in svr.model.decoder.state_dict().items():
         assert torch.equal(v, before[k]), f"decoder tensor {k} changed"  # weights and BN statistics
-    one_epoch = train(svr_cfg.replace(epochs=1), Blobs(8, 0), None, progress=False,
-                      decoder_from=tmp_path / "ae" / "checkpoint.pt").model
-    enc_changed = any(not torch.equal(p, q) for p, q in zip(svr.model.encoder.parameters(),
-                                                             one_epoch.encoder.parameters()))
+    one_epoch = train(
+        svr_cfg.replace(epochs=1), Blobs(8, 0), None, progress=False, decoder_from=tmp_path / "ae" / "checkpoint.pt"
+    ).model
+    enc_changed = any(
+        not torch.equal(p, q) for p, q in zip(svr.model.encoder.parameters(), one_epoch.encoder.parameters())
+    )
     assert enc_changed
 
 
 def test_decoder_from_a_mismatched_autoencoder_is_refused(tmp_path):
     train(tiny(epochs=1), Blobs(8, 0), None, tmp_path / "ae", progress=False)
     with pytest.raises(CheckpointError, match="n_patches"):
-        train(tiny(encoder="resnet18", image_size=32, n_patches=4), Blobs(8, 0), None,
-              decoder_from=tmp_path / "ae" / "checkpoint.pt", progress=False)
+        train(
+            tiny(encoder="resnet18", image_size=32, n_patches=4),
+            Blobs(8, 0),
+            None,
+            decoder_from=tmp_path / "ae" / "checkpoint.pt",
+            progress=False,
+        )
 
 
 def test_single_view_latent_regression_fits_the_autoencoder_codes_and_keeps_the_decoder(tmp_path):
@@ -102,8 +110,7 @@ def test_latent_regression_without_an_autoencoder_is_refused():
     from atlasnet_lib.checks import InputError
 
     with pytest.raises(InputError, match="decoder_from"):
-        train(tiny(encoder="resnet18", image_size=32, epochs=1, svr_loss="latent"), Blobs(8, 0), None,
-              progress=False)
+        train(tiny(encoder="resnet18", image_size=32, epochs=1, svr_loss="latent"), Blobs(8, 0), None, progress=False)
 
 
 def test_checkpoint_from_another_config_names_the_differing_fields(tmp_path):
@@ -171,16 +178,23 @@ def test_save_checkpoint_is_atomic_when_writing_fails(tmp_path):
 def test_single_view_fine_tuning_starts_from_the_frozen_stage_and_trains_the_decoder(tmp_path):
     ae = train(tiny(epochs=1), Blobs(8, 0), None, tmp_path / "ae", progress=False)
     svr_cfg = tiny(encoder="resnet18", image_size=32, epochs=1)
-    frozen = train(svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt",
-                   progress=False)
-    tuned = train(svr_cfg, Blobs(8, 0), None, tmp_path / "tuned", init_from=tmp_path / "svr" / "checkpoint.pt",
-                  progress=False)
+    frozen = train(
+        svr_cfg, Blobs(8, 0), None, tmp_path / "svr", decoder_from=tmp_path / "ae" / "checkpoint.pt", progress=False
+    )
+    tuned = train(
+        svr_cfg, Blobs(8, 0), None, tmp_path / "tuned", init_from=tmp_path / "svr" / "checkpoint.pt", progress=False
+    )
     w_ae = ae.model.decoder.weights[1]
     assert torch.equal(frozen.model.decoder.weights[1], w_ae)
     assert not torch.equal(tuned.model.decoder.weights[1], w_ae)
     with pytest.raises(CheckpointError, match="n_patches"):
-        train(tiny(encoder="resnet18", image_size=32, n_patches=3), Blobs(8, 0), None,
-              init_from=tmp_path / "svr" / "checkpoint.pt", progress=False)
+        train(
+            tiny(encoder="resnet18", image_size=32, n_patches=3),
+            Blobs(8, 0),
+            None,
+            init_from=tmp_path / "svr" / "checkpoint.pt",
+            progress=False,
+        )
 
 
 def test_batch_norm_recalibration_sets_statistics_to_the_mean_over_training_batches():
@@ -214,16 +228,23 @@ def test_training_with_bn_recalibration_is_deterministic_and_changes_only_the_st
     assert a.history[-1]["test_chamfer"] == b.history[-1]["test_chamfer"]
     sa, sp = a.model.state_dict(), plain.model.state_dict()
     stats = {k for k in sa if k.endswith(("running_mean", "running_var"))}
-    assert stats and all(torch.equal(sa[k], sp[k]) for k in sa
-                         if k not in stats and not k.endswith("num_batches_tracked"))
+    assert stats and all(
+        torch.equal(sa[k], sp[k]) for k in sa if k not in stats and not k.endswith("num_batches_tracked")
+    )
     assert any(not torch.equal(sa[k], sp[k]) for k in stats)
 
 
 def test_a_finished_run_resumed_with_bn_recalibration_equals_a_run_trained_with_it(tmp_path):
     cfg = tiny(epochs=3, bn_recalibration=5)
     fresh = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "fresh", progress=False, eval_train_set=Blobs(4, 2))
-    train(cfg.replace(bn_recalibration=0), Blobs(12, 0), Blobs(4, 1), tmp_path / "late", progress=False,
-          eval_train_set=Blobs(4, 2))
+    train(
+        cfg.replace(bn_recalibration=0),
+        Blobs(12, 0),
+        Blobs(4, 1),
+        tmp_path / "late",
+        progress=False,
+        eval_train_set=Blobs(4, 2),
+    )
     late = train(cfg, Blobs(12, 0), Blobs(4, 1), tmp_path / "late", progress=False, eval_train_set=Blobs(4, 2))
     for (k, a), b in zip(fresh.model.state_dict().items(), late.model.state_dict().values()):
         assert torch.equal(a, b), k
@@ -294,8 +315,9 @@ def test_batch_norm_recalibration_also_re_estimates_the_decoders_own_statistics(
     decoder.running_var_0.fill_(7.0)
     recalibrate_batch_norm(model, Blobs(12, 0), cfg, batches=3)
     assert int(decoder.num_batches_tracked) == 3 and decoder.momentum == 0.1
-    assert decoder.running_mean_0.abs().max() < 5.0 and not torch.allclose(decoder.running_var_0,
-                                                                          torch.full_like(decoder.running_var_0, 7.0))
+    assert decoder.running_mean_0.abs().max() < 5.0 and not torch.allclose(
+        decoder.running_var_0, torch.full_like(decoder.running_var_0, 7.0)
+    )
     frozen = build_model(cfg)
     frozen.decoder.running_mean_0.fill_(5.0)
     recalibrate_batch_norm(frozen, Blobs(12, 0), cfg, batches=3, frozen_decoder=True)

@@ -1,5 +1,6 @@
 """Normalisation and training-time augmentation: the smooth random warp (random_warp) and how normals follow it,
 shape mixing's cut and join."""
+
 import numpy as np
 import pytest
 
@@ -66,8 +67,10 @@ def _two_shapes(tmp_path, **kw):
     from atlasnet_lib.data.dataset import Record, ShapeDataset
 
     files = []
-    for name, mesh in (("box", trimesh.creation.box((1.0, 1.0, 1.0))),
-                       ("ball", trimesh.creation.icosphere(3, radius=0.6))):
+    for name, mesh in (
+        ("box", trimesh.creation.box((1.0, 1.0, 1.0))),
+        ("ball", trimesh.creation.icosphere(3, radius=0.6)),
+    ):
         files.append(tmp_path / f"{name}.obj")
         mesh.export(files[-1])
     records = [Record(f.stem, "thing", mesh=str(f)) for f in files]
@@ -81,7 +84,7 @@ def test_shape_mixing_joins_parts_of_two_same_category_shapes(tmp_path):
     P = item["points"].numpy()
     assert P.shape == (800, 3) and item["normals"].shape == (800, 3)
     # normalised to the unit ball: the box is the cube |x|_inf = 1/sqrt(3), the ball the unit sphere
-    on_box = np.abs(np.abs(P).max(1) - 3 ** -0.5) < 0.01
+    on_box = np.abs(np.abs(P).max(1) - 3**-0.5) < 0.01
     on_ball = np.abs(np.linalg.norm(P, axis=1) - 1) < 0.01
     assert (on_box | on_ball).all()
     assert on_box.sum() > 50 and on_ball.sum() > 50  # both shapes contribute

@@ -42,9 +42,9 @@ def test_shape_checks_faces_and_colours():
     with pytest.raises(ValueError, match="for 10 vertices"):
         viewer.Shape(V, colors=np.zeros((9, 3)))
     assert viewer.Shape(V).rgb.shape == (10, 3)
-    assert (viewer.Shape(V, colors=np.ones((10, 3))).rgb == 255).all()                # floats in [0, 1]
-    assert (viewer.Shape(V, colors=np.full((10, 4), 7, np.uint8)).rgb == 7).all()    # RGBA uint8
-    scalars = viewer.Shape(V, colors=np.arange(10.0)).rgb                            # viridis ends
+    assert (viewer.Shape(V, colors=np.ones((10, 3))).rgb == 255).all()  # floats in [0, 1]
+    assert (viewer.Shape(V, colors=np.full((10, 4), 7, np.uint8)).rgb == 7).all()  # RGBA uint8
+    scalars = viewer.Shape(V, colors=np.arange(10.0)).rgb  # viridis ends
     assert tuple(scalars[0]) != tuple(scalars[-1])
     assert viewer.packed(np.array([[255, 0, 1]], np.uint8))[0] == 0xFF0001
 
@@ -105,8 +105,9 @@ def test_toggle_explorer_switches_uvs_and_draws_both_states():
     uv, F = square_grid(12)
     V = np.c_[uv, np.zeros(len(uv))]
     states = {"before": viewer.Shape(V, F, uvs=uv), "after": viewer.Shape(V, F, uvs=uv * 2)}
-    ex = viewer.toggle_explorer(states, texture=checker_texture(64, 4), texture_squares=4,
-                                notes={"after": "twice as many squares"})
+    ex = viewer.toggle_explorer(
+        states, texture=checker_texture(64, 4), texture_squares=4, notes={"after": "twice as many squares"}
+    )
     mesh = ex.viewer.objects[0]
     assert mesh.texture is not None and len(mesh.texture) > 0
     ex.control.value = "after"
@@ -186,7 +187,7 @@ def test_a_saved_widget_reads_as_a_one_line_hint_not_its_repr(monkeypatch):
     shown = []
     monkeypatch.setattr(IPython.display, "display", lambda obj, raw=False: shown.append((obj, raw)))
     viewer.display_widget(widgets.VBox([widgets.IntSlider()]), "explorer")
-    (bundle, raw), = shown
+    ((bundle, raw),) = shown
     assert raw and "application/vnd.jupyter.widget-view+json" in bundle
     assert bundle["text/plain"].startswith("(interactive explorer: run this cell in JupyterLab")
     assert "VBox" not in bundle["text/plain"]

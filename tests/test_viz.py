@@ -157,8 +157,7 @@ def test_matplotlib_mesh_keeps_handedness(view):
 @pytest.mark.parametrize("view", VIEWS)
 def test_matplotlib_points_keep_handedness(view):
     points, colors = _arm_points()
-    pixels = _figure_pixels(lambda ax: viz.draw_points(ax, points, colors, size=4, azimuth=view[0],
-                                                       elevation=view[1]))
+    pixels = _figure_pixels(lambda ax: viz.draw_points(ax, points, colors, size=4, azimuth=view[0], elevation=view[1]))
     _assert_handedness(_centroids(pixels), view)
 
 

@@ -1,4 +1,5 @@
 """Warped renders for single view: each warped training shape comes with a render of that same warped shape."""
+
 import numpy as np
 import pytest
 
@@ -77,9 +78,15 @@ def test_half_the_items_are_variants_whose_points_are_warped_and_seeded(warped):
         if not np.array_equal(a["points"].numpy(), b["points"].numpy()):
             varied += 1
             assert not np.array_equal(a["image"].numpy(), b["image"].numpy())
-            k = [j for j in range(2) if np.allclose(
-                warp_variant(b["points"].numpy().astype(np.float64), None, plain.seed, plain.records[i].name, j)[0],
-                a["points"].numpy(), atol=1e-6)]
+            k = [
+                j
+                for j in range(2)
+                if np.allclose(
+                    warp_variant(b["points"].numpy().astype(np.float64), None, plain.seed, plain.records[i].name, j)[0],
+                    a["points"].numpy(),
+                    atol=1e-6,
+                )
+            ]
             assert len(k) == 1, plain.records[i].name
         assert np.array_equal(ds[i]["points"].numpy(), a["points"].numpy())  # the same item twice
     assert 0.2 < varied / len(ds) < 0.8

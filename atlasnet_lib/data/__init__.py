@@ -1,10 +1,11 @@
 """Data for AtlasNet: the CC0 object set, anny humans, and loaders for the real ShapeNet / FAUST layouts.
 
-    from atlasnet_lib.data import ShapeNetDataset, HumansDataset, ensure_caches, open_dataset
-    ensure_caches()                               # builds or reuses $ATLASNET_CACHE (minutes the first time)
-    train = ShapeNetDataset(split="train")        # CC0 objects; root=<AtlasNet data dir> for real ShapeNet
-    test = open_dataset("humans", "test", cfg)    # by a --data spec (objects, humans, shapenet:DIR, ...)
+from atlasnet_lib.data import ShapeNetDataset, HumansDataset, ensure_caches, open_dataset
+ensure_caches()                               # builds or reuses $ATLASNET_CACHE (minutes the first time)
+train = ShapeNetDataset(split="train")        # CC0 objects; root=<AtlasNet data dir> for real ShapeNet
+test = open_dataset("humans", "test", cfg)    # by a --data spec (objects, humans, shapenet:DIR, ...)
 """
+
 from .dataset import FaustDataset, FirstItems, MeshFolderDataset, Record, ShapeDataset, ShapeNetDataset
 from .formats import CATEGORY_SYNSETS, composite_on_white, read_points, read_render
 from .humans import HumansDataset, build_humans, load_humans

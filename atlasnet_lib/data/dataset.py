@@ -18,6 +18,7 @@ replacement when there are enough. Mesh sources (FAUST, folders, humans) are sam
 the same item, with or without DataLoader workers. Single view's warped and mixed variants, each with its own
 render, wrap a training set (``warped_renders.VariantRenders``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -39,10 +40,10 @@ DEFAULT_N_POINTS = 2500
 class Record:
     name: str
     category: str
-    cloud: str | None = None        # AtlasNet .points.ply.npy
-    mesh: str | None = None         # mesh file: sampled when there is no cloud, and the ground truth
-    image_dir: str | None = None    # folder with 00.png..23.png
-    yaw_degrees: float = 0.0        # pose that takes `mesh` into the frame of `cloud` (CC0 objects)
+    cloud: str | None = None  # AtlasNet .points.ply.npy
+    mesh: str | None = None  # mesh file: sampled when there is no cloud, and the ground truth
+    image_dir: str | None = None  # folder with 00.png..23.png
+    yaw_degrees: float = 0.0  # pose that takes `mesh` into the frame of `cloud` (CC0 objects)
     scale: float = 1.0
 
 
@@ -51,9 +52,22 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     has_correspondences = False
 
-    def __init__(self, records, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0, *,
-                 anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0,
-                 shape_mixing=0.0, with_normals=True, with_images=True):
+    def __init__(
+        self,
+        records,
+        split="train",
+        n_points=DEFAULT_N_POINTS,
+        normalization="UnitBall",
+        seed=0,
+        *,
+        anisotropic_scaling=False,
+        axis_rotation=False,
+        random_flips=False,
+        random_warp=0.0,
+        shape_mixing=0.0,
+        with_normals=True,
+        with_images=True,
+    ):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network
         # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
         # time); every random draw stays the same, so the points are identical either way.
@@ -64,8 +78,12 @@ class ShapeDataset(torch.utils.data.Dataset):
         self._check_shape_mixing(shape_mixing)
         self.records, self.split, self.n_points = list(records), split, n_points
         self.normalization, self.seed, self.epoch = normalization, seed, 0
-        self.augmentation = dict(anisotropic_scaling=anisotropic_scaling, axis_rotation=axis_rotation,
-                                 random_flips=random_flips, random_warp=float(random_warp))
+        self.augmentation = dict(
+            anisotropic_scaling=anisotropic_scaling,
+            axis_rotation=axis_rotation,
+            random_flips=random_flips,
+            random_warp=float(random_warp),
+        )
         self.shape_mixing = float(shape_mixing)
         self._by_category: dict[str, list[int]] = {}  # for partners(): built once, not per item
         for j, q in enumerate(self.records):
@@ -83,8 +101,10 @@ class ShapeDataset(torch.utils.data.Dataset):
         if not 0 <= probability <= 1:
             raise ValueError(f"shape_mixing is a probability in [0, 1], got {probability}")
         if probability and self.has_correspondences:
-            raise ValueError(f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
-                             "items (mix only sources without them)")
+            raise ValueError(
+                f"{type(self).__name__}: shape_mixing would break the vertex correspondences of its "
+                "items (mix only sources without them)"
+            )
 
     def set_shape_mixing(self, probability: float):
         """Change ``shape_mixing`` between epochs (the config's ``mixing_until`` switches it off for the last ones)."""
@@ -146,12 +166,15 @@ class ShapeDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index, 1])
         if cloud is not None:
             P = cloud[0]
-            used = np.random.default_rng([self.seed, self.epoch, index]).choice(len(P), self.n_points,
-                                                                                replace=len(P) < self.n_points)
+            used = np.random.default_rng([self.seed, self.epoch, index]).choice(
+                len(P), self.n_points, replace=len(P) < self.n_points
+            )
             rest = np.setdiff1d(np.arange(len(P)), used)
             if len(rest) < n:
-                raise ValueError(f"{self.records[index].name}: its cloud has {len(rest)} points besides the item's "
-                                 f"{self.n_points}, fewer than the {n} held-out points asked for")
+                raise ValueError(
+                    f"{self.records[index].name}: its cloud has {len(rest)} points besides the item's "
+                    f"{self.n_points}, fewer than the {n} held-out points asked for"
+                )
             points = P[rng.choice(rest, n, replace=False)]
         else:
             points, _ = sample_surface(*self.raw_mesh(index), n, rng)
@@ -244,8 +267,17 @@ class ShapeNetDataset(ShapeDataset):
     exists (written for the CC0 set), else the official rule (first 80% of sorted ids per category).
     """
 
-    def __init__(self, root=None, split="train", categories=None, n_points=DEFAULT_N_POINTS,
-                 normalization="UnitBall", seed=0, mesh_root=None, **augmentation):
+    def __init__(
+        self,
+        root=None,
+        split="train",
+        categories=None,
+        n_points=DEFAULT_N_POINTS,
+        normalization="UnitBall",
+        seed=0,
+        mesh_root=None,
+        **augmentation,
+    ):
         if root is None and not (cache_root() / objects.INDEX_FILE).is_file():
             objects.preprocess_objects()  # the CC0 cache, built on first use (as HumansDataset builds its bodies)
         root = cache_root(root)
@@ -270,13 +302,21 @@ class ShapeNetDataset(ShapeDataset):
             mesh, yaw, scale = None, 0.0, 1.0
             if row is not None:
                 mesh, yaw, scale = row["source"], float(row["yaw_degrees"]), float(row["scale"])
-                if not Path(mesh).is_file():        # the object set moved: look in the current data root
+                if not Path(mesh).is_file():  # the object set moved: look in the current data root
                     mesh = str(data_root() / row["file"])
             elif mesh_root is not None:
                 mesh = str(Path(mesh_root) / synset / shape_id / "model.obj")
-            records.append(Record(shape_id, category, cloud=str(formats.points_path(root, synset, shape_id)),
-                                  mesh=mesh, image_dir=str(image_dir) if formats.count_renders(image_dir) else None,
-                                  yaw_degrees=yaw, scale=scale))
+            records.append(
+                Record(
+                    shape_id,
+                    category,
+                    cloud=str(formats.points_path(root, synset, shape_id)),
+                    mesh=mesh,
+                    image_dir=str(image_dir) if formats.count_renders(image_dir) else None,
+                    yaw_degrees=yaw,
+                    scale=scale,
+                )
+            )
         super().__init__(records, split, n_points, normalization, seed, **augmentation)
 
 
@@ -287,8 +327,16 @@ class FaustDataset(ShapeDataset):
     10 poses each), so test bodies are unseen people.
     """
 
-    def __init__(self, root, split="train", subset="registrations", n_points=DEFAULT_N_POINTS,
-                 normalization="UnitBall", seed=0, **augmentation):
+    def __init__(
+        self,
+        root,
+        split="train",
+        subset="registrations",
+        n_points=DEFAULT_N_POINTS,
+        normalization="UnitBall",
+        seed=0,
+        **augmentation,
+    ):
         files = formats.faust_files(root, subset)
         files = [f for f in files if (int(f.stem[-3:]) < 80) == (split == "train")]
         self.has_correspondences = subset == "registrations"
@@ -302,8 +350,17 @@ class MeshFolderDataset(ShapeDataset):
     Split per category with the same seeded 80/20 rule as the CC0 set.
     """
 
-    def __init__(self, root, split="train", categories=None, n_points=DEFAULT_N_POINTS,
-                 normalization="UnitBall", seed=0, split_seed=0, **augmentation):
+    def __init__(
+        self,
+        root,
+        split="train",
+        categories=None,
+        n_points=DEFAULT_N_POINTS,
+        normalization="UnitBall",
+        seed=0,
+        split_seed=0,
+        **augmentation,
+    ):
         root = Path(root)
         by_cat = {}
         for f in formats.mesh_files(root):

@@ -9,6 +9,7 @@ transforms applied, one mesh, coincident vertices welded, per-vertex colour, exp
 files are .fbx and need the PyPI package ``assimp-py`` (``pip install assimp-py``); Kenney's .glb need nothing
 extra. Verification: each result must reload with the manifest's vertex count, face count and watertightness.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,7 +52,7 @@ def _convert_glb(path):
 
     mesh = trimesh.load(path, force="mesh", process=False)  # flattens the scene with every node transform
     if mesh.visual.kind == "texture":
-        mesh.visual = mesh.visual.to_color()                 # palette texture sampled at the vertex UVs
+        mesh.visual = mesh.visual.to_color()  # palette texture sampled at the vertex UVs
     return mesh
 
 
@@ -68,8 +69,9 @@ def _convert_fbx(path):
     for m in scene.meshes:
         color = np.asarray(scene.materials[m.material_index].get("COLOR_DIFFUSE", [0.8, 0.8, 0.8, 1.0]))[:3]
         V, F = np.asarray(m.vertices, float), np.asarray(m.indices, np.int64).reshape(-1, 3)
-        parts.append(trimesh.Trimesh(V, F, vertex_colors=np.tile(np.append(color, 1) * 255, (len(V), 1)),
-                                     process=False))
+        parts.append(
+            trimesh.Trimesh(V, F, vertex_colors=np.tile(np.append(color, 1) * 255, (len(V), 1)), process=False)
+        )
     return trimesh.util.concatenate(parts)
 
 
@@ -100,9 +102,12 @@ def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_s
 
     dest = Path(dest)
     with open(MANIFEST, newline="") as f:
-        rows = [r for r in csv.DictReader(f)
-                if (categories is None or r["category"] in categories)
-                and (sources is None or r["author"].split()[0].lower() in sources)]
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if (categories is None or r["category"] in categories)
+            and (sources is None or r["author"].split()[0].lower() in sources)
+        ]
     problems = []
     for row in tqdm(rows, desc="fetch objects", disable=not progress):
         raw = dest / "_sources" / row["source_repo"] / row["source_path"]
@@ -112,7 +117,7 @@ def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_s
                 download(source_url(row, base_url), raw)
             convert(raw, out)
             problem = verify(out, row)
-        except Exception as exc:   # report every failing file, keep going with the others
+        except Exception as exc:  # report every failing file, keep going with the others
             problem = f"{row['file']}: {type(exc).__name__}: {exc}"
         if problem:
             problems.append(problem)

@@ -11,6 +11,7 @@ AtlasNet layout (the official ``dataset/data`` folder, which this package also w
 FAUST (Bogo et al. 2014): ``training/registrations/tr_reg_000..099.ply`` (6890-vertex meshes in
 correspondence), ``training/scans/tr_scan_000..099.ply`` and ``test/scans/test_scan_000..199.ply`` (raw scans).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,9 +25,18 @@ from .paths import atomic_write
 
 # The 13 ShapeNetCore v1 categories AtlasNet uses (names as the official code's taxonomy.json shortens them).
 CATEGORY_SYNSETS = {
-    "airplane": "02691156", "bench": "02828884", "cabinet": "02933112", "car": "02958343",
-    "chair": "03001627", "display": "03211117", "lamp": "03636649", "loudspeaker": "03691459",
-    "rifle": "04090263", "sofa": "04256520", "table": "04379243", "telephone": "04401088",
+    "airplane": "02691156",
+    "bench": "02828884",
+    "cabinet": "02933112",
+    "car": "02958343",
+    "chair": "03001627",
+    "display": "03211117",
+    "lamp": "03636649",
+    "loudspeaker": "03691459",
+    "rifle": "04090263",
+    "sofa": "04256520",
+    "table": "04379243",
+    "telephone": "04401088",
     "vessel": "04530566",
 }
 SYNSET_CATEGORIES = {v: k for k, v in CATEGORY_SYNSETS.items()}
@@ -91,8 +101,10 @@ def read_render_view(directory, index) -> tuple[float, ...]:
     except ValueError:
         raise InputError(f"{path}: row {index} is not numbers: {' '.join(rows[index])!r}") from None
     if len(values) != 5:
-        raise InputError(f"{path}: row {index} has {len(values)} values, expected 5 (azimuth elevation in-plane "
-                         "distance field-of-view)")
+        raise InputError(
+            f"{path}: row {index} has {len(values)} values, expected 5 (azimuth elevation in-plane "
+            "distance field-of-view)"
+        )
     return values
 
 
@@ -126,9 +138,11 @@ def read_split(root):
 
 def faust_files(root, subset="registrations"):
     """Sorted FAUST files: subset "registrations" (tr_reg), "scans" (tr_scan) or "test_scans" (test_scan)."""
-    folder, pattern = {"registrations": ("training/registrations", r"tr_reg_(\d{3})\.ply"),
-                       "scans": ("training/scans", r"tr_scan_(\d{3})\.ply"),
-                       "test_scans": ("test/scans", r"test_scan_(\d{3})\.ply")}[subset]
+    folder, pattern = {
+        "registrations": ("training/registrations", r"tr_reg_(\d{3})\.ply"),
+        "scans": ("training/scans", r"tr_scan_(\d{3})\.ply"),
+        "test_scans": ("test/scans", r"test_scan_(\d{3})\.ply"),
+    }[subset]
     base = Path(root) / folder
     if not base.is_dir():
         raise FileNotFoundError(f"{base} does not exist (expected the FAUST layout {folder}/)")

@@ -38,6 +38,7 @@ Poses: rotation vectors (degrees) per bone in anny's "local-ref" parameterisatio
 rest axes (X = body's left, Y = back, Z = up), drawn uniformly within plausible joint ranges. Ranges are for
 the left side; the right side mirrors them (Y and Z components change sign).
 """
+
 from __future__ import annotations
 
 import functools
@@ -52,27 +53,33 @@ from .sampling import normalization_cloud
 from .transforms import normalization_params
 
 TOPOLOGY = "anny-noeyes-notongue"
-N_BASE, N_BASE_TRAIN = 300, 250           # the original set: sample_parameters(300, seed), 250 train / 50 test
-N_TEST = N_BASE - N_BASE_TRAIN            # 50: ids 250..299 in every set
-N_BODIES = 2300                           # the default set: the original 300 + 2,000 extra training bodies
-N_TRAIN = N_BODIES - N_TEST               # 2,250
+N_BASE, N_BASE_TRAIN = 300, 250  # the original set: sample_parameters(300, seed), 250 train / 50 test
+N_TEST = N_BASE - N_BASE_TRAIN  # 50: ids 250..299 in every set
+N_BODIES = 2300  # the default set: the original 300 + 2,000 extra training bodies
+N_TRAIN = N_BODIES - N_TEST  # 2,250
 FORMAT_VERSION = 2
-VERTEX_STEP = 2.0 ** -14                  # metres: training vertices are int16 multiples of it (+-2 m)
+VERTEX_STEP = 2.0**-14  # metres: training vertices are int16 multiples of it (+-2 m)
 MAX_QUANTIZATION_ERROR = VERTEX_STEP / 2  # 2^-15 m = 0.0305 mm
 STORED_NORMALIZATIONS = ("UnitBall", "BoundingBox")
 
 # Adults only: anny's age anchors are newborn -1/3, baby 0, child 1/3, young 2/3, old 1.
-PHENOTYPE_RANGES = {"gender": (0.0, 1.0), "age": (0.6, 1.0), "muscle": (0.15, 0.85), "weight": (0.15, 0.85),
-                    "height": (0.1, 0.9), "proportions": (0.2, 0.8)}
+PHENOTYPE_RANGES = {
+    "gender": (0.0, 1.0),
+    "age": (0.6, 1.0),
+    "muscle": (0.15, 0.85),
+    "weight": (0.15, 0.85),
+    "height": (0.1, 0.9),
+    "proportions": (0.2, 0.8),
+}
 
 # bone: ((x_min, x_max), (y_min, y_max), (z_min, z_max)) in degrees, left side, rest axes (see module doc).
 JOINT_RANGES = {
-    "upperleg01": ((-45, 15), (-20, 3), (-10, 10)),    # -x: hip flexion (leg forward), -y: abduction
-    "lowerleg01": ((0, 70), (0, 0), (0, 0)),            # +x: knee flexion
-    "upperarm01": ((-50, 30), (-60, 15), (-20, 20)),    # -x: arm forward, -y: arm raised sideways from A-pose
-    "lowerarm01": ((-90, 0), (0, 0), (0, 0)),           # -x: elbow flexion
-    "spine03": ((-10, 25), (-12, 12), (-20, 20)),       # +x: bend forward, y: side bend, z: twist
-    "neck01": ((-15, 20), (-12, 12), (-30, 30)),        # +x: nod, y: tilt, z: turn
+    "upperleg01": ((-45, 15), (-20, 3), (-10, 10)),  # -x: hip flexion (leg forward), -y: abduction
+    "lowerleg01": ((0, 70), (0, 0), (0, 0)),  # +x: knee flexion
+    "upperarm01": ((-50, 30), (-60, 15), (-20, 20)),  # -x: arm forward, -y: arm raised sideways from A-pose
+    "lowerarm01": ((-90, 0), (0, 0), (0, 0)),  # -x: elbow flexion
+    "spine03": ((-10, 25), (-12, 12), (-20, 20)),  # +x: bend forward, y: side bend, z: twist
+    "neck01": ((-15, 20), (-12, 12), (-30, 30)),  # +x: nod, y: tilt, z: turn
 }
 # Each body's angles are scaled by one factor in this range, so the set mixes near-rest and strong poses
 # (FAUST has both) instead of putting every joint near a random extreme at once.
@@ -118,8 +125,8 @@ def pose_bodies(model, phenotypes, rotvecs, batch_size=64):
     labels = list(PHENOTYPE_RANGES)
     with torch.no_grad():
         for s in range(0, len(phenotypes), batch_size):
-            ph = torch.as_tensor(phenotypes[s:s + batch_size], dtype=model.dtype)
-            rv = torch.as_tensor(np.deg2rad(rotvecs[s:s + batch_size]), dtype=model.dtype)
+            ph = torch.as_tensor(phenotypes[s : s + batch_size], dtype=model.dtype)
+            rv = torch.as_tensor(np.deg2rad(rotvecs[s : s + batch_size]), dtype=model.dtype)
             b = len(ph)
             pose = {}
             for j, bone in enumerate(POSED_BONES):
@@ -152,8 +159,10 @@ def split_ids(n=N_BODIES):
     """(train ids, test ids) of the n-body set: test = 250..299 always, train = 0..249 then 300..n-1."""
     if n < N_BASE:
         raise ValueError(f"the body set has at least the original {N_BASE} bodies (got n={n})")
-    return (np.concatenate([np.arange(N_BASE_TRAIN), np.arange(N_BASE, n)]).astype(np.int64),
-            np.arange(N_BASE_TRAIN, N_BASE, dtype=np.int64))
+    return (
+        np.concatenate([np.arange(N_BASE_TRAIN), np.arange(N_BASE, n)]).astype(np.int64),
+        np.arange(N_BASE_TRAIN, N_BASE, dtype=np.int64),
+    )
 
 
 def quantize(V):
@@ -182,9 +191,9 @@ def _pack(q):
 
 
 def _unpack(ref, lo, hi):
-    r = np.stack([lo, hi], -1).view("<i2")[..., 0]          # [n, 3, V]
+    r = np.stack([lo, hi], -1).view("<i2")[..., 0]  # [n, 3, V]
     out = np.empty((r.shape[0], r.shape[2], 3), np.int16)
-    np.add(r.transpose(0, 2, 1), ref, out=out)               # wraps back exactly
+    np.add(r.transpose(0, 2, 1), ref, out=out)  # wraps back exactly
     return out
 
 
@@ -197,8 +206,9 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     construction). ``n_train`` is always n - 50 (accepted for compatibility)."""
     train_ids, test_ids = split_ids(n)
     if n_train is not None and n_train != len(train_ids):
-        raise ValueError(f"the {n}-body set has {len(train_ids)} training bodies (the test bodies are fixed), "
-                         f"not n_train={n_train}")
+        raise ValueError(
+            f"the {n}-body set has {len(train_ids)} training bodies (the test bodies are fixed), not n_train={n_train}"
+        )
     path = humans_path(cache, n, seed)
     if path.is_file() and not force:
         return path, 0.0, 0.0
@@ -213,8 +223,9 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     # the batch here (checked bitwise), but the test bodies should not depend on it even in principle.
     starts = [(s, min(s + 64, N_BASE)) for s in range(0, N_BASE, 64)]
     starts += [(s, min(s + 64, n)) for s in range(N_BASE, n, 64)]
-    vertices = np.concatenate([pose_bodies(model, phenotypes[s:e], rotvecs[s:e])
-                               for s, e in tqdm(starts, desc="humans: anny bodies")])
+    vertices = np.concatenate(
+        [pose_bodies(model, phenotypes[s:e], rotvecs[s:e]) for s, e in tqdm(starts, desc="humans: anny bodies")]
+    )
     test_vertices = vertices[test_ids]
     vertices = vertices[train_ids]
     q = quantize(vertices)
@@ -237,14 +248,26 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     import anny
 
     arrays = dict(
-        format_version=np.int64(FORMAT_VERSION), faces=faces, train_ids=train_ids, test_ids=test_ids,
-        n_train=np.int64(len(train_ids)), seed=np.int64(seed),
-        phenotypes=phenotypes.astype(np.float32), phenotype_labels=np.array(list(PHENOTYPE_RANGES)),
-        rotvecs_degrees=rotvecs.astype(np.float32), posed_bones=np.array(POSED_BONES),
-        test_vertices=test_vertices, train_reference=reference, train_residual_lo=lo, train_residual_hi=hi,
-        vertex_step=np.float64(VERTEX_STEP), quantization_max_error_m=np.float64(max_error),
-        topology=np.array(TOPOLOGY), anny_version=np.array(anny.__version__),
-        **{f"normalization_{mode}": v for mode, v in norms.items()})
+        format_version=np.int64(FORMAT_VERSION),
+        faces=faces,
+        train_ids=train_ids,
+        test_ids=test_ids,
+        n_train=np.int64(len(train_ids)),
+        seed=np.int64(seed),
+        phenotypes=phenotypes.astype(np.float32),
+        phenotype_labels=np.array(list(PHENOTYPE_RANGES)),
+        rotvecs_degrees=rotvecs.astype(np.float32),
+        posed_bones=np.array(POSED_BONES),
+        test_vertices=test_vertices,
+        train_reference=reference,
+        train_residual_lo=lo,
+        train_residual_hi=hi,
+        vertex_step=np.float64(VERTEX_STEP),
+        quantization_max_error_m=np.float64(max_error),
+        topology=np.array(TOPOLOGY),
+        anny_version=np.array(anny.__version__),
+        **{f"normalization_{mode}": v for mode, v in norms.items()},
+    )
     atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
     return path, time.perf_counter() - t0, t_model
 
@@ -311,8 +334,17 @@ class HumansDataset(ShapeDataset):
 
     has_correspondences = True
 
-    def __init__(self, root=None, split="train", n_points=DEFAULT_N_POINTS, normalization="UnitBall", seed=0,
-                 n_bodies=N_BODIES, body_seed=0, **augmentation):
+    def __init__(
+        self,
+        root=None,
+        split="train",
+        n_points=DEFAULT_N_POINTS,
+        normalization="UnitBall",
+        seed=0,
+        n_bodies=N_BODIES,
+        body_seed=0,
+        **augmentation,
+    ):
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         d = read_humans(root, n_bodies, body_seed)

@@ -1,4 +1,5 @@
 """Reading one triangle mesh safely: plain arrays out, or one ``checks.InputError`` naming the file and the problem."""
+
 from __future__ import annotations
 
 import os
@@ -12,8 +13,8 @@ from ..checks import InputError
 
 @dataclass
 class Mesh:
-    V: np.ndarray                    # (n, 3) float64 vertices
-    F: np.ndarray                    # (m, 3) int64 triangles
+    V: np.ndarray  # (n, 3) float64 vertices
+    F: np.ndarray  # (m, 3) int64 triangles
     colors: np.ndarray | None = None  # (n, 3) float32 RGB in [0, 1], or None when the file has no colour
 
 
@@ -29,7 +30,7 @@ def _check_not_degenerate(V, F, path) -> None:
 
 
 def _what_without_faces(path) -> str:
-    """"3 vertices and no faces" (or "no vertices and no faces"): ``force="mesh"`` drops the vertices of a face-less
+    """ "3 vertices and no faces" (or "no vertices and no faces"): ``force="mesh"`` drops the vertices of a face-less
     OBJ, so the file is read again as trimesh sees it (a point cloud, a scene, a path) to count them."""
     import trimesh
 
@@ -54,8 +55,10 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     except Exception as exc:  # trimesh raises many types for a broken file; report them all the same way
         raise InputError(f"{path}: unreadable: {type(exc).__name__}: {exc}") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"{path}: {_what_without_faces(path)}: a mesh needs faces to sample a surface; give a mesh "
-                         "or a point cloud (.xyz/.npy/.ply)")
+        raise InputError(
+            f"{path}: {_what_without_faces(path)}: a mesh needs faces to sample a surface; give a mesh "
+            "or a point cloud (.xyz/.npy/.ply)"
+        )
     V, F = checks.mesh(mesh.vertices, np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3), str(path))
     _check_not_degenerate(V, F, path)
     colors = None

@@ -6,6 +6,7 @@ documents). The source files are Y-up already but face different ways, so every 
 and the evidence seen on the raw contact sheets. Quaternius files are in centimetres, Kenney's in metres:
 ``scale`` brings both to metres (normalisation makes this cosmetic, but Identity normalisation keeps it).
 """
+
 from __future__ import annotations
 
 import csv
@@ -24,15 +25,15 @@ from .meshes import Mesh, load_mesh
 from .paths import atomic_write, cache_root, data_root
 
 ORIENTATION_TABLE = Path(__file__).with_name("orientation.csv")
-INDEX_FILE = "objects_index.csv"   # in the cache root: which source file and pose made each cached shape
+INDEX_FILE = "objects_index.csv"  # in the cache root: which source file and pose made each cached shape
 
 
 @dataclass(frozen=True)
 class ObjectEntry:
-    file: str          # relative to the data root, e.g. "chair/kenney_chair.glb"
+    file: str  # relative to the data root, e.g. "chair/kenney_chair.glb"
     category: str
     synset: str
-    shape_id: str      # file stem, the <id> of the AtlasNet layout
+    shape_id: str  # file stem, the <id> of the AtlasNet layout
     yaw_degrees: float
     scale: float
 
@@ -54,8 +55,16 @@ def list_objects(root=None, categories=None) -> list[ObjectEntry]:
         if categories is not None and row["category"] not in categories:
             continue
         p = pose[row["file"]]
-        out.append(ObjectEntry(row["file"], row["category"], row["synset"], Path(row["file"]).stem,
-                               float(p["yaw_degrees"]), float(p["scale"])))
+        out.append(
+            ObjectEntry(
+                row["file"],
+                row["category"],
+                row["synset"],
+                Path(row["file"]).stem,
+                float(p["yaw_degrees"]),
+                float(p["scale"]),
+            )
+        )
     return out
 
 
@@ -83,9 +92,11 @@ def split_names(names, seed=0, train_fraction=0.8):
 
 
 def _shape_done(cache, entry, n_views) -> bool:
-    return (formats.points_path(cache, entry.synset, entry.shape_id).is_file()
-            and (formats.rendering_dir(cache, entry.synset, entry.shape_id) / "rendering_metadata.txt").is_file()
-            and formats.count_renders(formats.rendering_dir(cache, entry.synset, entry.shape_id)) >= n_views)
+    return (
+        formats.points_path(cache, entry.synset, entry.shape_id).is_file()
+        and (formats.rendering_dir(cache, entry.synset, entry.shape_id) / "rendering_metadata.txt").is_file()
+        and formats.count_renders(formats.rendering_dir(cache, entry.synset, entry.shape_id)) >= n_views
+    )
 
 
 def _seed_of(seed, shape_id):
@@ -101,17 +112,30 @@ def preprocess_one(args):
         mesh = canonical_mesh(source, entry.yaw_degrees, entry.scale)
         pts, nrm = scanner.virtual_scan(mesh.V, mesh.F, n_points=n_points, seed=_seed_of(seed, entry.shape_id))
         formats.write_points(formats.points_path(cache, entry.synset, entry.shape_id), pts, nrm)
-        images, views = raycast.render_views(mesh.V, mesh.F, mesh.colors, n_views=n_views,
-                                             seed=_seed_of(seed + 1, entry.shape_id))
-        formats.write_renders(formats.rendering_dir(cache, entry.synset, entry.shape_id), images, views,
-                              raycast.metadata_lines(views))
+        images, views = raycast.render_views(
+            mesh.V, mesh.F, mesh.colors, n_views=n_views, seed=_seed_of(seed + 1, entry.shape_id)
+        )
+        formats.write_renders(
+            formats.rendering_dir(cache, entry.synset, entry.shape_id), images, views, raycast.metadata_lines(views)
+        )
     except InputError as exc:
         return entry, time.perf_counter() - t0, str(exc)
     return entry, time.perf_counter() - t0, None
 
 
-def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scanner.N_POINTS,
-                       n_views=raycast.N_VIEWS, seed=0, workers=2, force=False, entries=None, progress=True):
+def preprocess_objects(
+    root=None,
+    cache=None,
+    categories=None,
+    *,
+    n_points=scanner.N_POINTS,
+    n_views=raycast.N_VIEWS,
+    seed=0,
+    workers=2,
+    force=False,
+    entries=None,
+    progress=True,
+):
     """Build (or reuse) the object cache in AtlasNet's layout. Returns a report dict.
 
     A file that fails to load (InputError) is skipped and listed in the printed report, never silently.
@@ -123,7 +147,7 @@ def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scann
     entries = list_objects(root, categories) if entries is None else entries
     index = read_index(cache)
 
-    def stale(e):   # cached under another pose (orientation.csv edited): redo it
+    def stale(e):  # cached under another pose (orientation.csv edited): redo it
         row = index.get(f"{e.synset}/{e.shape_id}")
         return row is not None and (float(row["yaw_degrees"]), float(row["scale"])) != (e.yaw_degrees, e.scale)
 
@@ -133,8 +157,14 @@ def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scann
     if jobs:
         if workers > 1 and len(jobs) > 1:
             with get_context("fork").Pool(workers) as pool:
-                results = list(tqdm(pool.imap_unordered(preprocess_one, jobs), total=len(jobs),
-                                    desc="objects: scan + render", disable=not progress))
+                results = list(
+                    tqdm(
+                        pool.imap_unordered(preprocess_one, jobs),
+                        total=len(jobs),
+                        desc="objects: scan + render",
+                        disable=not progress,
+                    )
+                )
         else:
             results = [preprocess_one(j) for j in tqdm(jobs, desc="objects: scan + render", disable=not progress)]
         skipped = [(e.file, err) for e, _, err in results if err]
@@ -144,9 +174,13 @@ def preprocess_objects(root=None, cache=None, categories=None, *, n_points=scann
         print(f"preprocess_objects: skipped {len(skipped)} file(s):")
         for _, err in skipped:
             print(f"  - {err}")
-    return {"seconds": time.perf_counter() - t0, "processed": len(jobs) - len(skipped),
-            "reused": len(entries) - len(jobs),
-            "skipped": skipped, "cache": str(cache)}
+    return {
+        "seconds": time.perf_counter() - t0,
+        "processed": len(jobs) - len(skipped),
+        "reused": len(entries) - len(jobs),
+        "skipped": skipped,
+        "cache": str(cache),
+    }
 
 
 def _write_index(cache, entries, root_path, seed):
@@ -158,9 +192,14 @@ def _write_index(cache, entries, root_path, seed):
     rows = read_index(cache)
     for e in entries:
         rows[f"{e.synset}/{e.shape_id}"] = {
-            "synset": e.synset, "shape_id": e.shape_id, "category": e.category, "file": e.file,
+            "synset": e.synset,
+            "shape_id": e.shape_id,
+            "category": e.category,
+            "file": e.file,
             "source": str(root_path / e.file) if root_path else e.file,
-            "yaw_degrees": e.yaw_degrees, "scale": e.scale}
+            "yaw_degrees": e.yaw_degrees,
+            "scale": e.scale,
+        }
     fields = ["synset", "shape_id", "category", "file", "source", "yaw_degrees", "scale"]
 
     def write_csv(tmp):

@@ -11,6 +11,7 @@ neither an argument nor the variable says, they are the clone's ``../shared/data
 
 anny keeps its own ~790 MB model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
 """
+
 from __future__ import annotations
 
 import errno
@@ -28,13 +29,16 @@ def data_root(root: str | os.PathLike | None = None) -> Path:
     """The CC0 object set: the argument, else $ATLASNET_DATA, else (in a clone) ``../shared/data/objects``."""
     candidate = root or os.environ.get("ATLASNET_DATA") or default_folder("ATLASNET_DATA")
     if not candidate:
-        raise FileNotFoundError(f"no object set given: pass its folder as an argument or set $ATLASNET_DATA to it. "
-                                f"Download it with: {FETCH_HINT}")
+        raise FileNotFoundError(
+            f"no object set given: pass its folder as an argument or set $ATLASNET_DATA to it. "
+            f"Download it with: {FETCH_HINT}"
+        )
     path = Path(candidate)
     if not (path / "manifest.csv").is_file():
         how = "argument" if root else "$ATLASNET_DATA" if os.environ.get("ATLASNET_DATA") else "the clone's default"
-        raise FileNotFoundError(f"no object set at {path} ({how}): manifest.csv is missing. "
-                                f"Download it with: {FETCH_HINT}")
+        raise FileNotFoundError(
+            f"no object set at {path} ({how}): manifest.csv is missing. Download it with: {FETCH_HINT}"
+        )
     return path
 
 
@@ -42,8 +46,10 @@ def cache_root(root: str | os.PathLike | None = None) -> Path:
     """Cache of preprocessed data: the argument, else $ATLASNET_CACHE, else (in a clone) ``cache/``; created."""
     candidate = root or os.environ.get("ATLASNET_CACHE") or default_folder("ATLASNET_CACHE")
     if not candidate:
-        raise FileNotFoundError("no cache folder given: pass it as an argument or set $ATLASNET_CACHE to a folder "
-                                "where atlasnet_lib may keep the data it computes (point clouds, renders, bodies)")
+        raise FileNotFoundError(
+            "no cache folder given: pass it as an argument or set $ATLASNET_CACHE to a folder "
+            "where atlasnet_lib may keep the data it computes (point clouds, renders, bodies)"
+        )
     path = Path(candidate)
     path.mkdir(parents=True, exist_ok=True)
     return path

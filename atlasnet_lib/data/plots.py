@@ -4,6 +4,7 @@
 fresh render from the canonical front-left view (az 30°, el 25°: the front, -Z, faces the viewer), its cached
 render 00 and its cached point cloud seen from the same side. A reader checks the orientation table on them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,9 +26,11 @@ def contact_sheet(category, cache=None, root=None, ncols=3):
         for i, r in enumerate(ds.records):
             V, F = ds.raw_mesh(i)
             item = ds[i]
-            cells += [render_mesh(V, F, load_mesh(r.mesh).colors, size=180),
-                      formats.read_render(r.image_dir, 0) if r.image_dir else np.ones((8, 8, 3)),
-                      render_points(item["points"].numpy(), item["normals"].numpy() * 0.5 + 0.5, size=180)]
+            cells += [
+                render_mesh(V, F, load_mesh(r.mesh).colors, size=180),
+                formats.read_render(r.image_dir, 0) if r.image_dir else np.ones((8, 8, 3)),
+                render_points(item["points"].numpy(), item["normals"].numpy() * 0.5 + 0.5, size=180),
+            ]
             titles += [f"{r.name[:26]} ({split})", "cached render 00", "cached scan, front-left"]
     return image_grid(cells, titles, ncols=ncols * 3, cell=1.8)
 

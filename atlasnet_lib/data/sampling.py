@@ -1,5 +1,6 @@
 """Points on a mesh's surface: the area-uniform sample a mesh source draws its items from, and the fixed sample
 that normalises it (a mesh source has no cached cloud to take its normalisation from)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -6,6 +6,7 @@ car, a chair's hidden cross-bars inside its frame) get no points. Each normal is
 to face the scanner; on a closed surface that means pointing outward, even when the file's winding is not
 consistent.
 """
+
 from __future__ import annotations
 
 import numpy as np

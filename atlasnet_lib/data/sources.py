@@ -1,13 +1,13 @@
 """A dataset from a data spec, the ``--data`` of the command line:
 
-    objects          the CC0 set, cached in AtlasNet's layout (built on first use)
-    humans           anny bodies
-    shapenet:DIR     AtlasNet's data folder (ShapeNetV1PointCloud / ShapeNetV1Renderings)
-    faust:DIR        the FAUST folder with training/registrations
-    folder:DIR       any folder of meshes, one sub-folder per category
+objects          the CC0 set, cached in AtlasNet's layout (built on first use)
+humans           anny bodies
+shapenet:DIR     AtlasNet's data folder (ShapeNetV1PointCloud / ShapeNetV1Renderings)
+faust:DIR        the FAUST folder with training/registrations
+folder:DIR       any folder of meshes, one sub-folder per category
 
-    from atlasnet_lib.data import open_dataset
-    test = open_dataset("objects", "test", cfg, ["chair", "car"])
+from atlasnet_lib.data import open_dataset
+test = open_dataset("objects", "test", cfg, ["chair", "car"])
 """
 
 from __future__ import annotations
@@ -27,8 +27,15 @@ class DataSpecError(InputError):
     """A data spec that names no source, or a folder that is not there."""
 
 
-def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[str] | None = None,
-                 augment: bool = False, with_normals: bool | None = None, with_images: bool | None = None):
+def open_dataset(
+    spec: str,
+    split: str,
+    cfg: AtlasNetConfig,
+    categories: list[str] | None = None,
+    augment: bool = False,
+    with_normals: bool | None = None,
+    with_images: bool | None = None,
+):
     """The ``split`` of the data named by ``spec`` (see the module docstring), sampled as ``cfg`` says
     (``n_input_points``, ``seed``). ``augment``: a training set, with the config's augmentation (anisotropic scaling,
     flips, warps, mixing; warped renders for single view) and only what the network reads in its items:
@@ -37,15 +44,19 @@ def open_dataset(spec: str, split: str, cfg: AtlasNetConfig, categories: list[st
     from . import dataset, humans, objects, warped_renders
 
     if augment and (cfg.warped_renders or cfg.mixed_renders):  # single view: the training set, wrapped in its variants
-        plain = open_dataset(spec, split, cfg.replace(warped_renders=0, mixed_renders=0), categories, augment,
-                             with_normals, with_images)
-        return warped_renders.VariantRenders(plain, cfg.warped_renders, cfg.mixed_renders, cfg.warped_amplitude,
-                                             cfg.variant_share)
+        plain = open_dataset(
+            spec, split, cfg.replace(warped_renders=0, mixed_renders=0), categories, augment, with_normals, with_images
+        )
+        return warped_renders.VariantRenders(
+            plain, cfg.warped_renders, cfg.mixed_renders, cfg.warped_amplitude, cfg.variant_share
+        )
     kind, _, root = spec.partition(":")
     common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
     if augment:
-        common.update(with_normals=cfg.predict_normals if with_normals is None else with_normals,
-                      with_images=cfg.encoder == "resnet18" if with_images is None else with_images)
+        common.update(
+            with_normals=cfg.predict_normals if with_normals is None else with_normals,
+            with_images=cfg.encoder == "resnet18" if with_images is None else with_images,
+        )
     if kind == "objects":
         objects.preprocess_objects()  # builds the cache once, then reuses it
         return dataset.ShapeNetDataset(categories=categories, **common)

@@ -12,6 +12,7 @@ points (:func:`normalize`).
 Shape mixing (not official, ``shape_mixing`` and the single-view ``mixed_renders``): two shapes of one category cut
 by an axis-aligned plane and joined (:func:`mixing_cut`, :func:`join_at_cut`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -42,8 +43,7 @@ def normalize(points: np.ndarray, mode: str = "UnitBall"):
     return (points - center) / scale, center, scale
 
 
-def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False,
-            random_warp=0.0):
+def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0):
     """Official AtlasNet augmentations, applied in that order; normals follow (inverse-transpose, renormalised).
 
     anisotropic_scaling: per-axis factors uniform in [0.75, 1.25]; axis_rotation: a uniform angle about the
@@ -66,7 +66,7 @@ def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False
     if linear:
         points = points @ M.T
         if normals is not None:
-            normals = normals @ np.linalg.inv(M)      # (M^-T n) as row vectors
+            normals = normals @ np.linalg.inv(M)  # (M^-T n) as row vectors
             normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
     if random_warp:
         points, normals = smooth_warp(points, normals, rng, random_warp)

@@ -31,6 +31,7 @@ items a variant -- what ``open_dataset`` does for a config with ``warped_renders
 With real ShapeNet the variants are drawn by this project's ray-caster while the other renders are 3D-R2N2's Blender
 images, so the two kinds of training picture differ in style.
 """
+
 from __future__ import annotations
 
 import json
@@ -81,8 +82,9 @@ def subdivided_mesh(dataset, i: int):
     r = dataset.records[i]
     mesh = canonical_mesh(r.mesh, r.yaw_degrees, r.scale)
     center, scale = dataset.normalization_of(i)
-    V, F, parent = trimesh.remesh.subdivide_to_size((mesh.V - center) / scale, mesh.F, MAX_EDGE, max_iter=12,
-                                                    return_index=True)
+    V, F, parent = trimesh.remesh.subdivide_to_size(
+        (mesh.V - center) / scale, mesh.F, MAX_EDGE, max_iter=12, return_index=True
+    )
     return V, F, raycast.vertex_to_face_colors(mesh.F, mesh.colors)[parent]
 
 
@@ -91,8 +93,11 @@ def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMP
     with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
     from tqdm.auto import tqdm
 
-    todo = [i for i, r in enumerate(dataset.records)
-            if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude)) < n_variants]
+    todo = [
+        i
+        for i, r in enumerate(dataset.records)
+        if formats.count_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude)) < n_variants
+    ]
     for i in tqdm(todo, desc="warped renders", disable=not progress or not todo):
         r = dataset.records[i]
         V, F, face_colors = subdivided_mesh(dataset, i)
@@ -100,11 +105,15 @@ def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMP
         for k in range(n_variants):
             rng = variant_generator(dataset.seed, r.name, k)
             warped, _ = smooth_warp(V, None, rng, amplitude)
-            (az, el), = raycast.random_views(1, rng.integers(2**32))
+            ((az, el),) = raycast.random_views(1, rng.integers(2**32))
             images.append(raycast.render_view(as_trimesh(raycast.unit_ball(warped), F), face_colors, az, el))
             views.append((az, el))
-        formats.write_renders(variants_dir(cache, dataset.seed, r.image_dir, amplitude), images, np.array(views),
-                              raycast.metadata_lines(views))
+        formats.write_renders(
+            variants_dir(cache, dataset.seed, r.image_dir, amplitude),
+            images,
+            np.array(views),
+            raycast.metadata_lines(views),
+        )
     return len(todo)
 
 
@@ -137,8 +146,14 @@ def mix_plan(dataset, i: int, k: int) -> dict | None:
     cut = float(cut)
     joined, _ = join_at_cut((A, None), (B, None), axis, cut, both_sides=False)
     center, scale = normalization_params(joined, dataset.normalization)
-    return {"partner": dataset.records[j].name, "axis": axis, "cut": cut, "center": [float(c) for c in center],
-            "scale": float(scale), "view_seed": int(rng.integers(2**32))}
+    return {
+        "partner": dataset.records[j].name,
+        "axis": axis,
+        "cut": cut,
+        "center": [float(c) for c in center],
+        "scale": float(scale),
+        "view_seed": int(rng.integers(2**32)),
+    }
 
 
 def mix_points(a, b, plan: dict, n: int, rng):
@@ -164,8 +179,11 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
 
     def done(i):
         d = mixed_dir(cache, dataset.seed, dataset.records[i].image_dir)
-        return (d / "mix.json").is_file() and formats.count_renders(d) >= n_variants and \
-            len(read_mix_plans(cache, dataset.seed, dataset.records[i].image_dir)) >= n_variants
+        return (
+            (d / "mix.json").is_file()
+            and formats.count_renders(d) >= n_variants
+            and len(read_mix_plans(cache, dataset.seed, dataset.records[i].image_dir)) >= n_variants
+        )
 
     todo = [i for i in range(len(dataset.records)) if dataset.partners(i) and not done(i)]
     meshes = {}
@@ -194,7 +212,7 @@ def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) 
             colors = np.concatenate([parts[0][2], parts[1][2]])
             used, F = np.unique(F, return_inverse=True)  # only the kept faces' vertices: they frame the render
             V, F = V[used], F.reshape(-1, 3)
-            (az, el), = raycast.random_views(1, plan["view_seed"])
+            ((az, el),) = raycast.random_views(1, plan["view_seed"])
             images.append(raycast.render_view(as_trimesh(raycast.unit_ball(V), F), colors, az, el))
             views.append((az, el))
             plans.append(plan)
@@ -208,9 +226,11 @@ def check_renderable(dataset) -> None:
     """One clear error when warped renders cannot be made for ``dataset``'s items."""
     missing = [r.name for r in dataset.records if r.image_dir is None or r.mesh is None]
     if missing:
-        raise InputError(f"warped_renders / mixed_renders need every training item's renders and ground-truth mesh; "
-                         f"{len(missing)} of {len(dataset.records)} lack one (e.g. {missing[0]}; real ShapeNet: "
-                         "pass mesh_root=ShapeNetCore.v1)")
+        raise InputError(
+            f"warped_renders / mixed_renders need every training item's renders and ground-truth mesh; "
+            f"{len(missing)} of {len(dataset.records)} lack one (e.g. {missing[0]}; real ShapeNet: "
+            "pass mesh_root=ShapeNetCore.v1)"
+        )
 
 
 class VariantRenders(torch.utils.data.Dataset):
@@ -221,8 +241,16 @@ class VariantRenders(torch.utils.data.Dataset):
     ``dataset`` is a ShapeDataset with renders (``with_images=True``), every item's ground-truth mesh, and no shape
     augmentation of its own (it would change the shape and not the render)."""
 
-    def __init__(self, dataset, warped_renders: int = 0, mixed_renders: int = 0, warped_amplitude: float = AMPLITUDE,
-                 variant_share: float = SHARE, cache=None, progress: bool = True):
+    def __init__(
+        self,
+        dataset,
+        warped_renders: int = 0,
+        mixed_renders: int = 0,
+        warped_amplitude: float = AMPLITUDE,
+        variant_share: float = SHARE,
+        cache=None,
+        progress: bool = True,
+    ):
         if not 0 <= variant_share <= 1:
             raise ValueError(f"variant_share is a fraction in [0, 1], got {variant_share}")
         if not dataset.with_images:
@@ -234,9 +262,11 @@ class VariantRenders(torch.utils.data.Dataset):
             raise ValueError("VariantRenders: no variants asked for (warped_renders and mixed_renders are both 0)")
         on = [k for k, v in {**dataset.augmentation, "shape_mixing": dataset.shape_mixing}.items() if v]
         if on:
-            raise ValueError(f"warped_renders / mixed_renders pair each new shape with its own render; other shape "
-                             f"augmentations ({', '.join(on)}) would change the shape and not the render: switch them "
-                             "off")
+            raise ValueError(
+                f"warped_renders / mixed_renders pair each new shape with its own render; other shape "
+                f"augmentations ({', '.join(on)}) would change the shape and not the render: switch them "
+                "off"
+            )
         if warped_amplitude <= 0:
             raise ValueError(f"warped_amplitude is an RMS displacement, > 0; got {warped_amplitude}")
         check_renderable(dataset)
@@ -251,7 +281,7 @@ class VariantRenders(torch.utils.data.Dataset):
             by_name = {r.name: j for j, r in enumerate(dataset.records)}
             for i, r in enumerate(dataset.records):
                 if (mixed_dir(self.cache, dataset.seed, r.image_dir) / "mix.json").is_file():
-                    plans = read_mix_plans(self.cache, dataset.seed, r.image_dir)[:self.mixed_renders]
+                    plans = read_mix_plans(self.cache, dataset.seed, r.image_dir)[: self.mixed_renders]
                     self._mix_plans[i] = [dict(p, partner_index=by_name[p["partner"]]) for p in plans]
 
     def __len__(self):

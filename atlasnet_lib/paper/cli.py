@@ -27,31 +27,38 @@ def cmd_reproduce(args) -> dict:
 
     if args.checkpoints is None:
         if not checkout.in_checkout():
-            raise UsageError("reproduce: give --checkpoints DIR (the default, checkpoints/laptop, is a folder of a "
-                             "clone of the project)")
+            raise UsageError(
+                "reproduce: give --checkpoints DIR (the default, checkpoints/laptop, is a folder of a "
+                "clone of the project)"
+            )
         checkpoints = checkout.LAPTOP_DIR
     else:
         checkpoints = Path(args.checkpoints)
     return reproduce(checkpoints, quick=args.quick, progress=not args.quiet, device=args.device)
 
 
-
 def cmd_demo(args) -> dict:
-    config = FitConfig(n_patches=1 if args.sphere else args.patches, template="sphere" if args.sphere else "square",
-                       steps=args.steps, seed=args.seed)
+    config = FitConfig(
+        n_patches=1 if args.sphere else args.patches,
+        template="sphere" if args.sphere else "square",
+        steps=args.steps,
+        seed=args.seed,
+    )
     return run_demo(args.out, args.shape, config, mesh_points=args.mesh_points)
-
 
 
 def _reproduce_parser(sub) -> None:
     """``reproduce``: where the checkpoints are, how much to measure."""
     rp = sub.add_parser("reproduce", help="Table 1 and FAUST analogues from the checkpoints, with the paper's claims")
     rp.add_argument("--quick", action="store_true", help="a few test shapes and fewer samples (for tests)")
-    rp.add_argument("--checkpoints", default=None, metavar="DIR",
-                    help="folder of the <name>.pt checkpoints (default: the project's checkpoints/laptop)")
+    rp.add_argument(
+        "--checkpoints",
+        default=None,
+        metavar="DIR",
+        help="folder of the <name>.pt checkpoints (default: the project's checkpoints/laptop)",
+    )
     rp.add_argument("--device", default="cpu")
     rp.add_argument("--quiet", action="store_true")
-
 
 
 def _notebooks_parser(sub) -> None:
@@ -61,23 +68,31 @@ def _notebooks_parser(sub) -> None:
     nb.add_argument("--only", default=None, help="comma-separated notebook numbers, e.g. 01,03 (default: all)")
     nb.add_argument("--quick", action="store_true", help="ATLASNET_QUICK=1: smaller runs, every cell executed")
     nb.add_argument("--timeout", type=positive(int), default=1800, help="seconds allowed per cell")
-    nb.add_argument("--jobs", type=positive(int), default=min(2, os.cpu_count() or 1),
-                    help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
-                         "machine has 2 cores or more: one notebook alone leaves the second core idle most of the "
-                         "time)")
-    nb.add_argument("--threads", type=positive(int), default=None,
-                    help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)")
-
+    nb.add_argument(
+        "--jobs",
+        type=positive(int),
+        default=min(2, os.cpu_count() or 1),
+        help="notebooks executed at once, each kernel with cpu_count / jobs threads (default: 2 when the "
+        "machine has 2 cores or more: one notebook alone leaves the second core idle most of the "
+        "time)",
+    )
+    nb.add_argument(
+        "--threads",
+        type=positive(int),
+        default=None,
+        help="threads of each kernel (OMP_NUM_THREADS; default: the cores divided among the jobs)",
+    )
 
 
 def _results_parser(sub) -> None:
     """``results``: which kept results, and whether to recompute them regardless."""
-    r = sub.add_parser("results", help="compute the notebooks' expensive results into results/ (missing or stale "
-                                       "ones; all with --recompute)")
+    r = sub.add_parser(
+        "results",
+        help="compute the notebooks' expensive results into results/ (missing or stale ones; all with --recompute)",
+    )
     r.add_argument("names", nargs="*", help="which (default: all of atlasnet_lib.paper.results.NAMES)")
     r.add_argument("--recompute", action="store_true", help="compute even where the kept result is current")
     r.add_argument("--quiet", action="store_true")
-
 
 
 def _demo_parser(sub) -> None:
@@ -92,17 +107,16 @@ def _demo_parser(sub) -> None:
     d.add_argument("--seed", type=int, default=0)
 
 
-
 def cmd_notebooks(args) -> dict:
     only = [o.strip() for o in args.only.split(",") if o.strip()] if args.only else None
     # Built here, once, before any kernel starts: the notebooks run two at a time, and on a fresh clone one that
     # reads a cache would otherwise start while another is still building it (05 beside 01 did, and failed).
     data.ensure_caches()
-    summary = sequence.run_sequence(args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs,
-                           threads=args.threads)
+    summary = sequence.run_sequence(
+        args.out, only=only, quick=args.quick, timeout=args.timeout, jobs=args.jobs, threads=args.threads
+    )
     print(f"executed notebooks and figures in {Path(args.out).resolve()}")
     return summary
-
 
 
 def cmd_results(args) -> dict:
@@ -113,13 +127,15 @@ def cmd_results(args) -> dict:
     kept = results.compute(args.names or None, recompute=args.recompute, progress=not args.quiet)
     for k in kept.values():
         print(k.note)
-    return {name: {"read_back": k.read_back, "path": str(k.path), "cpu_seconds": k.cpu_seconds}
-            for name, k in kept.items()}
+    return {
+        name: {"read_back": k.read_back, "path": str(k.path), "cpu_seconds": k.cpu_seconds} for name, k in kept.items()
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return command_parser("python -m atlasnet_lib.paper", __doc__,
-                          (_reproduce_parser, _notebooks_parser, _results_parser, _demo_parser))
+    return command_parser(
+        "python -m atlasnet_lib.paper", __doc__, (_reproduce_parser, _notebooks_parser, _results_parser, _demo_parser)
+    )
 
 
 COMMANDS = {"demo": cmd_demo, "reproduce": cmd_reproduce, "notebooks": cmd_notebooks, "results": cmd_results}

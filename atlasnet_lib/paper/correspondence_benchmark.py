@@ -35,8 +35,16 @@ from ..refine import RefineConfig, refine_many
 __all__ = ["correspondence_benchmark", "BenchmarkSettings", "human_benchmark", "benchmark_summary", "CURVE_RADII_CM"]
 
 
-def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int = 10_000, icp_points: int = 2000,
-                             seed: int = 0, progress: bool = True, refinements: dict | None = None) -> dict:
+def correspondence_benchmark(
+    dataset,
+    pairs,
+    models: dict,
+    n_atlas_points: int = 10_000,
+    icp_points: int = 2000,
+    seed: int = 0,
+    progress: bool = True,
+    refinements: dict | None = None,
+) -> dict:
     """Correspondence errors on shapes with ground-truth correspondences (``dataset.correspondence_vertices``).
 
     For each pair (a, b) and each method, every vertex i of A is sent to a predicted position on B and compared
@@ -68,8 +76,9 @@ def correspondence_benchmark(dataset, pairs, models: dict, n_atlas_points: int =
     pairs = [(int(a), int(b)) for a, b in pairs]
     truth = _ground_truth(dataset, pairs)
     clouds = torch.stack([dataset[i]["points"] for i in truth.bodies])
-    steps = tqdm(total=len(models) * (len(truth.bodies) + len(pairs)) + len(pairs), desc="correspondences",
-                 disable=not progress)
+    steps = tqdm(
+        total=len(models) * (len(truth.bodies) + len(pairs)) + len(pairs), desc="correspondences", disable=not progress
+    )
     refinements = refinements or {}
     unknown = sorted(set(refinements) - set(models))
     if unknown:
@@ -141,7 +150,8 @@ def _atlas_errors(name, model, atlases, pairs, truth: _GroundTruth, n_atlas_poin
         errors[f"{name} + snap"].append(correspondence_errors(project_to_surface(pred, V, F), V))
         if direct:
             errors[f"{name}, template vertices"].append(
-                correspondence_errors(template_vertex_predictions(*atlases[b]), V))
+                correspondence_errors(template_vertex_predictions(*atlases[b]), V)
+            )
         steps.update()
     return errors, np.stack(dist).astype(np.float32)
 
@@ -151,8 +161,9 @@ def _baseline_errors(pairs, truth: _GroundTruth, icp_points: int, seed: int, ste
     errors = {"NN, no alignment": [], "NN after ICP": []}
     for k, (a, b) in enumerate(pairs):
         for label, align in (("NN, no alignment", "none"), ("NN after ICP", "similarity")):
-            index, _ = nearest_neighbour_correspondences(truth.vertices[a], truth.vertices[b], align, icp_points,
-                                                         seed + k)
+            index, _ = nearest_neighbour_correspondences(
+                truth.vertices[a], truth.vertices[b], align, icp_points, seed + k
+            )
             errors[label].append(correspondence_errors(truth.vertices[b][index], truth.vertices[b]))
         steps.update()
     return errors
@@ -161,11 +172,15 @@ def _baseline_errors(pairs, truth: _GroundTruth, icp_points: int, seed: int, ste
 def _benchmark_summary(dataset, pairs, truth: _GroundTruth, errors: dict, surface_distance: dict) -> dict:
     """correspondence_benchmark's result (its docstring lists the fields)."""
     V, F = truth.vertices, truth.faces
-    return {"errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()},
-            "scale": np.array([dataset.normalization_of(b)[1] for _, b in pairs]), "pairs": pairs,
-            "area_weights": np.stack([vertex_areas(V[b], F[b]) for _, b in pairs]).astype(np.float32),
-            "surface_distance": surface_distance, "bodies": truth.bodies,
-            "body_scale": np.array([dataset.normalization_of(i)[1] for i in truth.bodies])}
+    return {
+        "errors": {k: np.stack(v).astype(np.float32) for k, v in errors.items()},
+        "scale": np.array([dataset.normalization_of(b)[1] for _, b in pairs]),
+        "pairs": pairs,
+        "area_weights": np.stack([vertex_areas(V[b], F[b]) for _, b in pairs]).astype(np.float32),
+        "surface_distance": surface_distance,
+        "bodies": truth.bodies,
+        "body_scale": np.array([dataset.normalization_of(i)[1] for i in truth.bodies]),
+    }
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -193,8 +208,13 @@ class BenchmarkSettings:
         return cls(n_pairs=6, n_atlas_points=2500, refine_steps=10) if quick else cls()
 
 
-def human_benchmark(bodies, models: dict, settings: BenchmarkSettings | None = None,
-                    refine: str | None = "1 ref. human", progress: bool = True) -> dict:
+def human_benchmark(
+    bodies,
+    models: dict,
+    settings: BenchmarkSettings | None = None,
+    refine: str | None = "1 ref. human",
+    progress: bool = True,
+) -> dict:
     """Notebook 05's correspondence benchmark, summarised (:func:`benchmark_summary`): the ``models`` ({label:
     network}) plus ``refine``'s network refined to each body as ``"<refine>, refined"`` (3D-CODED's pipeline:
     its code and a copy of its decoder, ``RefineConfig(steps=settings.refine_steps, what="latent+decoder")``), on
@@ -209,9 +229,16 @@ def human_benchmark(bodies, models: dict, settings: BenchmarkSettings | None = N
         refined = f"{refine}, refined"
         models[refined] = models[refine]
         refinements[refined] = RefineConfig(steps=settings.refine_steps, what="latent+decoder")
-    bench = correspondence_benchmark(bodies, pairs, models, n_atlas_points=settings.n_atlas_points,
-                                     icp_points=settings.icp_points, seed=settings.seed, progress=progress,
-                                     refinements=refinements)
+    bench = correspondence_benchmark(
+        bodies,
+        pairs,
+        models,
+        n_atlas_points=settings.n_atlas_points,
+        icp_points=settings.icp_points,
+        seed=settings.seed,
+        progress=progress,
+        refinements=refinements,
+    )
     return benchmark_summary(bench)
 
 
@@ -241,13 +268,19 @@ def benchmark_summary(bench: dict, radii_cm=CURVE_RADII_CM) -> dict:
         methods[k] = s
     fit = {k: d * bench["body_scale"][:, None] * 100 for k, d in bench["surface_distance"].items()}
     radii = np.asarray(radii_cm, np.float64)
-    return {"pairs": [[int(a), int(b)] for a, b in bench["pairs"]], "bodies": [int(i) for i in bench["bodies"]],
-            "n_vertices": int(area.shape[1]), "scale": np.asarray(bench["scale"], np.float64),
-            "body_scale": np.asarray(bench["body_scale"], np.float64), "methods": methods, "radii_cm": radii,
-            "within": {k: fraction_within(e, radii) for k, e in cm.items()},
-            "within_by_area": {k: fraction_within(e, radii, area) for k, e in cm.items()},
-            "per_pair_cm": {k: e.mean(1) for k, e in cm.items()},
-            "per_vertex_cm": {k: e.mean(0).astype(np.float32) for k, e in cm.items()},
-            "floor_cm": {k: float(d.mean()) for k, d in fit.items()},
-            "body_fit_cm": {k: d.mean(1) for k, d in fit.items()},
-            "first_pair_areas": np.asarray(area[0], np.float32)}
+    return {
+        "pairs": [[int(a), int(b)] for a, b in bench["pairs"]],
+        "bodies": [int(i) for i in bench["bodies"]],
+        "n_vertices": int(area.shape[1]),
+        "scale": np.asarray(bench["scale"], np.float64),
+        "body_scale": np.asarray(bench["body_scale"], np.float64),
+        "methods": methods,
+        "radii_cm": radii,
+        "within": {k: fraction_within(e, radii) for k, e in cm.items()},
+        "within_by_area": {k: fraction_within(e, radii, area) for k, e in cm.items()},
+        "per_pair_cm": {k: e.mean(1) for k, e in cm.items()},
+        "per_vertex_cm": {k: e.mean(0).astype(np.float32) for k, e in cm.items()},
+        "floor_cm": {k: float(d.mean()) for k, d in fit.items()},
+        "body_fit_cm": {k: d.mean(1) for k, d in fit.items()},
+        "first_pair_areas": np.asarray(area[0], np.float32),
+    }

@@ -30,8 +30,9 @@ class StudySettings:
         return cls(12, 20, tuple(range(4))) if quick else cls()
 
 
-def distortion_study(model, dataset, resolution: int, max_iterations: int = 100, shapes=None,
-                     progress=None) -> list[dict]:
+def distortion_study(
+    model, dataset, resolution: int, max_iterations: int = 100, shapes=None, progress=None
+) -> list[dict]:
     """Section 5.3's measures over a set of shapes: each shape ``dataset[i]["points"]`` through the auto-encoder
     ``model`` (square patches), decoded on a ``resolution`` x ``resolution`` grid per patch, then
     :func:`parameterize_atlas` (SLIM at most ``max_iterations`` per chart, and xatlas). ``shapes``: indices into
@@ -43,29 +44,37 @@ def distortion_study(model, dataset, resolution: int, max_iterations: int = 100,
     of the atlas square used) and ``slim_seconds``. Raises RuntimeError if SLIM leaves a flipped triangle (its line
     search should make that impossible); runs on the model's device."""
     if model.cfg.template != "square":
-        raise ValueError(f"distortion_study needs square patches (UV in the unit square); this model has a "
-                         f"{model.cfg.template!r} template")
+        raise ValueError(
+            f"distortion_study needs square patches (UV in the unit square); this model has a "
+            f"{model.cfg.template!r} template"
+        )
     if resolution < 2:
         raise ValueError(f"resolution must be >= 2 grid vertices per patch side, got {resolution}")
     shapes = range(len(dataset)) if shapes is None else shapes
-    n_points = model.cfg.n_patches * resolution ** 2
+    n_points = model.cfg.n_patches * resolution**2
     rows = []
-    for i in (progress(shapes) if progress else shapes):
+    for i in progress(shapes) if progress else shapes:
         mesh = model.generate_mesh(model.encode(dataset[i]["points"]), n_points)
         r = parameterize_atlas(mesh.vertices, mesh.faces, mesh.uv, max_iterations=max_iterations)
         slim, xat = r.distortion["slim"], r.distortion["xatlas"]
         if slim.n_flipped:
             raise RuntimeError(f"shape {i}: SLIM left {slim.n_flipped} flipped triangles")
         record = dataset.records[i]
-        rows.append({"category": record.category, "name": record.name,
-                     **{f"{k}_{m}": getattr(d, m) for k, d in r.distortion.items() for m in ("E_a", "E_s")},
-                     "degenerate": r.distortion["atlasnet"].n_degenerate,
-                     "atlasnet_charts": len(np.unique(r.chart)),
-                     "xatlas_charts": len(np.unique(r.xatlas[3])),
-                     "xatlas_mirrored": len(xat.mirrored_charts(r.xatlas[3])),
-                     "xatlas_folded": xat.n_folded(r.xatlas[3]),
-                     "slim_utilization": r.utilization["slim"], "xatlas_utilization": r.utilization["xatlas"],
-                     "slim_seconds": r.slim.seconds})
+        rows.append(
+            {
+                "category": record.category,
+                "name": record.name,
+                **{f"{k}_{m}": getattr(d, m) for k, d in r.distortion.items() for m in ("E_a", "E_s")},
+                "degenerate": r.distortion["atlasnet"].n_degenerate,
+                "atlasnet_charts": len(np.unique(r.chart)),
+                "xatlas_charts": len(np.unique(r.xatlas[3])),
+                "xatlas_mirrored": len(xat.mirrored_charts(r.xatlas[3])),
+                "xatlas_folded": xat.n_folded(r.xatlas[3]),
+                "slim_utilization": r.utilization["slim"],
+                "xatlas_utilization": r.utilization["xatlas"],
+                "slim_seconds": r.slim.seconds,
+            }
+        )
     return rows
 
 
@@ -95,10 +104,18 @@ def format_distortion_study(rows: list[dict], paper: dict | None = None, labels:
     ]
     lines += [f"{'paper, ' + label:24s}{e_a:8.4f}{e_s:8.4f}" for label, (e_a, e_s) in paper.items()]
     lines += [f"{label:24s}{mean(name + '_E_a'):8.4f}{mean(name + '_E_s'):8.4f}" for name, label in labels.items()]
-    columns = {"atlasnet_E_a": "AtlasNet E_a", "atlasnet_E_s": "AtlasNet E_s", "slim_E_a": "SLIM E_a",
-               "slim_E_s": "SLIM E_s", "xatlas_E_s": "xatlas E_s"}
-    lines += ["", "per category (mean over its shapes):",
-              f"{'category':12s}{'n':>3s}" + "".join(f"{h:>13s}" for h in columns.values())]
+    columns = {
+        "atlasnet_E_a": "AtlasNet E_a",
+        "atlasnet_E_s": "AtlasNet E_s",
+        "slim_E_a": "SLIM E_a",
+        "slim_E_s": "SLIM E_s",
+        "xatlas_E_s": "xatlas E_s",
+    }
+    lines += [
+        "",
+        "per category (mean over its shapes):",
+        f"{'category':12s}{'n':>3s}" + "".join(f"{h:>13s}" for h in columns.values()),
+    ]
     for cat in sorted({r["category"] for r in rows}):
         sub = [r for r in rows if r["category"] == cat]
         lines.append(f"{cat:12s}{len(sub):3d}" + "".join(f"{np.mean([r[k] for r in sub]):13.4f}" for k in columns))

@@ -58,16 +58,18 @@ class FittedAtlas:
         return self.decoder(samples, torch.zeros(samples.shape[0], 0, dtype=samples.dtype))
 
 
-def fit_surface(target: torch.Tensor | np.ndarray, config: FitConfig = FitConfig(),
-                progress: bool = True) -> FittedAtlas:
+def fit_surface(
+    target: torch.Tensor | np.ndarray, config: FitConfig = FitConfig(), progress: bool = True
+) -> FittedAtlas:
     """Fit ``config.n_patches`` MLP patches to a target point cloud [N, 3] by minimising Chamfer distance."""
     target = torch.from_numpy(checks.points(target, "fit_surface: target points").astype(np.float32))
     torch.manual_seed(config.seed)
     d = 2 if config.template == "square" else 3
     # No shape feature: a zero-width latent, so the patches are plain MLPs of the template point (Prop. 1 setting:
     # ReLU and no batch-norm, hence piecewise affine).
-    decoder = PatchDecoder(config.n_patches, d, 0, config.widths, "concat", batch_norm=False,
-                           activation="relu", output_activation="none")
+    decoder = PatchDecoder(
+        config.n_patches, d, 0, config.widths, "concat", batch_norm=False, activation="relu", output_activation="none"
+    )
     opt = torch.optim.Adam(decoder.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, [max(1, int(config.steps * config.lr_decay_at))], 0.1)
     gen = torch.Generator().manual_seed(config.seed)

@@ -63,8 +63,10 @@ class Kept:
         minutes = f"{self.cpu_seconds / 60:.1f} CPU-minutes"
         at = f" in {describe_precision(self.precision)}" if self.precision else ""
         if self.read_back:
-            return (f"({self.name}: read back from {self.path.parent.name}/{self.path.name}, computed{at} by "
-                    f"`{self.command}` in {minutes}; ATLASNET_RECOMPUTE={self.name} computes it anew)")
+            return (
+                f"({self.name}: read back from {self.path.parent.name}/{self.path.name}, computed{at} by "
+                f"`{self.command}` in {minutes}; ATLASNET_RECOMPUTE={self.name} computes it anew)"
+            )
         kept = f"kept in {self.path.parent.name}/{self.path.name}" if self.path else "not kept"
         return f"({self.name}: computed now{at} in {minutes} ({self.why}), {kept})"
 
@@ -85,8 +87,16 @@ def recompute_requested(name: str) -> bool:
     return bool(wanted & {"1", "all", name})
 
 
-def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], command: str,
-         folder: str | os.PathLike | None = None, quick: bool = False, force: bool | None = None) -> Kept:
+def keep(
+    name: str,
+    compute: Callable[[], Any],
+    *,
+    depends: dict[str, Any],
+    command: str,
+    folder: str | os.PathLike | None = None,
+    quick: bool = False,
+    force: bool | None = None,
+) -> Kept:
     """``compute()``'s value, read back from ``folder/<name>.json`` when the digest of ``depends`` matches the one
     recorded there, else computed and kept there. ``quick``: compute and keep nothing (smaller budgets are not
     worth keeping, and CI must run the computing path). ``force`` (default: :func:`recompute_requested`).
@@ -103,8 +113,15 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     key = digest(parts)
     record = None if quick else _read(path)
     if record is not None and record.get("key") == key and not force:
-        return Kept(name, _decode(record["value"], path), True, path, record["command"], record["cpu_seconds"],
-                    precision=record.get("precision", ""))
+        return Kept(
+            name,
+            _decode(record["value"], path),
+            True,
+            path,
+            record["command"],
+            record["cpu_seconds"],
+            precision=record.get("precision", ""),
+        )
     why = _why(record, parts, quick, force)
     used = resolve()
     if os.environ.get(PRECISION_ENV, "").strip():  # the command as it ran, its precision included
@@ -114,9 +131,20 @@ def keep(name: str, compute: Callable[[], Any], *, depends: dict[str, Any], comm
     cpu = round(_cpu_seconds() - started, 1)
     if quick:
         return Kept(name, value, False, None, command, cpu, why, used)
-    _write(path, {"name": name, "command": command, "key": key, "parts": parts,
-                  "inputs": {part: _describe(obj) for part, obj in depends.items() if part != "code"},
-                  "cpu_seconds": cpu, "torch_threads": _threads(), "precision": used, "value": value})
+    _write(
+        path,
+        {
+            "name": name,
+            "command": command,
+            "key": key,
+            "parts": parts,
+            "inputs": {part: _describe(obj) for part, obj in depends.items() if part != "code"},
+            "cpu_seconds": cpu,
+            "torch_threads": _threads(),
+            "precision": used,
+            "value": value,
+        },
+    )
     return Kept(name, _decode(_read(path)["value"], path), False, path, command, cpu, why, used)
 
 
@@ -209,8 +237,9 @@ def _encode(value, arrays: dict):
         return value.item()
     if value is None or isinstance(value, bool | int | float | str):
         return value
-    raise TypeError(f"keep: cannot keep a {type(value).__name__} ({value!r:.60}); keep numbers, strings, "
-                    f"lists, dicts and arrays")
+    raise TypeError(
+        f"keep: cannot keep a {type(value).__name__} ({value!r:.60}); keep numbers, strings, lists, dicts and arrays"
+    )
 
 
 def _decode(value, path: Path):
@@ -223,8 +252,9 @@ def _decode(value, path: Path):
                 if arrays is None:
                     npz = path.with_suffix(".npz")
                     if not npz.is_file():
-                        raise FileNotFoundError(f"{path}: its arrays file {npz.name} is missing; delete {path.name} "
-                                                f"to compute it anew")
+                        raise FileNotFoundError(
+                            f"{path}: its arrays file {npz.name} is missing; delete {path.name} to compute it anew"
+                        )
                     with np.load(npz) as data:
                         arrays = dict(data)
                 return arrays[v["__array__"]]
@@ -287,9 +317,13 @@ def code_digest(obj) -> str:
     tree = ast.parse(inspect.getsource(obj))
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
-        if (isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) and body
-                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)):
+        if (
+            isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
             node.body = body[1:] or [ast.Pass()]
     return hashlib.sha256(ast.dump(tree).encode()).hexdigest()
 
@@ -300,16 +334,22 @@ def dataset_sources(dataset) -> dict:
     for the anny bodies, the body model's version and the set's settings."""
     from .. import data
 
-    sources: dict[str, Any] = {"class": type(dataset).__name__, "split": dataset.split,
-                               "n_points": dataset.n_points, "normalization": dataset.normalization,
-                               "seed": dataset.seed, "augmentation": dataset.augmentation,
-                               "shape_mixing": dataset.shape_mixing,
-                               "code": [data.dataset, data.sampling, data.transforms, data.meshes, data.objects]}
+    sources: dict[str, Any] = {
+        "class": type(dataset).__name__,
+        "split": dataset.split,
+        "n_points": dataset.n_points,
+        "normalization": dataset.normalization,
+        "seed": dataset.seed,
+        "augmentation": dataset.augmentation,
+        "shape_mixing": dataset.shape_mixing,
+        "code": [data.dataset, data.sampling, data.transforms, data.meshes, data.objects],
+    }
     if hasattr(dataset, "body_ids"):  # the anny bodies: generated, not read
         sources.update(anny=importlib.metadata.version("anny"), body_ids=dataset.body_ids, code_humans=data.humans)
         return sources
-    sources["records"] = [(r.name, r.category, Path(r.mesh or r.cloud), r.yaw_degrees, r.scale)
-                          for r in dataset.records]
+    sources["records"] = [
+        (r.name, r.category, Path(r.mesh or r.cloud), r.yaw_degrees, r.scale) for r in dataset.records
+    ]
     return sources
 
 

@@ -29,9 +29,27 @@ from ..api import load
 from ..losses import chamfer_distance, fscore
 from .figures import PAPER_FAUST, PAPER_PARAMETERIZATION, PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3
 
-__all__ = ["REFINED_ROWS", "HELD_OUT_ROW", "refined_rows", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
-           "PAPER_FAUST", "PAPER_PARAMETERIZATION", "table1", "table2", "table3", "faust_table", "claims",
-           "format_claims", "format_table1", "format_faust", "format_table2", "format_table3", "reproduce"]
+__all__ = [
+    "REFINED_ROWS",
+    "HELD_OUT_ROW",
+    "refined_rows",
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "PAPER_TABLE3",
+    "PAPER_FAUST",
+    "PAPER_PARAMETERIZATION",
+    "table1",
+    "table2",
+    "table3",
+    "faust_table",
+    "claims",
+    "format_claims",
+    "format_table1",
+    "format_faust",
+    "format_table2",
+    "format_table3",
+    "reproduce",
+]
 
 # Where checkpoints come from: a folder holding <name>.pt, or a function name -> path
 # (e.g. atlasnet_lib.paper.notebook.laptop_checkpoint: the project's, retrained under ATLASNET_RETRAIN=1).
@@ -39,18 +57,22 @@ Checkpoints = str | Path | Callable[[str], Path]
 
 # The networks of each row or column (their paper figures: atlasnet_lib.paper.figures)
 TABLE1_CHECKPOINTS = {
-    "Points baseline": "ae_points", "Points baseline + normals": "ae_points_normals",
-    "Ours - 1 patch": "ae_1patch", "Ours - 1 sphere": "ae_sphere", "Ours - 5 patches": "ae_5patches",
+    "Points baseline": "ae_points",
+    "Points baseline + normals": "ae_points_normals",
+    "Ours - 1 patch": "ae_1patch",
+    "Ours - 1 sphere": "ae_sphere",
+    "Ours - 5 patches": "ae_5patches",
     "Ours - 25 patches": "ae_25patches",
 }
 TABLE2_COLUMNS = {"Points baseline": "ae_points", "Ours - 1 patch": "ae_1patch", "Ours - 25 patches": "ae_25patches"}
-FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_sphere",
-                     "1 Ref. Human": "humans_ref_human"}
+FAUST_CHECKPOINTS = {"25 patches": "humans_25patches", "1 Sphere": "humans_sphere", "1 Ref. Human": "humans_ref_human"}
 
 
 # Test-time refinement rows of Table 1 (3D-CODED's regression step on the 25-patch network, atlasnet_lib.refine).
-REFINED_ROWS = {"Ours - 25 patches + refinement (latent)": "latent",
-                "Ours - 25 patches + refinement (+ decoder)": "latent+decoder"}
+REFINED_ROWS = {
+    "Ours - 25 patches + refinement (latent)": "latent",
+    "Ours - 25 patches + refinement (+ decoder)": "latent+decoder",
+}
 HELD_OUT_ROW = "Ours - 25 patches, held-out pts"  # the feed-forward network measured as the refined rows are
 
 
@@ -135,8 +157,15 @@ def _mean_metro(results) -> tuple[float | None, float | None]:
 
 
 @torch.no_grad()
-def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
-                        device: str | torch.device = "cpu", pmap=map) -> dict:
+def evaluate_checkpoint(
+    path: Path,
+    dataset,
+    budget: Budget,
+    progress: bool = False,
+    metro: bool = True,
+    device: str | torch.device = "cpu",
+    pmap=map,
+) -> dict:
     """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling), with
     the network on ``device``; ``pmap`` runs the surface measurements (e.g. :func:`surface_workers`)."""
     model = load(path, device)
@@ -155,12 +184,24 @@ def evaluate_checkpoint(path: Path, dataset, budget: Budget, progress: bool = Fa
         if job is not None:
             jobs.append(job)
     metro_mean, metro_max = _mean_metro(pmap(_surface_metro, jobs))
-    return {"chamfer": float(np.mean(cds)), "fscore": float(np.mean(fs)), "metro_mean": metro_mean,
-            "metro_max": metro_max, "n_shapes": n}
+    return {
+        "chamfer": float(np.mean(cds)),
+        "fscore": float(np.mean(fs)),
+        "metro_mean": metro_mean,
+        "metro_max": metro_max,
+        "n_shapes": n,
+    }
 
 
-def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, metro: bool = True,
-                 device: str | torch.device = "cpu", pmap=map) -> dict:
+def refined_rows(
+    path: Path,
+    dataset,
+    budget: Budget,
+    progress: bool = False,
+    metro: bool = True,
+    device: str | torch.device = "cpu",
+    pmap=map,
+) -> dict:
     """Table 1's refinement rows for one checkpoint: each test shape's code (then code + a decoder copy) refined to
     the encoder's 2,500 input points, then measured against 2,500 *held-out* points of the shape
     (``held_out_points``) -- the refined network has seen the input points, so measuring on them would flatter it.
@@ -171,8 +212,10 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
 
     model = load(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
-    variants = {HELD_OUT_ROW: RefineConfig(steps=0), **{row: RefineConfig(steps=budget.refine_steps, what=what)
-                                                       for row, what in REFINED_ROWS.items()}}
+    variants = {
+        HELD_OUT_ROW: RefineConfig(steps=0),
+        **{row: RefineConfig(steps=budget.refine_steps, what=what) for row, what in REFINED_ROWS.items()},
+    }
     points = torch.stack([dataset[i]["points"] for i in range(n)])
     acc = {row: {"chamfer": [], "fscore": [], "seconds": []} for row in variants}
     metro_of = {}
@@ -191,8 +234,12 @@ def refined_rows(path: Path, dataset, budget: Budget, progress: bool = False, me
                 mesh = r.mesh(budget.mesh_points)
                 jobs.append(("mesh", mesh.vertices, mesh.faces, dataset.ground_truth_mesh(i), budget, i))
         metro_of[row] = _mean_metro(pmap(_surface_metro, jobs))
-    return {row: {k: float(np.mean(v)) for k, v in a.items()} | dict(zip(("metro_mean", "metro_max"), metro_of[row]))
-            | {"n_shapes": n} for row, a in acc.items()}
+    return {
+        row: {k: float(np.mean(v)) for k, v in a.items()}
+        | dict(zip(("metro_mean", "metro_max"), metro_of[row]))
+        | {"n_shapes": n}
+        for row, a in acc.items()
+    }
 
 
 @functools.lru_cache(maxsize=1)
@@ -204,8 +251,10 @@ def _oracle_code() -> tuple[bytes, list[str]]:
 
     from .. import metrics, poisson
 
-    source = "".join(inspect.getsource(fn) for fn in (_surface_metro, _metro, metrics.oracle_psr,
-                                                      metrics.metro_distance, poisson.poisson_reconstruct))
+    source = "".join(
+        inspect.getsource(fn)
+        for fn in (_surface_metro, _metro, metrics.oracle_psr, metrics.metro_distance, poisson.poisson_reconstruct)
+    )
     return source.encode(), [importlib.metadata.version(p) for p in ("pymeshlab", "libigl", "trimesh", "numpy")]
 
 
@@ -272,19 +321,34 @@ def _oracles(dataset, budget: Budget, progress: bool, pmap=map, cache: str | os.
         center, scale = dataset.normalization_of(i)
         jobs_all.append(("oracle", (points - center) / scale, normals, gt, budget, i))
     (m2500, cached2500), (m_all, cached_all) = (oracle_metro(jobs, pmap, cache) for jobs in (jobs2500, jobs_all))
-    return {"Oracle 2500 pts": {"chamfer": float(np.mean(cd)), "metro_mean": _mean_metro(m2500)[0],
-                                "n_shapes": n, "metro_cached": cached2500},
-            "Oracle 125K pts": {"chamfer": None, "metro_mean": _mean_metro(m_all)[0], "n_shapes": n,
-                                "metro_cached": cached_all}}
+    return {
+        "Oracle 2500 pts": {
+            "chamfer": float(np.mean(cd)),
+            "metro_mean": _mean_metro(m2500)[0],
+            "n_shapes": n,
+            "metro_cached": cached2500,
+        },
+        "Oracle 125K pts": {
+            "chamfer": None,
+            "metro_mean": _mean_metro(m_all)[0],
+            "n_shapes": n,
+            "metro_cached": cached_all,
+        },
+    }
 
 
 def _locate(checkpoints: Checkpoints, name: str) -> Path:
     return Path(checkpoints(name)) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
 
 
-def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
-           refined: bool = True, device: str | torch.device = "cpu",
-           oracle_cache: str | os.PathLike | None = "default") -> dict:
+def table1(
+    budget: Budget,
+    checkpoints: Checkpoints,
+    progress: bool = True,
+    refined: bool = True,
+    device: str | torch.device = "cpu",
+    oracle_cache: str | os.PathLike | None = "default",
+) -> dict:
     """Table 1's rows on the CC0 test split, the networks on ``device``; ``refined``: with the test-time refinement
     rows (:func:`refined_rows`). ``oracle_cache``: the folder of the oracle rows' per-shape Metro values
     (:func:`oracle_metro`; "default": ``$ATLASNET_CACHE/oracles``, None: always recomputed)."""
@@ -297,28 +361,39 @@ def table1(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
     with surface_workers(budget) as pmap:
         rows = _oracles(test, budget, progress, pmap, cache)
         for row, name in TABLE1_CHECKPOINTS.items():
-            rows[row] = evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device,
-                                            pmap=pmap)
+            rows[row] = evaluate_checkpoint(
+                _locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap
+            )
         if refined:
-            rows.update(refined_rows(_locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]), test, budget,
-                                     progress, device=device, pmap=pmap))
+            rows.update(
+                refined_rows(
+                    _locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]),
+                    test,
+                    budget,
+                    progress,
+                    device=device,
+                    pmap=pmap,
+                )
+            )
     return rows
 
 
-def faust_table(budget: Budget, checkpoints: Checkpoints, progress: bool = True,
-                dataset=None, device: str | torch.device = "cpu") -> dict:
+def faust_table(
+    budget: Budget, checkpoints: Checkpoints, progress: bool = True, dataset=None, device: str | torch.device = "cpu"
+) -> dict:
     """The supplementary FAUST table on ``dataset`` (default: the 50 anny test bodies; or e.g.
     ``FaustDataset(root, split="test")`` for the real FAUST registrations)."""
     from ..data import HumansDataset
 
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
     with surface_workers(budget) as pmap:
-        return {row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
-                for row, name in FAUST_CHECKPOINTS.items()}
+        return {
+            row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
+            for row, name in FAUST_CHECKPOINTS.items()
+        }
 
 
-def table2(category: str, checkpoints: Checkpoints, progress: bool = True,
-           device: str | torch.device = "cpu") -> dict:
+def table2(category: str, checkpoints: Checkpoints, progress: bool = True, device: str | torch.device = "cpu") -> dict:
     """Leave-one-category-out (Table 2): CD of the models trained on every category ("All") and on every category
     but ``category`` ("LOO"), on ``category``'s test shapes -- the same shapes for both, so the rows compare.
     The LOO checkpoints are ``<name>_no_<category>`` (scripts/train_checkpoints.py). Chamfer only, so no budget."""
@@ -332,15 +407,21 @@ def table2(category: str, checkpoints: Checkpoints, progress: bool = True,
     rows = {}
     for label, suffix in (("LOO", f"_no_{category}"), ("All", "")):
         for column, name in TABLE2_COLUMNS.items():
-            res = evaluate_checkpoint(_locate(checkpoints, name + suffix), test, budget, progress, metro=False,
-                                      device=device)
+            res = evaluate_checkpoint(
+                _locate(checkpoints, name + suffix), test, budget, progress, metro=False, device=device
+            )
             rows.setdefault(label, {})[column] = res
     return rows
 
 
 @torch.no_grad()
-def table3(checkpoints: Checkpoints, n_points: int = 1024, n_shapes: int | None = None,
-           progress: bool = True, device: str | torch.device = "cpu") -> dict:
+def table3(
+    checkpoints: Checkpoints,
+    n_points: int = 1024,
+    n_shapes: int | None = None,
+    progress: bool = True,
+    device: str | torch.device = "cpu",
+) -> dict:
     """Single-view reconstruction per category (Table 3): Chamfer x1e3 on ``n_points`` points after aligning the
     prediction to the ground truth by ICP over similarity transforms (the paper's protocol), for the single-view
     Points baseline and AtlasNet (25 patches, frozen auto-encoder decoder). Each test shape is seen through its
@@ -380,28 +461,37 @@ def claims(t1: dict | None = None, faust: dict | None = None, t2: dict | None = 
     checked = {}
     if t1 is not None:
         cd = {k: v["chamfer"] for k, v in t1.items()}
-        checked.update({
-        "25 patches beat the Points baseline (CD)": cd["Ours - 25 patches"] < cd["Points baseline"],
-        "more patches are no worse (CD: 25 <= 5 <= 1)":
-            cd["Ours - 25 patches"] <= cd["Ours - 5 patches"] <= cd["Ours - 1 patch"],
-        "1 sphere beats 1 patch (CD)": cd["Ours - 1 sphere"] < cd["Ours - 1 patch"],
-        "predicting normals worsens the baseline's CD": cd["Points baseline + normals"] >= cd["Points baseline"],
-        })
+        checked.update(
+            {
+                "25 patches beat the Points baseline (CD)": cd["Ours - 25 patches"] < cd["Points baseline"],
+                "more patches are no worse (CD: 25 <= 5 <= 1)": cd["Ours - 25 patches"]
+                <= cd["Ours - 5 patches"]
+                <= cd["Ours - 1 patch"],
+                "1 sphere beats 1 patch (CD)": cd["Ours - 1 sphere"] < cd["Ours - 1 patch"],
+                "predicting normals worsens the baseline's CD": cd["Points baseline + normals"]
+                >= cd["Points baseline"],
+            }
+        )
         if all(row in cd for row in (HELD_OUT_ROW, *REFINED_ROWS)):
             latent, decoder = (cd[row] for row in REFINED_ROWS)
             checked["test-time refinement lowers the 25-patch CD (held-out points): latent, then + decoder"] = (
-                decoder < latent < cd[HELD_OUT_ROW])
+                decoder < latent < cd[HELD_OUT_ROW]
+            )
     if faust is not None:
-        checked["FAUST: 25 patches no worse than the sphere (CD)"] = (faust["25 patches"]["chamfer"]
-                                                                     <= faust["1 Sphere"]["chamfer"])
+        checked["FAUST: 25 patches no worse than the sphere (CD)"] = (
+            faust["25 patches"]["chamfer"] <= faust["1 Sphere"]["chamfer"]
+        )
     if t2 is not None:
         loo, every = ({column: r["chamfer"] for column, r in t2[label].items()} for label in ("LOO", "All"))
-        checked.update({
-        "every method is worse on the held-out category when it never saw one (LOO > All)":
-            all(loo[c] > every[c] for c in loo),
-        "LOO: 25 patches beat the Points baseline": loo["Ours - 25 patches"] < loo["Points baseline"],
-        "LOO: 25 patches beat 1 patch": loo["Ours - 25 patches"] < loo["Ours - 1 patch"],
-        })
+        checked.update(
+            {
+                "every method is worse on the held-out category when it never saw one (LOO > All)": all(
+                    loo[c] > every[c] for c in loo
+                ),
+                "LOO: 25 patches beat the Points baseline": loo["Ours - 25 patches"] < loo["Points baseline"],
+                "LOO: 25 patches beat 1 patch": loo["Ours - 25 patches"] < loo["Ours - 1 patch"],
+            }
+        )
     return checked
 
 
@@ -417,32 +507,42 @@ def _fmt(x, scale, digits=2):
 def format_table1(t1: dict) -> str:
     extra = [row for row in (HELD_OUT_ROW, *REFINED_ROWS) if row in t1]
     w = max(len(row) for row in (*PAPER_TABLE1, *extra))  # one method column, so every row sits under the header
-    lines = ["Table 1 analogue (CC0 ShapeNet-lite test split): CD x1e3 on 2500 points, Metro x10, F-score@0.001",
-             f"{'method':{w}s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s} {'Metro max':>9s} {'F':>6s}"]
+    lines = [
+        "Table 1 analogue (CC0 ShapeNet-lite test split): CD x1e3 on 2500 points, Metro x10, F-score@0.001",
+        f"{'method':{w}s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s} {'Metro max':>9s} {'F':>6s}",
+    ]
     for row, (pcd, pmetro) in PAPER_TABLE1.items():
         r = t1.get(row)
         if r is None:
             lines.append(f"{row:{w}s} {'':>7s} {_fmt(pcd, 1):>6s} {'':>7s} {_fmt(pmetro, 1):>6s}  (not trained here)")
             continue
-        lines.append(f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
-                     f"{_fmt(pmetro, 1):>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
+        lines.append(
+            f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {_fmt(pcd, 1):>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
+            f"{_fmt(pmetro, 1):>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}"
+        )
     if extra:
         lines.append("measured on 2,500 held-out points (the refinement fits the encoder's input points):")
     for row in extra:
         r = t1[row]
-        lines.append(f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {'':>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
-                     f"{'':>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}")
+        lines.append(
+            f"{row:{w}s} {_fmt(r['chamfer'], 1e3):>7s} {'':>6s} {_fmt(r.get('metro_mean'), 10):>7s} "
+            f"{'':>6s} {_fmt(r.get('metro_max'), 10):>9s} {_fmt(r.get('fscore'), 1):>6s}"
+        )
     return "\n".join(lines)
 
 
 def format_faust(faust: dict) -> str:
     n = next(iter(faust.values()))["n_shapes"]
-    lines = [f"FAUST analogue ({n} test bodies): CD x1e4, Metro x10",
-              f"{'method':28s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s}"]
+    lines = [
+        f"FAUST analogue ({n} test bodies): CD x1e4, Metro x10",
+        f"{'method':28s} {'CD':>7s} {'paper':>6s} {'Metro':>7s} {'paper':>6s}",
+    ]
     for row, (pcd, pmetro) in PAPER_FAUST.items():
         r = faust[row]
-        lines.append(f"{row:28s} {_fmt(r['chamfer'], 1e4):>7s} {_fmt(pcd, 1):>6s} {_fmt(r['metro_mean'], 10):>7s} "
-                     f"{_fmt(pmetro, 1):>6s}")
+        lines.append(
+            f"{row:28s} {_fmt(r['chamfer'], 1e4):>7s} {_fmt(pcd, 1):>6s} {_fmt(r['metro_mean'], 10):>7s} "
+            f"{_fmt(pmetro, 1):>6s}"
+        )
     return "\n".join(lines)
 
 
@@ -453,15 +553,19 @@ def format_tables(t1: dict, faust: dict) -> str:
 def format_table2(t2: dict, category: str) -> str:
     paper = PAPER_TABLE2.get(category)
     n = next(iter(t2["All"].values()))["n_shapes"]
-    lines = [f"Table 2 analogue: {category} ({n} test shapes), CD x1e3; paper's last column is 125 patches",
-             f"{'':5s} {'Points baseline':>16s} {'paper':>6s} {'Ours 1 patch':>13s} {'paper':>6s} "
-             f"{'Ours 25 patches':>16s} {'paper':>6s}"]
+    lines = [
+        f"Table 2 analogue: {category} ({n} test shapes), CD x1e3; paper's last column is 125 patches",
+        f"{'':5s} {'Points baseline':>16s} {'paper':>6s} {'Ours 1 patch':>13s} {'paper':>6s} "
+        f"{'Ours 25 patches':>16s} {'paper':>6s}",
+    ]
     for label in ("LOO", "All"):
         r = t2[label]
         p = paper[label] if paper else (None, None, None)
-        lines.append(f"{label:5s} {_fmt(r['Points baseline']['chamfer'], 1e3):>16s} {_fmt(p[0], 1):>6s} "
-                     f"{_fmt(r['Ours - 1 patch']['chamfer'], 1e3):>13s} {_fmt(p[1], 1):>6s} "
-                     f"{_fmt(r['Ours - 25 patches']['chamfer'], 1e3):>16s} {_fmt(p[2], 1):>6s}")
+        lines.append(
+            f"{label:5s} {_fmt(r['Points baseline']['chamfer'], 1e3):>16s} {_fmt(p[0], 1):>6s} "
+            f"{_fmt(r['Ours - 1 patch']['chamfer'], 1e3):>13s} {_fmt(p[1], 1):>6s} "
+            f"{_fmt(r['Ours - 25 patches']['chamfer'], 1e3):>16s} {_fmt(p[2], 1):>6s}"
+        )
     return "\n".join(lines)
 
 
@@ -475,13 +579,16 @@ def format_table3(t3: dict) -> str:
         lines.append(f"{column:22s}" + "".join(f"{r[c] * 1e3:6.2f}" for c in cats) + f"{r['mean'] * 1e3:7.2f}")
         paper = [PAPER_TABLE3[c][paper_col] for c in cats]  # the paper's mean also has cellphone
         lines.append(f"{'  paper':22s}" + "".join(f"{p:6.2f}" for p in paper) + f"{np.mean(paper):7.2f}")
-    lines.append("shape-wise mean without ICP: " + ", ".join(f"{c} {r['shape_mean_before_icp'] * 1e3:.2f}"
-                                                          for c, r in t3.items()))
+    lines.append(
+        "shape-wise mean without ICP: "
+        + ", ".join(f"{c} {r['shape_mean_before_icp'] * 1e3:.2f}" for c, r in t3.items())
+    )
     return "\n".join(lines)
 
 
-def reproduce(checkpoints: Checkpoints, quick: bool = False, progress: bool = True,
-              device: str | torch.device = "cpu") -> dict:
+def reproduce(
+    checkpoints: Checkpoints, quick: bool = False, progress: bool = True, device: str | torch.device = "cpu"
+) -> dict:
     """Table 1 and the FAUST table from ``checkpoints`` (a folder of ``<name>.pt`` or a function name -> path),
     printed beside the paper's numbers with the claims checked; returns the tables and the claims. Both tables are
     kept results (:mod:`atlasnet_lib.paper.results`): read back when nothing they depend on changed."""

@@ -34,8 +34,7 @@ def _code() -> list:
     from .. import losses, meshing, metrics, models, poisson, refine, templates
     from ..checkpoints import load_network, network_record
 
-    return [losses, meshing, metrics, models, poisson, refine, templates, load_network,
-            network_record]
+    return [losses, meshing, metrics, models, poisson, refine, templates, load_network, network_record]
 
 
 def _table_code() -> list:
@@ -43,9 +42,24 @@ def _table_code() -> list:
     print them: a table's layout is no reason to measure again)."""
     from . import reproduce as rp
 
-    return [rp.Budget, rp.table1, rp.faust_table, rp._oracles, rp.oracle_metro, rp.evaluate_checkpoint,
-            rp.refined_rows, rp._surface_job, rp._surface_metro, rp._metro, rp._mean_metro, rp._locate,
-            rp.REFINED_ROWS, rp.HELD_OUT_ROW, rp.TABLE1_CHECKPOINTS, rp.FAUST_CHECKPOINTS]
+    return [
+        rp.Budget,
+        rp.table1,
+        rp.faust_table,
+        rp._oracles,
+        rp.oracle_metro,
+        rp.evaluate_checkpoint,
+        rp.refined_rows,
+        rp._surface_job,
+        rp._surface_metro,
+        rp._metro,
+        rp._mean_metro,
+        rp._locate,
+        rp.REFINED_ROWS,
+        rp.HELD_OUT_ROW,
+        rp.TABLE1_CHECKPOINTS,
+        rp.FAUST_CHECKPOINTS,
+    ]
 
 
 def _folder(paths: dict[str, Path]):
@@ -72,8 +86,9 @@ def _paths(checkpoints, names) -> dict[str, Path]:
 
 
 @_registered
-def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
-           force: bool | None = None) -> K.Kept:
+def table1(
+    checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu", force: bool | None = None
+) -> K.Kept:
     """Table 1 (:func:`atlasnet_lib.paper.reproduce.table1`, with the refined rows) of ``checkpoints`` (a folder or a
     name -> path function; default: the committed ones) on the CC0 test split."""
     from ..data import ShapeNetDataset, preprocess_objects
@@ -84,15 +99,26 @@ def table1(checkpoints=None, quick: bool | None = None, progress: bool = True, d
     paths = _paths(checkpoints, [*rp.TABLE1_CHECKPOINTS.values()])
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
-    return K.keep("table1", lambda: rp.table1(budget, paths.__getitem__, progress, device=device),
-                  depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
-                           "code": [*_code(), *_table_code()]},
-                  command=COMMAND.format("table1"), folder=_folder(paths), quick=quick, force=force)
+    return K.keep(
+        "table1",
+        lambda: rp.table1(budget, paths.__getitem__, progress, device=device),
+        depends={
+            "checkpoints": paths,
+            "data": test,
+            "budget": dataclasses.replace(budget, workers=None),
+            "code": [*_code(), *_table_code()],
+        },
+        command=COMMAND.format("table1"),
+        folder=_folder(paths),
+        quick=quick,
+        force=force,
+    )
 
 
 @_registered
-def faust(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
-           force: bool | None = None) -> K.Kept:
+def faust(
+    checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu", force: bool | None = None
+) -> K.Kept:
     """The supplementary FAUST table (:func:`atlasnet_lib.paper.reproduce.faust_table`) on the 50 anny test bodies."""
     from ..data import HumansDataset
     from . import reproduce as rp
@@ -101,22 +127,36 @@ def faust(checkpoints=None, quick: bool | None = None, progress: bool = True, de
     budget = rp.Budget.of(quick)
     paths = _paths(checkpoints, [*rp.FAUST_CHECKPOINTS.values()])
     test = HumansDataset(split="test", n_points=2500)
-    return K.keep("faust", lambda: rp.faust_table(budget, paths.__getitem__, progress, dataset=test, device=device),
-                  depends={"checkpoints": paths, "data": test, "budget": dataclasses.replace(budget, workers=None),
-                           "code": [*_code(), *_table_code()]},
-                  command=COMMAND.format("faust"), folder=_folder(paths), quick=quick, force=force)
+    return K.keep(
+        "faust",
+        lambda: rp.faust_table(budget, paths.__getitem__, progress, dataset=test, device=device),
+        depends={
+            "checkpoints": paths,
+            "data": test,
+            "budget": dataclasses.replace(budget, workers=None),
+            "code": [*_code(), *_table_code()],
+        },
+        command=COMMAND.format("faust"),
+        folder=_folder(paths),
+        quick=quick,
+        force=force,
+    )
 
 
 # Notebook 05: correspondences
 
 # notebook 05's labels of the three body networks, as its benchmark names them
-CORRESPONDENCE_CHECKPOINTS = {"25 patches": "humans_25patches", "1 sphere": "humans_sphere",
-                              "1 ref. human": "humans_ref_human"}
+CORRESPONDENCE_CHECKPOINTS = {
+    "25 patches": "humans_25patches",
+    "1 sphere": "humans_sphere",
+    "1 ref. human": "humans_ref_human",
+}
 
 
 @_registered
-def correspondences(checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu",
-                    force: bool | None = None) -> K.Kept:
+def correspondences(
+    checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu", force: bool | None = None
+) -> K.Kept:
     """Notebook 05's correspondence benchmark (:func:`atlasnet_lib.paper.correspondence_benchmark.human_benchmark`,
     summarised by :func:`~atlasnet_lib.paper.correspondence_benchmark.benchmark_summary`): the three body networks
     and the reference human refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6
@@ -136,19 +176,30 @@ def correspondences(checkpoints=None, quick: bool | None = None, progress: bool 
         networks = {label: api.load(paths[name], device) for label, name in CORRESPONDENCE_CHECKPOINTS.items()}
         return bench.human_benchmark(bodies, networks, settings, refine="1 ref. human", progress=progress)
 
-    return K.keep("correspondences", compute,
-                  depends={"checkpoints": paths, "data": bodies, "settings": settings,
-                           # what the benchmark runs (not _code(): reproduce and poisson play no part in it)
-                           "code": [bench, corr, losses, meshing, metrics, models, refine, templates,
-                                    load_network, network_record]},
-                  command=COMMAND.format("correspondences"), folder=_folder(paths), quick=quick, force=force)
+    return K.keep(
+        "correspondences",
+        compute,
+        depends={
+            "checkpoints": paths,
+            "data": bodies,
+            "settings": settings,
+            # what the benchmark runs (not _code(): reproduce and poisson play no part in it)
+            "code": [bench, corr, losses, meshing, metrics, models, refine, templates, load_network, network_record],
+        },
+        command=COMMAND.format("correspondences"),
+        folder=_folder(paths),
+        quick=quick,
+        force=force,
+    )
 
 
 # Notebook 06: parameterization
 
+
 @_registered
-def distortion_study(checkpoints=None, quick: bool | None = None, progress: bool = True,
-                     force: bool | None = None) -> K.Kept:
+def distortion_study(
+    checkpoints=None, quick: bool | None = None, progress: bool = True, force: bool | None = None
+) -> K.Kept:
     """Notebook 06's section 5 (:func:`atlasnet_lib.paper.distortion_study.distortion_study`): the atlas of
     ``ae_25patches`` (from ``checkpoints``, a folder or a name -> path function; default: the committed one) on every
     CC0 test shape, measured as decoded, after SLIM and beside xatlas, with the settings of
@@ -166,14 +217,24 @@ def distortion_study(checkpoints=None, quick: bool | None = None, progress: bool
     test = ShapeNetDataset(split="test")
 
     def study():
-        return D.distortion_study(load(paths["ae_25patches"]), test, settings.resolution, settings.max_iterations,
-                                  shapes=settings.shapes,
-                                  progress=lambda shapes: tqdm(shapes, desc="distortion study", disable=not progress,
-                                                               leave=False))
+        return D.distortion_study(
+            load(paths["ae_25patches"]),
+            test,
+            settings.resolution,
+            settings.max_iterations,
+            shapes=settings.shapes,
+            progress=lambda shapes: tqdm(shapes, desc="distortion study", disable=not progress, leave=False),
+        )
 
-    return K.keep("distortion_study", study,
-                  depends={"checkpoints": paths, "data": test, "settings": settings, "code": [*_code(), P, D]},
-                  command=COMMAND.format("distortion_study"), folder=_folder(paths), quick=quick, force=force)
+    return K.keep(
+        "distortion_study",
+        study,
+        depends={"checkpoints": paths, "data": test, "settings": settings, "code": [*_code(), P, D]},
+        command=COMMAND.format("distortion_study"),
+        folder=_folder(paths),
+        quick=quick,
+        force=force,
+    )
 
 
 def compute(names: list[str] | None = None, recompute: bool = False, progress: bool = True) -> dict[str, K.Kept]:

@@ -18,15 +18,17 @@ __all__ = ["activation_patterns", "linear_regions", "patch_jacobians"]
 
 def _check(decoder: PatchDecoder, patch: int) -> None:
     if decoder.batch_norm:
-        raise ValueError("linear regions are defined for decoders without batch-norm (eval-mode BN is affine: "
-                         "fold it in first)")
+        raise ValueError(
+            "linear regions are defined for decoders without batch-norm (eval-mode BN is affine: fold it in first)"
+        )
     if not 0 <= patch < decoder.n_patches:
         raise ValueError(f"patch {patch} out of range [0, {decoder.n_patches})")
 
 
 @torch.no_grad()
-def activation_patterns(decoder: PatchDecoder, patch: int, uv: torch.Tensor,
-                        latent: torch.Tensor | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
+def activation_patterns(
+    decoder: PatchDecoder, patch: int, uv: torch.Tensor, latent: torch.Tensor | None = None
+) -> tuple[list[torch.Tensor], torch.Tensor]:
     """Masks of every hidden layer (list of bool [n, width]) and the output points [n, 3] for template points
     ``uv`` [n, d] of one patch."""
     _check(decoder, patch)
@@ -44,8 +46,9 @@ def activation_patterns(decoder: PatchDecoder, patch: int, uv: torch.Tensor,
     return masks, torch.tanh(h) if decoder.output_tanh else h
 
 
-def linear_regions(decoder: PatchDecoder, patch: int = 0, resolution: int = 400,
-                   latent: torch.Tensor | None = None) -> tuple[np.ndarray, int]:
+def linear_regions(
+    decoder: PatchDecoder, patch: int = 0, resolution: int = 400, latent: torch.Tensor | None = None
+) -> tuple[np.ndarray, int]:
     """Label image [resolution, resolution] of the linear regions of one patch on [0, 1]^2 (rows = v, cols = u),
     labels 0..n-1 in order of first appearance, and the number n of regions seen at that resolution."""
     v, u = torch.meshgrid(torch.linspace(0, 1, resolution), torch.linspace(0, 1, resolution), indexing="ij")
@@ -58,8 +61,9 @@ def linear_regions(decoder: PatchDecoder, patch: int = 0, resolution: int = 400,
 
 
 @torch.no_grad()
-def patch_jacobians(decoder: PatchDecoder, patch: int, uv: torch.Tensor,
-                    latent: torch.Tensor | None = None) -> torch.Tensor:
+def patch_jacobians(
+    decoder: PatchDecoder, patch: int, uv: torch.Tensor, latent: torch.Tensor | None = None
+) -> torch.Tensor:
     """The exact 3 x 2 Jacobian A of the affine piece containing each template point: [n, 3, d]."""
     masks, _ = activation_patterns(decoder, patch, uv, latent)
     if decoder.output_tanh:

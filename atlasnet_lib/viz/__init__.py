@@ -10,6 +10,7 @@ these.
 Views are (azimuth, elevation) in degrees, the same for every renderer; the frame is +Y up and right-handed, and no
 renderer mirrors it (``tests/test_viz.py`` checks each one on an asymmetric shape).
 """
+
 from .camera import AZIMUTH, ELEVATION, camera_frame, shade, view_direction
 from .colors import checker_colors
 from .grid import crop, image_grid, mosaic
@@ -17,6 +18,24 @@ from .mpl import draw_mesh, draw_points, frame, set_view, to_axes
 from .raycast import render_mesh, render_points, render_textured, render_views
 from .uv import draw_uv
 
-__all__ = ["AZIMUTH", "ELEVATION", "camera_frame", "view_direction", "shade", "render_mesh", "render_points",
-           "render_textured", "render_views", "draw_mesh", "draw_points", "frame", "set_view", "to_axes",
-           "image_grid", "mosaic", "crop", "checker_colors", "draw_uv"]
+__all__ = [
+    "AZIMUTH",
+    "ELEVATION",
+    "camera_frame",
+    "view_direction",
+    "shade",
+    "render_mesh",
+    "render_points",
+    "render_textured",
+    "render_views",
+    "draw_mesh",
+    "draw_points",
+    "frame",
+    "set_view",
+    "to_axes",
+    "image_grid",
+    "mosaic",
+    "crop",
+    "checker_colors",
+    "draw_uv",
+]

@@ -9,16 +9,26 @@ Seen from above (+Y), the camera moves clockwise as the azimuth grows (a rotatio
 Every view is a rotation of the frame, never a reflection: seen from azimuth 180, elevation 0 (+Z pointing at the
 viewer), +X points right and +Y up on the screen, as in a right-handed frame drawn on paper.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-__all__ = ["AZIMUTH", "ELEVATION", "FOV_DEGREES", "DISTANCE", "KEY_LIGHT", "camera_frame", "view_direction",
-           "project", "shade"]
+__all__ = [
+    "AZIMUTH",
+    "ELEVATION",
+    "FOV_DEGREES",
+    "DISTANCE",
+    "KEY_LIGHT",
+    "camera_frame",
+    "view_direction",
+    "project",
+    "shade",
+]
 
 AZIMUTH, ELEVATION = 30.0, 25.0  # the default view: an object's front, three-quarter, from a little above
-FOV_DEGREES = 25.0               # 3D-R2N2's field of view
+FOV_DEGREES = 25.0  # 3D-R2N2's field of view
 # The unit bounding sphere just fits the 25° cone at 1/sin(12.5°) = 4.62; 5% margin keeps edges off the border.
 DISTANCE = 1.05 / np.sin(np.deg2rad(FOV_DEGREES / 2))
 # A key light above, at the front and to the +X side, fixed in the data frame (so it does not turn with the camera).
@@ -40,14 +50,15 @@ def view_direction(azimuth_deg, elevation_deg) -> np.ndarray:
     return -camera_frame(azimuth_deg, elevation_deg, 1.0)[1]
 
 
-def project(points, azimuth: float, elevation: float, distance: float = DISTANCE,
-            fov_deg: float = FOV_DEGREES):
+def project(points, azimuth: float, elevation: float, distance: float = DISTANCE, fov_deg: float = FOV_DEGREES):
     """Render-frame points [..., N, 3] -> image coordinates [..., N, 2] of the renders' pinhole camera
     (:func:`atlasnet_lib.viz.raycast.camera_rays`): u to the right, v up, the image spanning [-1, 1] in both."""
     tensor = torch.is_tensor(points)  # tensors keep their gradient (the silhouette fit); arrays come back as arrays
     points = torch.as_tensor(points)
-    eye, forward, right, up = (torch.as_tensor(np.asarray(a), dtype=points.dtype, device=points.device)
-                               for a in camera_frame(azimuth, elevation, distance))
+    eye, forward, right, up = (
+        torch.as_tensor(np.asarray(a), dtype=points.dtype, device=points.device)
+        for a in camera_frame(azimuth, elevation, distance)
+    )
     d = points - eye
     scale = (d @ forward).clamp_min(1e-6) * float(np.tan(np.deg2rad(fov_deg) / 2))
     uv = torch.stack([(d @ right) / scale, (d @ up) / scale], -1)

@@ -1,4 +1,5 @@
 """Colourings that belong to a picture rather than to the data: the checkerboard of a UV map."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """Images side by side: a titled matplotlib grid of pictures (:func:`image_grid`), the same pictures tiled into one
 array (:func:`mosaic`), and the trim that lets a shape fill its cell (:func:`crop`)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -45,7 +46,7 @@ def mosaic(images, ncols: int | None = None, gap: int = 2, fill: float = 1.0) ->
     out = np.full((nrows * (r + gap) - gap, ncols * (c + gap) - gap, ch), fill, dtype=images.dtype)
     for k in range(K):
         i, j = divmod(k, ncols)
-        out[i * (r + gap):i * (r + gap) + r, j * (c + gap):j * (c + gap) + c] = images[k]
+        out[i * (r + gap) : i * (r + gap) + r, j * (c + gap) : j * (c + gap) + c] = images[k]
     return out
 
 
@@ -57,4 +58,4 @@ def crop(image, pad: int = 4) -> np.ndarray:
     if not ink.any():
         return image
     rows, cols = np.flatnonzero(ink.any(1)), np.flatnonzero(ink.any(0))
-    return image[max(rows[0] - pad, 0):rows[-1] + pad + 1, max(cols[0] - pad, 0):cols[-1] + pad + 1]
+    return image[max(rows[0] - pad, 0) : rows[-1] + pad + 1, max(cols[0] - pad, 0) : cols[-1] + pad + 1]

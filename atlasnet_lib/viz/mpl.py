@@ -11,6 +11,7 @@ matplotlib panel and a ray-cast panel of the same shape look at it from the same
     draw_mesh(ax, V, F, patch_colors(ids))      # azimuth 30, elevation 25: an object's front, three-quarter
     frame(ax, 0.8, title="25 patches")          # the cube [-0.8, 0.8]^3, axes hidden
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,8 +41,16 @@ def set_view(ax, azimuth: float = AZIMUTH, elevation: float = ELEVATION):
     ax.view_init(elev=elevation, azim=90.0 - azimuth)
 
 
-def draw_mesh(ax, V, F, vertex_colors=None, face_colors=None, edges: bool = False, azimuth: float = AZIMUTH,
-              elevation: float = ELEVATION):
+def draw_mesh(
+    ax,
+    V,
+    F,
+    vertex_colors=None,
+    face_colors=None,
+    edges: bool = False,
+    azimuth: float = AZIMUTH,
+    elevation: float = ELEVATION,
+):
     """Add a flat-shaded mesh to the 3D axes ``ax`` and look at it from (azimuth, elevation); returns the
     ``Poly3DCollection``. Colours as :func:`~atlasnet_lib.viz.raycast.render_mesh` (per vertex: each face takes
     the colour two of its vertices share; or per face; uint8 0..255 or floats in [0, 1]; default grey).
@@ -55,7 +64,8 @@ def draw_mesh(ax, V, F, vertex_colors=None, face_colors=None, edges: bool = Fals
         base = rgb01(face_colors, len(F), "draw_mesh: face_colors")
     else:
         base = vertex_to_face_colors(
-            F, None if vertex_colors is None else rgb01(vertex_colors, len(V), "draw_mesh: vertex_colors"))
+            F, None if vertex_colors is None else rgb01(vertex_colors, len(V), "draw_mesh: vertex_colors")
+        )
     tris = V[F]
     normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True).clip(1e-12)
@@ -67,8 +77,7 @@ def draw_mesh(ax, V, F, vertex_colors=None, face_colors=None, edges: bool = Fals
     return collection
 
 
-def draw_points(ax, points, colors="0.25", size: float = 1.0, azimuth: float = AZIMUTH,
-                elevation: float = ELEVATION):
+def draw_points(ax, points, colors="0.25", size: float = 1.0, azimuth: float = AZIMUTH, elevation: float = ELEVATION):
     """Scatter points [n, 3] on the 3D axes ``ax`` and look at them from (azimuth, elevation); ``colors``: one
     per point ([n, 3|4], uint8 0..255 or floats in [0, 1]) or one matplotlib colour. Returns the collection."""
     P = to_axes(checks.points(points, "draw_points: points"))
@@ -78,8 +87,9 @@ def draw_points(ax, points, colors="0.25", size: float = 1.0, azimuth: float = A
     return collection
 
 
-def frame(ax, extent=1.0, zoom: float = 1.3, title: str | None = None, fontsize: float | None = 9,
-          margin: float = 1.02):
+def frame(
+    ax, extent=1.0, zoom: float = 1.3, title: str | None = None, fontsize: float | None = 9, margin: float = 1.02
+):
     """Axis limits, aspect and title of a 3D panel, axes hidden. ``extent``: a half-width ``h`` (the cube
     [-h, h]^3, the same for every panel of a figure so their scales compare) or points [n, 3] of the data frame
     (a box ``margin`` times their bounding box, one data unit the same length along every axis). ``fontsize``

@@ -11,6 +11,7 @@ shape's bounding radius) so the object is centred and fully in frame. Changing :
 
 Every picture is of the shape centred on its bounding box and scaled into the unit ball (:func:`unit_ball`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,9 +20,23 @@ from .. import checks
 from .camera import AZIMUTH, DISTANCE, ELEVATION, FOV_DEGREES, camera_frame, shade
 from .rays import as_trimesh, first_hits
 
-__all__ = ["IMAGE_SIZE", "N_VIEWS", "ELEVATION_RANGE", "unit_ball", "rgb01", "vertex_to_face_colors", "camera_rays",
-           "render_view", "composite", "render_views", "render_mesh", "render_textured", "render_points",
-           "random_views", "metadata_lines"]
+__all__ = [
+    "IMAGE_SIZE",
+    "N_VIEWS",
+    "ELEVATION_RANGE",
+    "unit_ball",
+    "rgb01",
+    "vertex_to_face_colors",
+    "camera_rays",
+    "render_view",
+    "composite",
+    "render_views",
+    "render_mesh",
+    "render_textured",
+    "render_points",
+    "random_views",
+    "metadata_lines",
+]
 
 IMAGE_SIZE = 137
 N_VIEWS = 24
@@ -45,8 +60,10 @@ def rgb01(colors, n: int, name: str) -> np.ndarray:
         return c[:, :3] / 255.0
     c = c[:, :3].astype(np.float64)
     if not np.isfinite(c).all() or c.min() < -1e-6 or c.max() > 1 + 1e-6:
-        raise checks.InputError(f"{name}: float colours must lie in [0, 1] (integers are read as 0..255), "
-                                f"got range [{np.nanmin(c):.3g}, {np.nanmax(c):.3g}]")
+        raise checks.InputError(
+            f"{name}: float colours must lie in [0, 1] (integers are read as 0..255), "
+            f"got range [{np.nanmin(c):.3g}, {np.nanmax(c):.3g}]"
+        )
     return c
 
 
@@ -58,7 +75,7 @@ def vertex_to_face_colors(F, vertex_colors):
     """
     if vertex_colors is None:
         return np.tile(DEFAULT_GREY, (len(F), 1))
-    c = np.asarray(vertex_colors, np.float32)[F]           # (m, 3 verts, rgb)
+    c = np.asarray(vertex_colors, np.float32)[F]  # (m, 3 verts, rgb)
     same12 = np.all(np.isclose(c[:, 1], c[:, 2]), axis=1)
     out = c[:, 0].copy()
     out[same12] = c[same12, 1]
@@ -70,8 +87,8 @@ def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, dist
     eye, forward, right, up = camera_frame(azimuth_deg, elevation_deg, distance)
     n = size * supersample
     half = np.tan(np.deg2rad(fov_deg) / 2)
-    s = (np.arange(n) + 0.5) / n * 2 - 1                    # pixel centres in [-1, 1]
-    u, v = np.meshgrid(s * half, -s * half)                 # v: +1 at the top row
+    s = (np.arange(n) + 0.5) / n * 2 - 1  # pixel centres in [-1, 1]
+    u, v = np.meshgrid(s * half, -s * half)  # v: +1 at the top row
     d = forward + u[..., None] * right + v[..., None] * up
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     return np.broadcast_to(eye, d.shape).reshape(-1, 3), d.reshape(-1, 3), eye
@@ -122,8 +139,16 @@ def metadata_lines(views, distance=DISTANCE, fov_deg=FOV_DEGREES):
     return "".join(f"{az:.6f} {el:.6f} 0 {distance:.6f} {fov_deg:.1f}\n" for az, el in views)
 
 
-def render_mesh(V, F, vertex_colors=None, face_colors=None, azimuth: float = AZIMUTH, elevation: float = ELEVATION,
-                size: int = 220, supersample: int = 2) -> np.ndarray:
+def render_mesh(
+    V,
+    F,
+    vertex_colors=None,
+    face_colors=None,
+    azimuth: float = AZIMUTH,
+    elevation: float = ELEVATION,
+    size: int = 220,
+    supersample: int = 2,
+) -> np.ndarray:
     """RGBA uint8 image (size, size, 4) of a mesh, coloured by ``vertex_colors`` [n, 3|4] (each face takes the
     colour two of its vertices share) or ``face_colors`` [m, 3|4] (uint8 0..255 or floats in [0, 1]), or grey."""
     V, F = checks.mesh(V, F, "render_mesh")
@@ -133,12 +158,14 @@ def render_mesh(V, F, vertex_colors=None, face_colors=None, azimuth: float = AZI
         colors = rgb01(face_colors, len(F), "render_mesh: face_colors").astype(np.float32)
     else:
         colors = vertex_to_face_colors(
-            F, None if vertex_colors is None else rgb01(vertex_colors, len(V), "render_mesh: vertex_colors"))
+            F, None if vertex_colors is None else rgb01(vertex_colors, len(V), "render_mesh: vertex_colors")
+        )
     return render_view(as_trimesh(unit_ball(V), F), colors, azimuth, elevation, size, supersample)
 
 
-def render_textured(V, F, UV, image, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 320,
-                    supersample: int = 2) -> np.ndarray:
+def render_textured(
+    V, F, UV, image, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 320, supersample: int = 2
+) -> np.ndarray:
     """RGBA uint8 image of a textured mesh: the UV [n, 2] of each hit is interpolated from its triangle's
     barycentrics and looked up in ``image`` (a PIL image; nearest texel, as trimesh does), then shaded as
     :func:`render_view` shades a face colour."""
@@ -161,8 +188,9 @@ def render_textured(V, F, UV, image, azimuth: float = AZIMUTH, elevation: float 
     return composite(rgb, hit.astype(np.float64), size, supersample)
 
 
-def render_points(points, colors=None, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 220,
-                  radius: int = 1) -> np.ndarray:
+def render_points(
+    points, colors=None, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 220, radius: int = 1
+) -> np.ndarray:
     """RGBA uint8 image of a point cloud seen by the same camera as :func:`render_mesh` (so the two line up in a
     figure): perspective projection, painter's order (far points first), discs of ``radius`` pixels, coloured by
     ``colors`` [n, 3] (uint8 0..255 or floats in [0, 1]) or else by depth."""
@@ -184,8 +212,12 @@ def render_points(points, colors=None, azimuth: float = AZIMUTH, elevation: floa
         rgb = rgb01(colors, len(P), "render_points: colors")
     image = np.ones((size, size, 4))
     image[..., 3] = 0.0
-    offsets = [(dr, dc) for dr in range(-radius, radius + 1) for dc in range(-radius, radius + 1)
-               if dr * dr + dc * dc <= radius * radius + radius]
+    offsets = [
+        (dr, dc)
+        for dr in range(-radius, radius + 1)
+        for dc in range(-radius, radius + 1)
+        if dr * dr + dc * dc <= radius * radius + radius
+    ]
     r = np.concatenate([np.clip(row + dr, 0, size - 1) for dr, _ in offsets])
     c = np.concatenate([np.clip(col + dc, 0, size - 1) for _, dc in offsets])
     d = np.tile(depth, len(offsets))

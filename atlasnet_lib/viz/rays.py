@@ -1,6 +1,7 @@
 """Rays on a triangle mesh: where they come from (:func:`fibonacci_directions`) and what they hit first
 (:func:`first_hits`, trimesh + embree) -- shared by the renderer (:mod:`.raycast`), the virtual scanner
 (:mod:`atlasnet_lib.data.scanner`) and the Poisson route's ray shooting (:mod:`atlasnet_lib.poisson`)."""
+
 from __future__ import annotations
 
 import math

@@ -4,6 +4,7 @@
     fig, ax = plt.subplots()
     draw_uv(ax, UV, F, parameterization.distortion_colors(d.stretch), title="stretch")  # light 1, dark >= 4
 """
+
 from __future__ import annotations
 
 from .. import checks

@@ -15,6 +15,18 @@ from ...checkout import LAPTOP_DIR, NOTEBOOK_DIR, OUT_DIR, REPO, RUNS_DIR, noteb
 from .laptop import checkpoint_root, laptop_checkpoint, laptop_record, retrain_checkpoint
 from .modes import quick_mode, retrain_mode
 
-__all__ = ["quick_mode", "retrain_mode", "laptop_checkpoint", "laptop_record", "checkpoint_root",
-           "retrain_checkpoint", "REPO", "NOTEBOOK_DIR", "LAPTOP_DIR", "RUNS_DIR", "OUT_DIR", "notebook_out",
-           "repo_root"]
+__all__ = [
+    "quick_mode",
+    "retrain_mode",
+    "laptop_checkpoint",
+    "laptop_record",
+    "checkpoint_root",
+    "retrain_checkpoint",
+    "REPO",
+    "NOTEBOOK_DIR",
+    "LAPTOP_DIR",
+    "RUNS_DIR",
+    "OUT_DIR",
+    "notebook_out",
+    "repo_root",
+]

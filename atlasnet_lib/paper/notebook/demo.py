@@ -24,8 +24,9 @@ from ..fitting import FitConfig, fit_surface, target_points
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
 
 
-def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float],
-                     title: str, path: Path) -> Path:
+def draw_demo_figure(
+    target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids: np.ndarray, losses: list[float], title: str, path: Path
+) -> Path:
     """The demo's picture, written to ``path``: the target points and the fitted patches (same view, see
     :mod:`atlasnet_lib.viz`) beside the training curve."""
     import matplotlib
@@ -41,8 +42,14 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
     frame(ax, target, zoom=1.5, margin=1.05, title=f"target: {len(target)} surface points", fontsize=None)
     ax2 = fig.add_subplot(1, 3, 2, projection="3d")
     draw_mesh(ax2, V, F, patch_colors(patch_ids))
-    frame(ax2, target, zoom=1.5, margin=1.05, fontsize=None,
-          title=f"{patch_ids.max() + 1} fitted patches: {len(V)} vertices, {len(F)} triangles")
+    frame(
+        ax2,
+        target,
+        zoom=1.5,
+        margin=1.05,
+        fontsize=None,
+        title=f"{patch_ids.max() + 1} fitted patches: {len(V)} vertices, {len(F)} triangles",
+    )
     ax3 = fig.add_subplot(1, 3, 3)
     ax3.semilogy(losses)
     ax3.set_xlabel("step")
@@ -57,8 +64,14 @@ def draw_demo_figure(target: np.ndarray, V: np.ndarray, F: np.ndarray, patch_ids
         plt.close(fig)
 
 
-def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig | None = None,
-             mesh_points: int = 22_500, n_target: int = 10_000, progress: bool = True) -> dict:
+def run_demo(
+    out: str | Path,
+    shape: str | Path | None = None,
+    config: FitConfig | None = None,
+    mesh_points: int = 22_500,
+    n_target: int = 10_000,
+    progress: bool = True,
+) -> dict:
     """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
     from ...data.paths import data_root
 
@@ -75,13 +88,26 @@ def run_demo(out: str | Path, shape: str | Path | None = None, config: FitConfig
     Vg, _, _ = grid_mesh(fitted, config.template, config.n_patches, 2500)
     cd = chamfer_distance(torch.from_numpy(Vg)[None], torch.from_numpy(fresh)[None]).loss.item()
     mesh_path = save_mesh(out / "fitted_patches.ply", V, F, patch_colors(patch_ids))
-    png = draw_demo_figure(target, V, F, patch_ids, fitted.losses,
-                           f"{shape_path.name}: {config.n_patches} patches fitted by Chamfer distance "
-                           f"(CD x1e3 = {cd * 1e3:.2f} on 2500 grid points)", out / "fitted_patches.png")
+    png = draw_demo_figure(
+        target,
+        V,
+        F,
+        patch_ids,
+        fitted.losses,
+        f"{shape_path.name}: {config.n_patches} patches fitted by Chamfer distance "
+        f"(CD x1e3 = {cd * 1e3:.2f} on 2500 grid points)",
+        out / "fitted_patches.png",
+    )
     summary = {
-        "shape": str(shape_path), "config": asdict(config), "mesh": str(mesh_path), "figure": str(png),
-        "n_vertices": int(len(V)), "n_faces": int(len(F)), "final_train_chamfer": fitted.losses[-1],
-        "chamfer_x1e3_2500_grid_points": cd * 1e3, "cpu_seconds": time.process_time() - started,
+        "shape": str(shape_path),
+        "config": asdict(config),
+        "mesh": str(mesh_path),
+        "figure": str(png),
+        "n_vertices": int(len(V)),
+        "n_faces": int(len(F)),
+        "final_train_chamfer": fitted.losses[-1],
+        "chamfer_x1e3_2500_grid_points": cd * 1e3,
+        "cpu_seconds": time.process_time() - started,
     }
     atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2)))
     return summary

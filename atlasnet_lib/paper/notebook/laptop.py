@@ -28,8 +28,9 @@ def laptop_record(name: str) -> dict:
     """The JSON record of laptop checkpoint ``name``: its command, commit, steps, CPU minutes, final metrics."""
     path = LAPTOP_DIR / f"{name}.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such laptop checkpoint record; known: "
-                                f"{sorted(p.stem for p in LAPTOP_DIR.glob('*.json'))}")
+        raise FileNotFoundError(
+            f"{path}: no such laptop checkpoint record; known: {sorted(p.stem for p in LAPTOP_DIR.glob('*.json'))}"
+        )
     return json.loads(path.read_text())
 
 

@@ -49,8 +49,19 @@ from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
 
-__all__ = ["Number", "Unbacked", "Report", "EXEMPTIONS", "prose_numbers", "printed_numbers", "code_numbers",
-           "library_numbers", "is_backed", "check", "check_notebook"]
+__all__ = [
+    "Number",
+    "Unbacked",
+    "Report",
+    "EXEMPTIONS",
+    "prose_numbers",
+    "printed_numbers",
+    "code_numbers",
+    "library_numbers",
+    "is_backed",
+    "check",
+    "check_notebook",
+]
 
 _SUPERSCRIPTS = str.maketrans("⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁺−", "0123456789-+-")
 _POWER = r"10(?:\^\{?[-−+]?\d+\}?|[⁻⁺]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)"  # 10³, 10⁻³, 10^-3 (outside math)
@@ -61,7 +72,8 @@ _NUMBER = re.compile(
     r"|\d{1,3}(?:,\d{3})+(?:\.\d+)?"  # 2,500 (prose, printed)
     r"|\d+(?:_\d{3})+"  # 10_000 (code)
     r"|\d+(?:\.\d+)?)"
-    r"(?P<pct>\s?%)?")
+    r"(?P<pct>\s?%)?"
+)
 # A power of ten right after a multiplication sign is the unit a figure is written in, not a figure.
 _UNIT_MARKER = re.compile(rf"(?:×\s?|(?<![A-Za-z])x)(?:{_POWER}|10|1e[-+−]?\d+)(?!\d|[.,]\d)")
 
@@ -70,8 +82,10 @@ _REF_ONE = r"(?:section|§|table|fig\.|figure|eq\.|equation|proposition|notebook
 _REF_MANY = r"(?:sections|§§|tables|figs\.|figures|eqs\.|equations|propositions|notebooks|cells|chapters)"
 _REF_NUM = r"\(?\d+(?:\.\d+)*[a-z]?(?!\w|,\d)\)?"
 _REF_LIST = rf"{_REF_NUM}(?:(?:[ \t]*(?:,|and|or|&|to)[ \t]*|[–-]){_REF_NUM})*"
-_PACKAGES = (r"(?:python|torch|pytorch|numpy|scipy|jupyterlab|jupyter|ipywidgets|ipykernel|nbformat|k3d|cuda"
-             r"|trimesh|pymeshlab|libigl|xatlas|matplotlib|pillow|anny|ruff|pytest)")  # + a dotted version
+_PACKAGES = (
+    r"(?:python|torch|pytorch|numpy|scipy|jupyterlab|jupyter|ipywidgets|ipykernel|nbformat|k3d|cuda"
+    r"|trimesh|pymeshlab|libigl|xatlas|matplotlib|pillow|anny|ruff|pytest)"
+)  # + a dotted version
 
 _LIST_ITEM = re.compile(r"[ \t]*(?P<x>\d+)[.)][ \t]")
 
@@ -86,7 +100,7 @@ def _list_numbering(text: str) -> str:
         m = _LIST_ITEM.match(line)
         previous = lines[i - 1] if i else ""
         if m and (m.group("x") == "1" or not previous.strip() or in_list):
-            lines[i] = _blank(m) + line[m.end():]
+            lines[i] = _blank(m) + line[m.end() :]
             in_list = True
         elif line.strip() and not line[:1].isspace() and not previous.strip():
             in_list = False  # a paragraph after a blank line ends the list
@@ -109,10 +123,20 @@ EXEMPTIONS: list[tuple[str, re.Pattern | Callable[[str], str]]] = [
     ("numbering", _list_numbering),
     ("reference", re.compile(rf"(?i)(?<!\w){_REF_ONE}[ \t]*{_REF_NUM}")),
     ("reference", re.compile(rf"(?i)(?<!\w){_REF_MANY}[ \t]*{_REF_LIST}")),
-    ("version", re.compile(rf"(?i)(?<![\w.])(?:{_PACKAGES}\s?\d+(?:\.\d+)+|(?:versions?|release|v)\s?\d+(?:\.\d+)*"
-                           r"|\d+\.\d+\.\d+(?:\.\d+)*)(?!,\d)")),
-    ("year", re.compile(r"(?:et al\.?,?\s*(?:[A-Z][\w-]*\s+)?\(?|(?<!\w)[A-Z][A-Za-z]*[A-Z]\s+\(?)"
-                        r"(?P<x>(?:19|20)\d\d)[a-z]?(?!\w)")),
+    (
+        "version",
+        re.compile(
+            rf"(?i)(?<![\w.])(?:{_PACKAGES}\s?\d+(?:\.\d+)+|(?:versions?|release|v)\s?\d+(?:\.\d+)*"
+            r"|\d+\.\d+\.\d+(?:\.\d+)*)(?!,\d)"
+        ),
+    ),
+    (
+        "year",
+        re.compile(
+            r"(?:et al\.?,?\s*(?:[A-Z][\w-]*\s+)?\(?|(?<!\w)[A-Z][A-Za-z]*[A-Z]\s+\(?)"
+            r"(?P<x>(?:19|20)\d\d)[a-z]?(?!\w)"
+        ),
+    ),
     ("year", re.compile(r"\((?P<x>(?:19|20)\d\d)[a-z]?\)")),
     ("unit", _UNIT_MARKER),
 ]
@@ -171,14 +195,14 @@ def _is_name(text: str, start: int, end: int) -> bool:
     """Whether the digits text[start:end] are part of a name rather than a number: glued to a letter or underscore
     ("3D", "bf16", "ae_25patches", "x1e3"), after a letter and a hyphen or dot ("ResNet-18", "rank-2"), or a
     dimension ("2-D", "3-D"). A multiplier "2x" and a compound adjective "25-patch" stay numbers."""
-    before, after = text[start - 1:start], text[end:end + 1]
+    before, after = text[start - 1 : start], text[end : end + 1]
     if before.isalnum() or before == "_":
         return True
-    if before in "-." and before and text[start - 2:start - 1].isalpha():
+    if before in "-." and before and text[start - 2 : start - 1].isalpha():
         return True
-    if after == "_" or (after.isalpha() and not (after == "x" and not text[end + 1:end + 2].isalnum())):
+    if after == "_" or (after.isalpha() and not (after == "x" and not text[end + 1 : end + 2].isalnum())):
         return True
-    return after == "-" and text[end + 1:end + 2].isupper() and not text[end + 2:end + 3].isalpha()
+    return after == "-" and text[end + 1 : end + 2].isupper() and not text[end + 2 : end + 3].isalpha()
 
 
 def _normalise(num: str) -> str:
@@ -203,8 +227,15 @@ def _numbers(text: str) -> list[Number]:
         if _is_name(text, m.start("num"), m.end("num")):
             continue
         digits = _normalise(m.group("num"))
-        found.append(Number(text=m.group(0).strip(), value=abs(Decimal(digits)), quantum=_quantum(digits),
-                            percent=bool(m.group("pct")), start=m.start()))
+        found.append(
+            Number(
+                text=m.group(0).strip(),
+                value=abs(Decimal(digits)),
+                quantum=_quantum(digits),
+                percent=bool(m.group("pct")),
+                start=m.start(),
+            )
+        )
     return found
 
 
@@ -265,7 +296,7 @@ def _without_comments(source: str) -> str:
     lines = source.splitlines(keepends=True)
     for tok in (t for t in tokens if t.type == tokenize.COMMENT):
         (row, col), width = tok.start, len(tok.string)
-        lines[row - 1] = lines[row - 1][:col] + " " * width + lines[row - 1][col + width:]
+        lines[row - 1] = lines[row - 1][:col] + " " * width + lines[row - 1][col + width :]
     return "".join(lines)
 
 
@@ -282,8 +313,11 @@ def code_numbers(nb) -> set[str]:
 
 def _constants(node: ast.AST) -> set[str]:
     """The int and float literals anywhere in an expression (booleans are not numbers)."""
-    return {repr(abs(n.value)) for n in ast.walk(node)
-            if isinstance(n, ast.Constant) and isinstance(n.value, int | float) and not isinstance(n.value, bool)}
+    return {
+        repr(abs(n.value))
+        for n in ast.walk(node)
+        if isinstance(n, ast.Constant) and isinstance(n.value, int | float) and not isinstance(n.value, bool)
+    }
 
 
 def _paper_numbers(package: Path) -> set[str]:

@@ -28,8 +28,17 @@ from ...checkout import NOTEBOOK_DIR
 from ...data.paths import atomic_write
 from ...precision import native_bf16, resolve
 
-__all__ = ["notebook_paths", "run_sequence", "schedule", "strip_progress_bars", "cell_seconds", "SequenceError",
-           "machine", "machine_class", "gemm_gflops"]
+__all__ = [
+    "notebook_paths",
+    "run_sequence",
+    "schedule",
+    "strip_progress_bars",
+    "cell_seconds",
+    "SequenceError",
+    "machine",
+    "machine_class",
+    "gemm_gflops",
+]
 
 
 class SequenceError(RuntimeError):
@@ -89,9 +98,16 @@ def _figures(nb, name: str, out: Path) -> list[str]:
     return written
 
 
-def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | None = None, quick: bool = False,
-                 timeout: int = 1800, progress: bool = True, directory: Path = NOTEBOOK_DIR,
-                 jobs: int = 1, threads: int | None = None) -> dict:
+def run_sequence(
+    out: str | os.PathLike = "out/notebooks",
+    only: list[str] | None = None,
+    quick: bool = False,
+    timeout: int = 1800,
+    progress: bool = True,
+    directory: Path = NOTEBOOK_DIR,
+    jobs: int = 1,
+    threads: int | None = None,
+) -> dict:
     """Execute the notebooks; returns (and writes as ``summary.json``) {name: {seconds, figures, ...}}.
 
     ``jobs`` > 1 runs that many notebooks at once; the notebooks are independent (each loads what it needs from
@@ -110,8 +126,14 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
     out = Path(out).resolve()
     paths = notebook_paths(only, Path(directory))
     paths = schedule(paths, jobs)
-    summary: dict = {"quick": quick, "jobs": jobs, "cpu_count": os.cpu_count(), **machine(), "seconds": None,
-                     "notebooks": {}}
+    summary: dict = {
+        "quick": quick,
+        "jobs": jobs,
+        "cpu_count": os.cpu_count(),
+        **machine(),
+        "seconds": None,
+        "notebooks": {},
+    }
     started = time.time()
     if threads is None and jobs > 1:
         threads = max(1, (os.cpu_count() or 1) // jobs)
@@ -133,14 +155,20 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
                 for future in done:
                     path = running.pop(future)
                     seconds, figures, error, cells = future.result()
-                    summary["notebooks"][path.stem] = {"seconds": seconds, "figures": figures,
-                                                       "status": "error" if error else "ok", "cells": cells}
+                    summary["notebooks"][path.stem] = {
+                        "seconds": seconds,
+                        "figures": figures,
+                        "status": "error" if error else "ok",
+                        "cells": cells,
+                    }
                     summary["seconds"] = round(time.time() - started, 1)
                     _write_summary(out, summary)
                     bar.update()
                     if error and failure is None:
-                        failure = SequenceError(f"{path.name} failed after {seconds:.0f} s: {error} "
-                                                f"(the executed copy with the traceback: {out / path.name})")
+                        failure = SequenceError(
+                            f"{path.name} failed after {seconds:.0f} s: {error} "
+                            f"(the executed copy with the traceback: {out / path.name})"
+                        )
                     elif progress and not error:
                         tqdm.write(f"{path.name}: {seconds / 60:.1f} min, {figures} figures")
     finally:
@@ -154,8 +182,11 @@ def run_sequence(out: str | os.PathLike = "out/notebooks", only: list[str] | Non
 def machine() -> dict:
     """What the run's figures depend on: the precision the kernels' networks run at (they inherit this process's
     environment), the machine's class (native bf16 or not) and its float32 GEMM rate, measured now."""
-    return {"precision": resolve(), "machine_class": machine_class(),
-            "gemm_gflops_fp32": round(gemm_gflops(torch.float32), 1)}
+    return {
+        "precision": resolve(),
+        "machine_class": machine_class(),
+        "gemm_gflops_fp32": round(gemm_gflops(torch.float32), 1),
+    }
 
 
 def machine_class() -> str:
@@ -214,8 +245,9 @@ def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[
     # Kernel sockets over local IPC, not TCP: nothing listens on the network, and ipykernel's warning about
     # unencrypted TCP (printed once per notebook) is not there to alarm a reader of the job's log.
     sockets = Config({"KernelManager": {"transport": "ipc", "ip": ipc}})
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=sockets,
-                            resources={"metadata": {"path": str(path.parent)}})
+    client = NotebookClient(
+        nb, timeout=timeout, kernel_name="python3", config=sockets, resources={"metadata": {"path": str(path.parent)}}
+    )
     started = time.time()
     error = None
     try:
@@ -256,8 +288,10 @@ if __name__ == "__main__":  # python -m atlasnet_lib.paper.notebook.sequence NB.
 
     import nbformat
 
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.paper.notebook.sequence",
-                                     description="drop the saved tqdm progress bars of executed notebooks, in place")
+    parser = argparse.ArgumentParser(
+        prog="python -m atlasnet_lib.paper.notebook.sequence",
+        description="drop the saved tqdm progress bars of executed notebooks, in place",
+    )
     parser.add_argument("notebooks", nargs="+", metavar="NB.ipynb")
     for arg in parser.parse_args().notebooks:
         if not Path(arg).is_file():

@@ -18,8 +18,15 @@ from pathlib import Path
 from ...checkout import NOTEBOOK_DIR, OUT_DIR, REPO
 from ...data.paths import atomic_write
 
-__all__ = ["read_summary", "slowest_cells", "format_slowest", "record", "timings_table", "update_readme",
-           "TIMINGS_FILE"]
+__all__ = [
+    "read_summary",
+    "slowest_cells",
+    "format_slowest",
+    "record",
+    "timings_table",
+    "update_readme",
+    "TIMINGS_FILE",
+]
 
 MARKERS = re.compile(r"(<!-- timings[^>]*-->\n)(.*?)(<!-- /timings -->)", re.S)
 TIMINGS_FILE = REPO / "docs" / "timings.json"
@@ -57,11 +64,15 @@ def format_slowest(summary: dict, top: int = 3) -> str:
         if cells and cells[0][1] > worst[2]:
             worst = (name, *cells[0])
     mode = "quick mode, " if summary.get("quick") else ""
-    lines.append(f"main job: {summary['seconds'] / 60:.1f} minutes ({mode}{summary['jobs']} notebooks at a time); "
-                 f"slowest cell: {worst[0]} cell {worst[1]}, {worst[2]:.0f} s")
+    lines.append(
+        f"main job: {summary['seconds'] / 60:.1f} minutes ({mode}{summary['jobs']} notebooks at a time); "
+        f"slowest cell: {worst[0]} cell {worst[1]}, {worst[2]:.0f} s"
+    )
     if "machine_class" in summary:
-        lines.append(f"machine: {summary['machine_class']}, networks in {summary['precision']}, float32 GEMM "
-                     f"{summary['gemm_gflops_fp32']:.0f} GFLOP/s")
+        lines.append(
+            f"machine: {summary['machine_class']}, networks in {summary['precision']}, float32 GEMM "
+            f"{summary['gemm_gflops_fp32']:.0f} GFLOP/s"
+        )
     return "\n".join(lines)
 
 
@@ -73,14 +84,22 @@ def record(summary: dict) -> dict:
     if missing:
         raise ValueError(f"the main job's record has no {', '.join(missing)}: run the main job again to record them")
     if summary["precision"] == "bf16" and summary["machine_class"] != CLASSES[0]:
-        raise ValueError("an emulated bf16 run (bf16 on a CPU without native bf16) is never quoted: run the main "
-                         "job with ATLASNET_PRECISION=fp32 or auto")
+        raise ValueError(
+            "an emulated bf16 run (bf16 on a CPU without native bf16) is never quoted: run the main "
+            "job with ATLASNET_PRECISION=fp32 or auto"
+        )
     slowest = slowest_cells(summary, 1)
-    return {"precision": summary["precision"], "gemm_gflops_fp32": summary["gemm_gflops_fp32"],
-            "jobs": summary["jobs"], "cpu_count": summary.get("cpu_count"),
-            "minutes": round(summary["seconds"] / 60, 1),
-            "notebooks": {name: [round(nb["seconds"] / 60, 1), round(slowest[name][0][1]) if slowest[name] else None]
-                          for name, nb in sorted(summary["notebooks"].items())}}
+    return {
+        "precision": summary["precision"],
+        "gemm_gflops_fp32": summary["gemm_gflops_fp32"],
+        "jobs": summary["jobs"],
+        "cpu_count": summary.get("cpu_count"),
+        "minutes": round(summary["seconds"] / 60, 1),
+        "notebooks": {
+            name: [round(nb["seconds"] / 60, 1), round(slowest[name][0][1]) if slowest[name] else None]
+            for name, nb in sorted(summary["notebooks"].items())
+        },
+    }
 
 
 def timings_table(kept: dict) -> str:
@@ -95,17 +114,20 @@ def timings_table(kept: dict) -> str:
     rows.append("")
     for c in classes:
         r = kept[c]
-        rows.append(f"- {c} (float32 GEMM {r['gemm_gflops_fp32']:.0f} GFLOP/s), networks in {r['precision']}: the "
-                    f"main job ran {r['jobs']} notebooks at a time and took {r['minutes']} minutes on "
-                    f"{r.get('cpu_count', '?')} CPU cores.")
+        rows.append(
+            f"- {c} (float32 GEMM {r['gemm_gflops_fp32']:.0f} GFLOP/s), networks in {r['precision']}: the "
+            f"main job ran {r['jobs']} notebooks at a time and took {r['minutes']} minutes on "
+            f"{r.get('cpu_count', '?')} CPU cores."
+        )
     for c in CLASSES:
         if c not in kept:
             rows.append(f"- {c}: not measured yet with this version of the notebooks.")
     return "\n".join(rows) + "\n"
 
 
-def update_readme(summary: dict, paths=(REPO / "README.md", NOTEBOOK_DIR / "README.md"),
-                  kept_file: Path = TIMINGS_FILE) -> list[Path]:
+def update_readme(
+    summary: dict, paths=(REPO / "README.md", NOTEBOOK_DIR / "README.md"), kept_file: Path = TIMINGS_FILE
+) -> list[Path]:
     """Record ``summary`` under its machine class in ``kept_file``, then rewrite the timings block of each file
     that has one; returns the files changed."""
     kept = json.loads(Path(kept_file).read_text()) if Path(kept_file).is_file() else {}
@@ -123,8 +145,11 @@ def update_readme(summary: dict, paths=(REPO / "README.md", NOTEBOOK_DIR / "READ
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m atlasnet_lib.paper.notebook.timings", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m atlasnet_lib.paper.notebook.timings",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--summary", default=str(OUT_DIR / "notebooks" / "summary.json"))
     parser.add_argument("--top", type=int, default=3)
     parser.add_argument("--readme", action="store_true", help="rewrite the READMEs' timings tables")
