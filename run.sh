@@ -53,6 +53,7 @@ case "${1:-}" in
     # The linters first (pyproject.toml's [tool.ruff] and [tool.importlinter]), then the tests; notebooks run in
     # quick mode (smaller trainings and samples, every cell executed), each under a timeout.
     "$PY" -m ruff check .
+    "$PY" -m ruff format --check .  # one format (pyproject.toml's [tool.ruff.format])
     "$VENV/bin/lint-imports" --no-cache  # the layers of pyproject.toml's [tool.importlinter]
     ATLASNET_QUICK=1 exec "$PY" -m pytest --nbmake --nbmake-timeout=900 tests notebooks "$@"
     ;;
