@@ -37,6 +37,8 @@ import torch
 from . import checkout, checks
 from .checkpoints import CheckpointError, load_network
 from .checks import InputError
+from .evaluation import evaluate
+from .files import check_destination
 from .models import ShapeNetwork, check_network
 from .precision import requested
 
@@ -169,38 +171,6 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
     return model.eval()
 
 
-def evaluate(
-    model: ShapeNetwork,
-    data: str | None = None,
-    split: str = "test",
-    categories: list[str] | None = None,
-    device: str | torch.device | None = None,
-) -> dict:
-    """Mean Chamfer x1e3 (the paper's convention: squared, mean both ways, regular template grid) and F-score of
-    ``model`` on a split. ``data``: a ``--data`` spec (``objects``, ``humans``, ``shapenet:DIR``, ``faust:DIR``,
-    ``folder:DIR``); by default the data and categories the network records it was trained on, so a humans network
-    is measured on bodies and a leave-one-out network on its own categories."""
-    from .data import open_dataset
-    from .training import evaluate as evaluate_split
-
-    model = check_network(model, "evaluate")
-    trained = model.record
-    spec = data or trained.data or "objects"
-    if categories is None and spec == trained.data:
-        categories = trained.categories
-    dataset = open_dataset(spec, split, model.cfg, categories)
-    metrics = evaluate_split(model, dataset, model.cfg, device or model.device)
-    return {
-        "data": spec,
-        "categories": categories,
-        "split": split,
-        "chamfer_x1e3": metrics["chamfer"] * 1e3,
-        "fscore": metrics["fscore"],
-        "n_shapes": metrics["n_shapes"],
-        "precision": "fp32",
-    }  # measurements decode in float32 whatever precision the network trains or refines at
-
-
 # --- one shape -----------------------------------------------------------------------------------------------------
 
 
@@ -268,30 +238,6 @@ def _show(shapes, title: str):
     from .viewer import render_png
 
     return render_png(shapes, title)
-
-
-def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = False, mesh: bool | None = True) -> Path:
-    """``path`` as an output may be written: a file name of a format that holds what is written (a mesh, or points
-    when ``mesh`` is False; any format when None), never a folder, never one of the ``protected`` files (also through
-    a link or under another name), not an existing file unless ``overwrite``."""
-    from .meshing import check_output_format
-
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path} is a folder: give a file name, e.g. {path / 'reconstruction.ply'}")
-    for other in protected:
-        if path.exists() and Path(other).exists() and os.path.samefile(path, other):
-            raise InputError(
-                f"{path} is the input or checkpoint file {other}: refusing to write over it "
-                "(choose another output name)"
-            )
-    if path.exists() and not overwrite:
-        raise FileExistsError(
-            f"{path} already exists: pass overwrite=True (--overwrite) to replace it, or choose another name"
-        )
-    if mesh is not None:
-        check_output_format(path, mesh=mesh)
-    return path
 
 
 def check_refinement(refine: int, refine_decoder: bool = False, view=None) -> None:
@@ -628,7 +574,7 @@ class Correspondence:
     def save(self, folder: str | os.PathLike, overwrite: bool = False) -> dict[str, Path]:
         """``folder/map.npz`` (points_a, points_b, colors) and the two coloured meshes ``a.ply``, ``b.ply``; each
         written atomically, none over an existing file unless ``overwrite``."""
-        from .data.paths import atomic_write
+        from .files import atomic_write
         from .meshing import save_mesh
 
         folder = Path(folder)

@@ -43,7 +43,7 @@ def save_checkpoint(path: str | os.PathLike, state: dict) -> Path:
     """Write ``state`` to ``path`` via a temp file in the same folder (``.{name}.XXXX.tmp``, flushed and fsynced)
     + rename: a crash mid-write leaves the previous checkpoint intact, never a half-written one. A folder that cannot
     take it (full disk, read-only, no permission, quota) raises ``checks.OutputError`` naming ``path``."""
-    from .data.paths import atomic_write
+    from .files import atomic_write
 
     def write(tmp: str) -> None:
         with open(tmp, "wb") as f:

@@ -30,6 +30,7 @@ from pathlib import Path
 from . import api
 from .checks import InputError, camera_view
 from .config import PRESETS, AtlasNetConfig, preset
+from .files import MESH_FORMATS, POINT_FORMATS, atomic_write, check_destination, check_output_format
 from .precision import PRECISION_ENV, PRECISIONS, requested
 
 EXIT_USAGE = 2  # as argparse: the input files or options cannot be used
@@ -171,6 +172,7 @@ def cmd_evaluate(args) -> dict:
         raise UsageError(
             f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on other data)"
         ) from None
+    metrics.pop("per_shape")  # the command prints the means; an.evaluate gives each shape's figures too
     return {"checkpoint": args.checkpoint, **metrics}
 
 
@@ -260,9 +262,7 @@ def _writes_mesh(model, args) -> bool:
 
 
 def _destination(path, protected, overwrite: bool, mesh: bool | None) -> Path:
-    """``api.check_destination`` for an ``--out`` option: its refusal names the option."""
-    from .api import check_destination
-
+    """:func:`~atlasnet_lib.files.check_destination` for an ``--out`` option: its refusal names the option."""
     try:
         return check_destination(path, protected, overwrite, mesh)
     except (InputError, FileExistsError) as exc:
@@ -358,8 +358,6 @@ def _readable_suffixes(model) -> set[str]:
 
 
 def _output_folder(args, folder: Path) -> Path:
-    from .meshing import MESH_FORMATS, POINT_FORMATS
-
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file: with --input DIR (a folder), --out is the folder of the outputs")
@@ -374,8 +372,6 @@ def _output_folder(args, folder: Path) -> Path:
 
 
 def _output_suffix(model, args) -> str:
-    from .meshing import check_output_format
-
     suffix = "." + (args.format or ("glb" if args.texture else "ply")).lstrip(".").lower()
     _check_texture(model, args, suffix, "--format glb")
     try:
@@ -388,7 +384,6 @@ def _output_suffix(model, args) -> str:
 def _reconstruct_folder(args, options: dict) -> Outcome:
     """``reconstruct --input DIR --out DIR``: one output per file the network reads (same stem), one line each; a
     file that cannot be done is reported and skipped, the others go on; the exit code says whether any failed."""
-    from .data.paths import atomic_write
 
     folder = Path(args.input)
     out = _output_folder(args, folder)
@@ -413,7 +408,7 @@ def _reconstruct_folder(args, options: dict) -> Outcome:
             if target.name in first_of:
                 raise UsageError(f"{target} is also the output of {first_of[target.name]}: rename one of the two")
             first_of[target.name] = src.name
-            api.check_destination(target, protected, args.overwrite, mesh=None)
+            check_destination(target, protected, args.overwrite, mesh=None)
             result = api.reconstruct(model, src, **options)
             entry = {"input": str(src), **_write(result, target, args)}
         except user_errors as exc:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checks import InputError
+from .files import atomic_write, check_output_format
 from .templates import template_grid
 
 __all__ = [
@@ -23,9 +23,6 @@ __all__ = [
     "decode_grid",
     "patch_colors",
     "save_mesh",
-    "check_output_format",
-    "MESH_FORMATS",
-    "POINT_FORMATS",
 ]
 
 
@@ -70,23 +67,6 @@ def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
     return (np.asarray(colors) * 255).round().astype(np.uint8)
 
 
-# trimesh writes these; .gltf is left out because it is several files (use .glb), .xyz and .npy hold points only.
-MESH_FORMATS = (".glb", ".obj", ".off", ".ply", ".stl")
-POINT_FORMATS = (".npy", ".obj", ".ply", ".xyz")
-
-
-def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
-    """Raise ``InputError`` naming the accepted extensions unless ``path``'s suffix can hold the output (a mesh, or
-    points when ``mesh`` is False). A mesh may go to a point format: its vertices are written, without faces."""
-    suffix = Path(path).suffix.lower()
-    accepted = sorted(set(MESH_FORMATS) | set(POINT_FORMATS)) if mesh else list(POINT_FORMATS)
-    if suffix not in accepted:
-        what = "a mesh" if mesh else "a point cloud (points, no faces)"
-        raise InputError(
-            f"{path}: cannot write {what} as {suffix or 'a file without extension'}; accepted: {', '.join(accepted)}"
-        )
-
-
 def save_mesh(
     path: str | os.PathLike,
     V: np.ndarray,
@@ -100,8 +80,6 @@ def save_mesh(
     ``FileExistsError`` rather than replace an existing file; a folder that cannot take it (full disk, read-only,
     no permission) raises ``checks.OutputError`` naming the path and the cause, leaving nothing behind."""
     import trimesh
-
-    from .data.paths import atomic_write
 
     path = Path(path)
     suffix = path.suffix.lower()

@@ -453,13 +453,15 @@ class ShapeNetwork(nn.Module):
 
 @contextlib.contextmanager
 def evaluating(model: torch.nn.Module):
-    """Eval mode for the block (batch-norm reads its running statistics, never updates them), then the caller's."""
-    was_training = model.training
+    """Eval mode for the block (batch-norm reads its running statistics, never updates them), then each layer's
+    mode as the caller had it (a frozen decoder in eval mode inside a network in training mode stays so)."""
+    modes = [(m, m.training) for m in model.modules()]
     model.eval()
     try:
         yield model
     finally:
-        model.train(was_training)
+        for m, training in modes:
+            m.training = training
 
 
 def autocast(model: ShapeNetwork | str | None, device: torch.device | str):

@@ -621,7 +621,7 @@ def textured_mesh(V, F, UV, image):
 def save_textured_glb(path: str | os.PathLike, V, F, UV, image, overwrite: bool = True) -> Path:
     """Write a binary glTF with the texture embedded, atomically (temp file + rename); ``overwrite=False`` refuses
     an existing file."""
-    from .data.paths import atomic_write
+    from .files import atomic_write
 
     path = Path(path)
     if path.suffix.lower() != ".glb":

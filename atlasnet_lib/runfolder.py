@@ -128,7 +128,7 @@ def _unwritable(folder: Path, exc: OSError):
     """A run folder the file system will not let us create or lock (read-only, full, no permission): one error line
     naming it (``checks.OutputError``); any other OSError as it is."""
     from .checks import OutputError
-    from .data.paths import UNWRITABLE
+    from .files import UNWRITABLE
 
     if exc.errno in UNWRITABLE:
         raise OutputError(f"{folder}: cannot write: {os.strerror(exc.errno).lower()}") from None
@@ -168,7 +168,7 @@ def _release_lock(fd: int) -> None:
 def run_folder(folder: str | os.PathLike):
     """Check ``folder`` (see :func:`check_run_folder`), create it if needed, lock it and mark it as a run folder
     for the duration of the ``with`` block; yields the folder as a ``Path``."""
-    from .data.paths import atomic_write
+    from .files import atomic_write
 
     folder = Path(folder)
     check_run_folder(folder)

@@ -1,4 +1,4 @@
-"""Training and evaluation: one readable loop for the auto-encoder, single-view and Points-baseline models.
+"""Training: one readable loop for the auto-encoder, single-view and Points-baseline models.
 
 - Adam. The run's length is ``cfg.steps`` optimiser steps (or ``cfg.epochs`` passes when ``steps`` is 0): a small
   dataset gets many passes. Learning rate per step: ``multistep`` divides it by 10 at each epoch of
@@ -9,7 +9,8 @@
   is bf16 autocast only where the device computes bf16 natively. Under bf16 the generated points are cast back to
   float32 first, so the Chamfer loss and its gradient are exact float32. The checkpoint records the precision asked
   for (``config["precision"]``) and the one the run used (``precision``).
-- Training draws random template samples per shape; evaluation uses regular grids (paper 4.2: regular sampling
+- Training draws random template samples per shape; the evaluations of the history
+  (:func:`atlasnet_lib.evaluation.evaluate`) use regular grids (paper 4.2: regular sampling
   "yields better performance ... All results used this regular sampling").
 - Every source of randomness is re-seeded from (seed, epoch): resuming from the checkpoint of epoch e gives the
   same numbers as never stopping. A checkpoint (atomic) is written at the end of an epoch at most every
@@ -42,14 +43,15 @@ from . import precision
 from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from .checks import InputError
 from .config import AtlasNetConfig
-from .data.paths import atomic_write
 from .data.transforms import augment_images
-from .losses import chamfer_distance, fscore
+from .evaluation import evaluate
+from .files import atomic_write
+from .losses import chamfer_distance
 from .models import PatchDecoder, autocast, build_model, predict_points, unwrap
 from .record import NetworkRecord, frame_of
 from .runfolder import run_folder
 
-__all__ = ["TrainOptions", "TrainResult", "train", "evaluate", "plot_history", "lr_factor"]
+__all__ = ["TrainOptions", "TrainResult", "train", "plot_history", "lr_factor"]
 
 
 @dataclass
@@ -210,33 +212,6 @@ def recalibrate_batch_norm(
     return used
 
 
-@torch.no_grad()
-def evaluate(
-    model: torch.nn.Module,
-    dataset,
-    cfg: AtlasNetConfig,
-    device: str | torch.device = "cpu",
-    n_points: int | None = None,
-    threshold: float = 0.001,
-) -> dict:
-    """Mean Chamfer (paper convention, squared, mean both ways) and F-score over ``dataset``, regular sampling.
-
-    Chamfer of the Points baseline + normals is measured on the 3-D positions, as the paper's Table 1 does.
-    """
-    device = torch.device(device)
-    model.eval()
-    total_cd, total_f, count = 0.0, 0.0, 0
-    for batch in _loader(dataset, cfg.replace(batch_size=min(cfg.batch_size, 32)), 0, False, 0, 1):
-        pred = predict_points(model, unwrap(model).batch_inputs(batch, device), regular=True, n_points=n_points)
-        res = chamfer_distance(pred[..., :3], batch["points"].to(device))
-        total_cd += res.loss.sum().item()
-        total_f += fscore(res.dist_xy, res.dist_yx, threshold).sum().item()
-        count += len(res.loss)
-    if count == 0:
-        raise InputError("evaluate: the dataset is empty")
-    return {"chamfer": total_cd / count, "fscore": total_f / count, "n_shapes": count}
-
-
 @dataclass(frozen=True)
 class TrainOptions:
     """How a run is carried out (what is trained is the :class:`AtlasNetConfig`).
@@ -370,7 +345,7 @@ def _train(cfg, train_set, test_set, out_dir, options: TrainOptions) -> TrainRes
         ):
             run.save(epoch)
             last_save = time.monotonic()
-    return TrainResult(run.net, run.history, run.ckpt_path, run.extra["precision"])
+    return TrainResult(run.net.eval(), run.history, run.ckpt_path, run.extra["precision"])
 
 
 def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _Run:
@@ -547,10 +522,10 @@ def _step(run: _Run, batch: dict, gen: torch.Generator) -> tuple[float, float]:
 def _evaluation_row(model, test_set, eval_train_set, cfg, device) -> dict:
     """The metrics a history row records at an evaluation: test Chamfer and F-score, and the training shapes'
     Chamfer measured the same way when ``eval_train_set`` is given."""
-    metrics = evaluate(model, test_set, cfg, device)
+    metrics = evaluate(model, test_set, device=device)
     row = {"test_chamfer": metrics["chamfer"], "test_fscore": metrics["fscore"]}
     if eval_train_set is not None:
-        row["train_eval_chamfer"] = evaluate(model, eval_train_set, cfg, device)["chamfer"]
+        row["train_eval_chamfer"] = evaluate(model, eval_train_set, device=device)["chamfer"]
     return row
 
 

@@ -186,7 +186,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     result, rows = run(args.quick)
     if args.out is not None:
-        from atlasnet_lib.data.paths import atomic_write
+        from atlasnet_lib.files import atomic_write
 
         text = json.dumps({"summary": result, "rows": rows}, indent=1) + "\n"
         atomic_write(args.out, lambda tmp: Path(tmp).write_text(text))

@@ -19,8 +19,9 @@ import torch
 
 from atlasnet_lib.api import load
 from atlasnet_lib.data import open_dataset
+from atlasnet_lib.evaluation import evaluate
 from atlasnet_lib.paper.notebook import LAPTOP_DIR as CHECKPOINTS
-from atlasnet_lib.training import evaluate, recalibrate_batch_norm
+from atlasnet_lib.training import recalibrate_batch_norm
 
 EPOCHS = (0, 300, 700, 1100, 1499)  # whose (augmented) training batches re-estimate the statistics
 BATCHES = 300
@@ -32,13 +33,13 @@ def measure(name: str) -> dict:
     cfg = model.cfg
     test = open_dataset("objects", "test", cfg)
     train = open_dataset("objects", "train", cfg, augment=True)
-    row = {"running_averages": round(evaluate(model, test, cfg)["chamfer"] * 1e3, 3), "re_estimated": []}
+    row = {"running_averages": round(evaluate(model, test)["chamfer"] * 1e3, 3), "re_estimated": []}
     for epoch in EPOCHS:
         model = load(path)
         cfg = model.cfg
         train.set_epoch(epoch)
         recalibrate_batch_norm(model, train, cfg, BATCHES)
-        row["re_estimated"].append(round(evaluate(model, test, cfg)["chamfer"] * 1e3, 3))
+        row["re_estimated"].append(round(evaluate(model, test)["chamfer"] * 1e3, 3))
         print(name, "epoch", epoch, row["re_estimated"][-1], flush=True)
     row["re_estimated_mean"] = round(float(np.mean(row["re_estimated"])), 3)
     row["re_estimated_spread"] = round(float(np.ptp(row["re_estimated"])), 3)

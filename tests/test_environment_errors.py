@@ -23,7 +23,7 @@ from atlasnet_lib.checks import InputError, OutputError
 from atlasnet_lib.cli import main
 from atlasnet_lib.config import preset
 from atlasnet_lib.data import load_mesh
-from atlasnet_lib.data.paths import atomic_write
+from atlasnet_lib.files import atomic_write
 from atlasnet_lib.meshing import save_mesh
 from atlasnet_lib.models import build_model
 from atlasnet_lib.parameterization import save_textured_glb

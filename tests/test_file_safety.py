@@ -325,7 +325,7 @@ def test_a_second_train_on_a_folder_in_use_is_refused_and_a_killed_runs_lock_is_
 def test_atomic_writes_give_new_files_the_umask_mode_and_keep_an_existing_files_mode(tmp_path):
     import os
 
-    from atlasnet_lib.data.paths import atomic_write
+    from atlasnet_lib.files import atomic_write
 
     umask = os.umask(0o022)
     try:

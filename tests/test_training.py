@@ -10,7 +10,8 @@ from helpers import Blobs, tiny
 
 from atlasnet_lib.api import load
 from atlasnet_lib.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from atlasnet_lib.training import evaluate, train
+from atlasnet_lib.evaluation import evaluate
+from atlasnet_lib.training import train
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,7 +27,7 @@ def test_training_reduces_chamfer_and_writes_history_and_checkpoint(tmp_path):
     model = load(tmp_path / "checkpoint.pt")
     cfg2 = model.cfg
     assert cfg2 == cfg
-    again = evaluate(model, Blobs(4, 1), cfg)
+    again = evaluate(model, Blobs(4, 1))
     assert again["chamfer"] == pytest.approx(h[-1]["test_chamfer"], rel=1e-6)
 
 

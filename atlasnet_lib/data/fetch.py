@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from ..checks import InputError
+from ..files import atomic_write
 from .meshes import load_mesh
-from .paths import atomic_write
 
 MANIFEST = Path(__file__).with_name("objects_manifest.csv")
 DEFAULT_BASE_URL = "https://raw.githubusercontent.com"

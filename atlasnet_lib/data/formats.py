@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checks import InputError
-from .paths import atomic_write
+from ..files import atomic_write
 
 # The 13 ShapeNetCore v1 categories AtlasNet uses (names as the official code's taxonomy.json shortens them).
 CATEGORY_SYNSETS = {

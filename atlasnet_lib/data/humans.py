@@ -47,8 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset
-from .paths import atomic_write, cache_root, configure_anny_cache
+from .paths import cache_root, configure_anny_cache
 from .sampling import normalization_cloud
 from .transforms import normalization_params
 

@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..checks import InputError
+from ..files import atomic_write
 from ..viz import raycast
 from . import formats, scanner
 from .meshes import Mesh, load_mesh
-from .paths import atomic_write, cache_root, data_root
+from .paths import cache_root, data_root
 
 ORIENTATION_TABLE = Path(__file__).with_name("orientation.csv")
 INDEX_FILE = "objects_index.csv"  # in the cache root: which source file and pose made each cached shape

@@ -39,8 +39,8 @@ def main(argv=None):
     import matplotlib
 
     matplotlib.use("Agg")
+    from ..files import atomic_write
     from .objects import list_objects, preprocess_objects
-    from .paths import atomic_write
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/contact_sheets")

@@ -42,11 +42,12 @@ import numpy as np
 import torch
 
 from ..checks import InputError
+from ..files import atomic_write
 from ..viz import raycast
 from ..viz.rays import as_trimesh
 from . import formats
 from .objects import canonical_mesh
-from .paths import atomic_write, cache_root
+from .paths import cache_root
 from .sampling import normalization_cloud
 from .transforms import join_at_cut, mixing_cut, normalization_params, smooth_warp
 

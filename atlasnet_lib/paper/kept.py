@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from ..data.paths import atomic_write
+from ..files import atomic_write
 from ..precision import PRECISION_ENV, describe_precision, resolve
 
 __all__ = ["Kept", "keep", "digest", "code_digest", "results_root", "recompute_requested", "LIBRARIES"]

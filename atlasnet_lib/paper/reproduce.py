@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from ..api import load
+from ..api import evaluate, load
 from ..losses import chamfer_distance, fscore
 from .figures import PAPER_FAUST, PAPER_PARAMETERIZATION, PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3
 
@@ -157,7 +157,7 @@ def _mean_metro(results) -> tuple[float | None, float | None]:
 
 
 @torch.no_grad()
-def evaluate_checkpoint(
+def table_row(
     path: Path,
     dataset,
     budget: Budget,
@@ -166,27 +166,23 @@ def evaluate_checkpoint(
     device: str | torch.device = "cpu",
     pmap=map,
 ) -> dict:
-    """Per-shape mean CD, F-score and Metro (mean, max) of one checkpoint on ``dataset`` (regular sampling), with
+    """One checkpoint's row of a table: the mean over shapes of each shape's Chamfer and F-score
+    (:func:`atlasnet_lib.evaluation.evaluate`, one shape at a time) and Metro (mean, max) to the true meshes, with
     the network on ``device``; ``pmap`` runs the surface measurements (e.g. :func:`surface_workers`)."""
     model = load(path, device)
-    cfg = model.cfg
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
-    cds, fs, jobs = [], [], []
-    for i in tqdm(range(n), desc=path.stem, disable=not progress, leave=False):
+    measured = evaluate(model, dataset, device=device, n_shapes=n, batch_size=1, progress=progress)
+    jobs = []
+    for i in tqdm(range(n if metro else 0), desc=f"{path.stem}: meshes", disable=not progress, leave=False):
         item = dataset[i]
-        batch = {k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}
-        x = model.batch_inputs(batch, device)
-        pred = model.predict(x)[..., :3]
-        res = chamfer_distance(pred, batch["points"].to(device))
-        cds.append(res.loss.item())
-        fs.append(fscore(res.dist_xy, res.dist_yx).item())
-        job = _surface_job(model, cfg, x, i, dataset, budget) if metro else None
+        x = model.batch_inputs({k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)}, device)
+        job = _surface_job(model, model.cfg, x, i, dataset, budget)
         if job is not None:
             jobs.append(job)
     metro_mean, metro_max = _mean_metro(pmap(_surface_metro, jobs))
     return {
-        "chamfer": float(np.mean(cds)),
-        "fscore": float(np.mean(fs)),
+        "chamfer": float(np.mean(measured["per_shape"]["chamfer"])),
+        "fscore": float(np.mean(measured["per_shape"]["fscore"])),
         "metro_mean": metro_mean,
         "metro_max": metro_max,
         "n_shapes": n,
@@ -283,7 +279,7 @@ def oracle_metro(jobs: list[tuple], pmap=map, cache: str | os.PathLike | None = 
     :func:`_oracle_key` (one small JSON per job, written atomically) and measured only when its key is new."""
     import json
 
-    from ..data.paths import atomic_write
+    from ..files import atomic_write
 
     if cache is None:
         return list(pmap(_surface_metro, jobs)), 0
@@ -361,9 +357,7 @@ def table1(
     with surface_workers(budget) as pmap:
         rows = _oracles(test, budget, progress, pmap, cache)
         for row, name in TABLE1_CHECKPOINTS.items():
-            rows[row] = evaluate_checkpoint(
-                _locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap
-            )
+            rows[row] = table_row(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
         if refined:
             rows.update(
                 refined_rows(
@@ -388,7 +382,7 @@ def faust_table(
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
     with surface_workers(budget) as pmap:
         return {
-            row: evaluate_checkpoint(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
+            row: table_row(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
             for row, name in FAUST_CHECKPOINTS.items()
         }
 
@@ -407,9 +401,7 @@ def table2(category: str, checkpoints: Checkpoints, progress: bool = True, devic
     rows = {}
     for label, suffix in (("LOO", f"_no_{category}"), ("All", "")):
         for column, name in TABLE2_COLUMNS.items():
-            res = evaluate_checkpoint(
-                _locate(checkpoints, name + suffix), test, budget, progress, metro=False, device=device
-            )
+            res = table_row(_locate(checkpoints, name + suffix), test, budget, progress, metro=False, device=device)
             rows.setdefault(label, {})[column] = res
     return rows
 

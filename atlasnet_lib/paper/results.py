@@ -31,10 +31,10 @@ def _registered(fn):
 def _code() -> list:
     """The code every kept result runs through -- the networks, their templates, meshing, refinement and the
     measures: a change to any of it (beyond docstrings and comments) recomputes the result."""
-    from .. import losses, meshing, metrics, models, poisson, refine, templates
+    from .. import evaluation, losses, meshing, metrics, models, poisson, refine, templates
     from ..checkpoints import load_network, network_record
 
-    return [losses, meshing, metrics, models, poisson, refine, templates, load_network, network_record]
+    return [evaluation, losses, meshing, metrics, models, poisson, refine, templates, load_network, network_record]
 
 
 def _table_code() -> list:
@@ -48,7 +48,7 @@ def _table_code() -> list:
         rp.faust_table,
         rp._oracles,
         rp.oracle_metro,
-        rp.evaluate_checkpoint,
+        rp.table_row,
         rp.refined_rows,
         rp._surface_job,
         rp._surface_metro,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ...data.paths import atomic_write
+from ...files import atomic_write
 from ...losses import chamfer_distance
 from ...meshing import grid_mesh, patch_colors, save_mesh
 from ..fitting import FitConfig, fit_surface, target_points

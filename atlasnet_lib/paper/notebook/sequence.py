@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 
 from ...checkout import NOTEBOOK_DIR
-from ...data.paths import atomic_write
+from ...files import atomic_write
 from ...precision import native_bf16, resolve
 
 __all__ = [

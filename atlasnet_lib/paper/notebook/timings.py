@@ -16,7 +16,7 @@ import re
 from pathlib import Path
 
 from ...checkout import NOTEBOOK_DIR, OUT_DIR, REPO
-from ...data.paths import atomic_write
+from ...files import atomic_write
 
 __all__ = [
     "read_summary",
