@@ -678,12 +678,12 @@ def _input_kind(source) -> str:
 
 def _own_points(source) -> np.ndarray:
     """A's points to map, in its own frame: a mesh's vertices, a cloud's points."""
-    from .inputs import CLOUD_SUFFIXES, MESH_SUFFIXES, _ply_has_faces, read_point_cloud
+    from .inputs import CLOUD_SUFFIXES, MESH_SUFFIXES, ply_has_faces, read_point_cloud
 
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
         suffix = path.suffix.lower()
-        if suffix in MESH_SUFFIXES and (suffix != ".ply" or _ply_has_faces(path)):
+        if suffix in MESH_SUFFIXES and (suffix != ".ply" or ply_has_faces(path)):
             from .data.meshes import load_mesh
 
             return np.asarray(load_mesh(path).V, np.float64)

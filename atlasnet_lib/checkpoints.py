@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from .config import AtlasNetConfig
+from .config import AtlasNetConfig, NetworkConfig, UnknownFields, field_names
 from .models import ShapeNetwork, build_model
 from .record import NetworkRecord, frame_of
 
@@ -26,6 +26,8 @@ __all__ = [
     "load_checkpoint",
     "load_network",
     "config_differences",
+    "config_of",
+    "MODEL_FIELDS",
     "export_weights",
     "network_record",
 ]
@@ -68,30 +70,8 @@ def config_differences(saved: dict, expected: AtlasNetConfig) -> dict[str, tuple
     return diffs
 
 
-MODEL_FIELDS = (
-    "model",
-    "encoder",
-    "template",
-    "n_patches",
-    "latent_dim",
-    "latent_injection",
-    "decoder_widths",
-    "batch_norm",
-    "encoder_batch_norm",
-    "encoder_fc_norm",
-    "activation",
-    "output_activation",
-    "encoder_widths",
-    "encoder_pool_dim",
-    "baseline_widths",
-    "predict_normals",
-    "n_points",
-    "resnet_width",
-    "resnet_norm",
-    "template_mesh",
-    "template_residual",
-    "image_size",
-)
+# The fields that define the network: a checkpoint must agree on them to be resumed or loaded as another's weights.
+MODEL_FIELDS = field_names(NetworkConfig)
 
 
 def read_weights(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
@@ -156,6 +136,20 @@ def load_checkpoint(
     return state
 
 
+def config_of(state: dict, path: str | os.PathLike) -> AtlasNetConfig:
+    """The :class:`AtlasNetConfig` of a checkpoint ``state`` read from ``path``; a field this version does not know
+    (a file written by a newer atlasnet_lib) or a value it refuses is one :class:`CheckpointError` naming both."""
+    try:
+        return AtlasNetConfig.from_dict(state["config"])
+    except UnknownFields as exc:
+        raise CheckpointError(
+            f"{path}: its config has field(s) {exc.names} that this version of atlasnet_lib does not know: "
+            "the file was written by a newer one (upgrade atlasnet_lib to read it)"
+        ) from None
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: its config is not valid ({exc})") from None
+
+
 def _read_precision(state: dict) -> None:
     """``state["precision"]``: the precision the checkpoint was trained with. A checkpoint without that entry
     trained at its config's precision; a "bf16" there is read as the request "auto" (bf16 where it is native,
@@ -172,7 +166,7 @@ def load_network(path: str | os.PathLike, device: str | torch.device = "cpu") ->
     mode on ``device``, its :class:`~atlasnet_lib.record.NetworkRecord` filled (:func:`network_record`). Users load
     through :func:`atlasnet_lib.load`, which reads official AtlasNet runs too."""
     state = load_checkpoint(path, map_location=device)
-    cfg = AtlasNetConfig.from_dict(state["config"])
+    cfg = config_of(state, path)
     weights = state["model"]
     template = (weights["template_V"], weights["template_F"]) if "template_V" in weights else None
     model = build_model(cfg, template).to(device)

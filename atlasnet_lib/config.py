@@ -33,7 +33,17 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-__all__ = ["AtlasNetConfig", "PRESETS", "preset"]
+__all__ = [
+    "AtlasNetConfig",
+    "NetworkConfig",
+    "EncoderConfig",
+    "DecoderConfig",
+    "TrainingConfig",
+    "UnknownFields",
+    "field_names",
+    "PRESETS",
+    "preset",
+]
 
 
 # The values AtlasNetConfig checks (its __post_init__), by kind.
@@ -48,6 +58,7 @@ _CHOICES = {
     "precision": ("auto", "fp32", "bf16"),
     "svr_loss": ("chamfer", "latent"),
     "resnet_norm": ("batch", "group"),
+    "encoder_fc_norm": ("batch", "layer", "none"),
 }
 _AT_LEAST_ONE = (
     "n_patches",
@@ -70,11 +81,47 @@ _NOT_NEGATIVE = (
 )
 
 
+class _Checked:
+    """Each field group checks its own fields, then the groups it joins are checked (``__post_init__``); the choices
+    and ranges come first, so the combinations read the fields as valid values (``decoder_widths[0]``)."""
+
+    def __post_init__(self) -> None:
+        self._check()
+
+    def _check(self) -> None:
+        names = {f.name for f in dataclasses.fields(self)}
+        for name in names & set(_CHOICES):
+            value = getattr(self, name)
+            if value not in _CHOICES[name]:
+                raise ValueError(f"{type(self).__name__}.{name}={value!r}: expected one of {_CHOICES[name]}")
+        for name in names & set(_AT_LEAST_ONE):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{type(self).__name__}.{name} must be >= 1, got {getattr(self, name)}")
+        for name in names & set(_NOT_NEGATIVE):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{type(self).__name__}.{name} must be >= 0, got {getattr(self, name)}")
+
+
 @dataclass(frozen=True)
-class AtlasNetConfig:
-    # model
-    model: str = "atlasnet"  # "atlasnet" or "points" (the Points baseline)
+class EncoderConfig(_Checked):
+    """The encoder's fields: PointNet on point clouds or ResNet-18 on renders (its latent size is the decoder's)."""
+
     encoder: str = "pointnet"  # "pointnet" (auto-encoding) or "resnet18" (single view)
+    encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
+    encoder_pool_dim: int = 0  # PointNet features max-pooled (then Linear to the latent); 0: latent_dim
+    encoder_batch_norm: bool = True  # batch-norm in the PointNet encoder (ResNet-18 always has its own)
+    encoder_fc_norm: str = "batch"  # the PointNet's two FC layers: "batch" (as its point layers), "layer", "none"
+    image_size: int = 224
+    resnet_width: int = 64  # channels of ResNet-18's first stage (64 in the standard network)
+    resnet_norm: str = "batch"  # ResNet-18's normalisation: "batch" (the standard network) or "group" (per image)
+
+
+@dataclass(frozen=True)
+class DecoderConfig(_Checked):
+    """The decoder's fields: what a single-view network takes over from an auto-encoder (``decoder_from``) must
+    agree on every one of them."""
+
+    model: str = "atlasnet"  # "atlasnet" or "points" (the Points baseline)
     template: str = "square"  # "square" (K patches), "sphere", or "mesh" (a reference shape, e.g. a human)
     template_mesh: str = ""  # for template="mesh": a mesh file, or "human" for the reference anny body
     template_residual: bool = False  # sphere / mesh: the decoder outputs a displacement added to the template point
@@ -83,21 +130,56 @@ class AtlasNetConfig:
     latent_injection: str = "concat"  # "concat" [uv, z] as the paper, or "add" z after layer 1 as the official code
     decoder_widths: tuple[int, ...] = (1026, 513, 256)  # hidden widths of each patch MLP
     batch_norm: bool = True  # batch-norm in the decoder (the patch MLPs; the Points baseline's FC layers)
-    encoder_batch_norm: bool = True  # batch-norm in the PointNet encoder (ResNet-18 always has its own)
-    encoder_fc_norm: str = "batch"  # the PointNet's two FC layers: "batch" (as its point layers), "layer", "none"
-    latent_noise: float = 0.0  # std of Gaussian noise added to the code the decoder reads at training (0: none)
     activation: str = "relu"
     output_activation: str = "tanh"  # "tanh" or "none"
-    encoder_widths: tuple[int, ...] = (64, 128)  # PointNet conv widths before the latent-sized conv
-    encoder_pool_dim: int = 0  # PointNet features max-pooled (then Linear to the latent); 0: latent_dim
     baseline_widths: tuple[int, ...] = (1024, 512, 256)  # Points baseline FC widths before the N x 3 output
     predict_normals: bool = False  # Points baseline + normals (N x 6 output)
+
+    def _check(self) -> None:
+        super()._check()
+        name = type(self).__name__
+        if not self.decoder_widths:
+            raise ValueError(f"{name}.decoder_widths must name at least one hidden layer")
+        if self.template in ("sphere", "mesh") and self.n_patches != 1:
+            raise ValueError(f"{name}: the {self.template} template has one patch, got n_patches={self.n_patches}")
+        if (self.template == "mesh") != bool(self.template_mesh):
+            raise ValueError(
+                f"{name}: template='mesh' and template_mesh go together (a mesh file or "
+                f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}"
+            )
+        if self.template_residual and self.template == "square":
+            raise ValueError(
+                f"{name}: template_residual adds the output to a 3-D template point; the square "
+                "patches are 2-D (use template='sphere' or 'mesh')"
+            )
+        if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:
+            raise ValueError(
+                f"{name}: latent_injection='add' adds the latent to layer 1, so "
+                f"decoder_widths[0] must equal latent_dim ({self.decoder_widths[0]} != {self.latent_dim})"
+            )
+
+
+@dataclass(frozen=True)
+class NetworkConfig(EncoderConfig, DecoderConfig):
+    """What a checkpoint needs to rebuild the network: the encoder's and the decoder's fields, and the number of
+    points it generates (the Points baseline's output size; AtlasNet's default sampling)."""
+
     n_points: int = 2500  # generated points per shape at training (split evenly over the patches)
+
+    def _check(self) -> None:
+        super()._check()
+        if self.n_points < self.n_patches:
+            raise ValueError(
+                f"{type(self).__name__}: n_points={self.n_points} is fewer than n_patches={self.n_patches}"
+            )
+
+
+@dataclass(frozen=True)
+class TrainingConfig(_Checked):
+    """How a network is trained: data sampling, schedule, augmentation, precision, the single-view variants."""
+
     n_input_points: int = 2500  # points fed to the encoder
-    image_size: int = 224
-    resnet_width: int = 64  # channels of ResNet-18's first stage (64 in the standard network)
-    resnet_norm: str = "batch"  # ResNet-18's normalisation: "batch" (the standard network) or "group" (per image)
-    # training
+    latent_noise: float = 0.0  # std of Gaussian noise added to the code the decoder reads at training (0: none)
     epochs: int = 150
     steps: int = 0  # optimiser steps of the run; 0: epochs x batches per epoch. Set, it overrides epochs
     batch_size: int = 32
@@ -142,78 +224,37 @@ class AtlasNetConfig:
     svr_loss: str = "chamfer"
     seed: int = 0
 
-    def __post_init__(self) -> None:
-        # Choices and ranges first: the combinations below read the fields as valid values (decoder_widths[0]).
-        self._check_choices()
-        self._check_ranges()
-        self._check_template()
-        self._check_sizes()
-        self._check_single_view()
-
-    def _check_choices(self) -> None:
-        for name, allowed in _CHOICES.items():
-            value = getattr(self, name)
-            if value not in allowed:
-                raise ValueError(f"AtlasNetConfig.{name}={value!r}: expected one of {allowed}")
-        if self.encoder_fc_norm not in ("batch", "layer", "none"):
-            raise ValueError(
-                f"AtlasNetConfig.encoder_fc_norm must be 'batch', 'layer' or 'none', got {self.encoder_fc_norm!r}"
-            )
-
-    def _check_ranges(self) -> None:
-        for name in _AT_LEAST_ONE:
-            if getattr(self, name) < 1:
-                raise ValueError(f"AtlasNetConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in _NOT_NEGATIVE:
-            if getattr(self, name) < 0:
-                raise ValueError(f"AtlasNetConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if not self.decoder_widths:
-            raise ValueError("AtlasNetConfig.decoder_widths must name at least one hidden layer")
+    def _check(self) -> None:
+        super()._check()
+        name = type(self).__name__
         if self.lr <= 0:
-            raise ValueError(f"AtlasNetConfig.lr must be positive, got {self.lr}")
+            raise ValueError(f"{name}.lr must be positive, got {self.lr}")
         if not 0 <= self.lr_final <= 1:
-            raise ValueError(f"AtlasNetConfig.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
+            raise ValueError(f"{name}.lr_final is a fraction of lr in [0, 1], got {self.lr_final}")
         if self.latent_noise < 0:
-            raise ValueError(f"AtlasNetConfig.latent_noise is a standard deviation, >= 0; got {self.latent_noise}")
+            raise ValueError(f"{name}.latent_noise is a standard deviation, >= 0; got {self.latent_noise}")
         if self.random_warp < 0:
-            raise ValueError(f"AtlasNetConfig.random_warp is an amplitude, >= 0; got {self.random_warp}")
+            raise ValueError(f"{name}.random_warp is an amplitude, >= 0; got {self.random_warp}")
         if not 0 <= self.variant_share <= 1:
-            raise ValueError(f"AtlasNetConfig.variant_share is a fraction in [0, 1], got {self.variant_share}")
+            raise ValueError(f"{name}.variant_share is a fraction in [0, 1], got {self.variant_share}")
         if not 0 <= self.shape_mixing <= 1:
-            raise ValueError(f"AtlasNetConfig.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
+            raise ValueError(f"{name}.shape_mixing is a probability in [0, 1], got {self.shape_mixing}")
         if not 0 < self.mixing_until <= 1:
-            raise ValueError(
-                f"AtlasNetConfig.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}"
-            )
+            raise ValueError(f"{name}.mixing_until is a fraction of the steps in (0, 1], got {self.mixing_until}")
         if self.warped_amplitude <= 0:
-            raise ValueError(
-                f"AtlasNetConfig.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}"
-            )
+            raise ValueError(f"{name}.warped_amplitude is an RMS displacement, > 0; got {self.warped_amplitude}")
 
-    def _check_template(self) -> None:
-        if self.template in ("sphere", "mesh") and self.n_patches != 1:
-            raise ValueError(
-                f"AtlasNetConfig: the {self.template} template has one patch, got n_patches={self.n_patches}"
-            )
-        if (self.template == "mesh") != bool(self.template_mesh):
-            raise ValueError(
-                "AtlasNetConfig: template='mesh' and template_mesh go together (a mesh file or "
-                f"'human'); got template={self.template!r}, template_mesh={self.template_mesh!r}"
-            )
-        if self.template_residual and self.template == "square":
-            raise ValueError(
-                "AtlasNetConfig: template_residual adds the output to a 3-D template point; the square "
-                "patches are 2-D (use template='sphere' or 'mesh')"
-            )
 
-    def _check_sizes(self) -> None:
-        if self.latent_injection == "add" and self.decoder_widths[0] != self.latent_dim:
-            raise ValueError(
-                f"AtlasNetConfig: latent_injection='add' adds the latent to layer 1, so "
-                f"decoder_widths[0] must equal latent_dim ({self.decoder_widths[0]} != {self.latent_dim})"
-            )
-        if self.n_points < self.n_patches:
-            raise ValueError(f"AtlasNetConfig: n_points={self.n_points} is fewer than n_patches={self.n_patches}")
+@dataclass(frozen=True)
+class AtlasNetConfig(NetworkConfig, TrainingConfig):
+    """One network and how it is trained: the fields of :class:`NetworkConfig` (what a checkpoint rebuilds) and of
+    :class:`TrainingConfig` (how a run trains it), read flat (``cfg.n_patches``, ``cfg.lr``) and set flat
+    (``preset("laptop", n_patches=5)``, ``--set n_patches=5``); ``cfg.network`` and ``cfg.training`` are the two
+    parts."""
+
+    def _check(self) -> None:
+        super()._check()
+        self._check_single_view()
         if self.train_points and self.train_points < self.n_patches:
             raise ValueError(
                 f"AtlasNetConfig: train_points={self.train_points} is fewer than n_patches={self.n_patches}"
@@ -245,6 +286,21 @@ class AtlasNetConfig:
                 "the target without changing the render; switch it off (e.g. an auto-encoder's config: "
                 "cfg.replace(encoder='resnet18', **cfg.no_shape_augmentation))"
             )
+
+    @property
+    def network(self) -> NetworkConfig:
+        """The fields that define the network (what a checkpoint needs to rebuild it)."""
+        return _part(NetworkConfig, self)
+
+    @property
+    def decoder(self) -> DecoderConfig:
+        """The decoder's fields."""
+        return _part(DecoderConfig, self)
+
+    @property
+    def training(self) -> TrainingConfig:
+        """The fields of how the network is trained."""
+        return _part(TrainingConfig, self)
 
     @property
     def template_dim(self) -> int:
@@ -280,10 +336,9 @@ class AtlasNetConfig:
         ``lr_steps`` without ``lr_schedule`` asks for the multistep schedule -- so ``--set epochs=20 --set
         lr_steps=15`` means what it says on a step-scheduled preset too.
         """
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - names)
+        unknown = sorted(set(overrides) - set(field_names(self)))
         if unknown:
-            raise ValueError(f"unknown AtlasNetConfig field(s) {unknown}; valid fields: {sorted(names)}")
+            raise UnknownFields(unknown)
         overrides = dict(overrides)
         if "epochs" in overrides and "steps" not in overrides:
             overrides["steps"] = 0
@@ -298,12 +353,40 @@ class AtlasNetConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> AtlasNetConfig:
+        """The config saved as ``to_dict()``; a field this version does not know (a file written by a newer one)
+        raises :class:`UnknownFields` naming it."""
+        unknown = sorted(set(data) - set(field_names(cls)))
+        if unknown:
+            raise UnknownFields(unknown)
         return cls().replace(**data)
+
+
+class UnknownFields(ValueError):
+    """Config fields this version of atlasnet_lib does not know (``names``)."""
+
+    def __init__(self, names: list[str]):
+        self.names = names
+        super().__init__(
+            f"unknown AtlasNetConfig field(s) {names}; valid fields: {sorted(field_names(AtlasNetConfig))}"
+        )
+
+
+def field_names(cls) -> tuple[str, ...]:
+    """The field names of a config class (or of an instance): ``field_names(NetworkConfig)``."""
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def _part(cls, cfg):
+    return cls(**{name: getattr(cfg, name) for name in field_names(cls)})
 
 
 PRESETS: dict[str, AtlasNetConfig] = {
     "paper": AtlasNetConfig(),
-    "official": AtlasNetConfig(latent_injection="add", decoder_widths=(1024, 512, 512, 512), output_activation="none"),
+    "official": AtlasNetConfig(
+        latent_injection="add",
+        decoder_widths=(1024, 512, 512, 512),
+        output_activation="none",
+    ),
     # Chosen by the recipe study (docs/recipe.md): see the module docstring.
     "laptop": AtlasNetConfig(
         latent_dim=256,

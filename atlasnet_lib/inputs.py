@@ -264,7 +264,7 @@ def read_input(
             f"{path}: unknown file type {suffix or '(none)'}: expected a mesh "
             f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}"
         )
-    if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and _ply_has_faces(path)):
+    if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and ply_has_faces(path)):
         from .data.meshes import load_mesh
 
         mesh = load_mesh(path)
@@ -350,7 +350,7 @@ def points_input(
     return ModelInput(tensor, "points", center, scale, notices, rotation, held_out)
 
 
-def _ply_has_faces(path: Path) -> bool:
+def ply_has_faces(path: Path) -> bool:
     """Read the PLY header only: 'element face N' with N > 0 means a mesh."""
     try:
         with open(path, "rb") as f:

@@ -308,6 +308,8 @@ class ShapeNetwork(nn.Module):
         ``batch_inputs(batch)``   a dataset batch -> the encoder's input on the model's device
         ``batch_targets(batch)``  a dataset batch -> the points the output is compared with [B, N, 3 or 6]
         ``encode(inputs)``        inputs -> latent codes [B, L] (eval mode, no gradient)
+        ``template_samples(B)``   what the decoder reads besides the code: template samples [B, K, P, d], random
+                                  or (``regular=True``) the regular grid; None for a point cloud
         ``decode(latent)``        codes -> the decoder's output: [B, K, P, 3] per patch at template samples (default:
                                   the regular grid) for a surface, [B, N, 3 or 6] for a point cloud
         ``sample(latent, n)``     codes -> points drawn anew from the decoded shapes [B, N, 3 or 6] (differentiable)
@@ -558,20 +560,6 @@ class AtlasNet(ShapeNetwork):
         mesh = None if mesh is None else (mesh[0].cpu().numpy(), mesh[1].cpu().numpy())
         return template_grid(self.cfg.template, self.cfg.n_patches, n_points or self.cfg.n_points, mesh)
 
-    def sample_template(
-        self, batch: int, n_points: int | None = None, generator: torch.Generator | None = None
-    ) -> torch.Tensor:
-        device = next(self.parameters()).device
-        return template_samples(
-            self.cfg.template,
-            batch,
-            self.cfg.n_patches,
-            n_points or self.cfg.n_points,
-            generator,
-            device,
-            self.template_mesh,
-        )
-
     def decode(self, latent: torch.Tensor, samples: torch.Tensor | None = None) -> torch.Tensor:
         """Codes [B, L] at template ``samples`` [B, K, P, d] (default: the regular grid of ``cfg.n_points``) ->
         points [B, K, P, 3], patch by patch."""
@@ -587,7 +575,15 @@ class AtlasNet(ShapeNetwork):
         if regular:
             grid, _ = self.template_grid(n_points)
             return torch.from_numpy(grid).to(self.device).expand(batch, -1, -1, -1)
-        return self.sample_template(batch, n_points, generator)
+        return template_samples(
+            self.cfg.template,
+            batch,
+            self.cfg.n_patches,
+            n_points or self.cfg.n_points,
+            generator,
+            self.device,
+            self.template_mesh,
+        )
 
     def points_at(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
         return self.decode(latent, samples).reshape(latent.shape[0], -1, 3)
@@ -602,7 +598,7 @@ class AtlasNet(ShapeNetwork):
 
         Runs on the model's device, ``chunk`` template samples at a time (a 122,500-vertex mesh needs memory for one
         chunk of activations); the arrays come back on the CPU. Float32 whatever precision the network runs at:
-        meshes are measured (Metro) beside the float32 Chamfer of ``training.evaluate``, so they decode the same
+        meshes are measured (Metro) beside the float32 Chamfer of ``evaluation.evaluate``, so they decode the same
         function."""
         if self.training:
             # Batch-norm in training mode would normalise by the grid's own statistics and update the running ones.
@@ -645,7 +641,7 @@ class AtlasNet(ShapeNetwork):
         """Decoded points [B, K, P, 3]; with ``with_latent``, (points, latent codes [B, L])."""
         latent = self.encoder(inputs)
         if samples is None:
-            samples = self.sample_template(latent.shape[0], generator=generator)
+            samples = self.template_samples(latent.shape[0], generator=generator)
         out = self.decoder(samples, _noisy(latent, self.cfg.latent_noise, self.training, generator))
         return (out, latent) if with_latent else out
 

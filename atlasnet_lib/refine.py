@@ -337,7 +337,7 @@ def _refine_batch(
     started = time.perf_counter()
 
     def loss_of(step: int) -> torch.Tensor:  # [S]
-        samples = torch.cat([model.sample_template(1, config.n_points, g) for g in gens])
+        samples = torch.cat([model.template_samples(1, config.n_points, False, g) for g in gens])
         with autocast(model, device):
             pred = decode(params, buffers, code, samples) if refine_decoder else model.decode(code, samples)
         return chamfer_distance(pred.reshape(S, -1, 3).float(), target).loss

@@ -40,9 +40,9 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from . import precision
-from .checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoints import CheckpointError, config_of, load_checkpoint, save_checkpoint
 from .checks import InputError
-from .config import AtlasNetConfig
+from .config import AtlasNetConfig, DecoderConfig, field_names
 from .data.transforms import augment_images
 from .evaluation import evaluate
 from .files import atomic_write
@@ -135,7 +135,7 @@ def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
     """The auto-encoder's PointNet, frozen in eval mode: the codes that ``svr_loss="latent"`` regresses."""
     from .models import build_encoder
 
-    ae_cfg = AtlasNetConfig.from_dict(ae["config"])
+    ae_cfg = config_of(ae, path)
     if ae_cfg.encoder != "pointnet":
         raise CheckpointError(
             f"{path}: svr_loss='latent' needs a point-cloud auto-encoder, this one has a {ae_cfg.encoder} encoder"
@@ -417,19 +417,10 @@ def _load_starting_weights(net, cfg: AtlasNetConfig, options: TrainOptions, extr
         if not net.has_surface:
             raise InputError("decoder_from applies to AtlasNet models, not the Points baseline")
         ae = load_checkpoint(options.decoder_from)
-        ae_cfg = AtlasNetConfig.from_dict(ae["config"])
+        ae_cfg = config_of(ae, options.decoder_from)
         clash = {
             k: (getattr(ae_cfg, k), getattr(cfg, k))
-            for k in (
-                "template",
-                "n_patches",
-                "latent_dim",
-                "latent_injection",
-                "decoder_widths",
-                "batch_norm",
-                "activation",
-                "output_activation",
-            )
+            for k in field_names(DecoderConfig)
             if getattr(ae_cfg, k) != getattr(cfg, k)
         }
         if clash:

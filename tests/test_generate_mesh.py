@@ -33,7 +33,7 @@ def test_generate_mesh_is_the_decoded_template_grid(template, n_patches, d):
     with torch.no_grad():
         decoded = model.decode(z, torch.from_numpy(grid)[None]).reshape(-1, 3).numpy()
     np.testing.assert_allclose(mesh.vertices, decoded, atol=1e-6)
-    # a network that runs in bf16 still meshes in float32, like training.evaluate's points
+    # a network that runs in bf16 still meshes in float32, like evaluate's points
     model.precision = "bf16"
     np.testing.assert_array_equal(model.generate_mesh(z, 1000).vertices, mesh.vertices)
 

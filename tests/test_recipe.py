@@ -91,7 +91,7 @@ def test_encoder_without_batch_norm_has_no_batch_norm_layers():
     # the outputs of one shape do not depend on the others in the batch (no batch statistics anywhere)
     model.train()
     x = torch.rand(3, 100, 3)
-    s = model.sample_template(3, 100, torch.Generator().manual_seed(0))
+    s = model.template_samples(3, 100, generator=torch.Generator().manual_seed(0))
     alone = model(x[:1], samples=s[:1])
     assert torch.allclose(model(x, samples=s)[:1], alone, atol=1e-6)
 

@@ -333,7 +333,7 @@ def _oracles(dataset, budget: Budget, progress: bool, pmap=map, cache: str | os.
     }
 
 
-def _locate(checkpoints: Checkpoints, name: str) -> Path:
+def checkpoint_path(checkpoints: Checkpoints, name: str) -> Path:
     return Path(checkpoints(name)) if callable(checkpoints) else Path(checkpoints) / f"{name}.pt"
 
 
@@ -357,11 +357,11 @@ def table1(
     with surface_workers(budget) as pmap:
         rows = _oracles(test, budget, progress, pmap, cache)
         for row, name in TABLE1_CHECKPOINTS.items():
-            rows[row] = table_row(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
+            rows[row] = table_row(checkpoint_path(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
         if refined:
             rows.update(
                 refined_rows(
-                    _locate(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]),
+                    checkpoint_path(checkpoints, TABLE1_CHECKPOINTS["Ours - 25 patches"]),
                     test,
                     budget,
                     progress,
@@ -382,7 +382,7 @@ def faust_table(
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
     with surface_workers(budget) as pmap:
         return {
-            row: table_row(_locate(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
+            row: table_row(checkpoint_path(checkpoints, name), test, budget, progress, device=device, pmap=pmap)
             for row, name in FAUST_CHECKPOINTS.items()
         }
 
@@ -401,7 +401,9 @@ def table2(category: str, checkpoints: Checkpoints, progress: bool = True, devic
     rows = {}
     for label, suffix in (("LOO", f"_no_{category}"), ("All", "")):
         for column, name in TABLE2_COLUMNS.items():
-            res = table_row(_locate(checkpoints, name + suffix), test, budget, progress, metro=False, device=device)
+            res = table_row(
+                checkpoint_path(checkpoints, name + suffix), test, budget, progress, metro=False, device=device
+            )
             rows.setdefault(label, {})[column] = res
     return rows
 
@@ -426,7 +428,7 @@ def table3(
     n = len(test) if n_shapes is None else min(n_shapes, len(test))
     out = {}
     for column, name in (("Points baseline", "svr_points"), ("Ours - 25 patches", "svr_25patches")):
-        model = load(_locate(checkpoints, name), device)
+        model = load(checkpoint_path(checkpoints, name), device)
         per_cat: dict[str, list[float]] = {}
         before = []
         for i in tqdm(range(n), desc=name, disable=not progress, leave=False):
@@ -588,7 +590,9 @@ def reproduce(
 
     # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
     # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
-    paths = {name: _locate(checkpoints, name) for name in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())}
+    paths = {
+        name: checkpoint_path(checkpoints, name) for name in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())
+    }
     missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
     if missing:
         raise FileNotFoundError(f"missing checkpoints: {missing}")

@@ -54,7 +54,7 @@ def _table_code() -> list:
         rp._surface_metro,
         rp._metro,
         rp._mean_metro,
-        rp._locate,
+        rp.checkpoint_path,
         rp.REFINED_ROWS,
         rp.HELD_OUT_ROW,
         rp.TABLE1_CHECKPOINTS,
@@ -72,13 +72,13 @@ def _folder(paths: dict[str, Path]):
 
 
 def _paths(checkpoints, names) -> dict[str, Path]:
-    from .reproduce import _locate
+    from .reproduce import checkpoint_path
 
     if checkpoints is None:
         from ..checkout import LAPTOP_DIR
 
         checkpoints = LAPTOP_DIR
-    paths = {name: Path(_locate(checkpoints, name)) for name in names}
+    paths = {name: Path(checkpoint_path(checkpoints, name)) for name in names}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"missing checkpoints: {missing}")
