@@ -27,20 +27,35 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image
 
 from . import checkout, checks
+from . import parameterization as P
 from .checkpoints import CheckpointError, load_network
 from .checks import InputError
+from .correspondences import decode_at, nearest_atlas_coordinates, position_colors, pull_colors
+from .data.formats import read_render_view
+from .data.meshes import load_mesh
 from .evaluation import evaluate
-from .files import check_destination
+from .files import atomic_write, check_destination
+from .inputs import CLOUD_SUFFIXES, IMAGE_SUFFIXES, MESH_SUFFIXES, ply_has_faces, read_input, read_point_cloud
+from .losses import chamfer_distance
+from .meshing import patch_colors, save_mesh
 from .models import ShapeNetwork, check_network
+from .official import load_official
+from .orientation import search_orientation
+from .parameterization import save_textured_glb
+from .poisson import psr_mesh_from_generated, psr_mesh_from_points
 from .precision import requested
+from .refine import RefineConfig, refine, refine_to_silhouette
+from .viewer import AtlasViewer, Shape, render_png, side_by_side
 
 __all__ = [
     "pretrained",
@@ -156,8 +171,6 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
     path = Path(path)
     device = torch.device(device)
     if (path / "network.pth").is_file() or (path.suffix == ".pth" and (path.parent / "options.json").is_file()):
-        from .official import load_official
-
         model = load_official(path, device)
     else:
         if path.is_dir():
@@ -195,15 +208,11 @@ class Reconstruction:
     @property
     def colors(self) -> np.ndarray | None:
         """RGBA uint8 per vertex, one colour per patch (None without patches)."""
-        from .meshing import patch_colors
-
         return None if self.patch_ids is None else patch_colors(self.patch_ids)
 
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Write the mesh (``.ply .obj .glb .off .stl``) or its points (``.xyz .npy``), coloured by patch, atomically
         (temp file + rename). Never over the input or the checkpoint; an existing file only with ``overwrite``."""
-        from .meshing import save_mesh
-
         path = check_destination(path, self.protected, overwrite, mesh=self.faces is not None)
         return save_mesh(path, self.vertices, self.faces, self.colors, overwrite=overwrite)
 
@@ -216,8 +225,6 @@ class Reconstruction:
     def shape(self, name: str = "", colors=None, upright: bool = True):
         """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` (coloured by patch unless ``colors``), turned
         +Y up (``upright``) or in the input's frame."""
-        from .viewer import Shape
-
         V = self.upright() if upright else self.vertices
         return Shape(V, self.faces, self.colors if colors is None else colors, name=name)
 
@@ -228,14 +235,9 @@ class Reconstruction:
 
 
 def _show(shapes, title: str):
-    import sys
-
     if "ipykernel" in sys.modules:
-        from .viewer import AtlasViewer
-
         AtlasViewer(shapes).show(title)
         return None
-    from .viewer import render_png
 
     return render_png(shapes, title)
 
@@ -364,8 +366,6 @@ def _running_at(model: ShapeNetwork, precision: str | None):
 
 
 def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_points, method, view, seed, device):
-    from .inputs import read_input
-
     started = time.perf_counter()
     check_options(model, method, refine, refine_decoder, view, up, n_points)
     if up == "auto" and front is not None:
@@ -435,8 +435,6 @@ def _reconstruct_at(model, source, *, refine, refine_decoder, up, front, n_point
 
 
 def _orient(model, inp, seed: int, frame: str):
-    from .orientation import search_orientation
-
     found = search_orientation(model, inp.tensor[0].cpu().numpy(), seed=seed, trained_on=frame)
     return inp.rotated(found.rotation), {
         "up": found.up,
@@ -448,8 +446,6 @@ def _orient(model, inp, seed: int, frame: str):
 
 def _code(model, inp, source, feed_forward, steps: int, refine_decoder: bool, view, seed: int):
     """(the network that decodes the code, the code [1, L], the refinement report or None)."""
-    from .refine import RefineConfig, refine
-
     if not steps:
         return model, feed_forward, None
     if inp.kind == "image":
@@ -472,12 +468,7 @@ def _code(model, inp, source, feed_forward, steps: int, refine_decoder: bool, vi
 
 
 def _code_from_silhouette(model, source, steps: int, view, seed: int):
-    from .data.formats import read_render_view
-    from .refine import RefineConfig, refine_to_silhouette
-
     if isinstance(source, (str, os.PathLike)):
-        from PIL import Image
-
         path = Path(source)
         with Image.open(path) as im:
             rgba = np.asarray(im.convert("RGBA"))
@@ -525,8 +516,6 @@ def _decode(model, latent, n_points: int, method: str, seed: int):
             "uv": "the Points baseline has no template",
         }
         if method == "psr":
-            from .poisson import psr_mesh_from_points
-
             normals = points[:, 3:] / np.linalg.norm(points[:, 3:], axis=1, keepdims=True).clip(1e-12)
             V, F = psr_mesh_from_points(points[:, :3], normals, augment=True, seed=seed)
             return V, F, None, None, None, missing
@@ -534,8 +523,6 @@ def _decode(model, latent, n_points: int, method: str, seed: int):
         return points[:, :3], None, None, None, None, missing
     mesh = model.generate_mesh(latent, n_points)
     if method == "psr":
-        from .poisson import psr_mesh_from_generated
-
         V, F = psr_mesh_from_generated(mesh.vertices, mesh.faces, seed=seed)
         reason = "Poisson reconstruction makes a new mesh: its vertices come from no patch"
         return V, F, None, None, mesh, {"patch_ids": reason, "uv": reason}
@@ -544,8 +531,6 @@ def _decode(model, latent, n_points: int, method: str, seed: int):
 
 def _held_out_chamfer(net, latent, held_out: torch.Tensor) -> float:
     """Chamfer x1e3 (network frame) of the decoded shape's regular grid to held-out points of the input."""
-    from .losses import chamfer_distance
-
     with torch.no_grad():
         points = net.grid_points(latent.to(net.device))[..., :3].float().cpu()
     return chamfer_distance(points, held_out[None]).loss.item() * 1e3
@@ -574,9 +559,6 @@ class Correspondence:
     def save(self, folder: str | os.PathLike, overwrite: bool = False) -> dict[str, Path]:
         """``folder/map.npz`` (points_a, points_b, colors) and the two coloured meshes ``a.ply``, ``b.ply``; each
         written atomically, none over an existing file unless ``overwrite``."""
-        from .files import atomic_write
-        from .meshing import save_mesh
-
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
             raise InputError(f"{folder} is a file: correspond writes a folder (map.npz, a.ply, b.ply)")
@@ -595,14 +577,10 @@ class Correspondence:
     def colors_on(self, points_b) -> np.ndarray:
         """Colours [M, 3] for points of B (e.g. its own mesh's vertices, in B's frame): each takes the colour of the
         A point that landed nearest to it -- pulled, so every point of B is coloured, also where nothing landed."""
-        from .correspondences import pull_colors
-
         return pull_colors(self.colors, self.points_b, points_b)
 
     def show(self, title: str = "A -> B through the atlas"):
         """Both reconstructions side by side (+Y up), coloured alike through the template."""
-        from .viewer import side_by_side
-
         shapes = side_by_side([self.a.shape("A", self.template_colors), self.b.shape("B", self.template_colors)])
         return _show(shapes, title)
 
@@ -627,8 +605,6 @@ def correspond(
     frame given by ``up`` / ``front`` ("auto" finds each one's); ``refine`` steps fit each code (and with
     ``refine_decoder`` a decoder copy) to its shape first, which makes the map follow the shapes more closely.
     ``n_points``: vertices of the two reconstructions the map goes through. ``precision``: as :func:`reconstruct`."""
-    from .correspondences import decode_at, nearest_atlas_coordinates, position_colors
-
     model = check_network(model, "correspond")
     if not model.has_surface:
         raise InputError(f"correspond maps points through the atlas: {model.kind} has no surface to map through")
@@ -668,8 +644,6 @@ def correspond(
 
 
 def _input_kind(source) -> str:
-    from .inputs import IMAGE_SUFFIXES
-
     if isinstance(source, (str, os.PathLike)):
         return "image" if Path(source).suffix.lower() in IMAGE_SUFFIXES else "shape"
     arr = source if isinstance(source, tuple) or hasattr(source, "faces") else np.asarray(source)
@@ -678,14 +652,10 @@ def _input_kind(source) -> str:
 
 def _own_points(source) -> np.ndarray:
     """A's points to map, in its own frame: a mesh's vertices, a cloud's points."""
-    from .inputs import CLOUD_SUFFIXES, MESH_SUFFIXES, ply_has_faces, read_point_cloud
-
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
         suffix = path.suffix.lower()
         if suffix in MESH_SUFFIXES and (suffix != ".ply" or ply_has_faces(path)):
-            from .data.meshes import load_mesh
-
             return np.asarray(load_mesh(path).V, np.float64)
         if suffix in CLOUD_SUFFIXES:
             return read_point_cloud(path)
@@ -716,8 +686,6 @@ class Textured:
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """A binary glTF (``.glb``) with the texture embedded, written atomically; never over the input or the
         checkpoint, an existing file only with ``overwrite``."""
-        from .parameterization import save_textured_glb
-
         path = check_destination(path, self.protected, overwrite)
         if path.suffix.lower() != ".glb":
             raise InputError(f"{path}: a textured mesh is written as .glb (the texture inside the file)")
@@ -732,8 +700,6 @@ def texture(result: Reconstruction, method: str = "slim", image=None, max_iterat
     scales each to its 3-D area, removes their distortion with libigl's SLIM and packs them; ``"xatlas"`` cuts and
     packs the mesh anew with xatlas (any mesh, a Poisson one too). ``image``: the texture (default: a checker that
     shows the remaining distortion). Save it with ``.save("shape.glb")``."""
-    from . import parameterization as P
-
     if method not in TEXTURE_METHODS:
         raise InputError(f"texture: method must be one of {TEXTURE_METHODS}, got {method!r}")
     if result.faces is None:

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from .config import AtlasNetConfig, NetworkConfig, UnknownFields, field_names
+from .files import atomic_write
 from .models import ShapeNetwork, build_model
 from .record import NetworkRecord, frame_of
 
@@ -45,7 +46,6 @@ def save_checkpoint(path: str | os.PathLike, state: dict) -> Path:
     """Write ``state`` to ``path`` via a temp file in the same folder (``.{name}.XXXX.tmp``, flushed and fsynced)
     + rename: a crash mid-write leaves the previous checkpoint intact, never a half-written one. A folder that cannot
     take it (full disk, read-only, no permission, quota) raises ``checks.OutputError`` naming ``path``."""
-    from .files import atomic_write
 
     def write(tmp: str) -> None:
         with open(tmp, "wb") as f:

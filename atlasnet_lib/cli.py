@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import os
 import sys
@@ -27,11 +28,19 @@ import typing
 import warnings
 from pathlib import Path
 
+import torch
+import torch.distributed as dist
+
 from . import api
+from .checkpoints import CheckpointError
 from .checks import InputError, camera_view
 from .config import PRESETS, AtlasNetConfig, preset
+from .data import FirstItems, open_dataset
 from .files import MESH_FORMATS, POINT_FORMATS, atomic_write, check_destination, check_output_format
+from .inputs import CLOUD_SUFFIXES, IMAGE_SUFFIXES, MESH_SUFFIXES
 from .precision import PRECISION_ENV, PRECISIONS, requested
+from .runfolder import RunFolderError, check_run_folder
+from .training import train
 
 EXIT_USAGE = 2  # as argparse: the input files or options cannot be used
 
@@ -79,12 +88,6 @@ def _config_from_args(args) -> AtlasNetConfig:
 
 
 def cmd_train(args) -> dict:
-    import torch
-
-    from .data import open_dataset
-    from .runfolder import check_run_folder
-    from .training import train
-
     cfg = _config_from_args(args)
     forced = _forced_precision(args, cfg)
     requested(forced, default=cfg.precision)  # a bad $ATLASNET_PRECISION is refused before anything is built
@@ -92,8 +95,6 @@ def cmd_train(args) -> dict:
     categories = args.categories.split(",") if args.categories else None
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     if distributed:
-        import torch.distributed as dist
-
         dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
         if args.device.startswith("cuda"):
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
@@ -102,8 +103,6 @@ def cmd_train(args) -> dict:
         test_set = open_dataset(args.data, "test", cfg, categories) if not args.no_eval else None
         eval_train = None
         if args.eval_train and not args.no_eval:
-            from .data import FirstItems
-
             eval_train = FirstItems(open_dataset(args.data, "train", cfg, categories), args.eval_train_shapes)
         res = train(
             cfg,
@@ -124,8 +123,6 @@ def cmd_train(args) -> dict:
         )
         rank = torch.distributed.get_rank() if distributed else 0
         if distributed:
-            import gc
-
             # The DDP wrapper (its reducer holds the group and hooks into autograd) sits in reference cycles: free
             # it now, while the group is alive, not during the interpreter's teardown. Then no rank tears the group
             # down while another still talks to it (rank 0 writes the last checkpoint). Both guard against a gloo
@@ -134,8 +131,6 @@ def cmd_train(args) -> dict:
             torch.distributed.barrier()
     finally:
         if distributed:
-            import torch.distributed as dist
-
             dist.destroy_process_group()
     if rank != 0:
         return None  # rank 0 reports for everyone
@@ -194,9 +189,6 @@ CORRESPOND_FILES = ("map.npz", "a.ply", "b.ply")  # what Correspondence.save wri
 def _user_errors() -> tuple[type[BaseException], ...]:
     """What the user can fix (one line ``error: ...``); anything else is a bug and keeps its traceback. Every input
     check raises InputError (UsageError among them); the library's missing- and existing-file errors name the path."""
-    from .checkpoints import CheckpointError
-    from .runfolder import RunFolderError
-
     return InputError, CheckpointError, RunFolderError, FileNotFoundError, FileExistsError
 
 
@@ -352,8 +344,6 @@ def cmd_reconstruct(args):
 
 
 def _readable_suffixes(model) -> set[str]:
-    from .inputs import CLOUD_SUFFIXES, IMAGE_SUFFIXES, MESH_SUFFIXES
-
     return set(IMAGE_SUFFIXES) if model.reads_images else set(MESH_SUFFIXES) | set(CLOUD_SUFFIXES)
 
 

@@ -24,10 +24,13 @@ of the template surface for a mesh template (the "1 Ref. Human" row). Points are
 from __future__ import annotations
 
 import numpy as np
+import scipy.spatial
 import torch
+from scipy.spatial import cKDTree
 
 from . import checks
-from .models import AtlasMesh
+from .metrics import icp_similarity
+from .models import AtlasMesh, PatchDecoder
 
 __all__ = [
     "shape_latents",
@@ -128,8 +131,6 @@ def _single_patch_decoders(model) -> list | None:
     """One-patch copies of an AtlasNet's PatchDecoder (same weights), so a point costs one patch MLP, not K.
 
     None when the model's decoder is not a PatchDecoder (then :func:`decode_at` pads instead)."""
-    from .models import PatchDecoder
-
     decoder = getattr(model, "decoder", None)
     if not isinstance(decoder, PatchDecoder) or decoder.n_patches == 1:
         return None
@@ -198,6 +199,7 @@ def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.n
     Returns (patch_ids [N] int64, coords [N, d] float32, squared distance to the surface [N]). On a sphere
     template the interpolated coordinate is pushed back onto the unit sphere; a mesh template's triangles are
     the template's own, so the interpolated point already lies on it."""
+    # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
 
     P = checks.points(points, "points")
@@ -238,6 +240,7 @@ def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.nda
     """RGB in [0, 1] [N, 3], a smooth function of 3D position: ``"distance"`` to the centre of gravity through
     ``cmap`` (the supplementary's colouring), or ``"position"``: x, y, z rescaled to the bounding box as R, G, B
     (the main paper's "according to its 3D position")."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
     P = checks.points(points, "points")
@@ -287,6 +290,7 @@ def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
 
 def project_to_surface(points, V, F) -> np.ndarray:
     """Nearest point of the mesh (V, F) to each point [N, 3] (exact, libigl)."""
+    # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
 
     P = checks.points(points, "points")
@@ -385,10 +389,6 @@ def nearest_neighbour_correspondences(
     """The baseline: align A's points to B's (``"similarity"``: the project's similarity ICP, from the identity,
     on ``n_icp_points`` random points of each; ``"none"``: as they are), then match each point of A to its nearest
     point of B. Returns (index into V_b [N_a], the 4x4 alignment applied to A)."""
-    import scipy.spatial
-
-    from .metrics import icp_similarity
-
     A, B = checks.points(V_a, "V_a"), checks.points(V_b, "V_b")
     M = np.eye(4)
     if align == "similarity":
@@ -423,8 +423,6 @@ def pull_colors(colors_a, predicted_a, vertices_b) -> np.ndarray:
 
     Pulled rather than pushed so that every vertex of B is coloured, also where no prediction lands: a method
     that piles A's points onto one part of B shows that part's colours spreading."""
-    from scipy.spatial import cKDTree
-
     pred = checks.points(predicted_a, "pull_colors: predicted_a")
     B = checks.points(vertices_b, "pull_colors: vertices_b")
     colors = np.asarray(colors_a)

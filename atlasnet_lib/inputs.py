@@ -20,9 +20,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image, UnidentifiedImageError
 
 from . import checks
 from .checks import InputError
+from .data.meshes import load_mesh
+from .data.sampling import sample_surface
+from .data.transforms import normalize
 
 __all__ = [
     "ModelInput",
@@ -127,6 +131,7 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
         if suffix == ".npy":
             points = np.load(path, allow_pickle=False)  # never unpickle a user's file
         elif suffix == ".ply":
+            # imported here, not at the top: trimesh is slow to import, and loaded on first use
             import trimesh
 
             cloud = trimesh.load(path, process=False)
@@ -144,8 +149,6 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
 
 def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
     """RGB [1, 3, size, size] in [0, 1]; RGBA is composited on white (as the renders), grey expanded to RGB."""
-    from PIL import Image, UnidentifiedImageError
-
     path = Path(path)
     _check_file(path)
     try:
@@ -265,8 +268,6 @@ def read_input(
             f"{sorted(MESH_SUFFIXES)} or a point cloud {sorted(CLOUD_SUFFIXES)}"
         )
     if suffix in MESH_SUFFIXES and suffix != ".ply" or (suffix == ".ply" and ply_has_faces(path)):
-        from .data.meshes import load_mesh
-
         mesh = load_mesh(path)
         return points_input((mesh.V, mesh.F), n_points, seed, rotation, trained_on, str(path))
     return points_input(read_point_cloud(path), n_points, seed, rotation, trained_on, str(path))
@@ -293,8 +294,6 @@ def _array_input(source, kind: str, n_points: int, image_size: int, seed: int, r
 def image_tensor(image: np.ndarray, size: int) -> torch.Tensor:
     """An image array [H, W, 3 or 4] (uint8, or floats in [0, 1]) as RGB [1, 3, size, size] in [0, 1], composited on
     white as the renders are."""
-    from PIL import Image
-
     if not np.issubdtype(image.dtype, np.integer):
         image = np.clip(np.asarray(image, np.float64) * 255 + 0.5, 0, 255)
     im = Image.fromarray(np.asarray(image, np.uint8))
@@ -315,9 +314,6 @@ def points_input(
     """A point cloud [N, 3] or a mesh ``(V, F)`` (surface-sampled) as the encoder's input: rotated by ``rotation``
     (canonical = R @ point), normalised to the unit ball, ``n_points`` of it for the encoder and up to 2,500 others
     held out; ``name`` names the input in notices."""
-    from .data.sampling import sample_surface
-    from .data.transforms import normalize
-
     rng = np.random.default_rng(seed)
     notices = []
     faces = None

@@ -61,6 +61,7 @@ def decode_grid(
 
 def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
     """RGBA uint8 colour per vertex from its patch id (one distinct colour per patch, cycling after 20)."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
     colors = matplotlib.colormaps[cmap](np.asarray(patch_ids) % 20 / 19.0 if cmap == "tab20" else patch_ids)
@@ -79,6 +80,7 @@ def save_mesh(
     folder, then rename, so an interrupted export never leaves a half-written file. ``overwrite=False``: raise
     ``FileExistsError`` rather than replace an existing file; a folder that cannot take it (full disk, read-only,
     no permission) raises ``checks.OutputError`` naming the path and the cause, leaving nothing behind."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     path = Path(path)

@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.spatial
 import torch
 
 from . import checks
@@ -126,7 +127,10 @@ def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> M
     split: 0.019615 against 0.019589, which libigl and trimesh's independent ``closest_point`` agree on), needs
     care not to sample only vertices nor drop far samples, and takes 2x as long per human body.
     """
+    # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
+
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     V1, F1 = checks.mesh(V1, F1, "metro_distance: mesh 1", min_vertices=3)
@@ -204,8 +208,6 @@ def icp_similarity(
 
     Returns (aligned source [N, 3] float64, 4x4 matrix M with aligned = (M @ [p, 1])[:3]).
     """
-    import scipy.spatial
-
     a0 = checks.points(source_points, "icp_similarity: source_points", min_count=3)
     b = checks.points(target_points, "icp_similarity: target_points", min_count=3)
     M = np.eye(4) if initial is None else np.asarray(initial, dtype=np.float64)
@@ -313,8 +315,6 @@ def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> 
     The test is against the other patch's *samples*, so ``radius`` should be about the grid spacing: a point lying
     on a regularly sampled patch is within spacing/sqrt(2) of one of its samples.
     """
-    import scipy.spatial
-
     p = checks.points(points, "patch_overlap: points")
     ids = np.asarray(patch_ids)
     uv = np.asarray(uv, dtype=np.float64)

@@ -21,6 +21,9 @@ import torch.nn.functional as F
 from . import precision
 from .checks import InputError
 from .config import AtlasNetConfig
+from .data.humans import reference_human
+from .data.meshes import load_mesh
+from .data.transforms import normalize
 from .meshing import decode_grid
 from .record import NetworkRecord
 from .templates import template_grid, template_samples
@@ -705,15 +708,9 @@ class PointsBaseline(ShapeNetwork):
 
 def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
     """A template mesh normalised to the unit ball: ``"human"`` (the reference anny body) or a mesh file."""
-    from .data.transforms import normalize
-
     if spec == "human":
-        from .data.humans import reference_human
-
         vertices, faces = reference_human()
     else:
-        from .data.meshes import load_mesh
-
         mesh = load_mesh(spec)
         vertices, faces = mesh.V, mesh.F
     return normalize(vertices)[0], faces

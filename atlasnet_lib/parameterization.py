@@ -30,12 +30,17 @@ reads mirror-wise; xatlas produces such charts), which is told apart from triang
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import xatlas
+from PIL import Image
+from scipy.sparse import coo_matrix
 
 from . import checks
+from .files import atomic_write
 
 __all__ = [
     "DEGENERATE_TOL",
@@ -250,7 +255,7 @@ def distortion(V, F, UV, tol: float = DEGENERATE_TOL) -> Distortion:
 def chart_of_faces(F, n_vertices: int | None = None) -> np.ndarray:
     """Chart id per face [m]: connected components of the faces through shared vertices (the AtlasNet patches of a
     grid mesh, xatlas's charts of its split mesh), numbered by first face."""
-    from scipy.sparse import coo_matrix
+    # imported here, not at the top: scipy's graph module is slow to import, and needed only for textures
     from scipy.sparse.csgraph import connected_components
 
     F = np.asarray(F, np.int64)
@@ -362,8 +367,8 @@ def slim_charts(
     do not matter. Degenerate 3D triangles are left out of the energy; vertices used only by them keep their
     (scaled) initial UV. ``progress``: optional wrapper for the chart loop, e.g. ``tqdm.auto.tqdm``.
     """
-    import time
 
+    # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
 
     V, F, UV = check_mesh_uv(V, F, UV)
@@ -470,8 +475,6 @@ def xatlas_atlas(V, F, resolution: int = 1024) -> tuple[np.ndarray, np.ndarray, 
     in [0, 1]^2 for a texture of about ``resolution`` texels a side. Returns (vmapping [n'] original vertex of each new
     vertex, F' [m, 3], UV' [n', 2], chart id per face [m]). xatlas takes no seed; the same input gives the same
     atlas (checked in the tests)."""
-    import xatlas
-
     V, F, _ = check_mesh_uv(V, F)
     atlas = xatlas.Atlas()
     atlas.add_mesh(V.astype(np.float32), F.astype(np.uint32))
@@ -580,6 +583,7 @@ def parameterize_atlas(
 def distortion_colors(values, vmax: float = 4.0, cmap: str = "magma_r") -> np.ndarray:
     """RGBA uint8 per value on a log scale from 1 (undistorted, light) to ``vmax`` (dark); NaN (degenerate) grey.
     Apply to ``Distortion.stretch`` or ``.area_distortion`` for per-face colours of a 3D or UV view."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
     values = np.asarray(values, np.float64)
@@ -592,8 +596,6 @@ def distortion_colors(values, vmax: float = 4.0, cmap: str = "magma_r") -> np.nd
 def checker_texture(size: int = 1024, squares: int = 32, colors=((235, 235, 235), (40, 40, 40))):
     """A ``size`` x ``size`` PIL RGB checkerboard with ``squares`` squares per side, one red-tinted diagonal
     line of light squares in 8 so a rotation or mirror of the texture is visible."""
-    from PIL import Image
-
     if size < 2 or squares < 1 or squares > size:
         raise ValueError(f"checker_texture needs size >= 2 and 1 <= squares <= size, got {size}, {squares}")
     i = np.arange(size) * squares // size
@@ -608,6 +610,7 @@ def checker_texture(size: int = 1024, squares: int = 32, colors=((235, 235, 235)
 def textured_mesh(V, F, UV, image):
     """trimesh.Trimesh with per-vertex UV and ``image`` as base-colour texture (no vertex merging, so UV seams
     between charts stay)."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     V, F, UV = check_mesh_uv(V, F, UV)
@@ -621,8 +624,6 @@ def textured_mesh(V, F, UV, image):
 def save_textured_glb(path: str | os.PathLike, V, F, UV, image, overwrite: bool = True) -> Path:
     """Write a binary glTF with the texture embedded, atomically (temp file + rename); ``overwrite=False`` refuses
     an existing file."""
-    from .files import atomic_write
-
     path = Path(path)
     if path.suffix.lower() != ".glb":
         raise ValueError(f"{path}: expected a .glb file name")
@@ -632,6 +633,7 @@ def save_textured_glb(path: str | os.PathLike, V, F, UV, image, overwrite: bool 
 
 def load_textured_glb(path: str | os.PathLike):
     """(V, F, UV, PIL image) of the first textured mesh in a GLB; ValueError when it has no UV or texture."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     scene = trimesh.load(path, process=False)

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.spatial
 
 from . import checks
 from .viz.rays import fibonacci_directions
@@ -129,6 +130,7 @@ def ray_shot_points(
     below 5% could not find them), plus the unit ray directions [n_points, 3] if
     ``return_directions``. ValueError if the surface cannot be hit (e.g. every face degenerate).
     """
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     V, F = checks.mesh(V, F, "ray_shot_points: mesh", min_vertices=3)
@@ -193,6 +195,7 @@ def poisson_reconstruct(
     ``threads`` defaults to 1: on 2 shared cores, pymeshlab's OpenMP PSR with 2 threads runs 4-7x *slower* than with
     one (depth 8, 20k points) whenever another process holds a core -- its threads spin at barriers.
     """
+    # imported here, not at the top: pymeshlab is slow to import, and loaded when Poisson runs
     import pymeshlab
 
     points = checks.points(points, "poisson_reconstruct: points", min_count=MIN_PSR_POINTS)
@@ -231,8 +234,6 @@ def tangent_plane_augment(
     if k < 0:
         raise ValueError(f"tangent_plane_augment: k must be >= 0, got {k}")
     if radius is None:
-        import scipy.spatial
-
         dist, _ = scipy.spatial.cKDTree(points).query(points, k=2)
         radius = 0.5 * float(np.median(dist[:, 1]))
     if not (radius >= 0 and math.isfinite(radius)):

@@ -31,14 +31,17 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from torch.func import functional_call, stack_module_state, vmap
 from tqdm.auto import tqdm
 
 from . import checks
+from .data.formats import composite_on_white
 from .losses import chamfer_distance
 from .models import AtlasMesh, autocast, check_network, evaluating
 from .viz.camera import DISTANCE, FOV_DEGREES, project
@@ -310,8 +313,6 @@ def _refine_batch(
     model: torch.nn.Module, targets: list[torch.Tensor], config: RefineConfig, starts: list[torch.Tensor | None]
 ) -> list[Refined]:
     """One vmapped refinement of len(targets) shapes with equal point counts (see :func:`refine_many`)."""
-    from torch.func import functional_call, stack_module_state, vmap
-
     device = targets[0].device
     S = len(targets)
     target = torch.stack(targets)  # [S, N, 3]
@@ -402,8 +403,6 @@ def _check_single_view(model, who: str) -> None:
 def image_code(model: torch.nn.Module, rgba) -> torch.Tensor:
     """A single-view network's code [1, L] of the render ``rgba`` (uint8 [H, W, 4]), composited on white and resized
     as the training images were (:meth:`ShapeNetwork.batch_inputs`)."""
-    from .data.formats import composite_on_white
-
     _check_single_view(model, "image_code")
     device = next(model.parameters()).device
     image = torch.from_numpy(composite_on_white(np.asarray(rgba, np.uint8)))[None]
@@ -481,6 +480,4 @@ def refine_to_silhouette(
 
 
 def _interactive() -> bool:
-    import sys
-
     return hasattr(sys, "ps1") or "ipykernel" in sys.modules

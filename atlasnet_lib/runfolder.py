@@ -28,6 +28,10 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+from .checkpoints import load_checkpoint
+from .checks import OutputError
+from .files import UNWRITABLE, atomic_write
+
 __all__ = ["RunFolderError", "MARKER", "LOCK_FILE", "RUN_FILES", "check_run_folder", "run_folder"]
 
 MARKER = "atlasnet_run.json"
@@ -56,8 +60,6 @@ def _is_marker(path: Path) -> bool:
 
 def _is_legacy_run(folder: Path) -> bool:
     """checkpoint.pt and history.json as the project's training loop writes them (see the module docstring)."""
-    from .checkpoints import load_checkpoint
-
     try:
         history = json.loads((folder / "history.json").read_text())
         load_checkpoint(folder / "checkpoint.pt")
@@ -127,9 +129,6 @@ def check_run_folder(folder: str | os.PathLike) -> None:
 def _unwritable(folder: Path, exc: OSError):
     """A run folder the file system will not let us create or lock (read-only, full, no permission): one error line
     naming it (``checks.OutputError``); any other OSError as it is."""
-    from .checks import OutputError
-    from .files import UNWRITABLE
-
     if exc.errno in UNWRITABLE:
         raise OutputError(f"{folder}: cannot write: {os.strerror(exc.errno).lower()}") from None
     raise exc
@@ -168,8 +167,6 @@ def _release_lock(fd: int) -> None:
 def run_folder(folder: str | os.PathLike):
     """Check ``folder`` (see :func:`check_run_folder`), create it if needed, lock it and mark it as a run folder
     for the duration of the ``with`` block; yields the folder as a ``Path``."""
-    from .files import atomic_write
-
     folder = Path(folder)
     check_run_folder(folder)
     legacy = folder.is_dir() and not (folder / MARKER).exists() and (folder / "checkpoint.pt").exists()

@@ -208,6 +208,7 @@ def mesh_samples(
 
 def mesh_grid(V: np.ndarray, F: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray]:
     """The template mesh itself, midpoint-subdivided until it has at least ``n_points`` vertices."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)

@@ -37,6 +37,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
+from torch.utils.data import DataLoader, DistributedSampler
 from tqdm.auto import tqdm
 
 from . import precision
@@ -47,7 +48,7 @@ from .data.transforms import augment_images
 from .evaluation import evaluate
 from .files import atomic_write
 from .losses import chamfer_distance
-from .models import PatchDecoder, autocast, build_model, predict_points, unwrap
+from .models import PatchDecoder, autocast, build_encoder, build_model, predict_points, unwrap
 from .record import NetworkRecord, frame_of
 from .runfolder import run_folder
 
@@ -92,8 +93,6 @@ def _distributed() -> tuple[int, int]:
 
 
 def _loader(dataset, cfg: AtlasNetConfig, epoch: int, shuffle: bool, rank: int, world: int):
-    from torch.utils.data import DataLoader, DistributedSampler
-
     if world > 1:
         sampler = DistributedSampler(dataset, world, rank, shuffle=shuffle, seed=cfg.seed, drop_last=shuffle)
         sampler.set_epoch(epoch)
@@ -133,8 +132,6 @@ def _submodule_state(state: dict, name: str) -> dict:
 
 def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
     """The auto-encoder's PointNet, frozen in eval mode: the codes that ``svr_loss="latent"`` regresses."""
-    from .models import build_encoder
-
     ae_cfg = config_of(ae, path)
     if ae_cfg.encoder != "pointnet":
         raise CheckpointError(
@@ -561,6 +558,7 @@ def plot_history(history: list[dict], ax=None, title: str | None = None):
 
     The training loss is measured on random samples of (possibly augmented) shapes; the "measured" curves use the
     regular grid on unaugmented shapes, the way checkpoints are judged."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib.pyplot as plt
 
     if ax is None:

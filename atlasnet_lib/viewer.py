@@ -23,6 +23,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
+from PIL import Image
+
+from .correspondences import position_colors
+from .meshing import grid_mesh, patch_colors
 
 # One camera for every picture (atlasnet_lib.viz.camera): the static picture and the k3d view start from the
 # project's default view (AZIMUTH, ELEVATION) unless told otherwise.
@@ -80,6 +85,7 @@ def to_rgb(colors, n: int, cmap: str = "viridis") -> np.ndarray:
     if c.ndim == 1:
         if len(c) != n:
             raise ValueError(f"{len(c)} scalars for {n} vertices")
+        # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
         import matplotlib
 
         finite = np.isfinite(c)
@@ -124,7 +130,6 @@ def png_bytes(image) -> bytes:
     ``atlasnet_lib.parameterization.checker_texture()``)."""
     if isinstance(image, (bytes, bytearray)):
         return bytes(image)
-    from PIL import Image
 
     img = image if isinstance(image, Image.Image) else Image.fromarray(np.asarray(image, dtype=np.uint8))
     buf = io.BytesIO()
@@ -153,6 +158,7 @@ def render_png(
     """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib through
     :mod:`atlasnet_lib.viz.mpl`, no pyplot figure is left open). Meshes are flat-shaded per face; with
     ``texture_squares`` faces take the checker colour of their UV centroid."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -183,9 +189,9 @@ def render_png(
 
 def _with_title(png: bytes, title: str, dpi: int) -> bytes:
     """``png`` with ``title`` set above it (drawn apart, so the 3D axes' empty top does not push it away)."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from PIL import Image
 
     body = Image.open(io.BytesIO(png)).convert("RGB")
     fig = Figure(figsize=(16.0, 0.3), dpi=dpi)
@@ -204,8 +210,6 @@ def _with_title(png: bytes, title: str, dpi: int) -> bytes:
 
 def _trim(png: bytes, margin: int = 6) -> bytes:
     """The PNG cropped to its non-white content plus ``margin`` pixels."""
-    from PIL import Image
-
     buf = io.BytesIO()
     Image.fromarray(crop(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), margin)).save(
         buf, format="PNG", optimize=True
@@ -232,6 +236,7 @@ class AtlasViewer:
         azimuth: float = AZIMUTH,
         elevation: float = ELEVATION,
     ):
+        # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
         import k3d
 
         shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
@@ -262,6 +267,7 @@ class AtlasViewer:
 
     def _object(self, s: Shape):
         """The k3d drawable of ``s`` and, with ``s.edges``, a wireframe twin (else None)."""
+        # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
         import k3d
 
         if s.F is None:
@@ -349,6 +355,7 @@ class AtlasViewer:
 
     def show(self, title: str | None = None):
         """Display the static PNG, then the interactive plot."""
+        # imported here, not at the top: IPython is needed in a notebook only
         from IPython.display import Image, display
 
         display(Image(data=self.png(title)))
@@ -364,6 +371,7 @@ WIDGET_HINT = "(interactive {what}: run this cell in JupyterLab; the picture abo
 def display_widget(widget, what: str = "view") -> None:
     """Display an ipywidget whose plain-text stand-in -- what a saved notebook shows without a kernel, e.g. on
     GitHub -- is a one-line hint instead of the widget's repr ("VBox(children=(...")."""
+    # imported here, not at the top: IPython is needed in a notebook only
     from IPython.display import display
 
     bundle = widget._repr_mimebundle_()
@@ -373,6 +381,7 @@ def display_widget(widget, what: str = "view") -> None:
 
 def _readout(control) -> str:
     """The text the browser shows in a control's readout, for the echo (ipywidgets formats it with d3-format)."""
+    # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
     if isinstance(control, (widgets.SelectionSlider, widgets.ToggleButtons, widgets.Dropdown)):
@@ -407,6 +416,7 @@ class Explorer:
         static_size: tuple[float, float] | None = None,
         static_values: Sequence = (),
     ):
+        # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
         import ipywidgets as widgets
 
         self.control, self.compute, self.title = control, compute, title
@@ -466,6 +476,7 @@ class Explorer:
     def show(self):
         """Display the static PNG of the first state (what a saved notebook shows without a kernel), then the
         interactive widget."""
+        # imported here, not at the top: IPython is needed in a notebook only
         from IPython.display import Image, display
 
         display(Image(data=self.png()))
@@ -496,9 +507,8 @@ def resolution_explorer(
     ``lambda s: model.decode(z, s)``) on a regular template grid of each size in ``values``: the paper's "any
     resolution" claim. Coloured by patch, with the triangle edges drawn (``edges``; a smooth surface looks the
     same at every resolution otherwise); ``points=True`` shows the vertices only."""
+    # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
-
-    from .meshing import grid_mesh, patch_colors
 
     options = _slider_options(values)
     start = min((v for _, v in options), key=lambda v: abs(v - start))
@@ -535,10 +545,8 @@ def interpolation_explorer(
 ) -> Explorer:
     """The AtlasNet ``model``'s mesh (:meth:`AtlasNet.generate_mesh`, ``n_points`` vertices) of the latent code
     ``(1 - t) z_a + t z_b`` for t in [0, 1], coloured by patch: the paper's latent-space interpolation."""
+    # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
-    import torch
-
-    from .meshing import patch_colors
 
     z_a = torch.as_tensor(z_a).detach().reshape(1, -1).float()
     z_b = torch.as_tensor(z_b).detach().reshape(1, -1).float()
@@ -578,6 +586,7 @@ def correspondence_explorer(
     ``position_colors(V, "position")`` -- the paper's colour transfer through the atlas. The slider picks one
     patch: it keeps its colours on every shape and the rest turns grey, so corresponding regions can be followed
     from shape to shape."""
+    # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
     names = list(shapes)
@@ -592,8 +601,6 @@ def correspondence_explorer(
                 "come from the same template grid"
             )
     if colors is None:
-        from .correspondences import position_colors
-
         colors = position_colors(np.asarray(shapes[reference][0], np.float64), "position")
     colors = to_rgb(colors, n)
     ids = np.asarray(shapes[reference][2])
@@ -637,6 +644,7 @@ def toggle_explorer(
     with toggle buttons. ``notes[name]`` is the echo's sentence for that state. With ``texture`` (an image with
     ``texture_squares`` checker squares per side, e.g. ``parameterization.checker_texture(256, 8)``), meshes with
     ``uvs`` are textured."""
+    # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
     names = list(states)

@@ -7,6 +7,8 @@ import importlib.util
 import re
 from pathlib import Path
 
+import pytest
+
 import atlasnet_lib
 
 PACKAGE = Path(atlasnet_lib.__file__).parent
@@ -50,10 +52,10 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
     return found
 
 
-def _graph() -> dict[str, set[str]]:
-    modules = _library_modules()
-    known = set(modules) | {PAPER} | {_module_name(p) for p in (PACKAGE / "paper").rglob("*.py")}
-    return {name: _imports(name, path, known) for name, path in modules.items()}
+def _graph(with_paper: bool = False) -> dict[str, set[str]]:
+    everything = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    modules = everything if with_paper else _library_modules()
+    return {name: _imports(name, path, set(everything)) for name, path in modules.items()}
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -87,7 +89,8 @@ def test_the_library_never_imports_the_paper_wing():
     assert not {k: v for k, v in offenders.items() if v}
 
 
-def test_the_library_has_no_import_cycle_even_through_function_level_imports():
+@pytest.mark.parametrize("with_paper", [False, True], ids=["library", "library and paper"])
+def test_no_import_cycle_even_through_function_level_imports(with_paper):
     # a package's __init__ re-exporting its submodules is not a cycle when they import each other through it
     graph = {
         name: {
@@ -95,7 +98,7 @@ def test_the_library_has_no_import_cycle_even_through_function_level_imports():
             for t in targets
             if not (name.startswith(t + ".") and (PACKAGE.parent / t.replace(".", "/") / "__init__.py").is_file())
         }
-        for name, targets in _graph().items()
+        for name, targets in _graph(with_paper).items()
     }
     assert _cycle(graph) is None, " -> ".join(_cycle(graph))
 

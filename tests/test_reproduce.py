@@ -3,6 +3,7 @@
 import pytest
 
 from atlasnet_lib.paper import reproduce as rp
+from atlasnet_lib.paper import results
 
 
 def _t2(loo, every):
@@ -35,7 +36,7 @@ def test_format_claims_prints_one_verdict_per_claim_in_order():
 def test_reproduce_locates_every_checkpoint_before_evaluating_from_a_folder(tmp_path):
     (tmp_path / "ae_points.pt").write_bytes(b"")
     with pytest.raises(FileNotFoundError, match="missing checkpoints") as info:
-        rp.reproduce(tmp_path, quick=True, progress=False)
+        results.reproduce(tmp_path, quick=True, progress=False)
     assert "ae_25patches" in str(info.value) and "humans_sphere" in str(info.value)
     assert "'ae_points'" not in str(info.value)
 
@@ -48,7 +49,7 @@ def test_reproduce_calls_a_checkpoints_function_once_per_name_and_never_divides_
         return tmp_path / "elsewhere" / f"{name}.pt"
 
     with pytest.raises(FileNotFoundError, match="elsewhere"):
-        rp.reproduce(locate, quick=True, progress=False)
+        results.reproduce(locate, quick=True, progress=False)
     expected = [*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values()]
     assert asked == expected
 

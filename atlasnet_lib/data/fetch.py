@@ -21,6 +21,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..checks import InputError
 from ..files import atomic_write
@@ -48,6 +49,7 @@ def download(url, path, timeout=60) -> Path:
 
 
 def _convert_glb(path):
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     mesh = trimesh.load(path, force="mesh", process=False)  # flattens the scene with every node transform
@@ -58,9 +60,11 @@ def _convert_glb(path):
 
 def _convert_fbx(path):
     try:
+        # imported here, not at the top: an optional dependency, for the file formats trimesh cannot read
         import assimp_py
     except ImportError as exc:
         raise RuntimeError("converting Quaternius .fbx files needs `pip install assimp-py`") from exc
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     flags = assimp_py.Process_Triangulate | assimp_py.Process_JoinIdenticalVertices | assimp_py.Process_SortByPType
@@ -84,6 +88,7 @@ def convert(source, dest) -> Path:
 
 def verify(path, row) -> str | None:
     """None if the file matches its manifest row, else what differs."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     try:
@@ -98,8 +103,6 @@ def verify(path, row) -> str | None:
 
 def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_sources=False, progress=True):
     """Download, convert and verify; returns a list of problems (empty when every file verified)."""
-    from tqdm import tqdm
-
     dest = Path(dest)
     with open(MANIFEST, newline="") as f:
         rows = [

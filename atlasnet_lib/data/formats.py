@@ -19,6 +19,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from ..checks import InputError
 from ..files import atomic_write
@@ -68,8 +69,6 @@ def read_points(path):
 
 def write_renders(directory, images, views, metadata_text) -> None:
     """Write 00.png.. then rendering_metadata.txt last, so its presence means the folder is complete."""
-    from PIL import Image
-
     directory = Path(directory)
     for k, image in enumerate(images):
         atomic_write(directory / f"{k:02d}.png", lambda tmp, im=image: Image.fromarray(im, "RGBA").save(tmp))
@@ -82,8 +81,6 @@ def count_renders(directory) -> int:
 
 def read_render(directory, index) -> np.ndarray:
     """One rendering as uint8 RGBA [H, W, 4]."""
-    from PIL import Image
-
     return np.asarray(Image.open(Path(directory) / f"{index:02d}.png").convert("RGBA"))
 
 
@@ -151,6 +148,7 @@ def faust_files(root, subset="registrations"):
 
 def mesh_files(root):
     """Every file under ``root`` (recursively) whose extension trimesh can load, sorted."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     # Archives and bare point formats trimesh also lists (zip, xyz, ...) are not "meshes".

@@ -46,6 +46,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
 from ..files import atomic_write
 from .dataset import DEFAULT_N_POINTS, Record, ShapeDataset
@@ -95,6 +97,7 @@ ANNY_TO_YUP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
 def load_anny():
     """The anny model in our topology (slow the very first time: builds anny's cache)."""
     configure_anny_cache()
+    # imported here, not at the top: anny (and warp) are slow to import, and loaded when bodies are generated
     import anny
 
     return anny.Anny(topology=TOPOLOGY)
@@ -119,8 +122,8 @@ def sample_parameters(n=N_BASE, seed=0):
 
 def pose_bodies(model, phenotypes, rotvecs, batch_size=64):
     """Vertices [n, V, 3] float32 (Y-up, metres) of anny bodies for the given parameters."""
+    # imported here, not at the top: anny's rotation library: loaded with the bodies
     import roma
-    import torch
 
     out = []
     labels = list(PHENOTYPE_RANGES)
@@ -213,7 +216,6 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     path = humans_path(cache, n, seed)
     if path.is_file() and not force:
         return path, 0.0, 0.0
-    from tqdm import tqdm
 
     t0 = time.perf_counter()
     model = load_anny()
@@ -246,6 +248,7 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
             norms[mode][i, :3], norms[mode][i, 3] = center, scale
     reference, lo, hi = _pack(q)
     del q, decoded
+    # imported here, not at the top: anny (and warp) are slow to import, and loaded when bodies are generated
     import anny
 
     arrays = dict(

@@ -32,6 +32,7 @@ def _check_not_degenerate(V, F, path) -> None:
 def _what_without_faces(path) -> str:
     """ "3 vertices and no faces" (or "no vertices and no faces"): ``force="mesh"`` drops the vertices of a face-less
     OBJ, so the file is read again as trimesh sees it (a point cloud, a scene, a path) to count them."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     try:
@@ -46,6 +47,7 @@ def _what_without_faces(path) -> str:
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Load any file trimesh reads as one mesh (scenes are flattened with their node transforms); ``InputError``
     naming the file for an unreadable, empty, non-finite or degenerate (flat, zero-area) mesh."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     if not os.path.isfile(path):

@@ -17,6 +17,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..checks import InputError
 from ..files import atomic_write
@@ -141,8 +142,6 @@ def preprocess_objects(
 
     A file that fails to load (InputError) is skipped and listed in the printed report, never silently.
     """
-    from tqdm import tqdm
-
     cache = cache_root(cache)
     root_path = data_root(root) if entries is None else (Path(root) if root else None)
     entries = list_objects(root, categories) if entries is None else entries

@@ -12,14 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
+from ..viz import image_grid, render_mesh, render_points
+from . import formats
+from .dataset import ShapeNetDataset
+from .meshes import load_mesh
+from .objects import list_objects, preprocess_objects
+
 
 def contact_sheet(category, cache=None, root=None, ncols=3):
     """Per-category sheet for checking canonical pose: canonical view render, cached render 00, cached cloud."""
-    from ..viz import image_grid, render_mesh, render_points
-    from . import formats
-    from .dataset import ShapeNetDataset
-    from .meshes import load_mesh
-
     cells, titles = [], []
     for split in ("train", "test"):
         ds = ShapeNetDataset(cache, split=split, categories=[category], n_points=2000, normalization="BoundingBox")
@@ -36,11 +38,10 @@ def contact_sheet(category, cache=None, root=None, ncols=3):
 
 
 def main(argv=None):
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
     matplotlib.use("Agg")
-    from ..files import atomic_write
-    from .objects import list_objects, preprocess_objects
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/contact_sheets")

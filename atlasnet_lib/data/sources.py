@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..checks import InputError
+from . import dataset, humans, objects, warped_renders
 
 if TYPE_CHECKING:
     from ..config import AtlasNetConfig
@@ -41,8 +42,6 @@ def open_dataset(
     flips, warps, mixing; warped renders for single view) and only what the network reads in its items:
     ``with_normals`` (default: the config asks the network to predict normals) and ``with_images`` (default: the
     config's encoder reads images). An evaluation set (``augment=False``) carries everything the source has."""
-    from . import dataset, humans, objects, warped_renders
-
     if augment and (cfg.warped_renders or cfg.mixed_renders):  # single view: the training set, wrapped in its variants
         plain = open_dataset(
             spec, split, cfg.replace(warped_renders=0, mixed_renders=0), categories, augment, with_normals, with_images

@@ -16,6 +16,8 @@ by an axis-aligned plane and joined (:func:`mixing_cut`, :func:`join_at_cut`).
 from __future__ import annotations
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 NORMALIZATIONS = ("UnitBall", "BoundingBox", "Identity")
 
@@ -136,9 +138,6 @@ def augment_images(images, generator):
     colour channels, and a random darkening or lightening of the object against the white background. With ~100
     training shapes a shape's colours identify it, so an image encoder can memorise renders by colour instead of
     reading their silhouette and shading; permuted colours take that shortcut away."""
-    import torch
-    import torch.nn.functional as F
-
     B = images.shape[0]
     u = torch.rand(B, 4, generator=generator)
     scale = IMAGE_SCALE[0] + (IMAGE_SCALE[1] - IMAGE_SCALE[0]) * u[:, 0]

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from ..checks import InputError
 from ..files import atomic_write
@@ -78,6 +79,7 @@ def subdivided_mesh(dataset, i: int):
     edges of ``MAX_EDGE``, with one colour per face: (V, F, face_colors). Subdivided because a warp moves vertices
     (a low-poly model's long edges would stay straight where the warped points bend; edges of 0.1 follow the waves,
     1.3 units long at least, to ~1e-3) and a cut keeps whole faces (small ones keep it close to the plane)."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     r = dataset.records[i]
@@ -92,8 +94,6 @@ def subdivided_mesh(dataset, i: int):
 def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMPLITUDE, progress: bool = True) -> int:
     """Render the ``n_variants`` warped variants (RMS ``amplitude``) of every item of ``dataset`` (a ShapeDataset
     with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
-    from tqdm.auto import tqdm
-
     todo = [
         i
         for i, r in enumerate(dataset.records)
@@ -176,7 +176,6 @@ def read_mix_plans(cache, seed: int, image_dir) -> list[dict]:
 def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) -> int:
     """Render the ``n_variants`` mixed variants of every item of ``dataset`` that has a partner and does not have
     them yet (their plans in ``mix.json`` beside the renders); returns how many shapes were rendered."""
-    from tqdm.auto import tqdm
 
     def done(i):
         d = mixed_dir(cache, dataset.seed, dataset.records[i].image_dir)

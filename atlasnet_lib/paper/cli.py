@@ -18,13 +18,11 @@ from . import results
 from .fitting import FitConfig
 from .notebook import sequence
 from .notebook.demo import run_demo
-from .reproduce import reproduce
 
 __all__ = ["main", "build_parser"]
 
 
 def cmd_reproduce(args) -> dict:
-
     if args.checkpoints is None:
         if not checkout.in_checkout():
             raise UsageError(
@@ -34,7 +32,7 @@ def cmd_reproduce(args) -> dict:
         checkpoints = checkout.LAPTOP_DIR
     else:
         checkpoints = Path(args.checkpoints)
-    return reproduce(checkpoints, quick=args.quick, progress=not args.quiet, device=args.device)
+    return results.reproduce(checkpoints, quick=args.quick, progress=not args.quiet, device=args.device)
 
 
 def cmd_demo(args) -> dict:

@@ -15,6 +15,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import checks
+from ..data import load_mesh, normalization_params, sample_surface
 from ..losses import chamfer_distance
 from ..models import PatchDecoder
 from ..templates import template_samples
@@ -92,8 +93,6 @@ def fit_surface(
 def target_points(mesh_path, n_points: int, seed: int) -> np.ndarray:
     """A fitting target: ``n_points`` points sampled uniformly on the surface of the mesh file ``mesh_path``,
     normalised to the unit ball (the official UnitBall), float32 [n_points, 3]."""
-    from ..data import load_mesh, normalization_params, sample_surface
-
     mesh = load_mesh(mesh_path)  # one InputError naming the file and the problem
     points, _ = sample_surface(mesh.V, mesh.F, n_points, np.random.default_rng(seed))
     center, scale = normalization_params(points, "UnitBall")

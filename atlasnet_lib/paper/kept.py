@@ -27,6 +27,7 @@ import inspect
 import io
 import json
 import os
+import resource
 import time
 import types
 from collections.abc import Callable
@@ -34,7 +35,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from .. import data
+from ..checkout import REPO, in_checkout
+from ..data.paths import cache_root
 from ..files import atomic_write
 from ..precision import PRECISION_ENV, describe_precision, resolve
 
@@ -73,9 +78,6 @@ class Kept:
 
 def results_root() -> Path:
     """``$ATLASNET_RESULTS``, else the clone's ``results/`` folder, else ``$ATLASNET_CACHE/results``."""
-    from ..checkout import REPO, in_checkout
-    from ..data.paths import cache_root
-
     if os.environ.get("ATLASNET_RESULTS"):
         return Path(os.environ["ATLASNET_RESULTS"])
     return REPO / "results" if in_checkout() else cache_root() / "results"
@@ -162,15 +164,11 @@ def _why(record: dict | None, parts: dict, quick: bool, force: bool) -> str:
 def _cpu_seconds() -> float:
     """CPU seconds of this process and of the child processes it has waited for (e.g. a finished process pool's
     workers): what a computation cost, wherever it ran."""
-    import resource
-
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def _threads() -> int:
-    import torch
-
     return torch.get_num_threads()
 
 
@@ -332,8 +330,6 @@ def dataset_sources(dataset) -> dict:
     """What a dataset's items are made from, stable across machines: each record's source file (its mesh, or its
     cloud when it has no mesh), the pose the CC0 manifest gives it, the split and sampling settings, the data code;
     for the anny bodies, the body model's version and the set's settings."""
-    from .. import data
-
     sources: dict[str, Any] = {
         "class": type(dataset).__name__,
         "split": dataset.split,

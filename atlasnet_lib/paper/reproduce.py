@@ -15,9 +15,15 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import hashlib
+import importlib.metadata
+import inspect
+import json
 import math
+import multiprocessing
 import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,8 +31,15 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .. import metrics, poisson
 from ..api import evaluate, load
+from ..data import HumansDataset, ShapeNetDataset, preprocess_objects
+from ..data.paths import cache_root
+from ..files import atomic_write
 from ..losses import chamfer_distance, fscore
+from ..metrics import icp_similarity, metro_distance, oracle_psr, subsample
+from ..poisson import psr_mesh_from_points
+from ..refine import RefineConfig, refine_many
 from .figures import PAPER_FAUST, PAPER_PARAMETERIZATION, PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3
 
 __all__ = [
@@ -48,7 +61,6 @@ __all__ = [
     "format_faust",
     "format_table2",
     "format_table3",
-    "reproduce",
 ]
 
 # Where checkpoints come from: a folder holding <name>.pt, or a function name -> path
@@ -98,8 +110,6 @@ class Budget:
 
 
 def _metro(V, F, gt, budget: Budget, seed: int) -> tuple[float, float]:
-    from ..metrics import metro_distance
-
     res = metro_distance(V, F, gt[0], gt[1], n_samples=budget.metro_samples, seed=seed)
     return res.mean, res.max
 
@@ -123,12 +133,8 @@ def _surface_metro(job: tuple) -> tuple[float, float]:
     normals, ...), PSR of ground-truth oriented points. A top-level function, so worker processes can run it."""
     kind, a, b, gt, budget, seed = job
     if kind == "psr":
-        from ..poisson import psr_mesh_from_points
-
         a, b = psr_mesh_from_points(a, b, augment=True, seed=seed, depth=budget.psr_depth)
     elif kind == "oracle":
-        from ..metrics import oracle_psr
-
         a, b = oracle_psr(a, b, n_points=None, seed=seed, depth=budget.psr_depth)
     return _metro(a, b, gt, budget, seed)
 
@@ -142,8 +148,6 @@ def surface_workers(budget: Budget):
     if workers <= 1:
         yield map
         return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         yield lambda fn, jobs: pool.map(fn, jobs, chunksize=1)
@@ -204,8 +208,6 @@ def refined_rows(
     The feed-forward network measured the same way is the ``HELD_OUT_ROW``. Metro is to the true mesh, as above;
     ``seconds``: the refinement's wall time per shape, all shapes refined together (:func:`~atlasnet_lib.refine.
     refine_many`). The network (and the refinement) runs on ``device``."""
-    from ..refine import RefineConfig, refine_many
-
     model = load(path, device)
     n = len(dataset) if budget.n_shapes is None else min(budget.n_shapes, len(dataset))
     variants = {
@@ -242,11 +244,6 @@ def refined_rows(
 def _oracle_code() -> tuple[bytes, list[str]]:
     """What measures an oracle job: the source of the functions that do and the versions of the libraries they
     call (read once per process, not once per job)."""
-    import importlib.metadata
-    import inspect
-
-    from .. import metrics, poisson
-
     source = "".join(
         inspect.getsource(fn)
         for fn in (_surface_metro, _metro, metrics.oracle_psr, metrics.metro_distance, poisson.poisson_reconstruct)
@@ -258,8 +255,6 @@ def _oracle_key(job: tuple) -> str:
     """Content address of one oracle job: the bytes of its points, normals and ground-truth mesh, the budget numbers
     it reads and :func:`_oracle_code` -- so editing PSR or Metro, or another pymeshlab, never reads back a value the
     current code would not compute."""
-    import hashlib
-
     kind, points, normals, (V, F), budget, seed = job
     source, versions = _oracle_code()
     h = hashlib.sha256(kind.encode())
@@ -277,10 +272,6 @@ def oracle_metro(jobs: list[tuple], pmap=map, cache: str | os.PathLike | None = 
     alone (PSR of the ground truth's own points against its mesh), not on any network, yet cost over a quarter
     of Table 1's work (PSR on 30,000 points per shape); so each job's result is kept in ``cache`` under
     :func:`_oracle_key` (one small JSON per job, written atomically) and measured only when its key is new."""
-    import json
-
-    from ..files import atomic_write
-
     if cache is None:
         return list(pmap(_surface_metro, jobs)), 0
     cache = Path(cache)
@@ -348,9 +339,6 @@ def table1(
     """Table 1's rows on the CC0 test split, the networks on ``device``; ``refined``: with the test-time refinement
     rows (:func:`refined_rows`). ``oracle_cache``: the folder of the oracle rows' per-shape Metro values
     (:func:`oracle_metro`; "default": ``$ATLASNET_CACHE/oracles``, None: always recomputed)."""
-    from ..data import ShapeNetDataset, preprocess_objects
-    from ..data.paths import cache_root
-
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
     cache = cache_root() / "oracles" if oracle_cache == "default" else oracle_cache
@@ -377,8 +365,6 @@ def faust_table(
 ) -> dict:
     """The supplementary FAUST table on ``dataset`` (default: the 50 anny test bodies; or e.g.
     ``FaustDataset(root, split="test")`` for the real FAUST registrations)."""
-    from ..data import HumansDataset
-
     test = HumansDataset(split="test", n_points=2500) if dataset is None else dataset
     with surface_workers(budget) as pmap:
         return {
@@ -391,8 +377,6 @@ def table2(category: str, checkpoints: Checkpoints, progress: bool = True, devic
     """Leave-one-category-out (Table 2): CD of the models trained on every category ("All") and on every category
     but ``category`` ("LOO"), on ``category``'s test shapes -- the same shapes for both, so the rows compare.
     The LOO checkpoints are ``<name>_no_<category>`` (scripts/train_checkpoints.py). Chamfer only, so no budget."""
-    from ..data import ShapeNetDataset, preprocess_objects
-
     preprocess_objects()
     test = ShapeNetDataset(split="test", categories=[category], n_points=2500)
     if len(test) == 0:
@@ -420,9 +404,6 @@ def table3(
     prediction to the ground truth by ICP over similarity transforms (the paper's protocol), for the single-view
     Points baseline and AtlasNet (25 patches, frozen auto-encoder decoder). Each test shape is seen through its
     first render. Returns {column: {category: mean CD}} with a category-wise "mean"."""
-    from ..data import ShapeNetDataset, preprocess_objects
-    from ..metrics import icp_similarity, subsample
-
     preprocess_objects()
     test = ShapeNetDataset(split="test", n_points=2500)
     n = len(test) if n_shapes is None else min(n_shapes, len(test))
@@ -578,28 +559,3 @@ def format_table3(t3: dict) -> str:
         + ", ".join(f"{c} {r['shape_mean_before_icp'] * 1e3:.2f}" for c, r in t3.items())
     )
     return "\n".join(lines)
-
-
-def reproduce(
-    checkpoints: Checkpoints, quick: bool = False, progress: bool = True, device: str | torch.device = "cpu"
-) -> dict:
-    """Table 1 and the FAUST table from ``checkpoints`` (a folder of ``<name>.pt`` or a function name -> path),
-    printed beside the paper's numbers with the claims checked; returns the tables and the claims. Both tables are
-    kept results (:mod:`atlasnet_lib.paper.results`): read back when nothing they depend on changed."""
-    from . import results
-
-    # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
-    # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
-    paths = {
-        name: checkpoint_path(checkpoints, name) for name in (*TABLE1_CHECKPOINTS.values(), *FAUST_CHECKPOINTS.values())
-    }
-    missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
-    if missing:
-        raise FileNotFoundError(f"missing checkpoints: {missing}")
-    t1, faust = (table(paths.__getitem__, quick, progress, device) for table in (results.table1, results.faust))
-    print(format_tables(t1.value, faust.value))
-    checked = claims(t1.value, faust.value)
-    print(format_claims(checked))
-    print(t1.note)
-    print(faust.note)
-    return {"quick": quick, "claims": checked, "table1": t1.value, "faust": faust.value}

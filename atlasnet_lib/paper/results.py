@@ -14,10 +14,25 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from . import kept as K
-from .notebook.modes import quick_mode
+import torch
+from tqdm.auto import tqdm
 
-__all__ = ["table1", "faust", "correspondences", "distortion_study", "NAMES", "compute"]
+from .. import api, evaluation, losses, meshing, metrics, models, poisson, refine, templates
+from .. import correspondences as corr
+from .. import parameterization as P
+from ..api import load
+from ..checkout import LAPTOP_DIR
+from ..checkpoints import load_network, network_record
+from ..data import HumansDataset, ShapeNetDataset, preprocess_objects
+from ..data.paths import cache_root
+from . import correspondence_benchmark as bench
+from . import distortion_study as D
+from . import kept as K
+from . import reproduce as rp
+from .notebook.modes import quick_mode
+from .reproduce import checkpoint_path
+
+__all__ = ["table1", "faust", "correspondences", "distortion_study", "NAMES", "compute", "reproduce"]
 
 COMMAND = "python -m atlasnet_lib.paper results {}"
 NAMES: dict = {}  # name -> the function computing it, with the committed checkpoints by default
@@ -31,17 +46,12 @@ def _registered(fn):
 def _code() -> list:
     """The code every kept result runs through -- the networks, their templates, meshing, refinement and the
     measures: a change to any of it (beyond docstrings and comments) recomputes the result."""
-    from .. import evaluation, losses, meshing, metrics, models, poisson, refine, templates
-    from ..checkpoints import load_network, network_record
-
     return [evaluation, losses, meshing, metrics, models, poisson, refine, templates, load_network, network_record]
 
 
 def _table_code() -> list:
     """The functions of :mod:`atlasnet_lib.paper.reproduce` that compute Table 1 and the FAUST table (not the ones that
     print them: a table's layout is no reason to measure again)."""
-    from . import reproduce as rp
-
     return [
         rp.Budget,
         rp.table1,
@@ -64,19 +74,12 @@ def _table_code() -> list:
 
 def _folder(paths: dict[str, Path]):
     """``results/`` for the committed checkpoints, the cache for any other (see the module docstring)."""
-    from ..checkout import LAPTOP_DIR
-    from ..data.paths import cache_root
-
     committed = all(Path(p).resolve().parent == LAPTOP_DIR.resolve() for p in paths.values())
     return K.results_root() if committed else cache_root() / "results"
 
 
 def _paths(checkpoints, names) -> dict[str, Path]:
-    from .reproduce import checkpoint_path
-
     if checkpoints is None:
-        from ..checkout import LAPTOP_DIR
-
         checkpoints = LAPTOP_DIR
     paths = {name: Path(checkpoint_path(checkpoints, name)) for name in names}
     missing = [str(p) for p in paths.values() if not p.is_file()]
@@ -91,9 +94,6 @@ def table1(
 ) -> K.Kept:
     """Table 1 (:func:`atlasnet_lib.paper.reproduce.table1`, with the refined rows) of ``checkpoints`` (a folder or a
     name -> path function; default: the committed ones) on the CC0 test split."""
-    from ..data import ShapeNetDataset, preprocess_objects
-    from . import reproduce as rp
-
     quick = quick_mode() if quick is None else quick
     budget = rp.Budget.of(quick)
     paths = _paths(checkpoints, [*rp.TABLE1_CHECKPOINTS.values()])
@@ -120,9 +120,6 @@ def faust(
     checkpoints=None, quick: bool | None = None, progress: bool = True, device: str = "cpu", force: bool | None = None
 ) -> K.Kept:
     """The supplementary FAUST table (:func:`atlasnet_lib.paper.reproduce.faust_table`) on the 50 anny test bodies."""
-    from ..data import HumansDataset
-    from . import reproduce as rp
-
     quick = quick_mode() if quick is None else quick
     budget = rp.Budget.of(quick)
     paths = _paths(checkpoints, [*rp.FAUST_CHECKPOINTS.values()])
@@ -161,12 +158,6 @@ def correspondences(
     summarised by :func:`~atlasnet_lib.paper.correspondence_benchmark.benchmark_summary`): the three body networks
     and the reference human refined to each body, on 100 ordered pairs of the anny test bodies (quick mode: 6
     pairs, smaller settings)."""
-    from .. import api, losses, meshing, metrics, models, refine, templates
-    from .. import correspondences as corr
-    from ..checkpoints import load_network, network_record
-    from ..data import HumansDataset
-    from . import correspondence_benchmark as bench
-
     quick = quick_mode() if quick is None else quick
     settings = bench.BenchmarkSettings.of(quick)
     paths = _paths(checkpoints, [*CORRESPONDENCE_CHECKPOINTS.values()])
@@ -204,13 +195,6 @@ def distortion_study(
     ``ae_25patches`` (from ``checkpoints``, a folder or a name -> path function; default: the committed one) on every
     CC0 test shape, measured as decoded, after SLIM and beside xatlas, with the settings of
     :meth:`~atlasnet_lib.paper.distortion_study.StudySettings.of`; the value is the list of rows, one per shape."""
-    from tqdm.auto import tqdm
-
-    from .. import parameterization as P
-    from ..api import load
-    from ..data import ShapeNetDataset
-    from . import distortion_study as D
-
     quick = quick_mode() if quick is None else quick
     settings = D.StudySettings.of(quick)
     paths = _paths(checkpoints, ["ae_25patches"])
@@ -245,3 +229,27 @@ def compute(names: list[str] | None = None, recompute: bool = False, progress: b
     if unknown:
         raise ValueError(f"unknown result(s) {unknown}; have {sorted(NAMES)}")
     return {name: NAMES[name](quick=False, progress=progress, force=True if recompute else None) for name in names}
+
+
+def reproduce(
+    checkpoints: rp.Checkpoints, quick: bool = False, progress: bool = True, device: str | torch.device = "cpu"
+) -> dict:
+    """Table 1 and the FAUST table (:mod:`atlasnet_lib.paper.reproduce`) from ``checkpoints`` (a folder of
+    ``<name>.pt`` or a function name -> path), printed beside the paper's numbers with the claims checked; returns the
+    tables and the claims. Both tables are kept results (above): read back when nothing they depend on changed."""
+    # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
+    # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
+    paths = {
+        name: checkpoint_path(checkpoints, name)
+        for name in (*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values())
+    }
+    missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
+    if missing:
+        raise FileNotFoundError(f"missing checkpoints: {missing}")
+    t1, humans = (table(paths.__getitem__, quick, progress, device) for table in (table1, faust))
+    print(rp.format_tables(t1.value, humans.value))
+    checked = rp.claims(t1.value, humans.value)
+    print(rp.format_claims(checked))
+    print(t1.note)
+    print(humans.note)
+    return {"quick": quick, "claims": checked, "table1": t1.value, "faust": humans.value}

@@ -10,6 +10,7 @@ __all__ = ["image_grid", "mosaic", "crop"]
 
 def image_grid(images, titles=None, ncols: int = 5, cell: float = 2.2, row_labels=None, suptitle: str | None = None):
     """A matplotlib figure with one image per cell (row-major); ``row_labels`` name each row on the left."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib.pyplot as plt
 
     n = len(images)

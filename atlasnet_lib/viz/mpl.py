@@ -55,6 +55,7 @@ def draw_mesh(
     ``Poly3DCollection``. Colours as :func:`~atlasnet_lib.viz.raycast.render_mesh` (per vertex: each face takes
     the colour two of its vertices share; or per face; uint8 0..255 or floats in [0, 1]; default grey).
     ``edges`` draws the triangle edges too (so that a change of resolution shows)."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     V, F = checks.mesh(V, F, "draw_mesh")

@@ -169,6 +169,7 @@ def render_textured(
     """RGBA uint8 image of a textured mesh: the UV [n, 2] of each hit is interpolated from its triangle's
     barycentrics and looked up in ``image`` (a PIL image; nearest texel, as trimesh does), then shaded as
     :func:`render_view` shades a face colour."""
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     V, F = checks.mesh(V, F, "render_textured")
@@ -204,6 +205,7 @@ def render_points(
     col = np.clip(((x + 1) / 2 * size).astype(int), 0, size - 1)
     row = np.clip(((1 - y) / 2 * size).astype(int), 0, size - 1)
     if colors is None:
+        # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
         import matplotlib
 
         t = (depth - depth.min()) / max(np.ptp(depth), 1e-12)

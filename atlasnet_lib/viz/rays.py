@@ -37,6 +37,7 @@ def fibonacci_directions(n: int, rotation: np.ndarray | None = None, *, pole: st
 
 
 def as_trimesh(V, F):
+    # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
     return trimesh.Trimesh(np.asarray(V, np.float64), np.asarray(F, np.int64), process=False)

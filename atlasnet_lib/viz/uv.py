@@ -18,6 +18,7 @@ def draw_uv(ax, uv, faces, face_colors, title: str | None = None, fontsize: floa
     ``face_colors[k]`` ([m, 3|4], uint8 0..255 or floats in [0, 1]; e.g. ``parameterization.distortion_colors`` of
     a per-face measure). Equal aspect, ticks hidden, both axes showing ``limits`` (the unit square of one patch or
     of a packed atlas). Returns the ``PolyCollection``."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from matplotlib.collections import PolyCollection
 
     uv = checks.points(uv, "draw_uv: uv", dims=2)

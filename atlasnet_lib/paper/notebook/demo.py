@@ -16,9 +16,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ...data.paths import data_root
 from ...files import atomic_write
 from ...losses import chamfer_distance
 from ...meshing import grid_mesh, patch_colors, save_mesh
+from ...viz import draw_mesh, draw_points, frame
 from ..fitting import FitConfig, fit_surface, target_points
 
 DEFAULT_SHAPE = "airplane/quaternius_airplanes-commercial-airplane.glb"
@@ -29,12 +31,12 @@ def draw_demo_figure(
 ) -> Path:
     """The demo's picture, written to ``path``: the target points and the fitted patches (same view, see
     :mod:`atlasnet_lib.viz`) beside the training curve."""
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
     matplotlib.use("Agg")
+    # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib.pyplot as plt
-
-    from ...viz import draw_mesh, draw_points, frame
 
     fig = plt.figure(figsize=(15, 5), dpi=110)
     ax = fig.add_subplot(1, 3, 1, projection="3d")
@@ -73,8 +75,6 @@ def run_demo(
     progress: bool = True,
 ) -> dict:
     """Fit, mesh, evaluate and draw. Returns (and writes as ``summary.json``) the figures of the run."""
-    from ...data.paths import data_root
-
     config = FitConfig() if config is None else config
     out = Path(out)
     shape_path = Path(shape) if shape is not None else data_root() / DEFAULT_SHAPE

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -86,8 +87,6 @@ def checkpoint_root(*names: str, retrain: bool | None = None) -> Path:
     ``checkpoints/laptop``, or -- with ``retrain=True`` (default: ``ATLASNET_RETRAIN=1``) -- ``runs/retrained``,
     filled with a fresh run of each one's recorded command (:func:`retrain_checkpoint`; an already finished run
     returns at once) and its record, under the same names."""
-    import shutil
-
     for name in names:
         laptop_record(name)  # an unknown name fails here, listing the known ones
     if not (retrain_mode() if retrain is None else retrain):

@@ -40,6 +40,7 @@ import bisect
 import dataclasses
 import functools
 import html
+import importlib.resources
 import io
 import json
 import re
@@ -48,6 +49,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
+
+from ...config import PRESETS
 
 __all__ = [
     "Number",
@@ -339,8 +342,6 @@ def _paper_numbers(package: Path) -> set[str]:
 
 def _preset_numbers() -> set[str]:
     """The numeric settings of every preset (atlasnet_lib.config.PRESETS): each field's value, tuples element-wise."""
-    from ...config import PRESETS
-
     found: set[str] = set()
     for config in PRESETS.values():
         for f in dataclasses.fields(config):
@@ -354,8 +355,6 @@ def _preset_numbers() -> set[str]:
 @functools.lru_cache(maxsize=1)
 def library_numbers() -> frozenset[str]:
     """The library's numbers that prose may quote without printing them: the paper's (``PAPER_*``) and the presets'."""
-    import importlib.resources
-
     package = Path(str(importlib.resources.files("atlasnet_lib")))  # the installed package's source, in a clone or not
     return frozenset(_paper_numbers(package) | _preset_numbers())
 

@@ -20,9 +20,12 @@ import re
 import shutil
 import tempfile
 import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from datetime import datetime
 from pathlib import Path
 
 import torch
+from tqdm.auto import tqdm
 
 from ...checkout import NOTEBOOK_DIR
 from ...files import atomic_write
@@ -117,10 +120,6 @@ def run_sequence(
     both cores. The notebooks whose saved copies took longest (``metadata.atlasnet.seconds``) start first;
     the first failure stops new notebooks from starting and is raised when the running ones have finished.
     """
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-
-    from tqdm.auto import tqdm
-
     if jobs < 1:
         raise ValueError(f"run_sequence: jobs must be >= 1, got {jobs}")
     out = Path(out).resolve()
@@ -236,6 +235,7 @@ def _kernel_env(notebook_out: Path, quick: bool, threads: int | None) -> dict:
 def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[float, int, str | None, list]:
     """Run one notebook in a fresh kernel; write the executed copy and its figures; (seconds, figures, error,
     each code cell's seconds)."""
+    # imported here, not at the top: the notebook runner's own dependencies: loaded by the main job only
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
@@ -265,8 +265,6 @@ def _execute(path: Path, out: Path, env: dict, ipc: str, timeout: int) -> tuple[
 def cell_seconds(nb) -> list[float | None]:
     """Each cell's execution time (None for markdown and cells not run), from the timestamps nbclient records in
     ``metadata.execution``."""
-    from datetime import datetime
-
     times = []
     for cell in nb.cells:
         stamps = cell.get("metadata", {}).get("execution", {})
