@@ -8,10 +8,11 @@
     an.texture(result).save("chair_atlas.glb")                 # a textured GLB (SLIM per patch)
     an.correspond(model, "chair.obj", "other_chair.obj").save("chair_to_chair")
 
-The parts: :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :mod:`.poisson`, :mod:`.metrics`,
-:mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`, :mod:`.parameterization`, :mod:`.data`, :mod:`.precision`,
-:mod:`.training`, :mod:`.record`. The paper's reproduction (its tables, the kept results, the notebooks' tooling) is
-:mod:`.paper`, built on the library and never imported by it.
+The parts: :mod:`.config`, :mod:`.templates`, :mod:`.models`, :mod:`.losses`, :mod:`.meshing`, :mod:`.poisson`,
+:mod:`.metrics`, :mod:`.evaluation`, :mod:`.refine`, :mod:`.orientation`, :mod:`.correspondences`,
+:mod:`.parameterization`, :mod:`.data`, :mod:`.precision`, :mod:`.training`, :mod:`.checkpoints`, :mod:`.record`,
+:mod:`.files` (every file written); ``docs/library.md`` maps them. The paper's reproduction (its tables, the kept
+results, the notebooks' tooling) is :mod:`.paper`, built on the library and never imported by it.
 """
 
 from .api import (

@@ -81,9 +81,11 @@ METHODS = ("grid", "psr")
 
 
 def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
-    """Where :func:`pretrained` looks: ``root``, else ``$ATLASNET_CHECKPOINTS``, else the clone's
-    ``checkpoints/laptop`` (when the library is imported from a clone of the project). A folder that does not exist
-    is an error that says where it looked and how to get the files."""
+    """The folder :func:`pretrained` looks in: ``root``, else ``$ATLASNET_CHECKPOINTS``, else the clone's
+    ``checkpoints/laptop`` (when the library is imported from a clone of the project).
+
+    No folder, or one that does not exist, is a ``FileNotFoundError`` that says where it looked and how to get the
+    files."""
 
     if root is not None:
         folder, how = Path(root), "root="
@@ -105,19 +107,30 @@ def checkpoint_folder(root: str | os.PathLike | None = None) -> Path:
 
 
 def available(root: str | os.PathLike | None = None) -> list[str]:
-    """Names of the networks in the checkpoint folder (see :func:`checkpoint_folder`)."""
+    """Names of the networks in the checkpoint folder (see :func:`checkpoint_folder`), sorted: its ``.pt`` files'
+    stems, each a name :func:`pretrained` takes."""
     return sorted(p.stem for p in checkpoint_folder(root).glob("*.pt"))
 
 
 def pretrained(
     name: str, root: str | os.PathLike | None = None, device: str | torch.device = "cpu", precision: str | None = None
 ) -> ShapeNetwork:
-    """The shipped network ``name`` (e.g. ``"ae_25patches"``), in eval mode on ``device`` (default CPU), as one
-    object: ``model.cfg`` (its :class:`~atlasnet_lib.config.AtlasNetConfig`) and ``model.record``
-    (:class:`~atlasnet_lib.record.NetworkRecord`: its name and file, the data, categories and frame it was trained
-    on, its precision, and ``training``: how it was made -- command, steps, CPU minutes, train/test Chamfer).
-    ``root``: the folder of ``<name>.pt`` and ``<name>.json`` (see :func:`checkpoint_folder`). ``precision``: what
-    it trains and refines at (``model.precision``; see :func:`load`)."""
+    """The shipped network ``name``, in eval mode on ``device``, as one object (read by :func:`load`).
+
+    Args:
+        name: the network, e.g. ``"ae_25patches"`` (:func:`available` lists them).
+        root: the folder of ``<name>.pt`` and ``<name>.json`` (default: see :func:`checkpoint_folder`).
+        device: where it runs (default CPU).
+        precision: what it trains and refines at (``model.precision``; see :func:`load`).
+
+    Returns:
+        :class:`~atlasnet_lib.models.ShapeNetwork` with ``model.cfg`` (its
+        :class:`~atlasnet_lib.config.AtlasNetConfig`) and ``model.record``
+        (:class:`~atlasnet_lib.record.NetworkRecord`: its name and file, the data, categories and frame it was
+        trained on, its precision, and ``training``: how it was made -- command, steps, CPU-minutes, train/test
+        Chamfer).
+
+    No ``<name>.pt`` in the folder is a ``FileNotFoundError`` that lists the available names."""
     folder = checkpoint_folder(root)
     path = folder / f"{name}.pt"
     if not path.is_file():
@@ -127,10 +140,11 @@ def pretrained(
 
 
 def describe(*models: ShapeNetwork) -> str:
-    """A small table of where networks come from: name, kind, optimiser steps, CPU-minutes of training, the
-    precision it was trained with (``model.record.precision``; where it runs is ``model.precision``), and the
-    train / test Chamfer x1e3 their training records hold (``model.record.training``, the JSON beside a shipped
-    checkpoint)."""
+    """A text table of where ``models`` come from, one row each (``"-"`` where the record does not say).
+
+    The columns: name, kind, optimiser steps, CPU-minutes of training, the precision it was trained with
+    (``model.record.precision``; where it runs is ``model.precision``), and the train / test Chamfer x1e3 its
+    training record holds (``model.record.training``, the JSON beside a shipped checkpoint)."""
     rows = [("network", "kind", "steps", "CPU-min", "trained in", "train CD x1e3", "test CD x1e3")]
     for m in models:
         r = m.record.training
@@ -156,17 +170,29 @@ def describe(*models: ShapeNetwork) -> str:
 
 
 def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None) -> ShapeNetwork:
-    """Any checkpoint the project writes (a shipped ``<name>.pt``, a run's ``checkpoint.pt``), or a network trained by
-    the official AtlasNet code (its ``network.pth`` with ``options.json`` beside it, or their folder), in eval mode on
-    ``device``. The checkpoint is read with ``weights_only=True``.
+    """A network from any checkpoint the project writes, or one trained by the official AtlasNet code, in eval mode
+    on ``device``.
 
-    ``precision``: what the network trains, refines and searches orientations at -- ``"auto"`` (bf16 only where the
-    device computes it natively), ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else ``"auto"``
-    (:mod:`atlasnet_lib.precision`). Kept as ``model.precision`` (``model.run_precision`` is what it gives on the
-    device); what the checkpoint was trained with is ``model.record.precision``.
+    Args:
+        path: a shipped ``<name>.pt`` or a run's ``checkpoint.pt`` (read with ``weights_only=True``); or the
+            official code's ``network.pth`` with ``options.json`` beside it, or their folder.
+        device: where the network runs.
+        precision: what the network trains, refines and searches orientations at -- ``"auto"`` (bf16 only where
+            the device computes it natively), ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else
+            ``"auto"`` (:mod:`atlasnet_lib.precision`). Checked here: a bad value (or ``$ATLASNET_PRECISION``) is
+            refused at once, not at first use.
 
-    ``model.record`` (:class:`~atlasnet_lib.record.NetworkRecord`) says what the network is and where it came from,
-    filled the same way for every kind of file."""
+    Returns:
+        :class:`~atlasnet_lib.models.ShapeNetwork` with ``model.precision`` (``precision`` as checked, e.g.
+        ``"float32"`` read as ``"fp32"``; None stays None, the environment's at each use; ``model.run_precision`` is
+        what it gives on the device) and ``model.record``
+        (:class:`~atlasnet_lib.record.NetworkRecord`), which says what the network is and where it came from,
+        filled the same way for every kind of file: what it was trained with is ``model.record.precision``; its
+        file, ``model.record.checkpoint``, is an absolute path, so that "never over the checkpoint" holds after a
+        change of working directory.
+
+    A folder that is not the official code's is a ``CheckpointError`` (naming the run's ``checkpoint.pt`` when it
+    holds one)."""
 
     path = Path(path)
     device = torch.device(device)
@@ -189,12 +215,20 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu", precision:
 
 @dataclass
 class Reconstruction:
-    """One shape reconstructed by a network, in the input's own frame and units.
+    """One shape reconstructed by a network, in the input's own frame and units (what :func:`reconstruct` gives).
 
-    ``vertices`` [n, 3] float32; ``faces`` [m, 3] int64 (None: a point cloud); ``patch_ids`` [n] (None: no patches,
-    e.g. a Poisson mesh or the Points baseline); ``uv`` [n, d] the template coordinate of each vertex (d = 2 for
-    square patches, 3 for a sphere or a template mesh; None where there are no patches); ``report``: what was done
-    and measured (``missing`` says why a field is None)."""
+    Attributes:
+        vertices: float32 [n, 3], in the input's frame and units.
+        faces: int64 [m, 3] (None: a point cloud).
+        patch_ids: int64 [n], each vertex's patch (None: no patches, e.g. a Poisson mesh or the Points baseline).
+        uv: float32 [n, d], the template coordinate of each vertex: d = 2 for square patches, 3 for a sphere or a
+            template mesh (None where there are no patches).
+        report: what was done and measured (see :func:`reconstruct`); ``missing`` says why a field is None.
+        template: the atlas's template, ``"square"``, ``"sphere"`` or ``"mesh"`` (None: no atlas, the Points
+            baseline).
+        protected: the files :meth:`save` never writes over (the input file, the checkpoint).
+        rotation: float [3, 3], the rotation from the input's frame into the network's: a point p of the input is
+            ``rotation @ p`` in the network's frame (None: not rotated)."""
 
     vertices: np.ndarray
     faces: np.ndarray | None
@@ -207,30 +241,33 @@ class Reconstruction:
 
     @property
     def colors(self) -> np.ndarray | None:
-        """RGBA uint8 per vertex, one colour per patch (None without patches)."""
+        """RGBA uint8 [n, 4] per vertex, one colour per patch (None without patches)."""
         return None if self.patch_ids is None else patch_colors(self.patch_ids)
 
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Write the mesh (``.ply .obj .glb .off .stl``) or its points (``.xyz .npy``), coloured by patch, atomically
-        (temp file + rename). Never over the input or the checkpoint; an existing file only with ``overwrite``."""
+        (temp file + rename); returns the path written. Never over the input or the checkpoint; an existing file only
+        with ``overwrite``."""
         path = check_destination(path, self.protected, overwrite, mesh=self.faces is not None)
         return save_mesh(path, self.vertices, self.faces, self.colors, overwrite=overwrite)
 
     def upright(self, points: np.ndarray | None = None) -> np.ndarray:
-        """``points`` (default: the vertices) of the input's frame turned into the network's frame, +Y up: how the
-        viewers, whose camera is Y up, show a reconstruction of a Z-up file standing."""
+        """``points`` [N, 3] (default: the vertices) of the input's frame turned into the network's frame, +Y up, in
+        their dtype: how the viewers, whose camera is Y up, show a reconstruction of a Z-up file standing."""
         points = self.vertices if points is None else np.asarray(points)
         return points if self.rotation is None else points @ self.rotation.T.astype(points.dtype)
 
     def shape(self, name: str = "", colors=None, upright: bool = True):
-        """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` (coloured by patch unless ``colors``), turned
-        +Y up (``upright``) or in the input's frame."""
+        """The reconstruction as a :class:`atlasnet_lib.viewer.Shape` named ``name``: coloured by patch unless
+        ``colors`` (per vertex) is given, turned +Y up when ``upright`` (see :meth:`upright`), else in the input's
+        frame."""
         V = self.upright() if upright else self.vertices
         return Shape(V, self.faces, self.colors if colors is None else colors, name=name)
 
     def show(self, title: str | None = None):
         """The k3d view in a live Jupyter kernel (with its static picture), the static picture otherwise (returned
-        as PNG bytes when IPython cannot display it); the shape stands +Y up whatever the input's frame."""
+        as PNG bytes when IPython cannot display it); the shape stands +Y up whatever the input's frame. ``title``
+        defaults to the network's name."""
         return _show([self.shape()], title if title is not None else self.report.get("network", ""))
 
 
@@ -299,21 +336,42 @@ def reconstruct(
 ) -> Reconstruction:
     """Reconstruct one shape with ``model``, in the input's own frame and units.
 
-    ``source``: a file (mesh ``.obj .off .stl .glb .gltf .ply``, point cloud ``.ply .npy .xyz .txt .pts``, image
-    ``.png .jpg ...`` for a single-view network) or arrays: points [N, 3], a mesh ``(V, F)`` or ``trimesh.Trimesh``,
-    an image [H, W, 3 or 4].
+    The input is rotated into the network's frame (+Y up), normalised to the unit ball, encoded, optionally refined,
+    decoded, and put back into its own frame.
 
-    ``up`` / ``front``: the input's axes that point up and that it faces (``"x" "y" "z" "-x" "-y" "-z"``); ``up="auto"``
-    tries the 24 axis-aligned rotations and keeps the one whose surface fits the input best
-    (:func:`atlasnet_lib.orientation.search_orientation`); the report says which. ``refine``: Adam steps of
-    test-time refinement (3D-CODED) on the code -- to the input's points, or for an image to its silhouette through
-    its camera (``view=(azimuth, elevation)``, or the ``rendering_metadata.txt`` row beside a render named like
-    ``00.png``); ``refine_decoder``: tune a copy of the decoder too. ``n_points``: vertices of the output (the
-    template grid rounds up to whole rows). ``method``: ``"grid"`` (the template's triangulation carried to 3-D) or
-    ``"psr"`` (Poisson reconstruction from dense oriented points). ``seed`` fixes every random draw.
-    ``precision``: what refinement and the orientation search run at (``"auto"``, ``"fp32"``, ``"bf16"``; None: the
-    network's ``model.precision``, else ``$ATLASNET_PRECISION``, else ``"auto"``); the report's ``precision`` says
-    which ran ("fp32" when neither ran). Encoding, decoding and every reported figure are float32 whatever it is.
+    Args:
+        model: a network from :func:`pretrained` or :func:`load`.
+        source: a file (mesh ``.obj .off .stl .glb .gltf .ply``, point cloud ``.ply .npy .xyz .txt .pts``, image
+            ``.png .jpg ...`` for a single-view network) or arrays: points [N, 3], a mesh ``(V, F)`` or
+            ``trimesh.Trimesh``, an image [H, W, 3 or 4].
+        refine: Adam steps of test-time refinement (3D-CODED) on the code -- fitting the surface to the input's
+            points, or for an image its outline to the image's silhouette seen through its camera (``view``).
+        refine_decoder: with ``refine``, tune a copy of the decoder too (``model`` itself is unchanged).
+        up: the input's axis that points up, ``"x" "y" "z" "-x" "-y" "-z"`` (None: +Y, as the networks expect);
+            ``"auto"`` tries the 24 axis-aligned rotations and keeps the one whose surface fits the input best
+            (:func:`atlasnet_lib.orientation.search_orientation`); the report says which.
+        front: the axis the input faces (None: the network's front, -Z for objects, +Z for humans); not with
+            ``up="auto"``, which finds the front too.
+        n_points: vertices of the output (the template grid rounds up to whole rows).
+        method: ``"grid"`` (the template's triangulation carried to 3-D) or ``"psr"`` (Poisson reconstruction from
+            dense oriented points).
+        view: for ``refine`` on an image, its camera ``(azimuth, elevation)`` in degrees (default: the
+            ``rendering_metadata.txt`` row beside a render named like ``00.png``).
+        seed: fixes every random draw.
+        device: where the network runs (None: where it is; else ``model`` is moved there).
+        precision: what refinement and the orientation search run at (``"auto"``, ``"fp32"``, ``"bf16"``; None:
+            the network's ``model.precision``, else ``$ATLASNET_PRECISION``, else ``"auto"``). Encoding, decoding
+            and every reported figure are float32 whatever it is.
+
+    Returns:
+        :class:`Reconstruction`. Its ``report`` holds the ``input``, ``network``, ``kind``, ``notices``, the
+        ``frame`` (up, front and how they were found), the ``precision`` that ran ("fp32" when neither refinement
+        nor the orientation search ran), for a 3-D input ``chamfer_x1e3`` (Chamfer x1e3 in the network's
+        normalised frame, to held-out input points: ``measured_on`` says which), the ``refinement`` (before ->
+        after), ``method``, ``n_vertices``, ``n_faces``, ``missing`` and ``seconds`` (the call's wall time).
+
+    An option that cannot be used is an ``InputError`` naming it, raised before the input is read
+    (:func:`check_options`).
     """
     return _reconstruct(
         model,
@@ -541,12 +599,18 @@ def _held_out_chamfer(net, latent, held_out: torch.Tensor) -> float:
 
 @dataclass
 class Correspondence:
-    """Points of shape A and where they land on shape B through the atlas (paper section 5.3).
+    """Points of shape A and where they land on shape B through the atlas (paper section 5.3); what
+    :func:`correspond` gives.
 
-    ``points_a`` [N, 3] in A's frame (A's vertices for a mesh, its points for a cloud); ``points_b`` [N, 3] in B's
-    frame: point i of A goes to ``points_b[i]``. ``colors`` [N, 3] RGB in [0, 1]: A's points coloured by position,
-    the colour each carries to B. ``a`` and ``b``: the two reconstructions, coloured alike through the template
-    (vertex j of both is the same template point)."""
+    Attributes:
+        points_a: float32 [N, 3] in A's frame and units (A's vertices for a mesh, its points for a cloud).
+        points_b: float32 [N, 3] in B's frame and units: point i of A goes to ``points_b[i]``.
+        colors: float [N, 3] RGB in [0, 1]: A's points coloured by position, the colour each carries to B.
+        a, b: the two reconstructions (:class:`Reconstruction`), whose vertex j is the same template point in both.
+        template_colors: float [n, 3] RGB in [0, 1] per vertex of ``a`` and ``b``: A's reconstruction coloured by
+            position, so the two are coloured alike through the template.
+        report: ``a`` and ``b`` (the two reconstructions' reports), ``n_points`` (N) and ``refine`` (the steps).
+    """
 
     points_a: np.ndarray
     points_b: np.ndarray
@@ -557,8 +621,10 @@ class Correspondence:
     report: dict
 
     def save(self, folder: str | os.PathLike, overwrite: bool = False) -> dict[str, Path]:
-        """``folder/map.npz`` (points_a, points_b, colors) and the two coloured meshes ``a.ply``, ``b.ply``; each
-        written atomically, none over an existing file unless ``overwrite``."""
+        """Write ``folder/map.npz`` (points_a, points_b, colors) and the two meshes ``a.ply``, ``b.ply`` coloured by
+        ``template_colors``; each atomically, none over an existing file (checked for all three before any is
+        written) unless ``overwrite``, never over the inputs or the checkpoint. Returns their paths under the keys
+        ``"map"``, ``"a"``, ``"b"``."""
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
             raise InputError(f"{folder} is a file: correspond writes a folder (map.npz, a.ply, b.ply)")
@@ -569,14 +635,20 @@ class Correspondence:
         folder.mkdir(parents=True, exist_ok=True)
         rgba = (np.c_[self.template_colors, np.ones(len(self.template_colors))] * 255).round().astype(np.uint8)
         arrays = {"points_a": self.points_a, "points_b": self.points_b, "colors": self.colors}
-        atomic_write(names["map"], lambda tmp: np.savez(open(tmp, "wb"), **arrays), overwrite=overwrite)
+
+        def write_map(tmp: str) -> None:
+            with open(tmp, "wb") as f:  # a file object: np.savez would add ".npz" to a name without it
+                np.savez(f, **arrays)
+
+        atomic_write(names["map"], write_map, overwrite=overwrite)
         save_mesh(names["a"], self.a.vertices, self.a.faces, rgba, overwrite=overwrite)
         save_mesh(names["b"], self.b.vertices, self.b.faces, rgba, overwrite=overwrite)
         return names
 
     def colors_on(self, points_b) -> np.ndarray:
-        """Colours [M, 3] for points of B (e.g. its own mesh's vertices, in B's frame): each takes the colour of the
-        A point that landed nearest to it -- pulled, so every point of B is coloured, also where nothing landed."""
+        """RGB colours [M, 3] in [0, 1] for points [M, 3] of B (e.g. its own mesh's vertices, in B's frame): each
+        takes the colour of the A point that landed nearest to it -- pulled, so every point of B is coloured, also
+        where nothing landed."""
         return pull_colors(self.colors, self.points_b, points_b)
 
     def show(self, title: str = "A -> B through the atlas"):
@@ -599,12 +671,26 @@ def correspond(
     device: str | torch.device | None = None,
     precision: str | None = None,
 ) -> Correspondence:
-    """Map shape ``a`` onto shape ``b`` through the network's atlas: each point of A goes to its nearest point on
-    A's reconstruction, whose template coordinate (patch, uv) is then decoded with B's code (paper section 5.3,
-    3D-CODED's correspondences). ``a`` and ``b``: files or arrays as :func:`reconstruct` takes them, both in the
-    frame given by ``up`` / ``front`` ("auto" finds each one's); ``refine`` steps fit each code (and with
-    ``refine_decoder`` a decoder copy) to its shape first, which makes the map follow the shapes more closely.
-    ``n_points``: vertices of the two reconstructions the map goes through. ``precision``: as :func:`reconstruct`."""
+    """Map shape ``a`` onto shape ``b`` through the network's atlas (paper section 5.3, 3D-CODED's
+    correspondences).
+
+    Each point of A goes to its nearest point on A's reconstruction, whose template coordinate (patch, uv) is then
+    decoded with B's code.
+
+    Args:
+        model: an auto-encoder with a surface (AtlasNet), not a single-view network or the Points baseline.
+        a, b: meshes or point clouds, files or arrays as :func:`reconstruct` takes them (not images).
+        refine: steps fitting each code to its shape first (and with ``refine_decoder`` a decoder copy), which
+            makes the map follow the shapes more closely.
+        refine_decoder: with ``refine``, tune a copy of the decoder too.
+        up, front: the frame of both inputs, as in :func:`reconstruct` (``up="auto"`` finds each one's).
+        n_points: vertices of the two reconstructions the map goes through.
+        seed: fixes every random draw.
+        device, precision: as in :func:`reconstruct`.
+
+    Returns:
+        :class:`Correspondence`: A's own points (a mesh's vertices, a cloud's points) and where each lands on B,
+        in each input's frame and units."""
     model = check_network(model, "correspond")
     if not model.has_surface:
         raise InputError(f"correspond maps points through the atlas: {model.kind} has no surface to map through")
@@ -671,9 +757,17 @@ def _own_points(source) -> np.ndarray:
 
 @dataclass
 class Textured:
-    """A reconstruction with a texture atlas: ``vertices`` [n, 3] (in the input's frame), ``faces`` [m, 3], ``uv``
-    [n, 2] in [0, 1], ``image`` (a PIL image, by default a checker that shows the distortion), and the layout's
-    ``distortion`` (:class:`atlasnet_lib.parameterization.Distortion`)."""
+    """A reconstruction with a texture atlas, what :func:`texture` gives.
+
+    Attributes:
+        vertices: [n, 3] in the input's frame and units (with xatlas, a vertex on a seam appears once per chart).
+        faces: [m, 3] vertex indices.
+        uv: [n, 2] texture coordinates in [0, 1].
+        image: the texture (a PIL image; by default a checker that shows the distortion).
+        method: how the atlas was made, ``"slim"`` or ``"xatlas"``.
+        distortion: the layout's distortion (:class:`atlasnet_lib.parameterization.Distortion`).
+        protected: the files :meth:`save` never writes over (the input file, the checkpoint).
+    """
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -684,8 +778,8 @@ class Textured:
     protected: tuple[Path, ...] = field(default=(), repr=False)
 
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
-        """A binary glTF (``.glb``) with the texture embedded, written atomically; never over the input or the
-        checkpoint, an existing file only with ``overwrite``."""
+        """Write a binary glTF (``.glb``, the only suffix accepted) with the texture embedded, atomically; returns
+        the path written. Never over the input or the checkpoint, an existing file only with ``overwrite``."""
         path = check_destination(path, self.protected, overwrite)
         if path.suffix.lower() != ".glb":
             raise InputError(f"{path}: a textured mesh is written as .glb (the texture inside the file)")
@@ -696,10 +790,22 @@ TEXTURE_METHODS = ("slim", "xatlas")
 
 
 def texture(result: Reconstruction, method: str = "slim", image=None, max_iterations: int = 100) -> Textured:
-    """A texture atlas for ``result`` (paper section 5.3): ``"slim"`` keeps AtlasNet's own charts (one per patch),
-    scales each to its 3-D area, removes their distortion with libigl's SLIM and packs them; ``"xatlas"`` cuts and
-    packs the mesh anew with xatlas (any mesh, a Poisson one too). ``image``: the texture (default: a checker that
-    shows the remaining distortion). Save it with ``.save("shape.glb")``."""
+    """A texture atlas for ``result`` (paper section 5.3); save it with ``.save("shape.glb")``.
+
+    Args:
+        result: a reconstruction with faces (not a point cloud).
+        method: ``"slim"`` keeps AtlasNet's own charts (one per square patch), scales each to its 3-D area, removes
+            their distortion with libigl's SLIM and packs them; ``"xatlas"`` cuts and packs the mesh anew with
+            xatlas (any mesh: a Poisson one, a sphere or template-mesh network's too).
+        image: the texture (default: a checker that shows the remaining distortion).
+        max_iterations: the most SLIM iterations, its stopping rule (``"slim"`` only;
+            :func:`atlasnet_lib.parameterization.slim_charts`).
+
+    Returns:
+        :class:`Textured`, in ``result``'s frame and units, with the same protected files.
+
+    ``"slim"`` on a reconstruction without 2-D charts is an ``InputError`` that says why and suggests
+    ``"xatlas"``."""
     if method not in TEXTURE_METHODS:
         raise InputError(f"texture: method must be one of {TEXTURE_METHODS}, got {method!r}")
     if result.faces is None:

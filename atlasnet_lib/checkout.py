@@ -58,17 +58,20 @@ def repo_root() -> Path:
 
 
 def notebook_out(name: str) -> Path:
-    """The folder notebook ``name`` writes its files to (created): ``$ATLASNET_OUT``, which the notebook runner sets
-    to ``OUT/<name>``, else ``<repo>/out/notebooks/<name>`` -- where the main job puts them."""
+    """The folder notebook ``name`` writes its files to, created if missing: ``$ATLASNET_OUT``, which the notebook
+    runner sets to ``OUT/<name>``, else ``<repo>/out/notebooks/<name>`` -- where the main job puts them."""
     path = Path(os.environ.get("ATLASNET_OUT") or OUT_DIR / "notebooks" / name)
     path.mkdir(parents=True, exist_ok=True)
     return path
 
 
 def default_folder(variable: str) -> Path | None:
-    """The clone's default for ``$ATLASNET_CACHE`` (``<repo>/cache``) or ``$ATLASNET_DATA``
-    (``<repo>/../shared/data/objects``, when that folder holds an object set); None outside a clone. Read by
-    :func:`atlasnet_lib.data.paths.data_root` / ``cache_root`` when neither an argument nor the variable says."""
+    """The clone's default folder for the environment variable ``variable``, or None.
+
+    ``"ATLASNET_CACHE"``: ``<repo>/cache``; ``"ATLASNET_DATA"``: ``<repo>/../shared/data/objects`` when that
+    folder holds an object set (its ``manifest.csv``), else None; None for either outside a clone. Any other name
+    is a ``ValueError``. Read by :func:`atlasnet_lib.data.paths.data_root` / ``cache_root`` when neither an
+    argument nor the variable says."""
     if not in_checkout():
         return None
     if variable == "ATLASNET_CACHE":

@@ -121,8 +121,24 @@ def load_checkpoint(
     fields: tuple[str, ...] = MODEL_FIELDS,
     map_location: str | torch.device = "cpu",
 ) -> dict:
-    """Read a checkpoint safely (:func:`read_weights`). With ``expected``, the saved config must agree on ``fields``
-    (by default the fields that define the network); a mismatch names every differing field."""
+    """Read a checkpoint safely (:func:`read_weights`) and check it against the expected config; returns its dict.
+
+    Args:
+        path: an atlasnet_lib checkpoint (a run's ``checkpoint.pt``, a shipped ``<name>.pt``).
+        expected: the config the checkpoint must match; None checks nothing.
+        fields: the config fields that must agree with ``expected``; by default ``MODEL_FIELDS``, the fields that
+            define the network.
+        map_location: where the tensors are loaded.
+
+    Returns:
+        The checkpoint's dict (``"model"`` state dict, ``"config"`` as a dict, ``"precision"`` always set -- see
+        below -- and whatever else training stored: ``"history"``, ``"epoch"``, ``"metadata"``, ...).
+
+    A file that is not an atlasnet_lib checkpoint, or a mismatch on ``fields`` (naming every differing field),
+    raises :class:`CheckpointError`. A checkpoint without a ``"precision"`` entry trained at its config's
+    precision, which fills the entry; if that was ``"bf16"``, its config is read as asking for ``"auto"`` (bf16 only
+    where it is native), so resuming it never forces emulated bf16. The file itself is not changed.
+    """
     path = Path(path)
     state = read_weights(path, map_location)
     if not isinstance(state, dict) or "config" not in state or "model" not in state:
@@ -144,7 +160,7 @@ def config_of(state: dict, path: str | os.PathLike) -> AtlasNetConfig:
     except UnknownFields as exc:
         raise CheckpointError(
             f"{path}: its config has field(s) {exc.names} that this version of atlasnet_lib does not know: "
-            "the file was written by a newer one (upgrade atlasnet_lib to read it)"
+            "the file was written by a newer version (read it with that version of atlasnet_lib)"
         ) from None
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: its config is not valid ({exc})") from None
@@ -268,8 +284,17 @@ def _not_torch(path: Path) -> str | None:
 
 
 def export_weights(src: str | os.PathLike, dst: str | os.PathLike, **metadata) -> Path:
-    """A release copy of a training checkpoint: weights, config and history, without the optimizer state
-    (which would triple the size) -- enough for evaluation and inference, not for resuming."""
+    """A release copy of a training checkpoint: weights, config and history, without the optimizer state; returns
+    the path written.
+
+    Adam keeps two moment tensors per weight, so the optimizer state is twice the size of the weights; the copy is
+    enough for evaluation and inference, not for resuming.
+
+    Args:
+        src: the training checkpoint (e.g. a run's ``checkpoint.pt``).
+        dst: the file to write (atomically, as :func:`save_checkpoint`).
+        **metadata: plain values stored as the copy's ``metadata`` entry (replacing the run's).
+    """
     state = load_checkpoint(src)
     keep = {k: state[k] for k in ("model", "config", "history", "epoch", "record", "precision") if k in state}
     return save_checkpoint(dst, {**keep, "metadata": metadata})

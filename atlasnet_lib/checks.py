@@ -50,11 +50,22 @@ def _shape(arr: np.ndarray) -> str:
 def points(
     x, name: str = "points", dims: int = 3, min_count: int = 1, batch: bool = False, extra_columns: bool = False
 ) -> np.ndarray:
-    """``x`` as a finite float64 array [N, dims] with at least ``min_count`` rows, else ``InputError``.
+    """``x`` as a finite float64 array of points [N, dims], else ``InputError``.
 
-    ``batch``: [B, N, dims] is accepted too (and returned as such; ``min_count`` applies to each item).
-    ``extra_columns``: [N, dims + k] is accepted and only the first ``dims`` columns are kept (e.g. the
-    positions of an [N, 6] file of points and normals)."""
+    Args:
+        x: points [N, dims] as numpy (integer or float), torch (any device) or nested lists.
+        name: what is checked and where, the start of every message (e.g. ``"chair.obj: V"``).
+        dims: coordinates per point.
+        min_count: the fewest points accepted (per item with ``batch``).
+        batch: accept a batch [B, N, dims] too, returned as such.
+        extra_columns: accept [N, dims + k] and keep only the first ``dims`` columns (e.g. the positions of an
+            [N, 6] file of points and normals).
+
+    Returns:
+        float64 [N, dims] (or [B, N, dims]), values unchanged.
+
+    The ``InputError`` says what is wrong: the shape it got, a dtype that holds no numbers, too few points, or how
+    many points are NaN or Inf and the first of them."""
     arr = _numpy(x, name)
     wanted = f"[N, {dims}]" + (f" or [B, N, {dims}]" if batch else "")
     if extra_columns:
@@ -78,9 +89,15 @@ def points(
 
 
 def normals(x, n: int, name: str = "normals") -> np.ndarray:
-    """``n`` unit normals [n, 3] float64 from ``x``; ``InputError`` for a wrong shape or count, NaN/Inf, or a
-    zero-length normal. Lengths are discarded (the Points baseline outputs normals of length 0.1, paper
-    section 5)."""
+    """``x`` as ``n`` unit normals: float64 [n, 3], each divided by its length.
+
+    Args:
+        x: normals [n, 3] of any nonzero length, as numpy, torch or nested lists. Lengths are discarded (the Points
+            baseline outputs normals of length 0.1, paper section 5).
+        n: the number of points they belong to.
+        name: what is checked, the start of every message.
+
+    ``InputError`` for a wrong shape or count, NaN/Inf, or a zero-length normal (it has no orientation)."""
     arr = points(x, name)
     if len(arr) != n:
         raise InputError(f"{name}: {len(arr)} normals for {n} points")
@@ -95,8 +112,16 @@ def normals(x, n: int, name: str = "normals") -> np.ndarray:
 
 
 def faces(x, n_vertices: int, name: str = "F", allow_empty: bool = False) -> np.ndarray:
-    """``x`` as int64 triangles [m, 3] indexing ``n_vertices`` vertices, else ``InputError`` (shape, no faces
-    unless ``allow_empty``, non-integer dtype, an index out of [0, n_vertices))."""
+    """``x`` as int64 triangles [m, 3] indexing ``n_vertices`` vertices, else ``InputError``.
+
+    Args:
+        x: vertex indices [m, 3] of an integer dtype, one row per triangle.
+        n_vertices: the mesh's vertex count: every index must lie in [0, n_vertices).
+        name: what is checked, the start of every message.
+        allow_empty: accept no faces ([0, 3], returned as int64) instead of refusing an empty mesh.
+
+    The ``InputError`` names a wrong shape, no faces (unless ``allow_empty``), a non-integer dtype, or how many
+    faces index outside [0, n_vertices) and the first of them."""
     arr = _numpy(x, name)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"{name} must be [m, 3] vertex indices (one row per triangle), got {_shape(arr)}")
@@ -118,9 +143,14 @@ def faces(x, n_vertices: int, name: str = "F", allow_empty: bool = False) -> np.
 
 
 def mesh(V, F, name: str = "", min_vertices: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """(V float64 [n, 3], F int64 [m, 3]) of a triangle mesh with at least one face, else ``InputError``: checks
-    as :func:`points` for ``V`` (at least ``min_vertices``) and :func:`faces` for ``F``. Messages name
-    ``"{name}: V"`` and ``"{name}: F"`` (just ``V`` / ``F`` when ``name`` is empty)."""
+    """``(V, F)`` of a triangle mesh with at least one face: V float64 [n, 3], F int64 [m, 3]; else ``InputError``.
+
+    Args:
+        V: vertex positions [n, 3], checked as :func:`points` (at least ``min_vertices`` of them).
+        F: triangles [m, 3], checked as :func:`faces` against ``len(V)``.
+        name: the mesh's name: messages start ``"{name}: V"`` and ``"{name}: F"`` (just ``V`` / ``F`` when
+            ``name`` is empty).
+        min_vertices: the fewest vertices accepted."""
     prefix = f"{name}: " if name else ""
     V = points(V, f"{prefix}V", min_count=min_vertices)
     return V, faces(F, len(V), f"{prefix}F")
@@ -138,9 +168,11 @@ def _physical_memory() -> int | None:
 
 
 def affordable(n_bytes: int, what: str) -> None:
-    """``InputError`` when ``n_bytes`` (an estimate of what ``what`` will allocate) exceeds half of the physical
-    memory -- asked *before* allocating, so the answer is one line naming the request, not numpy's
-    ``ArrayMemoryError`` or the kernel's OOM killer. ``what`` names the request as the user made it, e.g.
+    """Raise ``InputError`` when ``n_bytes`` (an estimate of what ``what`` will allocate) exceeds half of the
+    physical memory (``MEMORY_SHARE``); where the memory's size cannot be read, nothing is refused.
+
+    Asked *before* allocating, so the answer is one line naming the request, not numpy's ``ArrayMemoryError`` or
+    the kernel's OOM killer. ``what`` names the request as the user made it, e.g.
     ``"a mesh of n_points=2000000000 vertices"``."""
     total = _physical_memory()
     if total is None or n_bytes <= MEMORY_SHARE * total:
@@ -153,9 +185,11 @@ def affordable(n_bytes: int, what: str) -> None:
 
 
 def camera_view(view, who: str = "view") -> tuple[float, ...]:
-    """A render's camera: ``(azimuth, elevation)`` in degrees, or a whole ``rendering_metadata.txt`` row of 5
-    numbers (azimuth, elevation, in-plane rotation, distance, field of view), from numbers or a text such as
-    ``"30,25"``; anything else is one ``InputError`` naming ``who``."""
+    """A render's camera as a tuple of floats: ``(azimuth, elevation)`` in degrees, or a whole
+    ``rendering_metadata.txt`` row of 5 numbers (azimuth, elevation, in-plane rotation, distance, field of view).
+
+    ``view``: numbers (any nesting) or a text such as ``"30,25"``; anything else (another count, NaN or Inf, not
+    numbers) is one ``InputError`` naming ``who``."""
     values = view
     if isinstance(view, str):
         try:

@@ -50,7 +50,11 @@ class UsageError(InputError):
 
 
 def parse_overrides(pairs: list[str]) -> dict:
-    """``["n_patches=5", "decoder_widths=256,128"]`` -> typed values, by the config's field types."""
+    """``--set`` pairs as typed config values, by the config's field types: ``["n_patches=5",
+    "decoder_widths=256,128"]`` -> ``{"n_patches": 5, "decoder_widths": (256, 128)}``.
+
+    A bool reads true/false, 1/0, yes/no. A pair without ``=``, an unknown field or an unreadable value is a
+    ``UsageError`` naming it."""
     hints = typing.get_type_hints(AtlasNetConfig)
     out = {}
     for pair in pairs:
@@ -88,6 +92,10 @@ def _config_from_args(args) -> AtlasNetConfig:
 
 
 def cmd_train(args) -> dict:
+    """``train``: build the config (preset, ``--set``, ``--seed``), open the data and train into ``--out``.
+
+    Under torchrun (``WORLD_SIZE`` > 1) it joins the process group (nccl on CUDA, else gloo). Returns rank 0's
+    report -- the checkpoint, the epochs, the precision and the last epoch's figures -- and None on other ranks."""
     cfg = _config_from_args(args)
     forced = _forced_precision(args, cfg)
     requested(forced, default=cfg.precision)  # a bad $ATLASNET_PRECISION is refused before anything is built
@@ -126,7 +134,7 @@ def cmd_train(args) -> dict:
             # The DDP wrapper (its reducer holds the group and hooks into autograd) sits in reference cycles: free
             # it now, while the group is alive, not during the interpreter's teardown. Then no rank tears the group
             # down while another still talks to it (rank 0 writes the last checkpoint). Both guard against a gloo
-            # abort at the end of a run ("terminate called without an active exception") seen in CI.
+            # abort at the end of a run ("terminate called without an active exception").
             gc.collect()
             torch.distributed.barrier()
     finally:
@@ -148,9 +156,12 @@ def _forced_precision(args, cfg: AtlasNetConfig) -> str | None:
 
 
 def cmd_evaluate(args) -> dict:
-    """``--data`` and ``--categories`` default to what the checkpoint was trained on (its record), so a humans
+    """``evaluate``: the checkpoint's mean Chamfer (x1e3 too) and F-score on a split (:func:`atlasnet_lib.evaluate`).
+
+    ``--data`` and ``--categories`` default to what the checkpoint was trained on (its record), so a humans
     network is measured on the bodies and a leave-one-out one on its own categories, not on whatever the CLI's
-    default happens to be; given explicitly, they are used as they are (with a note when they differ)."""
+    default happens to be; given explicitly, they are used as they are (with a note on stderr when the data
+    differs). Returns the means, without the per-shape figures."""
     model = api.load(args.checkpoint, args.device)
     spec = model.record.data
     if args.data and spec and args.data != spec:
@@ -162,8 +173,8 @@ def cmd_evaluate(args) -> dict:
     try:
         metrics = api.evaluate(model, data=args.data, split=args.split, categories=categories, device=args.device)
     except InputError as exc:
-        if args.data or not spec:
-            raise
+        if args.data or not spec or categories is not None:
+            raise UsageError(str(exc).replace("evaluate: categories", "--categories")) from None
         raise UsageError(
             f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on other data)"
         ) from None
@@ -327,6 +338,11 @@ def _write(result, out: Path, args) -> dict:
 
 
 def cmd_reconstruct(args):
+    """``reconstruct``: one file to ``--out`` (its report, with ``output``), or with ``--input DIR`` every file
+    of the folder the network reads (an :class:`Outcome`: exit code 2 if any failed).
+
+    The options and each output are checked before its input is read. For one file, the notices, the orientation
+    found and the refinement go to stderr; for a folder, one line per file, and ``report.json`` in ``--out``."""
     options = _reconstruct_options(args)
     if Path(args.input).is_dir():
         return _reconstruct_folder(args, options)
@@ -454,7 +470,9 @@ def _file_line(src: Path, entry: dict) -> str:
 
 
 def cmd_correspond(args) -> dict:
-    """Points of A carried onto B through the atlas, written as OUT/map.npz, OUT/a.ply, OUT/b.ply."""
+    """``correspond``: points of A carried onto B through the atlas (:func:`atlasnet_lib.correspond`), written as
+    OUT/map.npz, OUT/a.ply, OUT/b.ply; the three destinations are checked before the network is loaded. Returns
+    the folder, the files and the correspondence's report."""
     _flagged(api.check_refinement, args.refine or 0, args.refine_decoder)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -483,6 +501,8 @@ def cmd_correspond(args) -> dict:
 
 
 def positive(kind):
+    """An argparse ``type`` that reads a ``kind`` (e.g. ``int``) and refuses a value <= 0."""
+
     def parse(text: str):
         value = kind(text)
         if value <= 0:
@@ -704,7 +724,8 @@ def _correspond_parser(sub) -> None:
 
 
 def command_parser(prog: str, description: str, commands) -> argparse.ArgumentParser:
-    """A parser of sub-commands, each added by one of ``commands`` (a function given the sub-parsers)."""
+    """A parser of sub-commands: ``prog`` and ``description`` (shown as written) for ``--help``, and one command
+    added by each of ``commands`` (a function given the sub-parsers); a command is required."""
     parser = argparse.ArgumentParser(
         prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -715,6 +736,8 @@ def command_parser(prog: str, description: str, commands) -> argparse.ArgumentPa
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m atlasnet_lib``: ``train``, ``evaluate``, ``reconstruct``, ``correspond``; this
+    module's docstring is its ``--help``."""
     return command_parser(
         "python -m atlasnet_lib", __doc__, (_train_parser, _evaluate_parser, _reconstruct_parser, _correspond_parser)
     )
@@ -744,9 +767,18 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 def main(
     argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None, commands: dict | None = None
 ) -> int:
-    """Run one command: ``argv`` parsed by ``parser`` (default: this module's), its ``command`` looked up in
-    ``commands``; a user's mistake is one ``error: ...`` line and exit code 2, the result printed as JSON.
-    (``python -m atlasnet_lib.paper`` runs its own commands through this too.)"""
+    """Run one command line and return its exit code; the command's result, if any, is printed as one line of JSON.
+
+    Args:
+        argv: the arguments (default: ``sys.argv[1:]``).
+        parser: what parses them (default: :func:`build_parser`'s).
+        commands: the function of each command name, called with the parsed arguments (default: this module's).
+
+    Returns:
+        0; 2 (``EXIT_USAGE``) for a mistake the user can fix -- printed as one ``error: ...`` line on stderr --, or
+        the command's own exit code (an :class:`Outcome`). Anything else is a bug and propagates with its traceback.
+        Library warnings are one ``warning: ...`` line each. (``python -m atlasnet_lib.paper`` runs its own commands
+        through this too.)"""
     argv = sys.argv[1:] if argv is None else list(argv)
     if parser is None and argv and argv[0] in PAPER_COMMANDS:
         print(

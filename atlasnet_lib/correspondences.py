@@ -88,7 +88,17 @@ def _latent(latent, model=None) -> torch.Tensor:
 
 @torch.no_grad()
 def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
-    """Latent codes [B, L] of point clouds [B, N, 3] (or one cloud [N, 3] -> [1, L]) from the model's encoder."""
+    """Latent codes [B, L] of point clouds [B, N, 3] (or one cloud [N, 3] -> [1, L]) from the model's encoder.
+
+    Args:
+        model: a point-cloud network in eval mode (in training mode, batch-norm would mix the shapes of a batch:
+            ``ValueError``).
+        clouds: a float tensor or array [B, N, 3] or [N, 3], in the network's normalised frame.
+        batch_size: clouds per encoder call.
+
+    Returns:
+        A float32 tensor [B, L] on the model's device.
+    """
     _check_eval(model)
     x = clouds.detach() if isinstance(clouds, torch.Tensor) else torch.as_tensor(np.asarray(clouds))
     x = x.to(next(model.parameters()).device, torch.float32)
@@ -100,9 +110,18 @@ def shape_latents(model, clouds, batch_size: int = 16) -> torch.Tensor:
 
 
 def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
-    """(1 - w) z_a + w z_b for each weight: [T, L]. ``weights``: a sequence of w, or a count T (w = 0 ... 1).
+    """(1 - w) z_a + w z_b for each weight: [T, L].
 
-    Linear, as the paper's "weighted sum of the latent representations of the two extreme shapes"."""
+    Args:
+        latent_a: the code of shape A, [L] or [1, L] (tensor or array).
+        latent_b: the code of shape B, the same size.
+        weights: a sequence of T weights w, or a count T >= 2 (w evenly spaced from 0 to 1).
+
+    Returns:
+        A float32 tensor [T, L], row t the code at weight t.
+
+    Linear, as the paper's "weighted sum of the latent representations of the two extreme shapes".
+    """
     za, zb = _latent(latent_a), _latent(latent_b)
     if za.shape != zb.shape:
         raise ValueError(f"latent codes differ in size: {tuple(za.shape)} and {tuple(zb.shape)}")
@@ -117,8 +136,18 @@ def interpolate_latents(latent_a, latent_b, weights=7) -> torch.Tensor:
 
 
 def interpolation_meshes(model, latent_a, latent_b, weights=7, n_points: int = 2500) -> list[AtlasMesh]:
-    """The generated surface at each interpolated latent code; all share one template grid, so vertex j of every
-    mesh has the same (patch, uv) and ``patch_ids`` colour them consistently."""
+    """The generated surface at each interpolated latent code (:func:`interpolate_latents`), one mesh per weight.
+
+    Args:
+        model: an AtlasNet in eval mode.
+        latent_a, latent_b: the two codes, [L] or [1, L].
+        weights: as :func:`interpolate_latents`: a sequence of weights, or a count.
+        n_points: the least number of vertices of each mesh (:meth:`AtlasNet.generate_mesh`).
+
+    Returns:
+        A list of :class:`~atlasnet_lib.models.AtlasMesh`, one per weight. All share one template grid, so vertex j
+        of every mesh has the same (patch, uv) and ``patch_ids`` colour them consistently.
+    """
     return [model.generate_mesh(z, n_points) for z in interpolate_latents(latent_a, latent_b, weights)]
 
 
@@ -159,9 +188,21 @@ def _single_patch_decoders(model) -> list | None:
 def decode_at(model, latent, patch_ids, coords) -> np.ndarray:
     """Points [N, 3] of one shape's atlas at template coordinates ``coords`` [N, d] on patches ``patch_ids`` [N].
 
+    Args:
+        model: an AtlasNet in eval mode.
+        latent: the shape's code, [L] or [1, L].
+        patch_ids: integer array [N], values in [0, K).
+        coords: float array [N, d] of template coordinates (d = ``model.cfg.template_dim``: uv in [0, 1]^2, a unit
+            vector for the sphere, a template point for a mesh template).
+
+    Returns:
+        float32 array [N, 3]: the decoded points, in the shape's normalised frame, row i at (patch_ids[i],
+        coords[i]).
+
     In eval mode each point's output depends on its own coordinate only. Points are grouped by patch; an AtlasNet
     PatchDecoder runs each group through that patch's MLP alone, any other decoder gets every patch padded to the
-    largest group (``decode`` evaluates all K patches on equally many samples)."""
+    largest group (``decode`` evaluates all K patches on equally many samples).
+    """
     _check_eval(model)
     device = next(model.parameters()).device
     z = _latent(latent, model).to(device)
@@ -224,8 +265,21 @@ def nearest_atlas_coordinates(mesh: AtlasMesh, points) -> tuple[np.ndarray, np.n
 def transfer_points(
     model, latent_a, latent_b, points_a, n_points: int = 10_000, mesh_a: AtlasMesh | None = None
 ) -> np.ndarray:
-    """Where points of shape A land on shape B through the atlas: nearest point of A's generated surface ->
-    (patch, coordinate) -> B's atlas at that coordinate. ``mesh_a`` reuses A's generated mesh if already made."""
+    """Where points of shape A land on shape B through the atlas: [N, 3] on B.
+
+    Each point goes to the nearest point of A's generated surface, to its (patch, coordinate)
+    (:func:`nearest_atlas_coordinates`), then to B's atlas at that coordinate (:func:`decode_at`).
+
+    Args:
+        model: an AtlasNet in eval mode.
+        latent_a, latent_b: the codes of A and B, [L] or [1, L].
+        points_a: points [N, 3] on or near shape A, in A's normalised frame.
+        n_points: the least number of vertices of A's generated mesh.
+        mesh_a: A's generated mesh if already made (then ``n_points`` is not used).
+
+    Returns:
+        float32 array [N, 3] in B's normalised frame, row i the image of ``points_a[i]``.
+    """
     mesh_a = model.generate_mesh(latent_a, n_points) if mesh_a is None else mesh_a
     patch_ids, coords, _ = nearest_atlas_coordinates(mesh_a, points_a)
     return decode_at(model, latent_b, patch_ids, coords)
@@ -237,9 +291,18 @@ def transfer_points(
 
 
 def position_colors(points, mode: str = "distance", cmap: str = "jet") -> np.ndarray:
-    """RGB in [0, 1] [N, 3], a smooth function of 3D position: ``"distance"`` to the centre of gravity through
-    ``cmap`` (the supplementary's colouring), or ``"position"``: x, y, z rescaled to the bounding box as R, G, B
-    (the main paper's "according to its 3D position")."""
+    """RGB in [0, 1] [N, 3], a smooth function of the 3D position of each point [N, 3].
+
+    Args:
+        points: float array [N, 3].
+        mode: ``"distance"``: the distance to the points' centre of gravity, scaled to [0, 1], through ``cmap``
+            (the supplementary's colouring); ``"position"``: x, y, z rescaled to the bounding box as R, G, B (the
+            main paper's "according to its 3D position").
+        cmap: a matplotlib colormap name, for ``"distance"``.
+
+    Returns:
+        float array [N, 3] of RGB in [0, 1].
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
@@ -260,7 +323,17 @@ def transfer_colors(
 
     The colour of vertex j is a colour of the template point (patch, uv) of vertex j (the pull-back to the atlas);
     every shape is generated on the same template grid, so vertex j of every other mesh receives that colour.
-    Returns (reference mesh, colours [n, 3] per template grid vertex, other meshes)."""
+
+    Args:
+        model: an AtlasNet in eval mode.
+        latent_ref: the reference shape's code, [L] or [1, L].
+        latents: the other shapes' codes, [S, L] (or one code [L]).
+        n_points: the least number of vertices of every mesh.
+        mode: the colouring of :func:`position_colors`.
+
+    Returns:
+        (reference mesh, colours [n, 3] in [0, 1] per template grid vertex, list of the S other meshes).
+    """
     ref = model.generate_mesh(latent_ref, n_points)
     colors = position_colors(ref.vertices, mode)
     latents = latents if isinstance(latents, torch.Tensor) else torch.as_tensor(np.asarray(latents))
@@ -289,7 +362,13 @@ def patch_images(mesh: AtlasMesh, values: np.ndarray) -> np.ndarray:
 
 
 def project_to_surface(points, V, F) -> np.ndarray:
-    """Nearest point of the mesh (V, F) to each point [N, 3] (exact, libigl)."""
+    """Nearest point of the mesh (V, F) to each point: float64 array [N, 3] (exact, libigl).
+
+    Args:
+        points: float array [N, 3].
+        V: the mesh's vertices [n, 3].
+        F: its triangles [m, 3], integer indices into V.
+    """
     # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
 
@@ -332,8 +411,17 @@ def _weights_like(weights, e: np.ndarray) -> np.ndarray:
 
 
 def fraction_within(errors, thresholds, weights=None) -> np.ndarray:
-    """Fraction of errors <= each threshold (the "% of correspondences within r" curve); with ``weights`` (same
-    shape as ``errors``, e.g. :func:`vertex_areas`), the weighted fraction."""
+    """Fraction of errors <= each threshold: the "% of correspondences within r" curve.
+
+    Args:
+        errors: any non-empty array of finite distances (e.g. :func:`correspondence_errors`).
+        thresholds: a threshold r or an array of them, in the errors' units.
+        weights: None, or non-negative weights of the errors' shape (e.g. :func:`vertex_areas`): the weighted
+            fraction.
+
+    Returns:
+        float array of the thresholds' shape, values in [0, 1].
+    """
     e = np.asarray(errors, np.float64)
     if e.size == 0 or not np.isfinite(e).all():
         raise ValueError("errors must be a non-empty array of finite numbers")
@@ -372,7 +460,8 @@ def error_summary(errors, weights=None) -> dict:
 
 
 def random_pairs(n_shapes: int, n_pairs: int, seed: int = 0) -> list[tuple[int, int]]:
-    """``n_pairs`` distinct ordered pairs (a, b), a != b, of shape indices, drawn uniformly (seeded)."""
+    """``n_pairs`` distinct ordered pairs (a, b), a != b, of shape indices in [0, ``n_shapes``), drawn uniformly
+    without replacement from the n_shapes * (n_shapes - 1) of them with NumPy's generator seeded by ``seed``."""
     if n_shapes < 2:
         raise ValueError(f"need at least 2 shapes to make pairs, got {n_shapes}")
     total = n_shapes * (n_shapes - 1)
@@ -386,9 +475,20 @@ def random_pairs(n_shapes: int, n_pairs: int, seed: int = 0) -> list[tuple[int, 
 def nearest_neighbour_correspondences(
     V_a, V_b, align: str = "similarity", n_icp_points: int = 2000, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The baseline: align A's points to B's (``"similarity"``: the project's similarity ICP, from the identity,
-    on ``n_icp_points`` random points of each; ``"none"``: as they are), then match each point of A to its nearest
-    point of B. Returns (index into V_b [N_a], the 4x4 alignment applied to A)."""
+    """The baseline: align A's points to B's, then match each point of A to its nearest point of B.
+
+    Args:
+        V_a: shape A's points [N_a, 3].
+        V_b: shape B's points [N_b, 3], in the same units.
+        align: ``"similarity"``: the project's similarity ICP (:func:`atlasnet_lib.metrics.icp_similarity`), from
+            the identity, on ``n_icp_points`` random points of each; ``"none"``: the points as they are.
+        n_icp_points: points of each shape the ICP uses.
+        seed: seeds the ICP's choice of points.
+
+    Returns:
+        (index into V_b [N_a] int, the 4x4 float64 alignment applied to A: homogeneous, A's points as column
+        vectors).
+    """
     A, B = checks.points(V_a, "V_a"), checks.points(V_b, "V_b")
     M = np.eye(4)
     if align == "similarity":
@@ -417,12 +517,21 @@ def template_vertex_predictions(model, latent) -> np.ndarray:
 
 
 def pull_colors(colors_a, predicted_a, vertices_b) -> np.ndarray:
-    """Colours [M, c] of shape B's vertices taken from shape A through predicted correspondences: vertex j of B
-    gets the colour of the A point whose prediction on B (``predicted_a`` [N, 3], e.g. :func:`transfer_points`)
-    lies nearest to it. ``colors_a`` [N, c]: one colour per A point (:func:`position_colors`).
+    """Colours [M, c] of shape B's vertices taken from shape A through predicted correspondences.
+
+    Vertex j of B gets the colour of the A point whose prediction on B lies nearest to it.
+
+    Args:
+        colors_a: one colour per A point, [N, c] (e.g. :func:`position_colors`).
+        predicted_a: where each A point lands on B, [N, 3] (e.g. :func:`transfer_points`).
+        vertices_b: B's vertices [M, 3], in the frame of ``predicted_a``.
+
+    Returns:
+        array [M, c] of the dtype of ``colors_a``.
 
     Pulled rather than pushed so that every vertex of B is coloured, also where no prediction lands: a method
-    that piles A's points onto one part of B shows that part's colours spreading."""
+    that piles A's points onto one part of B shows that part's colours spreading.
+    """
     pred = checks.points(predicted_a, "pull_colors: predicted_a")
     B = checks.points(vertices_b, "pull_colors: vertices_b")
     colors = np.asarray(colors_a)

@@ -25,8 +25,10 @@ POINT_FORMATS = (".npy", ".obj", ".ply", ".xyz")
 
 
 def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
-    """Raise ``InputError`` naming the accepted extensions unless ``path``'s suffix can hold the output (a mesh, or
-    points when ``mesh`` is False). A mesh may go to a point format: its vertices are written, without faces."""
+    """Raise ``InputError`` naming the accepted extensions unless ``path``'s suffix (any case) can hold the output.
+
+    ``mesh``: True for a mesh (:data:`MESH_FORMATS`, or a point format: its vertices are written, without faces),
+    False for points (:data:`POINT_FORMATS`)."""
     suffix = Path(path).suffix.lower()
     accepted = sorted(set(MESH_FORMATS) | set(POINT_FORMATS)) if mesh else list(POINT_FORMATS)
     if suffix not in accepted:
@@ -37,9 +39,20 @@ def check_output_format(path: str | os.PathLike, mesh: bool = True) -> None:
 
 
 def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = False, mesh: bool | None = True) -> Path:
-    """``path`` as an output may be written: a file name of a format that holds what is written (a mesh, or points
-    when ``mesh`` is False; any format when None), never a folder, never one of the ``protected`` files (also through
-    a link or under another name), not an existing file unless ``overwrite``."""
+    """``path`` as a ``Path`` when an output may be written there; else the error that says why.
+
+    Args:
+        path: the output file: a file name, never a folder.
+        protected: files never written over (the input, the checkpoint), also when ``path`` reaches one through a
+            link or under another name.
+        overwrite: whether an existing file may be replaced.
+        mesh: what is written, for the format check of :func:`check_output_format`: a mesh (True), points (False),
+            or anything (None: the suffix is not checked).
+
+    Raises:
+        InputError: ``path`` is a folder, is one of ``protected``, or has a suffix that cannot hold the output.
+        FileExistsError: ``path`` exists and ``overwrite`` is False.
+    """
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path} is a folder: give a file name, e.g. {path / 'reconstruction.ply'}")
@@ -61,14 +74,23 @@ def check_destination(path: str | os.PathLike, protected=(), overwrite: bool = F
 def atomic_write(path: str | os.PathLike, write, overwrite: bool = True, temp_suffix: str | None = None) -> Path:
     """Call ``write(tmp_path)`` then rename onto ``path``, so a crash never leaves a half-written file.
 
-    The temporary name keeps the real suffix because numpy/PIL pick the format from it; ``temp_suffix`` names it
-    ``.{name}.XXXX{temp_suffix}`` instead (checkpoints: ``.tmp``, which a resumed run recognises as its own).
-    ``overwrite=False`` raises ``FileExistsError`` if ``path`` exists when the file is put in place (a hard link,
-    which unlike a rename refuses to replace: no window between the check and the write).
+    Args:
+        path: the file to write; missing parent folders are created.
+        write: ``write(tmp_path)`` writes the whole file at ``tmp_path`` (a ``str``, in ``path``'s folder).
+        overwrite: replace an existing ``path``. False raises ``FileExistsError`` if ``path`` exists when the file
+            is put in place (by a hard link, which unlike a rename refuses to replace: no window between the check
+            and the write).
+        temp_suffix: the temporary file is ``.{stem}.XXXX{suffix}`` by default, keeping the real suffix because
+            numpy/PIL pick the format from it; with ``temp_suffix`` it is ``.{name}.XXXX{temp_suffix}`` instead
+            (checkpoints: ``.tmp``, which a resumed run recognises as its own).
+
+    Returns:
+        ``path`` as a ``Path``. The file has the mode a plain ``open()`` would give it: the replaced file's, else
+        0666 less the umask.
 
     A folder that cannot take the file -- no space left, a read-only file system, no permission, a quota, a file
     where a folder should be -- raises ``checks.OutputError`` naming ``path`` and the cause, after removing the
-    temporary file: nothing is left behind.
+    temporary file: nothing is left behind. Any other error of ``write`` propagates, the temporary file removed.
     """
     path = Path(path)
     try:

@@ -54,19 +54,24 @@ NETWORK_UP = "y"
 NETWORK_FRONT = {"objects": "-z", "humans": "z"}  # by training data, see the module docstring
 
 # "Up share" of a shape: s_y / |s|, s = the standard deviation of its points along x, y, z -- how much of its
-# spread is vertical. Measured with up_shares() on the training splits (2,500 points per item, no augmentation):
-#   objects, the 98 CC0 training shapes: min 0.135, median 0.395, max 0.984 (airplanes flat, lamps tall)
-#   humans, the 2,250 anny training bodies: min 0.786, median 0.872, max 0.910
-# A notice when the input's up share is below the training minimum by UP_SHARE_MARGIN; it names the axis whose
-# share is nearest the training median. For humans this catches every X-up or Z-up copy of a training body and none
-# of the 50 test bodies as they are; objects vary too much for the extents to tell (it catches only shapes flatter
-# along Y than any training object: 5 % of the X-up and none of the Z-up copies of the training shapes).
+# spread is vertical. UP_SHARE holds, per training set, the minimum and the median up share of its training split
+# as up_shares() gives them (2,500 points per item, no augmentation). A notice when the input's up share is below
+# the training minimum by UP_SHARE_MARGIN; it names the axis whose share is nearest the training median. Upright
+# bodies all have a large up share, so for humans the test tells a body lying on its side from an upright one;
+# objects range from flat (airplanes) to tall (lamps), so it fires only on shapes flatter along Y than any
+# training object, and a silent wrong frame stays possible.
 UP_SHARE = {"objects": {"min": 0.135, "median": 0.395}, "humans": {"min": 0.786, "median": 0.872}}
 UP_SHARE_MARGIN = 0.05
 
 
 @dataclass
 class ModelInput:
+    """A user's input as the encoder takes it, with what is needed to map outputs back to the file's frame.
+
+    ``tensor`` is what the encoder reads; ``center``, ``scale`` and ``rotation`` undo the normalisation
+    (:meth:`to_file_frame`); ``notices`` are warnings for the user (a subsampled cloud, a frame that looks wrong).
+    """
+
     tensor: torch.Tensor  # [1, N, 3] points or [1, 3, S, S] image, in the networks' frame
     kind: str  # "points" or "image"
     center: np.ndarray  # the normalisation, in the networks' frame: canonical = normalised * scale + center
@@ -123,7 +128,11 @@ def _check_file(path: Path) -> None:
 
 
 def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
-    """Points [N, 3] float64 from .npy, .xyz/.txt/.pts (whitespace columns) or a .ply without faces."""
+    """Points [N, 3] float64 from .npy, .xyz/.txt/.pts (whitespace columns) or a .ply without faces.
+
+    Extra columns (e.g. normals in an [N, 6] file) are not read. A file that is missing, unreadable, has fewer than
+    3 points, non-finite values or no extent raises ``InputError`` naming it.
+    """
     path = Path(path)
     _check_file(path)
     suffix = path.suffix.lower()
@@ -148,7 +157,11 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
 
 
 def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
-    """RGB [1, 3, size, size] in [0, 1]; RGBA is composited on white (as the renders), grey expanded to RGB."""
+    """RGB float32 [1, 3, size, size] in [0, 1] of an image file, resized bilinearly to ``size`` x ``size``.
+
+    RGBA (and palette, grey + alpha) is composited on white, as the renders are; grey is expanded to RGB. An image
+    smaller than 16 x 16 pixels, or not an image, raises ``InputError``.
+    """
     path = Path(path)
     _check_file(path)
     try:
@@ -175,10 +188,18 @@ def read_image(path: str | os.PathLike, size: int) -> torch.Tensor:
 
 def frame_rotation(up: str | None = None, front: str | None = None, trained_on: str = "objects") -> np.ndarray | None:
     """The rotation R (canonical = R @ point) taking a file whose ``up`` / ``front`` axes are given into the frame of
-    networks trained on ``trained_on`` ("objects" or "humans"); None when that is no rotation.
+    networks trained on ``trained_on``; None when that is no rotation.
 
-    ``front`` alone keeps +Y up; ``up`` alone is the smallest rotation taking it to +Y (for -y: half a turn about
-    Z, which keeps the front axis). The result is always a proper rotation, never a mirror."""
+    Args:
+        up: the file's axis that points up, one of ``AXES`` ("x", "y", "z", "-x", "-y", "-z"); None: +Y.
+        front: the file's axis the shape faces along, perpendicular to ``up``; None: see below.
+        trained_on: "objects" (front towards -Z) or "humans" (front towards +Z): ``NETWORK_FRONT``.
+
+    Returns:
+        A float64 [3, 3] signed permutation matrix, or None. ``front`` alone keeps +Y up; ``up`` alone is the
+        smallest rotation taking it to +Y (for -y: half a turn about Z, which keeps the front axis). The result is
+        always a proper rotation, never a mirror.
+    """
     if trained_on not in NETWORK_FRONT:
         raise ValueError(f"trained_on must be one of {sorted(NETWORK_FRONT)}, got {trained_on!r}")
     for option, name in (("up", up), ("front", front)):
@@ -243,11 +264,25 @@ def read_input(
     front: str | None = None,
     trained_on: str = "objects",
 ) -> ModelInput:
-    """``source`` as the encoder's input. ``source``: a file (mesh, point cloud or image), or arrays -- points
-    [N, 3], a mesh as ``(V, F)`` or a ``trimesh.Trimesh``, an image [H, W, 3 or 4] (uint8 or floats in [0, 1]).
-    ``kind`` "points": a mesh is surface-sampled, a point cloud subsampled to ``n_points``; "image": a picture.
-    ``up`` / ``front``: the input's axes (see the module docstring) for networks ``trained_on`` "objects" or
-    "humans"; an image's output is rotated into that frame."""
+    """``source`` as the encoder's input: a :class:`ModelInput`.
+
+    Args:
+        source: a file (mesh, point cloud or image), or arrays -- points [N, 3], a mesh as ``(V, F)`` or a
+            ``trimesh.Trimesh``, an image [H, W, 3 or 4] (uint8 or floats in [0, 1]).
+        kind: "points": a mesh is surface-sampled, a point cloud subsampled to ``n_points``; "image": a picture.
+        n_points: points the encoder takes (``kind="points"``).
+        image_size: the side the image is resized to (``kind="image"``).
+        seed: seeds the surface sampling and the subsampling.
+        up, front: the input's axes (see the module docstring and :func:`frame_rotation`); an image is not
+            rotated, but the reconstruction's :meth:`ModelInput.to_file_frame` turns it into that frame.
+        trained_on: "objects" or "humans": the networks' frame ``up`` / ``front`` map to, and the reference of
+            the up-share notice.
+
+    Returns:
+        A :class:`ModelInput`: points normalised to the unit ball in the networks' frame ([1, n_points, 3]
+        float32, with held-out points when there are enough), or an image [1, 3, image_size, image_size].
+        Every problem with the input raises ``InputError`` naming it.
+    """
     if kind not in ("points", "image"):
         raise ValueError(f"read_input: kind must be 'points' or 'image', got {kind!r}")
     rotation = frame_rotation(up, front, trained_on)
@@ -311,9 +346,24 @@ def points_input(
     trained_on: str = "objects",
     name: str = "points",
 ) -> ModelInput:
-    """A point cloud [N, 3] or a mesh ``(V, F)`` (surface-sampled) as the encoder's input: rotated by ``rotation``
-    (canonical = R @ point), normalised to the unit ball, ``n_points`` of it for the encoder and up to 2,500 others
-    held out; ``name`` names the input in notices."""
+    """A point cloud or a mesh as the encoder's input: a :class:`ModelInput` of ``kind="points"``.
+
+    Args:
+        source: points [N, 3] float, or a mesh ``(V, F)``, sampled at max(``n_points``, 30,000) points of its
+            surface.
+        n_points: points for the encoder, drawn without repetition when there are enough (with a notice when
+            not).
+        seed: seeds the sampling and every draw.
+        rotation: R [3, 3] (canonical = R @ point) applied before normalising, e.g. :func:`frame_rotation`'s;
+            None: the input is in the networks' frame.
+        trained_on: "objects" or "humans", the reference of the up-share notice.
+        name: names the input in notices.
+
+    Returns:
+        A :class:`ModelInput`: ``tensor`` float32 [1, n_points, 3] normalised to the unit ball, up to 2,500 other
+        points held out (none when fewer than 500 are left), and the notices. A cloud of more than ``MAX_POINTS``
+        points is subsampled first, with a notice.
+    """
     rng = np.random.default_rng(seed)
     notices = []
     faces = None

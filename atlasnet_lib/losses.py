@@ -23,6 +23,9 @@ __all__ = ["ChamferResult", "chamfer_distance", "chamfer_bruteforce", "nearest_n
 
 
 class ChamferResult(NamedTuple):
+    """What :func:`chamfer_distance` returns: the per-shape loss, the squared distances each way and the indices of
+    the nearest neighbours (x [B, N, D], y [B, M, D])."""
+
     loss: torch.Tensor  # [B] per-shape Chamfer distance (mean both ways, squared)
     dist_xy: torch.Tensor  # [B, N] squared distance from each x to its nearest y
     dist_yx: torch.Tensor  # [B, M] squared distance from each y to its nearest x
@@ -66,10 +69,9 @@ _THREADED_QUERY = 4096
 
 
 def _query_workers(workers: int | None, n_queries: int) -> int:
-    """cKDTree's ``workers``: as given, or (None) torch's thread count -- so a process limited to one thread (the
-    notebook kernels of the main job, two single-thread training runs sharing 2 cores) does not start a thread per
-    core for every query: on 2 shared cores, a single shape's Chamfer costs ~25 % more CPU with them and no less
-    wall time; a free machine's large batches still get every core."""
+    """cKDTree's ``workers``: as given, or (None) one thread for a small query and torch's thread count otherwise --
+    so a process limited to one thread does not start a thread per core for every query, while a process given
+    every core uses them on large batches."""
     if workers is not None:
         return workers
     return 1 if n_queries < _THREADED_QUERY else torch.get_num_threads()
@@ -86,7 +88,8 @@ def _nn_kdtree(x: torch.Tensor, y: torch.Tensor, workers: int | None) -> tuple[t
     hi = np.maximum(xn.max(axis=(0, 1)), yn.max(axis=(0, 1)))
     spacing = 4.0 * float(np.linalg.norm(hi - lo)) + 1.0
     xs, ys = _stack_batch(xn, spacing), _stack_batch(yn, spacing)
-    # balanced_tree=False builds with the sliding midpoint rule: several times faster and queries as well here.
+    # balanced_tree=False builds with the sliding midpoint rule instead of median splits: a cheaper build, and
+    # queries as good on these point sets.
     _, idx_xy = scipy.spatial.cKDTree(ys, balanced_tree=False, compact_nodes=False).query(
         xs, k=1, workers=_query_workers(workers, len(xs))
     )
@@ -117,11 +120,19 @@ def _nn_chunked(x: torch.Tensor, y: torch.Tensor, chunk: int) -> torch.Tensor:
 def nearest_neighbours(
     x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024, workers: int | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Exact nearest-neighbour indices both ways: (idx_xy [B, N] into y, idx_yx [B, M] into x).
+    """Exact nearest-neighbour indices both ways, without gradients.
 
-    ``method``: "kdtree" (scipy cKDTree, CPU), "chunked" (brute force in chunks of ``chunk`` rows, for GPUs), or
-    "auto" (kdtree for CPU tensors, chunked otherwise). On exact ties either minimiser may be returned; the distance
-    is the same. ``workers``: the k-d tree's query threads (None: torch's thread count, one for small queries).
+    Args:
+        x: FloatTensor of shape (B, N, D), the first batch of point sets.
+        y: FloatTensor of shape (B, M, D), on the same device.
+        method: "kdtree" (scipy cKDTree, on the CPU in float64), "chunked" (brute force in chunks of ``chunk`` rows,
+            on the tensors' device; for GPUs), or "auto" (kdtree for CPU tensors, chunked otherwise).
+        chunk: rows of x per brute-force block ("chunked"): memory B * chunk * M.
+        workers: the k-d tree's query threads (None: torch's thread count, one for small queries).
+
+    Returns:
+        (idx_xy, idx_yx): LongTensors of shape (B, N) indexing y and (B, M) indexing x, on the tensors' device. On
+        exact ties either minimiser may be returned; the distance is the same. NaN or Inf is a ``ValueError``.
     """
     _check_point_sets(x, y)
     if method == "auto":
@@ -142,10 +153,18 @@ def _gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 def chamfer_distance(
     x: torch.Tensor, y: torch.Tensor, method: str = "auto", chunk: int = 1024, workers: int | None = None
 ) -> ChamferResult:
-    """Exact Chamfer distance between batches of point sets x [B, N, D] and y [B, M, D], any D.
+    """Exact Chamfer distance between two batches of point sets, in the paper's convention (module docstring).
 
-    Returns per-shape values (``.loss``, shape [B]; take ``.mean()`` for a training loss), the squared distances
-    each way and the nearest-neighbour indices. Differentiable in x and y.
+    Args:
+        x: FloatTensor of shape (B, N, D), any D (3 for points, 6 with normals).
+        y: FloatTensor of shape (B, M, D), on the same device.
+        method, chunk, workers: how the nearest neighbours are found, as :func:`nearest_neighbours`.
+
+    Returns:
+        :class:`ChamferResult`: ``loss`` [B], the per-shape distance (take ``.mean()`` for a training loss); the
+        squared distances each way, ``dist_xy`` [B, N] and ``dist_yx`` [B, M]; the nearest-neighbour indices
+        ``idx_xy`` [B, N] and ``idx_yx`` [B, M]. Distances in the inputs' dtype and squared units, differentiable in x
+        and y.
     """
     idx_xy, idx_yx = nearest_neighbours(x, y, method=method, chunk=chunk, workers=workers)
     dist_xy = ((x - _gather(y, idx_xy)) ** 2).sum(-1)
@@ -154,10 +173,11 @@ def chamfer_distance(
 
 
 def chamfer_bruteforce(x: torch.Tensor, y: torch.Tensor, dtype: torch.dtype | None = torch.float64) -> ChamferResult:
-    """Reference: the official algorithm, |x|^2 + |y|^2 - 2 x y^T over the full B x N x M matrix.
+    """Reference Chamfer distance by the official algorithm, |x|^2 + |y|^2 - 2 x y^T over the full B x N x M matrix.
 
-    ``dtype=float64`` (default) is the accurate reference used by the tests; ``dtype=None`` keeps the input dtype,
-    which is how the official code runs it (float32) -- the benchmark's baseline.
+    x [B, N, D] and y [B, M, D] as :func:`chamfer_distance`, and the same :class:`ChamferResult`, computed in
+    ``dtype``. ``dtype=float64`` (default) is the accurate reference the tests use; ``dtype=None`` keeps the input
+    dtype, which is how the official code runs it (float32) -- the Chamfer benchmark's baseline. Memory B * N * M.
     """
     _check_point_sets(x, y)
     xd, yd = (x, y) if dtype is None else (x.to(dtype), y.to(dtype))
@@ -170,11 +190,16 @@ def chamfer_bruteforce(x: torch.Tensor, y: torch.Tensor, dtype: torch.dtype | No
 
 
 def fscore(dist_xy: torch.Tensor, dist_yx: torch.Tensor, threshold: float = 0.001) -> torch.Tensor:
-    """F-score per shape from the *squared* nearest-neighbour distances of :func:`chamfer_distance`.
+    """F-score per shape [B], in [0, 1], from the *squared* nearest-neighbour distances of :func:`chamfer_distance`.
 
-    Convention of the official AtlasNet code: a point counts as matched when its squared distance is below
-    ``threshold`` (default 0.001, i.e. a Euclidean radius of ~0.0316 in unit-ball units). Precision is measured on
-    the x side (generated), recall on the y side (ground truth). Shapes where both are 0 score 0.
+    Args:
+        dist_xy: [B, N], squared distance from each generated point to the ground truth (``ChamferResult.dist_xy``).
+        dist_yx: [B, M], squared distance from each ground-truth point to the generated points.
+        threshold: the squared distance below which a point counts as matched.
+
+    Convention of the official AtlasNet code: the threshold is on the squared distance (default 0.001, i.e. a
+    Euclidean radius of ~0.0316 in unit-ball units). Precision is measured on the x side (generated), recall on the
+    y side (ground truth). Shapes where both are 0 score 0.
     """
     if threshold <= 0:
         raise ValueError(f"fscore: threshold must be positive, got {threshold}")

@@ -36,8 +36,21 @@ def grid_mesh(
     mesh: tuple[np.ndarray, np.ndarray] | None = None,
     device: str | torch.device = "cpu",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mesh with at least ``n_points`` vertices: V [n, 3] float32, F [m, 3] int64, patch id per vertex [n].
-    ``mesh``: the template (V, F) when ``template`` is "mesh"; ``device``: where ``generate`` runs."""
+    """The mesh of an atlas: ``generate`` at the template's regular grid, with the grid's triangulation.
+
+    Args:
+        generate: template samples [1, K, P', d] -> points [1, K, P', 3] (any leading shape with K * P' * 3 values).
+        template: "square", "sphere" or "mesh".
+        n_patches: K (1 for the sphere and the mesh).
+        n_points: the mesh has at least this many vertices.
+        chunk: template samples per call of ``generate``, about.
+        mesh: the template (V, F) when ``template`` is "mesh".
+        device: where ``generate`` runs.
+
+    Returns:
+        (V, F, patch_ids): V [n, 3] float32, F [m, 3] int64, the patch id of each vertex [n] int64; CPU arrays, in
+        ``generate``'s frame.
+    """
     grid, F = template_grid(template, n_patches, n_points, mesh)  # [K, P, d]
     K, P, _ = grid.shape
     return decode_grid(generate, grid, chunk, device), F, np.repeat(np.arange(K), P)
@@ -51,7 +64,8 @@ def decode_grid(
     device: str | torch.device = "cpu",
 ) -> np.ndarray:
     """``generate`` on template samples ``grid`` [K, P, d], about ``chunk`` samples at a time, on ``device``:
-    the points [K * P, 3] float32, patch by patch, as a CPU array."""
+    the points [K * P, 3] float32, patch by patch, as a CPU array. ``generate`` receives [1, K, P', d] float32
+    tensors (P' <= ``chunk // K``) and returns K * P' points."""
     K, P, _ = grid.shape
     grid_t = torch.from_numpy(np.ascontiguousarray(grid, np.float32)).to(device)
     per_patch = max(1, chunk // K)
@@ -60,7 +74,8 @@ def decode_grid(
 
 
 def patch_colors(patch_ids: np.ndarray, cmap: str = "tab20") -> np.ndarray:
-    """RGBA uint8 colour per vertex from its patch id (one distinct colour per patch, cycling after 20)."""
+    """RGBA uint8 colour per vertex [n, 4] from its patch id [n], by matplotlib colormap ``cmap``: with "tab20" one
+    distinct colour per patch, cycling after 20; another colormap is given the ids as they are."""
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
@@ -75,11 +90,20 @@ def save_mesh(
     vertex_colors: np.ndarray | None = None,
     overwrite: bool = True,
 ) -> Path:
-    """Write a mesh (format from the suffix: .ply, .obj, .glb, .off, .stl), or a point cloud when ``F`` is None or
-    the suffix is a point format (.xyz: text columns, .npy: float32 [N, 3]), atomically: temp file in the same
-    folder, then rename, so an interrupted export never leaves a half-written file. ``overwrite=False``: raise
-    ``FileExistsError`` rather than replace an existing file; a folder that cannot take it (full disk, read-only,
-    no permission) raises ``checks.OutputError`` naming the path and the cause, leaving nothing behind."""
+    """Write a mesh or a point cloud to ``path``, atomically; returns the path written.
+
+    Args:
+        path: the file; its suffix gives the format: a mesh .ply, .obj, .glb, .off, .stl; a point cloud .ply, .obj,
+            or a point format (.xyz: text columns, .npy: float32 [N, 3]), which writes the vertices only. Another
+            suffix raises ``InputError`` naming the accepted ones.
+        V: vertices [n, 3].
+        F: faces [m, 3], or None for a point cloud.
+        vertex_colors: RGBA uint8 [n, 4] (e.g. :func:`patch_colors`), or None; not written to .xyz or .npy.
+        overwrite: False: raise ``FileExistsError`` rather than replace an existing file.
+
+    Atomically: a temp file in the same folder, then a rename, so an interrupted export never leaves a half-written
+    file. A folder that cannot take it (full disk, read-only, no permission) raises ``checks.OutputError`` naming
+    the path and the cause, leaving nothing behind."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 

@@ -43,7 +43,8 @@ __all__ = [
 
 
 def subsample(points, n_points: int, seed: int = 0) -> np.ndarray:
-    """``n_points`` distinct rows of ``points`` [N, 3], drawn uniformly at random (seeded)."""
+    """``n_points`` distinct rows of ``points`` [N, 3], drawn uniformly at random with ``seed``, in their original
+    order: float64 [n_points, 3]. Asking for more than N is a ``ValueError``."""
     points = checks.points(points, "subsample: points")
     if n_points > len(points):
         raise ValueError(f"subsample: asked for {n_points} points out of {len(points)}")
@@ -78,11 +79,17 @@ def _pair(pred, gt, n_points: int | None, seed: int):
 
 
 def chamfer_x1e3(pred_points, gt_points, n_points: int | None = None, seed: int = 0):
-    """Chamfer distance x 10^3 in the paper's convention (squared, mean both ways, summed).
+    """Chamfer distance x 10^3 in the paper's convention (squared, mean both ways, summed), computed in float64.
 
-    ``pred_points`` / ``gt_points``: [N, 3] and [M, 3] (returns a float) or [B, N, 3] and [B, M, 3] (returns a
-    numpy array [B]), numpy or torch. ``n_points`` (e.g. 2500, Table 1; 1024, Table 3) first draws that many points
-    of each set at random with ``seed``; None uses every point.
+    Args:
+        pred_points: generated points [N, 3], or a batch [B, N, 3]; numpy or torch.
+        gt_points: ground-truth points [M, 3], or [B, M, 3] with the same B; in the same frame and units.
+        n_points: first draw that many points of each set at random (e.g. 2500, Table 1; 1024, Table 3); None:
+            every point.
+        seed: seeds that draw.
+
+    Returns:
+        A float for one pair, a numpy array [B] for a batch.
     """
     x, y, batched = _pair(pred_points, gt_points, n_points, seed)
     cd = 1e3 * chamfer_distance(x, y).loss.cpu().numpy()
@@ -90,8 +97,9 @@ def chamfer_x1e3(pred_points, gt_points, n_points: int | None = None, seed: int 
 
 
 def fscore_at(pred_points, gt_points, threshold: float = 0.001, n_points: int | None = None, seed: int = 0):
-    """F-score with :func:`losses.fscore`'s convention: a point matches if its *squared* distance to the other set
-    is below ``threshold`` (0.001 ~ a radius of 0.032). Shapes and ``n_points`` / ``seed`` as :func:`chamfer_x1e3`.
+    """F-score in [0, 1] with :func:`losses.fscore`'s convention: a point matches if its *squared* distance to the
+    other set is below ``threshold`` (0.001 ~ a radius of 0.032). Arguments and the result's shape (a float, or
+    [B]) as :func:`chamfer_x1e3`.
     """
     x, y, batched = _pair(pred_points, gt_points, n_points, seed)
     r = chamfer_distance(x, y)
@@ -105,27 +113,35 @@ def fscore_at(pred_points, gt_points, threshold: float = 0.001, n_points: int | 
 
 
 class MetroResult(NamedTuple):
+    """What :func:`metro_distance` returns: Euclidean distances in the meshes' units, 1 = mesh 1, 2 = mesh 2."""
+
     mean: float  # symmetric mean: (mean_12 + mean_21) / 2 -- the paper's "average Euclidean distance"
     max: float  # symmetric Hausdorff: max(max_12, max_21) -- what the official code parses from METRO
     mean_12: float  # mean distance from samples of mesh 1 to mesh 2
-    mean_21: float
-    max_12: float
-    max_21: float
+    mean_21: float  # mean distance from samples of mesh 2 to mesh 1
+    max_12: float  # largest distance from a sample of mesh 1 to mesh 2
+    max_21: float  # largest distance from a sample of mesh 2 to mesh 1
 
 
 def metro_distance(V1, F1, V2, F2, n_samples: int = 100_000, seed: int = 0) -> MetroResult:
     """Metro distance between two triangle meshes, both ways, from ``n_samples`` area-uniform samples of each.
 
-    Conventions: ``mean`` is the mean of the two directional mean distances (METRO prints one mean per direction
-    and the paper reports a single "average Euclidean distance"; with equal sample counts this is also the mean over
-    all 2 x n_samples samples). ``max`` is the symmetric Hausdorff distance max(max_12, max_21). Euclidean (not
-    squared) distances, in the meshes' units; Tables 1-2 print 10 x ``mean``.
+    Args:
+        V1, F1: mesh 1, vertices [n1, 3] and faces [m1, 3] (e.g. the generated one).
+        V2, F2: mesh 2 (e.g. the ground truth), in the same frame and units.
+        n_samples: samples drawn on each surface.
+        seed: seeds the samples.
+
+    Returns:
+        :class:`MetroResult`. ``mean`` is the mean of the two directional mean distances (METRO prints one mean per
+        direction and the paper reports a single "average Euclidean distance"; with equal sample counts this is
+        also the mean over all 2 x n_samples samples). ``max`` is the symmetric Hausdorff distance
+        max(max_12, max_21). Euclidean (not squared) distances, in the meshes' units; Tables 1-2 print 10 x ``mean``.
 
     The samples are drawn here (trimesh, seeded); each one's distance to the other mesh is libigl's exact
     point-to-triangle distance in float64 (``igl.point_mesh_squared_distance``, an AABB tree). Not pymeshlab's
-    ``get_hausdorff_distance``: it overestimates the distance to the 25-patch grid meshes (shape 0 of the test
-    split: 0.019615 against 0.019589, which libigl and trimesh's independent ``closest_point`` agree on), needs
-    care not to sample only vertices nor drop far samples, and takes 2x as long per human body.
+    ``get_hausdorff_distance``: it overestimates the distance to grid meshes of many patches (where libigl and
+    trimesh's independent ``closest_point`` agree), and needs care not to sample only vertices nor drop far samples.
     """
     # imported here, not at the top: libigl is slow to import, and loaded on first use
     import igl
@@ -193,6 +209,17 @@ def icp_similarity(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Align ``source_points`` [N, 3] to ``target_points`` [M, 3] by ICP over similarity transforms.
 
+    Args:
+        source_points: the points moved [N, 3] (e.g. a prediction), at least 3.
+        target_points: the points aligned to [M, 3] (e.g. the ground truth), at least 3.
+        initial: a 4x4 similarity to start from (a rough pose); None: the identity. Like any ICP it is local.
+        max_iterations: ICP steps at most.
+        tolerance: stop when the mean squared pair distance improves by less than this.
+        symmetric: pair both ways (below); False: one-way pairing.
+
+    Returns:
+        (aligned source [N, 3] float64, 4x4 matrix M with aligned = (M @ [p, 1])[:3]). Deterministic.
+
     The paper (section 5.2, single-view) runs ICP (Besl & McKay) "to optimize a similarity transform" -- rotation,
     translation and one uniform scale -- between a prediction and the ground-truth cloud before Chamfer. Each step
     pairs points with their nearest neighbours (k-d trees) and solves the best similarity for those pairs in closed
@@ -201,12 +228,7 @@ def icp_similarity(
     ``symmetric=True`` (default) pairs every source point with its nearest target point *and* every target point
     with its nearest source point, so each step decreases the symmetric Chamfer distance that is measured next.
     Classic one-way pairing (``symmetric=False``, as trimesh.registration.icp) lets the scale collapse: shrinking the
-    source onto part of the target lowers the one-way cost (on the tests' skewed cloud a known scale of
-    1/1.3 = 0.77 comes out 0.53).
-    Like any ICP it is local; ``initial`` (4x4) can supply a rough pose. Stops when the mean squared pair distance
-    improves by less than ``tolerance``. Deterministic.
-
-    Returns (aligned source [N, 3] float64, 4x4 matrix M with aligned = (M @ [p, 1])[:3]).
+    source onto part of the target lowers the one-way cost.
     """
     a0 = checks.points(source_points, "icp_similarity: source_points", min_count=3)
     b = checks.points(target_points, "icp_similarity: target_points", min_count=3)
@@ -249,12 +271,21 @@ def oracle_psr(
     augment: bool = False,
     **psr_kwargs,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """PSR of the ground truth's own oriented points: Table 1's "Oracle 2500 pts" (``n_points=2500``, drawn at
-    random with ``seed``) or "Oracle 125K pts" (``n_points=None``: every point).
+    """PSR of the ground truth's own oriented points: Table 1's "Oracle 2500 pts" or "Oracle 125K pts".
 
-    ``augment`` applies the baseline's tangent-plane densification first; the paper does not say it was used for
-    the oracles, so it is off by default. Returns (V, F) to compare with the ground-truth mesh by
-    :func:`metro_distance`.
+    Args:
+        gt_points: the ground truth's points [N, 3].
+        gt_normals: their normals [N, 3], oriented outward (any non-zero length).
+        n_points: draw this many of them at random with ``seed`` (2500: "Oracle 2500 pts"); None, or at least N:
+            every point ("Oracle 125K pts").
+        seed: seeds the draw (and, ``seed + 1``, the densification).
+        depth: PSR's octree depth (:func:`poisson.poisson_reconstruct`, as the other ``psr_kwargs``).
+        augment: apply the baseline's tangent-plane densification first; the paper does not say it was used for
+            the oracles, so it is off by default.
+
+    Returns:
+        (V [n, 3] float64, F [m, 3] int64) in the points' frame, to compare with the ground-truth mesh by
+        :func:`metro_distance`.
     """
     points = checks.points(gt_points, "oracle_psr: gt_points")
     normals = checks.normals(gt_normals, len(points), "oracle_psr: gt_normals")
@@ -274,15 +305,19 @@ def oracle_psr(
 
 
 def log_area_ratio(V, F, patch_ids) -> np.ndarray:
-    """Per face [m]: log2 of its 3D area over the mean 3D area of its patch's faces.
+    """Per face [m] float64: log2 of its 3D area over the mean 3D area of its patch's faces.
 
-    The template grid's triangles all have one area in the unit square, so the spread of these values over a
-    grid-propagated mesh (``AtlasNet.generate_mesh``) is the area distortion of the learned map, which the paper's
-    supplementary material names as the limitation of one patch stretched over a whole object: 0 for every face of a
-    patch
-    mapped without changing relative areas (a uniform scale included), +1 for a face twice its patch's mean.
-    ``patch_ids`` [n] per vertex; a face belongs to the patch of its first vertex (grid faces never cross
-    patches). ``parameterization.distortion`` measures distortion per triangle against the UV map instead.
+    Args:
+        V: vertices [n, 3] of a grid-propagated mesh (``AtlasNet.generate_mesh``).
+        F: its faces [m, 3].
+        patch_ids: the patch of each vertex [n], non-negative ints; a face belongs to the patch of its first vertex
+            (grid faces never cross patches).
+
+    The template grid's triangles all have one area in the unit square, so the spread of these values is the area
+    distortion of the learned map, which the paper's supplementary material names as the limitation of one patch
+    stretched over a whole object: 0 for every face of a patch mapped without changing relative areas (a uniform
+    scale included), +1 for a face twice its patch's mean. ``parameterization.distortion`` measures distortion per
+    triangle against the UV map instead.
     """
     V, F = checks.mesh(V, F, "log_area_ratio")
     ids = np.asarray(patch_ids)
@@ -305,15 +340,19 @@ def log_area_ratio(V, F, patch_ids) -> np.ndarray:
 
 
 def patch_overlap(points, patch_ids, uv, radius: float, margin: float = 0.1) -> np.ndarray:
-    """Per generated point: True where it lies within ``radius`` of the *interior* of another patch.
+    """Per generated point, a bool [N]: True where it lies within ``radius`` of the *interior* of another patch.
+
+    Args:
+        points: generated points [N, 3] (e.g. ``AtlasMesh.vertices``).
+        patch_ids: the patch of each point [N], ints.
+        uv: the template coordinate of each point [N, 2], in [0, 1]^2.
+        radius: in the points' units. The test is against the other patch's *samples*, so it should be about the
+            grid spacing: a point lying on a regularly sampled patch is within spacing/sqrt(2) of one of its samples.
+        margin: the width of a patch's border in uv; a sample counts as interior in [margin, 1 - margin]^2.
 
     Neighbouring patches always meet along their borders, so touching is no overlap; a point of patch k that sits
-    on patch j away from j's border (its nearest j-sample has uv in [margin, 1 - margin]^2) means two patches
-    cover the same piece of surface -- the redundancy the paper's supplementary material names as a limitation of
-    many patches.
-    ``points`` [N, 3], ``patch_ids`` [N] ints, ``uv`` [N, 2] the template coordinate of each point.
-    The test is against the other patch's *samples*, so ``radius`` should be about the grid spacing: a point lying
-    on a regularly sampled patch is within spacing/sqrt(2) of one of its samples.
+    on patch j away from j's border means two patches cover the same piece of surface -- the redundancy the paper's
+    supplementary material names as a limitation of many patches.
     """
     p = checks.points(points, "patch_overlap: points")
     ids = np.asarray(patch_ids)

@@ -46,23 +46,36 @@ __all__ = [
     "check_network",
 ]
 
-# In-place where the op allows it: the input of the activation (a BN or matmul output) is not needed by any
-# backward, and skipping a fresh allocation of a [K, C, B*P] buffer is a measurable share of a CPU step.
+# In place where the op allows it: no backward needs the activation's input (a BN or matmul output), so the
+# activation reuses its buffer instead of allocating a fresh [K, C, B*P] one at every layer.
 _ACTIVATIONS = {"relu": lambda h: F.relu(h, inplace=True), "softplus": F.softplus, "tanh": torch.tanh_}
 
 
 def count_parameters(module: nn.Module) -> int:
+    """The number of scalar parameters of ``module`` (every ``nn.Parameter``, trainable or frozen)."""
     return sum(p.numel() for p in module.parameters())
 
 
 class PointNetEncoder(nn.Module):
-    """PointNet as in the official code: shared per-point MLP 3-64-128-P with BN, max-pool, then
-    Linear(P, L) and Linear(L, L), each with BN + ReLU. Input [B, N, 3], output [B, L]. The official code pools
-    P = L = 1024 features; ``pool_dim`` (default L) lets a small latent come from a wide pooled feature.
+    """PointNet as in the official code: point clouds [B, N, 3] -> latent codes [B, L].
+
+    A shared per-point MLP 3-64-128-P with BN (ReLU between its layers, none before the pool), a max-pool over the
+    points, then Linear(P, L) and Linear(L, L), each with a normalisation and ReLU. The official code pools
+    P = L = 1024 features.
+
+    Args:
+        latent_dim: L, the size of the code.
+        widths: the shared MLP's widths before its last layer (of width P).
+        in_dim: coordinates per input point.
+        batch_norm: batch-norm after every point layer (and, with ``fc_norm="batch"``, every FC layer); False: none.
+        pool_dim: P, the number of features max-pooled; 0 (default): L. A wide P lets a small latent come from a
+            wide pooled feature.
+        fc_norm: the two FC layers' normalisation: "batch" (as the point layers), "layer" (``nn.LayerNorm``, per
+            shape) or "none".
 
     The shared MLP is written as Linear layers on the [B*N, C] matrix of all points rather than the official
-    kernel-1 Conv1d: the same function (BN statistics over every point of the batch, per channel), but one large
-    GEMM per layer, which runs at about twice the speed of the 1x1 convolution on CPU.
+    kernel-1 Conv1d: the same function (BN statistics over every point of the batch, per channel), computed as one
+    large GEMM per layer, which is faster on CPU than the 1x1 convolution.
     """
 
     def __init__(
@@ -81,14 +94,15 @@ class PointNetEncoder(nn.Module):
         self.point_layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
         self.point_bns = nn.ModuleList(norm(b) for b in dims[1:])
         self.fcs = nn.ModuleList([nn.Linear(pool_dim, latent_dim), nn.Linear(latent_dim, latent_dim)])
-        # The two FC layers see one vector per shape: their batch statistics come from only batch_size shapes
-        # (8 on the laptop), where the point layers' come from every point of the batch. fc_norm chooses their
+        # The two FC layers see one vector per shape: their batch statistics come from only batch_size shapes,
+        # where the point layers' come from every point of the batch. fc_norm chooses their
         # normalisation: "batch" (the official code), "layer" (per shape, no batch statistics) or "none".
         fc = {"batch": norm, "layer": nn.LayerNorm, "none": lambda _: nn.Identity()}[fc_norm]
         self.fc_bns = nn.ModuleList(fc(latent_dim) for _ in range(2))
         self.in_dim = in_dim
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """Point clouds [B, N, in_dim] (any N) -> latent codes [B, L]; any other shape is a ``ValueError``."""
         if points.dim() != 3 or points.shape[-1] != self.in_dim:
             raise ValueError(f"PointNetEncoder expects points [B, N, {self.in_dim}], got {tuple(points.shape)}")
         B, N, _ = points.shape
@@ -132,11 +146,19 @@ class _BasicBlock(nn.Module):
 
 
 class ResNet18Encoder(nn.Module):
-    """ResNet-18 (He et al. 2016) with its classifier replaced by Linear(8 * width, L), written here because
-    torchvision does not install beside the CPU torch build. Input [B, 3, H, W] (224 x 224 in the paper), output
-    [B, L]. With ``width=64`` it has exactly torchvision's resnet18(num_classes=L) layers and initialisation;
-    a smaller width keeps the 18-layer structure with fewer channels (the laptop preset). ``norm="group"``
-    replaces every BatchNorm2d by a GroupNorm."""
+    """ResNet-18 (He et al. 2016) as an image encoder: RGB images [B, 3, H, W] -> latent codes [B, L].
+
+    Its classifier is replaced by Linear(8 * width, L) after the global average pool, so any H, W works (224 x 224
+    in the paper). Written here because torchvision does not install beside the CPU torch build.
+
+    Args:
+        latent_dim: L, the size of the code.
+        width: channels of the first stage, doubled at each of the three others. ``width=64`` gives exactly
+            torchvision's resnet18(num_classes=L) layers and initialisation; a smaller width keeps the 18-layer
+            structure with fewer channels (the laptop preset).
+        norm: "batch" (BatchNorm2d, the standard network) or "group" (every BatchNorm2d replaced by a GroupNorm:
+            statistics of each image alone).
+    """
 
     def __init__(self, latent_dim: int = 1024, width: int = 64, norm: str = "batch"):
         super().__init__()
@@ -158,6 +180,7 @@ class ResNet18Encoder(nn.Module):
                 nn.init.zeros_(m.bias)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """RGB images [B, 3, H, W] -> latent codes [B, L]; any other shape is a ``ValueError``."""
         if images.dim() != 4 or images.shape[1] != 3:
             raise ValueError(f"ResNet18Encoder expects RGB images [B, 3, H, W], got {tuple(images.shape)}")
         x = self.layers(self.stem(images))
@@ -167,9 +190,19 @@ class ResNet18Encoder(nn.Module):
 class PatchDecoder(nn.Module):
     """K patch MLPs R^d -> R^3 conditioned on a latent code, all patches in one batched matmul per layer.
 
-    ``latent_injection="concat"``: layer 1 sees [p, z] (the paper). Its weight is split into a d-column part for the
-    template point and an L-column part for z, so z's product is computed once per shape instead of once per point
-    -- the same function, fewer FLOPs. ``"add"``: layer 1 maps p to L channels and z is added (the official master).
+    Args:
+        n_patches: K, one MLP per patch.
+        template_dim: d, the dimension of a template sample (2 square, 3 sphere or mesh).
+        latent_dim: L, the size of the code.
+        widths: the hidden widths of each MLP (the output layer, of width 3, comes after them).
+        latent_injection: "concat": layer 1 sees [p, z] (the paper); "add": layer 1 maps p to L channels and z is
+            added (the official master; needs ``widths[0] == latent_dim``).
+        batch_norm: batch-norm after every hidden layer, statistics over (shape, point) per (patch, channel).
+        activation: the hidden activation, "relu", "softplus" or "tanh".
+        output_activation: "tanh" (coordinates in (-1, 1)) or "none".
+
+    With "concat", layer 1's weight is split into a d-column part for the template point and an L-column part for
+    z, so z's product is computed once per shape instead of once per point -- the same function, fewer FLOPs.
 
     An AtlasNet's decoder comes from its config (:meth:`from_config`), which also sets ``residual`` for a sphere or
     mesh template with ``template_residual``: the MLP's output is then a displacement added to the template point.
@@ -264,7 +297,17 @@ class PatchDecoder(nn.Module):
         return self.act(h).view(K, C, N)
 
     def forward(self, samples: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
-        """samples [B, K, P, d] template points, latent [B, L] -> points [B, K, P, 3]."""
+        """The K patches' points at the template samples, for each code.
+
+        Args:
+            samples: FloatTensor of shape (B, K, P, d), template points (uv in [0, 1]^2, or points of the sphere or
+                template mesh).
+            latent: FloatTensor of shape (B, L), one code per shape.
+
+        Returns:
+            FloatTensor of shape (B, K, P, 3): point p of patch k is the image of ``samples[:, k, p]``, in the
+            network's frame (the unit ball). Under autocast the output layer runs in float32.
+        """
         B, K, P, d = samples.shape
         if K != self.n_patches or d != self.template_dim:
             raise ValueError(
@@ -348,18 +391,22 @@ class ShapeNetwork(nn.Module):
 
     @property
     def has_surface(self) -> bool:
+        """True when the decoder maps a template to a surface (AtlasNet, :meth:`generate_mesh` works)."""
         raise NotImplementedError
 
     @property
     def reads_images(self) -> bool:
+        """True for a single-view network (ResNet-18 on renders), False for PointNet on point clouds."""
         return self.cfg.encoder == "resnet18"
 
     @property
     def has_normals(self) -> bool:
+        """True when each output point carries a normal ([B, N, 6]: xyz, 0.1 * unit normal)."""
         return False
 
     @property
     def device(self) -> torch.device:
+        """The device of the network's parameters."""
         return next(self.parameters()).device
 
     def batch_inputs(self, batch: dict, device: torch.device | str | None = None) -> torch.Tensor:
@@ -437,6 +484,8 @@ class ShapeNetwork(nn.Module):
         raise NotImplementedError
 
     def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
+        """One shape's surface as a mesh (:meth:`AtlasNet.generate_mesh`); a network without a surface raises
+        ``InputError``."""
         raise InputError(
             f"{self.kind} decodes a point cloud, not a surface: it has no mesh (use grid_points or "
             "predict for its points)"
@@ -458,8 +507,9 @@ class ShapeNetwork(nn.Module):
 
 @contextlib.contextmanager
 def evaluating(model: torch.nn.Module):
-    """Eval mode for the block (batch-norm reads its running statistics, never updates them), then each layer's
-    mode as the caller had it (a frozen decoder in eval mode inside a network in training mode stays so)."""
+    """Context manager: ``model`` in eval mode for the block (batch-norm reads its running statistics, never updates
+    them), then each layer's mode as the caller had it (a frozen decoder in eval mode inside a network in training
+    mode stays so). Yields ``model``."""
     modes = [(m, m.training) for m in model.modules()]
     model.eval()
     try:
@@ -500,11 +550,24 @@ def predict_points(
     generator: torch.Generator | None = None,
     with_latent: bool = False,
 ):
-    """Generated points [B, N, 3 or 6] through ``model``'s forward -- so a DDP wrapper synchronises the gradients
-    (training); ``regular`` samples the template on its regular grid. ``with_latent``: (points, codes [B, L]).
-    Without a wrapper and gradients, :meth:`ShapeNetwork.predict` is the same."""
+    """Generated points through ``model``'s forward, so a DDP wrapper synchronises the gradients (training).
+
+    Args:
+        model: a :class:`ShapeNetwork`, or one wrapped in ``DistributedDataParallel`` / ``DataParallel``.
+        inputs: the encoder's input, point clouds [B, N_in, 3] or images [B, 3, S, S]
+            (:meth:`ShapeNetwork.batch_inputs`).
+        regular: sample the template on its regular grid instead of at random.
+        n_points: points per shape (default: ``cfg.n_points``; a Points baseline always gives its own N).
+        generator: draws the random template samples only; the training noise on the code draws from the global
+            generator.
+        with_latent: also return the codes.
+
+    Returns:
+        FloatTensor of shape (B, N, 3), or (B, N, 6) for a network with normals, with gradients; with
+        ``with_latent``, (points, codes [B, L]). Without a wrapper and gradients, :meth:`ShapeNetwork.predict` is
+        the same.
+    """
     samples = unwrap(model).template_samples(inputs.shape[0], n_points, regular, generator)
-    # the generator draws the template samples only: the code noise of training draws from the global generator
     out, latent = model(inputs, samples=samples, with_latent=True)
     out = out.reshape(inputs.shape[0], -1, out.shape[-1])
     return (out, latent) if with_latent else out
@@ -533,11 +596,16 @@ def _noisy(latent: torch.Tensor, std: float, training: bool, generator: torch.Ge
 
 
 class AtlasNet(ShapeNetwork):
-    """Encoder (PointNet or ResNet-18) + K-patch (or sphere) decoder.
+    """AtlasNet: an encoder (PointNet or ResNet-18) and a K-patch, sphere or mesh-template :class:`PatchDecoder`.
 
     ``forward(inputs)`` draws fresh random template samples per shape (training); pass ``samples`` (e.g. a regular
     grid from ``templates.template_grid`` broadcast to [B, K, P, d]) for evaluation. ``encode(inputs)`` gives the
     latent codes and ``generate_mesh(latent, n)`` one shape's surface as a mesh (paper section 4.3).
+
+    Args:
+        cfg: the network's config (``cfg.model == "atlasnet"``).
+        template_mesh: (V, F) of the template for ``template="mesh"``, instead of loading ``cfg.template_mesh``.
+            Either way it is stored as buffers, so a checkpoint needs no external file.
     """
 
     def __init__(self, cfg: AtlasNetConfig, template_mesh: tuple | None = None):
@@ -555,6 +623,8 @@ class AtlasNet(ShapeNetwork):
 
     @property
     def template_mesh(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The template mesh (V [n, 3] float32, F [m, 3] int64, buffers on the model's device) for
+        ``template="mesh"``; None for the square and sphere templates."""
         return (self.template_V, self.template_F) if self.cfg.template == "mesh" else None
 
     def template_grid(self, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -575,6 +645,8 @@ class AtlasNet(ShapeNetwork):
     def template_samples(
         self, batch: int, n_points: int | None = None, regular: bool = False, generator: torch.Generator | None = None
     ) -> torch.Tensor:
+        """Template samples [B, K, P, d] on the model's device for ``n_points`` in all (default ``cfg.n_points``):
+        drawn anew for every shape from ``generator``, or (``regular``) the regular grid, the same for every shape."""
         if regular:
             grid, _ = self.template_grid(n_points)
             return torch.from_numpy(grid).to(self.device).expand(batch, -1, -1, -1)
@@ -589,20 +661,29 @@ class AtlasNet(ShapeNetwork):
         )
 
     def points_at(self, latent: torch.Tensor, samples: torch.Tensor) -> torch.Tensor:
+        """Points [B, K*P, 3] of the codes [B, L] at template ``samples`` [B, K, P, d], patch after patch."""
         return self.decode(latent, samples).reshape(latent.shape[0], -1, 3)
 
     def code_reader(self) -> nn.Module:
+        """The layers that read the code: the whole patch decoder."""
         return self.decoder
 
     @torch.no_grad()
     def generate_mesh(self, latent: torch.Tensor, n_points: int, chunk: int = 20_000) -> AtlasMesh:
-        """One shape's surface with at least ``n_points`` vertices: the template's regular grid decoded at
-        ``latent`` ([L] or [1, L], e.g. ``model.encoder(x)`` for one input) -- the paper's meshing, section 4.3.
+        """One shape's surface: the template's regular grid decoded at one code -- the paper's meshing, section 4.3.
 
-        Runs on the model's device, ``chunk`` template samples at a time (a 122,500-vertex mesh needs memory for one
-        chunk of activations); the arrays come back on the CPU. Float32 whatever precision the network runs at:
-        meshes are measured (Metro) beside the float32 Chamfer of ``evaluation.evaluate``, so they decode the same
-        function."""
+        Args:
+            latent: one code, [L] or [1, L] (e.g. ``model.encode(x)`` for one input).
+            n_points: the mesh has at least this many vertices.
+            chunk: template samples decoded at a time, so a very fine mesh needs memory for one chunk of
+                activations only.
+
+        Returns:
+            An :class:`AtlasMesh` of CPU arrays, in the network's frame. The model must be in eval mode; a bad code is
+            an ``InputError``.
+
+        Runs on the model's device, in float32 whatever precision the network runs at: meshes are measured (Metro)
+        beside the float32 Chamfer of ``evaluation.evaluate``, so they decode the same function."""
         if self.training:
             # Batch-norm in training mode would normalise by the grid's own statistics and update the running ones.
             raise InputError("generate_mesh: the model is in training mode; call model.eval() first")
@@ -641,7 +722,10 @@ class AtlasNet(ShapeNetwork):
         generator: torch.Generator | None = None,
         with_latent: bool = False,
     ):
-        """Decoded points [B, K, P, 3]; with ``with_latent``, (points, latent codes [B, L])."""
+        """Decoded points [B, K, P, 3] of ``inputs`` (point clouds [B, N, 3] or images [B, 3, S, S]) at template
+        ``samples`` [B, K, P, d] (default: drawn anew per shape from ``generator``); with ``with_latent``, (points,
+        latent codes [B, L]). At training the decoder reads the code plus Gaussian noise of std
+        ``cfg.latent_noise``."""
         latent = self.encoder(inputs)
         if samples is None:
             samples = self.template_samples(latent.shape[0], generator=generator)
@@ -650,9 +734,9 @@ class AtlasNet(ShapeNetwork):
 
 
 class PointsBaseline(ShapeNetwork):
-    """The paper's "Points baseline" (Figure 2): encoder, then FC 1024-512-256 (BN + ReLU) and FC to N x 3 with
-    tanh. With ``predict_normals`` the output is N x 6: tanh positions and normals scaled to length 0.1, the
-    trade-off the paper found best for Chamfer in 6-D."""
+    """The paper's "Points baseline" (Figure 2): encoder, then FC 1024-512-256 (BN + ReLU; ``baseline_widths``,
+    ``batch_norm``) and FC to N x 3 with tanh, N = ``cfg.n_points``. With ``predict_normals`` the output is N x 6:
+    tanh positions and normals scaled to length 0.1, the trade-off the paper found best for Chamfer in 6-D."""
 
     def __init__(self, cfg: AtlasNetConfig):
         super().__init__()
@@ -668,6 +752,7 @@ class PointsBaseline(ShapeNetwork):
 
     @property
     def has_normals(self) -> bool:
+        """True with ``cfg.predict_normals``: the output is [B, N, 6]."""
         return self.cfg.predict_normals
 
     def forward(
@@ -687,9 +772,11 @@ class PointsBaseline(ShapeNetwork):
         return (out, latent) if with_latent else out
 
     def points_at(self, latent: torch.Tensor, samples: None) -> torch.Tensor:
+        """Points [B, N, 3 or 6] of the codes [B, L]; ``samples`` must be None (no template)."""
         return self.decode(latent)
 
     def code_reader(self) -> nn.Module:
+        """The layers that read the code: the FC head (its layers, norms and output layer)."""
         return nn.ModuleList([*self.fcs, *self.bns, self.out])
 
     def decode(self, latent: torch.Tensor, samples: None = None) -> torch.Tensor:
@@ -717,6 +804,7 @@ def load_template_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
+    """The encoder ``cfg`` names: a :class:`PointNetEncoder` or a :class:`ResNet18Encoder`, with its fields."""
     if cfg.encoder == "pointnet":
         return PointNetEncoder(
             cfg.latent_dim,
@@ -729,4 +817,6 @@ def build_encoder(cfg: AtlasNetConfig) -> nn.Module:
 
 
 def build_model(cfg: AtlasNetConfig, template_mesh: tuple | None = None) -> nn.Module:
+    """A freshly initialised network of ``cfg``: :class:`AtlasNet` or :class:`PointsBaseline` (``cfg.model``).
+    ``template_mesh``: (V, F) of a mesh template, instead of loading ``cfg.template_mesh``."""
     return AtlasNet(cfg, template_mesh) if cfg.model == "atlasnet" else PointsBaseline(cfg)

@@ -91,6 +91,7 @@ class Orientation:
 
     @property
     def is_identity(self) -> bool:
+        """True when the search kept the file's frame (``ROTATIONS[0]``, nothing turns)."""
         return self.index == 0
 
 
@@ -105,15 +106,30 @@ def search_orientation(
     trained_on: str = "objects",
     progress: bool | None = None,
 ) -> Orientation:
-    """The axis-aligned rotation that puts ``points`` [N, 3] (unit ball, centroid at 0, in the file's axes) in the
-    frame ``model`` was trained in, chosen by how well the network can fit each rotated copy.
+    """The axis-aligned rotation that puts ``points`` in the frame ``model`` was trained in; an :class:`Orientation`.
 
     Every one of the 24 ``ROTATIONS`` is tried at once: the rotated copies are encoded in one batch, the ``keep``
     whose feed-forward codes fit best are refined together for ``steps`` steps (``refine_many``: one vmapped
     network call per step, on ``n_points`` of the input and ``n_points`` decoded points), and the candidate whose
     refined code fits its copy best wins. Rotating about the centroid keeps the unit-ball normalisation, so each
-    copy is a valid encoder input. Deterministic for ``seed``; only ``model.encode``, ``model.cfg`` and
-    ``refine_many`` are used, so any network they accept works.
+    copy is a valid encoder input. Only ``model.encode``, ``model.cfg`` and ``refine_many`` are used, so any
+    network they accept works.
+
+    Args:
+        model: a trained point-cloud network.
+        points: the input, a float array or tensor [N, 3] with N >= 3, normalised (unit ball, centroid at the
+            origin) but in the file's axes; at most ``model.cfg.n_input_points`` of them are used.
+        steps: refinement steps per kept candidate; 0 judges the feed-forward codes alone.
+        keep: how many of the 24 candidates, best feed-forward fit first, are refined (1..24).
+        n_points: input points each refinement step fits, and decoded points per step.
+        seed: seeds every random draw: the same input and seed give the same result.
+        trained_on: ``"objects"`` or ``"humans"``: which front the network expects (``inputs.NETWORK_FRONT``).
+        progress: a tqdm bar over the refinement; None: only when run interactively.
+
+    Returns:
+        An :class:`Orientation`: ``rotation`` [3, 3] (canonical = rotation @ file point), the file's ``up`` and
+        ``front`` axes, and the scores of every candidate (Chamfer to the input in the normalised frame; inf where
+        pruned before refinement).
     """
     if trained_on not in NETWORK_FRONT:
         raise ValueError(f"trained_on must be one of {sorted(NETWORK_FRONT)}, got {trained_on!r}")

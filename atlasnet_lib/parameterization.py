@@ -82,8 +82,15 @@ LAYOUT_LABELS = {
 
 
 def check_mesh_uv(V, F, UV=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """V [n, 3] float, F [m, 3] int in [0, n), UV [n, 2] float, all finite, as float64 / int64; else
-    ``checks.InputError`` (a ValueError)."""
+    """(V, F, UV) checked and converted: V [n, 3] float64, F [m, 3] int64 in [0, n), UV [n, 2] float64 or None.
+
+    Args:
+        V: vertices [n, 3], finite numbers.
+        F: triangles [m, 3], integer indices into V.
+        UV: one UV coordinate per vertex [n, 2], finite; None skips it.
+
+    Anything else raises ``checks.InputError`` (a ValueError) naming the array and the problem.
+    """
     V, F = checks.mesh(V, F)
     if UV is not None:
         UV = checks.points(UV, "UV", dims=2)
@@ -111,7 +118,14 @@ def _frames(V, F):
 
 
 def degenerate_faces(V, F, tol: float = DEGENERATE_TOL) -> np.ndarray:
-    """bool [m]: 3D triangles whose height is below ``tol`` x their longest edge (zero-length edges included)."""
+    """bool [m]: 3D triangles whose height is below ``tol`` x their longest edge (zero-length edges included).
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], indices into V.
+        tol: the height, as a fraction of the longest edge, below which a triangle is degenerate
+            (``DEGENERATE_TOL``: the rounding noise of float32 decoder output).
+    """
     V, F, _ = check_mesh_uv(V, F)
     _, double_area, longest = _frames(V, F)
     return ~(double_area > tol * longest**2)
@@ -131,8 +145,17 @@ def flipped_faces(F, UV) -> np.ndarray:
 
 
 def triangle_jacobians(V, F, UV) -> np.ndarray:
-    """J [m, 2, 2] of the 3D -> UV map per triangle (3D side in an orthonormal frame of the triangle's plane);
-    det J = UV area / 3D area, negative when flipped. NaN for degenerate 3D triangles."""
+    """J [m, 2, 2] float64 of the 3D -> UV map per triangle.
+
+    Args:
+        V: vertices [n, 3]; each triangle's 3D side is taken in an orthonormal frame of its plane.
+        F: triangles [m, 3], indices into V.
+        UV: UV coordinates [n, 2], as laid out (no area normalisation).
+
+    Returns:
+        float64 array [m, 2, 2]: det J = UV area / 3D area, negative when flipped; NaN for degenerate 3D triangles
+        (:func:`degenerate_faces` at ``DEGENERATE_TOL``).
+    """
     V, F, UV = check_mesh_uv(V, F, UV)
     P, double_area, longest = _frames(V, F)
     Q = np.stack([UV[F[:, 1]] - UV[F[:, 0]], UV[F[:, 2]] - UV[F[:, 0]]], axis=2)  # columns = UV edges
@@ -171,14 +194,17 @@ class Distortion:
 
     @property
     def n_flipped(self) -> int:
+        """Number of flipped triangles among the non-degenerate ones."""
         return int((self.flipped & ~self.degenerate).sum())
 
     @property
     def n_degenerate(self) -> int:
+        """Number of degenerate 3D triangles (left out of every measure)."""
         return int(self.degenerate.sum())
 
     @property
     def n_collapsed(self) -> int:
+        """Number of UV triangles of zero area whose 3D triangle is fine (left out of the means)."""
         return int(self.collapsed.sum())
 
     def mirrored_charts(self, chart: np.ndarray) -> np.ndarray:
@@ -200,6 +226,8 @@ class Distortion:
         return int((~self.degenerate & (self.flipped != mirrored)).sum())
 
     def summary(self) -> dict:
+        """The layout's figures as plain values: ``E_a``, ``E_s``, ``E_d`` and the counts ``flipped``,
+        ``degenerate``, ``collapsed`` and ``faces``."""
         return {
             "E_a": self.E_a,
             "E_s": self.E_s,
@@ -212,8 +240,20 @@ class Distortion:
 
 
 def distortion(V, F, UV, tol: float = DEGENERATE_TOL) -> Distortion:
-    """E_a, E_s, E_d of the UV layout ``UV`` of mesh (V, F), after scaling UV so its total area (absolute, over
-    the non-degenerate triangles) equals their total 3D area."""
+    """E_a, E_s, E_d and the per-triangle singular values of the UV layout ``UV`` of mesh (V, F).
+
+    UV is first scaled so its total area (absolute, over the non-degenerate triangles) equals their total 3D area
+    (see the module docstring).
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], indices into V, counter-clockwise for a positive UV area.
+        UV: UV coordinates [n, 2].
+        tol: the degeneracy threshold of :func:`degenerate_faces`.
+
+    Returns:
+        A :class:`Distortion`. ``ValueError`` when every triangle is degenerate or the layout has no area.
+    """
     V, F, UV = check_mesh_uv(V, F, UV)
     P, double_area, longest = _frames(V, F)
     degenerate = ~(double_area > tol * longest**2)
@@ -291,8 +331,19 @@ def _check_charts(F, chart) -> np.ndarray:
 
 
 def scale_charts_to_area(V, F, UV, chart: np.ndarray) -> np.ndarray:
-    """UV with every chart scaled about its centroid so its UV area equals its 3D area (charts must not share
-    vertices). The free per-chart scale a packer would choose; it changes E_a across charts, not inside them."""
+    """UV [n, 2] with every chart scaled about its centroid so its UV area equals its 3D area.
+
+    The free per-chart scale a packer would choose; it changes E_a across charts, not inside them.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], indices into V.
+        UV: UV coordinates [n, 2].
+        chart: chart id per face [m]; charts must not share vertices (``ValueError`` otherwise).
+
+    Returns:
+        float64 array [n, 2]. A chart with no measurable UV area is left as it is.
+    """
     V, F, UV = check_mesh_uv(V, F, UV)
     chart = _check_charts(F, chart)
     out = UV.copy()
@@ -314,7 +365,8 @@ def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
     """``UV -> distortion(V, F, UV, tol).E_d`` (equal up to rounding) for the many layouts of one SLIM run: the same
     area normalisation and the same triangles left out (degenerate in 3D, collapsed in UV), but the 3D frames are
     inverted once and the singular values never formed: ``s1^2 + s2^2 = |J|_F^2`` and ``s1^-2 + s2^-2 = |J|_F^2 /
-    det(J)^2``. Measuring each iteration with :func:`distortion` took about 40% of a SLIM run."""
+    det(J)^2``. The energy is measured after every SLIM iteration, so this is kept cheap: :func:`distortion` would
+    recompute the frames, their inverses and an SVD per triangle each time."""
     P, double_area, longest = _frames(V, F)
     ok = double_area > tol * longest**2
     if not ok.any():
@@ -342,10 +394,12 @@ def _dirichlet_energy(V, F, tol: float = DEGENERATE_TOL):
 
 @dataclass
 class SlimResult:
+    """What :func:`slim_charts` returns: the optimised UV and, per chart, the iterations and energy history."""
+
     uv: np.ndarray  # [n, 2] optimised UV (each chart at the scale of its 3D surface)
     iterations: list[int]  # SLIM iterations run per chart
     energy: list[list[float]]  # E_d per iteration per chart (index 0 = initial)
-    seconds: float = 0.0
+    seconds: float = 0.0  # wall time of the SLIM loop over the charts
 
 
 def slim_charts(
@@ -359,13 +413,29 @@ def slim_charts(
     progress=None,
 ) -> SlimResult:
     """Minimise the symmetric Dirichlet energy of each chart independently with libigl's SLIM (Rabinovich et al.
-    2017), starting from ``UV`` (which must have no flipped triangle: SLIM's line search keeps that invariant).
+    2017), starting from ``UV``; returns a :class:`SlimResult`.
 
     Each chart is first scaled to its 3D area (the energy is not scale invariant, and this is SLIM's isometric
     optimum scale up to rounding), then iterated until the energy drops by less than ``rel_tol`` (relative) in one
     iteration, at most ``max_iterations``. No vertex is pinned: the energy fixes the scale, position and rotation
     do not matter. Degenerate 3D triangles are left out of the energy; vertices used only by them keep their
-    (scaled) initial UV. ``progress``: optional wrapper for the chart loop, e.g. ``tqdm.auto.tqdm``.
+    (scaled) initial UV.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], indices into V.
+        UV: the starting layout [n, 2]; it must have no flipped non-degenerate triangle (``ValueError``): SLIM's
+            line search keeps that invariant, it does not restore it.
+        chart: chart id per face [m], charts not sharing vertices; None: the connected components
+            (:func:`chart_of_faces`).
+        max_iterations: SLIM iterations per chart at most.
+        rel_tol: stop a chart when one iteration lowers its energy by less than this fraction.
+        tol: the degeneracy threshold of :func:`degenerate_faces`.
+        progress: optional wrapper for the chart loop, e.g. ``tqdm.auto.tqdm``.
+
+    Returns:
+        A :class:`SlimResult`: ``uv`` [n, 2] (each chart at the scale of its 3D surface, not packed), the
+        iterations and the E_d history of each chart in ``np.unique(chart)`` order.
     """
 
     # imported here, not at the top: libigl is slow to import, and loaded on first use
@@ -429,9 +499,17 @@ def _rotate_to_min_box(uv: np.ndarray) -> np.ndarray:
 def pack_charts(UV, F, chart: np.ndarray, padding: float = 0.01, rotate: bool = True) -> tuple[np.ndarray, float]:
     """Shelf-pack the charts' bounding boxes into [0, 1]^2 with ONE common scale (so relative chart sizes, hence
     E_a, are kept): tallest first, left to right in rows; the row width giving the smallest square wins.
-    ``rotate``: first turn each chart to its smallest (landscape) bounding box, a rotation, so no distortion.
-    ``padding``: gap between charts as a fraction of the atlas side. Returns (UV in [0, 1], fraction of the atlas
-    square covered by UV triangles)."""
+
+    Args:
+        UV: UV coordinates [n, 2].
+        F: triangles [m, 3], indices into UV.
+        chart: chart id per face [m]; charts must not share vertices.
+        padding: gap between charts, and margin, as a fraction of the atlas side, in [0, 0.25).
+        rotate: first turn each chart to its smallest (landscape) bounding box, a rotation, so no distortion.
+
+    Returns:
+        (UV [n, 2] in [0, 1], fraction of the atlas square covered by UV triangles).
+    """
     UV = checks.points(UV, "pack_charts: UV", dims=2)
     F = checks.faces(F, len(UV), "pack_charts: F")
     if not 0 <= padding < 0.25:
@@ -472,9 +550,19 @@ def pack_charts(UV, F, chart: np.ndarray, padding: float = 0.01, rotate: bool = 
 
 def xatlas_atlas(V, F, resolution: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """xatlas's own atlas of (V, F) with its default chart options: charts cut by xatlas, parameterised and packed
-    in [0, 1]^2 for a texture of about ``resolution`` texels a side. Returns (vmapping [n'] original vertex of each new
-    vertex, F' [m, 3], UV' [n', 2], chart id per face [m]). xatlas takes no seed; the same input gives the same
-    atlas (checked in the tests)."""
+    in [0, 1]^2.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], indices into V.
+        resolution: the texture side, in texels, that xatlas packs for.
+
+    Returns:
+        (vmapping [n'] int64: the original vertex of each new vertex, F' [m, 3] int64 into the new vertices,
+        UV' [n', 2] float64 at one scale for both axes, chart id per face [m]).
+
+    xatlas takes no seed; the same input gives the same atlas (checked in the tests).
+    """
     V, F, _ = check_mesh_uv(V, F)
     atlas = xatlas.Atlas()
     atlas.add_mesh(V.astype(np.float32), F.astype(np.uint32))
@@ -486,8 +574,8 @@ def xatlas_atlas(V, F, resolution: int = 1024) -> tuple[np.ndarray, np.ndarray, 
         raise RuntimeError(f"xatlas made {atlas.atlas_count} atlases; expected one (raise the resolution)")
     vmapping, indices, uvs = atlas[0]
     indices = indices.astype(np.int64)
-    # xatlas divides u by the atlas width and v by its height, which need not be equal (e.g. 1228 x 643 texels):
-    # back to one scale for both axes, so the layout fits a square texture undistorted.
+    # xatlas divides u by the atlas width and v by its height, which need not be equal (xatlas sizes the atlas to
+    # the charts it packed): back to one scale for both axes, so the layout fits a square texture undistorted.
     uv = uvs.astype(np.float64) * np.array([atlas.width, atlas.height]) / max(atlas.width, atlas.height)
     return vmapping.astype(np.int64), indices, uv, chart_of_faces(indices, len(vmapping))
 
@@ -508,6 +596,7 @@ class Parameterization:
     xatlas: tuple | None = None  # (vmapping, F', UV', chart per face)
 
     def charts_of(self, name: str) -> np.ndarray:
+        """Chart id per face of layout ``name``: xatlas's own charts for ``"xatlas"``, else the mesh's."""
         return self.xatlas[3] if name == "xatlas" else self.chart
 
     def table(self) -> list[dict]:
@@ -556,12 +645,27 @@ def parameterize_atlas(
     padding: float = 0.01,
     progress=None,
 ) -> Parameterization:
-    """The notebook's pipeline for one decoded mesh with per-patch square UVs:
+    """The notebook's pipeline for one decoded mesh with per-patch square UVs; returns a :class:`Parameterization`
+    with four layouts (``LAYOUT_LABELS`` names them):
 
     ``atlasnet``   the decoded UVs, every patch a unit square, packed as a grid of equal tiles
     ``atlasnet_scaled``  the same charts, each scaled to its 3D area, then packed
     ``slim``       SLIM per chart from ``atlasnet_scaled``, packed with one common scale
     ``xatlas``     xatlas's own charts and packing of the same mesh (if ``with_xatlas``)
+
+    Args:
+        V: the decoded vertices [n, 3] (e.g. ``AtlasMesh.vertices``).
+        F: its triangles [m, 3].
+        UV: the template coordinate of each vertex [n, 2] (``AtlasMesh.uv`` of a square-patch network).
+        chart: chart id per face [m]; None: the connected components (for a grid mesh, the patches).
+        max_iterations, rel_tol: SLIM's stopping rule (:func:`slim_charts`).
+        with_xatlas: also build and measure xatlas's atlas.
+        padding: the packing's gap between charts (:func:`pack_charts`).
+        progress: optional wrapper for SLIM's chart loop, e.g. ``tqdm.auto.tqdm``.
+
+    Returns:
+        A :class:`Parameterization` holding, per layout, the packed UV, its :class:`Distortion` and the fraction of
+        the atlas square it covers.
     """
     V, F, UV = check_mesh_uv(V, F, UV)
     chart = chart_of_faces(F, len(V)) if chart is None else np.asarray(chart)
@@ -581,8 +685,17 @@ def parameterize_atlas(
 
 
 def distortion_colors(values, vmax: float = 4.0, cmap: str = "magma_r") -> np.ndarray:
-    """RGBA uint8 per value on a log scale from 1 (undistorted, light) to ``vmax`` (dark); NaN (degenerate) grey.
-    Apply to ``Distortion.stretch`` or ``.area_distortion`` for per-face colours of a 3D or UV view."""
+    """RGBA uint8 [m, 4] per value on a log scale from 1 (undistorted, light) to ``vmax`` (dark); NaN grey.
+
+    Args:
+        values: distortions >= 1 per face [m], e.g. ``Distortion.stretch`` or ``.area_distortion``; NaN
+            (degenerate) is grey, inf is coloured as ``vmax``.
+        vmax: the value drawn darkest; larger values are clipped to it.
+        cmap: a matplotlib colormap name.
+
+    Returns:
+        uint8 array [m, 4], per-face colours for a 3D or UV view.
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 
@@ -595,7 +708,13 @@ def distortion_colors(values, vmax: float = 4.0, cmap: str = "magma_r") -> np.nd
 
 def checker_texture(size: int = 1024, squares: int = 32, colors=((235, 235, 235), (40, 40, 40))):
     """A ``size`` x ``size`` PIL RGB checkerboard with ``squares`` squares per side, one red-tinted diagonal
-    line of light squares in 8 so a rotation or mirror of the texture is visible."""
+    line of light squares in 8 so a rotation or mirror of the texture is visible.
+
+    Args:
+        size: the image side in pixels, >= 2.
+        squares: squares per side, in 1..size.
+        colors: the light and the dark squares' RGB, 0..255.
+    """
     if size < 2 or squares < 1 or squares > size:
         raise ValueError(f"checker_texture needs size >= 2 and 1 <= squares <= size, got {size}, {squares}")
     i = np.arange(size) * squares // size
@@ -609,7 +728,14 @@ def checker_texture(size: int = 1024, squares: int = 32, colors=((235, 235, 235)
 
 def textured_mesh(V, F, UV, image):
     """trimesh.Trimesh with per-vertex UV and ``image`` as base-colour texture (no vertex merging, so UV seams
-    between charts stay)."""
+    between charts stay).
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3].
+        UV: texture coordinates [n, 2] in [0, 1] (e.g. a packed layout of :class:`Parameterization`).
+        image: the texture, a PIL image (e.g. :func:`checker_texture`).
+    """
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
@@ -622,8 +748,13 @@ def textured_mesh(V, F, UV, image):
 
 
 def save_textured_glb(path: str | os.PathLike, V, F, UV, image, overwrite: bool = True) -> Path:
-    """Write a binary glTF with the texture embedded, atomically (temp file + rename); ``overwrite=False`` refuses
-    an existing file."""
+    """Write a binary glTF with the texture embedded, atomically (temp file + rename); returns its path.
+
+    Args:
+        path: the file to write, ending in ``.glb``.
+        V, F, UV, image: the mesh, its UV in [0, 1] and its texture, as :func:`textured_mesh` takes them.
+        overwrite: False refuses an existing file.
+    """
     path = Path(path)
     if path.suffix.lower() != ".glb":
         raise ValueError(f"{path}: expected a .glb file name")

@@ -115,20 +115,29 @@ def ray_shot_points(
 ):
     """Points and normals on the outer skin of a triangle soup, by first hits of parallel rays from afar.
 
-    Each of ``n_views`` directions (a Fibonacci sphere, randomly rotated by ``seed``; the default 162 puts a view
-    within ~10 degrees of any direction, enough to see into folds) shoots a bundle of parallel rays "from infinity":
-    origins uniform in the disk that covers the shape's bounding sphere, on a plane outside it. Uniform lines hit a
-    convex surface uniformly per unit area (Crofton), so the points are evenly spread where the surface is visible
-    from outside, and missing where it is occluded (inside folds, the hidden side of overlapping patches) -- what
-    PSR should ignore anyway.
+    Args:
+        V: vertices [n, 3] (any frame and units; the rays adapt to the bounding sphere).
+        F: faces [m, 3] int; winding, duplicates and degenerate faces are allowed.
+        n_points: the number of points wanted.
+        seed: seeds the views' rotation, the rays and the subset kept.
+        n_views: ray directions, on a Fibonacci sphere randomly rotated by ``seed``; the default 162 puts a view
+            within ~10 degrees of any direction, enough to see into folds.
+        return_directions: also return each point's unit ray direction.
+        max_rounds: rounds of rays shot at most.
+
+    Returns:
+        (points [n_points, 3], normals [n_points, 3]) float64, plus the ray directions [n_points, 3] with
+        ``return_directions``. Exactly ``n_points`` rows: rays are shot in rounds until enough hit, then a seeded
+        random subset is kept; fewer only if ``max_rounds`` rounds at a hit rate below 5% could not find them.
+        ValueError if the surface cannot be hit (e.g. every face degenerate).
+
+    Each view shoots a bundle of parallel rays "from infinity": origins uniform in the disk that covers the shape's
+    bounding sphere, on a plane outside it. Uniform lines hit a convex surface uniformly per unit area (Crofton), so
+    the points are evenly spread where the surface is visible from outside, and missing where it is occluded (inside
+    folds, the hidden side of overlapping patches) -- what PSR should ignore anyway.
 
     Normals are the hit triangle's plane normal, signed to face the ray's origin: winding is meaningless on
-    generated patches, visibility is not.
-
-    Returns (points [n_points, 3], normals [n_points, 3]) as float64, exactly ``n_points`` rows (rays are shot in
-    rounds until enough hit, then a seeded random subset is kept; fewer only if ``max_rounds`` rounds at a hit rate
-    below 5% could not find them), plus the unit ray directions [n_points, 3] if
-    ``return_directions``. ValueError if the surface cannot be hit (e.g. every face degenerate).
+    generated patches, visibility is not. Needs embree (``embreex``), else a ``RuntimeError``.
     """
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
@@ -137,7 +146,7 @@ def ray_shot_points(
     if n_points < 1 or n_views < 1:
         raise ValueError(f"ray_shot_points: n_points and n_views must be >= 1, got {n_points}, {n_views}")
     if not trimesh.ray.has_embree:
-        # The pure-Python fallback would take minutes for 10^5 rays on a 2.5 x 10^5-face mesh.
+        # trimesh's pure-Python ray fallback is too slow for ~10^5 rays on a fine generated mesh: refuse it.
         raise RuntimeError("ray_shot_points needs embree ray casting: pip install embreex")
     rng = np.random.default_rng(seed)
     mesh = trimesh.Trimesh(V, F, process=False)  # process=False: keep duplicate / degenerate faces, indices stay
@@ -187,13 +196,19 @@ def poisson_reconstruct(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Screened PSR of an oriented point cloud: (V [n, 3] float64, F [m, 3] int64), watertight in general.
 
-    ``depth`` is the octree depth (grid 2^depth over ~1.1x the bounding box: 8 gives ~0.01 resolution on a shape
-    in the unit ball); ``samples_per_node`` and ``point_weight`` are PSR's own (pymeshlab defaults). The output
-    faces are wound so that their normals agree with the input normals (outward normals in, outward faces out).
-    Deterministic: PSR draws no random numbers.
+    Args:
+        points: [N, 3] float, at least ``MIN_PSR_POINTS`` of them.
+        normals: [N, 3], oriented (outward); any non-zero length.
+        depth: the octree depth: a grid of 2^depth over ~1.1x the bounding box (8 gives ~0.01 resolution on a shape
+            in the unit ball).
+        samples_per_node, point_weight: PSR's own parameters (pymeshlab's defaults).
+        threads: PSR's OpenMP threads.
 
-    ``threads`` defaults to 1: on 2 shared cores, pymeshlab's OpenMP PSR with 2 threads runs 4-7x *slower* than with
-    one (depth 8, 20k points) whenever another process holds a core -- its threads spin at barriers.
+    The output is in the points' frame, its faces wound so that their normals agree with the input normals (outward
+    normals in, outward faces out). Deterministic: PSR draws no random numbers. ValueError when PSR gives no face.
+
+    ``threads`` defaults to 1: pymeshlab's OpenMP PSR slows down badly when another process holds a core, since its
+    threads spin at barriers.
     """
     # imported here, not at the top: pymeshlab is slow to import, and loaded when Poisson runs
     import pymeshlab
@@ -225,9 +240,18 @@ def tangent_plane_augment(
     """The paper's densification for the Points baseline + normals: ``k`` extra points per point, uniform in the
     disk of ``radius`` around it in its tangent plane, each with the same normal.
 
-    Returns the original N points followed by the N*k new ones: N*(k+1) rows (21x with the paper's k=20), normals
-    unit length. ``radius`` defaults to half the median distance from a point to its nearest neighbour, so the
-    disks of neighbouring points barely overlap (the paper says only "a small radius").
+    Args:
+        points: [N, 3] float.
+        normals: [N, 3], one per point (any non-zero length).
+        k: extra points per point (the paper: 20).
+        radius: the disks' radius, in the points' units; None (default): half the median distance from a point to
+            its nearest neighbour, so the disks of neighbouring points barely overlap (the paper says only "a small
+            radius").
+        seed: seeds the offsets.
+
+    Returns:
+        (points, normals), float64 [N*(k+1), 3] each: the original N points followed by the N*k new ones (21x with
+        the paper's k=20), normals unit length.
     """
     points = checks.points(points, "tangent_plane_augment: points", min_count=2 if radius is None else 1)
     normals = checks.normals(normals, len(points), "tangent_plane_augment: normals")
@@ -251,8 +275,9 @@ def tangent_plane_augment(
 def psr_mesh_from_generated(
     V, F, n_points: int = 100_000, seed: int = 0, n_views: int = 162, depth: int = 8, **psr_kwargs
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Section 4.3's closed mesh from a generated (grid) mesh: :func:`ray_shot_points` then
-    :func:`poisson_reconstruct`."""
+    """Section 4.3's closed mesh from a generated (grid) mesh V [n, 3], F [m, 3]: :func:`ray_shot_points` (``n_points``
+    points from ``n_views`` views, seeded by ``seed``) then :func:`poisson_reconstruct` at ``depth`` with
+    ``psr_kwargs``. Returns (V [n', 3] float64, F [m', 3] int64), in the input's frame."""
     points, normals = ray_shot_points(V, F, n_points=n_points, seed=seed, n_views=n_views)
     return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)
 
@@ -267,8 +292,9 @@ def psr_mesh_from_points(
     depth: int = 8,
     **psr_kwargs,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The "Points baseline + normals" route: an oriented cloud (normals of any non-zero length), densified by
-    :func:`tangent_plane_augment` unless ``augment=False``, then :func:`poisson_reconstruct`."""
+    """The "Points baseline + normals" route: an oriented cloud, points [N, 3] and normals [N, 3] of any non-zero
+    length, densified by :func:`tangent_plane_augment` (``k``, ``radius``, ``seed``) unless ``augment=False``, then
+    :func:`poisson_reconstruct` at ``depth`` with ``psr_kwargs``. Returns (V [n, 3] float64, F [m, 3] int64)."""
     if augment:
         points, normals = tangent_plane_augment(points, normals, k=k, radius=radius, seed=seed)
     return poisson_reconstruct(points, normals, depth=depth, **psr_kwargs)

@@ -2,7 +2,7 @@
 
 bf16 autocast is only worth it where the device multiplies bf16 natively: a CUDA GPU that supports it without
 emulation, or a CPU with AVX-512 BF16 or AMX tiles. Everywhere else (most laptop CPUs, ARM, Apple) PyTorch emulates
-bf16 and the same work runs several times slower than in float32, so ``"auto"`` picks float32 there.
+bf16, which makes the same work slower than in float32, so ``"auto"`` picks float32 there.
 
 A precision is asked for in three ways, the first that is set wins:
 
@@ -44,8 +44,8 @@ __all__ = [
     "explain",
 ]
 
-PRECISIONS = ("auto", "fp32", "bf16")
-PRECISION_ENV = "ATLASNET_PRECISION"
+PRECISIONS = ("auto", "fp32", "bf16")  # what may be asked for (float32 / bfloat16 are read as fp32 / bf16)
+PRECISION_ENV = "ATLASNET_PRECISION"  # the environment variable that sets the precision of a whole run
 _NAMES = {"fp32": "float32", "bf16": "bfloat16"}
 _ALIASES = {name: short for short, name in _NAMES.items()}  # "float32" is read as "fp32", in any case
 
@@ -75,8 +75,11 @@ def _check(value: str, where: str) -> str:
 
 
 def requested(precision: str | None = None, default: str = "auto") -> str:
-    """The precision asked for, before the hardware is consulted: ``precision`` when given, else
-    ``$ATLASNET_PRECISION`` when set, else ``default`` -- one of ``"auto"``, ``"fp32"``, ``"bf16"``."""
+    """The precision asked for, before the hardware is consulted: ``"auto"``, ``"fp32"`` or ``"bf16"``.
+
+    ``precision`` when given, else ``$ATLASNET_PRECISION`` when set, else ``default``; ``"float32"`` and
+    ``"bfloat16"`` are read as ``"fp32"`` and ``"bf16"``, in any case. Anything else is an ``InputError`` naming
+    where it came from."""
     if precision is not None:
         return _check(precision, "precision")
     env = os.environ.get(PRECISION_ENV, "").strip()
@@ -92,6 +95,10 @@ def resolve(precision: str | None = None, device: torch.device | str = "cpu", de
         precision: ``"auto"``, ``"fp32"``, ``"bf16"``, or None for ``$ATLASNET_PRECISION``, else ``default``.
         device: where the networks run; ``"auto"`` is bf16 only where :func:`native_bf16` says so.
         default: what None means when the environment variable is not set either.
+
+    Returns:
+        ``"bf16"`` or ``"fp32"``. An explicit ``"bf16"`` is kept on a device without native bf16 (it works,
+        emulated), with a warning once per process and device type that it will be slow.
     """
     choice = requested(precision, default)
     native = native_bf16(device)
@@ -113,7 +120,9 @@ def _warn_emulated(device_type: str) -> None:  # cached: once per process and de
 
 
 def autocast(precision: str | None, device: torch.device | str):
-    """The networks' context: bfloat16 autocast where :func:`resolve` gives ``"bf16"``, else a no-op."""
+    """The networks' context manager: ``torch.autocast`` to bfloat16 on ``device``'s type where
+    :func:`resolve` gives ``"bf16"`` for ``precision`` (None: the environment's, else auto), else a disabled
+    autocast, a no-op."""
     device = torch.device(device)
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolve(precision, device) == "bf16")
 

@@ -62,6 +62,13 @@ WHAT = ("latent", "latent+decoder")
 
 @dataclass(frozen=True)
 class RefineConfig:
+    """What a test-time refinement optimises, and how long: the settings of :func:`refine` and its variants.
+
+    ``steps`` Adam steps (0: only the starting loss is measured), on the code alone (``what="latent"``) or on the
+    code and a copy of the decoder (``"latent+decoder"``), each step on ``n_points`` fresh random template samples
+    drawn from ``seed``. Invalid values raise ``ValueError`` at construction.
+    """
+
     steps: int = 200
     what: str = "latent"  # "latent", or "latent+decoder" (a copy of the decoder is optimised too)
     lr: float = 1e-2  # Adam on the latent code
@@ -197,16 +204,29 @@ def refine(
     held_out=None,
     held_out_every: int = 25,
 ) -> Refined:
-    """Refine ``model``'s code for the shape ``points`` [N, 3] (normalised as the encoder's inputs) by Adam on the
-    Chamfer distance to ``points``.
+    """Refine ``model``'s code for one shape by Adam on the Chamfer distance to its points; returns a :class:`Refined`.
 
-    ``latent``: the starting code [1, L]; by default the encoder's code of ``points`` (a single-view network has
-    no point encoder: pass ``model.encoder(image)``). ``progress``: a tqdm bar (default: only when run
-    interactively). Deterministic on CPU for a given ``config.seed``; runs on the model's device.
+    Args:
+        model: a trained network (any mode: it is run in eval mode and left as it was); never changed, a decoder
+            refined with ``what="latent+decoder"`` is a deep copy.
+        points: the shape, a float tensor or array [N, 3] (or [1, N, 3]), in the network's normalised frame (as
+            the encoder's inputs: unit ball, centroid at the origin).
+        config: a :class:`RefineConfig`: steps, what moves, learning rates, points per step, seed.
+        latent: the starting code [1, L]; by default the encoder's code of ``model.cfg.n_input_points`` of
+            ``points`` drawn with ``config.seed`` (a single-view network has no point encoder: pass
+            ``model.encoder(image)``).
+        progress: a tqdm bar; None: only when run interactively.
+        held_out: other points of the same shape [M, 3], in the same frame. Every ``held_out_every`` steps (and at
+            the end) the Chamfer of the regular-grid surface (:meth:`Refined.points`) to them is recorded in
+            ``Refined.held_out`` -- the honest curve, since the loss itself is measured on the points being fitted.
+        held_out_every: steps between two held-out measurements.
 
-    ``held_out``: other points of the same shape [M, 3]; every ``held_out_every`` steps (and at the end) the Chamfer
-    of the regular-grid surface (:meth:`Refined.points`) to them is recorded in ``held_out`` -- the honest curve,
-    since the loss itself is measured on the points being fitted.
+    Returns:
+        A :class:`Refined`: the code and the network that decodes it, ``losses`` (float32 Chamfer to ``points``
+        before each step, ``config.steps + 1`` values, the last one of the final code), ``held_out`` and
+        ``seconds`` (the loop's wall time, held-out measurements excluded).
+
+    Deterministic on CPU for a given ``config.seed``; runs on the model's device.
     """
     target, check, start = _refine_inputs(model, points, config, latent, held_out, held_out_every)
     device = target.device
@@ -267,11 +287,23 @@ def refine_many(
     ``torch.func.vmap``, and the loss is the sum of the per-shape Chamfer distances, whose gradient with respect to
     one shape's code or decoder copy is that shape's own. Adam acts element-wise, so the result equals the
     one-by-one refinement up to floating-point summation order (tests/test_refine.py checks it; under bf16 autocast
-    the rounding differs more, the fits are equally good). On CPU, batching 8 shapes of the 25-patch network is
-    ~1.3x faster than refining them one by one for ``"latent"`` and about as fast for ``"latent+decoder"``, where the
-    per-point work dominates (``benchmarks/refine.py batched``).
-    ``seconds`` of each result is the chunk's wall time divided among its shapes. Shapes with different point
-    counts are batched by count.
+    the rounding differs more, the fits are equally good). Batching saves the per-call overhead of many small
+    network calls: it pays for ``"latent"``, less for ``"latent+decoder"``, where the per-point work dominates
+    (``benchmarks/refine.py batched`` measures both).
+
+    Args:
+        model: a trained network, as for :func:`refine` (a single-view one needs ``latents``).
+        shapes: a float tensor or array [S, N, 3], or a list of S arrays [N_i, 3], in the network's normalised
+            frame. Shapes with different point counts are batched by count.
+        config: a :class:`RefineConfig`, the same for every shape.
+        latents: the starting codes [S, L]; by default each shape's encoder code, as :func:`refine` draws it.
+        progress: a tqdm bar over the shapes; None: only when run interactively.
+        chunk: at most this many shapes share one batched refinement.
+
+    Returns:
+        S :class:`Refined`, in the order of ``shapes``. ``seconds`` of each is its chunk's wall time divided among
+        the chunk's shapes; there are no held-out measurements.
+
     The Points baseline has no template to vmap over: its shapes are refined one by one (same results).
     """
     check_network(model, "refine_many")
@@ -418,15 +450,26 @@ def refine_to_silhouette(
     latent: torch.Tensor | None = None,
     progress: bool | None = None,
 ) -> Refined:
-    """Refine a single-view network's code for the render ``rgba`` (uint8 [H, H, 4], transparent background) taken
-    from ``view`` -- (azimuth, elevation) in degrees, or a whole ``rendering_metadata.txt`` row (azimuth,
-    elevation, in-plane rotation, distance, field of view) -- by Adam on the 2-D Chamfer distance between the
-    decoded surface's points, projected through that camera (:func:`render_frame`, :func:`project`), and the
-    silhouette's pixels (:func:`silhouette`). ``losses`` records that distance before each step.
+    """Refine a single-view network's code so the decoded surface, seen from ``view``, fills the render's silhouette.
 
-    ``latent``: the starting code [1, L], by default the network's own code of the image. Only ``what="latent"``:
-    a decoder copy free to bend would fit the outline with any depth. Works for the Points baseline too (its
-    decoder reads the code the same way), so the two single-view networks can be compared with it.
+    Adam on the 2-D Chamfer distance between the decoded surface's points, projected through the render's camera
+    (:func:`render_frame`, :func:`project`), and the silhouette's pixels (:func:`silhouette`).
+
+    Args:
+        model: a trained single-view network (AtlasNet or the Points baseline: its decoder reads the code the same
+            way, so the two single-view networks can be compared with it); never changed.
+        rgba: the render, a uint8 array [H, H, 4] with a transparent background (the alpha marks the object).
+        view: the camera: (azimuth, elevation) in degrees, or a whole ``rendering_metadata.txt`` row (azimuth,
+            elevation, in-plane rotation, distance, field of view in degrees) of this project's renders; an
+            in-plane rotation other than 0, or a camera that does not frame the unit ball, raises ``InputError``.
+        config: a :class:`RefineConfig` with ``what="latent"`` only: a decoder copy free to bend would fit the
+            outline with any depth.
+        latent: the starting code [1, L]; by default the network's own code of the image (:func:`image_code`).
+        progress: a tqdm bar; None: only when run interactively.
+
+    Returns:
+        A :class:`Refined` holding ``model`` itself and the refined code; ``losses`` records the 2-D Chamfer
+        distance (in :func:`project`'s image coordinates) before each step.
     """
     _check_single_view(model, "refine_to_silhouette")
     if config.what != "latent":

@@ -1,4 +1,4 @@
-"""Templates AtlasNet deforms: K unit-square patches, or the unit sphere (paper sections 3 and 4.3).
+"""Templates AtlasNet deforms: K unit-square patches, the unit sphere, or a template mesh (paper sections 3, 4.3).
 
 Training draws fresh random samples at every step (paper, "Sampling ... is repeated at each training step"); this
 module draws them *per shape*, where the official code reuses one draw for the whole batch. Evaluation and meshing
@@ -38,7 +38,18 @@ def square_samples(
     generator: torch.Generator | None = None,
     device: torch.device | str = "cpu",
 ) -> torch.Tensor:
-    """Uniform random points in [0, 1]^2, drawn independently for every shape and patch: [B, K, P, 2]."""
+    """Uniform random points in [0, 1]^2, drawn independently for every shape and patch.
+
+    Args:
+        batch: B, the number of shapes.
+        n_patches: K.
+        n_per_patch: P, samples per patch.
+        generator: the random stream (drawn on the CPU, so a seed gives the same samples on any device).
+        device: where the samples go.
+
+    Returns:
+        FloatTensor of shape (B, K, P, 2), uv coordinates.
+    """
     if min(batch, n_patches, n_per_patch) < 1:
         raise ValueError(
             f"square_samples: batch, n_patches and n_per_patch must be >= 1, got {batch}, {n_patches}, {n_per_patch}"
@@ -83,7 +94,17 @@ def patch_grid(n_patches: int, rows: int, cols: int | None = None) -> tuple[np.n
 def sphere_samples(
     batch: int, n_points: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu"
 ) -> torch.Tensor:
-    """Uniform random points on the unit sphere, per shape: [B, 1, P, 3] (one 'patch')."""
+    """Uniform random points on the unit sphere, drawn anew for every shape.
+
+    Args:
+        batch: B, the number of shapes.
+        n_points: P, samples per shape.
+        generator: the random stream (drawn on the CPU, so a seed gives the same samples on any device).
+        device: where the samples go.
+
+    Returns:
+        FloatTensor of shape (B, 1, P, 3): unit vectors, one 'patch'.
+    """
     if min(batch, n_points) < 1:
         raise ValueError(f"sphere_samples: batch and n_points must be >= 1, got {batch}, {n_points}")
     g = torch.randn(batch, 1, n_points, 3, generator=generator)
@@ -191,7 +212,17 @@ def sphere_mesh(n_vertices: int | None = None, frequency: int | None = None) -> 
 def mesh_samples(
     V: torch.Tensor, F: torch.Tensor, batch: int, n_points: int, generator: torch.Generator | None = None
 ) -> torch.Tensor:
-    """Uniform random points on a template mesh's surface (area-weighted), per shape: [B, 1, P, 3].
+    """Uniform random points on a template mesh's surface (area-weighted), drawn anew for every shape.
+
+    Args:
+        V: FloatTensor of shape (n, 3), the template's vertices.
+        F: LongTensor of shape (m, 3), its faces.
+        batch: B, the number of shapes.
+        n_points: P, samples per shape.
+        generator: the random stream (a CPU generator: the draws are made on the CPU).
+
+    Returns:
+        Tensor of shape (B, 1, P, 3), V's dtype, on V's device: points of the template's surface, one 'patch'.
 
     The paper's "1 Ref. Human" row deforms a reference human this way instead of a square or a sphere.
     """
@@ -207,7 +238,8 @@ def mesh_samples(
 
 
 def mesh_grid(V: np.ndarray, F: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """The template mesh itself, midpoint-subdivided until it has at least ``n_points`` vertices."""
+    """The template mesh itself, midpoint-subdivided until it has at least ``n_points`` vertices: V [1, n, 3] float32
+    (one patch) and F [m, 3] int64."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
@@ -226,8 +258,20 @@ def template_samples(
     device: torch.device | str = "cpu",
     mesh: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """Training samples for ``n_points`` output points in all: [B, K, n_points // K, d] (d = 2 square, 3 sphere
-    or mesh; ``mesh`` = (V, F) of the template for "mesh")."""
+    """Random training samples of a template for ``n_points`` output points in all, drawn anew for every shape.
+
+    Args:
+        template: "square", "sphere" or "mesh".
+        batch: B, the number of shapes.
+        n_patches: K (1 for the sphere and the mesh).
+        n_points: points per shape in all, split evenly over the patches.
+        generator: the random stream.
+        device: where the samples go.
+        mesh: (V, F) tensors of the template, for "mesh".
+
+    Returns:
+        FloatTensor of shape (B, K, n_points // K, d), d = 2 (square) or 3 (sphere, mesh).
+    """
     if template == "square":
         return square_samples(batch, n_patches, max(1, n_points // n_patches), generator, device)
     if template in ("sphere", "mesh") and n_patches != 1:
@@ -244,10 +288,19 @@ def template_samples(
 def template_grid(
     template: str, n_patches: int, n_points: int, mesh: tuple[np.ndarray, np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Regular evaluation samples with at least ``n_points`` in all: V [K, n, d] and F indexing the flat K*n.
+    """Regular evaluation samples of a template, with their triangulation.
 
-    ``checks.InputError`` naming ``n_points``, before anything is allocated, when the mesh laid out here could not
-    fit in memory (:func:`grid_bytes`)."""
+    Args:
+        template: "square", "sphere" or "mesh".
+        n_patches: K (1 for the sphere and the mesh).
+        n_points: at least this many samples in all.
+        mesh: (V, F) arrays of the template, for "mesh".
+
+    Returns:
+        (V, F): V float32 [K, n, d] (d = 2 square, 3 sphere or mesh), F int64 [m, 3] indexing the flat K*n samples.
+
+    Raises ``checks.InputError`` naming ``n_points``, before anything is allocated, when the mesh laid out here could
+    not fit in memory (:func:`grid_bytes`)."""
     if template in ("sphere", "mesh") and n_patches != 1:
         raise ValueError(f"the {template} template has one patch, got n_patches={n_patches}")
     if template == "mesh" and mesh is None:
@@ -269,10 +322,11 @@ def template_grid(
 
 
 def grid_bytes(template: str, n_patches: int, n_points: int, mesh: tuple[np.ndarray, np.ndarray] | None = None) -> int:
-    """Bytes a mesh of at least ``n_points`` vertices takes, counted without building it: the template grid
-    (float32 [n, d]), the decoded vertices (float32 [n, 3]) and the faces (int64 [m, 3]). A lower bound -- copies
-    on the way (patch ids, colours, float64 in the input's frame) and the decoder's activations (in chunks) are not
-    counted -- so :func:`checks.affordable` refuses only what surely cannot fit."""
+    """Bytes a mesh of at least ``n_points`` vertices takes, counted without building it (arguments as
+    :func:`template_grid`): the template grid (float32 [n, d]), the decoded vertices (float32 [n, 3]) and the faces
+    (int64 [m, 3]). A lower bound -- copies on the way (patch ids, colours, float64 in the input's frame) and the
+    decoder's activations (in chunks) are not counted -- so :func:`checks.affordable` refuses only what surely cannot
+    fit."""
     d = 2 if template == "square" else 3
     if template == "square":
         rows, cols = grid_shape_for(max(4, math.ceil(n_points / n_patches)))

@@ -57,6 +57,13 @@ __all__ = ["TrainOptions", "TrainResult", "train", "plot_history", "lr_factor"]
 
 @dataclass
 class TrainResult:
+    """What :func:`train` returns: the trained network, its history and where its checkpoint is.
+
+    ``model`` is the network in eval mode (unwrapped from DistributedDataParallel); ``history`` one dict per epoch
+    (the keys are listed under :func:`train`); ``checkpoint`` the ``checkpoint.pt`` path, None when the run had no
+    ``out_dir``.
+    """
+
     model: torch.nn.Module
     history: list[dict]
     checkpoint: Path | None
@@ -72,7 +79,20 @@ def _train_slice(batch: dict, cfg: AtlasNetConfig) -> dict:
 
 
 def lr_factor(cfg: AtlasNetConfig, step: int, steps_per_epoch: int, total_steps: int) -> float:
-    """Learning rate of optimiser step ``step`` (0-based) as a fraction of ``cfg.lr``."""
+    """Learning rate of optimiser step ``step`` (0-based) as a fraction of ``cfg.lr``.
+
+    Args:
+        cfg: the run's config: ``lr_schedule`` (``"multistep"`` or ``"cosine"``), ``lr_steps`` (epochs),
+            ``warmup_steps`` and ``lr_final``.
+        step: the optimiser step, 0-based.
+        steps_per_epoch: batches per epoch, to turn ``step`` into the epoch that ``lr_steps`` counts.
+        total_steps: the run's length in steps; the cosine reaches ``lr_final`` at its last step, and its warm-up is
+            at most a fifth of it (a short run is not all warm-up).
+
+    Returns:
+        A float factor: ``0.1 ** k`` after the k-th epoch of ``lr_steps`` (``multistep``); a linear ramp to 1 over
+        the warm-up, then a cosine from 1 down to ``lr_final`` (``cosine``).
+    """
     if cfg.lr_schedule == "multistep":
         epoch = step // steps_per_epoch
         return 0.1 ** sum(epoch >= s for s in cfg.lr_steps)
@@ -130,6 +150,13 @@ def _submodule_state(state: dict, name: str) -> dict:
     return {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
 
 
+def _cli_value(value) -> str:
+    """A config value as ``--set`` reads it (tuples comma-separated, booleans lower case)."""
+    if isinstance(value, tuple):
+        return ",".join(map(str, value))
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
 def _teacher_encoder(ae: dict, path, device: torch.device) -> torch.nn.Module:
     """The auto-encoder's PointNet, frozen in eval mode: the codes that ``svr_loss="latent"`` regresses."""
     ae_cfg = config_of(ae, path)
@@ -159,12 +186,27 @@ def recalibrate_batch_norm(
     device: str | torch.device = "cpu",
     frozen_decoder: bool = False,
 ) -> int:
-    """Precise batch-norm: reset the running statistics of every trained batch-norm layer and re-estimate them as
-    plain means over ``batches`` training batches (the inputs training sees, under its precision) at the current
-    weights; returns the number of batches used. A frozen decoder keeps its statistics.
+    """Precise batch-norm: re-estimate every trained batch-norm layer's running statistics at the current weights.
 
-    Why: the running averages (momentum 0.1) are dominated by the last ~10 batches; at batch 8 that is ~80 shapes
-    seen at slightly older weights, and the noise shows as test-error jitter between evaluations.
+    The statistics are reset and re-estimated as plain means over ``batches`` training batches -- the inputs
+    training sees (``cfg.train_points``, random template samples), under its precision. The network is left in
+    eval mode.
+
+    Args:
+        model: the network, or its DistributedDataParallel wrapper.
+        dataset: the training set; its batches are drawn as :func:`train` draws them (``cfg.batch_size``,
+            shuffled with a seed derived from ``cfg.seed``, an incomplete last batch dropped).
+        cfg: the run's config.
+        batches: how many batches to average over; 0 changes nothing.
+        device: where the network runs.
+        frozen_decoder: the decoder is held frozen; its batch-norm layers keep their statistics.
+
+    Returns:
+        The number of batches used (0 when there is no batch-norm layer to re-estimate).
+
+    Why: the running averages (momentum 0.1) are dominated by the last ~10 batches; at batch size 8 that is ~80
+    shapes, seen at slightly older weights, and their noise makes the test error jitter from one evaluation to the
+    next.
     """
     device = torch.device(device)
     net = unwrap(model)
@@ -213,16 +255,27 @@ def recalibrate_batch_norm(
 class TrainOptions:
     """How a run is carried out (what is trained is the :class:`AtlasNetConfig`).
 
-    ``decoder_from``: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen) for
-    single-view training. ``init_from``: a checkpoint of the same network whose weights start this run -- e.g.
-    fine-tuning a frozen-decoder single-view model end to end (paper 4.2's optional second stage).
-    ``stop_after_epochs`` ends this call early (the schedule still targets the whole run; a later call with
-    ``resume=True`` continues). ``eval_every`` counts epochs; ``eval_train_set`` (e.g. the training shapes without
-    augmentation) is evaluated beside the test set, so history shows the train/test gap measured the same way.
-    ``metadata`` (plain values) is stored in every checkpoint as its ``metadata`` entry -- the CLI records the data
-    it trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
-    ``precision``: ``"auto"``, ``"fp32"`` or ``"bf16"``, over ``$ATLASNET_PRECISION`` and ``cfg.precision``
-    (:mod:`atlasnet_lib.precision`); None leaves the choice to those.
+    Attributes:
+        device: where the network trains.
+        resume: continue from ``out_dir/checkpoint.pt`` when it exists (the config must agree with the saved one
+            on every field but ``bn_recalibration`` and ``precision``).
+        decoder_from: an auto-encoder checkpoint whose decoder is loaded (and, with ``freeze_decoder``, frozen) for
+            single-view training.
+        freeze_decoder: keep the loaded decoder frozen: out of the optimizer and in eval mode.
+        init_from: a checkpoint of the same network whose weights start this run -- e.g. fine-tuning a
+            frozen-decoder single-view model end to end (paper 4.2's optional second stage).
+        progress: a tqdm bar per epoch (rank 0 only).
+        eval_every: evaluate on the test set every this many epochs, and after the last.
+        stop_after_epochs: end this call after that many epochs; the schedule still targets the whole run, and a
+            later call with ``resume=True`` continues it.
+        checkpoint_seconds: the least wall time between two checkpoints written at the end of an epoch; an epoch
+            that evaluates, the run's last and this call's last always write one.
+        eval_train_set: a dataset (e.g. the training shapes without augmentation) evaluated beside the test set,
+            so the history shows the train/test gap measured the same way.
+        metadata: plain values stored in every checkpoint as its ``metadata`` entry -- the CLI records the data it
+            trained on there (``data_spec``, ``categories``), so ``evaluate`` and ``reconstruct`` can default to it.
+        precision: ``"auto"``, ``"fp32"`` or ``"bf16"``, over ``$ATLASNET_PRECISION`` and ``cfg.precision``
+            (:mod:`atlasnet_lib.precision`); None leaves the choice to those.
     """
 
     device: str | torch.device = "cpu"
@@ -295,12 +348,28 @@ def train(
     options: TrainOptions | None = None,
     **fields,
 ) -> TrainResult:
-    """Train ``cfg`` on ``train_set`` (items as in ``atlasnet_lib.data``), evaluating on ``test_set``.
+    """Train ``cfg`` on ``train_set``, evaluating on ``test_set``; returns a :class:`TrainResult`.
 
-    ``options``: a :class:`TrainOptions`, or its fields as keywords (``device="cuda", progress=False``).
-    ``out_dir`` receives ``checkpoint.pt`` (after every epoch), ``history.csv`` and ``history.json``; it must be
-    new, empty or a run folder of this project, and is locked while training (:mod:`atlasnet_lib.runfolder`): a
-    user's files are never written over, nor one run by two processes.
+    Args:
+        cfg: what is trained: the network and its schedule (:class:`AtlasNetConfig`).
+        train_set: a dataset of items as in ``atlasnet_lib.data``: dicts with ``"points"`` FloatTensor [N, 3] in
+            the normalised frame (and ``"normals"`` [N, 3], ``"image"`` [3, S, S] in [0, 1] where the network needs
+            them).
+        test_set: the same kind of dataset, evaluated on the regular template grid every ``eval_every`` epochs
+            and after the last (:func:`atlasnet_lib.evaluation.evaluate`); None: no evaluation.
+        out_dir: the run folder. It receives ``checkpoint.pt`` (see ``checkpoint_seconds``), ``history.csv`` and
+            ``history.json``; it must be new, empty or a run folder of this project, and is locked while training
+            (:mod:`atlasnet_lib.runfolder`): a user's files are never written over, nor one run by two processes.
+            None: nothing is written and nothing can be resumed.
+        options: a :class:`TrainOptions`; ``**fields`` replace its fields, or give them all when it is None
+            (``device="cuda", progress=False``).
+
+    Returns:
+        A :class:`TrainResult`. Each history row holds ``epoch`` (1-based), ``step`` (optimiser steps so far),
+        ``lr``, ``train_chamfer`` (mean training loss of the epoch's batches, on random template samples) and
+        ``cpu_seconds`` (CPU time of this process for the epoch); ``train_latent_mse`` for ``svr_loss="latent"``;
+        after an evaluation ``test_chamfer`` and ``test_fscore``, and ``train_eval_chamfer`` when
+        ``eval_train_set`` is given.
     """
     options = TrainOptions(**fields) if options is None else dataclasses.replace(options, **fields)
     if out_dir is None or _distributed()[0] != 0:  # only rank 0 writes, so only rank 0 holds the folder
@@ -356,7 +425,7 @@ def _set_up(cfg: AtlasNetConfig, train_set, out_dir, options: TrainOptions) -> _
     frozen, teacher = _load_starting_weights(net, cfg, options, extra, device)
     params = [p for p in net.parameters() if p.requires_grad]
     # One optimizer for the whole run, its lr set at every step from lr_factor: the frozen decoder never enters it.
-    # fused: one kernel for the whole update (4x faster than the per-tensor loop on CPU, same arithmetic).
+    # fused: one kernel for the whole update instead of a loop over the tensors: the same arithmetic, faster.
     opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
     ckpt_path = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
     if ckpt_path is not None and rank == 0:
@@ -421,7 +490,12 @@ def _load_starting_weights(net, cfg: AtlasNetConfig, options: TrainOptions, extr
             if getattr(ae_cfg, k) != getattr(cfg, k)
         }
         if clash:
-            raise CheckpointError(f"{options.decoder_from}: its decoder does not fit this config ({clash})")
+            listing = ", ".join(f"{k}: {a!r} there, {b!r} here" for k, (a, b) in clash.items())
+            settings = " ".join(f"--set {k}={_cli_value(a)}" for k, (a, _) in clash.items())
+            raise CheckpointError(
+                f"{options.decoder_from}: its decoder does not fit this config ({listing}); train with the "
+                f"auto-encoder's decoder settings ({settings})"
+            )
         net.decoder.load_state_dict(_submodule_state(ae["model"], "decoder"))
         extra["decoder_from"] = str(options.decoder_from)
         if options.freeze_decoder:
@@ -556,8 +630,15 @@ def _write_history(out: Path, history: list[dict]) -> None:
 def plot_history(history: list[dict], ax=None, title: str | None = None):
     """Training loss, test (and train, when measured) Chamfer against optimiser steps, log scale; returns the Axes.
 
-    The training loss is measured on random samples of (possibly augmented) shapes; the "measured" curves use the
-    regular grid on unaugmented shapes, the way checkpoints are judged."""
+    Args:
+        history: the rows of :attr:`TrainResult.history` (or ``history.json``); epochs on the x axis when a row
+            has no ``step``.
+        ax: the matplotlib Axes to draw into; None makes a new figure.
+        title: the Axes' title, if any.
+
+    The training loss is measured on random samples of (possibly augmented) shapes; the evaluated curves use the
+    regular grid on unaugmented shapes, the way checkpoints are judged.
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib.pyplot as plt
 

@@ -54,9 +54,17 @@ DEFAULT_RGB = np.array([90, 140, 210], dtype=np.uint8)
 
 @dataclass
 class Shape:
-    """One drawable: ``V`` [n, 3]; ``F`` [m, 3] (None: a point cloud); ``colors`` one per vertex (RGB(A) uint8,
-    RGB floats in [0, 1], or one scalar per vertex, mapped with viridis); ``uvs`` [n, 2] with a viewer texture;
-    ``edges``: draw the triangle edges too (so that a change of resolution shows)."""
+    """One drawable, its arrays converted for k3d (float32 vertices, uint32 faces) and its colours to ``rgb``.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3], or None: a point cloud.
+        colors: one per vertex: RGB(A) uint8, RGB(A) floats in [0, 1], or one scalar per vertex (mapped with
+            viridis); None: one default colour (:func:`to_rgb`).
+        uvs: [n, 2] texture coordinates, used with a viewer's texture.
+        name: the object's name in the k3d plot.
+        edges: draw the triangle edges too (so that a change of resolution shows).
+    """
 
     V: np.ndarray
     F: np.ndarray | None = None
@@ -78,7 +86,9 @@ class Shape:
 
 
 def to_rgb(colors, n: int, cmap: str = "viridis") -> np.ndarray:
-    """RGB uint8 [n, 3] from None (one default colour), RGB(A) uint8, RGB(A) floats in [0, 1], or n scalars."""
+    """RGB uint8 [n, 3] from None (one default colour), RGB(A) uint8, RGB(A) floats in [0, 1] (clipped), or ``n``
+    scalars (mapped with the matplotlib colormap ``cmap`` from their finite minimum to maximum; a non-finite
+    scalar takes the colormap's low end). ``ValueError`` for any other shape."""
     if colors is None:
         return np.tile(DEFAULT_RGB, (n, 1))
     c = np.asarray(colors)
@@ -155,9 +165,21 @@ def render_png(
     azimuth: float = AZIMUTH,
     elevation: float = ELEVATION,
 ) -> bytes:
-    """A static picture of ``shapes`` from the viewer's initial direction, as PNG bytes (matplotlib through
-    :mod:`atlasnet_lib.viz.mpl`, no pyplot figure is left open). Meshes are flat-shaded per face; with
-    ``texture_squares`` faces take the checker colour of their UV centroid."""
+    """A static picture of ``shapes`` from the view (azimuth, elevation), as PNG bytes trimmed to the content
+    (matplotlib through :mod:`atlasnet_lib.viz.mpl`, no pyplot figure is left open).
+
+    Args:
+        shapes: a :class:`Shape` or several; meshes are flat-shaded per face, point clouds scattered.
+        title: a line set above the picture, or None.
+        size: the figure's size, in inches.
+        dpi: its resolution.
+        texture_squares: with it, meshes with ``uvs`` take the checker colour (this many squares per side) of
+            each face's UV centroid.
+        max_faces: a mesh with more faces is drawn with a fixed random subset of this many (matplotlib draws
+            every triangle).
+        point_size: marker area of point clouds (matplotlib's ``s``).
+        azimuth, elevation: the view, in degrees.
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -218,13 +240,20 @@ def _trim(png: bytes, margin: int = 6) -> bytes:
 
 
 class AtlasViewer:
-    """A k3d plot of one or more :class:`Shape` s, updated in place by :meth:`update`.
+    """A k3d plot of one or more :class:`Shape` s, updated in place by :meth:`update`; displayed, it shows its
+    static PNG then the plot (:meth:`show`).
 
-    ``texture``: an image (PNG bytes, PIL image or array) applied with each shape's ``uvs`` to every mesh that
-    has UVs, repeated outside [0, 1]: e.g. ``parameterization.checker_texture(256, 8)``, whose ``squares`` per
-    side the static picture redraws (``texture_squares``). ``point_size``: ball diameter for point clouds, in
-    data units (default: 1/150 of the scene's diagonal). ``azimuth``, ``elevation``: the initial view, in degrees
-    as everywhere in the project (:mod:`atlasnet_lib.viz.camera`; the static picture uses the same)."""
+    Args:
+        shapes: a :class:`Shape` or several (at least one).
+        height: the plot's height, in pixels.
+        texture: an image (PNG bytes, PIL image or array) applied with each shape's ``uvs`` to every mesh that has
+            UVs, repeated outside [0, 1]: e.g. ``parameterization.checker_texture(256, 8)``, whose squares per side
+            the static picture redraws (the attribute ``texture_squares``, default 8).
+        point_size: ball diameter for point clouds, in data units (default: 1/150 of each cloud's diagonal).
+        background: the background colour, 0xRRGGBB.
+        azimuth, elevation: the initial view, in degrees as everywhere in the project
+            (:mod:`atlasnet_lib.viz.camera`; the static picture uses the same).
+    """
 
     def __init__(
         self,
@@ -395,10 +424,23 @@ def _readout(control) -> str:
 class Explorer:
     """An :class:`AtlasViewer` driven by one ipywidgets control (slider, toggle or dropdown).
 
-    ``compute(value)`` returns the shapes to show for a control value and a sentence saying what was computed.
     After each change the echo label reads ``"<description> = <readout>: <sentence>"`` -- written by the kernel
     once the new shapes were sent, so seeing it in the browser proves the round trip. An exception in
-    ``compute`` is written to the echo (class ``atlas-error``) instead of being lost in the log."""
+    ``compute`` is written to the echo (class ``atlas-error``) instead of being lost in the log. ``widget`` is the
+    whole box (control, echo, plot); displayed, the explorer shows its static PNG then the widget (:meth:`show`).
+
+    Args:
+        control: the ipywidgets control; its ``description`` starts the echo.
+        compute: ``compute(value)`` -> (a :class:`Shape` or several, a sentence saying what was computed).
+        title: the static picture's title, or None.
+        extra: further widgets shown beside the control.
+        height, texture, point_size, azimuth, elevation: as :class:`AtlasViewer`.
+        texture_squares: checker squares per side of ``texture``, redrawn by the static picture.
+        static_size: the static picture's (width, height), in inches (default: 2.4 wide per static value by 3.2
+            high; without static values 6 x 4).
+        static_values: control values whose states (one shape each) the static picture shows in a row; empty:
+            the first state alone.
+    """
 
     def __init__(
         self,
@@ -503,10 +545,22 @@ def resolution_explorer(
     title: str | None = None,
     **kwargs,
 ) -> Explorer:
-    """Re-sample the same atlas (``generate``: template samples [1, K, P, d] -> points [1, K, P, 3], e.g.
-    ``lambda s: model.decode(z, s)``) on a regular template grid of each size in ``values``: the paper's "any
-    resolution" claim. Coloured by patch, with the triangle edges drawn (``edges``; a smooth surface looks the
-    same at every resolution otherwise); ``points=True`` shows the vertices only."""
+    """Re-sample the same atlas on a regular template grid of each size in ``values``, picked by a slider: the
+    paper's "any resolution" claim. Coloured by patch.
+
+    Args:
+        generate: template samples [1, K, P, d] -> points [1, K, P, 3], e.g. ``lambda s: model.decode(z, s)``.
+        template: ``"square"``, ``"sphere"`` or ``"mesh"`` (:func:`atlasnet_lib.meshing.grid_mesh`).
+        n_patches: K.
+        values: the slider's vertex counts.
+        start: the first state (the nearest of ``values``).
+        mesh: the template (V, F) when ``template`` is ``"mesh"``.
+        points: show the vertices only.
+        edges: draw the triangle edges (a smooth surface looks the same at every resolution otherwise).
+        title: the static picture's title (default: ``"<K>-patch atlas"``).
+        **kwargs: :class:`Explorer`'s keyword arguments; ``static_values`` defaults to the smallest, the start and
+            the largest up to 40,000 vertices.
+    """
     # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
@@ -543,8 +597,18 @@ def interpolation_explorer(
     title: str | None = None,
     **kwargs,
 ) -> Explorer:
-    """The AtlasNet ``model``'s mesh (:meth:`AtlasNet.generate_mesh`, ``n_points`` vertices) of the latent code
-    ``(1 - t) z_a + t z_b`` for t in [0, 1], coloured by patch: the paper's latent-space interpolation."""
+    """The AtlasNet ``model``'s mesh (:meth:`AtlasNet.generate_mesh`) of the latent code ``(1 - t) z_a + t z_b``
+    for t in [0, 1], picked by a slider and coloured by patch: the paper's latent-space interpolation.
+
+    Args:
+        model: the AtlasNet network, in eval mode.
+        z_a, z_b: the two latent codes, [L] or [1, L].
+        n_points: vertices of each mesh, at least.
+        names: what the echo and title call the two ends.
+        steps: slider steps from 0 to 1.
+        title: the static picture's title (default: ``"<A> (t = 0) to <B> (t = 1)"``).
+        **kwargs: :class:`Explorer`'s keyword arguments; ``static_values`` defaults to t = 0, 0.25, ..., 1.
+    """
     # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
@@ -580,12 +644,21 @@ def correspondence_explorer(
     title: str | None = None,
     **kwargs,
 ) -> Explorer:
-    """Several shapes decoded from the *same* template grid (``name -> (V, F, patch ids)``, e.g. the fields of
-    ``AtlasNet.generate_mesh``'s mesh; same vertex order), shown in a row, all painted with one colour per template
-    grid vertex: ``colors`` (e.g. from ``correspondences.transfer_colors``), by default the reference shape's
-    ``position_colors(V, "position")`` -- the paper's colour transfer through the atlas. The slider picks one
-    patch: it keeps its colours on every shape and the rest turns grey, so corresponding regions can be followed
-    from shape to shape."""
+    """Several shapes decoded from the *same* template grid, shown in a row, all painted with one colour per
+    template grid vertex -- the paper's colour transfer through the atlas. The slider picks one patch: it keeps its
+    colours on every shape and the rest turns grey, so corresponding regions can be followed from shape to shape.
+
+    Args:
+        shapes: ``name -> (V [n, 3], F [m, 3], patch ids [n])``, e.g. the fields of ``AtlasNet.generate_mesh``'s
+            mesh; the same ``n`` and vertex order for every shape.
+        reference: the shape whose patch ids the slider uses and whose positions colour the others (default: the
+            first).
+        colors: one colour per grid vertex (e.g. from ``correspondences.transfer_colors``); default: the
+            reference's ``position_colors(V, "position")``.
+        gap: the space between shapes in the row, in data units.
+        title: the static picture's title (default: the names).
+        **kwargs: :class:`Explorer`'s keyword arguments.
+    """
     # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 
@@ -641,9 +714,18 @@ def toggle_explorer(
     **kwargs,
 ) -> Explorer:
     """Switch between named states of the same scene (e.g. a parameterization before and after optimisation),
-    with toggle buttons. ``notes[name]`` is the echo's sentence for that state. With ``texture`` (an image with
-    ``texture_squares`` checker squares per side, e.g. ``parameterization.checker_texture(256, 8)``), meshes with
-    ``uvs`` are textured."""
+    with toggle buttons.
+
+    Args:
+        states: ``name -> a Shape or several`` (at least two states).
+        texture: an image with ``texture_squares`` checker squares per side (e.g.
+            ``parameterization.checker_texture(256, 8)``) that textures meshes with ``uvs``, or None.
+        texture_squares: its squares per side.
+        notes: ``notes[name]`` is the echo's sentence for that state (default: the name).
+        title: the static picture's title, or None.
+        **kwargs: :class:`Explorer`'s keyword arguments; ``static_values`` defaults to every state when each is a
+            single shape.
+    """
     # imported here, not at the top: the widget stack is slow to import, and needed in a notebook only
     import ipywidgets as widgets
 

@@ -18,14 +18,19 @@ from pathlib import Path
 
 
 def import_seconds(tree: Path) -> float:
-    """Seconds of ``import atlasnet_lib`` (cumulative, from ``-X importtime``) in a fresh interpreter in ``tree``."""
+    """Seconds of ``import atlasnet_lib`` (cumulative, from ``-X importtime``) in a fresh interpreter in ``tree``;
+    exits naming the tree when the package imported is not ``tree``'s own (an installed copy would be measured)."""
     proc = subprocess.run(
-        [sys.executable, "-X", "importtime", "-c", "import atlasnet_lib"],
+        [sys.executable, "-X", "importtime", "-c", "import atlasnet_lib; print(atlasnet_lib.__file__)"],
         cwd=tree,
         capture_output=True,
         text=True,
-        check=True,
     )
+    if proc.returncode != 0:
+        raise SystemExit(f"{tree}: import atlasnet_lib failed:\n{proc.stderr[-2000:]}")
+    imported = Path(proc.stdout.strip().splitlines()[-1]).resolve()
+    if imported != (tree / "atlasnet_lib" / "__init__.py").resolve():
+        raise SystemExit(f"{tree}: the atlasnet_lib imported there is {imported}, not the tree's own")
     last = [line for line in proc.stderr.splitlines() if line.rstrip().endswith("| atlasnet_lib")][-1]
     return int(last.split("|")[1]) / 1e6
 
@@ -35,7 +40,10 @@ def main(argv=None) -> dict:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--tree", type=Path, action="append", default=[], help="another checkout to measure beside this one")
     a = p.parse_args(argv)
-    trees = [Path(__file__).resolve().parents[1], *a.tree]
+    trees = [Path(__file__).resolve().parents[1], *(t.resolve() for t in a.tree)]
+    for t in trees:
+        if not (t / "atlasnet_lib" / "__init__.py").is_file():
+            raise SystemExit(f"--tree {t}: no atlasnet_lib/ there (give the root of a checkout of the project)")
     times = {str(t): [] for t in trees}
     for _ in range(a.repeats):
         for t in trees:  # alternating, so a change in the machine's load falls on every tree alike

@@ -375,6 +375,9 @@ def export(name: str, run: Path, command: str, code: str, cpu_minutes: float, wa
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] in (["-h"], ["--help"]):
+        print(__doc__.strip())
+        raise SystemExit(0)
     if sys.argv[1:2] == ["--adopt"]:
         args = sys.argv[2:]
         again = tuple(args[4:6]) if args[3:4] == ["--reproduced-by"] else None

@@ -3,10 +3,12 @@
     python scripts/training_history.py [--steps 50] [--out FILE] [--compare FILE] [NAME ...]
 
 Each command is read from ``checkpoints/laptop/<name>.json`` and run as recorded, with ``--set steps=N``,
-``--eval-every 1`` (so the evaluations are compared too) and a temporary ``--out``; float32 is forced, so the
-histories depend on the code and the seed only. ``--out`` saves them as JSON; ``--compare`` runs them again and says,
-per command, whether every number of the history is identical to the saved one (what a refactoring must keep).
-Time fields (``seconds``, ``cpu_seconds``) are left out: they measure the machine, not the code.
+``--eval-every 1`` (so the evaluations are compared too) and a temporary ``--out``; float32 is forced, so on one
+machine the histories depend on the code and the seed only (another CPU model may differ in the last digits).
+``--out`` saves them as JSON; ``--compare`` runs them again and says, per command, whether every number of the
+history is identical to the saved one (what a refactoring must keep). Time fields (``seconds``, ``cpu_seconds``) are
+left out: they measure the machine, not the code. The single-view commands render their warped and mixed variants
+into the cache the first time.
 """
 
 from __future__ import annotations
@@ -44,13 +46,16 @@ def recorded_commands(names: list[str]) -> dict[str, list[str]]:
 def short_run(args: list[str], steps: int, out: Path) -> list[dict]:
     """The history of ``args`` run for ``steps`` steps into ``out``, timings removed."""
     words = list(args)
-    i = words.index("--out")
-    words[i + 1] = str(out)
+    if "--out" not in words:
+        raise SystemExit(f"the recorded command has no --out: {' '.join(args)}")
+    words[words.index("--out") + 1] = str(out)
     words += ["--set", f"steps={steps}", "--eval-every", "1", "--quiet"]
     env = {**os.environ, "ATLASNET_PRECISION": "fp32"}
-    subprocess.run(
-        [sys.executable, "-m", "atlasnet_lib", *words], cwd=repo_root(), env=env, check=True, stdout=subprocess.DEVNULL
+    proc = subprocess.run(
+        [sys.executable, "-m", "atlasnet_lib", *words], cwd=repo_root(), env=env, capture_output=True, text=True
     )
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(words)} failed:\n{proc.stderr[-3000:]}")
     history = json.loads((out / "history.json").read_text())
     return [{k: v for k, v in row.items() if k not in TIMINGS} for row in history]
 
@@ -78,7 +83,7 @@ def main(argv=None) -> int:
             if saved is not None:
                 same = saved.get(name) == histories[name]
                 differ += [] if same else [name]
-                line += "  identical" if same else "  DIFFERENT"
+                line += "  identical" if same else f"  not in {a.compare}" if name not in saved else "  DIFFERENT"
             print(line, flush=True)
     if a.out:
         a.out.write_text(json.dumps(histories, indent=1))

@@ -75,7 +75,7 @@ def newer_checkpoint(tmp_path_factory):
 
 
 def test_a_checkpoint_from_a_newer_version_is_one_error_naming_the_file_and_the_field(newer_checkpoint):
-    with pytest.raises(CheckpointError, match=r"newer.pt: its config has field\(s\) \['future_field'\].*newer one"):
+    with pytest.raises(CheckpointError, match=r"newer.pt: its config has field\(s\) \[.future_field.\].*newer version"):
         an.load(newer_checkpoint)
 
 
@@ -87,3 +87,24 @@ def test_the_command_line_says_the_same_in_one_line(newer_checkpoint, tmp_path, 
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert code != 0 and len(err) == 1 and "future_field" in err[0] and "newer" in err[0]
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (dict(batch_norm="no"), "batch_norm must be True or False, got 'no'"),
+        (dict(n_patches=2.5), "n_patches must be a whole number, got 2.5"),
+        (dict(lr="1e-3"), "lr must be a number, got '1e-3'"),
+        (dict(decoder_widths=256), r"decoder_widths must be a tuple of whole numbers"),
+    ],
+)
+def test_a_value_of_the_wrong_type_is_named(bad, message):
+    with pytest.raises(ValueError, match=message):
+        preset("laptop", **bad)
+
+
+def test_the_config_takes_keywords_only_and_lists_the_networks_fields_first():
+    with pytest.raises(TypeError, match="positional"):
+        AtlasNetConfig("resnet18")
+    names = field_names(AtlasNetConfig)
+    assert names[: len(field_names(NetworkConfig))] == field_names(NetworkConfig)

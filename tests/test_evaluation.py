@@ -60,3 +60,40 @@ def test_an_empty_dataset_is_one_error():
 def test_something_else_than_a_network_is_refused():
     with pytest.raises(TypeError, match="evaluate expects one of atlasnet_lib's networks"):
         evaluate(torch.nn.Linear(3, 3), Blobs(2, 1))
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (dict(n_shapes=0), "n_shapes is a whole number >= 1"),
+        (dict(n_shapes=2.5), "n_shapes is a whole number >= 1"),
+        (dict(batch_size=0), "batch_size is a whole number >= 1"),
+        (dict(n_points=-5), "n_points is a whole number >= 1"),
+        (dict(device="gpu"), "device 'gpu' is not a torch device"),
+    ],
+)
+def test_a_bad_count_or_device_is_one_error_naming_it(bad, message):
+    with pytest.raises(InputError, match=message):
+        evaluate(_network(), Blobs(2, 1), **bad)
+
+
+def test_a_point_cloud_network_refuses_another_number_of_points():
+    with pytest.raises(InputError, match="always outputs its .* points"):
+        evaluate(_network(model="points"), Blobs(2, 1), n_points=17)
+
+
+def test_a_spec_is_opened_only_for_a_train_or_test_split_and_a_list_of_categories():
+    model = _network()
+    with pytest.raises(InputError, match="split is 'train' or 'test', got 'val'"):
+        evaluate(model, "objects", split="val")
+    with pytest.raises(InputError, match=r"categories is a list of names, e.g. \['chair'\]"):
+        evaluate(model, "objects", categories="chair")
+    with pytest.raises(InputError, match="data is a --data spec .* or a dataset of items, got list"):
+        evaluate(model, [1, 2])
+
+
+def test_a_dataset_reports_its_own_split_and_each_shapes_name():
+    data = Blobs(3, 1)
+    data.split = "train"
+    result = evaluate(_network(), data)
+    assert result["split"] == "train" and result["per_shape"]["name"] == ["b0", "b1", "b2"]

@@ -38,6 +38,8 @@ DEFAULT_N_POINTS = 2500
 
 @dataclass
 class Record:
+    """One shape of a dataset: its name and category, and the files its items are made from (any may be None)."""
+
     name: str
     category: str
     cloud: str | None = None  # AtlasNet .points.ply.npy
@@ -48,7 +50,24 @@ class Record:
 
 
 class ShapeDataset(torch.utils.data.Dataset):
-    """Base class: a list of Records plus the shared sampling / normalisation / augmentation logic."""
+    """Base class: a list of :class:`Record` s plus the shared sampling / normalisation / augmentation logic.
+
+    Items are dicts as the module docstring lists; item ``i`` of epoch ``e`` is drawn by a generator seeded by
+    ``(seed, e, i)``, so it is the same in every process.
+
+    Args:
+        records: the shapes, in item order.
+        split: ``"train"`` (each item shows a random render, views 1..23) or ``"test"`` (view 0).
+        n_points: points per item.
+        normalization: ``"UnitBall"``, ``"BoundingBox"`` or ``"Identity"`` (``transforms.NORMALIZATIONS``).
+        seed: with the epoch and the index, seeds every draw of an item.
+        anisotropic_scaling, axis_rotation, random_flips, random_warp: the augmentations of
+            :func:`~atlasnet_lib.data.transforms.augment` (``random_warp``: RMS amplitude, 0 = off), applied alike
+            to the points and to ground-truth vertices in correspondence.
+        shape_mixing: probability in [0, 1] that an item is joined to another shape of its category at a random
+            cut; refused for sources with correspondences (it would break them).
+        with_normals, with_images: False leaves the normals / the render out of the items.
+    """
 
     has_correspondences = False
 
@@ -69,8 +88,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         with_images=True,
     ):
         # with_normals / with_images False: items leave out their normals / render. A training set whose network
-        # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode: ~1/3 of a data item's
-        # time); every random draw stays the same, so the points are identical either way.
+        # reads neither skips their cost (the warp's per-point Jacobian solve, a PNG decode); every random draw
+        # stays the same, so the points are identical either way.
         if normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
         if split not in ("train", "test"):
@@ -95,6 +114,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         return len(self.records)
 
     def set_epoch(self, epoch: int):
+        """Draw epoch ``epoch``'s items from now on: item ``i``'s points, augmentation, view and mixing are seeded
+        by ``(seed, epoch, i)``."""
         self.epoch = int(epoch)
 
     def _check_shape_mixing(self, probability: float) -> None:
@@ -113,6 +134,7 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     @property
     def categories(self):
+        """The categories of the records, sorted."""
         return sorted({r.category for r in self.records})
 
     def partners(self, index) -> list[int]:
@@ -121,7 +143,8 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     # --- raw data, overridable -------------------------------------------------------------------------------
     def raw_mesh(self, index):
-        """(V, F) in the frame of the point cloud, before normalisation."""
+        """Item ``index``'s ground-truth mesh (V float64 [n, 3], F int64 [m, 3]) in the frame of its point cloud,
+        before normalisation; cached. ``FileNotFoundError`` when the item has no mesh."""
         if index not in self._meshes:
             r = self.records[index]
             if r.mesh is None:
@@ -131,7 +154,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         return self._meshes[index]
 
     def raw_cloud(self, index):
-        """The full cached cloud (points, normals or None) for cloud sources, else None."""
+        """Item ``index``'s full cached cloud (points float32 [N, 3], normals float32 [N, 3] or None) for cloud
+        sources, else None (mesh sources); cached."""
         r = self.records[index]
         if r.cloud is None:
             return None
@@ -141,7 +165,11 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     # --- normalisation ---------------------------------------------------------------------------------------
     def normalization_of(self, index):
-        """(center, scale) of this item, from its full cloud (or a fixed 30k-point surface sample)."""
+        """(center float64 [3], scale float) of item ``index``: its normalised points are (x - center) / scale.
+
+        From the item's full cloud (mesh sources: the fixed 30k-point surface sample of
+        :func:`~atlasnet_lib.data.sampling.normalization_cloud`), never from an item's subsample, so a shape is
+        normalised the same way in every item and its ground-truth mesh exactly like its points; cached."""
         if index not in self._params:
             cloud = self.raw_cloud(index)
             if cloud is None:
@@ -150,16 +178,27 @@ class ShapeDataset(torch.utils.data.Dataset):
         return self._params[index]
 
     def ground_truth_mesh(self, index):
-        """Normalised ground-truth mesh (V float64 [n,3], F int64 [m,3]), in the same frame as item points."""
+        """Item ``index``'s normalised ground-truth mesh (V float64 [n, 3], F int64 [m, 3]), in the frame of its
+        points."""
         V, F = self.raw_mesh(index)
         center, scale = self.normalization_of(index)
         return (V - center) / scale, np.asarray(F, np.int64)
 
     def held_out_points(self, index, n_points: int | None = None) -> np.ndarray:
-        """Points of item ``index`` that its ``points`` do not contain, in the same (normalised, un-augmented)
-        frame: [n, 3] float32, ``n_points`` of them (default: as many as an item has). Cloud sources: a sample of
-        the cloud's other points; mesh sources: an independent surface sample. A network fitted to the item's
-        points (test-time refinement) is measured against these, never against the points it was fitted to."""
+        """Points of item ``index``'s shape that its item's ``points`` do not contain, for measuring a fit.
+
+        A network fitted to the item's points (test-time refinement) is measured against these, never against the
+        points it was fitted to. Cloud sources: a sample of the cloud's other points; mesh sources: an independent
+        surface sample. Fixed per (seed, epoch, index).
+
+        Args:
+            index: the item.
+            n_points: how many (default: as many as an item has).
+
+        Returns:
+            float32 [n_points, 3] in the item's normalised, un-augmented frame. ``ValueError`` when the cloud has
+            fewer other points than that.
+        """
         n = self.n_points if n_points is None else int(n_points)
         cloud = self.raw_cloud(index)
         # a different stream from __getitem__'s ([seed, epoch, index]), fixed per item
@@ -183,8 +222,9 @@ class ShapeDataset(torch.utils.data.Dataset):
 
     # --- items -----------------------------------------------------------------------------------------------
     def draw_points(self, index, rng):
-        """(points, normals or None) of item ``index``, normalised, drawn with ``rng``: an item's points before any
-        augmentation."""
+        """An item's points before any augmentation: (points float32 [n_points, 3] normalised, normals
+        [n_points, 3] or None) of item ``index``, drawn with the generator ``rng``. Normals are None when the source
+        has none or ``with_normals`` is False."""
         cloud = self.raw_cloud(index)
         if cloud is not None:
             P, N = cloud
@@ -197,11 +237,15 @@ class ShapeDataset(torch.utils.data.Dataset):
         return ((points - center) / scale).astype(np.float32), normals if self.with_normals else None
 
     def __getitem__(self, index):
+        """Item ``index`` of the current epoch (see :meth:`item`)."""
         return self.item(index)
 
     def item(self, index, render: bool = True) -> dict:
-        """Item ``index`` (see the module docstring); ``render=False`` leaves its render out, for a wrapper that
-        brings its own (``warped_renders.VariantRenders``); its points are the same either way."""
+        """Item ``index`` of the current epoch: a dict as the module docstring lists (points, normals, image,
+        category, name, vertices, faces).
+
+        ``render=False`` leaves its render out, for a wrapper that brings its own
+        (``warped_renders.VariantRenders``); its points are the same either way."""
         r = self.records[index]
         rng = np.random.default_rng([self.seed, self.epoch, index])
         points, normals = self.draw_points(index, rng)
@@ -253,7 +297,8 @@ class ShapeDataset(torch.utils.data.Dataset):
         return P[pick].astype(np.float32), None if N is None else N[pick].astype(np.float32)
 
     def correspondence_vertices(self, index):
-        """Normalised vertices for sources whose meshes share one topology (vertex i ↔ vertex i), else None."""
+        """Item ``index``'s normalised vertices (float32 [n, 3]) for sources whose meshes share one topology
+        (vertex i ↔ vertex i), else None."""
         if not self.has_correspondences:
             return None
         return self.ground_truth_mesh(index)[0].astype(np.float32)
@@ -262,9 +307,18 @@ class ShapeDataset(torch.utils.data.Dataset):
 class ShapeNetDataset(ShapeDataset):
     """AtlasNet's layout under ``root`` (default: the CC0 object cache, ``$ATLASNET_CACHE``, built on first use).
 
-    Real ShapeNet: ``root`` = AtlasNet's ``dataset/data`` folder; pass ``mesh_root`` = ShapeNetCore.v1 to get
-    ground-truth meshes (``<mesh_root>/<synset>/<id>/model.obj``). The split is ``root/split.json`` when it
-    exists (written for the CC0 set), else the official rule (first 80% of sorted ids per category).
+    The split is ``root/split.json`` when it exists (written for the CC0 set), else the official rule (first 80% of
+    sorted ids per category). Items carry the cloud's points and normals and, where renders exist, an image.
+
+    Args:
+        root: the folder with ``ShapeNetV1PointCloud`` (and ``ShapeNetV1Renderings``); real ShapeNet: AtlasNet's
+            ``dataset/data`` folder.
+        split: ``"train"`` or ``"test"``.
+        categories: category names (``formats.CATEGORY_SYNSETS``) or synset ids to keep (default: all).
+        n_points, normalization, seed: as :class:`ShapeDataset`.
+        mesh_root: real ShapeNet's ShapeNetCore.v1 folder, for ground-truth meshes
+            (``<mesh_root>/<synset>/<id>/model.obj``); the CC0 cache finds its meshes by its own index.
+        **augmentation: :class:`ShapeDataset`'s keyword arguments (augmentations, ``with_normals``, ...).
     """
 
     def __init__(
@@ -321,10 +375,17 @@ class ShapeNetDataset(ShapeDataset):
 
 
 class FaustDataset(ShapeDataset):
-    """FAUST: ``subset`` "registrations" (meshes in correspondence, items carry vertices/faces) or "scans".
+    """FAUST's training meshes, sampled on their surface.
 
     Split: tr_*_000..079 train, 080..099 test, i.e. subjects 0-7 vs 8-9 (FAUST orders files subject-major,
     10 poses each), so test bodies are unseen people.
+
+    Args:
+        root: the FAUST folder (with ``training/registrations`` or ``training/scans``).
+        split: ``"train"`` or ``"test"``.
+        subset: ``"registrations"`` (meshes in correspondence: items carry ``vertices`` / ``faces``) or
+            ``"scans"`` (raw scans, no correspondence).
+        n_points, normalization, seed, **augmentation: as :class:`ShapeDataset`.
     """
 
     def __init__(
@@ -345,9 +406,17 @@ class FaustDataset(ShapeDataset):
 
 
 class MeshFolderDataset(ShapeDataset):
-    """Any folder of meshes trimesh reads; the category is the file's parent folder relative to ``root``.
+    """Any folder of meshes trimesh reads, sampled on their surface; the category is the file's parent folder
+    relative to ``root`` (``root``'s own name for files directly in it).
 
-    Split per category with the same seeded 80/20 rule as the CC0 set.
+    Split per category with the same seeded 80/20 rule as the CC0 set (:func:`~atlasnet_lib.data.objects.split_names`).
+
+    Args:
+        root: the folder, searched recursively (:func:`~atlasnet_lib.data.formats.mesh_files`).
+        split: ``"train"`` or ``"test"``.
+        categories: the categories to keep (default: all).
+        n_points, normalization, seed, **augmentation: as :class:`ShapeDataset`.
+        split_seed: seed of the train/test split, independent of ``seed``.
     """
 
     def __init__(
@@ -376,8 +445,8 @@ class MeshFolderDataset(ShapeDataset):
 
 
 class FirstItems(torch.utils.data.Dataset):
-    """The first ``n`` items of a dataset (all of them if it has fewer), forwarding ``set_epoch`` -- e.g. a cheap
-    measure of the fit on a large training split."""
+    """The first ``n`` items of ``dataset`` (all of them if it has fewer), forwarding ``set_epoch`` and
+    ``set_shape_mixing`` -- e.g. a cheap measure of the fit on a large training split."""
 
     def __init__(self, dataset, n: int):
         self.dataset, self.n = dataset, min(int(n), len(dataset))
@@ -391,7 +460,9 @@ class FirstItems(torch.utils.data.Dataset):
         return self.dataset[i]
 
     def set_epoch(self, epoch: int):
+        """The wrapped dataset's :meth:`ShapeDataset.set_epoch`."""
         self.dataset.set_epoch(epoch)
 
     def set_shape_mixing(self, probability: float):
+        """The wrapped dataset's :meth:`ShapeDataset.set_shape_mixing`."""
         self.dataset.set_shape_mixing(probability)

@@ -36,11 +36,16 @@ COMMITS = {  # the commits the object set was built from (its README, "Sources")
 
 
 def source_url(row, base_url=DEFAULT_BASE_URL) -> str:
+    """The URL of a manifest row's source file: ``<base_url>/<repo>/<commit>/<path>``, at the repository's commit
+    in ``COMMITS``."""
     repo = row["source_repo"]
     return f"{base_url.rstrip('/')}/{repo}/{COMMITS[repo]}/{urllib.parse.quote(row['source_path'])}"
 
 
 def download(url, path, timeout=60) -> Path:
+    """Save ``url`` to ``path`` (``timeout`` in seconds per network operation); written atomically, so an interrupted
+    download leaves no partial file at ``path``. Returns ``path``."""
+
     def write(tmp):
         with urllib.request.urlopen(url, timeout=timeout) as r, open(tmp, "wb") as f:
             shutil.copyfileobj(r, f)
@@ -80,14 +85,18 @@ def _convert_fbx(path):
 
 
 def convert(source, dest) -> Path:
-    """Source model (.glb or .fbx) -> one welded, vertex-coloured triangle mesh in ``dest`` (.glb)."""
+    """Source model (.glb or .fbx) -> one welded, vertex-coloured triangle mesh in ``dest`` (.glb); returns its path.
+
+    Every node's transform is applied; a .glb's palette texture becomes vertex colours, an .fbx's materials their
+    diffuse colour (needs ``assimp-py``)."""
     mesh = _convert_fbx(source) if str(source).lower().endswith(".fbx") else _convert_glb(source)
     mesh.merge_vertices()
     return atomic_write(dest, lambda tmp: mesh.export(tmp, file_type="glb"))
 
 
 def verify(path, row) -> str | None:
-    """None if the file matches its manifest row, else what differs."""
+    """None if the mesh at ``path`` matches its manifest ``row`` (vertex count, face count, watertightness), else a
+    sentence saying what differs (or why the file does not load)."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
@@ -102,7 +111,20 @@ def verify(path, row) -> str | None:
 
 
 def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_sources=False, progress=True):
-    """Download, convert and verify; returns a list of problems (empty when every file verified)."""
+    """Download, convert and verify the object set into ``dest``, with its ``manifest.csv``; a failing file is
+    reported and the others still fetched.
+
+    Args:
+        dest: the folder to fill (then ``ATLASNET_DATA``); sources are downloaded to ``dest/_sources``.
+        base_url: a server of ``<repo>/<commit>/<path>`` (default: raw.githubusercontent.com).
+        categories: category names to fetch (default: all).
+        sources: ``"kenney"`` and / or ``"quaternius"`` (the first word of the manifest's author; default: both).
+        keep_sources: keep ``dest/_sources`` (the downloaded originals) afterwards.
+        progress: show a progress bar.
+
+    Returns:
+        list[str]: one sentence per file that failed, empty when every file verified.
+    """
     dest = Path(dest)
     with open(MANIFEST, newline="") as f:
         rows = [
@@ -135,6 +157,8 @@ def fetch(dest, base_url=DEFAULT_BASE_URL, categories=None, sources=None, keep_s
 
 
 def main(argv=None):
+    """``python -m atlasnet_lib.data.fetch`` (see the module docstring); returns the exit status, 1 if a file
+    failed."""
     ap = argparse.ArgumentParser(description="Download, convert and verify the CC0 object set.")
     ap.add_argument("--dest", required=True, help="folder to create (becomes ATLASNET_DATA)")
     ap.add_argument("--base-url", default=DEFAULT_BASE_URL, help="mirror serving <repo>/<commit>/<path>")

@@ -46,14 +46,18 @@ POINTS_SUFFIX = ".points.ply.npy"
 
 
 def points_path(root, synset, shape_id) -> Path:
+    """``<root>/ShapeNetV1PointCloud/<synset>/<shape_id>.points.ply.npy``: a shape's cached cloud."""
     return Path(root) / POINTS_DIR / synset / f"{shape_id}{POINTS_SUFFIX}"
 
 
 def rendering_dir(root, synset, shape_id) -> Path:
+    """``<root>/ShapeNetV1Renderings/<synset>/<shape_id>/rendering``: the folder of a shape's renders."""
     return Path(root) / RENDERINGS_DIR / synset / shape_id / "rendering"
 
 
 def write_points(path, points, normals) -> Path:
+    """Write ``points`` and unit ``normals`` ([N, 3] each) as one float32 [N, 6] ``.npy`` at ``path`` (atomically);
+    returns the path."""
     data = np.concatenate([points, normals], axis=1).astype(np.float32)
     return atomic_write(path, lambda tmp: np.save(tmp, data))
 
@@ -68,7 +72,16 @@ def read_points(path):
 
 
 def write_renders(directory, images, views, metadata_text) -> None:
-    """Write 00.png.. then rendering_metadata.txt last, so its presence means the folder is complete."""
+    """Write one folder of renders: ``00.png``.. then ``rendering_metadata.txt`` last, so its presence means the
+    folder is complete.
+
+    Args:
+        directory: the folder (created).
+        images: uint8 RGBA [n, H, W, 4] (or a sequence of [H, W, 4]).
+        views: the views of the images; not written here (their text is ``metadata_text``).
+        metadata_text: the content of ``rendering_metadata.txt``
+            (:func:`atlasnet_lib.viz.raycast.metadata_lines`).
+    """
     directory = Path(directory)
     for k, image in enumerate(images):
         atomic_write(directory / f"{k:02d}.png", lambda tmp, im=image: Image.fromarray(im, "RGBA").save(tmp))
@@ -76,11 +89,12 @@ def write_renders(directory, images, views, metadata_text) -> None:
 
 
 def count_renders(directory) -> int:
+    """How many ``NN.png`` renders ``directory`` holds (0 if it does not exist)."""
     return len([p for p in Path(directory).glob("[0-9][0-9].png")]) if Path(directory).is_dir() else 0
 
 
 def read_render(directory, index) -> np.ndarray:
-    """One rendering as uint8 RGBA [H, W, 4]."""
+    """Rendering ``index`` (``<directory>/<index:02d>.png``) as uint8 RGBA [H, W, 4]."""
     return np.asarray(Image.open(Path(directory) / f"{index:02d}.png").convert("RGBA"))
 
 
@@ -129,6 +143,7 @@ def list_atlasnet(root, categories=None):
 
 
 def read_split(root):
+    """``root/split.json`` as a dict (``"train"`` / ``"test"``: lists of ``"<synset>/<id>"``), or None without one."""
     path = Path(root) / "split.json"
     return json.loads(path.read_text()) if path.is_file() else None
 

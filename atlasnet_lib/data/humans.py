@@ -14,18 +14,16 @@ The set (``N_BODIES`` bodies, body ids 0..N_BODIES-1):
 Storage (``$ATLASNET_CACHE/humans/anny_2300_seed0_v2.npz``, np.savez_compressed, written atomically): training
 vertices as int16 multiples of ``VERTEX_STEP`` = 2^-14 m (a fixed grid spanning +-2 m, so a body decodes the same in
 every set), i.e. at most ``MAX_QUANTIZATION_ERROR`` = 2^-15 m = 0.0305 mm from anny's float32 vertices (the build
-checks it and stores the measured maximum, 0.0305 mm; decoding is exact in float32). They are stored as residuals
-from the mean body with low and high bytes apart: the high bytes compress 6x, the low bytes not at all, 104 MB for the
-2,250 training bodies instead of 180 MB of raw int16. The whole file is 112 MB for 2,300 bodies (float32: 368 MB);
-building it takes about a minute, most of it normalisation, plus anny's construction (``benchmarks/preprocess.py
---only humans`` times it). The file also holds each body's UnitBall and BoundingBox normalisation, computed at build
-time exactly as ``ShapeDataset.normalization_of`` would (~12 ms a body from a 30k-point surface sample), so the
-2,250-body training set does not spend its first epoch on it (that epoch would take ~3.5x as long). In memory a
-dataset keeps the int16 training vertices (180 MB, shared by every dataset of the same file) and decodes one body per
-item. ``n_bodies=300`` builds the original 250 / 50 set in this format.
+checks it and stores the largest error it found, ``quantization_max_error_m``; decoding is exact in float32). They are
+stored as residuals from the mean body with low and high bytes apart: the high bytes vary little and compress well,
+the low bytes are nearly random. ``benchmarks/preprocess.py --only humans`` times the build and sizes the file. The
+file also holds each body's UnitBall and BoundingBox normalisation, computed at build time exactly as
+``ShapeDataset.normalization_of`` would (from a 30k-point surface sample per body), so a training set does not compute
+them during its first epoch. In memory a dataset keeps the int16 training vertices (shared by every dataset of the
+same file) and decodes one body per item. ``n_bodies=300`` builds the original 250 / 50 set in this format.
 
-anny (NAVER, Apache-2.0 code, CC0 MakeHuman assets) runs offline on CPU. Its first construction builds a
-~790 MB cache (put under ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set); later ones take 0.2 s.
+anny (NAVER, Apache-2.0 code, CC0 MakeHuman assets) runs offline on CPU. Its first construction builds a large model
+cache (put under ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set), which later constructions reuse.
 
 Topology: ``anny-noeyes-notongue``. The default topology adds closed eyeballs and a mouth/tongue part inside
 the head. We drop them: FAUST registrations have no such parts, a scanner cannot see them, and surface
@@ -104,8 +102,17 @@ def load_anny():
 
 
 def sample_parameters(n=N_BASE, seed=0):
-    """Phenotypes [n, 6] (PHENOTYPE_RANGES order) and pose rotation vectors [n, len(POSED_BONES), 3] in
-    degrees, both deterministic in ``seed`` (anything ``np.random.default_rng`` takes)."""
+    """Draw the parameters of ``n`` bodies: phenotypes uniform in ``PHENOTYPE_RANGES``, poses uniform in
+    ``JOINT_RANGES`` (right side mirrored) scaled by one ``POSE_INTENSITY`` factor per body.
+
+    Args:
+        n: how many bodies.
+        seed: anything ``np.random.default_rng`` takes; the draw is deterministic in it.
+
+    Returns:
+        (phenotypes float64 [n, 6] in ``PHENOTYPE_RANGES`` order, rotation vectors float64
+        [n, len(POSED_BONES), 3] in degrees, in anny's local-ref axes).
+    """
     rng = np.random.default_rng(seed)
     lo, hi = np.array(list(PHENOTYPE_RANGES.values())).T
     phenotypes = rng.uniform(lo, hi, (n, len(lo)))
@@ -121,7 +128,17 @@ def sample_parameters(n=N_BASE, seed=0):
 
 
 def pose_bodies(model, phenotypes, rotvecs, batch_size=64):
-    """Vertices [n, V, 3] float32 (Y-up, metres) of anny bodies for the given parameters."""
+    """Pose and shape anny bodies: their vertices for the given parameters.
+
+    Args:
+        model: the anny model (:func:`load_anny`).
+        phenotypes: [n, 6] in ``PHENOTYPE_RANGES`` order.
+        rotvecs: [n, len(POSED_BONES), 3] rotation vectors in degrees, one per ``POSED_BONES`` bone.
+        batch_size: bodies per call of the model.
+
+    Returns:
+        float32 [n, V, 3]: vertices in the stored frame (Y-up, facing +Z, metres).
+    """
     # imported here, not at the top: anny's rotation library: loaded with the bodies
     import roma
 
@@ -143,9 +160,11 @@ def pose_bodies(model, phenotypes, rotvecs, batch_size=64):
 
 
 def extra_parameters(n, seed=0):
-    """Parameters of the extra training bodies (ids 300..), like ``sample_parameters``: same ranges, but extra body
-    k is drawn by its own generator, child k of ``SeedSequence(seed)`` (``SeedSequence(seed).spawn(k + 1)[k]``), a
-    stream independent of the base set's ``default_rng(seed)``; the first m of n extra bodies are the m extra bodies."""
+    """Parameters of the ``n`` extra training bodies (ids 300..), as :func:`sample_parameters` returns them.
+
+    Same ranges, but extra body k is drawn by its own generator, child k of ``SeedSequence(seed)``
+    (``SeedSequence(seed).spawn(k + 1)[k]``), a stream independent of the base set's ``default_rng(seed)``: the
+    first m of n extra bodies are the m extra bodies, so a smaller set's extras are a prefix of a larger one's."""
     draws = [sample_parameters(1, np.random.SeedSequence(seed, spawn_key=(k,))) for k in range(n)]
     if not draws:
         return np.zeros((0, len(PHENOTYPE_RANGES))), np.zeros((0, len(POSED_BONES), 3))
@@ -202,12 +221,24 @@ def _unpack(ref, lo, hi):
 
 
 def humans_path(cache=None, n=N_BODIES, seed=0) -> Path:
+    """Where the ``n``-body set of ``seed`` is stored: ``<cache>/humans/anny_<n>_seed<seed>_v<FORMAT_VERSION>.npz``."""
     return cache_root(cache) / "humans" / f"anny_{n}_seed{seed}_v{FORMAT_VERSION}.npz"
 
 
 def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
-    """Generate (or reuse) the n-body set (see the module doc); returns (path, seconds spent, of which anny
-    construction). ``n_train`` is always n - 50 (accepted for compatibility)."""
+    """Generate (or reuse) the ``n``-body set (see the module docstring) and write it atomically.
+
+    Args:
+        cache: the cache folder (default: ``$ATLASNET_CACHE``).
+        n: bodies in the set, at least ``N_BASE`` (300).
+        seed: seed of the bodies' parameters.
+        force: rebuild even when the file exists.
+        n_train: accepted for compatibility; it must be ``n - 50`` (the test bodies are fixed).
+
+    Returns:
+        (path of the file, wall time of the build in seconds, the part of it spent constructing anny); both
+        times are 0.0 when the file was reused.
+    """
     train_ids, test_ids = split_ids(n)
     if n_train is not None and n_train != len(train_ids):
         raise ValueError(
@@ -222,8 +253,8 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
     t_model = time.perf_counter() - t0
     faces = model.faces.numpy().astype(np.int32)
     phenotypes, rotvecs = set_parameters(n, seed)
-    # Posed in the 300-body set's batches (0..63, ..., 256..299), then the extras; anny's output does not depend on
-    # the batch here (checked bitwise), but the test bodies should not depend on it even in principle.
+    # Posed in the 300-body set's batches (0..63, ..., 256..299), then the extras; anny's output is bitwise the same
+    # whatever the batch here, but the test bodies should not depend on it even in principle.
     starts = [(s, min(s + 64, N_BASE)) for s in range(0, N_BASE, 64)]
     starts += [(s, min(s + 64, n)) for s in range(N_BASE, n, 64)]
     vertices = np.concatenate(
@@ -278,7 +309,11 @@ def build_humans(cache=None, n=N_BODIES, seed=0, force=False, n_train=None):
 
 def reference_human(cache=None) -> tuple[np.ndarray, np.ndarray]:
     """The template of the paper's "1 Ref. Human" row: anny's rest pose with every phenotype at the middle of
-    its range, in the bodies' frame (Y-up, metres, same topology). Cached beside the body set."""
+    its range, in the bodies' frame (Y-up, metres, same topology). Cached beside the body set.
+
+    Returns:
+        (vertices float64 [V, 3], faces int64 [m, 3]).
+    """
     path = cache_root(cache) / "humans" / "reference_human.npz"
     if not path.is_file():
         model = load_anny()
@@ -303,7 +338,14 @@ def _read(path: str, mtime_ns: int, size: int) -> dict:
 
 
 def read_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
-    """The stored n-body set as it is on disk (see ``load_humans`` for plain float32 vertices of every body)."""
+    """The stored ``n``-body set as it is on disk, built first if missing and ``build`` (else
+    ``FileNotFoundError``).
+
+    Returns:
+        dict of read-only arrays shared by every caller (one copy per file in memory): the file's arrays, with the
+        training vertices decoded to int16 ``train_q`` [n_train, V, 3] (metres = ``train_q * vertex_step``) and
+        the test bodies' float32 ``test_vertices``. :func:`load_humans` gives plain float32 vertices of every body.
+    """
     path = humans_path(cache, n, seed)
     if not path.is_file():
         if not build:
@@ -314,9 +356,13 @@ def read_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
 
 
 def load_humans(cache=None, n=N_BODIES, seed=0, build=True) -> dict:
-    """The n-body set as arrays indexed by body id: ``vertices`` float32 [n, V, 3] (training bodies decoded from
-    the int16 grid, test bodies as stored), ``faces``, ``phenotypes``, ``rotvecs_degrees``, ``train_ids``,
-    ``test_ids``, ``n_train``, ``normalization_<mode>`` [n, 4] (center, scale), and the build's metadata."""
+    """The ``n``-body set as writable arrays indexed by body id (built first if missing and ``build``).
+
+    Returns:
+        dict: ``vertices`` float32 [n, V, 3] in metres (training bodies decoded from the int16 grid, test bodies as
+        stored), ``faces`` [m, 3], ``phenotypes`` [n, 6], ``rotvecs_degrees`` [n, bones, 3], ``train_ids``,
+        ``test_ids``, ``n_train``, ``normalization_<mode>`` [n, 4] (center, scale), and the build's metadata.
+    """
     d = read_humans(cache, n, seed, build)
     out = {k: np.array(v) for k, v in d.items() if k not in ("train_q", "test_vertices")}
     V = np.empty((len(d["phenotypes"]), *d["test_vertices"].shape[1:]), np.float32)
@@ -330,11 +376,20 @@ class HumansDataset(ShapeDataset):
     """The anny bodies: items carry points/normals sampled on the body, plus ``vertices``/``faces`` of the
     ground-truth mesh, in correspondence across bodies (same vertex index = same body point).
 
-    ``n_bodies`` / ``body_seed`` choose the set (default: the 2,300 bodies of seed 0, 2,250 train / 50 test;
-    ``n_bodies=300``: the original 250 / 50 set); ``body_ids[i]`` is item i's body id in ``load_humans``'s arrays
-    (the test bodies are ids 250..299 in every set). Normalisation parameters come from the file (the values
-    ``ShapeDataset.normalization_of`` computes, precomputed); the training vertices stay int16 in memory and are
-    decoded per item."""
+    ``body_ids[i]`` is item i's body id in ``load_humans``'s arrays (the test bodies are ids 250..299 in every
+    set). Normalisation parameters come from the file (the values ``ShapeDataset.normalization_of`` computes,
+    precomputed); the training vertices stay int16 in memory and are decoded per item. The set is built on first
+    use.
+
+    Args:
+        root: the cache folder holding ``humans/`` (default: ``$ATLASNET_CACHE``).
+        split: ``"train"`` or ``"test"``.
+        n_points, normalization, seed: as :class:`ShapeDataset`.
+        n_bodies, body_seed: which set (default: the 2,300 bodies of seed 0, 2,250 train / 50 test;
+            ``n_bodies=300``: the original 250 / 50 set).
+        **augmentation: :class:`ShapeDataset`'s keyword arguments; ``shape_mixing`` is refused (it would break
+            the correspondences).
+    """
 
     has_correspondences = True
 
@@ -361,12 +416,16 @@ class HumansDataset(ShapeDataset):
         super().__init__(records, split, n_points, normalization, seed, **augmentation)
 
     def raw_mesh(self, index):
+        """Body ``index``'s mesh (V float64 [n, 3] in metres, F int64 [m, 3]), decoded from the int16 grid for
+        training bodies."""
         V = self.vertices[index]
         if self.vertex_step is not None:
             V = dequantize(V, self.vertex_step)
         return V.astype(np.float64), self.faces
 
     def normalization_of(self, index):
+        """(center [3], scale) of body ``index``, as :meth:`ShapeDataset.normalization_of`: read from the file where
+        it stores the normalisation, else computed."""
         if index not in self._params and self._stored_params is not None:
             row = self._stored_params[self.body_ids[index]]
             self._params[index] = (row[:3].copy(), float(row[3]))

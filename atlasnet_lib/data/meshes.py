@@ -13,6 +13,8 @@ from ..checks import InputError
 
 @dataclass
 class Mesh:
+    """A triangle mesh as plain arrays, with its vertex colours when the file has any."""
+
     V: np.ndarray  # (n, 3) float64 vertices
     F: np.ndarray  # (m, 3) int64 triangles
     colors: np.ndarray | None = None  # (n, 3) float32 RGB in [0, 1], or None when the file has no colour
@@ -45,8 +47,11 @@ def _what_without_faces(path) -> str:
 
 
 def load_mesh(path: str | os.PathLike) -> Mesh:
-    """Load any file trimesh reads as one mesh (scenes are flattened with their node transforms); ``InputError``
-    naming the file for an unreadable, empty, non-finite or degenerate (flat, zero-area) mesh."""
+    """Load any file trimesh reads as one :class:`Mesh` (scenes are flattened with their node transforms).
+
+    Colours: per-vertex colours as they are, per-face colours spread to the vertices, else None. Raises one
+    ``InputError`` naming the file for a missing, unreadable, empty, face-less, non-finite or degenerate (flat,
+    zero-area) mesh."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 

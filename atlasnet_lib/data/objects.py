@@ -32,6 +32,8 @@ INDEX_FILE = "objects_index.csv"  # in the cache root: which source file and pos
 
 @dataclass(frozen=True)
 class ObjectEntry:
+    """One file of the object set with its category and the pose (``orientation.csv``) that makes it canonical."""
+
     file: str  # relative to the data root, e.g. "chair/kenney_chair.glb"
     category: str
     synset: str
@@ -41,16 +43,20 @@ class ObjectEntry:
 
 
 def read_manifest(root=None) -> list[dict]:
+    """The rows of the object set's ``manifest.csv`` (under ``root``, default ``$ATLASNET_DATA``), as dicts."""
     with open(data_root(root) / "manifest.csv", newline="") as f:
         return list(csv.DictReader(f))
 
 
 def read_orientation_table() -> dict[str, dict]:
+    """``orientation.csv`` (next to this module) by file: each row's yaw, scale and the evidence for them."""
     with open(ORIENTATION_TABLE, newline="") as f:
         return {row["file"]: row for row in csv.DictReader(f)}
 
 
 def list_objects(root=None, categories=None) -> list[ObjectEntry]:
+    """Every file of the object set under ``root`` (default ``$ATLASNET_DATA``) in manifest order, with its pose;
+    ``categories``: only those."""
     pose = read_orientation_table()
     out = []
     for row in read_manifest(root):
@@ -77,16 +83,19 @@ def yaw_matrix(degrees: float) -> np.ndarray:
 
 
 def canonical_mesh(path, yaw_degrees=0.0, scale=1.0) -> Mesh:
-    """Load a mesh and put it in canonical pose (raises InputError naming the file on bad input)."""
+    """Load a mesh and put it in canonical pose: vertices rotated by ``yaw_degrees`` about +Y
+    (:func:`yaw_matrix`), then multiplied by ``scale``. Raises ``InputError`` naming the file on bad input."""
     mesh = load_mesh(path)
     mesh.V = (mesh.V @ yaw_matrix(yaw_degrees).T) * scale
     return mesh
 
 
 def split_names(names, seed=0, train_fraction=0.8):
-    """Deterministic train/test split of one category: a seeded shuffle of the sorted names, 80% train
-    (at least one test shape when there are two or more). A shuffle rather than the official sorted cut,
-    because sorted names here put all Kenney models first."""
+    """Deterministic train/test split of one category: (sorted train names, sorted test names).
+
+    A seeded shuffle of the sorted names, ``train_fraction`` of them train (at least one test shape when there are
+    two or more). A shuffle rather than the official sorted cut, because sorted names here put all Kenney models
+    first."""
     names = sorted(names)
     order = np.random.default_rng(seed).permutation(len(names))
     n_train = len(names) if len(names) < 2 else min(len(names) - 1, max(1, round(train_fraction * len(names))))
@@ -107,7 +116,10 @@ def _seed_of(seed, shape_id):
 
 
 def preprocess_one(args):
-    """Scan and render one object into the cache; returns (entry, seconds, error message or None)."""
+    """Scan and render one object into the cache (one job of :func:`preprocess_objects`' pool).
+
+    ``args`` is one tuple, (entry, source path, cache, n_points, n_views, seed), so that ``Pool.imap`` can pass it.
+    Returns (entry, wall time in seconds, the ``InputError`` message or None); other errors propagate."""
     entry, source, cache, n_points, n_views, seed = args
     t0 = time.perf_counter()
     try:
@@ -138,9 +150,26 @@ def preprocess_objects(
     entries=None,
     progress=True,
 ):
-    """Build (or reuse) the object cache in AtlasNet's layout. Returns a report dict.
+    """Build (or reuse) the object cache in AtlasNet's layout, with its index and ``split.json``.
 
-    A file that fails to load (InputError) is skipped and listed in the printed report, never silently.
+    A shape is redone when its files are missing or incomplete, or when ``orientation.csv`` changed its pose. A
+    file that fails to load (InputError) is skipped and listed in the printed report, never silently.
+
+    Args:
+        root: the object set (default: ``$ATLASNET_DATA``).
+        cache: the cache folder (default: ``$ATLASNET_CACHE``).
+        categories: only these categories (default: all).
+        n_points: points of each scan (:func:`~atlasnet_lib.data.scanner.virtual_scan`).
+        n_views: renders per shape (:func:`~atlasnet_lib.viz.raycast.render_views`).
+        seed: seed of the scans and renders (per shape, by its id).
+        workers: processes (more than 1: a fork pool).
+        force: redo every shape.
+        entries: the :class:`ObjectEntry` s to process instead of the manifest's (``root`` may then be None).
+        progress: show a progress bar.
+
+    Returns:
+        dict: ``seconds`` (wall time, in seconds), ``processed`` and ``reused`` (shape counts), ``skipped``
+        ([(file, message)]) and ``cache`` (the folder, str).
     """
     cache = cache_root(cache)
     root_path = data_root(root) if entries is None else (Path(root) if root else None)
@@ -222,6 +251,8 @@ def _write_index(cache, entries, root_path, seed):
 
 
 def read_index(cache) -> dict[str, dict]:
+    """The cache's ``objects_index.csv`` by ``"<synset>/<shape_id>"``: each cached shape's source file and pose
+    (empty when there is no index)."""
     path = Path(cache) / INDEX_FILE
     if not path.is_file():
         return {}

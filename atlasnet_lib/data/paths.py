@@ -9,7 +9,7 @@ Outside a clone neither has a default: an installed wheel asks for them by name.
 neither an argument nor the variable says, they are the clone's ``../shared/data/objects`` and ``cache/``
 (:func:`atlasnet_lib.checkout.default_folder`); nothing sets the variables.
 
-anny keeps its own ~790 MB model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
+anny keeps its own (large) model cache; it goes to ``$ATLASNET_CACHE/anny`` unless ``ANNY_CACHE_DIR`` is set.
 """
 
 from __future__ import annotations
@@ -23,7 +23,9 @@ FETCH_HINT = "python -m atlasnet_lib.data.fetch --dest <dir>   (then export ATLA
 
 
 def data_root(root: str | os.PathLike | None = None) -> Path:
-    """The CC0 object set: the argument, else $ATLASNET_DATA, else (in a clone) ``../shared/data/objects``."""
+    """The CC0 object set's folder: the argument, else $ATLASNET_DATA, else (in a clone) ``../shared/data/objects``.
+
+    ``FileNotFoundError`` with the download command when none is given or the folder has no ``manifest.csv``."""
     candidate = root or os.environ.get("ATLASNET_DATA") or default_folder("ATLASNET_DATA")
     if not candidate:
         raise FileNotFoundError(
@@ -53,9 +55,11 @@ def cache_root(root: str | os.PathLike | None = None) -> Path:
 
 
 def configure_anny_cache() -> Path:
-    """Point anny at $ATLASNET_CACHE/anny unless the user chose ANNY_CACHE_DIR; call before importing anny
-    (anny reads the variable at import time). Deliberately independent of per-call cache arguments: anny's
-    cache costs minutes and ~790 MB to build, so every caller (tests with temporary caches included) shares it."""
+    """Point anny at $ATLASNET_CACHE/anny unless the user chose ANNY_CACHE_DIR, and quiet warp's start-up banner;
+    returns anny's cache folder. Call before importing anny (anny reads the variable at import time).
+
+    Deliberately independent of per-call cache arguments: anny's cache is slow to build and large, so every caller
+    (tests with temporary caches included) shares one."""
     if "ANNY_CACHE_DIR" not in os.environ:
         os.environ["ANNY_CACHE_DIR"] = str(cache_root() / "anny")
     import warp  # anny's skinning runs on warp: at warp's default level (INFO) its start-up banner lands in notebooks

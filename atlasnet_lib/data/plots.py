@@ -21,7 +21,18 @@ from .objects import list_objects, preprocess_objects
 
 
 def contact_sheet(category, cache=None, root=None, ncols=3):
-    """Per-category sheet for checking canonical pose: canonical view render, cached render 00, cached cloud."""
+    """The contact sheet of one category, for checking canonical pose: per shape (train, then test), a fresh
+    render from the default view, the cached render 00 and the cached cloud coloured by its normals.
+
+    Args:
+        category: the category's name.
+        cache: the object cache (default: ``$ATLASNET_CACHE``).
+        root: unused (the cache's index names each shape's source file).
+        ncols: shapes per row (three pictures each).
+
+    Returns:
+        The matplotlib figure.
+    """
     cells, titles = [], []
     for split in ("train", "test"):
         ds = ShapeNetDataset(cache, split=split, categories=[category], n_points=2000, normalization="BoundingBox")
@@ -38,6 +49,7 @@ def contact_sheet(category, cache=None, root=None, ncols=3):
 
 
 def main(argv=None):
+    """``python -m atlasnet_lib.data.plots``: build the cache if needed, then one PNG per category in ``--out``."""
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib
 

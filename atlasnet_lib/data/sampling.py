@@ -7,10 +7,20 @@ import numpy as np
 
 
 def sample_surface(V, F, n, rng):
-    """n points uniformly by area on the mesh, with the unit normal of the face each one lies on."""
+    """``n`` points drawn uniformly by area on the mesh, with the unit normal of the face each one lies on.
+
+    Args:
+        V: vertices [v, 3].
+        F: triangles [m, 3], integer indices into ``V``.
+        n: how many points (faces are drawn with replacement).
+        rng: the ``np.random.Generator`` that draws them.
+
+    Returns:
+        (points float32 [n, 3], normals float32 [n, 3]), in the frame of ``V``.
+    """
     V, F = np.asarray(V, np.float64), np.asarray(F)
     # Written out by component (and only the chosen faces gathered twice): the same numbers as np.cross and
-    # np.linalg.norm, bit for bit, in ~60 % of the time -- this runs for every training item of a mesh source.
+    # np.linalg.norm, bit for bit, but faster -- this runs for every training item of a mesh source.
     a = V[F[:, 0]]
     e1, e2 = V[F[:, 1]] - a, V[F[:, 2]] - a
     cross = np.empty_like(e1)

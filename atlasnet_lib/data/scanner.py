@@ -33,15 +33,30 @@ def _orthographic_rays(direction, resolution, rng):
 
 
 def virtual_scan(V, F, n_points=N_POINTS, n_directions=N_DIRECTIONS, resolution=None, seed=0):
-    """Scan mesh (V, F) from ``n_directions`` directions; return (points [n,3] float32, normals [n,3] float32)
-    in the mesh's own coordinates, exactly ``n_points`` of them (subsampled without replacement)."""
+    """Scan mesh (V, F) with orthographic ray grids from ``n_directions`` Fibonacci directions about +Y.
+
+    Args:
+        V: vertices [v, 3].
+        F: triangles [m, 3].
+        n_points: how many points to return.
+        n_directions: scan directions.
+        resolution: rays per side of each direction's grid (default: sized from ``n_points``); doubled, up to
+            three times, while the hits are fewer than ``n_points``.
+        seed: seed of the rays' jitter and of the subsample.
+
+    Returns:
+        (points float32 [n_points, 3], unit normals float32 [n_points, 3] facing the scanner), in the mesh's own
+        coordinates: a subsample of the hits, without replacement when there are enough. ``ValueError`` when no
+        ray hits.
+    """
     V = np.asarray(V, np.float64)
     center = (V.max(0) + V.min(0)) / 2
     radius = np.linalg.norm(V - center, axis=1).max()
     mesh = as_trimesh((V - center) / radius, F)
     face_normals = mesh.face_normals
     rng = np.random.default_rng(seed)
-    # ~3 hits per kept point on typical shapes; grow the grid if a thin shape returns too few.
+    # 7.5 rays per kept point: about 3 hits per kept point when the shape covers 1/2.5 of each grid; grow the grid
+    # if a thin shape returns too few.
     resolution = resolution or int(np.ceil(np.sqrt(3 * n_points / n_directions * 2.5)))
     for _ in range(4):
         pts, nrm = [], []

@@ -37,11 +37,23 @@ def open_dataset(
     with_normals: bool | None = None,
     with_images: bool | None = None,
 ):
-    """The ``split`` of the data named by ``spec`` (see the module docstring), sampled as ``cfg`` says
-    (``n_input_points``, ``seed``). ``augment``: a training set, with the config's augmentation (anisotropic scaling,
-    flips, warps, mixing; warped renders for single view) and only what the network reads in its items:
-    ``with_normals`` (default: the config asks the network to predict normals) and ``with_images`` (default: the
-    config's encoder reads images). An evaluation set (``augment=False``) carries everything the source has."""
+    """The ``split`` of the data named by ``spec`` (see the module docstring), sampled as ``cfg`` says.
+
+    Args:
+        spec: ``objects``, ``humans``, ``shapenet:DIR``, ``faust:DIR`` or ``folder:DIR``.
+        split: ``"train"`` or ``"test"``.
+        cfg: the config: ``n_input_points`` and ``seed``, and with ``augment`` its augmentation.
+        categories: only these categories (objects, shapenet, folder; default: all).
+        augment: a training set, with the config's augmentation (anisotropic scaling, flips, warps, mixing; warped
+            and mixed renders for single view) and only what the network reads in its items. False: an evaluation
+            set, carrying everything the source has.
+        with_normals: with ``augment``, whether items carry normals (default: the config predicts normals).
+        with_images: with ``augment``, whether items carry renders (default: the config's encoder reads images).
+
+    Returns:
+        A :class:`~atlasnet_lib.data.dataset.ShapeDataset` (a ``VariantRenders`` wrapping one for single view
+        with warped or mixed renders). ``DataSpecError`` for an unknown source or a missing folder.
+    """
     if augment and (cfg.warped_renders or cfg.mixed_renders):  # single view: the training set, wrapped in its variants
         plain = open_dataset(
             spec, split, cfg.replace(warped_renders=0, mixed_renders=0), categories, augment, with_normals, with_images

@@ -23,7 +23,13 @@ NORMALIZATIONS = ("UnitBall", "BoundingBox", "Identity")
 
 
 def normalization_params(points: np.ndarray, mode: str = "UnitBall"):
-    """(center [3], scale) such that the normalised shape is (x - center) / scale."""
+    """The normalisation of a shape: (center float64 [3], scale float) such that the normalised shape is
+    (x - center) / scale.
+
+    Args:
+        points: [n, 3], the shape's points (for a training shape: its full fixed cloud).
+        mode: ``"UnitBall"``, ``"BoundingBox"`` or ``"Identity"`` (see the module docstring).
+    """
     points = np.asarray(points, np.float64)
     if mode == "UnitBall":
         center = points.mean(0)
@@ -46,12 +52,23 @@ def normalize(points: np.ndarray, mode: str = "UnitBall"):
 
 
 def augment(points, normals, rng, anisotropic_scaling=False, axis_rotation=False, random_flips=False, random_warp=0.0):
-    """Official AtlasNet augmentations, applied in that order; normals follow (inverse-transpose, renormalised).
+    """Official AtlasNet augmentations, applied in the order of the arguments; normals follow (inverse-transpose,
+    renormalised).
 
-    anisotropic_scaling: per-axis factors uniform in [0.75, 1.25]; axis_rotation: a uniform angle about the
-    up axis (+Y here); random_flips: each of X and Z mirrored with probability 1/2 (Y, the up axis, never).
-    random_warp (not official; 0 = off): then a smooth random deformation of that amplitude (``smooth_warp``), so
-    a few training shapes stand for a neighbourhood of plausible shapes rather than for themselves.
+    Args:
+        points: [n, 3].
+        normals: unit normals [n, 3], or None.
+        rng: the ``np.random.Generator`` that draws every random choice.
+        anisotropic_scaling: per-axis factors uniform in [0.75, 1.25].
+        axis_rotation: a uniform angle about the up axis (+Y here).
+        random_flips: each of X and Z mirrored with probability 1/2 (Y, the up axis, never).
+        random_warp: not official; 0 = off. Then a smooth random deformation of that RMS amplitude
+            (:func:`smooth_warp`), so a few training shapes stand for a neighbourhood of plausible shapes rather
+            than for themselves.
+
+    Returns:
+        (points float32 [n, 3], normals float32 [n, 3] or None); the inputs unchanged when every augmentation is
+        off.
     """
     M = np.eye(3)
     if anisotropic_scaling:
@@ -89,10 +106,18 @@ def mixing_cut(a: np.ndarray, b: np.ndarray, rng) -> tuple[int, float]:
 
 
 def join_at_cut(a, b, axis: int, cut: float, both_sides: bool = True):
-    """The mixed shape: (points, normals) of ``a`` below the cut and of ``b`` at or above it, ``a`` and ``b`` each
-    (points, normals or None); normals None unless both have them. None when no point is left -- or, with
-    ``both_sides``, when either side is empty (a training item then stays itself; a mixed variant, already rendered,
-    keeps whichever side it has)."""
+    """The mixed shape: the points of ``a`` below the cut and those of ``b`` at or above it.
+
+    Args:
+        a, b: (points [n, 3], normals [n, 3] or None) of each shape, each in its normalised frame.
+        axis: the cut's axis, 0..2.
+        cut: the cut's position along it.
+        both_sides: return None when either side is empty (a training item then stays itself); False keeps
+            whichever side there is (a mixed variant, already rendered).
+
+    Returns:
+        (points, normals or None; normals only when both shapes have them), or None when no point is left.
+    """
     keep_a, keep_b = a[0][:, axis] < cut, b[0][:, axis] >= cut
     if (both_sides and not (keep_a.any() and keep_b.any())) or not (keep_a.any() or keep_b.any()):
         return None
@@ -106,11 +131,22 @@ WARP_FREQUENCIES = (0.25, 0.75)  # their frequency range, in cycles per unit len
 
 
 def smooth_warp(points, normals, rng, amplitude):
-    """x + sum_k a_k sin(2 pi f_k . x + phi_k): WARP_WAVES random low-frequency sine waves of random directions and
-    phases, displacement vectors a_k ~ N(0, (amplitude^2 / WARP_WAVES) I), so the RMS displacement is about
-    ``amplitude``. Normals follow the Jacobian (n' ~ J^-T n). Low frequencies bend, taper and bulge whole parts
-    (a chair's back leans, a wing sweeps) without wrinkling the surface; while every wave's slope
-    (2 pi |f| |a|) stays below 1 the map is one-to-one."""
+    """A smooth random deformation, x + sum_k a_k sin(2 pi f_k . x + phi_k): ``WARP_WAVES`` sine waves of random
+    directions, frequencies in ``WARP_FREQUENCIES`` and phases, displacement vectors a_k ~ N(0, (amplitude^2 /
+    WARP_WAVES) I), so the RMS displacement is about ``amplitude``.
+
+    Low frequencies bend, taper and bulge whole parts (a chair's back leans, a wing sweeps) without wrinkling the
+    surface; while every wave's slope (2 pi |f| |a|) stays below 1 the map is one-to-one.
+
+    Args:
+        points: [n, 3] in the normalised frame.
+        normals: unit normals [n, 3], or None; they follow the Jacobian (n' ~ J^-T n), renormalised.
+        rng: the ``np.random.Generator`` that draws the waves (the same generator state gives the same map).
+        amplitude: RMS displacement, >= 0.
+
+    Returns:
+        (warped points float64 [n, 3], normals float64 [n, 3] or None).
+    """
     if amplitude < 0:
         raise ValueError(f"random_warp amplitude must be >= 0, got {amplitude}")
     directions = rng.normal(size=(WARP_WAVES, 3))
@@ -133,11 +169,20 @@ IMAGE_SCALE = (0.9, 1.1)  # and the zoom range
 
 
 def augment_images(images, generator):
-    """Single-view training augmentation of renders on white ([B, 3, H, W] in [0, 1]; not official), drawn from a
-    ``torch.Generator``: a random zoom and shift (the border -- white -- fills in), a random permutation of the
-    colour channels, and a random darkening or lightening of the object against the white background. With ~100
-    training shapes a shape's colours identify it, so an image encoder can memorise renders by colour instead of
-    reading their silhouette and shading; permuted colours take that shortcut away."""
+    """Single-view training augmentation of renders on white (not official): a random zoom in ``IMAGE_SCALE`` and
+    shift up to ``IMAGE_SHIFT`` (the border -- white -- fills in), a random permutation of the colour channels, and
+    a random darkening or lightening of the object against the white background, per image.
+
+    With ~100 training shapes a shape's colours identify it, so an image encoder can memorise renders by colour
+    instead of reading their silhouette and shading; permuted colours take that shortcut away.
+
+    Args:
+        images: [B, 3, H, W] in [0, 1], on any device.
+        generator: the CPU ``torch.Generator`` that draws every random choice.
+
+    Returns:
+        [B, 3, H, W] in [0, 1], on the device of ``images``.
+    """
     B = images.shape[0]
     u = torch.rand(B, 4, generator=generator)
     scale = IMAGE_SCALE[0] + (IMAGE_SCALE[1] - IMAGE_SCALE[0]) * u[:, 0]

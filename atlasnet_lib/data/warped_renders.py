@@ -64,7 +64,20 @@ def variant_generator(seed: int, name: str, k: int) -> np.random.Generator:
 
 
 def warp_variant(points, normals, seed: int, name: str, k: int, amplitude: float = AMPLITUDE):
-    """Points (and normals) of shape ``name`` in its normalised frame, moved by variant ``k``'s warp."""
+    """Points (and normals) of shape ``name`` moved by its warped variant ``k``'s warp.
+
+    Args:
+        points: [n, 3] in the shape's normalised frame.
+        normals: unit normals [n, 3], or None.
+        seed: the dataset's seed.
+        name: the shape's name (its record's).
+        k: the variant.
+        amplitude: RMS amplitude of the warp.
+
+    Returns:
+        (points float64 [n, 3], normals float64 [n, 3] or None), as
+        :func:`~atlasnet_lib.data.transforms.smooth_warp`: the same map as the variant's render.
+    """
     return smooth_warp(points, normals, variant_generator(seed, name, k), amplitude)
 
 
@@ -76,9 +89,11 @@ def variants_dir(cache, seed: int, image_dir, amplitude: float = AMPLITUDE) -> P
 
 def subdivided_mesh(dataset, i: int):
     """Item ``i``'s canonical mesh in its normalised frame (the frame of its cloud and of the renders), subdivided to
-    edges of ``MAX_EDGE``, with one colour per face: (V, F, face_colors). Subdivided because a warp moves vertices
-    (a low-poly model's long edges would stay straight where the warped points bend; edges of 0.1 follow the waves,
-    1.3 units long at least, to ~1e-3) and a cut keeps whole faces (small ones keep it close to the plane)."""
+    edges of ``MAX_EDGE``: (V float64 [n, 3], F [m, 3], face colours float32 [m, 3] RGB in [0, 1]).
+
+    Subdivided because a warp moves vertices (a low-poly model's long edges would stay straight where the warped
+    points bend; edges of 0.1 follow the waves, 1.3 units long at least, to ~1e-3) and a cut keeps whole faces
+    (small ones keep it close to the plane)."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
@@ -92,8 +107,18 @@ def subdivided_mesh(dataset, i: int):
 
 
 def build_warped_renders(dataset, n_variants: int, cache, amplitude: float = AMPLITUDE, progress: bool = True) -> int:
-    """Render the ``n_variants`` warped variants (RMS ``amplitude``) of every item of ``dataset`` (a ShapeDataset
-    with renders and ground-truth meshes) that does not have them yet; returns how many shapes were rendered."""
+    """Render the warped variants of every item of ``dataset`` that does not have them yet, into ``cache``.
+
+    Args:
+        dataset: a ShapeDataset with renders and ground-truth meshes.
+        n_variants: variants per shape.
+        cache: the cache folder (see :func:`variants_dir`).
+        amplitude: RMS amplitude of the warps.
+        progress: show a progress bar.
+
+    Returns:
+        int: how many shapes were rendered.
+    """
     todo = [
         i
         for i, r in enumerate(dataset.records)
@@ -133,8 +158,14 @@ def _normalised_cloud(dataset, i: int) -> np.ndarray:
 
 
 def mix_plan(dataset, i: int, k: int) -> dict | None:
-    """Mixed variant ``k`` of item ``i``: its partner (by name), cut axis and position in the normalised frames, and
-    the joined shape's normalisation (center, scale, as the dataset's own); None if ``i`` has no partner."""
+    """The plan of mixed variant ``k`` of item ``i``, drawn from a generator seeded by (seed, name, k); None if
+    ``i`` has no partner.
+
+    Returns:
+        dict (JSON-ready): ``partner`` (the other shape's name), ``axis`` and ``cut`` (the cut in the normalised
+        frames), ``center`` and ``scale`` (the joined shape's normalisation, by the dataset's mode) and
+        ``view_seed`` (the render's view).
+    """
     # in name order, so the pick (cached in mix.json) does not depend on the order of the files
     partners = sorted(dataset.partners(i), key=lambda j: dataset.records[j].name)
     if not partners:
@@ -158,8 +189,19 @@ def mix_plan(dataset, i: int, k: int) -> dict | None:
 
 
 def mix_points(a, b, plan: dict, n: int, rng):
-    """The target of a mixed variant: ``a`` = (points, normals or None) of the item, normalised, below the cut and
-    ``b`` (the partner's) above it; ``n`` of them drawn with ``rng``, in the joined shape's normalised frame."""
+    """The target of a mixed variant: the item's points below the cut, its partner's above, renormalised as one shape.
+
+    Args:
+        a: (points [n_a, 3], normals or None) of the item, normalised.
+        b: the same of its partner.
+        plan: the variant's :func:`mix_plan`.
+        n: how many points.
+        rng: the ``np.random.Generator`` that draws them.
+
+    Returns:
+        (points float32 [n, 3], normals float32 [n, 3] or None) in the joined shape's normalised frame.
+        ``ValueError`` when neither side of the cut has a point.
+    """
     joined = join_at_cut(a, b, plan["axis"], plan["cut"], both_sides=False)
     if joined is None:
         raise ValueError(f"mixed variant with partner {plan['partner']}: no point on either side of its cut")
@@ -170,12 +212,14 @@ def mix_points(a, b, plan: dict, n: int, rng):
 
 
 def read_mix_plans(cache, seed: int, image_dir) -> list[dict]:
+    """The :func:`mix_plan` s stored with a shape's mixed variants (``mix.json``), in variant order."""
     return json.loads((mixed_dir(cache, seed, image_dir) / "mix.json").read_text())
 
 
 def build_mixed_renders(dataset, n_variants: int, cache, progress: bool = True) -> int:
     """Render the ``n_variants`` mixed variants of every item of ``dataset`` that has a partner and does not have
-    them yet (their plans in ``mix.json`` beside the renders); returns how many shapes were rendered."""
+    them yet, into ``cache`` (their plans in ``mix.json`` beside the renders); returns how many shapes were
+    rendered."""
 
     def done(i):
         d = mixed_dir(cache, dataset.seed, dataset.records[i].image_dir)
@@ -235,11 +279,19 @@ def check_renderable(dataset) -> None:
 
 class VariantRenders(torch.utils.data.Dataset):
     """A single-view training set of ``dataset``'s items in which ``variant_share`` of them (drawn per item and
-    epoch) are one of their shape's ``warped_renders`` warped or ``mixed_renders`` mixed variants: its points and
-    its own render. The variants missing from ``cache`` (default ``$ATLASNET_CACHE``) are rendered here, once.
+    epoch) are one of their shape's warped or mixed variants: its points and its own render. The variants missing
+    from ``cache`` are rendered here, once.
 
-    ``dataset`` is a ShapeDataset with renders (``with_images=True``), every item's ground-truth mesh, and no shape
-    augmentation of its own (it would change the shape and not the render)."""
+    Args:
+        dataset: a ShapeDataset with renders (``with_images=True``), every item's ground-truth mesh, and no shape
+            augmentation of its own (it would change the shape and not the render).
+        warped_renders: warped variants per shape.
+        mixed_renders: mixed variants per shape (a shape alone in its category has none).
+        warped_amplitude: RMS amplitude of the warps, > 0.
+        variant_share: the fraction of items that are a variant, in [0, 1].
+        cache: the cache folder (default: ``$ATLASNET_CACHE``).
+        progress: show progress bars while rendering.
+    """
 
     def __init__(
         self,
@@ -288,9 +340,13 @@ class VariantRenders(torch.utils.data.Dataset):
         return len(self.dataset)
 
     def set_epoch(self, epoch: int):
+        """The wrapped dataset's :meth:`~atlasnet_lib.data.dataset.ShapeDataset.set_epoch`; it also changes which
+        items are variants."""
         self.dataset.set_epoch(epoch)
 
     def __getitem__(self, index):
+        """Item ``index``: the dataset's item, or with probability ``variant_share`` a variant's points and
+        render."""
         ds, r = self.dataset, self.dataset.records[index]
         # its own stream, fixed per (seed, epoch, item); the variant's warp or cut is fixed per (seed, shape,
         # variant), as its render

@@ -97,8 +97,7 @@ class Budget:
     mesh_points: int  # vertices of the generated grid mesh for Metro
     psr_depth: int
     # test-time refinement steps per shape (RefineConfig.steps). 100: on the 26 CC0 test shapes most of the gain of
-    # 200 steps is in by then (benchmarks/refine.png), at half the time -- the notebooks' main job has to fit in 10
-    # minutes on 2 cores.
+    # 200 steps is in by then, at half the cost (benchmarks/refine.png).
     refine_steps: int = 100
     # processes for the surface measurements (PSR, Metro: single-threaded C++, so one process per core pays);
     # None: one per CPU core, at most 8. The figures do not depend on it (every measurement is seeded per shape).

@@ -36,7 +36,8 @@ KEY_LIGHT = np.array([0.4, 1.0, -0.6]) / np.linalg.norm([0.4, 1.0, -0.6])
 
 
 def camera_frame(azimuth_deg, elevation_deg, distance=DISTANCE):
-    """The camera's position and its forward / right / up unit vectors, looking at the origin with Y up."""
+    """The camera of the view (azimuth, elevation), in degrees, at ``distance`` from the origin, looking at it
+    with +Y up: (eye, forward, right, up), each float64 [3] in the data frame, the last three unit vectors."""
     az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     eye = distance * np.array([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)])
     forward = -eye / np.linalg.norm(eye)
@@ -51,8 +52,18 @@ def view_direction(azimuth_deg, elevation_deg) -> np.ndarray:
 
 
 def project(points, azimuth: float, elevation: float, distance: float = DISTANCE, fov_deg: float = FOV_DEGREES):
-    """Render-frame points [..., N, 3] -> image coordinates [..., N, 2] of the renders' pinhole camera
-    (:func:`atlasnet_lib.viz.raycast.camera_rays`): u to the right, v up, the image spanning [-1, 1] in both."""
+    """Image coordinates of points under the renders' pinhole camera (:func:`atlasnet_lib.viz.raycast.camera_rays`).
+
+    Args:
+        points: [..., N, 3] in the render frame (the shape after :func:`~atlasnet_lib.viz.raycast.unit_ball`), an
+            array or a tensor (a tensor keeps its gradient, e.g. for a silhouette fit).
+        azimuth, elevation: the view, in degrees.
+        distance: the camera's distance from the origin.
+        fov_deg: the field of view, in degrees.
+
+    Returns:
+        [..., N, 2] (u to the right, v up; the image spans [-1, 1] in both), of the type of ``points``.
+    """
     tensor = torch.is_tensor(points)  # tensors keep their gradient (the silhouette fit); arrays come back as arrays
     points = torch.as_tensor(points)
     eye, forward, right, up = (
@@ -66,9 +77,13 @@ def project(points, azimuth: float, elevation: float, distance: float = DISTANCE
 
 
 def shade(normals, view_dirs) -> np.ndarray:
-    """Brightness factor per face: ambient, a head light along the view and the fixed :data:`KEY_LIGHT`.
+    """Brightness factor per face, float64 [m] in [0.30, 1.10]: ambient, a head light along the view and the fixed
+    :data:`KEY_LIGHT`.
 
-    ``normals`` [m, 3] unit face normals; ``view_dirs`` [m, 3] (one per ray) or [3] (one camera direction).
+    Args:
+        normals: [m, 3] unit face normals.
+        view_dirs: [m, 3] (one per ray) or [3] (one camera direction), unit vectors.
+
     |n·l| instead of max(n·l, 0): half the object set is not watertight, its triangle winding is not consistent,
     and AtlasNet's patches have no outside at all, so every face is lit from both sides."""
     normals = np.asarray(normals)

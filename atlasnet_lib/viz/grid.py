@@ -9,7 +9,19 @@ __all__ = ["image_grid", "mosaic", "crop"]
 
 
 def image_grid(images, titles=None, ncols: int = 5, cell: float = 2.2, row_labels=None, suptitle: str | None = None):
-    """A matplotlib figure with one image per cell (row-major); ``row_labels`` name each row on the left."""
+    """A matplotlib figure with one image per cell, row-major, axes hidden.
+
+    Args:
+        images: the pictures (anything ``imshow`` takes: [h, w, 3|4] arrays).
+        titles: one title per image, or None.
+        ncols: cells per row.
+        cell: the size of a cell, in inches.
+        row_labels: one label per row, written on its left, or None.
+        suptitle: the figure's title, or None.
+
+    Returns:
+        The ``matplotlib.figure.Figure`` (a pyplot figure: close it when done).
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     import matplotlib.pyplot as plt
 

@@ -51,10 +51,21 @@ def draw_mesh(
     azimuth: float = AZIMUTH,
     elevation: float = ELEVATION,
 ):
-    """Add a flat-shaded mesh to the 3D axes ``ax`` and look at it from (azimuth, elevation); returns the
-    ``Poly3DCollection``. Colours as :func:`~atlasnet_lib.viz.raycast.render_mesh` (per vertex: each face takes
-    the colour two of its vertices share; or per face; uint8 0..255 or floats in [0, 1]; default grey).
-    ``edges`` draws the triangle edges too (so that a change of resolution shows)."""
+    """Add a flat-shaded mesh to the 3D axes ``ax`` and look at it from (azimuth, elevation).
+
+    Args:
+        ax: matplotlib 3D axes (``projection="3d"``).
+        V: vertices [n, 3] in the data frame (+Y up).
+        F: triangles [m, 3].
+        vertex_colors: [n, 3|4] (each face takes the colour two of its vertices share), or None.
+        face_colors: [m, 3|4], or None; not both. Colours are uint8 0..255 or floats in [0, 1], default grey, as
+            :func:`~atlasnet_lib.viz.raycast.render_mesh`.
+        edges: draw the triangle edges too (so that a change of resolution shows).
+        azimuth, elevation: the view, in degrees; it also sets the shading.
+
+    Returns:
+        The ``Poly3DCollection``.
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -79,8 +90,18 @@ def draw_mesh(
 
 
 def draw_points(ax, points, colors="0.25", size: float = 1.0, azimuth: float = AZIMUTH, elevation: float = ELEVATION):
-    """Scatter points [n, 3] on the 3D axes ``ax`` and look at them from (azimuth, elevation); ``colors``: one
-    per point ([n, 3|4], uint8 0..255 or floats in [0, 1]) or one matplotlib colour. Returns the collection."""
+    """Scatter points on the 3D axes ``ax`` and look at them from (azimuth, elevation).
+
+    Args:
+        ax: matplotlib 3D axes.
+        points: [n, 3] in the data frame.
+        colors: one per point ([n, 3|4], uint8 0..255 or floats in [0, 1]) or one matplotlib colour string.
+        size: marker area, in points^2 (matplotlib's ``s``).
+        azimuth, elevation: the view, in degrees.
+
+    Returns:
+        The scatter's ``PathCollection``.
+    """
     P = to_axes(checks.points(points, "draw_points: points"))
     c = colors if isinstance(colors, str) else rgb01(colors, len(P), "draw_points: colors")
     collection = ax.scatter(P[:, 0], P[:, 1], P[:, 2], s=size, c=c, linewidths=0, depthshade=False)
@@ -91,10 +112,18 @@ def draw_points(ax, points, colors="0.25", size: float = 1.0, azimuth: float = A
 def frame(
     ax, extent=1.0, zoom: float = 1.3, title: str | None = None, fontsize: float | None = 9, margin: float = 1.02
 ):
-    """Axis limits, aspect and title of a 3D panel, axes hidden. ``extent``: a half-width ``h`` (the cube
-    [-h, h]^3, the same for every panel of a figure so their scales compare) or points [n, 3] of the data frame
-    (a box ``margin`` times their bounding box, one data unit the same length along every axis). ``fontsize``
-    None: matplotlib's default title size."""
+    """Set the axis limits, aspect and title of a 3D panel, axes hidden.
+
+    Args:
+        ax: matplotlib 3D axes.
+        extent: a half-width ``h`` (the cube [-h, h]^3, the same for every panel of a figure so their scales
+            compare) or points [n, 3] of the data frame (a box ``margin`` times their bounding box, one data unit
+            the same length along every axis).
+        zoom: matplotlib's ``set_box_aspect`` zoom.
+        title: the panel's title, or None.
+        fontsize: the title's size (None: matplotlib's default).
+        margin: the box around points, as a multiple of their bounding box.
+    """
     if np.ndim(extent) == 0:
         mid, half = np.zeros(3), np.full(3, float(extent))
     else:

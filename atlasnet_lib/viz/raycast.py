@@ -1,5 +1,5 @@
 """Ray-cast pictures of meshes (flat colours, per-face colours or a texture) and splatted point clouds, with the
-camera and light of :mod:`atlasnet_lib.viz.camera`; no OpenGL, so it runs headless on CPU, in CI and on GitHub.
+camera and light of :mod:`atlasnet_lib.viz.camera`; no OpenGL, so it runs headless on any CPU-only machine.
 
 The same code makes the training images of single-view reconstruction: 137×137 RGBA renders in the 3D-R2N2 style.
 3D-R2N2 (Choy et al. 2016) rendered each ShapeNet model 24 times with random azimuth, elevation in [25°, 30°] and
@@ -83,7 +83,19 @@ def vertex_to_face_colors(F, vertex_colors):
 
 
 def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, distance=DISTANCE, fov_deg=FOV_DEGREES):
-    """Ray origins and unit directions for a pinhole camera looking at the origin; rows go top to bottom."""
+    """The rays of a pinhole camera looking at the origin from the view (azimuth, elevation).
+
+    Args:
+        azimuth_deg, elevation_deg: the view, in degrees.
+        size: image side, in pixels.
+        supersample: rays per pixel side.
+        distance: the camera's distance from the origin.
+        fov_deg: the field of view, in degrees.
+
+    Returns:
+        (origins float64 [R, 3], unit directions float64 [R, 3], eye [3]), R = (size * supersample)^2 in row-major
+        pixel order, rows top to bottom.
+    """
     eye, forward, right, up = camera_frame(azimuth_deg, elevation_deg, distance)
     n = size * supersample
     half = np.tan(np.deg2rad(fov_deg) / 2)
@@ -95,8 +107,16 @@ def camera_rays(azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2, dist
 
 
 def render_view(mesh, colors_per_face, azimuth_deg, elevation_deg, size=IMAGE_SIZE, supersample=2):
-    """One RGBA uint8 image (size, size, 4) of a trimesh already scaled into the unit ball, one colour per face
-    (float RGB in [0, 1]), shaded by :func:`~atlasnet_lib.viz.camera.shade`."""
+    """One RGBA uint8 image [size, size, 4] of a trimesh already scaled into the unit ball, shaded by
+    :func:`~atlasnet_lib.viz.camera.shade`: the picture of every renderer here.
+
+    Args:
+        mesh: a ``trimesh.Trimesh`` (:func:`~atlasnet_lib.viz.rays.as_trimesh` of :func:`unit_ball`).
+        colors_per_face: float RGB [m, 3] in [0, 1].
+        azimuth_deg, elevation_deg: the view, in degrees.
+        size: image side, in pixels.
+        supersample: rays per pixel side (anti-aliasing).
+    """
     origins, dirs, eye = camera_rays(azimuth_deg, elevation_deg, size, supersample)
     hit, tri, _ = first_hits(mesh, origins, dirs)
     rgb = np.ones((len(dirs), 3), np.float32)
@@ -124,9 +144,21 @@ def random_views(n_views=N_VIEWS, seed=0):
 
 
 def render_views(V, F, vertex_colors=None, n_views=N_VIEWS, size=IMAGE_SIZE, seed=0, views=None):
-    """The training renders: a mesh (``vertex_colors`` float RGB in [0, 1], or None for grey) from random views,
-    after :func:`unit_ball`. Returns (images uint8 [n_views, size, size, 4], views float [n_views, 2] of
-    azimuth/elevation)."""
+    """The training renders of a mesh, after :func:`unit_ball`, from 3D-R2N2's random views.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3].
+        vertex_colors: float RGB [n, 3] in [0, 1], or None for grey.
+        n_views: how many views (when ``views`` is None).
+        size: image side, in pixels.
+        seed: seed of the views (:func:`random_views`).
+        views: [k, 2] (azimuth, elevation) in degrees instead of random ones.
+
+    Returns:
+        (images uint8 [k, size, size, 4], views float64 [k, 2] of azimuth / elevation in degrees), k = ``n_views``
+        or ``len(views)``.
+    """
     mesh = as_trimesh(unit_ball(V), F)
     colors = vertex_to_face_colors(F, vertex_colors)
     views = random_views(n_views, seed) if views is None else np.asarray(views, float)
@@ -135,7 +167,8 @@ def render_views(V, F, vertex_colors=None, n_views=N_VIEWS, size=IMAGE_SIZE, see
 
 
 def metadata_lines(views, distance=DISTANCE, fov_deg=FOV_DEGREES):
-    """rendering_metadata.txt rows: azimuth elevation in-plane-rotation distance field-of-view."""
+    """The text of ``rendering_metadata.txt`` for ``views`` ([(azimuth, elevation)] in degrees): one row per view,
+    ``azimuth elevation in-plane-rotation distance field-of-view``, 3D-R2N2's columns."""
     return "".join(f"{az:.6f} {el:.6f} 0 {distance:.6f} {fov_deg:.1f}\n" for az, el in views)
 
 
@@ -149,8 +182,17 @@ def render_mesh(
     size: int = 220,
     supersample: int = 2,
 ) -> np.ndarray:
-    """RGBA uint8 image (size, size, 4) of a mesh, coloured by ``vertex_colors`` [n, 3|4] (each face takes the
-    colour two of its vertices share) or ``face_colors`` [m, 3|4] (uint8 0..255 or floats in [0, 1]), or grey."""
+    """RGBA uint8 image [size, size, 4] of a mesh, after :func:`unit_ball`.
+
+    Args:
+        V: vertices [n, 3] in the data frame.
+        F: triangles [m, 3].
+        vertex_colors: [n, 3|4] (each face takes the colour two of its vertices share), or None.
+        face_colors: [m, 3|4], or None; not both. Colours are uint8 0..255 or floats in [0, 1]; neither: grey.
+        azimuth, elevation: the view, in degrees.
+        size: image side, in pixels.
+        supersample: rays per pixel side (anti-aliasing).
+    """
     V, F = checks.mesh(V, F, "render_mesh")
     if vertex_colors is not None and face_colors is not None:
         raise checks.InputError("render_mesh: give vertex_colors or face_colors, not both")
@@ -166,9 +208,19 @@ def render_mesh(
 def render_textured(
     V, F, UV, image, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 320, supersample: int = 2
 ) -> np.ndarray:
-    """RGBA uint8 image of a textured mesh: the UV [n, 2] of each hit is interpolated from its triangle's
-    barycentrics and looked up in ``image`` (a PIL image; nearest texel, as trimesh does), then shaded as
-    :func:`render_view` shades a face colour."""
+    """RGBA uint8 image [size, size, 4] of a textured mesh, after :func:`unit_ball`: the UV of each hit is
+    interpolated from its triangle's barycentrics and looked up in ``image`` (nearest texel, as trimesh does), then
+    shaded as :func:`render_view` shades a face colour.
+
+    Args:
+        V: vertices [n, 3].
+        F: triangles [m, 3].
+        UV: texture coordinates [n, 2], one per vertex.
+        image: the texture, a PIL image.
+        azimuth, elevation: the view, in degrees.
+        size: image side, in pixels.
+        supersample: rays per pixel side.
+    """
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 
@@ -192,9 +244,16 @@ def render_textured(
 def render_points(
     points, colors=None, azimuth: float = AZIMUTH, elevation: float = ELEVATION, size: int = 220, radius: int = 1
 ) -> np.ndarray:
-    """RGBA uint8 image of a point cloud seen by the same camera as :func:`render_mesh` (so the two line up in a
-    figure): perspective projection, painter's order (far points first), discs of ``radius`` pixels, coloured by
-    ``colors`` [n, 3] (uint8 0..255 or floats in [0, 1]) or else by depth."""
+    """RGBA uint8 image [size, size, 4] of a point cloud seen by the same camera as :func:`render_mesh` (so the two
+    line up in a figure): after :func:`unit_ball`, perspective projection, painter's order (far points first).
+
+    Args:
+        points: [n, 3] (extra columns, e.g. normals, are ignored).
+        colors: [n, 3|4], uint8 0..255 or floats in [0, 1]; None: coloured by depth (viridis).
+        azimuth, elevation: the view, in degrees.
+        size: image side, in pixels.
+        radius: each point is a disc of this radius, in pixels.
+    """
     P = unit_ball(checks.points(points, "render_points: points", extra_columns=True))
     eye, forward, right, up = camera_frame(azimuth, elevation)
     rel = P - eye

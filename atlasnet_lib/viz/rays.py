@@ -37,6 +37,8 @@ def fibonacci_directions(n: int, rotation: np.ndarray | None = None, *, pole: st
 
 
 def as_trimesh(V, F):
+    """``trimesh.Trimesh`` of (V, F) as given: float64 vertices, int64 faces, no processing (no vertex merged or
+    face dropped, so indices stay valid)."""
     # imported here, not at the top: trimesh is slow to import, and loaded on first use
     import trimesh
 

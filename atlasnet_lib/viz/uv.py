@@ -14,10 +14,21 @@ __all__ = ["draw_uv"]
 
 
 def draw_uv(ax, uv, faces, face_colors, title: str | None = None, fontsize: float = 10, limits=(0.0, 1.0)):
-    """Fill the UV triangles ``faces`` [m, 3] of ``uv`` [n, 2] on the 2D axes ``ax``, face k in
-    ``face_colors[k]`` ([m, 3|4], uint8 0..255 or floats in [0, 1]; e.g. ``parameterization.distortion_colors`` of
-    a per-face measure). Equal aspect, ticks hidden, both axes showing ``limits`` (the unit square of one patch or
-    of a packed atlas). Returns the ``PolyCollection``."""
+    """Fill the UV triangles of a layout on the 2D axes ``ax``: equal aspect, ticks hidden.
+
+    Args:
+        ax: matplotlib 2D axes.
+        uv: [n, 2] UV coordinates.
+        faces: [m, 3] triangles indexing ``uv`` (may be empty).
+        face_colors: [m, 3|4], uint8 0..255 or floats in [0, 1], face k in ``face_colors[k]`` (e.g.
+            ``parameterization.distortion_colors`` of a per-face measure).
+        title: the panel's title, or None.
+        fontsize: the title's size.
+        limits: (lo, hi) shown on both axes (the unit square of one patch or of a packed atlas).
+
+    Returns:
+        The ``PolyCollection``.
+    """
     # imported here, not at the top: matplotlib is slow to import, and loaded when a figure is drawn
     from matplotlib.collections import PolyCollection
 
