@@ -125,3 +125,38 @@ def test_the_graph_sees_function_level_and_relative_imports(tmp_path):
     module.write_text("def f():\n    from .paper import figures\n    from . import models\n")
     known = {"atlasnet_lib.paper", "atlasnet_lib.paper.figures", "atlasnet_lib.models", "atlasnet_lib.x"}
     assert _imports("atlasnet_lib.x", module, known) == {"atlasnet_lib.paper.figures", "atlasnet_lib.models"}
+
+
+def _function_level_imports(path: Path) -> list[tuple[int, str]]:
+    """(line, source line) of each import inside a function, with the comment line above it or its own line."""
+    source = path.read_text()
+    lines = source.splitlines()
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for sub in ast.walk(node):
+                if isinstance(sub, (ast.Import, ast.ImportFrom)):
+                    found.append((sub.lineno, lines[sub.lineno - 1]))
+    return found
+
+
+def _has_reason(lines: list[str], lineno: int) -> bool:
+    """An import's reason: a comment on its line, or on the lines above it up to the first that is not an import."""
+    if "#" in lines[lineno - 1]:
+        return True
+    i = lineno - 2
+    while i >= 0 and lines[i].strip().startswith(("import ", "from ")):
+        i -= 1
+    return i >= 0 and lines[i].strip().startswith("#")
+
+
+def test_every_function_level_import_of_the_library_says_why_it_is_not_at_the_top():
+    missing = []
+    for path in _library_modules().values():
+        lines = path.read_text().splitlines()
+        missing += [
+            f"{path.relative_to(PACKAGE.parent)}:{n}: {text.strip()}"
+            for n, text in _function_level_imports(path)
+            if not _has_reason(lines, n)
+        ]
+    assert missing == [], "imports inside functions without a comment giving the reason:\n" + "\n".join(missing)
