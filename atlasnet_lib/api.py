@@ -223,7 +223,8 @@ class Reconstruction:
         patch_ids: int64 [n], each vertex's patch (None: no patches, e.g. a Poisson mesh or the Points baseline).
         uv: float32 [n, d], the template coordinate of each vertex: d = 2 for square patches, 3 for a sphere or a
             template mesh (None where there are no patches).
-        report: what was done and measured (see :func:`reconstruct`); ``missing`` says why a field is None.
+        report: what was done and measured (see :func:`reconstruct`); ``missing``, present when a field is None,
+            says why.
         template: the atlas's template, ``"square"``, ``"sphere"`` or ``"mesh"`` (None: no atlas, the Points
             baseline).
         protected: the files :meth:`save` never writes over (the input file, the checkpoint).
@@ -282,7 +283,7 @@ def _show(shapes, title: str):
 def check_refinement(refine: int, refine_decoder: bool = False, view=None) -> None:
     """The refinement options of :func:`reconstruct` and :func:`correspond`, checked before anything is loaded
     (the command line calls it too, and names its flags in the error): ``InputError`` naming the option."""
-    if not isinstance(refine, (int, np.integer)) or refine < 0:
+    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
         raise InputError(f"refine is a number of steps >= 0, got {refine!r}")
     if refine_decoder and not refine:
         raise InputError("refine_decoder goes with refine=N (the number of refinement steps)")
@@ -368,7 +369,8 @@ def reconstruct(
         ``frame`` (up, front and how they were found), the ``precision`` that ran ("fp32" when neither refinement
         nor the orientation search ran), for a 3-D input ``chamfer_x1e3`` (Chamfer x1e3 in the network's
         normalised frame, to held-out input points: ``measured_on`` says which), the ``refinement`` (before ->
-        after), ``method``, ``n_vertices``, ``n_faces``, ``missing`` and ``seconds`` (the call's wall time).
+        after), ``method``, ``n_vertices``, ``n_faces``, ``seconds`` (the call's wall time) and, when a field is None,
+        ``missing`` (why).
 
     An option that cannot be used is an ``InputError`` naming it, raised before the input is read
     (:func:`check_options`).

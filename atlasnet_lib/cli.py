@@ -174,7 +174,7 @@ def cmd_evaluate(args) -> dict:
         metrics = api.evaluate(model, data=args.data, split=args.split, categories=categories, device=args.device)
     except InputError as exc:
         if args.data or not spec or categories is not None:
-            raise UsageError(str(exc).replace("evaluate: categories", "--categories")) from None
+            raise UsageError(str(exc).replace("categories", "--categories", 1)) from None
         raise UsageError(
             f"{exc} (the data {args.checkpoint} records it was trained on; pass --data to evaluate on other data)"
         ) from None

@@ -52,19 +52,20 @@ def evaluate(
             ``split`` is opened for the network, or a dataset itself (items as in :mod:`atlasnet_lib.data`),
             measured as it is. Default: the data the network records it was trained on (else ``objects``), so a
             humans network is measured on bodies.
-        split: ``"train"`` or ``"test"`` of a spec (a dataset reports its own ``split`` when it has one).
+        split: ``"train"`` or ``"test"`` of a spec. A dataset is measured as it is: the report names its own
+            ``split`` attribute when it has one, else this argument.
         categories: the categories to open from a spec. Default: the ones the network was trained on when ``data``
             is the spec it was trained on, so a leave-one-out network is measured on its own categories. Must be
             None with a dataset.
         device: where the network runs: it is moved there, as :func:`atlasnet_lib.reconstruct` moves it
             (default: where it is).
-        n_shapes: measure only the first ``n_shapes`` shapes.
+        n_shapes: measure only the first ``n_shapes`` shapes (all of them when there are fewer).
         batch_size: shapes decoded at once (default: the network's training batch, at most 32); the figures agree
             to float32 rounding whatever it is.
         n_points: generated points per shape, on the template grid (default: the network's ``cfg.n_points``; a
             Points baseline always outputs its own number).
         threshold: the F-score's threshold, a squared distance as the Chamfer loss measures them
-            (:data:`FSCORE_THRESHOLD`).
+            (:data:`atlasnet_lib.evaluation.FSCORE_THRESHOLD`).
         progress: show a progress bar.
 
     Returns:
@@ -73,8 +74,8 @@ def evaluate(
         and what was measured: ``data`` (the spec, or the dataset's class name), ``categories`` (None: all of
         them), ``split``, ``precision`` (always ``"fp32"``: measurements decode in float32).
 
-    ``InputError`` for an empty dataset, a category with no shape, ``categories`` given with a dataset, a bad
-    split, count or device."""
+    ``InputError`` for an empty dataset, ``categories`` given with a dataset, a bad count or device, and (from
+    :func:`~atlasnet_lib.data.open_dataset`) a bad split or categories that select no shape."""
     net = check_network(unwrap(model), "evaluate")
     _check_counts(net, n_shapes=n_shapes, batch_size=batch_size, n_points=n_points)
     dataset, spec, categories, split = _dataset(net, data, split, categories)
@@ -146,17 +147,9 @@ def _dataset(net: ShapeNetwork, data, split: str, categories: list[str] | None):
         if categories is not None:
             raise InputError("evaluate: categories select from a --data spec; a dataset is measured as it is")
         return data, type(data).__name__, None, getattr(data, "split", split)
-    if split not in ("train", "test"):
-        raise InputError(f"evaluate: split is 'train' or 'test', got {split!r}")
-    if isinstance(categories, str):
-        raise InputError(
-            f"evaluate: categories is a list of names, e.g. [{categories!r}], got the string {categories!r}"
-        )
     trained = net.record
     spec = data or trained.data or "objects"
     if categories is None and spec == trained.data:
         categories = trained.categories
-    dataset = open_dataset(spec, split, net.cfg, categories)
-    if categories is not None and len(dataset) == 0:
-        raise InputError(f"evaluate: no shape of the categories {list(categories)} in the {split} split of {spec}")
-    return dataset, spec, categories, split
+    # open_dataset checks the split and the categories: one place for every caller, training's too
+    return open_dataset(spec, split, net.cfg, categories), spec, categories, split

@@ -353,7 +353,8 @@ class ShapeNetwork(nn.Module):
     Calls (frames: the network's own, the unit ball, +Y up)
         ``batch_inputs(batch)``   a dataset batch -> the encoder's input on the model's device
         ``batch_targets(batch)``  a dataset batch -> the points the output is compared with [B, N, 3 or 6]
-        ``encode(inputs)``        inputs -> latent codes [B, L] (eval mode, no gradient)
+        ``encode(inputs)``        inputs -> latent codes [B, L], no gradient; the network must be in eval mode
+                                  (``model.eval()``; ``build_model`` returns one in training mode)
         ``template_samples(B)``   what the decoder reads besides the code: template samples [B, K, P, d], random
                                   or (``regular=True``) the regular grid; None for a point cloud
         ``decode(latent)``        codes -> the decoder's output: [B, K, P, 3] per patch at template samples (default:

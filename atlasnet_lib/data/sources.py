@@ -52,7 +52,8 @@ def open_dataset(
 
     Returns:
         A :class:`~atlasnet_lib.data.dataset.ShapeDataset` (a ``VariantRenders`` wrapping one for single view
-        with warped or mixed renders). ``DataSpecError`` for an unknown source or a missing folder.
+        with warped or mixed renders). ``DataSpecError`` for an unknown source, a missing folder, a split other
+        than train / test, or categories that are not a list of names, select no shape, or are given for bodies.
     """
     if augment and (cfg.warped_renders or cfg.mixed_renders):  # single view: the training set, wrapped in its variants
         plain = open_dataset(
@@ -61,7 +62,20 @@ def open_dataset(
         return warped_renders.VariantRenders(
             plain, cfg.warped_renders, cfg.mixed_renders, cfg.warped_amplitude, cfg.variant_share
         )
+    if split not in ("train", "test"):
+        raise DataSpecError(f"split is 'train' or 'test', got {split!r}")
+    if isinstance(categories, str) or (categories is not None and not all(isinstance(c, str) for c in categories)):
+        raise DataSpecError(f"categories is a list of names, e.g. ['chair'], got {categories!r}")
     kind, _, root = spec.partition(":")
+    if categories is not None and kind in ("humans", "faust"):
+        raise DataSpecError(f"--data {kind} has no categories (bodies only); got categories {list(categories)}")
+    found = _open(kind, root, spec, categories, split, cfg, augment, with_normals, with_images)
+    if categories is not None and len(found) == 0:
+        raise DataSpecError(f"--data {spec}: no shape of the categories {list(categories)} in its {split} split")
+    return found
+
+
+def _open(kind, root, spec, categories, split, cfg, augment, with_normals, with_images):
     common = dict(split=split, n_points=cfg.n_input_points, seed=cfg.seed, **(cfg.augmentation if augment else {}))
     if augment:
         common.update(
