@@ -43,9 +43,9 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict) -> Path:
-    """Write ``state`` to ``path`` via a temp file in the same folder (``.{name}.XXXX.tmp``, flushed and fsynced)
-    + rename: a crash mid-write leaves the previous checkpoint intact, never a half-written one. A folder that cannot
-    take it (full disk, read-only, no permission, quota) raises ``checks.OutputError`` naming ``path``."""
+    """Write ``state`` to ``path`` atomically: into a temp file in the same folder (``.{name}.XXXX.tmp``), flushed
+    and fsynced, then renamed over ``path``, so an interrupted save leaves the previous checkpoint as it was. A folder
+    that cannot take it (full disk, read-only, no permission, quota) raises ``checks.OutputError`` naming ``path``."""
 
     def write(tmp: str) -> None:
         with open(tmp, "wb") as f:

@@ -30,7 +30,6 @@ from . import distortion_study as D
 from . import kept as K
 from . import reproduce as rp
 from .notebook.modes import quick_mode
-from .reproduce import checkpoint_path
 
 __all__ = ["table1", "faust", "correspondences", "distortion_study", "NAMES", "compute", "reproduce"]
 
@@ -81,7 +80,7 @@ def _folder(paths: dict[str, Path]):
 def _paths(checkpoints, names) -> dict[str, Path]:
     if checkpoints is None:
         checkpoints = LAPTOP_DIR
-    paths = {name: Path(checkpoint_path(checkpoints, name)) for name in names}
+    paths = {name: Path(rp.checkpoint_path(checkpoints, name)) for name in names}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"missing checkpoints: {missing}")
@@ -239,13 +238,7 @@ def reproduce(
     tables and the claims. Both tables are kept results (above): read back when nothing they depend on changed."""
     # Every checkpoint located first, by one rule for a folder and a function, so a missing one fails before
     # minutes of evaluation (and a function, e.g. one that retrains, runs once per name).
-    paths = {
-        name: checkpoint_path(checkpoints, name)
-        for name in (*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values())
-    }
-    missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
-    if missing:
-        raise FileNotFoundError(f"missing checkpoints: {missing}")
+    paths = _paths(checkpoints, [*rp.TABLE1_CHECKPOINTS.values(), *rp.FAUST_CHECKPOINTS.values()])
     t1, humans = (table(paths.__getitem__, quick, progress, device) for table in (table1, faust))
     print(rp.format_tables(t1.value, humans.value))
     checked = rp.claims(t1.value, humans.value)
