@@ -81,7 +81,7 @@ def _paths(checkpoints, names) -> dict[str, Path]:
     if checkpoints is None:
         checkpoints = LAPTOP_DIR
     paths = {name: Path(rp.checkpoint_path(checkpoints, name)) for name in names}
-    missing = [str(p) for p in paths.values() if not p.is_file()]
+    missing = {name: str(path) for name, path in paths.items() if not path.is_file()}
     if missing:
         raise FileNotFoundError(f"missing checkpoints: {missing}")
     return paths
